@@ -28,7 +28,9 @@ run: $(STAMP)
 
 ## make test: install what the tests need and run the whole suite
 test: $(DEVSTAMP)
-	$(BIN)/python -m pytest
+	@$(BIN)/python -m pytest; rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests: that is a failure" >&2; exit 1; fi; \
+	exit $$rc
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info
