@@ -1,0 +1,296 @@
+"""Per-frame coverage metrics of a swarm of equal coverage discs, and the per-trial time helpers.
+
+Holds the lens overlap fraction, the exact union area of discs (boundary-arc method, per disc,
+so a cluster's union is a sum over its members), the per-frame metric record written to the
+trial CSV (`METRIC_COLUMNS`), and time to one cluster / to a cluster that stays whole.
+
+Every disc has the same radius r: the lens formula, the coverage test of an arc and the
+coincident-disc rule below all rely on it. Unequal radii are not supported.
+
+Imports numpy and `simhost.spatial` only. It must not import `tools` (the arrows run
+tools -> simhost). The firmware keeps its own integer lens table; this module is float64 host
+geometry and is never flashed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from simhost.spatial import close_pairs, components
+
+__all__ = [
+    "GOOD_OVERLAP",
+    "METRIC_COLUMNS",
+    "lens_area",
+    "lens_fraction",
+    "union_area_per_disc",
+    "cluster_union",
+    "largest_cluster_mask",
+    "frame_metrics",
+    "frame_metrics_from_pairs",
+    "time_to_one_cluster",
+    "time_to_stable_cluster",
+]
+
+GOOD_OVERLAP: float = 0.02
+"""A pair is 'good' when its lens fraction is at most this (2% of one disc)."""
+
+METRIC_COLUMNS: tuple[str, ...] = (
+    "tick",
+    "clusters",
+    "largest",
+    "union_largest",
+    "union_all",
+    "aabb_largest",
+    "max_overlap",
+    "pairs_over_2pct",
+    "lcn_ratio",
+)
+"""CSV header order; frame_metrics returns every column but `tick`, which the caller adds."""
+
+_TWO_PI = 2.0 * math.pi
+# Relative tolerance under which two cluster unions count as equal for tie-breaking: per-disc
+# contributions are taken about the origin, so two congruent clusters in different places can
+# differ in their last bits, and the tie must then go to the smaller robot index, not to noise.
+_UNION_TIE_RTOL = 1e-9
+
+
+def lens_fraction(d: np.ndarray | float, r: float) -> np.ndarray:
+    """Overlap of two discs of radius r at centre distance d, as a fraction of one disc.
+
+    lens area / (pi r^2), with lens area = 2 r^2 acos(d/2r) - (d/2) sqrt(4 r^2 - d^2):
+    1 at d = 0, falling to 0 at d = 2r and staying 0 beyond. Vectorized over d.
+    """
+    d = np.asarray(d, dtype=np.float64)
+    # Written in x = d/2r so the 1 at d = 0 and the 0 at d = 2r come out exact.
+    x = np.clip(np.abs(d) / (2.0 * float(r)), 0.0, 1.0)
+    return (2.0 / math.pi) * (np.arccos(x) - x * np.sqrt(1.0 - x * x))
+
+
+def lens_area(d: np.ndarray | float, r: float) -> np.ndarray:
+    """Area of the lens two discs of radius r make at centre distance d (0 for d >= 2r)."""
+    return lens_fraction(d, r) * (math.pi * float(r) * float(r))
+
+
+def union_area_per_disc(
+    xy: np.ndarray, r: float, i: np.ndarray, j: np.ndarray, d: np.ndarray
+) -> np.ndarray:
+    """Each disc's share of the exact union area, float64 [N] (mm^2 for mm inputs).
+
+    Green's theorem over the union's boundary: an arc [t1, t2] of disc c's circle that no other
+    disc covers adds r^2/2 (t2 - t1) + r/2 [cx (sin t2 - sin t1) - cy (cos t2 - cos t1)].
+    Summed over a connected component this is that component's union area (holes come out
+    right, their arcs run the other way round); summed over all discs, the union of all.
+    A single share is taken about the origin and can be negative; only sums mean anything.
+
+    (i, j, d) are the close pairs from close_pairs(xy, 2 r); pairs with d >= 2 r are ignored.
+    Coincident discs (d == 0): the higher index is fully covered (share 0) and covers nothing,
+    since its circle is the lower one's and would otherwise count that boundary twice.
+    """
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    n = xy.shape[0]
+    r = float(r)
+    i = np.asarray(i, dtype=np.int64)
+    j = np.asarray(j, dtype=np.int64)
+    d = np.asarray(d, dtype=np.float64)
+    out = np.full(n, math.pi * r * r, dtype=np.float64)
+    if n == 0:
+        return out
+
+    near = d < 2.0 * r
+    i, j, d = i[near], j[near], d[near]
+    hidden = np.zeros(n, dtype=bool)
+    same = d == 0.0
+    hidden[np.maximum(i[same], j[same])] = True
+    live = ~same & ~hidden[i] & ~hidden[j]
+    i, j, d = i[live], j[live], d[live]
+    out[hidden] = 0.0
+    if i.shape[0] == 0:
+        return out
+
+    # Each pair covers an arc of half-width alpha on both circles, centred on the direction of
+    # the other centre; the two directions are computed separately so each is exact.
+    dx = xy[j, 0] - xy[i, 0]
+    dy = xy[j, 1] - xy[i, 1]
+    alpha = np.arccos(np.clip(d / (2.0 * r), 0.0, 1.0))
+    owner = np.concatenate((i, j))
+    phi = np.mod(np.concatenate((np.arctan2(dy, dx), np.arctan2(-dy, -dx))), _TWO_PI)
+    half = np.concatenate((alpha, alpha))
+    lo = phi - half
+    hi = phi + half
+
+    # An arc crossing 0 (or 2 pi) becomes two pieces inside [0, 2 pi]; at most one end can cross
+    # because alpha <= pi/2.
+    under = lo < 0.0
+    over = hi > _TWO_PI
+    start = np.concatenate((np.maximum(lo, 0.0), lo[under] + _TWO_PI, np.zeros(int(over.sum()))))
+    end = np.concatenate(
+        (np.minimum(hi, _TWO_PI), np.full(int(under.sum()), _TWO_PI), hi[over] - _TWO_PI)
+    )
+    disc = np.concatenate((owner, owner[under], owner[over]))
+
+    # Sort by (disc, start) through one float argsort and one argsort of unique int64 keys:
+    # np.lexsort does the same job several times slower at tens of thousands of pieces.
+    # Pieces with equal starts on one disc may come in either order; the arcs come out the same.
+    m = start.shape[0]
+    start_rank = np.empty(m, dtype=np.int64)
+    start_rank[np.argsort(start)] = np.arange(m, dtype=np.int64)
+    order = np.argsort(disc * m + start_rank)
+    start, end, disc = start[order], end[order], disc[order]
+
+    # Running maximum of the arc ends within each disc, in one global accumulate: the key
+    # disc * m + (rank of end) is ordered by disc first, and as integers it stays exact, where
+    # adding 10 * disc to a float angle would round away low bits at thousands of discs.
+    end_order = np.argsort(end)
+    end_rank = np.empty(m, dtype=np.int64)
+    end_rank[end_order] = np.arange(m, dtype=np.int64)
+    key = np.maximum.accumulate(disc * m + end_rank)
+    reach = end[end_order[key - disc * m]]
+
+    first = np.ones(m, dtype=bool)
+    first[1:] = disc[1:] != disc[:-1]
+    last = np.ones(m, dtype=bool)
+    last[:-1] = first[1:]
+
+    # Uncovered arcs: before a disc's first piece, between a piece and everything before it,
+    # and after the furthest reach up to 2 pi.
+    gap_before = np.empty(m, dtype=np.float64)
+    gap_before[first] = 0.0
+    rest = ~first
+    gap_before[rest] = reach[:-1][rest[1:]]
+    open_mid = start > gap_before
+    t1 = np.concatenate((gap_before[open_mid], reach[last]))
+    t2 = np.concatenate((start[open_mid], np.full(int(last.sum()), _TWO_PI)))
+    arc_disc = np.concatenate((disc[open_mid], disc[last]))
+    keep = t2 > t1
+    t1, t2, arc_disc = t1[keep], t2[keep], arc_disc[keep]
+
+    cx = xy[arc_disc, 0]
+    cy = xy[arc_disc, 1]
+    share = 0.5 * r * r * (t2 - t1) + 0.5 * r * (
+        cx * (np.sin(t2) - np.sin(t1)) - cy * (np.cos(t2) - np.cos(t1))
+    )
+    covered = np.zeros(n, dtype=bool)
+    covered[disc] = True
+    out[covered] = 0.0
+    out += np.bincount(arc_disc, weights=share, minlength=n)
+    return out
+
+
+def cluster_union(labels: np.ndarray, contrib: np.ndarray) -> np.ndarray:
+    """Union area per cluster label, float64 [labels.max() + 1], from union_area_per_disc."""
+    labels = np.asarray(labels, dtype=np.int64)
+    if labels.shape[0] == 0:
+        return np.zeros(0, dtype=np.float64)
+    weights = np.asarray(contrib, dtype=np.float64)
+    return np.bincount(labels, weights=weights, minlength=int(labels.max()) + 1)
+
+
+def largest_cluster_label(labels: np.ndarray, contrib: np.ndarray) -> int:
+    """The largest cluster's label: most robots, then larger union, then smallest robot index.
+
+    Unions within a relative 1e-9 of each other count as equal (see _UNION_TIE_RTOL). Returns -1
+    for an empty swarm.
+    """
+    labels = np.asarray(labels, dtype=np.int64)
+    n = labels.shape[0]
+    if n == 0:
+        return -1
+    k = int(labels.max()) + 1
+    size = np.bincount(labels, minlength=k)
+    union = cluster_union(labels, contrib)
+    low = np.full(k, n, dtype=np.int64)
+    np.minimum.at(low, labels, np.arange(n, dtype=np.int64))
+    best = size == size.max()
+    top = union[best].max()
+    best &= union >= top - _UNION_TIE_RTOL * abs(top)
+    candidates = np.flatnonzero(best)
+    return int(candidates[np.argmin(low[candidates])])
+
+
+def largest_cluster_mask(labels: np.ndarray, contrib: np.ndarray) -> np.ndarray:
+    """Bool [N]: the robots of the largest cluster (ties as in largest_cluster_label)."""
+    labels = np.asarray(labels, dtype=np.int64)
+    return labels == largest_cluster_label(labels, contrib)
+
+
+def frame_metrics_from_pairs(
+    xy: np.ndarray,
+    r: float,
+    i: np.ndarray,
+    j: np.ndarray,
+    d: np.ndarray,
+    *,
+    labels: np.ndarray | None = None,
+    contrib: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """frame_metrics for callers that already hold the close pairs (d < 2 r) of this frame.
+
+    labels (from components) and contrib (from union_area_per_disc) may be passed too, when the
+    tracker has computed them this tick; they must belong to the same xy, r and pairs.
+    """
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    n = xy.shape[0]
+    r = float(r)
+    i = np.asarray(i, dtype=np.int64)
+    j = np.asarray(j, dtype=np.int64)
+    d = np.asarray(d, dtype=np.float64)
+    near = d < 2.0 * r
+    i, j, d = i[near], j[near], d[near]
+    if n == 0:
+        return {
+            "clusters": 0, "largest": 0, "union_largest": 0.0, "union_all": 0.0,
+            "aabb_largest": 0.0, "max_overlap": 0.0, "pairs_over_2pct": 0, "lcn_ratio": 0.0,
+        }
+    if labels is None:
+        labels = components(n, i, j)
+    if contrib is None:
+        contrib = union_area_per_disc(xy, r, i, j, d)
+    labels = np.asarray(labels, dtype=np.int64)
+    union = cluster_union(labels, contrib)
+    best = largest_cluster_label(labels, contrib)
+    mask = labels == best
+    members = xy[mask]
+    span = members.max(axis=0) - members.min(axis=0) + 2.0 * r
+    frac = lens_fraction(d, r)
+    union_largest = float(union[best])
+    return {
+        "clusters": int(union.shape[0]),
+        "largest": int(mask.sum()),
+        "union_largest": union_largest,
+        "union_all": float(union.sum()),
+        "aabb_largest": float(span[0] * span[1]),
+        "max_overlap": float(frac.max()) if frac.shape[0] else 0.0,
+        "pairs_over_2pct": int(np.count_nonzero(frac > GOOD_OVERLAP)),
+        "lcn_ratio": union_largest / (n * math.pi * r * r),
+    }
+
+
+def frame_metrics(xy: np.ndarray, r: float) -> dict[str, Any]:
+    """One frame's metrics for discs of radius r at centres xy ([N, 2]); keys as METRIC_COLUMNS
+    without `tick`, values python int / float. Clusters are connected components, edge iff
+    d < 2 r."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    i, j, d = close_pairs(xy, 2.0 * float(r))
+    return frame_metrics_from_pairs(xy, r, i, j, d)
+
+
+def time_to_one_cluster(ticks: np.ndarray, clusters: np.ndarray) -> int | None:
+    """First recorded tick at which the swarm is one cluster; None if it never is."""
+    ticks = np.asarray(ticks)
+    hit = np.flatnonzero(np.asarray(clusters) == 1)
+    return int(ticks[hit[0]]) if hit.shape[0] else None
+
+
+def time_to_stable_cluster(ticks: np.ndarray, clusters: np.ndarray) -> int | None:
+    """First recorded tick from which the swarm is one cluster at every record to the end;
+    None if the last record is not one cluster."""
+    ticks = np.asarray(ticks)
+    clusters = np.asarray(clusters)
+    if clusters.shape[0] == 0 or clusters[-1] != 1:
+        return None
+    broken = np.flatnonzero(clusters != 1)
+    return int(ticks[broken[-1] + 1]) if broken.shape[0] else int(ticks[0])

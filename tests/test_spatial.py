@@ -1,0 +1,108 @@
+"""Tests of simhost.spatial: close pairs against brute force, canonical component labels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from simhost.spatial import close_pairs, components
+
+
+def _brute_pairs(xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n = xy.shape[0]
+    i, j = np.triu_indices(n, k=1)
+    d = np.hypot(xy[j, 0] - xy[i, 0], xy[j, 1] - xy[i, 1])
+    keep = d < radius
+    return i[keep], j[keep], d[keep]
+
+
+def _union_find_labels(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    parent = list(range(n))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a, b in zip(i.tolist(), j.tolist()):
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    roots = [find(a) for a in range(n)]
+    canon: dict[int, int] = {}
+    return np.array([canon.setdefault(root, len(canon)) for root in roots], dtype=np.int64)
+
+
+def test_close_pairs_matches_brute_force() -> None:
+    rng = np.random.default_rng(7)
+    xy = rng.uniform(0.0, 300.0, size=(500, 2))
+    i, j, d = close_pairs(xy, 20.0)
+    bi, bj, bd = _brute_pairs(xy, 20.0)
+    assert i.shape[0] > 100
+    np.testing.assert_array_equal(i, bi)  # triu_indices is already in (i, j) order
+    np.testing.assert_array_equal(j, bj)
+    np.testing.assert_array_equal(d, bd)  # bit-identical, not just close
+    assert i.dtype == np.int64 and j.dtype == np.int64 and d.dtype == np.float64
+    assert np.all(i < j)
+
+
+def test_close_pairs_is_strict_and_hypot_exact() -> None:
+    xy = np.array([[0.0, 0.0], [3.0, 4.0], [100.0, 100.0]])
+    i, j, d = close_pairs(xy, 5.0)
+    assert i.shape[0] == 0  # d == radius is not close
+    i, j, d = close_pairs(xy, np.nextafter(5.0, 6.0))
+    assert i.tolist() == [0] and j.tolist() == [1] and d.tolist() == [5.0]
+
+
+def test_close_pairs_edge_at_radius_by_hypot_not_tree() -> None:
+    # Points whose hypot falls just below the radius: the rule is hypot < radius, exactly.
+    rng = np.random.default_rng(3)
+    a = rng.uniform(0, 10, size=(200, 2))
+    ang = rng.uniform(0, 2 * np.pi, size=200)
+    b = a + 7.0 * np.c_[np.cos(ang), np.sin(ang)]
+    xy = np.empty((400, 2))
+    xy[0::2], xy[1::2] = a, b
+    for radius in (7.0, np.nextafter(7.0, 8.0), np.nextafter(7.0, 0.0)):
+        i, j, d = close_pairs(xy, radius)
+        bi, bj, bd = _brute_pairs(xy, radius)
+        np.testing.assert_array_equal(np.c_[i, j], np.c_[bi, bj])
+
+
+@pytest.mark.parametrize("xy", [np.zeros((0, 2)), np.array([[1.0, 2.0]])])
+def test_close_pairs_fewer_than_two(xy: np.ndarray) -> None:
+    i, j, d = close_pairs(xy, 10.0)
+    assert i.shape == j.shape == d.shape == (0,)
+    assert i.dtype == np.int64 and d.dtype == np.float64
+
+
+def test_close_pairs_coincident_points() -> None:
+    xy = np.array([[5.0, 5.0], [5.0, 5.0], [5.0, 5.0]])
+    i, j, d = close_pairs(xy, 1.0)
+    assert list(zip(i.tolist(), j.tolist())) == [(0, 1), (0, 2), (1, 2)]
+    assert d.tolist() == [0.0, 0.0, 0.0]
+
+
+def test_components_canonical_labels() -> None:
+    # Edges given out of order; labels follow each component's smallest node.
+    i = np.array([5, 3, 6])
+    j = np.array([4, 1, 2])
+    labels = components(7, i, j)
+    assert labels.tolist() == [0, 1, 2, 1, 3, 3, 2]
+    assert labels.dtype == np.int64
+    none = np.array([], dtype=np.int64)
+    assert components(3, none, none).tolist() == [0, 1, 2]
+    assert components(0, np.array([]), np.array([])).shape == (0,)
+
+
+def test_components_match_union_find() -> None:
+    rng = np.random.default_rng(11)
+    xy = rng.uniform(0.0, 400.0, size=(500, 2))
+    i, j, _ = close_pairs(xy, 22.0)
+    labels = components(500, i, j)
+    expected = _union_find_labels(500, i, j)
+    assert 1 < labels.max() < 499  # a non-trivial mix of clusters
+    np.testing.assert_array_equal(labels, expected)
+    # The same graph with shuffled edges gets the same labels.
+    perm = rng.permutation(i.shape[0])
+    np.testing.assert_array_equal(components(500, j[perm], i[perm]), expected)
