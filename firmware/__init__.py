@@ -1,0 +1,18 @@
+"""firmware: the controllers, written once for every host.
+
+`CONTROLLERS` maps a controller's name to its class; a host constructs one per robot as
+`cls(hal, params)` (params: `firmware.params.Params`) and calls `step()` once per tick. Each
+class also declares `FIELD` (the scalar field it expects: "cone" or "quadrants") and
+`STATE_NAMES` (what its integer `state` attribute means).
+
+MicroPython-compatible, integer-only, no allocation inside step(): see ARCHITECTURE.md.
+Imports only hal and firmware.
+"""
+
+from firmware.hrsf_hardcoded import HrsfHardcoded
+from firmware.lrsf_hardcoded import LrsfHardcoded
+
+CONTROLLERS = {
+    LrsfHardcoded.NAME: LrsfHardcoded,
+    HrsfHardcoded.NAME: HrsfHardcoded,
+}

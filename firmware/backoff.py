@@ -1,0 +1,53 @@
+"""Eq. 1's back-off, shared by the hard-coded controllers (and the RL ones' reflex).
+
+    v = -(e^{f_max} + U(0,1)) * V_UNIT
+
+U is drawn once, when a back-off starts, and kept until it ends: the paper adds it so that two
+overlapping robots move at different speeds, which a fresh draw every tick would average away.
+Two robots that see the same overlap and both reverse may travel together, so the back-off is
+judged over a window (`backoff_window_ticks`, 10): at the end of each window, if the overlap grew
+over it, the direction flips. (Judging every tick makes robots jitter in place, pinned to walls.)
+
+Integers only; `speed()` allocates nothing. Imports only hal and firmware.
+"""
+
+from firmware.geometry import exp_q10
+
+
+class Backoff:
+    """State of one robot's back-off: active flag, U, direction, window start and overlap."""
+
+    def __init__(self, hal, params):
+        self.hal = hal
+        self.v_unit = params.v_unit_mm_s
+        self.window = params.backoff_window_ticks
+        self.active = 0
+        self.u_q10 = 0  # U(0,1) in 1/1024
+        self.direction = -1  # -1 backwards (the paper's), +1 after a flip
+        self.t0 = 0
+        self.f0 = 0
+
+    def speed(self, f_max):
+        """Forward speed in mm/s (negative = backwards) for this tick of a back-off.
+
+        :param f_max: the largest overlap fraction with a neighbour, Q14 (16384 = 1.0).
+        """
+        now = self.hal.ticks()
+        if not self.active:
+            self.active = 1
+            self.u_q10 = self.hal.rand() >> 6
+            self.direction = -1
+            self.t0 = now
+            self.f0 = f_max
+        elif now - self.t0 >= self.window:
+            if f_max > self.f0:
+                self.direction = -self.direction
+            self.t0 = now
+            self.f0 = f_max
+        # (e^f in Q10 + U in Q10) * V_UNIT <= (2784 + 1023) * 1000: well inside 31 bits.
+        mag = ((exp_q10(f_max) + self.u_q10) * self.v_unit) >> 10
+        return self.direction * mag
+
+    def stop(self):
+        """The overlap is fixed: the next back-off starts afresh (new U, backwards)."""
+        self.active = 0

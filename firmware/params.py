@@ -1,0 +1,58 @@
+"""Boot parameters of every controller: `Params()` is the paper's set-up, all integers.
+
+A host fills the fields it knows from its world (TR, r_c, the arena, the motors, tau_floor) and
+may override the tunable ones from a scenario's ``[params]`` table. Speeds are per second, as
+the HAL's `drive()` takes them (TICK_HZ = 30, so 2 mm per tick is 60 mm/s).
+
+MicroPython-compatible: plain class, integer attributes, no imports but hal.
+"""
+
+from hal.contract import TICK_HZ
+
+
+class Params:
+    """Integer boot parameters. Attribute docs give unit and default."""
+
+    #: Names a host derives from its world; a scenario's [params] table may not set them.
+    DERIVED = ("tr", "r_c_mm", "v_max_mm_s", "w_max_mrad_s", "arena_w_mm", "arena_h_mm", "tau_floor")
+    #: Names a scenario's [params] table may set, with their allowed range (inclusive).
+    TUNABLE = {
+        "v_unit_mm_s": (1, 1000),
+        "gentle_turn_permille": (0, 1000),
+        "backoff_window_ticks": (1, 10000),
+        "wait_ticks": (1, 1000000),
+        "leave_ticks": (0, 1000000),
+        "target_tol_mm": (1, 10000),
+        "speed_up_mm_s": (0, 1000),
+    }
+
+    def __init__(self):
+        #: TR, robots in the swarm.
+        self.tr = 8
+        #: Coverage (communication) radius r_c, mm.
+        self.r_c_mm = 75
+        #: Eq. 3's maximum forward speed, mm/s (2 mm per tick).
+        self.v_max_mm_s = 2 * TICK_HZ
+        #: Maximum turn rate, mrad/s (0.3 rad per tick).
+        self.w_max_mrad_s = 300 * TICK_HZ
+        #: Eq. 1's speed unit V_UNIT, mm/s (0.5 mm per tick): a back-off is
+        #: (e^f_max + U(0,1)) * V_UNIT <= 3.72 * 15 = 56 mm/s, under V_MAX.
+        self.v_unit_mm_s = TICK_HZ // 2
+        #: Gentle turn of the orbit rules, per mille of the maximum turn rate (0.3).
+        self.gentle_turn_permille = 300
+        #: A back-off is judged over this many ticks; its direction flips if the overlap grew.
+        self.backoff_window_ticks = 10
+        #: LRSF: how long a stopped robot waits for the swarm before it moves on, ticks.
+        self.wait_ticks = 600
+        #: LRSF: after giving up a wait, the Q1 stop rule is ignored for this long, ticks.
+        self.leave_ticks = 150
+        #: LRSF: a navigation target counts as reached within this distance, mm.
+        self.target_tol_mm = 20
+        #: RL: the "speed up" action adds this to Eq. 3's speed, mm/s (0.3 mm per tick).
+        self.speed_up_mm_s = 9
+        #: Arena size, mm (LRSF picks targets in quadrants of it).
+        self.arena_w_mm = 900
+        self.arena_h_mm = 900
+        #: HRSF: the lowest contour a robot may follow (0..1023); the host sets it to the
+        #: highest field reading within r_c of a wall, so that orbits keep r_c from walls.
+        self.tau_floor = 0

@@ -1,0 +1,263 @@
+"""The closed loop of one simulated trial: sensors -> every robot's firmware -> physics.
+
+Tick t, in this fixed order:
+1. the sensor model reads every robot's state (positions at tick t) into one `SensorFrame`;
+2. every robot's controller `step()`s, in robot order, through its own `SimHal`;
+3. the world applies all commands at once and steps physics by 1 / TICK_HZ; t += 1.
+Metrics are taken at ticks 0, K, 2K, ... (K = record_every) from the frame of step 1, and at
+the last tick. A command takes effect in the physics step after it (Chipmunk integrates
+positions before it solves velocities): one tick of actuation latency, as on a real robot.
+
+A firmware exception stops that robot only: it is shown in LED_FAULT with state FAULT_STATE,
+drives nothing from then on, and the fault (robot, tick, exception, file:line) is kept in
+`faults`; the run goes on.
+
+Determinism: one thread, fixed order, fixed dt, seeded placement and rand(): the same scenario
+gives the same `trace_sha256` (SHA-256 of the float64 x, y of every robot at every tick) in
+every process.
+
+Must not import tools.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from firmware import CONTROLLERS
+from hal.errors import InitError
+from hal.palette import LED_FAULT
+from simhost.field import Field
+from simhost.metrics import METRIC_COLUMNS, frame_metrics_from_pairs, time_to_one_cluster, time_to_stable_cluster
+from simhost.placement import place_robots
+from simhost.scenario import Scenario
+from simhost.sensors import SensorModel
+from simhost.simhal import SimClock, SimHal
+from simhost.world import World
+
+FAULT_STATE = 255
+
+
+@dataclass
+class Fault:
+    robot: int
+    tick: int
+    error: str
+    where: str
+
+    def line(self) -> str:
+        return f"robot {self.robot} faulted at tick {self.tick}: {self.error} ({self.where}); it is stopped, the run goes on"
+
+
+@dataclass
+class RunResult:
+    """What one trial produced. Arrays are [T] or [T, N] over the recorded ticks."""
+
+    scenario: Scenario
+    metrics: list[tuple]  # rows in METRIC_COLUMNS order
+    tick: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    led: np.ndarray
+    state: np.ndarray
+    trace_sha256: str
+    wall_s: float
+    faults: list[Fault] = field(default_factory=list)
+
+    def column(self, name: str) -> np.ndarray:
+        k = METRIC_COLUMNS.index(name)
+        return np.array([row[k] for row in self.metrics])
+
+    def summary(self) -> dict[str, Any]:
+        last = dict(zip(METRIC_COLUMNS, self.metrics[-1]))
+        ticks = self.column("tick")
+        clusters = self.column("clusters")
+        n = self.scenario.robots
+        steps = n * self.scenario.ticks
+        return {
+            "controller": self.scenario.controller,
+            "seed": self.scenario.seed,
+            "robots": n,
+            "ticks": self.scenario.ticks,
+            "final": last,
+            "time_to_one_cluster": time_to_one_cluster(ticks, clusters),
+            "time_to_stable_cluster": time_to_stable_cluster(ticks, clusters),
+            "best_union_mm2": n * math.pi * self.scenario.coverage_radius_mm**2,
+            "faults": [f.__dict__ for f in self.faults],
+            "wall_s": round(self.wall_s, 3),
+            "robot_steps_per_s": round(steps / self.wall_s, 1) if self.wall_s > 0 else None,
+            "trace_sha256": self.trace_sha256,
+        }
+
+
+def build_field(sc: Scenario) -> Field:
+    kind = sc.field_kind
+    w, h = sc.arena_width_mm, sc.arena_height_mm
+    if kind == "cone":
+        return Field.cone(w, h, sc.field.resolution, sc.field_sampling)
+    if kind == "quadrants":
+        return Field.quadrants(w, h, sc.field_sampling)
+    if kind == "image":
+        return Field.image(sc.image_path, w, h, sc.field_sampling)
+    return Field.uniform(w, h, sc.field.value)
+
+
+class Simulation:
+    """One trial of `scenario`, advanced with `step()` or run to the end with `run()`.
+
+    :param controller_cls: a controller class to use instead of the scenario's (tests use it
+        to run a scripted or deliberately broken controller).
+    """
+
+    def __init__(self, scenario: Scenario, controller_cls: type | None = None) -> None:
+        sc = scenario
+        self.scenario = sc
+        n = sc.robots
+        self.field = build_field(sc)
+        xy, heading = place_robots(n, sc.arena_width_mm, sc.arena_height_mm, sc.robot_radius_mm, sc.seed, sc.obstacles)
+        self.world = World(sc.arena_width_mm, sc.arena_height_mm, sc.robot_radius_mm, xy, heading, sc.obstacles)
+        self.sensors = SensorModel(
+            self.field, sc.arena_width_mm, sc.arena_height_mm, sc.robot_radius_mm,
+            sc.coverage_radius_mm, n, sc.obstacles,
+        )
+        self.tau_floor = self.field.wall_band_max(float(sc.coverage_radius_mm))
+        self.params = sc.firmware_params(self.tau_floor)
+        self.clock = SimClock()
+        self.cmd_v = [0] * n
+        self.cmd_w = [0] * n
+        self.cmd_led = [0] * n
+        self.hals = [
+            SimHal(k, self.clock, self.cmd_v, self.cmd_w, self.cmd_led, sc.v_limit_mm_s, sc.w_limit_mrad_s, sc.seed)
+            for k in range(n)
+        ]
+        cls = controller_cls if controller_cls is not None else CONTROLLERS[sc.controller]
+        self.controllers = []
+        for hal in self.hals:
+            try:
+                self.controllers.append(cls(hal, self.params))
+            except InitError:
+                raise
+            except Exception as exc:  # a controller that cannot boot is a set-up error, not a fault
+                raise InitError(f"controller {sc.controller!r} failed to start: {type(exc).__name__}: {exc}") from exc
+        self.state = [0] * n
+        self.faults: list[Fault] = []
+        self._active = list(range(n))
+        self._hash = hashlib.sha256()
+        self._hash.update(np.ascontiguousarray(self.world.xy).tobytes())
+        self.frame = None
+
+    @property
+    def tick(self) -> int:
+        return self.clock.tick
+
+    def sense(self):
+        """Step 1: compute this tick's readings for every robot."""
+        w = self.world
+        frame = self.sensors.frame(w.xy, w.heading)
+        for hal in self.hals:
+            hal.frame = frame
+        self.frame = frame
+        return frame
+
+    def think(self) -> None:
+        """Step 2: every live robot's firmware runs once."""
+        controllers = self.controllers
+        dead = None
+        for k in self._active:
+            try:
+                controllers[k].step()
+            except Exception as exc:  # firmware bug: stop this robot, keep the run going
+                self._fault(k, exc)
+                dead = True
+        if dead:
+            self._active = [k for k in self._active if self.state[k] != FAULT_STATE]
+
+    def act(self) -> None:
+        """Step 3: apply every command and step physics one tick."""
+        v = np.array(self.cmd_v, dtype=np.float64)
+        w = np.array(self.cmd_w, dtype=np.float64) * 1e-3
+        self.world.step(v, w)
+        self._hash.update(np.ascontiguousarray(self.world.xy).tobytes())
+        self.clock.tick += 1
+
+    def step(self) -> None:
+        self.sense()
+        self.think()
+        self.act()
+
+    def _fault(self, k: int, exc: BaseException) -> None:
+        tb = traceback.extract_tb(exc.__traceback__)
+        where = f"{tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno}" if tb else "?"
+        self.faults.append(Fault(k, self.clock.tick, f"{type(exc).__name__}: {exc}", where))
+        self.state[k] = FAULT_STATE
+        self.cmd_v[k] = 0
+        self.cmd_w[k] = 0
+        self.cmd_led[k] = LED_FAULT
+
+    def states(self) -> list[int]:
+        """Every robot's controller state (FAULT_STATE for a faulted one)."""
+        out = self.state
+        for k in self._active:
+            out[k] = getattr(self.controllers[k], "state", 0)
+        return out
+
+    def metrics_row(self, frame=None) -> tuple:
+        """This tick's metrics (METRIC_COLUMNS order), reusing the frame's neighbour pairs."""
+        w = self.world
+        if frame is None:
+            frame = self.sensors.frame(w.xy, w.heading)
+        i, j, d = frame._pairs
+        m = frame_metrics_from_pairs(w.xy, float(self.scenario.coverage_radius_mm), i, j, d, labels=frame.labels)
+        return (self.clock.tick,) + tuple(m[c] for c in METRIC_COLUMNS[1:])
+
+    def run(self, record_every: int = 10, progress: Callable[[int, int], None] | None = None) -> RunResult:
+        """Run to scenario.ticks; record metrics and the trace every `record_every` ticks."""
+        if record_every < 1:
+            raise ValueError("record_every must be >= 1")
+        total = self.scenario.ticks
+        rows: list[tuple] = []
+        rec_tick: list[int] = []
+        rec_x, rec_y, rec_h, rec_led, rec_state = [], [], [], [], []
+
+        def record(frame) -> None:
+            rows.append(self.metrics_row(frame))
+            rec_tick.append(self.clock.tick)
+            rec_x.append(self.world.xy[:, 0].copy())
+            rec_y.append(self.world.xy[:, 1].copy())
+            rec_h.append(np.mod(self.world.heading, 2.0 * math.pi))
+            rec_led.append(list(self.cmd_led))
+            rec_state.append(list(self.states()))
+
+        t0 = time.perf_counter()
+        every = max(1, total // 200)
+        while self.clock.tick < total:
+            frame = self.sense()
+            self.think()
+            if self.clock.tick % record_every == 0:
+                record(frame)
+            self.act()
+            if progress is not None and (self.clock.tick % every == 0 or self.clock.tick == total):
+                progress(self.clock.tick, total)
+        # The final state: the last tick's metrics, with the LEDs the robots showed last.
+        record(self.sense())
+        wall = time.perf_counter() - t0
+        return RunResult(
+            scenario=self.scenario,
+            metrics=rows,
+            tick=np.array(rec_tick, dtype=np.int64),
+            x=np.array(rec_x),
+            y=np.array(rec_y),
+            heading=np.array(rec_h),
+            led=np.array(rec_led, dtype=np.uint8),
+            state=np.array(rec_state, dtype=np.uint8),
+            trace_sha256=self._hash.hexdigest(),
+            wall_s=wall,
+            faults=list(self.faults),
+        )

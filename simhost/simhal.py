@@ -1,0 +1,155 @@
+"""`SimHal`: the HAL contract served by the simulator to one robot's firmware.
+
+Readings come from the tick's `SensorFrame` (computed for all robots at once); commands go into
+the simulator's command lists, which the world applies after every robot has stepped. The
+simulator has an arena tracker, so `has_pose` and `has_tracker` are true.
+
+Checks a real board would not make, so that firmware bugs surface in simulation: `drive` and
+`led` refuse non-integers (a float in firmware is a bug on a board without an FPU), `led`
+refuses the host-reserved fault colour, `store_write` refuses more than the store's capacity.
+
+`rand()`: each robot owns a PCG64 stream seeded from SeedSequence(trial seed, spawn key
+(1, robot id)); 16-bit values are drawn in blocks of 1,024 (the block size does not change the
+sequence). Same seed and id -> the same numbers in every process.
+
+Must not import tools or firmware.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hal.contract import Hal
+from hal.palette import LED_COUNT, LED_FAULT
+from simhost.sensors import SensorFrame
+
+_RAND_BLOCK = 1024
+STORE_CAPACITY = 4096  # bytes of non-volatile storage per simulated robot
+
+
+def robot_rng(seed: int, robot_id: int) -> np.random.Generator:
+    """The generator behind robot `robot_id`'s rand() in a trial with `seed`."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(1, robot_id))))
+
+
+class SimClock:
+    """The tick counter shared by every SimHal of one simulation."""
+
+    __slots__ = ("tick",)
+
+    def __init__(self) -> None:
+        self.tick = 0
+
+
+class SimHal(Hal):
+    """HAL of robot `index` in a simulation.
+
+    :param index: the robot's index (0-based, the order of the world's bodies).
+    :param clock: shared tick counter.
+    :param cmd_v, cmd_w, cmd_led: the simulator's command lists (mm/s, mrad/s, palette index).
+    :param v_limit, w_limit: the motors' saturation, mm/s and mrad/s.
+    :param seed: trial seed for rand().
+    """
+
+    has_pose = True
+    has_tracker = True
+
+    def __init__(
+        self,
+        index: int,
+        clock: SimClock,
+        cmd_v: list[int],
+        cmd_w: list[int],
+        cmd_led: list[int],
+        v_limit: int,
+        w_limit: int,
+        seed: int,
+        store: bytearray | None = None,
+    ) -> None:
+        self.index = index
+        self._clock = clock
+        self._cmd_v = cmd_v
+        self._cmd_w = cmd_w
+        self._cmd_led = cmd_led
+        self._v_limit = int(v_limit)
+        self._w_limit = int(w_limit)
+        self._rng = robot_rng(seed, index)
+        self._rand_block: list[int] = []
+        self._rand_pos = 0
+        self.frame: SensorFrame = SensorFrame()
+        self.store = store if store is not None else bytearray()
+        self.store_capacity = STORE_CAPACITY
+
+    # -- sensors -----------------------------------------------------------------------
+
+    def floor(self, buf3) -> int:
+        a, b, c = self.frame.floor[self.index]
+        buf3[0] = a
+        buf3[1] = b
+        buf3[2] = c
+        return 3
+
+    def obstacle(self) -> int:
+        return self.frame.obstacle[self.index]
+
+    def neighbors(self, buf) -> int:
+        f = self.frame
+        k = self.index
+        n = min(f.nb_count[k], len(buf))
+        s = f.nb_start[k]
+        dist = f.nb_dist
+        for m in range(n):
+            buf[m] = dist[s + m]
+        return n
+
+    def cluster_size(self) -> int:
+        return self.frame.cluster_size[self.index]
+
+    def cluster_coverage(self) -> int:
+        return self.frame.coverage(self.index)
+
+    def pose(self, buf3) -> int:
+        x, y, h = self.frame.pose[self.index]
+        buf3[0] = x
+        buf3[1] = y
+        buf3[2] = h
+        return 3
+
+    def ticks(self) -> int:
+        return self._clock.tick
+
+    def rand(self) -> int:
+        if self._rand_pos >= len(self._rand_block):
+            self._rand_block = self._rng.integers(0, 65536, size=_RAND_BLOCK, dtype=np.uint32).tolist()
+            self._rand_pos = 0
+        value = self._rand_block[self._rand_pos]
+        self._rand_pos += 1
+        return value
+
+    # -- actuators ---------------------------------------------------------------------
+
+    def drive(self, v, w) -> None:
+        if type(v) is not int or type(w) is not int:
+            raise TypeError(f"drive(v, w) takes ints (mm/s, mrad/s), got {type(v).__name__}, {type(w).__name__}")
+        lim = self._v_limit
+        self._cmd_v[self.index] = lim if v > lim else (-lim if v < -lim else v)
+        lim = self._w_limit
+        self._cmd_w[self.index] = lim if w > lim else (-lim if w < -lim else w)
+
+    def led(self, color) -> None:
+        if type(color) is not int or not 0 <= color < LED_COUNT or color == LED_FAULT:
+            raise ValueError(f"led({color!r}): palette index 0..{LED_COUNT - 1} except {LED_FAULT} (fault, host only)")
+        self._cmd_led[self.index] = color
+
+    # -- storage -----------------------------------------------------------------------
+
+    def store_read(self, buf) -> int:
+        n = min(len(buf), len(self.store))
+        buf[:n] = self.store[:n]
+        return n
+
+    def store_write(self, buf) -> int:
+        if len(buf) > self.store_capacity:
+            raise ValueError(f"store_write: {len(buf)} bytes exceed the store's {self.store_capacity}")
+        self.store[:] = bytes(buf)
+        return len(buf)

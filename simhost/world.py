@@ -1,0 +1,219 @@
+"""The physical side of the simulated arena: a pymunk space with walls, obstacles and robots.
+
+Robots are dynamic circles dragged by a kinematic control body through a PivotJoint (linear
+velocity) and a GearJoint (turn rate), as in pymunk's tank example: `max_bias = 0` so the joints
+only match velocities and never pull back, `max_force` is the traction. A robot therefore stops
+at a wall or at another robot instead of passing through it, and can shove a robot only as
+hard as its motors allow (two equal robots pushing head-on stall).
+
+Units: mm, seconds, radians; the arena's origin is its top-left corner, y down, a heading is
+measured from +x towards +y (clockwise on screen). One control tick is one physics step of
+dt = 1 / TICK_HZ, single-threaded, bodies in a fixed insertion order: the same start gives the
+same trajectory bit for bit.
+
+State crosses between pymunk and numpy through `pymunk.batch` (one read and one write per tick,
+not per-body properties). Space iteration order is robots, then control bodies, then the static
+body; the constructor checks it.
+
+Must not import tools or firmware (this module knows nothing of controllers).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+import pymunk.batch as pbatch
+
+from hal.contract import TICK_HZ
+
+_FIELDS_ALL = (
+    pbatch.BodyFields.POSITION
+    | pbatch.BodyFields.ANGLE
+    | pbatch.BodyFields.VELOCITY
+    | pbatch.BodyFields.ANGULAR_VELOCITY
+)
+_FIELDS_VEL = pbatch.BodyFields.VELOCITY | pbatch.BodyFields.ANGULAR_VELOCITY
+
+#: Wall segments are this thick (mm); their inner faces lie exactly on the arena's edges.
+WALL_RADIUS_MM = 5.0
+#: Robot mass (arbitrary unit) and the joints' force limits, in mass * mm / s^2. Traction must
+#: be able to reach full speed within one tick (60 mm/s in 1/30 s is 1,800).
+ROBOT_MASS = 1.0
+TRACTION_FORCE = 20_000.0
+TRACTION_TORQUE = 2_000_000.0
+
+
+@dataclass(frozen=True)
+class CircleObstacle:
+    """A static disc: centre (x_mm, y_mm), radius_mm."""
+
+    x_mm: float
+    y_mm: float
+    radius_mm: float
+
+
+@dataclass(frozen=True)
+class BoxObstacle:
+    """A static rectangle centred at (x_mm, y_mm), rotated by angle_deg (clockwise on screen)."""
+
+    x_mm: float
+    y_mm: float
+    width_mm: float
+    height_mm: float
+    angle_deg: float = 0.0
+
+    def corners(self) -> list[tuple[float, float]]:
+        """The four corners in arena coordinates, in order around the box."""
+        a = math.radians(self.angle_deg)
+        ca, sa = math.cos(a), math.sin(a)
+        hw, hh = self.width_mm / 2.0, self.height_mm / 2.0
+        out = []
+        for lx, ly in ((-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)):
+            out.append((self.x_mm + lx * ca - ly * sa, self.y_mm + lx * sa + ly * ca))
+        return out
+
+
+Obstacle = CircleObstacle | BoxObstacle
+
+
+class World:
+    """Arena walls, static obstacles and `n` robot bodies, stepped one control tick at a time.
+
+    :param width_mm, height_mm: the arena's inner size.
+    :param robot_radius_mm: the robots' physical radius (the body, not the coverage disc).
+    :param start_xy: [n, 2] start positions in mm; `start_heading`: [n] radians.
+    :param obstacles: static circles and boxes.
+    """
+
+    def __init__(
+        self,
+        width_mm: float,
+        height_mm: float,
+        robot_radius_mm: float,
+        start_xy: np.ndarray,
+        start_heading: np.ndarray,
+        obstacles: tuple[Obstacle, ...] = (),
+    ) -> None:
+        self.width_mm = float(width_mm)
+        self.height_mm = float(height_mm)
+        self.robot_radius_mm = float(robot_radius_mm)
+        self.obstacles = tuple(obstacles)
+        self.n = int(len(start_xy))
+        self.dt = 1.0 / TICK_HZ
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.iterations = 10
+        self.space = space
+        self._add_walls()
+        for ob in self.obstacles:
+            self._add_obstacle(ob)
+
+        self.bodies: list[pymunk.Body] = []
+        self.controls: list[pymunk.Body] = []
+        moment = pymunk.moment_for_circle(ROBOT_MASS, 0.0, self.robot_radius_mm)
+        for k in range(self.n):
+            body = pymunk.Body(ROBOT_MASS, moment)
+            body.position = (float(start_xy[k, 0]), float(start_xy[k, 1]))
+            body.angle = float(start_heading[k])
+            shape = pymunk.Circle(body, self.robot_radius_mm)
+            shape.friction = 0.0  # sliding contact: robots glide along walls and each other
+            shape.elasticity = 0.0
+            space.add(body, shape)
+            self.bodies.append(body)
+        for k in range(self.n):
+            control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            control.position = self.bodies[k].position
+            control.angle = self.bodies[k].angle
+            pivot = pymunk.PivotJoint(control, self.bodies[k], (0.0, 0.0), (0.0, 0.0))
+            pivot.max_bias = 0.0
+            pivot.max_force = TRACTION_FORCE
+            gear = pymunk.GearJoint(control, self.bodies[k], 0.0, 1.0)
+            gear.max_bias = 0.0
+            gear.max_force = TRACTION_TORQUE
+            space.add(control, pivot, gear)
+            self.controls.append(control)
+
+        self._buf = pbatch.Buffer()
+        self._check_order()
+        n_bodies = len(self._read())
+        # One write buffer, reused every tick: robots' own velocities, then the commands.
+        self._vel = np.zeros((n_bodies, 3), dtype=np.float64)
+        self._vel_buf = pbatch.Buffer()
+        self._vel_buf.set_float_buf(self._vel.reshape(-1))
+        self.state = np.zeros((self.n, 6), dtype=np.float64)
+        self.refresh()
+
+    # -- construction --------------------------------------------------------------------
+
+    def _add_walls(self) -> None:
+        w, h, r = self.width_mm, self.height_mm, WALL_RADIUS_MM
+        sb = self.space.static_body
+        segs = (
+            ((-r, -r), (w + r, -r)),
+            ((w + r, -r), (w + r, h + r)),
+            ((w + r, h + r), (-r, h + r)),
+            ((-r, h + r), (-r, -r)),
+        )
+        for a, b in segs:
+            s = pymunk.Segment(sb, a, b, r)
+            s.friction = 0.0
+            self.space.add(s)
+
+    def _add_obstacle(self, ob: Obstacle) -> None:
+        sb = self.space.static_body
+        if isinstance(ob, CircleObstacle):
+            s: pymunk.Shape = pymunk.Circle(sb, ob.radius_mm, (ob.x_mm, ob.y_mm))
+        else:
+            s = pymunk.Poly(sb, ob.corners())
+        s.friction = 0.0
+        self.space.add(s)
+
+    def _read(self) -> np.ndarray:
+        self._buf.clear()
+        pbatch.get_space_bodies(self.space, _FIELDS_ALL, self._buf)
+        return np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, 6)
+
+    def _check_order(self) -> None:
+        self._buf.clear()
+        pbatch.get_space_bodies(self.space, pbatch.BodyFields.BODY_ID, self._buf)
+        ids = np.frombuffer(self._buf.int_buf(), dtype=np.uintp)
+        want = [b.id for b in self.bodies] + [c.id for c in self.controls]
+        if list(ids[: 2 * self.n]) != want:
+            raise RuntimeError("pymunk iterates bodies in an unexpected order; batch I/O would mix robots up")
+
+    # -- per tick ------------------------------------------------------------------------
+
+    def refresh(self) -> None:
+        """Copy every robot's x, y, angle, vx, vy, w from pymunk into `self.state` [n, 6]."""
+        self.state[:] = self._read()[: self.n]
+
+    @property
+    def xy(self) -> np.ndarray:
+        """[n, 2] robot centres in mm (a view of `state`)."""
+        return self.state[:, 0:2]
+
+    @property
+    def heading(self) -> np.ndarray:
+        """[n] robot headings in radians, unwrapped (a view of `state`)."""
+        return self.state[:, 2]
+
+    def step(self, v_mm_s: np.ndarray, w_rad_s: np.ndarray) -> None:
+        """Drive every robot with forward speed v (mm/s) and turn rate w (rad/s) for one tick.
+
+        The control body moves along the robot's current heading; the joints drag the robot
+        with it as far as walls and other robots allow. Then `state` is refreshed.
+        """
+        n = self.n
+        heading = self.state[:, 2]
+        vel = self._vel
+        vel[:n, 0:2] = self.state[:, 3:5]
+        vel[:n, 2] = self.state[:, 5]
+        vel[n : 2 * n, 0] = v_mm_s * np.cos(heading)
+        vel[n : 2 * n, 1] = v_mm_s * np.sin(heading)
+        vel[n : 2 * n, 2] = w_rad_s
+        pbatch.set_space_bodies(self.space, _FIELDS_VEL, self._vel_buf)
+        self.space.step(self.dt)
+        self.refresh()

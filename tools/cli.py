@@ -1,0 +1,56 @@
+"""The `lcn` command: one subcommand per module of tools/.
+
+Every error this project raises on purpose (`hal.errors.LcnError` and subclasses) and every
+OS error writing a result becomes one line on stderr, "lcn <command>: error: ...", and exit
+code 2; a traceback means a bug in lcn itself.
+
+Host code; must not be imported by simhost, firmware or hal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from hal.errors import LcnError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from tools import run
+
+    parser = argparse.ArgumentParser(
+        prog="lcn",
+        description="lcn-swarm: swarm firmware in a simulated world, over CAN and on robots.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    p = sub.add_parser(
+        "run",
+        help="simulate one trial and write its results",
+        description="Simulate one trial of a scenario (default: the paper's, 8 robots, HRSF hard-coded, "
+        "10,000 ticks, seed 0) and write scenario.toml, metrics.csv, trace.npz, summary.json and "
+        "final.png into the output folder.",
+    )
+    run.add_arguments(p)
+    p.set_defaults(func=run.main)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except LcnError as exc:
+        print(f"lcn {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"lcn {args.command}: error: {exc.strerror or exc} ({exc.filename or ''})", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"lcn {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
