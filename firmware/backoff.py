@@ -7,6 +7,8 @@ overlapping robots move at different speeds, which a fresh draw every tick would
 Two robots that see the same overlap and both reverse may travel together, so the back-off is
 judged over a window (`backoff_window_ticks`, 10): at the end of each window, if the overlap grew
 over it, the direction flips. (Judging every tick makes robots jitter in place, pinned to walls.)
+A robot pinned against a wall or another body sees the same overlap window after window: an
+unchanged overlap with a contact sensor tripped counts as "grew" too, or it would stay stuck.
 
 Integers only; `speed()` allocates nothing. Imports only hal and firmware.
 """
@@ -40,7 +42,7 @@ class Backoff:
             self.t0 = now
             self.f0 = f_max
         elif now - self.t0 >= self.window:
-            if f_max > self.f0:
+            if f_max > self.f0 or (f_max == self.f0 and self.hal.obstacle()):
                 self.direction = -self.direction
             self.t0 = now
             self.f0 = f_max

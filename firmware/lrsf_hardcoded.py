@@ -2,8 +2,11 @@
 
 The floor reading A tells the quadrant (q = A * 4 // 1024 + 1: Q1 upper-left, Q2 upper-right,
 Q3 lower-right, Q4 lower-left); the position sensor F steers to targets. Every tick:
-1. some neighbour overlaps more than 2% -> back off straight backwards at Eq. 1's speed (cyan),
-   with the back-off window of `firmware.backoff`;
+1. some neighbour overlaps more than 2% -> back off backwards at Eq. 1's speed (cyan), with the
+   back-off window of `firmware.backoff`, turning slightly (a rate drawn once per back-off, up to
+   1/16 of the maximum): straight back and forth cannot part two robots that overlap side by
+   side, facing the same way (pinned against a wall they stay stuck for good); when the back-off
+   ends, a new target is drawn, since the way to the old one ran into a neighbour;
 2. else, if (connected, every overlap good, and in Q1) or the cluster is the whole swarm: stop
    (yellow) and wait. If cluster_size() < TR after `wait_ticks`, move on: pick a new target and
    ignore the Q1 stop rule for `leave_ticks` (without that the robot would stop again at once);
@@ -71,6 +74,7 @@ class LrsfHardcoded:
         self.dest = 0  # destination quadrant 1..4; 0 = no target yet
         self.wait_start = 0
         self.leave = 0
+        self.back_w = 0
         self.state = _NAVIGATE
 
     def nbytes(self):
@@ -106,10 +110,16 @@ class LrsfHardcoded:
             self.leave -= 1
 
         if ov.too_much():
-            hal.drive(self.backoff.speed(ov.f_max), 0)
+            if self.state != _BACKOFF:
+                # A slight turn, drawn once per back-off, in [-w_max/16, w_max/16).
+                self.back_w = ((hal.rand() * (self.w_max >> 3)) >> 16) - (self.w_max >> 4)
+            hal.drive(self.backoff.speed(ov.f_max), self.back_w)
             hal.led(LED_CYAN)
             self.state = _BACKOFF
             return
+        if self.state == _BACKOFF:
+            # The way to the target ran into a neighbour: try another spot.
+            self.dest = 0
         self.backoff.stop()
 
         if (ov.n > 0 and q == 1 and self.leave == 0) or n >= self.tr:
