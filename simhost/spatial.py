@@ -1,7 +1,10 @@
 """Neighbour search and connected components for point sets (robot centres), host side.
 
-Holds `close_pairs` (every unordered pair closer than a radius, via a k-d tree) and
-`components` (canonical connected-component labels of the graph those pairs make). The world,
+Holds `close_pairs` (every unordered pair closer than a radius: all pairs checked directly for
+a small swarm, a k-d tree beyond BRUTE_FORCE_MAX points) and `components` (canonical
+connected-component labels of the graph those pairs make, by vectorized hooking and pointer
+jumping: O(log n) rounds of numpy work, no per-node Python loop and no sparse-matrix set-up,
+which cost more than the search itself at eight robots). The world,
 the sensors and the metrics all take their pair distances from `close_pairs`, so every caller
 sees bit-identical values for the same positions.
 
@@ -12,14 +15,26 @@ has no need of `firmware` or `hal`: this is float geometry for the host, never f
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 __all__ = ["close_pairs", "components", "pair_distances"]
 
 _EMPTY_I = np.empty(0, dtype=np.int64)
 _EMPTY_D = np.empty(0, dtype=np.float64)
+
+#: Up to this many points every pair is checked directly (faster than building a tree).
+BRUTE_FORCE_MAX = 96
+_TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair i < j of n points, sorted by (i, j); cached per n."""
+    got = _TRIU.get(n)
+    if got is None:
+        a, b = np.triu_indices(n, k=1)
+        got = (a.astype(np.int64), b.astype(np.int64))
+        _TRIU[n] = got
+    return got
 
 
 def pair_distances(xy: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
@@ -39,6 +54,11 @@ def close_pairs(xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, 
     radius = float(radius)
     if n < 2 or not radius > 0.0:
         return _EMPTY_I.copy(), _EMPTY_I.copy(), _EMPTY_D.copy()
+    if n <= BRUTE_FORCE_MAX:
+        a, b = _all_pairs(n)
+        d = pair_distances(xy, a, b)
+        keep = d < radius
+        return a[keep], b[keep], d[keep]
     # The tree measures distance its own way (and keeps d <= r); a pair whose hypot is below
     # the radius but whose tree distance rounds one ulp above it would be lost. Searching a
     # hair wider and then filtering on hypot makes "d < radius" the only rule that decides.
@@ -68,11 +88,26 @@ def components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         return _EMPTY_I.copy()
     i = np.asarray(i, dtype=np.int64)
     j = np.asarray(j, dtype=np.int64)
-    graph = coo_matrix((np.ones(i.shape[0], dtype=np.int8), (i, j)), shape=(n, n)).tocsr()
-    _, raw = connected_components(graph, directed=False)
-    # scipy's numbering is an implementation detail; the first node of each raw label (in node
-    # order) is the component's smallest index, and ranking those gives the canonical order.
-    _, first = np.unique(raw, return_index=True)
-    rank = np.empty(first.shape[0], dtype=np.int64)
-    rank[np.argsort(first, kind="stable")] = np.arange(first.shape[0], dtype=np.int64)
-    return rank[raw]
+    root = np.arange(n, dtype=np.int64)
+    if i.shape[0] == 0:
+        return root
+    # Hook the larger root of every edge under the smaller one, then jump pointers until every
+    # node points at its root; repeat until no edge joins two roots. Roots only ever decrease,
+    # so each component ends at its smallest node index.
+    while True:
+        ri, rj = root[i], root[j]
+        split = ri != rj
+        if not split.any():
+            break
+        lo = np.minimum(ri[split], rj[split])
+        hi = np.maximum(ri[split], rj[split])
+        np.minimum.at(root, hi, lo)
+        while True:
+            up = root[root]
+            if np.array_equal(up, root):
+                break
+            root = up
+    # Canonical labels: components numbered in order of their smallest node (= their root).
+    is_root = root == np.arange(n, dtype=np.int64)
+    rank = np.cumsum(is_root) - 1
+    return rank[root]
