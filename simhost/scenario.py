@@ -276,7 +276,7 @@ def scenario_from_dict(data: dict[str, Any], where: str = "scenario", base_dir: 
     kw["params"] = tuple(sorted(params.items()))
     if "coverage_radius_mm" in kw:
         r = kw["coverage_radius_mm"]
-        if r != int(r):
+        if not math.isfinite(r) or r != int(r):
             raise ScenarioError(f"{where}: 'coverage_radius_mm' must be a whole number of mm (the firmware sees integer mm), got {r}")
         kw["coverage_radius_mm"] = int(r)
     if "robot_radius_mm" in kw:
@@ -355,6 +355,7 @@ def validate(sc: Scenario, where: str = "scenario") -> None:
         else:
             _need(ob.width_mm > 0 and ob.height_mm > 0, where,
                   f"'obstacles[{k}].width_mm' and 'height_mm' must be > 0, got {ob.width_mm} x {ob.height_mm}")
+            _need(math.isfinite(ob.angle_deg), where, f"'obstacles[{k}].angle_deg' must be finite, got {ob.angle_deg}")
         _need(0 <= ob.x_mm <= sc.arena_width_mm and 0 <= ob.y_mm <= sc.arena_height_mm, where,
               f"'obstacles[{k}]' centre ({ob.x_mm}, {ob.y_mm}) lies outside the "
               f"{sc.arena_width_mm} x {sc.arena_height_mm} mm arena")

@@ -40,9 +40,11 @@ _FIELDS_VEL = pbatch.BodyFields.VELOCITY | pbatch.BodyFields.ANGULAR_VELOCITY
 #: Wall segments are this thick (mm); their inner faces lie exactly on the arena's edges.
 WALL_RADIUS_MM = 5.0
 #: Robot mass (arbitrary unit) and the joints' force limits, in mass * mm / s^2. Traction must
-#: be able to reach full speed within one tick (60 mm/s in 1/30 s is 1,800).
+#: be able to reach full speed within one tick (60 mm/s in 1/30 s is 1,800), and no more than
+#: that by much: a far stronger joint overpowers the contact solver and robots pushing head-on
+#: sink into each other (8 mm at 20,000; one step's travel, 4 mm, at 3,000, then they part).
 ROBOT_MASS = 1.0
-TRACTION_FORCE = 20_000.0
+TRACTION_FORCE = 3000.0
 TRACTION_TORQUE = 2_000_000.0
 
 

@@ -113,5 +113,5 @@ def main(args: argparse.Namespace) -> int:
         print(fault.line(), file=sys.stderr)
     paths = write_outputs(out, result, sim, png=not args.no_png)
     print(summary_line(result, out))
-    print("wrote " + ", ".join(p.name for p in paths))
+    print("wrote " + ", ".join(p.name for p in paths) + f" in {out}/")
     return 0

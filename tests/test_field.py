@@ -1,0 +1,82 @@
+"""Scalar fields: the cone, the quadrants, images, sampling and the wall-band floor."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from simhost.field import Field, FieldImageError
+
+
+def test_cone_is_one_at_the_centre_and_falls_linearly_to_the_corners():
+    f = Field.cone(900, 900, resolution=900)  # 1 mm cells: cell centres are near every point
+    d_max = math.hypot(450, 450)
+    assert f.value(np.array([450.0]), np.array([450.0]))[0] == pytest.approx(1.0, abs=2e-3)
+    for x, y in ((450, 100), (100, 100), (800, 450), (0.5, 0.5)):
+        want = 1.0 - math.hypot(x - 450, y - 450) / d_max
+        assert f.value(np.array([x]), np.array([y]))[0] == pytest.approx(want, abs=2e-3)
+
+
+def test_cone_default_grid_is_64_by_64_and_any_resolution_works():
+    assert Field.cone(900, 900).grid.shape == (64, 64)
+    assert Field.cone(900, 600, resolution=17).grid.shape == (17, 17)
+
+
+def test_readings_are_10_bit_integers():
+    f = Field.cone(900, 900)
+    r = f.reading(np.array([450.0, 0.0, 900.0]), np.array([450.0, 0.0, 900.0]))
+    assert r.dtype == np.int64
+    assert r[0] > 1000 and 0 <= r[1] <= 20 and 0 <= r[2] <= 20
+
+
+def test_quadrant_readings_identify_the_quadrant():
+    f = Field.quadrants(900, 900)
+    points = {1: (100, 100), 2: (800, 100), 3: (800, 800), 4: (100, 800)}
+    for q, (x, y) in points.items():
+        a = int(f.reading(np.array([x]), np.array([y]))[0])
+        assert a * 4 // 1024 + 1 == q
+    # Nearest sampling keeps the boundary sharp: one mm either side of x = 450.
+    left = f.reading(np.array([449.0]), np.array([100.0]))[0]
+    right = f.reading(np.array([451.0]), np.array([100.0]))[0]
+    assert left * 4 // 1024 + 1 == 1 and right * 4 // 1024 + 1 == 2
+
+
+def test_bilinear_interpolates_between_cell_centres_and_nearest_does_not():
+    grid = np.array([[0.0, 1.0]])
+    smooth = Field(grid, 200, 100, "bilinear")
+    sharp = Field(grid, 200, 100, "nearest")
+    x = np.array([50.0, 100.0, 125.0, 150.0])
+    y = np.full(4, 50.0)
+    assert smooth.value(x, y) == pytest.approx([0.0, 0.5, 0.75, 1.0])
+    assert sharp.value(x, y) == pytest.approx([0.0, 1.0, 1.0, 1.0])
+
+
+def test_image_field_maps_black_to_0_white_to_1_with_row_0_at_the_top(tmp_path):
+    img = np.zeros((2, 2), dtype=np.uint8)
+    img[0, 1] = 255  # top right white
+    img[1, 0] = 128
+    p = tmp_path / "floor.png"
+    Image.fromarray(img, mode="L").save(p)
+    f = Field.image(p, 900, 900, sampling="nearest")
+    assert f.reading(np.array([800.0]), np.array([100.0]))[0] == 1023
+    assert f.reading(np.array([100.0]), np.array([100.0]))[0] == 0
+    assert f.reading(np.array([100.0]), np.array([800.0]))[0] == round(128 / 255 * 1023)
+
+
+def test_image_field_refuses_missing_and_unreadable_files(tmp_path):
+    with pytest.raises(FieldImageError, match="does not exist"):
+        Field.image(tmp_path / "nope.png", 900, 900)
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"not a png at all")
+    with pytest.raises(FieldImageError, match="not a readable image"):
+        Field.image(bad, 900, 900)
+
+
+def test_wall_band_max_of_the_cone_is_the_contour_r_c_from_the_walls():
+    f = Field.cone(900, 900, resolution=256)
+    want = round((1.0 - 375.0 / math.hypot(450, 450)) * 1023)
+    assert abs(f.wall_band_max(75.0) - want) <= 3
+    assert f.wall_band_max(75.0) > f.wall_band_max(20.0)  # a wider margin is a higher contour

@@ -1,0 +1,94 @@
+"""The closed loop: determinism, recording, and a firmware fault that stops one robot only."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+
+from hal.palette import LED_FAULT, LED_RED
+from simhost.metrics import METRIC_COLUMNS, frame_metrics
+from simhost.scenario import Scenario
+from simhost.sim import FAULT_STATE, Simulation
+from simhost.spatial import BRUTE_FORCE_MAX, close_pairs
+
+
+def run(**kw):
+    sc = Scenario(**{"ticks": 120, **kw})
+    return Simulation(sc).run(record_every=10)
+
+
+def test_same_seed_same_trace_other_seed_other_trace():
+    a, b, c = run(seed=5), run(seed=5), run(seed=6)
+    assert a.trace_sha256 == b.trace_sha256
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.led, b.led)
+    assert c.trace_sha256 != a.trace_sha256
+
+
+def test_trace_hash_is_the_same_in_another_process():
+    code = (
+        "from simhost.scenario import Scenario; from simhost.sim import Simulation;"
+        "print(Simulation(Scenario(ticks=120, seed=5, controller='lrsf-hardcoded')).run().trace_sha256)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == run(seed=5, controller="lrsf-hardcoded").trace_sha256
+
+
+def test_records_every_k_ticks_and_the_last_tick():
+    r = run(ticks=95)
+    assert list(r.tick) == list(range(0, 100, 10)[:10]) + [95]
+    assert r.x.shape == (11, 8) and r.state.shape == (11, 8) and r.led.dtype == np.uint8
+    assert len(r.metrics[0]) == len(METRIC_COLUMNS)
+    # The recorded metrics are those of the recorded positions.
+    m = frame_metrics(np.stack([r.x[-1], r.y[-1]], axis=1), 75.0)
+    assert r.metrics[-1][1:] == tuple(m[c] for c in METRIC_COLUMNS[1:])
+
+
+def test_robots_stay_inside_the_arena():
+    r = run(ticks=600, seed=2)
+    assert r.x.min() >= 9.0 and r.x.max() <= 891.0
+    assert r.y.min() >= 9.0 and r.y.max() <= 891.0
+
+
+class Faulty:
+    """Robot 2 divides by zero at tick 7; the others drive in a circle in red."""
+
+    NAME = "faulty"
+    FIELD = "cone"
+    STATE_NAMES = ("ok",)
+
+    def __init__(self, hal, params):
+        self.hal = hal
+        self.state = 0
+
+    def step(self):
+        if self.hal.index == 2 and self.hal.ticks() == 7:
+            return 1 // 0
+        self.hal.drive(30, 100)
+        self.hal.led(LED_RED)
+
+
+def test_a_firmware_exception_stops_that_robot_only():
+    sim = Simulation(Scenario(ticks=40, seed=1), controller_cls=Faulty)
+    start = sim.world.xy.copy()
+    r = sim.run(record_every=10)
+    assert len(r.faults) == 1
+    f = r.faults[0]
+    assert (f.robot, f.tick) == (2, 7) and "ZeroDivisionError" in f.error and "test_sim.py" in f.where
+    assert "robot 2 faulted at tick 7" in f.line()
+    assert r.led[-1, 2] == LED_FAULT and r.state[-1, 2] == FAULT_STATE
+    assert all(r.led[-1, k] == LED_RED for k in range(8) if k != 2)
+    # The faulted robot halts (within the one tick of actuation latency); the others move on.
+    assert np.hypot(*(sim.world.xy[2] - start[2])) < 30 * 9 / 30 + 1
+    assert all(np.hypot(*(sim.world.xy[k] - start[k])) > 20 for k in range(8) if k != 2)
+    assert r.summary()["faults"][0]["robot"] == 2
+
+
+def test_brute_force_and_tree_neighbour_search_agree():
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(0, 900, size=(BRUTE_FORCE_MAX, 2))
+    small = close_pairs(xy, 150.0)
+    big = close_pairs(np.vstack([xy, [[5000.0, 5000.0]]]), 150.0)  # one more point: the k-d tree
+    for a, b in zip(small, big):
+        assert np.array_equal(a, b)
