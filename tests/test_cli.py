@@ -195,7 +195,10 @@ def test_default_out_dir_is_runs_controller_seed(tmp_path, monkeypatch, capsys):
 
 
 def test_lrsf_run_records_a_quadrants_field(tmp_path, monkeypatch, capsys):
-    import tomllib
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
 
     monkeypatch.chdir(tmp_path)
     rc, _, err = run_inproc(["run", "--controller", "lrsf-hardcoded", "--ticks", "50", "--seed", "2",
