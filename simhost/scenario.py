@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -417,7 +417,3 @@ def dump_toml(data: dict[str, Any]) -> str:
                 lines.append(f"{k} = {_toml_value(v)}")
     return "\n".join(lines) + "\n"
 
-
-def scenario_field_names() -> list[str]:
-    """Top-level dataclass fields, for tools that list what can be overridden."""
-    return [f.name for f in fields(Scenario)]
