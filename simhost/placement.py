@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from hal.errors import InitError
-from simhost.world import BoxObstacle, CircleObstacle, Obstacle
+from simhost.world import Obstacle
 
 CLEARANCE_MM = 1.0
 _BATCH = 256
@@ -30,21 +30,12 @@ def placement_rng(seed: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(0,))))
 
 
-def _clear_of_obstacles(x: float, y: float, r: float, obstacles: tuple[Obstacle, ...]) -> bool:
+def _clear_of_obstacles(cand: np.ndarray, r: float, obstacles: tuple[Obstacle, ...]) -> np.ndarray:
+    """Bool per candidate centre: its body keeps r from every obstacle."""
+    ok = np.ones(len(cand), dtype=bool)
     for ob in obstacles:
-        if isinstance(ob, CircleObstacle):
-            if math.hypot(x - ob.x_mm, y - ob.y_mm) < ob.radius_mm + r:
-                return False
-        elif isinstance(ob, BoxObstacle):
-            a = math.radians(ob.angle_deg)
-            dx, dy = x - ob.x_mm, y - ob.y_mm
-            lx = dx * math.cos(a) + dy * math.sin(a)
-            ly = -dx * math.sin(a) + dy * math.cos(a)
-            ox = max(abs(lx) - ob.width_mm / 2.0, 0.0)
-            oy = max(abs(ly) - ob.height_mm / 2.0, 0.0)
-            if math.hypot(ox, oy) < r:
-                return False
-    return True
+        ok &= ob.distance(cand[:, 0], cand[:, 1]) >= r
+    return ok
 
 
 def place_robots(
@@ -70,14 +61,15 @@ def place_robots(
     budget = max_tries_per_robot * max(n, 1)
     while placed < n:
         cand = rng.uniform((lo, lo), (hi_x, hi_y), size=(_BATCH, 2))
-        for x, y in cand.tolist():
+        clear = _clear_of_obstacles(cand, r + CLEARANCE_MM, obstacles).tolist()
+        for (x, y), free in zip(cand.tolist(), clear):
             tries += 1
             if tries > budget:
                 raise PlacementError(
                     f"robots: placed only {placed} of {n} robots of radius {r:g} mm in the "
                     f"{width_mm:g} x {height_mm:g} mm arena after {budget} tries; use fewer robots or a larger arena"
                 )
-            if not _clear_of_obstacles(x, y, r + CLEARANCE_MM, obstacles):
+            if not free:
                 continue
             cx, cy = int(x // cell), int(y // cell)
             ok = True

@@ -14,7 +14,8 @@ several times faster per call). Geometry, as ARCHITECTURE.md gives it:
   of each cluster (exact, `simhost.metrics`), as a fraction of TR pi r_c^2 in 1/1024;
 - position F: x, y rounded to mm, heading in mrad in [0, 6283).
 
-The neighbour search is a k-d tree (`simhost.spatial.close_pairs`), so no step here is O(n^2).
+The neighbour search is `simhost.spatial.close_pairs` (every pair directly for a small swarm, a
+k-d tree beyond), so no step here is O(n^2) at scale.
 
 Must not import tools or firmware.
 """
@@ -29,7 +30,7 @@ from hal.contract import COVERAGE_ONE, HEADING_MRAD
 from simhost.field import Field
 from simhost.metrics import cluster_union, union_area_per_disc
 from simhost.spatial import close_pairs, components
-from simhost.world import BoxObstacle, CircleObstacle, Obstacle
+from simhost.world import Obstacle
 
 FLOOR_SENSOR_DISTANCE_MM = 20.0
 FLOOR_SENSOR_ANGLES = (0.0, -math.pi / 4.0, math.pi / 4.0)  # A (centre), B (left), C (right)
@@ -43,7 +44,7 @@ class SensorFrame:
 
     __slots__ = (
         "floor", "obstacle", "nb_dist", "nb_start", "nb_count", "cluster_size", "pose",
-        "labels", "_model", "_xy", "_pairs", "_coverage",
+        "labels", "xy", "pairs", "_model", "_coverage",
     )
 
     def __init__(self) -> None:
@@ -54,7 +55,9 @@ class SensorFrame:
         self.nb_count: list[int] = []
         self.cluster_size: list[int] = []
         self.pose: list[list[int]] = []
-        self.labels: np.ndarray = np.zeros(0, dtype=np.int64)
+        self.labels: np.ndarray = np.zeros(0, dtype=np.int64)  # cluster label per robot
+        self.xy: np.ndarray = np.zeros((0, 2))  # the positions these readings were taken at
+        self.pairs: tuple = ()  # (i, j, d) close pairs, d < 2 r_c, from simhost.spatial
         self._coverage: list[int] | None = None
 
     def coverage(self, k: int) -> int:
@@ -85,10 +88,7 @@ class SensorModel:
         self.r_c = float(coverage_radius_mm)
         self.total_robots = int(total_robots)
         self.contact_range_mm = float(contact_range_mm)
-        self.circles = np.array(
-            [(o.x_mm, o.y_mm, o.radius_mm) for o in obstacles if isinstance(o, CircleObstacle)], dtype=np.float64
-        ).reshape(-1, 3)
-        self.boxes = [o for o in obstacles if isinstance(o, BoxObstacle)]
+        self.obstacles = tuple(obstacles)
         self.best_union = self.total_robots * math.pi * self.r_c**2
 
     def pairs(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -101,8 +101,8 @@ class SensorModel:
         i, j, d = self.pairs(xy) if pairs is None else pairs
         f = SensorFrame()
         f._model = self
-        f._xy = xy
-        f._pairs = (i, j, d)
+        f.xy = xy
+        f.pairs = (i, j, d)
         f.floor = self._floor(xy, heading).tolist()
         f.obstacle = self._obstacle(xy, heading, i, j, d).tolist()
         self._neighbors(f, n, i, j, d)
@@ -133,10 +133,8 @@ class SensorModel:
         # Distance from each contact point to the nearest wall face.
         gap = np.minimum.reduce([px, self.width_mm - px, py, self.height_mm - py])
         hit = gap < rng
-        for cx, cy, cr in self.circles:
-            hit |= np.hypot(px - cx, py - cy) - cr < rng
-        for box in self.boxes:
-            hit |= _box_distance(box, px, py) < rng
+        for ob in self.obstacles:
+            hit |= ob.distance(px, py) < rng
         # Robots: only pairs whose bodies are within reach of a contact point can trip it.
         reach = 2.0 * self.robot_radius_mm + rng
         if reach > 2.0 * self.r_c:  # coverage discs smaller than contact reach: search again
@@ -172,20 +170,9 @@ class SensorModel:
 
     def coverage(self, f: SensorFrame) -> list[int]:
         """Each robot's cluster union over TR pi r_c^2, in 1/1024, clamped to 0..1024."""
-        i, j, d = f._pairs
-        contrib = union_area_per_disc(f._xy, self.r_c, i, j, d)
+        i, j, d = f.pairs
+        contrib = union_area_per_disc(f.xy, self.r_c, i, j, d)
         union = cluster_union(f.labels, contrib)
         q = np.floor(union[f.labels] * COVERAGE_ONE / self.best_union)
         return np.clip(q, 0, COVERAGE_ONE).astype(np.int64).tolist()
 
-
-def _box_distance(box: BoxObstacle, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-    """Distance from points to a (rotated) box's outline; 0 inside."""
-    a = math.radians(box.angle_deg)
-    ca, sa = math.cos(a), math.sin(a)
-    dx, dy = px - box.x_mm, py - box.y_mm
-    lx = dx * ca + dy * sa
-    ly = -dx * sa + dy * ca
-    ox = np.maximum(np.abs(lx) - box.width_mm / 2.0, 0.0)
-    oy = np.maximum(np.abs(ly) - box.height_mm / 2.0, 0.0)
-    return np.hypot(ox, oy)

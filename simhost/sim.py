@@ -213,7 +213,7 @@ class Simulation:
         w = self.world
         if frame is None:
             frame = self.sensors.frame(w.xy, w.heading)
-        i, j, d = frame._pairs
+        i, j, d = frame.pairs
         m = frame_metrics_from_pairs(w.xy, float(self.scenario.coverage_radius_mm), i, j, d, labels=frame.labels)
         return (self.clock.tick,) + tuple(m[c] for c in METRIC_COLUMNS[1:])
 

@@ -56,6 +56,10 @@ class CircleObstacle:
     y_mm: float
     radius_mm: float
 
+    def distance(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """Distance (mm) from points to the disc's outline; negative inside."""
+        return np.hypot(np.asarray(px) - self.x_mm, np.asarray(py) - self.y_mm) - self.radius_mm
+
 
 @dataclass(frozen=True)
 class BoxObstacle:
@@ -66,6 +70,17 @@ class BoxObstacle:
     width_mm: float
     height_mm: float
     angle_deg: float = 0.0
+
+    def distance(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """Distance (mm) from points to the box's outline; 0 inside."""
+        a = math.radians(self.angle_deg)
+        ca, sa = math.cos(a), math.sin(a)
+        dx, dy = np.asarray(px) - self.x_mm, np.asarray(py) - self.y_mm
+        lx = dx * ca + dy * sa
+        ly = -dx * sa + dy * ca
+        ox = np.maximum(np.abs(lx) - self.width_mm / 2.0, 0.0)
+        oy = np.maximum(np.abs(ly) - self.height_mm / 2.0, 0.0)
+        return np.hypot(ox, oy)
 
     def corners(self) -> list[tuple[float, float]]:
         """The four corners in arena coordinates, in order around the box."""
