@@ -10,6 +10,11 @@ over it, the direction flips. (Judging every tick makes robots jitter in place, 
 A robot pinned against a wall or another body sees the same overlap window after window: an
 unchanged overlap with a contact sensor tripped counts as "grew" too, or it would stay stuck.
 
+With `wiggle`, a back-off also turns slightly, at a rate drawn once per back-off (`w`, up to 1/16
+of the maximum turn rate): a robot that backs off straight back and forth cannot part from one
+that overlaps it side by side, facing the same way (pinned against a wall they stay stuck for
+good). The LRSF controllers back off this way; HRSF robots steer by the orbit rules instead.
+
 Integers only; `speed()` allocates nothing. Imports only hal and firmware.
 """
 
@@ -19,15 +24,22 @@ from firmware.geometry import exp_q10
 class Backoff:
     """State of one robot's back-off: active flag, U, direction, window start and overlap."""
 
-    def __init__(self, hal, params):
+    def __init__(self, hal, params, wiggle=0):
         self.hal = hal
         self.v_unit = params.v_unit_mm_s
         self.window = params.backoff_window_ticks
+        # wiggle: also draw a slight turn rate per back-off, in [-w_max/16, w_max/16) (LRSF).
+        self.wiggle = wiggle
+        self.w_max = params.w_max_mrad_s
+        self.w = 0
         self.active = 0
         self.u_q10 = 0  # U(0,1) in 1/1024
         self.direction = -1  # -1 backwards (the paper's), +1 after a flip
         self.t0 = 0
         self.f0 = 0
+
+    def nbytes(self):
+        return 10 * 4
 
     def speed(self, f_max):
         """Forward speed in mm/s (negative = backwards) for this tick of a back-off.
@@ -37,6 +49,8 @@ class Backoff:
         now = self.hal.ticks()
         if not self.active:
             self.active = 1
+            if self.wiggle:
+                self.w = ((self.hal.rand() * (self.w_max >> 3)) >> 16) - (self.w_max >> 4)
             self.u_q10 = self.hal.rand() >> 6
             self.direction = -1
             self.t0 = now

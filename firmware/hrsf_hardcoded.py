@@ -56,7 +56,7 @@ class HrsfHardcoded:
 
     def nbytes(self):
         """Bytes of state this controller keeps between ticks (buffers and counters)."""
-        return 6 + len(self.overlap.dist) * 2 + 6 * 4
+        return 6 + self.overlap.nbytes() + self.backoff.nbytes() + 8 * 4
 
     def step(self):
         hal = self.hal

@@ -22,6 +22,9 @@ class Overlap:
         self.n = 0
         self.f_max = 0
 
+    def nbytes(self):
+        return 2 * len(self.dist) + 3 * 4
+
     def read(self):
         """Read sensor E; return the neighbour count."""
         n = self.hal.neighbors(self.dist)

@@ -202,9 +202,9 @@ def test_lrsf_heads_for_a_random_spot_in_the_next_lower_quadrant(q, dest, led, x
     hal.floor_values = [Q_READING[q]] * 3
     hal.rand_values = [0, 65535]
     ctrl.step()
-    assert ctrl.dest == dest
+    assert ctrl.nav.dest == dest
     assert hal.last_led == led
-    assert xs[0] + 37 <= ctrl.tx <= xs[1] - 37 and ys[0] + 37 <= ctrl.ty <= ys[1] - 37
+    assert xs[0] + 37 <= ctrl.nav.tx <= xs[1] - 37 and ys[0] + 37 <= ctrl.nav.ty <= ys[1] - 37
     assert ctrl.state == 0
 
 
@@ -217,17 +217,17 @@ def test_lrsf_steers_towards_the_target():
     hal.floor_values = [Q_READING[3]] * 3
     hal.pose_values = [600, 600, 0]
     ctrl.step()
-    ctrl.tx, ctrl.ty = 800, 600  # straight ahead
+    ctrl.nav.tx, ctrl.nav.ty = 800, 600  # straight ahead
     ctrl.step()
     assert hal.last_drive == (60, 0)
-    ctrl.tx, ctrl.ty = 600, 800  # a quarter turn to the right (y down)
+    ctrl.nav.tx, ctrl.nav.ty = 600, 800  # a quarter turn to the right (y down)
     ctrl.step()
     v, w = hal.last_drive
     assert v == 0 and w == 1571 * 3  # on the spot, correcting the error in 1/3 s
-    ctrl.tx, ctrl.ty = 400, 601  # (nearly) straight behind: clamped at the maximum turn
+    ctrl.nav.tx, ctrl.nav.ty = 400, 601  # (nearly) straight behind: clamped at the maximum turn
     ctrl.step()
     assert hal.last_drive[0] == 0 and abs(hal.last_drive[1]) == W_MAX
-    ctrl.tx, ctrl.ty = 700, 500  # 45 degrees to the left: turn left, slow down
+    ctrl.nav.tx, ctrl.nav.ty = 700, 500  # 45 degrees to the left: turn left, slow down
     ctrl.step()
     v, w = hal.last_drive
     assert v == 60 * (1571 - 785) // 1571 and w == -785 * 3
@@ -238,16 +238,16 @@ def test_lrsf_draws_a_new_target_when_reached_or_bumped():
     hal.floor_values = [Q_READING[1]] * 3
     hal.rand_values = [32768, 32768]
     ctrl.step()
-    first = (ctrl.tx, ctrl.ty)
+    first = (ctrl.nav.tx, ctrl.nav.ty)
     hal.pose_values = [first[0] + 5, first[1] - 5, 0]  # within target_tol_mm
     hal.rand_values = [0, 0]
     ctrl.step()
-    assert (ctrl.tx, ctrl.ty) == (37, 37)
+    assert (ctrl.nav.tx, ctrl.nav.ty) == (37, 37)
     hal.pose_values = [300, 300, 0]
     hal.obstacle_bits = OBSTACLE_RIGHT
     hal.rand_values = [65535, 65535]
     ctrl.step()
-    assert (ctrl.tx, ctrl.ty) != (37, 37)
+    assert (ctrl.nav.tx, ctrl.nav.ty) != (37, 37)
 
 
 def test_lrsf_waits_in_q1_then_moves_on():
@@ -302,4 +302,4 @@ def test_lrsf_backs_off_in_cyan_with_a_slight_turn_then_retargets():
     hal.neighbor_dists = [146]
     hal.rand_values = [0, 0]
     ctrl.step()
-    assert ctrl.state == 0 and (ctrl.tx, ctrl.ty) == (37, 37)  # drawn afresh in Q1
+    assert ctrl.state == 0 and (ctrl.nav.tx, ctrl.nav.ty) == (37, 37)  # drawn afresh in Q1

@@ -1,0 +1,252 @@
+"""Tabular Q-learning in integers, and the Q-table's persistent blob.
+
+`QTable`: states x actions values in one `array('h')`, scale 1024 = 1.0 (Q10), saturated to
+int16 explicitly (CPython's array raises on overflow, MicroPython's wraps: never rely on either).
+The update is the textbook one in fixed point:
+
+    Q(s, a) += alpha * (r + gamma * max_a' Q(s', a') - Q(s, a))
+
+with r in Q10, alpha and gamma as numerator/256 and round-half-up shifts; epsilon-greedy choice
+with epsilon as numerator/65536 (compared with one `hal.rand()`), ties between best actions broken
+uniformly at random. `learn = 0` freezes the table; `greedy = 1` never explores (evaluation).
+
+Blob (what `store_write` holds and what a host `.qt` file contains), little-endian:
+
+    offset  size  field
+    0       4     magic b"LCNQ"
+    4       1     format version (1)
+    5       1     states
+    6       1     actions
+    7       1     name length L (1..32)
+    8       L     controller name, ASCII (e.g. "hrsf-rl")
+    8+L     2     scale (1024)
+    10+L    2*S*A values, int16, row-major (state by state)
+    ...     4     CRC-32 (IEEE, as zlib.crc32) over every byte before it
+
+`check_blob` refuses a truncated, corrupted, wrong-version, wrong-shape or wrong-controller blob
+with an error code (`BLOB_ERRORS` names them); nothing is loaded unless every check passes.
+CRC-32 is computed in two 16-bit halves, so no intermediate leaves 31 bits (a 32-bit CRC as one
+int would be a heap-allocated big int on a 32-bit MicroPython board).
+
+`pack_blob` and `QTable.choose/update` allocate nothing; `check_blob` (a boot-time call) allocates
+its 4-byte CRC scratch.
+Imports only array, hal and firmware.
+"""
+
+from array import array
+
+from hal.compat import const
+
+SCALE = const(1024)
+_Q_MAX = const(32767)
+_Q_MIN = const(-32768)
+BLOB_VERSION = const(1)
+BLOB_HEADER = const(8)  # magic, version, states, actions, name length
+NAME_MAX = const(32)
+_MAGIC0 = const(0x4C)  # "L"
+_MAGIC1 = const(0x43)  # "C"
+_MAGIC2 = const(0x4E)  # "N"
+_MAGIC3 = const(0x51)  # "Q"
+
+BLOB_OK = const(0)
+BLOB_TRUNCATED = const(1)
+BLOB_MAGIC = const(2)
+BLOB_VERSION_MISMATCH = const(3)
+BLOB_CRC = const(4)
+BLOB_SHAPE = const(5)
+BLOB_NAME = const(6)
+BLOB_SCALE = const(7)
+#: What each error code means, for logs and host tools.
+BLOB_ERRORS = (
+    "ok",
+    "truncated (shorter than its header says)",
+    "not a Q-table (bad magic)",
+    "unsupported format version",
+    "corrupted (CRC-32 mismatch)",
+    "wrong shape for this controller",
+    "made for another controller",
+    "unsupported scale",
+)
+
+
+def blob_size(states, actions, name_len):
+    """Bytes of a blob for a states x actions table and a name of name_len bytes."""
+    return BLOB_HEADER + name_len + 2 + 2 * states * actions + 4
+
+
+def crc32_write(src, n, dst, pos):
+    """Write the CRC-32 (zlib's) of src[0:n] as 4 little-endian bytes at dst[pos:pos+4]."""
+    hi = 0xFFFF
+    lo = 0xFFFF
+    for i in range(n):
+        lo ^= src[i]
+        for _ in range(8):
+            lsb = lo & 1
+            lo = (lo >> 1) | ((hi & 1) << 15)
+            hi >>= 1
+            if lsb:
+                hi ^= 0xEDB8
+                lo ^= 0x8320
+    hi ^= 0xFFFF
+    lo ^= 0xFFFF
+    dst[pos] = lo & 0xFF
+    dst[pos + 1] = lo >> 8
+    dst[pos + 2] = hi & 0xFF
+    dst[pos + 3] = hi >> 8
+
+
+def pack_blob(buf, name, states, actions, values):
+    """Write a blob into the caller's bytearray; return its length.
+
+    :param name: the controller's name as bytes (ASCII, 1..32 bytes).
+    :param values: the table, an array('h') of states * actions.
+    """
+    L = len(name)
+    buf[0] = _MAGIC0
+    buf[1] = _MAGIC1
+    buf[2] = _MAGIC2
+    buf[3] = _MAGIC3
+    buf[4] = BLOB_VERSION
+    buf[5] = states
+    buf[6] = actions
+    buf[7] = L
+    for k in range(L):
+        buf[BLOB_HEADER + k] = name[k]
+    p = BLOB_HEADER + L
+    buf[p] = SCALE & 0xFF
+    buf[p + 1] = SCALE >> 8
+    p += 2
+    for k in range(states * actions):
+        v = values[k]
+        buf[p] = v & 0xFF
+        buf[p + 1] = (v >> 8) & 0xFF
+        p += 2
+    crc32_write(buf, p, buf, p)
+    return p + 4
+
+
+def check_blob(buf, n, name, states, actions):
+    """Error code (BLOB_OK = 0 when valid) of the first n bytes of buf for this controller.
+
+    :param name: the expected controller name as bytes; pass b"" to accept any name.
+    :param states, actions: the expected shape; pass 0 to accept any.
+    """
+    if n < BLOB_HEADER:
+        return BLOB_TRUNCATED
+    if buf[0] != _MAGIC0 or buf[1] != _MAGIC1 or buf[2] != _MAGIC2 or buf[3] != _MAGIC3:
+        return BLOB_MAGIC
+    if buf[4] != BLOB_VERSION:
+        return BLOB_VERSION_MISMATCH
+    s = buf[5]
+    a = buf[6]
+    L = buf[7]
+    size = blob_size(s, a, L)
+    if L < 1 or L > NAME_MAX or n < size:
+        return BLOB_TRUNCATED
+    crc_at = size - 4
+    crc = bytearray(4)  # boot-time check: this is its one allocation
+    crc32_write(buf, crc_at, crc, 0)
+    if crc[0] != buf[crc_at] or crc[1] != buf[crc_at + 1] or crc[2] != buf[crc_at + 2] or crc[3] != buf[crc_at + 3]:
+        return BLOB_CRC
+    if n != size:
+        return BLOB_TRUNCATED  # trailing bytes: not this format
+    if (states and s != states) or (actions and a != actions) or s * a == 0:
+        return BLOB_SHAPE
+    if len(name):
+        if L != len(name):
+            return BLOB_NAME
+        for k in range(L):
+            if buf[BLOB_HEADER + k] != name[k]:
+                return BLOB_NAME
+    p = BLOB_HEADER + L
+    if buf[p] | (buf[p + 1] << 8) != SCALE:
+        return BLOB_SCALE
+    return BLOB_OK
+
+
+def blob_values_offset(buf):
+    """Offset of the first value in a valid blob."""
+    return BLOB_HEADER + buf[7] + 2
+
+
+def unpack_values(buf, values, count):
+    """Copy `count` int16 values from a blob that passed check_blob into `values`."""
+    p = blob_values_offset(buf)
+    for k in range(count):
+        v = buf[p] | (buf[p + 1] << 8)
+        values[k] = v - 65536 if v > 32767 else v
+        p += 2
+
+
+class QTable:
+    """A states x actions Q-table learning from one robot's HAL.
+
+    :param alpha, gamma: learning rate and discount, numerator/256 (0..256).
+    :param eps16: exploration probability, numerator/65536.
+    """
+
+    def __init__(self, hal, states, actions, alpha, gamma, eps16, learn=1, greedy=0):
+        self.hal = hal
+        self.states = states
+        self.actions = actions
+        self.values = array("h", [0] * (states * actions))
+        self.alpha = alpha
+        self.gamma = gamma
+        self.eps16 = eps16
+        self.learn = learn
+        self.greedy = greedy
+
+    def nbytes(self):
+        """Bytes of the table itself (int16 per value)."""
+        return 2 * self.states * self.actions
+
+    def best_value(self, s):
+        """max_a Q(s, a)."""
+        vals = self.values
+        base = s * self.actions
+        best = vals[base]
+        for k in range(1, self.actions):
+            v = vals[base + k]
+            if v > best:
+                best = v
+        return best
+
+    def greedy_action(self, s):
+        """An action of highest value in state s, ties broken uniformly at random."""
+        vals = self.values
+        base = s * self.actions
+        best = self.best_value(s)
+        ties = 0
+        for k in range(self.actions):
+            if vals[base + k] == best:
+                ties += 1
+        pick = (self.hal.rand() * ties) >> 16 if ties > 1 else 0
+        for k in range(self.actions):
+            if vals[base + k] == best:
+                if pick == 0:
+                    return k
+                pick -= 1
+        return 0
+
+    def choose(self, s):
+        """Epsilon-greedy action in state s (greedy only when `greedy` is set)."""
+        if not self.greedy and self.eps16 > 0 and self.hal.rand() < self.eps16:
+            return (self.hal.rand() * self.actions) >> 16
+        return self.greedy_action(s)
+
+    def update(self, s, a, r, s2):
+        """One Q-learning step for (s, a) -> reward r (Q10) -> s2. No-op when frozen.
+
+        Widths: gamma * maxQ <= 256 * 32768 = 2**23; alpha * delta <= 256 * 2**17 = 2**25.
+        """
+        if not self.learn:
+            return
+        k = s * self.actions + a
+        q = self.values[k]
+        target = r + ((self.gamma * self.best_value(s2) + 128) >> 8)
+        q += (self.alpha * (target - q) + 128) >> 8
+        if q > _Q_MAX:
+            q = _Q_MAX
+        elif q < _Q_MIN:
+            q = _Q_MIN
+        self.values[k] = q
