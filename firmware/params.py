@@ -14,7 +14,8 @@ class Params:
     """Integer boot parameters. Attribute docs give unit and default."""
 
     #: Names a host derives from its world; a scenario's [params] table may not set them.
-    DERIVED = ("tr", "r_c_mm", "v_max_mm_s", "w_max_mrad_s", "arena_w_mm", "arena_h_mm", "tau_floor")
+    DERIVED = ("tr", "r_c_mm", "v_max_mm_s", "w_max_mrad_s", "arena_w_mm", "arena_h_mm", "tau_floor",
+               "alpha_256", "gamma_256", "eps16", "decision_ticks", "save_ticks", "learn", "greedy")
     #: Names a scenario's [params] table may set, with their allowed range (inclusive).
     TUNABLE = {
         "v_unit_mm_s": (1, 1000),
@@ -24,6 +25,7 @@ class Params:
         "leave_ticks": (0, 1000000),
         "target_tol_mm": (1, 10000),
         "speed_up_mm_s": (0, 1000),
+        "coverage_estimate": (0, 1),
     }
 
     def __init__(self):
@@ -50,6 +52,21 @@ class Params:
         self.target_tol_mm = 20
         #: RL: the "speed up" action adds this to Eq. 3's speed, mm/s (0.3 mm per tick).
         self.speed_up_mm_s = 9
+        #: RL: estimate my cluster's coverage from my own neighbours instead of asking the
+        #: tracker (firmware.reward), 0 or 1.
+        self.coverage_estimate = 0
+        #: RL: learning rate alpha and discount gamma as numerator/256 (0.1 -> 26, 0.9 -> 230),
+        #: exploration epsilon as numerator/65536 (0.1 -> 6554).
+        self.alpha_256 = 26
+        self.gamma_256 = 230
+        self.eps16 = 6554
+        #: RL: a decision epoch at least every this many ticks (besides state changes).
+        self.decision_ticks = 60
+        #: RL: write the Q-table to the store every this many ticks while learning (0 = never).
+        self.save_ticks = 3000
+        #: RL: 1 = learn online; 0 = frozen table. greedy = 1: never explore (evaluation).
+        self.learn = 1
+        self.greedy = 0
         #: Arena size, mm (LRSF picks targets in quadrants of it).
         self.arena_w_mm = 900
         self.arena_h_mm = 900

@@ -37,6 +37,14 @@ A scenario file holds any subset of these keys (everything else is refused):
     [params]                      # controller parameters, integers (firmware.params.Params.TUNABLE)
     wait_ticks = 600
 
+    [learning]                    # the RL controllers
+    learning_rate = 0.1           # alpha, 0 < alpha <= 1 (firmware: numerator/256)
+    discount = 0.9                # gamma, 0 <= gamma < 1 (firmware: numerator/256)
+    epsilon = 0.1                 # exploration, 0..1 (firmware: numerator/65536)
+    decision_ticks = 60           # a decision epoch at least this often
+    save_ticks = 3000             # write the Q-table to the store this often (0 = never)
+    frozen = false                # true: no learning, greedy choices (evaluation)
+
 A wrong key, a wrong type or an impossible value raises `ScenarioError` with one line that names
 the key and what is allowed. `Scenario.to_toml()` writes the fully resolved scenario, which
 `load_scenario` reads back to the same scenario.
@@ -103,6 +111,12 @@ class Scenario:
     field: FieldSpec = field(default_factory=FieldSpec)
     obstacles: tuple[Obstacle, ...] = ()
     params: tuple[tuple[str, int], ...] = ()
+    learning_rate: float = 0.1
+    discount: float = 0.9
+    epsilon: float = 0.1
+    decision_ticks: int = 60
+    save_ticks: int = 3000
+    frozen: bool = False
     #: Folder that relative paths (the field image) are resolved against.
     base_dir: str = "."
 
@@ -140,6 +154,13 @@ class Scenario:
         p.arena_w_mm = int(round(self.arena_width_mm))
         p.arena_h_mm = int(round(self.arena_height_mm))
         p.tau_floor = int(tau_floor)
+        p.alpha_256 = max(1, int(round(self.learning_rate * 256)))
+        p.gamma_256 = int(round(self.discount * 256))
+        p.eps16 = int(round(self.epsilon * 65536))
+        p.decision_ticks = self.decision_ticks
+        p.save_ticks = self.save_ticks
+        p.learn = 0 if self.frozen else 1
+        p.greedy = 1 if self.frozen else 0
         for name, value in self.params:
             setattr(p, name, value)
         return p
@@ -191,6 +212,14 @@ class Scenario:
             "field": fd,
             "obstacles": obstacles,
             "params": params,
+            "learning": {
+                "learning_rate": self.learning_rate,
+                "discount": self.discount,
+                "epsilon": self.epsilon,
+                "decision_ticks": self.decision_ticks,
+                "save_ticks": self.save_ticks,
+                "frozen": self.frozen,
+            },
         }
 
     def to_toml(self) -> str:
@@ -202,14 +231,17 @@ class Scenario:
 _TOP = {
     "seed": int, "ticks": int, "robots": int, "controller": str,
     "coverage_radius_mm": float, "robot_radius_mm": float,
-    "arena": dict, "speeds": dict, "field": dict, "obstacles": list, "params": dict,
+    "arena": dict, "speeds": dict, "field": dict, "obstacles": list, "params": dict, "learning": dict,
 }
 _ARENA = {"width_mm": float, "height_mm": float}
 _SPEEDS = {"forward_mm_per_tick": float, "max_turn_rad_per_tick": float, "limit_mm_per_tick": float}
 _FIELD = {"kind": str, "resolution": int, "image": str, "value": float, "sampling": str}
 _CIRCLE = {"kind": str, "x_mm": float, "y_mm": float, "radius_mm": float}
 _BOX = {"kind": str, "x_mm": float, "y_mm": float, "width_mm": float, "height_mm": float, "angle_deg": float}
-_TYPE_WORDS = {int: "an integer", float: "a number", str: "a string", dict: "a table", list: "an array of tables"}
+_LEARNING = {"learning_rate": float, "discount": float, "epsilon": float, "decision_ticks": int,
+             "save_ticks": int, "frozen": bool}
+_TYPE_WORDS = {int: "an integer", float: "a number", str: "a string", dict: "a table", list: "an array of tables",
+               bool: "true or false"}
 
 
 def load_scenario(path: str | Path | None = None) -> Scenario:
@@ -274,6 +306,10 @@ def scenario_from_dict(data: dict[str, Any], where: str = "scenario", base_dir: 
     params = data.get("params", {})
     _check_keys(params, {name: int for name in Params.TUNABLE}, "params.", where)
     kw["params"] = tuple(sorted(params.items()))
+    learning = data.get("learning", {})
+    _check_keys(learning, _LEARNING, "learning.", where)
+    for key, value in learning.items():
+        kw[key] = float(value) if _LEARNING[key] is float else value
     if "coverage_radius_mm" in kw:
         r = kw["coverage_radius_mm"]
         if not math.isfinite(r) or r != int(r):
@@ -296,7 +332,7 @@ def _check_keys(
             allowed = ", ".join(sorted(schema))
             raise ScenarioError(f"{where}: unknown key '{prefix}{key}'; allowed here: {allowed}")
         want = schema[key]
-        ok = isinstance(value, want) and not isinstance(value, bool)
+        ok = isinstance(value, want) and (want is bool or not isinstance(value, bool))
         if want is float:
             ok = isinstance(value, (int, float)) and not isinstance(value, bool)
         if not ok:
@@ -359,6 +395,14 @@ def validate(sc: Scenario, where: str = "scenario") -> None:
         _need(0 <= ob.x_mm <= sc.arena_width_mm and 0 <= ob.y_mm <= sc.arena_height_mm, where,
               f"'obstacles[{k}]' centre ({ob.x_mm}, {ob.y_mm}) lies outside the "
               f"{sc.arena_width_mm} x {sc.arena_height_mm} mm arena")
+    _need(0.0 < sc.learning_rate <= 1.0, where, f"'learning.learning_rate' must be in (0, 1], got {sc.learning_rate}")
+    _need(0.0 <= sc.discount < 1.0, where, f"'learning.discount' must be in [0, 1), got {sc.discount}")
+    _need(0.0 <= sc.epsilon <= 1.0, where, f"'learning.epsilon' must be in [0, 1], got {sc.epsilon}")
+    _need(type(sc.decision_ticks) is int and 1 <= sc.decision_ticks <= 10**6, where,
+          f"'learning.decision_ticks' must be an integer 1..1000000, got {sc.decision_ticks!r}")
+    _need(type(sc.save_ticks) is int and 0 <= sc.save_ticks <= 10**9, where,
+          f"'learning.save_ticks' must be an integer 0..10**9 (0 = never), got {sc.save_ticks!r}")
+    _need(type(sc.frozen) is bool, where, f"'learning.frozen' must be true or false, got {sc.frozen!r}")
     for name, value in sc.params:
         lo, hi = Params.TUNABLE[name]
         _need(lo <= value <= hi, where, f"'params.{name}' must be {lo}..{hi}, got {value}")

@@ -114,9 +114,19 @@ class Simulation:
 
     :param controller_cls: a controller class to use instead of the scenario's (tests use it
         to run a scripted or deliberately broken controller).
+    :param stores: each robot's non-volatile store at boot (a Q-table blob, say): one bytes for
+        every robot, or a list with one per robot.
+    :param shared_table: learning controllers share robot 0's Q-table (a training mode: on
+        real robots every table is a robot's own).
     """
 
-    def __init__(self, scenario: Scenario, controller_cls: type | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        controller_cls: type | None = None,
+        stores: bytes | list[bytes] | None = None,
+        shared_table: bool = False,
+    ) -> None:
         sc = scenario
         self.scenario = sc
         n = sc.robots
@@ -133,8 +143,13 @@ class Simulation:
         self.cmd_v = [0] * n
         self.cmd_w = [0] * n
         self.cmd_led = [0] * n
+        if stores is None or isinstance(stores, (bytes, bytearray)):
+            stores = [bytes(stores or b"")] * n
+        if len(stores) != n:
+            raise InitError(f"stores: {len(stores)} given for {n} robots")
         self.hals = [
-            SimHal(k, self.clock, self.cmd_v, self.cmd_w, self.cmd_led, sc.v_limit_mm_s, sc.w_limit_mrad_s, sc.seed)
+            SimHal(k, self.clock, self.cmd_v, self.cmd_w, self.cmd_led, sc.v_limit_mm_s, sc.w_limit_mrad_s, sc.seed,
+                   store=bytearray(stores[k]))
             for k in range(n)
         ]
         cls = controller_cls if controller_cls is not None else CONTROLLERS[sc.controller]
@@ -146,6 +161,12 @@ class Simulation:
                 raise
             except Exception as exc:  # a controller that cannot boot is a set-up error, not a fault
                 raise InitError(f"controller {sc.controller!r} failed to start: {type(exc).__name__}: {exc}") from exc
+        if shared_table:
+            learners = self.learners()
+            if not learners:
+                raise InitError(f"shared_table: controller {sc.controller!r} does not learn")
+            for learner in learners[1:]:
+                learner.q.values = learners[0].q.values
         self.state = [0] * n
         self.faults: list[Fault] = []
         self._active = list(range(n))
@@ -156,6 +177,15 @@ class Simulation:
     @property
     def tick(self) -> int:
         return self.clock.tick
+
+    def learners(self) -> list:
+        """Each robot's `firmware.learner.Learner`, or [] for a controller that does not learn."""
+        return [c.learner for c in self.controllers if getattr(c, "learner", None) is not None]
+
+    def state_bytes(self) -> int:
+        """The controller's state in bytes per robot (its own `nbytes()`), 0 if it does not say."""
+        c = self.controllers[0] if self.controllers else None
+        return int(c.nbytes()) if c is not None and hasattr(c, "nbytes") else 0
 
     def sense(self):
         """Step 1: compute this tick's readings for every robot."""

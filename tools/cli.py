@@ -16,7 +16,7 @@ from hal.errors import LcnError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from tools import run
+    from tools import qtable, run, train
 
     parser = argparse.ArgumentParser(
         prog="lcn",
@@ -33,6 +33,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_arguments(p)
     p.set_defaults(func=run.main)
+    p = sub.add_parser(
+        "train",
+        help="learn a Q-table in the simulator",
+        description="Train a learning controller's Q-table over episodes (fresh placement each episode, "
+        "table kept), at one or several learning rates; write FILE.qt and training.csv.",
+    )
+    train.add_arguments(p)
+    p.set_defaults(func=train.main)
+    p = sub.add_parser("qtable", help="inspect Q-table files", description="Inspect Q-table (.qt) files.")
+    qtable.add_arguments(p)
+    p.set_defaults(func=qtable.main)
     return parser
 
 

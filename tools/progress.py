@@ -31,6 +31,8 @@ class ProgressBar:
         self.t0 = time.perf_counter()
         self._last_draw = 0.0
         self.done = 0
+        #: Text shown after the ETA (e.g. the last episode's mean reward).
+        self.postfix = ""
 
     def line(self, done: int) -> str:
         """The bar's text for `done` units (no carriage return)."""
@@ -40,8 +42,9 @@ class ProgressBar:
         eta = (self.total - done) / rate if rate > 0 else 0.0
         fill = int(round(frac * self.width))
         bar = "#" * fill + "-" * (self.width - fill)
+        tail = f" {self.postfix}" if self.postfix else ""
         return (f"{self.label} [{bar}] {done}/{self.total} {self.unit} {frac * 100:5.1f}% "
-                f"{rate:,.0f} {self.unit}/s ETA {_fmt_time(eta)}")
+                f"{rate:,.0f} {self.unit}/s ETA {_fmt_time(eta)}{tail}")
 
     def update(self, done: int) -> None:
         self.done = done

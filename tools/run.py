@@ -9,7 +9,8 @@ Writes into the output folder (default ``runs/<controller>-<seed>/``):
 - ``trace.npz``: tick [T], x, y (mm), heading (rad, [0, 2 pi)), led, state [T, N];
 - ``summary.json``: final metrics, time_to_one_cluster, time_to_stable_cluster, wall_s,
   robot_steps_per_s, faults, trace_sha256 (SHA-256 of every tick's float64 positions);
-- ``final.png``: the arena at the last tick: field, coverage discs, robots coloured by LED.
+- ``final.png``: the arena at the last tick: field, coverage discs, robots coloured by LED;
+- ``qtables/robot-<k>.qt`` (learning controllers): each robot's table at the end of the run.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -26,6 +27,7 @@ import numpy as np
 
 from firmware import CONTROLLERS
 from simhost.metrics import METRIC_COLUMNS
+from simhost.qtfile import QTableError, QTableFile, decode_blob, write_qt
 from simhost.scenario import Scenario, ScenarioError, load_scenario
 from simhost.sim import RunResult, Simulation
 from tools.plot import save_final_png
@@ -42,6 +44,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record-every", type=int, default=10, metavar="K",
                    help="record metrics and the trace every K ticks (default 10)")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<controller>-<seed>/)")
+    p.add_argument("--qtable", metavar="FILE.qt", help="learning controllers: every robot boots from this table")
+    p.add_argument("--frozen", action="store_true",
+                   help="learning controllers: no learning, greedy choices (evaluate a table as it is)")
+    p.add_argument("--verbose", action="store_true", help="also print each robot's controller state size")
     p.add_argument("--no-png", action="store_true", help="skip final.png (faster for batch runs)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -50,8 +56,42 @@ def resolve_scenario(args: argparse.Namespace) -> Scenario:
     sc = load_scenario(args.scenario)
     return sc.with_overrides(
         controller=args.controller, robots=args.robots, ticks=args.ticks, seed=args.seed,
-        coverage_radius_mm=args.coverage_radius,
+        coverage_radius_mm=args.coverage_radius, frozen=True if args.frozen else None,
     )
+
+
+def boot_table(sc: Scenario, path: str | None) -> bytes | None:
+    """The blob every robot's store holds at boot, from --qtable; warns when it will be refused.
+
+    The robots get the file's bytes as they are and check them themselves (firmware.learner); the
+    host checks them the same way first, so that a refusal is said in one line, and the robots
+    start from their default table.
+    """
+    if path is None:
+        return None
+    cls = CONTROLLERS[sc.controller]
+    if not hasattr(cls, "RL_ACTIONS"):
+        learners = ", ".join(sorted(n for n, c in CONTROLLERS.items() if hasattr(c, "RL_ACTIONS")))
+        raise ScenarioError(f"--qtable needs a learning controller ({learners}), not {sc.controller!r}")
+    p = Path(path)
+    if not p.is_file():
+        raise QTableError(f"Q-table file {str(p)!r} does not exist")
+    data = p.read_bytes()
+    try:
+        decode_blob(data, str(p), sc.controller, len(cls.RL_STATES), len(cls.RL_ACTIONS))
+    except QTableError as exc:
+        print(f"lcn run: warning: {exc}; the robots start from their default table", file=sys.stderr)
+    return data
+
+
+def write_tables(out: Path, sim: Simulation) -> list[Path]:
+    """Each learning robot's final table as qtables/robot-<k>.qt."""
+    paths = []
+    name = sim.scenario.controller
+    for k, learner in enumerate(sim.learners()):
+        q = learner.q
+        paths.append(write_qt(out / "qtables" / f"robot-{k}.qt", QTableFile(name, q.states, q.actions, tuple(q.values))))
+    return paths
 
 
 def write_outputs(out: Path, result: RunResult, sim: Simulation, png: bool = True) -> list[Path]:
@@ -105,13 +145,21 @@ def main(args: argparse.Namespace) -> int:
     if args.record_every < 1:
         raise ScenarioError(f"--record-every must be >= 1, got {args.record_every}")
     out = Path(args.out) if args.out else Path("runs") / f"{sc.controller}-{sc.seed}"
-    sim = Simulation(sc)
+    sim = Simulation(sc, stores=boot_table(sc, args.qtable))
+    if args.verbose:
+        size = sim.state_bytes()
+        learners = sim.learners()
+        table = f" (Q-table {learners[0].q.nbytes()} B)" if learners else ""
+        print(f"{sc.controller}: controller state {size} B per robot{table}, {sc.robots} robots")
     bar = ProgressBar(sc.ticks, f"{sc.controller} seed {sc.seed}", unit="ticks", enabled=None if not args.quiet else False)
     result = sim.run(record_every=args.record_every, progress=lambda done, total: bar.update(done))
     bar.close()
     for fault in result.faults:
         print(fault.line(), file=sys.stderr)
     paths = write_outputs(out, result, sim, png=not args.no_png)
+    tables = write_tables(out, sim)
+    if tables:
+        paths.append(out / "qtables")
     print(summary_line(result, out))
     print("wrote " + ", ".join(p.name for p in paths) + f" in {out}/")
     return 0

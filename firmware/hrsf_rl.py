@@ -1,0 +1,103 @@
+"""HRSF reinforcement learning (paper, section 2.2.2): orbit the light; learn when to hurry or stop.
+
+The robot orbits exactly as `hrsf_hardcoded` does (contour tau, Vardy's orbit rules, Eq. 3's
+speed v = V_MAX (1 - n/TR)), but what it does with that speed is learned:
+
+- states, from my largest overlap f_max (sensor E and the lens table):
+  0 no neighbour, 1 f_max > 2/3, 2 1/3 < f_max <= 2/3, 3 f_max <= 1/3;
+- actions: 0 keep Eq. 3's speed (red), 1 that speed + 0.3 mm per tick (purple), 2 stop (yellow),
+  the paper's Fig. 8 colours;
+- decision epochs: when the state changes, and at least every `decision_ticks` (60) ticks;
+- reward: Eq. 2 (`firmware.reward`), from cluster_size() and the tracker's cluster_coverage().
+
+There is no hard-coded back-off here: the paper's HRSF RL has none, and overlaps are what the
+learner must fix (the states see overlaps only in thirds, so a learned policy fixes big overlaps
+and tolerates small ones; ARCHITECTURE.md's prototype ended bunched, overlaps 0.4-0.8).
+`state` (traces, the wire) is the action being carried out: 0 keep, 1 speed up, 2 stop.
+
+Integers only, no allocation in step(). Imports only array, hal and firmware.
+"""
+
+from array import array
+
+from firmware.learner import Learner
+from firmware.orbit import orbit_turn
+from firmware.overlap import Overlap
+from hal.compat import const
+from hal.contract import require_tracker
+from hal.palette import LED_PURPLE, LED_RED, LED_YELLOW
+
+_KEEP = const(0)
+_SPEED_UP = const(1)
+_STOP = const(2)
+_TWO_THIRDS = const(10923)  # Q14
+_ONE_THIRD = const(5461)
+
+
+def overlap_state(n_neighbors, f_max):
+    """The HRSF RL state (0..3) from neighbour count and largest overlap (Q14)."""
+    if n_neighbors == 0:
+        return 0
+    if f_max > _TWO_THIRDS:
+        return 1
+    if f_max > _ONE_THIRD:
+        return 2
+    return 3
+
+
+class HrsfRl:
+    """Orbit the central light; a per-robot Q-table picks keep / speed up / stop."""
+
+    NAME = "hrsf-rl"
+    FIELD = "cone"
+    STATE_NAMES = ("keep", "speed-up", "stop")
+    RL_STATES = ("alone", "overlap>2/3", "overlap>1/3", "overlap<=1/3")
+    RL_ACTIONS = ("keep", "speed-up", "stop")
+    LEDS = (LED_RED, LED_PURPLE, LED_YELLOW)
+
+    def __init__(self, hal, params):
+        require_tracker(hal, self.NAME)
+        self.hal = hal
+        self.tr = params.tr
+        self.v_max = params.v_max_mm_s
+        self.speed_up = params.speed_up_mm_s
+        self.w_max = params.w_max_mrad_s
+        self.w_gentle = params.w_max_mrad_s * params.gentle_turn_permille // 1000
+        self.tau_floor = params.tau_floor
+        self.floor = array("H", [0, 0, 0])
+        self.overlap = Overlap(hal, params)
+        self.learner = Learner(hal, params, self.NAME, 4, 3)
+        self.lowest = 1023
+        self.tau = 1023
+        self.state = _KEEP
+
+    def nbytes(self):
+        """Bytes of state this controller keeps between ticks (buffers, table, counters)."""
+        return 6 + self.overlap.nbytes() + self.learner.nbytes() + 8 * 4
+
+    def step(self):
+        hal = self.hal
+        floor = self.floor
+        hal.floor(floor)
+        a = floor[0]
+        if a < self.lowest:
+            self.lowest = a
+        self.tau = self.lowest if self.lowest > self.tau_floor else self.tau_floor
+        ov = self.overlap
+        ov.read()
+        n = hal.cluster_size()
+        s = overlap_state(ov.n, ov.f_max)
+        learner = self.learner
+        if s != learner.s or learner.due():
+            self.state = learner.decide(s, n, ov)
+        act = self.state
+        if act == _STOP:
+            hal.drive(0, 0)
+        else:
+            v = self.v_max * (self.tr - n) // self.tr
+            if act == _SPEED_UP:
+                v += self.speed_up
+            # At n = TR Eq. 3's speed is 0: the robot halts instead of spinning on the spot.
+            w = orbit_turn(a, floor[1], floor[2], self.tau, hal.obstacle(), self.w_max, self.w_gentle, 0) if v else 0
+            hal.drive(v, w)
+        hal.led(self.LEDS[act])

@@ -1,0 +1,89 @@
+"""The Q-learning loop shared by the RL controllers: decision epochs, the update, persistence.
+
+At a decision epoch the learner takes the reward of the state it reached (Eq. 2, `reward.py`),
+updates Q(previous state, previous action) towards it, and chooses the next action
+epsilon-greedily (`qtable.py`). The controller says when an epoch is due (a state change, a
+target reached, or `decision_ticks` since the last one).
+
+Persistence: at boot the learner reads the store; a valid blob for this controller and shape is
+loaded, anything else (empty, truncated, corrupted, wrong shape, another controller's) is
+refused, `load_error` keeps the reason (a `qtable.BLOB_*` code, -1 for an empty store) and the
+default table (all zeros: every action equally good, ties broken at random) is kept. While
+learning, the table is written back every `save_ticks` ticks (0 = never), from a blob buffer
+allocated at boot: `step()` never allocates.
+
+Imports only hal and firmware.
+"""
+
+from firmware.qtable import BLOB_OK, QTable, blob_size, check_blob, pack_blob, unpack_values
+from firmware.reward import estimate_coverage_q10, reward_q10
+
+LOAD_EMPTY = -1
+
+
+class Learner:
+    """One robot's Q-table and its learning state."""
+
+    def __init__(self, hal, params, name, states, actions):
+        self.hal = hal
+        self.tr = params.tr
+        self.r_c = params.r_c_mm
+        self.q = QTable(hal, states, actions, params.alpha_256, params.gamma_256, params.eps16,
+                        params.learn, params.greedy)
+        self.name = name.encode()
+        self.blob = bytearray(blob_size(states, actions, len(self.name)))
+        self.decision_ticks = params.decision_ticks
+        self.save_ticks = params.save_ticks
+        self.estimate = params.coverage_estimate
+        self.s = -1
+        self.a = -1
+        self.next_decision = 0
+        self.last_save = 0
+        self.reward = 0  # the last reward, Q10
+        self.load_error = self.load()
+
+    def nbytes(self):
+        return self.q.nbytes() + len(self.blob) + 8 * 4
+
+    def load(self):
+        """Load the table from the store; return BLOB_OK, LOAD_EMPTY or the refusal's code."""
+        n = self.hal.store_read(self.blob)
+        if n == 0:
+            return LOAD_EMPTY
+        q = self.q
+        err = check_blob(self.blob, n, self.name, q.states, q.actions)
+        if err == BLOB_OK:
+            unpack_values(self.blob, q.values, q.states * q.actions)
+        return err
+
+    def due(self):
+        """1 when `decision_ticks` have passed since the last decision."""
+        return 1 if self.hal.ticks() >= self.next_decision else 0
+
+    def coverage(self, n, overlap):
+        """My cluster's coverage term: the tracker's exact union, or the estimate."""
+        if self.estimate:
+            return estimate_coverage_q10(n, overlap.dist, overlap.n, self.r_c, self.tr)
+        return self.hal.cluster_coverage()
+
+    def decide(self, s, n, overlap):
+        """A decision epoch in state s: reward, update, choose. Return the new action."""
+        r = reward_q10(n, self.coverage(n, overlap), self.tr)
+        self.reward = r
+        q = self.q
+        if self.a >= 0:
+            q.update(self.s, self.a, r, s)
+        self.s = s
+        self.a = q.choose(s)
+        now = self.hal.ticks()
+        self.next_decision = now + self.decision_ticks
+        if q.learn and self.save_ticks and now - self.last_save >= self.save_ticks:
+            self.save()
+        return self.a
+
+    def save(self):
+        """Write the table to the store."""
+        q = self.q
+        pack_blob(self.blob, self.name, q.states, q.actions, q.values)
+        self.hal.store_write(self.blob)
+        self.last_save = self.hal.ticks()

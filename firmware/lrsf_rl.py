@@ -1,0 +1,128 @@
+"""LRSF reinforcement learning (paper, section 2.1.2): learn where to go and how fast.
+
+- states, from n = cluster_size(): 0 n = 1, 1 n < 2/3 TR, 2 2/3 TR <= n < TR, 3 n = TR;
+- actions: 0 normal move (a random spot in the next lower quadrant, Q4 -> Q3 -> Q2 -> Q1, as the
+  hard-coded controller), 1..4 go to a random spot in Q1..Q4, 5 speed up, 6 slow down (by 0.3 mm
+  per tick, between 0.3 mm per tick and 1.5 V_MAX; the target is kept), 7 stop;
+- decision epochs: a target reached, a state change, the end of a back-off, and at least every
+  `decision_ticks` (60) ticks;
+- reward: Eq. 2 (`firmware.reward`);
+- the back-off reflex of Eq. 1 stays (as in `lrsf_hardcoded`, with the slight turn): while some
+  overlap exceeds 2% the robot backs off and takes no decision; a new one follows.
+
+LEDs: the destination quadrant's colour while moving (red, green, purple, blue for Q1..Q4),
+yellow stopped, cyan backing off. `state`: 0 moving, 1 back-off, 2 stopped.
+
+Integers only, no allocation in step(). Imports only array, hal and firmware.
+"""
+
+from array import array
+
+from firmware.backoff import Backoff
+from firmware.learner import Learner
+from firmware.navigate import Navigator, quadrant_of
+from firmware.overlap import Overlap
+from hal.compat import const
+from hal.contract import require_pose, require_tracker
+from hal.palette import LED_BLUE, LED_CYAN, LED_GREEN, LED_PURPLE, LED_RED, LED_YELLOW
+
+_MOVING = const(0)
+_BACKOFF = const(1)
+_STOPPED = const(2)
+
+_NORMAL = const(0)
+_SPEED_UP = const(5)
+_SLOW_DOWN = const(6)
+_STOP = const(7)
+
+
+def size_state(n, tr):
+    """The LRSF RL state (0..3) from my cluster's size n and the swarm's size TR."""
+    if n >= tr:
+        return 3
+    if n <= 1:
+        return 0
+    if 3 * n < 2 * tr:
+        return 1
+    return 2
+
+
+class LrsfRl:
+    """Quadrant navigation whose destination and speed a per-robot Q-table chooses."""
+
+    NAME = "lrsf-rl"
+    FIELD = "quadrants"
+    STATE_NAMES = ("moving", "backoff", "stopped")
+    RL_STATES = ("alone", "n<2/3TR", "n<TR", "n=TR")
+    RL_ACTIONS = ("normal", "go-Q1", "go-Q2", "go-Q3", "go-Q4", "speed-up", "slow-down", "stop")
+    QUADRANT_LEDS = (LED_RED, LED_GREEN, LED_PURPLE, LED_BLUE)
+
+    def __init__(self, hal, params):
+        require_pose(hal, self.NAME)
+        require_tracker(hal, self.NAME)
+        self.hal = hal
+        self.tr = params.tr
+        self.step_mm_s = params.speed_up_mm_s
+        self.v_top = params.v_max_mm_s * 3 // 2
+        self.v_low = params.speed_up_mm_s if params.speed_up_mm_s > 0 else 1
+        self.speed = params.v_max_mm_s
+        self.floor = array("H", [0, 0, 0])
+        self.overlap = Overlap(hal, params)
+        self.backoff = Backoff(hal, params, wiggle=1)
+        self.nav = Navigator(hal, params)
+        self.learner = Learner(hal, params, self.NAME, 4, 8)
+        self.action = _NORMAL
+        self.state = _MOVING
+
+    def nbytes(self):
+        """Bytes of state this controller keeps between ticks (buffers, table, counters)."""
+        return (6 + self.overlap.nbytes() + self.backoff.nbytes() + self.nav.nbytes()
+                + self.learner.nbytes() + 7 * 4)
+
+    def act(self, a, q):
+        """Carry out action a, chosen in quadrant q."""
+        nav = self.nav
+        self.action = a
+        if a == _NORMAL:
+            nav.pick(q - 1 if q > 1 else 1)
+        elif a <= 4:
+            nav.pick(a)
+        elif a == _SPEED_UP:
+            self.speed = self.speed + self.step_mm_s if self.speed + self.step_mm_s < self.v_top else self.v_top
+        elif a == _SLOW_DOWN:
+            self.speed = self.speed - self.step_mm_s if self.speed - self.step_mm_s > self.v_low else self.v_low
+        if a != _STOP and nav.dest == 0:
+            nav.pick(q - 1 if q > 1 else 1)
+
+    def step(self):
+        hal = self.hal
+        hal.floor(self.floor)
+        q = quadrant_of(self.floor[0])
+        ov = self.overlap
+        ov.read()
+        n = hal.cluster_size()
+        if ov.too_much():
+            hal.drive(self.backoff.speed(ov.f_max), self.backoff.w)
+            hal.led(LED_CYAN)
+            self.state = _BACKOFF
+            return
+        self.backoff.stop()
+        nav = self.nav
+        nav.read_pose()
+        s = size_state(n, self.tr)
+        learner = self.learner
+        moving = self.action != _STOP
+        if (self.state == _BACKOFF or learner.a < 0 or s != learner.s or learner.due()
+                or (moving and nav.reached())):
+            self.act(learner.decide(s, n, ov), q)
+        if self.action == _STOP:
+            hal.drive(0, 0)
+            hal.led(LED_YELLOW)
+            self.state = _STOPPED
+            return
+        if nav.reached():
+            # Reached, and the action kept its target (speed up / slow down): the normal next spot.
+            nav.pick(q - 1 if q > 1 else 1)
+        nav.steer(self.speed)
+        hal.led(self.QUADRANT_LEDS[nav.dest - 1])
+        self.state = _MOVING

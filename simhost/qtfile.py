@@ -1,0 +1,110 @@
+"""Q-table files (`.qt`): the firmware's persistent blob, read and written by host tools.
+
+A `.qt` file is byte for byte what a learning controller keeps in its non-volatile store
+(`firmware.qtable` documents the format: magic, version, shape, controller name, scale, int16
+values, CRC-32). The checks are the firmware's own (`check_blob`), so the host refuses exactly
+what a robot would refuse; the refusal becomes a `QTableError` that names the file and the fault.
+Nothing is ever loaded with pickle or eval.
+
+Must not import tools.
+"""
+
+from __future__ import annotations
+
+from array import array
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from firmware.qtable import (
+    BLOB_ERRORS, BLOB_HEADER, BLOB_OK, NAME_MAX, SCALE, blob_size, check_blob, pack_blob, unpack_values,
+)
+from hal.errors import LcnError
+
+
+class QTableError(LcnError):
+    """A Q-table file or blob is missing, broken, or made for another controller."""
+
+
+@dataclass(frozen=True)
+class QTableFile:
+    """A decoded Q-table: its controller, shape and values (Q10 ints, scale 1024)."""
+
+    controller: str
+    states: int
+    actions: int
+    values: tuple[int, ...]
+
+    def as_array(self) -> np.ndarray:
+        """[states, actions] values as decimals (1.0 = 1024)."""
+        return np.array(self.values, dtype=np.float64).reshape(self.states, self.actions) / SCALE
+
+    def blob(self) -> bytes:
+        return encode_blob(self.controller, self.states, self.actions, self.values)
+
+
+def encode_blob(controller: str, states: int, actions: int, values) -> bytes:
+    """The firmware blob for a table (values: states * actions ints in int16 range)."""
+    name = controller.encode("ascii")
+    if not 1 <= len(name) <= NAME_MAX:
+        raise QTableError(f"controller name {controller!r} must be 1..{NAME_MAX} ASCII characters")
+    vals = array("h", [int(v) for v in values])
+    if len(vals) != states * actions:
+        raise QTableError(f"a {states} x {actions} table needs {states * actions} values, got {len(vals)}")
+    buf = bytearray(blob_size(states, actions, len(name)))
+    n = pack_blob(buf, name, states, actions, vals)
+    return bytes(buf[:n])
+
+
+def decode_blob(data: bytes, where: str, controller: str = "", states: int = 0, actions: int = 0) -> QTableFile:
+    """Check and decode a blob; `controller`, `states`, `actions` are expectations (empty/0: any)."""
+    buf = bytearray(data)
+    err = check_blob(buf, len(buf), controller.encode("ascii"), states, actions)
+    if err != BLOB_OK:
+        detail = ""
+        if err in (5, 6) and len(buf) >= BLOB_HEADER:  # shape or name: say what it is
+            got = bytes(buf[BLOB_HEADER:BLOB_HEADER + buf[7]]).decode("ascii", "replace")
+            detail = f" (it holds a {buf[5]} x {buf[6]} table for {got!r}"
+            detail += f"; {controller!r} needs {states} x {actions})" if controller else ")"
+        raise QTableError(f"{where}: Q-table refused: {BLOB_ERRORS[err]}{detail}")
+    s, a, L = buf[5], buf[6], buf[7]
+    vals = array("h", [0] * (s * a))
+    unpack_values(buf, vals, s * a)
+    name = bytes(buf[BLOB_HEADER:BLOB_HEADER + L]).decode("ascii", "replace")
+    return QTableFile(name, s, a, tuple(vals))
+
+
+def read_qt(path: str | Path, controller: str = "", states: int = 0, actions: int = 0) -> QTableFile:
+    p = Path(path)
+    if not p.is_file():
+        raise QTableError(f"Q-table file {str(p)!r} does not exist")
+    return decode_blob(p.read_bytes(), str(p), controller, states, actions)
+
+
+def write_qt(path: str | Path, table: QTableFile) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_bytes(table.blob())
+    tmp.replace(p)  # never leave a half-written table under the real name
+    return p
+
+
+def format_table(t: QTableFile, state_names=(), action_names=()) -> str:
+    """Text for `lcn qtable show`: values as decimals, the greedy action per state."""
+    states = list(state_names) if len(state_names) == t.states else [f"s{k}" for k in range(t.states)]
+    actions = list(action_names) if len(action_names) == t.actions else [f"a{k}" for k in range(t.actions)]
+    q = t.as_array()
+    w0 = max(len(s) for s in states + ["state"])
+    widths = [max(7, len(a)) for a in actions]
+    lines = [f"{t.controller}: {t.states} states x {t.actions} actions, scale {SCALE} = 1.0, "
+             f"{2 * t.states * t.actions} bytes of values"]
+    lines.append("  ".join(["state".ljust(w0)] + [a.rjust(w) for a, w in zip(actions, widths)] + ["greedy"]))
+    for k in range(t.states):
+        row = q[k]
+        best = np.flatnonzero(row == row.max())
+        greedy = "/".join(actions[b] for b in best) if len(best) < t.actions else "(all equal)"
+        cells = [f"{v:+.3f}".rjust(w) for v, w in zip(row, widths)]
+        lines.append("  ".join([states[k].ljust(w0)] + cells + [greedy]))
+    return "\n".join(lines)

@@ -1,0 +1,96 @@
+"""`lcn train`: Q-tables learned in the simulator, over episodes, at one or more learning rates.
+
+    lcn train --controller hrsf-rl --episodes 20 --ticks 10000 --seed 1000 --out tables/hrsf-rl.qt
+    lcn train --controller lrsf-rl --learning-rates 0.05,0.1,0.3 --out tables/lrsf-rl.qt
+
+Writes FILE.qt (the best learning rate's table; with several rates also FILE-lr<rate>.qt for
+each) and training.csv beside it (learning_rate, episode, seed, mean_reward,
+ticks_to_one_cluster, final_lcn_ratio). The best rate is the one with the highest mean reward
+over the last quarter of its episodes. Episodes use seeds S, S+1, ... (default S = 1000, apart
+from the evaluation seeds 0-9 of the paper's experiments).
+
+Host code; must not be imported by simhost, firmware or hal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+from firmware import CONTROLLERS
+from simhost.scenario import ScenarioError, load_scenario
+from simhost.qtfile import write_qt
+from simhost.training import TRAINING_COLUMNS, TrainingOutcome, train
+from tools.progress import ProgressBar
+
+LEARNERS = sorted(name for name, cls in CONTROLLERS.items() if hasattr(cls, "RL_ACTIONS"))
+
+
+def _rates(text: str) -> list[float]:
+    try:
+        rates = [float(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--learning-rates takes numbers separated by commas, got {text!r}")
+    if not rates:
+        raise argparse.ArgumentTypeError("--learning-rates needs at least one rate")
+    return rates
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--controller", required=True, choices=LEARNERS, help="the learning controller to train")
+    p.add_argument("--episodes", type=int, default=20, metavar="E", help="episodes per learning rate (default 20)")
+    p.add_argument("--ticks", type=int, metavar="T", help="ticks per episode (default: the scenario's, 10000)")
+    p.add_argument("--seed", type=int, default=1000, metavar="S", help="first episode's seed (default 1000)")
+    p.add_argument("--out", required=True, metavar="FILE.qt", help="where to write the trained table")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the paper's set-up)")
+    p.add_argument("--learning-rates", type=_rates, metavar="A[,A...]",
+                   help="learning rates to try (default: the scenario's, 0.1)")
+    p.add_argument("--per-robot", action="store_true",
+                   help="each robot learns its own table (default: one table shared by all robots)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario).with_overrides(controller=args.controller, ticks=args.ticks, seed=args.seed)
+    if args.episodes < 1:
+        raise ScenarioError(f"--episodes must be >= 1, got {args.episodes}")
+    out = Path(args.out)
+    if out.suffix != ".qt":
+        raise ScenarioError(f"--out must name a .qt file, got {str(out)!r}")
+    rates = args.learning_rates or [sc.learning_rate]
+    outcomes: list[TrainingOutcome] = []
+    for lr in rates:
+        bar = ProgressBar(args.episodes * sc.ticks, f"{sc.controller} lr={lr:g}", unit="ticks",
+                          enabled=False if args.quiet else None)
+
+        def episode_done(row: tuple, bar: ProgressBar = bar) -> None:
+            bar.postfix = f"episode {row[1] + 1}: mean reward {row[3]:+.3f}"
+            if not bar.enabled:
+                print(f"{sc.controller} lr={row[0]:g} episode {row[1] + 1}/{args.episodes} (seed {row[2]}): "
+                      f"mean reward {row[3]:+.3f}, one cluster at {row[4]}, final LCN ratio {row[5]:.3f}")
+
+        outcomes.append(train(sc, args.episodes, lr, shared=not args.per_robot,
+                              on_tick=bar.update, on_episode=episode_done))
+        bar.close()
+    best = max(outcomes, key=lambda o: o.score())
+    written = [write_qt(out, best.table)]
+    if len(outcomes) > 1:
+        for o in outcomes:
+            written.append(write_qt(out.with_name(f"{out.stem}-lr{o.learning_rate:g}.qt"), o.table))
+    csv_path = out.with_name("training.csv")
+    with csv_path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(TRAINING_COLUMNS)
+        for o in outcomes:
+            for row in o.rows:
+                w.writerow([f"{v:.6f}" if isinstance(v, float) else ("" if v is None else v) for v in row])
+    written.append(csv_path)
+    mode = "per-robot tables" if args.per_robot else "one shared table"
+    for o in outcomes:
+        mark = "  <- best" if o is best else ""
+        print(f"learning rate {o.learning_rate:g}: mean reward over the last quarter {o.score():+.3f}{mark}")
+    print(f"{sc.controller}: {args.episodes} episodes x {sc.ticks} ticks per rate, {mode}, seeds {sc.seed}.."
+          f"{sc.seed + args.episodes - 1}; best learning rate {best.learning_rate:g}")
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
