@@ -59,7 +59,7 @@ BLOB_SCALE = const(7)
 #: What each error code means, for logs and host tools.
 BLOB_ERRORS = (
     "ok",
-    "truncated (shorter than its header says)",
+    "truncated (its length does not match its header)",
     "not a Q-table (bad magic)",
     "unsupported format version",
     "corrupted (CRC-32 mismatch)",
@@ -140,8 +140,20 @@ def check_blob(buf, n, name, states, actions):
     s = buf[5]
     a = buf[6]
     L = buf[7]
+    if L < 1 or L > NAME_MAX:
+        return BLOB_TRUNCATED
+    # Name and shape first (a store may hold a longer blob than this controller reads): "made for
+    # another controller" is the useful answer; the CRC then vouches for every byte.
+    if len(name) and n >= BLOB_HEADER + L:
+        if L != len(name):
+            return BLOB_NAME
+        for k in range(L):
+            if buf[BLOB_HEADER + k] != name[k]:
+                return BLOB_NAME
+    if (states and s != states) or (actions and a != actions) or s * a == 0:
+        return BLOB_SHAPE
     size = blob_size(s, a, L)
-    if L < 1 or L > NAME_MAX or n < size:
+    if n < size:
         return BLOB_TRUNCATED
     crc_at = size - 4
     crc = bytearray(4)  # boot-time check: this is its one allocation
@@ -150,14 +162,6 @@ def check_blob(buf, n, name, states, actions):
         return BLOB_CRC
     if n != size:
         return BLOB_TRUNCATED  # trailing bytes: not this format
-    if (states and s != states) or (actions and a != actions) or s * a == 0:
-        return BLOB_SHAPE
-    if len(name):
-        if L != len(name):
-            return BLOB_NAME
-        for k in range(L):
-            if buf[BLOB_HEADER + k] != name[k]:
-                return BLOB_NAME
     p = BLOB_HEADER + L
     if buf[p] | (buf[p + 1] << 8) != SCALE:
         return BLOB_SCALE
