@@ -64,7 +64,7 @@ class Params:
         self.decision_ticks = 60
         #: RL: write the Q-table to the store every this many ticks while learning (0 = never).
         self.save_ticks = 3000
-        #: RL: 1 = learn online; 0 = frozen table. greedy = 1: never explore (evaluation).
+        #: RL: 1 = learn online; 0 = frozen table. greedy = 1: never explore (epsilon = 0).
         self.learn = 1
         self.greedy = 0
         #: Arena size, mm (LRSF picks targets in quadrants of it).

@@ -43,7 +43,8 @@ A scenario file holds any subset of these keys (everything else is refused):
     epsilon = 0.1                 # exploration, 0..1 (firmware: numerator/65536)
     decision_ticks = 60           # a decision epoch at least this often
     save_ticks = 3000             # write the Q-table to the store this often (0 = never)
-    frozen = false                # true: no learning, greedy choices (evaluation)
+    frozen = false                # true: the table does not learn (it still explores: see greedy)
+    greedy = false                # true: never explore, always a best action
 
 A wrong key, a wrong type or an impossible value raises `ScenarioError` with one line that names
 the key and what is allowed. `Scenario.to_toml()` writes the fully resolved scenario, which
@@ -117,6 +118,7 @@ class Scenario:
     decision_ticks: int = 60
     save_ticks: int = 3000
     frozen: bool = False
+    greedy: bool = False
     #: Folder that relative paths (the field image) are resolved against.
     base_dir: str = "."
 
@@ -160,7 +162,7 @@ class Scenario:
         p.decision_ticks = self.decision_ticks
         p.save_ticks = self.save_ticks
         p.learn = 0 if self.frozen else 1
-        p.greedy = 1 if self.frozen else 0
+        p.greedy = 1 if self.greedy else 0
         for name, value in self.params:
             setattr(p, name, value)
         return p
@@ -219,6 +221,7 @@ class Scenario:
                 "decision_ticks": self.decision_ticks,
                 "save_ticks": self.save_ticks,
                 "frozen": self.frozen,
+                "greedy": self.greedy,
             },
         }
 
@@ -239,7 +242,7 @@ _FIELD = {"kind": str, "resolution": int, "image": str, "value": float, "samplin
 _CIRCLE = {"kind": str, "x_mm": float, "y_mm": float, "radius_mm": float}
 _BOX = {"kind": str, "x_mm": float, "y_mm": float, "width_mm": float, "height_mm": float, "angle_deg": float}
 _LEARNING = {"learning_rate": float, "discount": float, "epsilon": float, "decision_ticks": int,
-             "save_ticks": int, "frozen": bool}
+             "save_ticks": int, "frozen": bool, "greedy": bool}
 _TYPE_WORDS = {int: "an integer", float: "a number", str: "a string", dict: "a table", list: "an array of tables",
                bool: "true or false"}
 
@@ -403,6 +406,7 @@ def validate(sc: Scenario, where: str = "scenario") -> None:
     _need(type(sc.save_ticks) is int and 0 <= sc.save_ticks <= 10**9, where,
           f"'learning.save_ticks' must be an integer 0..10**9 (0 = never), got {sc.save_ticks!r}")
     _need(type(sc.frozen) is bool, where, f"'learning.frozen' must be true or false, got {sc.frozen!r}")
+    _need(type(sc.greedy) is bool, where, f"'learning.greedy' must be true or false, got {sc.greedy!r}")
     for name, value in sc.params:
         lo, hi = Params.TUNABLE[name]
         _need(lo <= value <= hi, where, f"'params.{name}' must be {lo}..{hi}, got {value}")

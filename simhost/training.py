@@ -75,7 +75,7 @@ def train(
     """Train `scenario.controller` for `episodes` episodes at one learning rate."""
     if episodes < 1:
         raise InitError(f"episodes must be >= 1, got {episodes}")
-    base = scenario.with_overrides(learning_rate=learning_rate, frozen=False)
+    base = scenario.with_overrides(learning_rate=learning_rate, frozen=False, greedy=False)
     stores: bytes | list[bytes] | None = None
     rows: list[tuple] = []
     table: QTableFile | None = None

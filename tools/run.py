@@ -46,7 +46,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<controller>-<seed>/)")
     p.add_argument("--qtable", metavar="FILE.qt", help="learning controllers: every robot boots from this table")
     p.add_argument("--frozen", action="store_true",
-                   help="learning controllers: no learning, greedy choices (evaluate a table as it is)")
+                   help="learning controllers: the table does not learn (evaluate a table as it is)")
+    p.add_argument("--greedy", action="store_true",
+                   help="learning controllers: never explore (epsilon = 0), always a best action")
     p.add_argument("--verbose", action="store_true", help="also print each robot's controller state size")
     p.add_argument("--no-png", action="store_true", help="skip final.png (faster for batch runs)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -56,7 +58,7 @@ def resolve_scenario(args: argparse.Namespace) -> Scenario:
     sc = load_scenario(args.scenario)
     return sc.with_overrides(
         controller=args.controller, robots=args.robots, ticks=args.ticks, seed=args.seed,
-        coverage_radius_mm=args.coverage_radius, frozen=True if args.frozen else None,
+        coverage_radius_mm=args.coverage_radius, frozen=True if args.frozen else None, greedy=True if args.greedy else None,
     )
 
 
