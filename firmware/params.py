@@ -28,6 +28,12 @@ class Params:
         "coverage_estimate": (0, 1),
     }
 
+    #: Every field, in a fixed order: a recording (hal.replay) stores the values in this order.
+    FIELDS = ("tr", "r_c_mm", "v_max_mm_s", "w_max_mrad_s", "v_unit_mm_s", "gentle_turn_permille",
+              "backoff_window_ticks", "wait_ticks", "leave_ticks", "target_tol_mm", "speed_up_mm_s",
+              "coverage_estimate", "alpha_256", "gamma_256", "eps16", "decision_ticks", "save_ticks",
+              "learn", "greedy", "arena_w_mm", "arena_h_mm", "tau_floor")
+
     def __init__(self):
         #: TR, robots in the swarm.
         self.tr = 8

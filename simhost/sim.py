@@ -26,6 +26,7 @@ import math
 import time
 import traceback
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -36,6 +37,7 @@ from hal.palette import LED_FAULT
 from simhost.field import Field
 from simhost.metrics import METRIC_COLUMNS, frame_metrics_from_pairs, time_to_one_cluster, time_to_stable_cluster
 from simhost.placement import place_robots
+from simhost.recording import RecordingSimHal, write_recording
 from simhost.scenario import Scenario
 from simhost.sensors import SensorModel
 from simhost.simhal import SimClock, SimHal
@@ -118,6 +120,7 @@ class Simulation:
         every robot, or a list with one per robot.
     :param shared_table: learning controllers share robot 0's Q-table (a training mode: on
         real robots every table is a robot's own).
+    :param record_io: record every robot's HAL traffic (`simhost.recording`), for `save_recording`.
     """
 
     def __init__(
@@ -126,6 +129,7 @@ class Simulation:
         controller_cls: type | None = None,
         stores: bytes | list[bytes] | None = None,
         shared_table: bool = False,
+        record_io: bool = False,
     ) -> None:
         sc = scenario
         self.scenario = sc
@@ -147,8 +151,10 @@ class Simulation:
             stores = [bytes(stores or b"")] * n
         if len(stores) != n:
             raise InitError(f"stores: {len(stores)} given for {n} robots")
+        hal_cls = RecordingSimHal if record_io else SimHal
+        self.record_io = record_io
         self.hals = [
-            SimHal(k, self.clock, self.cmd_v, self.cmd_w, self.cmd_led, sc.v_limit_mm_s, sc.w_limit_mrad_s, sc.seed,
+            hal_cls(k, self.clock, self.cmd_v, self.cmd_w, self.cmd_led, sc.v_limit_mm_s, sc.w_limit_mrad_s, sc.seed,
                    store=bytearray(stores[k]))
             for k in range(n)
         ]
@@ -182,6 +188,12 @@ class Simulation:
         """Each robot's `firmware.learner.Learner`, or [] for a controller that does not learn."""
         return [c.learner for c in self.controllers if getattr(c, "learner", None) is not None]
 
+    def save_recording(self, path) -> "Path":
+        """Write the HAL traffic recorded so far (needs record_io=True)."""
+        if not self.record_io:
+            raise InitError("save_recording: this simulation was not started with record_io=True")
+        return write_recording(path, self.scenario.controller, self.clock.tick, self.params, self.hals)
+
     def state_bytes(self) -> int:
         """The controller's state in bytes per robot (its own `nbytes()`), 0 if it does not say."""
         c = self.controllers[0] if self.controllers else None
@@ -200,6 +212,10 @@ class Simulation:
         """Step 2: every live robot's firmware runs once."""
         controllers = self.controllers
         dead = None
+        if self.record_io:
+            tick = self.clock.tick
+            for k in self._active:
+                self.hals[k].begin_tick(tick)
         for k in self._active:
             try:
                 controllers[k].step()

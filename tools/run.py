@@ -50,6 +50,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--greedy", action="store_true",
                    help="learning controllers: never explore (epsilon = 0), always a best action")
     p.add_argument("--verbose", action="store_true", help="also print each robot's controller state size")
+    p.add_argument("--record-io", metavar="FILE",
+                   help="record every HAL reading and actuator call of every robot (for replay under MicroPython)")
     p.add_argument("--no-png", action="store_true", help="skip final.png (faster for batch runs)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -147,7 +149,7 @@ def main(args: argparse.Namespace) -> int:
     if args.record_every < 1:
         raise ScenarioError(f"--record-every must be >= 1, got {args.record_every}")
     out = Path(args.out) if args.out else Path("runs") / f"{sc.controller}-{sc.seed}"
-    sim = Simulation(sc, stores=boot_table(sc, args.qtable))
+    sim = Simulation(sc, stores=boot_table(sc, args.qtable), record_io=bool(args.record_io))
     if args.verbose:
         size = sim.state_bytes()
         learners = sim.learners()
@@ -162,6 +164,9 @@ def main(args: argparse.Namespace) -> int:
     tables = write_tables(out, sim)
     if tables:
         paths.append(out / "qtables")
+    if args.record_io:
+        rec = sim.save_recording(args.record_io)
+        print(f"recorded the HAL traffic of {sc.robots} robots x {sc.ticks} ticks: {rec} ({rec.stat().st_size:,} bytes)")
     print(summary_line(result, out))
     print("wrote " + ", ".join(p.name for p in paths) + f" in {out}/")
     return 0

@@ -1,0 +1,251 @@
+"""Recorded HAL traffic, and a HAL that replays it: one firmware, checked call for call on any host.
+
+A recording (written by `lcn run --record-io FILE`, see simhost/recording.py) holds, for every
+robot, every HAL reading the simulator served and every actuator call the firmware made, tick by
+tick, as little-endian int32 words (`array('i')`), which MicroPython reads with `readinto`:
+
+    header   magic 0x524E434C ("LCNR"), version 1, robots N, ticks T,
+             name length L, then L words (one ASCII byte each: the controller's name),
+             P, then P words: the Params values in firmware.params.Params.FIELDS order,
+             N words: each robot's stream offset (in words from the file's start),
+             N words: each robot's stream length (words)
+    stream   events, each a code and its values:
+             TICK t | FLOOR a b c | OBSTACLE bits | NEIGHBORS n d1..dn | CLUSTER_SIZE n |
+             COVERAGE c | POSE x y h | TICKS t | RAND r | STORE_READ n b1..bn |
+             DRIVE v w | LED c | STORE_WRITE n b1..bn
+             (bytes one per word, so no word leaves 31 bits). Events before the first TICK are
+             the controller's construction (its boot-time store_read, say).
+
+`ReplayHal` serves the readings back in order and compares each actuator call with the recorded
+one. It never raises and never allocates inside a call (it runs under `heap_lock()`): on the
+first divergence it sets `mismatch` (1), `mismatch_code` (the event it expected),
+`mismatch_tick` and `mismatch_call`, and from then on serves zeros. `calls` counts the actuator
+calls compared. `begin_tick()` consumes the TICK event that starts each step.
+
+MicroPython-compatible: imports only array and hal.
+"""
+
+from array import array
+
+from hal.compat import const
+from hal.contract import Hal
+
+MAGIC = const(0x524E434C)
+VERSION = const(1)
+
+EV_TICK = const(1)
+EV_FLOOR = const(2)
+EV_OBSTACLE = const(3)
+EV_NEIGHBORS = const(4)
+EV_CLUSTER_SIZE = const(5)
+EV_COVERAGE = const(6)
+EV_POSE = const(7)
+EV_TICKS = const(8)
+EV_RAND = const(9)
+EV_STORE_READ = const(10)
+EV_DRIVE = const(11)
+EV_LED = const(12)
+EV_STORE_WRITE = const(13)
+#: Names of the event codes, for messages (index = code).
+EVENT_NAMES = ("?", "tick", "floor", "obstacle", "neighbors", "cluster_size", "cluster_coverage", "pose",
+               "ticks", "rand", "store_read", "drive", "led", "store_write")
+
+
+class ReplayHal(Hal):
+    """Serves one robot's recorded stream (an array('i')) to its firmware."""
+
+    has_pose = True
+    has_tracker = True
+
+    def __init__(self, words, start=0, length=-1):
+        self.w = words
+        self.p = start
+        self.end = len(words) if length < 0 else start + length
+        self.tick = -1
+        self.calls = 0
+        self.mismatch = 0
+        self.mismatch_code = 0
+        self.mismatch_tick = 0
+        self.mismatch_call = 0
+
+    def _take(self, code):
+        """Consume the next event if it is `code`; else record the divergence. 1 when taken."""
+        if self.mismatch:
+            return 0
+        if self.p < self.end and self.w[self.p] == code:
+            self.p += 1
+            return 1
+        self.mismatch = 1
+        self.mismatch_code = code
+        self.mismatch_tick = self.tick
+        self.mismatch_call = self.calls
+        return 0
+
+    def _diverged(self, code):
+        self.mismatch = 1
+        self.mismatch_code = code
+        self.mismatch_tick = self.tick
+        self.mismatch_call = self.calls
+
+    def begin_tick(self):
+        """Start the next recorded step: its tick, or -1 at the end of the stream."""
+        if self.mismatch or self.p >= self.end or self.w[self.p] != EV_TICK:
+            return -1
+        self.tick = self.w[self.p + 1]
+        self.p += 2
+        return self.tick
+
+    def done(self):
+        """1 when every recorded event has been consumed (and nothing diverged)."""
+        return 1 if (not self.mismatch and self.p == self.end) else 0
+
+    # -- readings ----------------------------------------------------------------------
+
+    def floor(self, buf3):
+        if not self._take(EV_FLOOR):
+            buf3[0] = 0
+            buf3[1] = 0
+            buf3[2] = 0
+            return 3
+        w = self.w
+        p = self.p
+        buf3[0] = w[p]
+        buf3[1] = w[p + 1]
+        buf3[2] = w[p + 2]
+        self.p = p + 3
+        return 3
+
+    def _one(self, code):
+        if not self._take(code):
+            return 0
+        v = self.w[self.p]
+        self.p += 1
+        return v
+
+    def obstacle(self):
+        return self._one(EV_OBSTACLE)
+
+    def neighbors(self, buf):
+        if not self._take(EV_NEIGHBORS):
+            return 0
+        w = self.w
+        n = w[self.p]
+        self.p += 1
+        if n > len(buf):
+            self._diverged(EV_NEIGHBORS)
+            return 0
+        for k in range(n):
+            buf[k] = w[self.p + k]
+        self.p += n
+        return n
+
+    def cluster_size(self):
+        return self._one(EV_CLUSTER_SIZE)
+
+    def cluster_coverage(self):
+        return self._one(EV_COVERAGE)
+
+    def pose(self, buf3):
+        if not self._take(EV_POSE):
+            buf3[0] = 0
+            buf3[1] = 0
+            buf3[2] = 0
+            return 3
+        w = self.w
+        p = self.p
+        buf3[0] = w[p]
+        buf3[1] = w[p + 1]
+        buf3[2] = w[p + 2]
+        self.p = p + 3
+        return 3
+
+    def ticks(self):
+        return self._one(EV_TICKS)
+
+    def rand(self):
+        return self._one(EV_RAND)
+
+    def store_read(self, buf):
+        if not self._take(EV_STORE_READ):
+            return 0
+        w = self.w
+        n = w[self.p]
+        self.p += 1
+        m = n if n < len(buf) else len(buf)
+        for k in range(m):
+            buf[k] = w[self.p + k]
+        self.p += n
+        return m
+
+    # -- actuator calls, compared ------------------------------------------------------
+
+    def drive(self, v, w):
+        if self._take(EV_DRIVE):
+            if self.w[self.p] != v or self.w[self.p + 1] != w:
+                self._diverged(EV_DRIVE)
+            self.p += 2
+        self.calls += 1
+
+    def led(self, color):
+        if self._take(EV_LED):
+            if self.w[self.p] != color:
+                self._diverged(EV_LED)
+            self.p += 1
+        self.calls += 1
+
+    def store_write(self, buf):
+        if self._take(EV_STORE_WRITE):
+            w = self.w
+            n = w[self.p]
+            if n != len(buf):
+                self._diverged(EV_STORE_WRITE)
+            else:
+                for k in range(n):
+                    if w[self.p + 1 + k] != buf[k]:
+                        self._diverged(EV_STORE_WRITE)
+                        break
+            self.p += 1 + n
+        self.calls += 1
+        return len(buf)
+
+
+class Recording:
+    """A recording's header, read from an open binary file; streams are loaded one robot at a time.
+
+    Reading allocates (buffers sized from the header): do it before any heap_lock().
+    """
+
+    def __init__(self, f):
+        self.f = f
+        head = array("i", [0] * 5)
+        f.readinto(head)
+        if head[0] != MAGIC:
+            raise ValueError("not an lcn-swarm recording (bad magic)")
+        if head[1] != VERSION:
+            raise ValueError("unsupported recording version")
+        self.robots = head[2]
+        self.ticks = head[3]
+        name = array("i", [0] * head[4])
+        f.readinto(name)
+        self.controller = "".join([chr(c) for c in name])
+        count = array("i", [0])
+        f.readinto(count)
+        self.params = array("i", [0] * count[0])
+        f.readinto(self.params)
+        self.offsets = array("i", [0] * self.robots)
+        f.readinto(self.offsets)
+        self.lengths = array("i", [0] * self.robots)
+        f.readinto(self.lengths)
+
+    def apply_params(self, params, fields):
+        """Set `params`' attributes named by `fields` (Params.FIELDS) from the header."""
+        for k in range(len(fields)):
+            setattr(params, fields[k], self.params[k])
+        return params
+
+    def stream(self, robot):
+        """Robot `robot`'s events as an array('i')."""
+        words = array("i", [0] * self.lengths[robot])
+        self.f.seek(4 * self.offsets[robot])
+        self.f.readinto(words)
+        return words

@@ -1,0 +1,116 @@
+"""Host side of the MicroPython tests: run a script under real MicroPython, compile with mpy-cross.
+
+`run_script(code, files)` runs `code` under the WebAssembly MicroPython of the npm package
+@micropython/micropython-webassembly-pyscript (installed by `make test` from package-lock.json),
+with the repository's hal/ and firmware/ (or their .mpy builds) in its file system.
+`compile_mpy(out_dir)` builds every hal/ and firmware/ module with mpy-cross (PyPI, the same
+MicroPython release as the npm package) and returns the .mpy sizes.
+
+A missing Node.js, npm package or mpy-cross is an error, never a skip: `make test` installs them.
+"""
+
+from __future__ import annotations
+
+import ast
+import tempfile
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+RUNNER = Path(__file__).with_name("run_micropython.mjs")
+PACKAGE = ROOT / "node_modules" / "@micropython" / "micropython-webassembly-pyscript"
+FIRMWARE_PACKAGES = ("hal", "firmware")
+
+
+class MicroPythonMissing(RuntimeError):
+    pass
+
+
+@dataclass
+class MpResult:
+    returncode: int
+    stdout: str
+    stderr: str
+
+    def lines(self, prefix: str) -> list[str]:
+        return [ln for ln in self.stdout.splitlines() if ln.startswith(prefix)]
+
+
+def node() -> str:
+    exe = shutil.which("node")
+    if exe is None:
+        raise MicroPythonMissing("node is not on PATH: install Node.js 18+ (make test needs it)")
+    if not PACKAGE.is_dir():
+        raise MicroPythonMissing(f"{PACKAGE} is missing: run `make test` (it runs `npm ci`)")
+    return exe
+
+
+def run_script(code: str, files: dict[str, Path] | None = None, modules: Path | None = None,
+               timeout: float = 600.0, heap: int = 8 * 1024 * 1024) -> MpResult:
+    """Run `code` under MicroPython; `files` maps MicroPython paths to host files to copy in."""
+
+
+    with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as fh:
+        fh.write(code)
+        path = fh.name
+    cmd = [node(), str(RUNNER), "--root", str(ROOT), "--script", path, "--heap", str(heap)]
+    if modules is not None:
+        cmd += ["--modules", str(modules)]
+    for target, host in (files or {}).items():
+        cmd += ["--file", f"{host}={target}"]
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    finally:
+        Path(path).unlink(missing_ok=True)
+    return MpResult(out.returncode, out.stdout, out.stderr)
+
+
+def mpy_cross() -> list[str]:
+    exe = Path(sys.executable).with_name("mpy-cross")
+    if exe.is_file():
+        return [str(exe)]
+    found = shutil.which("mpy-cross")
+    if found is None:
+        raise MicroPythonMissing("mpy-cross is missing: `make test` installs it (the dev extra)")
+    return [found]
+
+
+def compile_mpy(out_dir: Path) -> dict[str, int]:
+    """Compile every hal/ and firmware/ module to out_dir/<pkg>/<mod>.mpy; {module: bytes}."""
+    sizes: dict[str, int] = {}
+    for pkg in FIRMWARE_PACKAGES:
+        (out_dir / pkg).mkdir(parents=True, exist_ok=True)
+        for src in sorted((ROOT / pkg).glob("*.py")):
+            dst = out_dir / pkg / (src.stem + ".mpy")
+            res = subprocess.run(mpy_cross() + ["-o", str(dst), str(src)], capture_output=True, text=True)
+            if res.returncode != 0:
+                raise RuntimeError(f"mpy-cross failed on {src.relative_to(ROOT)}: {res.stderr.strip()}")
+            sizes[f"{pkg}.{src.stem}"] = dst.stat().st_size
+    return sizes
+
+
+def module_closure(module: str) -> set[str]:
+    """The hal/firmware modules `module` needs (itself included), from their imports."""
+    seen: set[str] = set()
+    todo = [module]
+    while todo:
+        mod = todo.pop()
+        if mod in seen:
+            continue
+        path = ROOT / Path(*mod.split(".")).with_suffix(".py")
+        if not path.is_file():
+            path = ROOT / Path(*mod.split(".")) / "__init__.py"
+            if not path.is_file():
+                continue
+        seen.add(mod)
+        if path.name == "__init__.py":
+            continue  # a package's __init__ is not pulled in by its submodules here
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in FIRMWARE_PACKAGES:
+                todo.append(node.module)
+            elif isinstance(node, ast.Import):
+                todo += [a.name for a in node.names if a.name.split(".")[0] in FIRMWARE_PACKAGES]
+    return seen
