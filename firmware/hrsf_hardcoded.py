@@ -18,12 +18,10 @@ Needs the floor sensors, the range sensor and the tracker's cluster_size(). Inte
 allocation in step(). Imports only array, hal and firmware.
 """
 
-from array import array
-
 from firmware.backoff import Backoff
 from firmware.orbit import orbit_turn
 from firmware.overlap import Overlap
-from hal.compat import const
+from hal.compat import const, zeros
 from hal.contract import require_tracker
 from hal.palette import LED_GREEN, LED_RED, LED_YELLOW
 
@@ -47,7 +45,7 @@ class HrsfHardcoded:
         self.w_max = params.w_max_mrad_s
         self.w_gentle = params.w_max_mrad_s * params.gentle_turn_permille // 1000
         self.tau_floor = params.tau_floor
-        self.floor = array("H", [0, 0, 0])
+        self.floor = zeros("H", 3)
         self.overlap = Overlap(hal, params)
         self.backoff = Backoff(hal, params)
         self.lowest = 1023

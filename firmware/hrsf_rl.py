@@ -18,12 +18,10 @@ and tolerates small ones; ARCHITECTURE.md's prototype ended bunched, overlaps 0.
 Integers only, no allocation in step(). Imports only array, hal and firmware.
 """
 
-from array import array
-
 from firmware.learner import Learner
 from firmware.orbit import orbit_turn
 from firmware.overlap import Overlap
-from hal.compat import const
+from hal.compat import const, zeros
 from hal.contract import require_tracker
 from hal.palette import LED_PURPLE, LED_RED, LED_YELLOW
 
@@ -64,7 +62,7 @@ class HrsfRl:
         self.w_max = params.w_max_mrad_s
         self.w_gentle = params.w_max_mrad_s * params.gentle_turn_permille // 1000
         self.tau_floor = params.tau_floor
-        self.floor = array("H", [0, 0, 0])
+        self.floor = zeros("H", 3)
         self.overlap = Overlap(hal, params)
         self.learner = Learner(hal, params, self.NAME, 4, 3)
         self.lowest = 1023

@@ -22,12 +22,10 @@ Needs floor, range, pose and the tracker. Integers only, no allocation in step()
 Imports only array, hal and firmware.
 """
 
-from array import array
-
 from firmware.backoff import Backoff
 from firmware.navigate import Navigator, quadrant_of
 from firmware.overlap import Overlap
-from hal.compat import const
+from hal.compat import const, zeros
 from hal.contract import require_pose, require_tracker
 from hal.palette import LED_BLUE, LED_CYAN, LED_GREEN, LED_PURPLE, LED_RED, LED_YELLOW
 
@@ -52,7 +50,7 @@ class LrsfHardcoded:
         self.v_max = params.v_max_mm_s
         self.wait_ticks = params.wait_ticks
         self.leave_ticks = params.leave_ticks
-        self.floor = array("H", [0, 0, 0])
+        self.floor = zeros("H", 3)
         self.overlap = Overlap(hal, params)
         self.backoff = Backoff(hal, params, wiggle=1)
         self.nav = Navigator(hal, params)

@@ -16,13 +16,11 @@ yellow stopped, cyan backing off. `state`: 0 moving, 1 back-off, 2 stopped.
 Integers only, no allocation in step(). Imports only array, hal and firmware.
 """
 
-from array import array
-
 from firmware.backoff import Backoff
 from firmware.learner import Learner
 from firmware.navigate import Navigator, quadrant_of
 from firmware.overlap import Overlap
-from hal.compat import const
+from hal.compat import const, zeros
 from hal.contract import require_pose, require_tracker
 from hal.palette import LED_BLUE, LED_CYAN, LED_GREEN, LED_PURPLE, LED_RED, LED_YELLOW
 
@@ -66,7 +64,7 @@ class LrsfRl:
         self.v_top = params.v_max_mm_s * 3 // 2
         self.v_low = params.speed_up_mm_s if params.speed_up_mm_s > 0 else 1
         self.speed = params.v_max_mm_s
-        self.floor = array("H", [0, 0, 0])
+        self.floor = zeros("H", 3)
         self.overlap = Overlap(hal, params)
         self.backoff = Backoff(hal, params, wiggle=1)
         self.nav = Navigator(hal, params)

@@ -10,10 +10,8 @@ Shared by the LRSF controllers. Integers only; `pick`, `reached` and `steer` all
 Imports only array, hal and firmware.
 """
 
-from array import array
-
 from firmware.geometry import atan2_mrad, wrap_mrad
-from hal.compat import const
+from hal.compat import const, zeros
 
 _QUARTER_MRAD = const(1571)
 _TURN_GAIN = const(3)
@@ -34,7 +32,7 @@ class Navigator:
         self.half_h = params.arena_h_mm // 2
         self.margin = params.r_c_mm // 2
         self.tol2 = params.target_tol_mm * params.target_tol_mm
-        self.pose = array("h", [0, 0, 0])
+        self.pose = zeros("h", 3)
         self.tx = 0
         self.ty = 0
         self.dest = 0  # destination quadrant 1..4; 0 = no target

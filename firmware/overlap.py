@@ -6,9 +6,8 @@ neighbour, TR - 1, at least 1) and keeps the results in attributes; it allocates
 Imports only array, hal and firmware.
 """
 
-from array import array
-
 from firmware.geometry import GOOD_FRAC, lens_frac
+from hal.compat import zeros
 
 
 class Overlap:
@@ -18,7 +17,7 @@ class Overlap:
         self.hal = hal
         self.r_c = params.r_c_mm
         size = params.tr - 1
-        self.dist = array("H", [0] * (size if size > 0 else 1))
+        self.dist = zeros("H", size if size > 0 else 1)
         self.n = 0
         self.f_max = 0
 

@@ -35,7 +35,7 @@ Imports only array, hal and firmware.
 
 from array import array
 
-from hal.compat import const
+from hal.compat import const, zeros
 
 SCALE = const(1024)
 _Q_MAX = const(32767)
@@ -193,7 +193,7 @@ class QTable:
         self.hal = hal
         self.states = states
         self.actions = actions
-        self.values = array("h", [0] * (states * actions))
+        self.values = zeros("h", states * actions)
         self.alpha = alpha
         self.gamma = gamma
         self.eps16 = eps16

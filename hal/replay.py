@@ -27,7 +27,7 @@ MicroPython-compatible: imports only array and hal.
 
 from array import array
 
-from hal.compat import const
+from hal.compat import const, zeros
 from hal.contract import Hal
 
 MAGIC = const(0x524E434C)
@@ -217,7 +217,7 @@ class Recording:
 
     def __init__(self, f):
         self.f = f
-        head = array("i", [0] * 5)
+        head = zeros("i", 5)
         f.readinto(head)
         if head[0] != MAGIC:
             raise ValueError("not an lcn-swarm recording (bad magic)")
@@ -225,16 +225,16 @@ class Recording:
             raise ValueError("unsupported recording version")
         self.robots = head[2]
         self.ticks = head[3]
-        name = array("i", [0] * head[4])
+        name = zeros("i", head[4])
         f.readinto(name)
         self.controller = "".join([chr(c) for c in name])
-        count = array("i", [0])
+        count = zeros("i", 1)
         f.readinto(count)
-        self.params = array("i", [0] * count[0])
+        self.params = zeros("i", count[0])
         f.readinto(self.params)
-        self.offsets = array("i", [0] * self.robots)
+        self.offsets = zeros("i", self.robots)
         f.readinto(self.offsets)
-        self.lengths = array("i", [0] * self.robots)
+        self.lengths = zeros("i", self.robots)
         f.readinto(self.lengths)
 
     def apply_params(self, params, fields):
@@ -245,7 +245,7 @@ class Recording:
 
     def stream(self, robot):
         """Robot `robot`'s events as an array('i')."""
-        words = array("i", [0] * self.lengths[robot])
+        words = zeros("i", self.lengths[robot])
         self.f.seek(4 * self.offsets[robot])
         self.f.readinto(words)
         return words

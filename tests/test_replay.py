@@ -86,3 +86,13 @@ def test_lcn_run_record_io_writes_a_replayable_file(tmp_path, capsys):
     rec, hal, _ = replay(rec_path, 5)
     assert rec.controller == "hrsf-hardcoded" and hal.done()
     assert EV_LED in data
+
+
+def test_lcn_replay_in_cpython_reports_all_equal(tmp_path, capsys):
+    _, path = record(tmp_path, "hrsf-rl", 60)
+    assert lcn(["replay", str(path), "--cpython"]) == 0
+    assert "8 robots x 60 ticks replayed under CPython" in capsys.readouterr().out.splitlines()[-1]
+    bad = tmp_path / "bad.lcnr"
+    bad.write_bytes(b"nope" * 10)
+    assert lcn(["replay", str(bad)]) == 2
+    assert "bad magic" in capsys.readouterr().err

@@ -16,7 +16,7 @@ from hal.errors import LcnError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from tools import qtable, run, train
+    from tools import qtable, replay, run, train
 
     parser = argparse.ArgumentParser(
         prog="lcn",
@@ -41,6 +41,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.add_arguments(p)
     p.set_defaults(func=train.main)
+    p = sub.add_parser(
+        "replay",
+        help="replay a --record-io recording under MicroPython",
+        description="Replay a recording (lcn run --record-io) under real MicroPython, every step() heap-locked, "
+        "and check every actuator call against the recorded one.",
+    )
+    replay.add_arguments(p)
+    p.set_defaults(func=replay.main)
     p = sub.add_parser("qtable", help="inspect Q-table files", description="Inspect Q-table (.qt) files.")
     qtable.add_arguments(p)
     p.set_defaults(func=qtable.main)
@@ -52,6 +60,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # the reader went away (lcn ... | head): not an error of ours
+        sys.stderr.close()
+        return 0
     except LcnError as exc:
         print(f"lcn {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -154,7 +154,8 @@ def main(args: argparse.Namespace) -> int:
         size = sim.state_bytes()
         learners = sim.learners()
         table = f" (Q-table {learners[0].q.nbytes()} B)" if learners else ""
-        print(f"{sc.controller}: controller state {size} B per robot{table}, {sc.robots} robots")
+        print(f"{sc.controller}: controller state {size} B of data per robot{table}, {sc.robots} robots "
+              "(on MicroPython the objects holding it take more heap: make test prints the measured bytes)")
     bar = ProgressBar(sc.ticks, f"{sc.controller} seed {sc.seed}", unit="ticks", enabled=None if not args.quiet else False)
     result = sim.run(record_every=args.record_every, progress=lambda done, total: bar.update(done))
     bar.close()

@@ -19,13 +19,13 @@ from firmware import CONTROLLERS
 from simhost.qtfile import encode_blob
 from simhost.scenario import Scenario
 from simhost.sim import Simulation
-from tests.mpy.alloc_scan import allocating_constructs
-from tests.mpy.mprun import ROOT, compile_mpy, module_closure, run_script
+from tools.alloc_scan import allocating_constructs
+from tools.mprun import REPLAY_MAIN, ROOT, compile_mpy, module_closure, run_script
 
 TICKS = 2000
 ROBOTS = 8
 HERE = Path(__file__).parent
-REPLAY = (HERE / "replay_script.py").read_text()
+REPLAY = REPLAY_MAIN.read_text()
 
 
 def parse(line: str) -> dict[str, str]:
@@ -192,3 +192,12 @@ print("WIDTHS", extremes())
     res = run_script(code)
     assert res.returncode == 0, res.stderr
     assert res.lines("WIDTHS") == ["WIDTHS ok"]
+
+
+def test_lcn_replay_runs_a_recording_under_micropython(recordings, capsys):
+    from tools.cli import main as lcn
+
+    path, _ = recordings["lrsf-hardcoded"]
+    assert lcn(["replay", str(path)]) == 0
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert "replayed under MicroPython" in last and "heap-locked" in last and last.endswith("all equal")

@@ -1,7 +1,7 @@
 // Run a script under real MicroPython (the WebAssembly port, npm @micropython/micropython-webassembly-pyscript)
 // with the project's hal/ and firmware/ in its file system.
 //
-//   node tests/mpy/run_micropython.mjs --root REPO --script FILE [--modules DIR] [--file HOST=MP]... [--heap BYTES]
+//   node tools/mp/run_micropython.mjs --root REPO --script FILE [--modules DIR] [--file HOST=MP]... [--heap BYTES]
 //
 // --modules DIR: copy hal/ and firmware/ from DIR (e.g. a folder of .mpy files from mpy-cross) instead of REPO.
 // --file HOST=MP: also copy the host file HOST to the MicroPython path MP.

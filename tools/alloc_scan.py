@@ -5,6 +5,8 @@ names the constructs in its methods that allocate on MicroPython: float literals
 division (boxed floats), list/dict/set/tuple displays and comprehensions, f-strings and string
 formatting, lambdas and nested functions (closures), calls of float/list/dict/set/tuple/str/bytes/
 bytearray/array. It reads files only.
+
+Host code; must not be imported by simhost, firmware or hal.
 """
 
 from __future__ import annotations

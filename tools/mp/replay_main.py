@@ -1,5 +1,5 @@
-# Runs under MicroPython (tests/mpy/run_micropython.mjs): replay a recording robot by robot, every
-# step() inside heap_lock(), and print one line per robot. Host tests parse the lines:
+# Runs under MicroPython (tools/mp/run_micropython.mjs): replay a recording robot by robot, every
+# step() inside heap_lock(), and print one line per robot. `lcn replay` and the tests parse them:
 #   VERSION <sys.version>
 #   HEAP robot=K bytes=B            gc.mem_alloc() growth from constructing the controller
 #   RESULT robot=K ticks=T calls=C mismatch=M code=E tick=T0 call=C0 done=D table=HEX|-
@@ -14,9 +14,6 @@ from firmware import CONTROLLERS
 from firmware.params import Params
 from firmware.qtable import blob_size, pack_blob
 from hal.replay import Recording, ReplayHal
-
-CONTROLLER_CLS = None  # set by the host to a class name override (bad-controller fixtures)
-
 
 def hexlify(buf, n):
     digits = "0123456789abcdef"

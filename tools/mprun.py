@@ -1,4 +1,4 @@
-"""Host side of the MicroPython tests: run a script under real MicroPython, compile with mpy-cross.
+"""Running firmware under real MicroPython from the host, and compiling it with mpy-cross.
 
 `run_script(code, files)` runs `code` under the WebAssembly MicroPython of the npm package
 @micropython/micropython-webassembly-pyscript (installed by `make test` from package-lock.json),
@@ -7,6 +7,9 @@ with the repository's hal/ and firmware/ (or their .mpy builds) in its file syst
 MicroPython release as the npm package) and returns the .mpy sizes.
 
 A missing Node.js, npm package or mpy-cross is an error, never a skip: `make test` installs them.
+Used by `lcn replay` and by the tests (tests/mpy).
+
+Host code; must not be imported by simhost, firmware or hal.
 """
 
 from __future__ import annotations
@@ -19,14 +22,17 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-RUNNER = Path(__file__).with_name("run_micropython.mjs")
+from hal.errors import LcnError
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNNER = Path(__file__).with_name("mp") / "run_micropython.mjs"
+REPLAY_MAIN = Path(__file__).with_name("mp") / "replay_main.py"
 PACKAGE = ROOT / "node_modules" / "@micropython" / "micropython-webassembly-pyscript"
 FIRMWARE_PACKAGES = ("hal", "firmware")
 
 
-class MicroPythonMissing(RuntimeError):
-    pass
+class MicroPythonMissing(LcnError):
+    """Node.js, the npm MicroPython or mpy-cross is not installed."""
 
 
 @dataclass
@@ -44,7 +50,7 @@ def node() -> str:
     if exe is None:
         raise MicroPythonMissing("node is not on PATH: install Node.js 18+ (make test needs it)")
     if not PACKAGE.is_dir():
-        raise MicroPythonMissing(f"{PACKAGE} is missing: run `make test` (it runs `npm ci`)")
+        raise MicroPythonMissing(f"{PACKAGE} is missing: run `make test` or `npm ci` in {ROOT}")
     return exe
 
 
