@@ -1,9 +1,9 @@
 """HRSF hard-coded controller (paper, section 2.2.1): orbit the central light, stop when whole.
 
 Every tick:
-1. track the contour: tau = max(lowest centre reading seen, tau_floor). A robot starts by
-   descending the gradient (the orbit rules turn it outwards while A >= tau, and tau follows
-   A down) until it reaches tau_floor, the lowest contour that keeps r_c from the walls;
+1. track the contour (`firmware.orbit.Contour`): tau = max(lowest centre reading seen,
+   tau_floor), descending the gradient first, until tau_floor, the lowest contour that keeps r_c
+   from the walls;
 2. some neighbour overlaps more than 2% -> reverse along the orbit at Eq. 1's speed (green),
    with the back-off window of `firmware.backoff`;
 3. else, every overlap good and cluster_size() == TR -> stop (yellow);
@@ -19,9 +19,9 @@ allocation in step(). Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
-from firmware.orbit import orbit_turn
+from firmware.orbit import Contour
 from firmware.overlap import Overlap
-from hal.compat import const, zeros
+from hal.compat import const
 from hal.contract import require_tracker
 from hal.palette import LED_GREEN, LED_RED, LED_YELLOW
 
@@ -42,35 +42,25 @@ class HrsfHardcoded:
         self.hal = hal
         self.tr = params.tr
         self.v_max = params.v_max_mm_s
-        self.w_max = params.w_max_mrad_s
-        self.w_gentle = params.w_max_mrad_s * params.gentle_turn_permille // 1000
-        self.tau_floor = params.tau_floor
-        self.floor = zeros("H", 3)
+        self.contour = Contour(hal, params)
         self.overlap = Overlap(hal, params)
         self.backoff = Backoff(hal, params)
-        self.lowest = 1023
-        self.tau = 1023
         self.state = _ORBIT
 
     def nbytes(self):
         """Bytes of state this controller keeps between ticks (buffers and counters)."""
-        return 6 + self.overlap.nbytes() + self.backoff.nbytes() + 8 * 4
+        return self.contour.nbytes() + self.overlap.nbytes() + self.backoff.nbytes() + 4 * 4
 
     def step(self):
         hal = self.hal
-        floor = self.floor
-        hal.floor(floor)
-        a = floor[0]
-        if a < self.lowest:
-            self.lowest = a
-        self.tau = self.lowest if self.lowest > self.tau_floor else self.tau_floor
+        contour = self.contour
+        contour.read()
         ov = self.overlap
         ov.read()
         n = hal.cluster_size()
         if ov.too_much():
             v = self.backoff.speed(ov.f_max)
-            w = orbit_turn(a, floor[1], floor[2], self.tau, hal.obstacle(), self.w_max, self.w_gentle, v < 0)
-            hal.drive(v, w)
+            hal.drive(v, contour.turn(v < 0))
             hal.led(LED_GREEN)
             self.state = _BACKOFF
             return
@@ -81,7 +71,6 @@ class HrsfHardcoded:
             self.state = _STOPPED
             return
         v = self.v_max * (self.tr - n) // self.tr
-        w = orbit_turn(a, floor[1], floor[2], self.tau, hal.obstacle(), self.w_max, self.w_gentle, 0)
-        hal.drive(v, w)
+        hal.drive(v, contour.turn(0))
         hal.led(LED_RED)
         self.state = _ORBIT

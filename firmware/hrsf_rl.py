@@ -1,6 +1,6 @@
 """HRSF reinforcement learning (paper, section 2.2.2): orbit the light; learn when to hurry or stop.
 
-The robot orbits exactly as `hrsf_hardcoded` does (contour tau, Vardy's orbit rules, Eq. 3's
+The robot orbits exactly as `hrsf_hardcoded` does (`firmware.orbit.Contour`, Eq. 3's
 speed v = V_MAX (1 - n/TR)), but what it does with that speed is learned:
 
 - states, from my largest overlap f_max (sensor E and the lens table):
@@ -19,9 +19,9 @@ Integers only, no allocation in step(). Imports only array, hal and firmware.
 """
 
 from firmware.learner import Learner
-from firmware.orbit import orbit_turn
+from firmware.orbit import Contour
 from firmware.overlap import Overlap
-from hal.compat import const, zeros
+from hal.compat import const
 from hal.contract import require_tracker
 from hal.palette import LED_PURPLE, LED_RED, LED_YELLOW
 
@@ -59,28 +59,18 @@ class HrsfRl:
         self.tr = params.tr
         self.v_max = params.v_max_mm_s
         self.speed_up = params.speed_up_mm_s
-        self.w_max = params.w_max_mrad_s
-        self.w_gentle = params.w_max_mrad_s * params.gentle_turn_permille // 1000
-        self.tau_floor = params.tau_floor
-        self.floor = zeros("H", 3)
+        self.contour = Contour(hal, params)
         self.overlap = Overlap(hal, params)
         self.learner = Learner(hal, params, self.NAME, 4, 3)
-        self.lowest = 1023
-        self.tau = 1023
         self.state = _KEEP
 
     def nbytes(self):
         """Bytes of state this controller keeps between ticks (buffers, table, counters)."""
-        return 6 + self.overlap.nbytes() + self.learner.nbytes() + 8 * 4
+        return self.contour.nbytes() + self.overlap.nbytes() + self.learner.nbytes() + 5 * 4
 
     def step(self):
         hal = self.hal
-        floor = self.floor
-        hal.floor(floor)
-        a = floor[0]
-        if a < self.lowest:
-            self.lowest = a
-        self.tau = self.lowest if self.lowest > self.tau_floor else self.tau_floor
+        self.contour.read()
         ov = self.overlap
         ov.read()
         n = hal.cluster_size()
@@ -96,6 +86,5 @@ class HrsfRl:
             if act == _SPEED_UP:
                 v += self.speed_up
             # At n = TR Eq. 3's speed is 0: the robot halts instead of spinning on the spot.
-            w = orbit_turn(a, floor[1], floor[2], self.tau, hal.obstacle(), self.w_max, self.w_gentle, 0) if v else 0
-            hal.drive(v, w)
+            hal.drive(v, self.contour.turn(0) if v else 0)
         hal.led(self.LEDS[act])

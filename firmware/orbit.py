@@ -15,9 +15,15 @@ backwards drifts the opposite way for the same turn. The hard turns restore the 
 orientation along the orbit and are not mirrored (mirroring them too makes a reversing robot
 swing between facing the peak and facing anticlockwise).
 
+`Contour` keeps what both HRSF controllers track: the floor readings, the lowest centre reading
+seen, and the contour tau = max(lowest, tau_floor) (tau_floor: the lowest contour that keeps r_c
+from the walls, set by the host). A robot starts by descending the gradient: the rules turn it
+outwards while A >= tau, and tau follows A down until it reaches tau_floor.
+
 Integers only, no allocation. Imports only hal and firmware.
 """
 
+from hal.compat import zeros
 from hal.contract import OBSTACLE_LEFT
 
 
@@ -31,3 +37,34 @@ def orbit_turn(a, b, c, tau, contact, w_max, w_gentle, reversing):
     if a >= b and a >= c:
         return -w_max
     return w_max
+
+
+class Contour:
+    """One robot's floor readings and the contour it follows."""
+
+    def __init__(self, hal, params):
+        self.hal = hal
+        self.w_max = params.w_max_mrad_s
+        self.w_gentle = params.w_max_mrad_s * params.gentle_turn_permille // 1000
+        self.tau_floor = params.tau_floor
+        self.floor = zeros("H", 3)
+        self.lowest = 1023
+        self.tau = 1023
+
+    def nbytes(self):
+        return 6 + 5 * 4
+
+    def read(self):
+        """Read sensors A, B, C and update tau; return A."""
+        floor = self.floor
+        self.hal.floor(floor)
+        a = floor[0]
+        if a < self.lowest:
+            self.lowest = a
+        self.tau = self.lowest if self.lowest > self.tau_floor else self.tau_floor
+        return a
+
+    def turn(self, reversing):
+        """The orbit rules' turn rate for the last readings (mrad/s)."""
+        f = self.floor
+        return orbit_turn(f[0], f[1], f[2], self.tau, self.hal.obstacle(), self.w_max, self.w_gentle, reversing)

@@ -101,8 +101,8 @@ class ReplayHal(Hal):
 
     # -- readings ----------------------------------------------------------------------
 
-    def floor(self, buf3):
-        if not self._take(EV_FLOOR):
+    def _three(self, code, buf3):
+        if not self._take(code):
             buf3[0] = 0
             buf3[1] = 0
             buf3[2] = 0
@@ -114,6 +114,9 @@ class ReplayHal(Hal):
         buf3[2] = w[p + 2]
         self.p = p + 3
         return 3
+
+    def floor(self, buf3):
+        return self._three(EV_FLOOR, buf3)
 
     def _one(self, code):
         if not self._take(code):
@@ -146,18 +149,7 @@ class ReplayHal(Hal):
         return self._one(EV_COVERAGE)
 
     def pose(self, buf3):
-        if not self._take(EV_POSE):
-            buf3[0] = 0
-            buf3[1] = 0
-            buf3[2] = 0
-            return 3
-        w = self.w
-        p = self.p
-        buf3[0] = w[p]
-        buf3[1] = w[p + 1]
-        buf3[2] = w[p + 2]
-        self.p = p + 3
-        return 3
+        return self._three(EV_POSE, buf3)
 
     def ticks(self):
         return self._one(EV_TICKS)

@@ -144,12 +144,12 @@ def test_hrsf_tau_follows_the_lowest_reading_down_to_its_floor():
     for a in (800, 700, 650, 700):
         hal.floor_values = [a, a - 50, a + 50]
         ctrl.step()
-    assert ctrl.tau == 650
+    assert ctrl.contour.tau == 650
     # Descending: A >= tau, so the contour rule turns gently left (outwards).
     assert hal.last_drive[1] == -GENTLE
     hal.floor_values = [350, 300, 400]
     ctrl.step()
-    assert ctrl.tau == 400  # floored: the orbit keeps r_c from the walls
+    assert ctrl.contour.tau == 400  # floored: the orbit keeps r_c from the walls
     assert hal.last_drive[1] == GENTLE  # A < tau: gently right (inwards)
 
 

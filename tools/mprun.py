@@ -57,8 +57,6 @@ def node() -> str:
 def run_script(code: str, files: dict[str, Path] | None = None, modules: Path | None = None,
                timeout: float = 600.0, heap: int = 8 * 1024 * 1024) -> MpResult:
     """Run `code` under MicroPython; `files` maps MicroPython paths to host files to copy in."""
-
-
     with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as fh:
         fh.write(code)
         path = fh.name

@@ -8,4 +8,4 @@ class BadList(HrsfHardcoded):
 
     def step(self):
         HrsfHardcoded.step(self)
-        self.recent = [self.state, self.tau]
+        self.recent = [self.state, self.contour.tau]
