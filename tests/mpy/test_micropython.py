@@ -96,8 +96,9 @@ def test_replay_under_micropython_equals_cpython_without_allocating(name, record
     modules, sizes = mpy_build
     res = run_script(REPLAY + "\nmain('/rec.lcnr', None)\n", files={"/rec.lcnr": path}, modules=modules)
     assert res.returncode == 0, res.stderr[-2000:]
-    bad = res.lines("MEMERR") + res.lines("ERROR")
-    assert not bad, f"{name}: {bad[:3]}"
+    src = ROOT / Path(*CONTROLLERS[name].__module__.split(".")).with_suffix(".py")
+    failure = describe_failure(name, src, res)
+    assert not failure and not res.lines("ERROR"), failure or res.lines("ERROR")[:3]
     results = [parse(ln) for ln in res.lines("RESULT")]
     assert len(results) == ROBOTS
     calls = 0
