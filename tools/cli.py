@@ -20,7 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(
         prog="lcn",
-        description="lcn-swarm: swarm firmware in a simulated world, over CAN and on robots.",
+        description="lcn-swarm: swarm-robot firmware written once, simulated on a laptop, checked under MicroPython.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
