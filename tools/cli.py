@@ -16,7 +16,7 @@ from hal.errors import LcnError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from tools import qtable, replay, run, train
+    from tools import experiment, qtable, replay, run, train
 
     parser = argparse.ArgumentParser(
         prog="lcn",
@@ -41,6 +41,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.add_arguments(p)
     p.set_defaults(func=train.main)
+    p = sub.add_parser(
+        "experiment",
+        help="run a grid of trials, aggregate, plot, report",
+        description="Run an experiment (built-in: paper) over trials in parallel, resumably; write per-row "
+        "aggregates, figures and report.md.",
+    )
+    experiment.add_arguments(p)
+    p.set_defaults(func=experiment.main)
     p = sub.add_parser(
         "replay",
         help="replay a --record-io recording under MicroPython",

@@ -1,0 +1,267 @@
+"""An experiment's aggregates, figures and report.md, computed from its trial folders.
+
+Per row: aggregate.csv (per recorded tick: mean and 90% CI half-width, Student t over trials, of
+clusters, aabb_largest, union_largest, lcn_ratio) and summary.json (final values, time to one
+cluster and to a stable cluster: mean, CI, how many trials got there). Figures (PNG): the
+analogues of the paper's Fig. 6 (LRSF: RL vs hard-coded), Fig. 9 (HRSF) and Fig. 10 (all), each
+with clusters and AABB coverage over time, thick mean lines, shaded 90% bands and every line
+labelled at its end; snapshot strips (field, coverage discs, robots coloured by LED) of each row's
+first trial. report.md: every parameter, a table per row, the paper's claims beside our numbers
+with a verdict each. Every number comes from the trial files; none is typed in.
+
+Host code; must not be imported by simhost, firmware or hal.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from simhost.metrics import METRIC_COLUMNS  # noqa: E402
+from simhost.sim import build_field  # noqa: E402
+from tools.plot import draw_arena  # noqa: E402
+from tools.stats import LEVEL, mean_ci  # noqa: E402
+
+CURVES = ("clusters", "aabb_largest", "union_largest", "lcn_ratio")
+COLOURS = {"lrsf-hardcoded": "#1f77b4", "lrsf-rl": "#ff7f0e", "hrsf-hardcoded": "#2ca02c", "hrsf-rl": "#d62728"}
+
+#: The paper's claims (Alhafnawi et al., section 3), checked against our rows.
+PAPER = {
+    "lrsf_aabb_rl": 290_000,
+    "lrsf_aabb_hc": 270_000,
+    "hrsf_rl_one_cluster": 3_000,
+}
+
+
+def load_row(out: Path, row, exp) -> dict:
+    """Every trial of a row: metric arrays [trials, T] over the recorded ticks, and summaries."""
+    from tools.experiment import trial_dir
+
+    series: dict[str, list[np.ndarray]] = {c: [] for c in CURVES}
+    summaries, ticks = [], None
+    for seed in exp.seeds():
+        d = trial_dir(out, row, seed)
+        with (d / "metrics.csv").open() as fh:
+            rows = list(csv.DictReader(fh))
+        t = np.array([int(r["tick"]) for r in rows])
+        if ticks is None:
+            ticks = t
+        elif not np.array_equal(ticks, t):
+            raise ValueError(f"{d}: recorded ticks differ from the row's first trial")
+        for c in CURVES:
+            series[c].append(np.array([float(r[c]) for r in rows]))
+        summaries.append(json.loads((d / "summary.json").read_text()))
+    return {"tick": ticks, "series": {c: np.stack(v) for c, v in series.items()}, "summaries": summaries}
+
+
+def _stat(values) -> dict:
+    m, h, n = mean_ci(np.asarray(values, dtype=np.float64).reshape(-1, 1))
+    return {"mean": float(m[0]), "ci90": float(h[0]), "n": int(n[0])}
+
+
+def aggregate(out: Path, row, data: dict, trials: int) -> dict:
+    """Write the row's aggregate.csv and summary.json; return the summary."""
+    d = out / row.slug
+    stats = {c: mean_ci(data["series"][c]) for c in CURVES}
+    with (d / "aggregate.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["tick"] + [f"{c}_{k}" for c in CURVES for k in ("mean", "ci90")])
+        for i, t in enumerate(data["tick"]):
+            w.writerow([int(t)] + [f"{stats[c][k][i]:.6f}" for c in CURVES for k in (0, 1)])
+    s = data["summaries"]
+    nan = float("nan")
+    summary = {
+        "label": row.label,
+        "controller": row.controller,
+        "qtable": row.qtable,
+        "trials": trials,
+        "final": {c: _stat([x["final"][c] for x in s]) for c in ("clusters", "aabb_largest", "union_largest",
+                                                                 "union_all", "lcn_ratio", "max_overlap")},
+        "time_to_one_cluster": _stat([nan if x["time_to_one_cluster"] is None else x["time_to_one_cluster"] for x in s]),
+        "time_to_stable_cluster": _stat([nan if x["time_to_stable_cluster"] is None else x["time_to_stable_cluster"]
+                                         for x in s]),
+        "ended_one_cluster": sum(1 for x in s if x["final"]["clusters"] == 1),
+        "best_union_mm2": s[0]["best_union_mm2"],
+    }
+    (d / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
+    return summary
+
+
+# -- figures ---------------------------------------------------------------------------
+
+
+def _colour(row) -> str:
+    base = COLOURS.get(row.controller, "#444444")
+    return base
+
+
+def figure_over_time(path: Path, title: str, rows: list, data: dict[str, dict]) -> Path:
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), dpi=100)
+    for ax, metric, ylabel in ((axes[0], "clusters", "number of clusters"),
+                               (axes[1], "aabb_largest", "AABB coverage of the largest cluster (mm²)")):
+        for k, row in enumerate(rows):
+            d = data[row.slug]
+            mean, half, _ = mean_ci(d["series"][metric])
+            t = d["tick"]
+            colour = _colour(row)
+            style = "--" if "trained" in row.label else "-"
+            ax.plot(t, mean, style, color=colour, linewidth=2.6, label=row.label)
+            band = np.nan_to_num(half)
+            ax.fill_between(t, mean - band, mean + band, color=colour, alpha=0.18, linewidth=0)
+            ax.annotate(row.label, (t[-1], mean[-1]), xytext=(4, 6 * (k - len(rows) / 2)), textcoords="offset points",
+                        color=colour, fontsize=8, va="center")
+        ax.set_xlabel("tick")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.set_xlim(0, data[rows[0].slug]["tick"][-1] * 1.22)
+    axes[0].legend(fontsize=8, loc="upper right")
+    fig.suptitle(f"{title}: mean over trials, shaded {int(LEVEL * 100)}% confidence band (Student t)", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def snapshot_strip(path: Path, exp, row, out: Path, ticks: list[int]) -> Path:
+    from tools.experiment import trial_dir
+
+    seed = exp.first_seed
+    trace = np.load(trial_dir(out, row, seed) / "trace.npz")
+    sc = exp.scenario(row, seed)
+    field = build_field(sc)
+    rec = trace["tick"]
+    picks = sorted({int(np.searchsorted(rec, min(t, int(rec[-1])), side="left")) for t in ticks})
+    fig, axes = plt.subplots(1, len(picks), figsize=(4.2 * len(picks), 4.4), dpi=90, squeeze=False)
+    for ax, i in zip(axes[0], picks):
+        draw_arena(ax, field, trace["x"][i], trace["y"][i], trace["heading"][i], trace["led"][i],
+                   sc.coverage_radius_mm, sc.robot_radius_mm, sc.obstacles, f"t = {int(rec[i])}")
+    fig.suptitle(f"{row.label}, trial seed {seed}: robots coloured by LED", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+# -- the report ------------------------------------------------------------------------
+
+
+def _fmt(stat: dict, digits: int = 0, scale: float = 1.0) -> str:
+    if stat["n"] == 0 or math.isnan(stat["mean"]):
+        return "-"
+    m = stat["mean"] * scale
+    h = stat["ci90"] * scale
+    body = f"{m:,.{digits}f}"
+    return body + (f" ± {h:,.{digits}f}" if not math.isnan(h) else "")
+
+
+def _claims(summaries: dict[str, dict]) -> list[tuple[str, str, str]]:
+    """(claim, our numbers, verdict) for each of the paper's claims that our rows can test."""
+    by_ctrl: dict[str, list[dict]] = {}
+    for s in summaries.values():
+        by_ctrl.setdefault(s["controller"], []).append(s)
+    out = []
+    aabb = lambda s: s["final"]["aabb_largest"]["mean"]  # noqa: E731
+    lhc = by_ctrl.get("lrsf-hardcoded", [])
+    for rl in by_ctrl.get("lrsf-rl", []):
+        for hc in lhc:
+            ok = aabb(rl) > aabb(hc)
+            out.append((f"LRSF coverage: RL (about {PAPER['lrsf_aabb_rl']:,}) beats hard-coded (about "
+                        f"{PAPER['lrsf_aabb_hc']:,}) [{rl['label']}]",
+                        f"final AABB {_fmt(rl['final']['aabb_largest'])} vs {_fmt(hc['final']['aabb_largest'])} mm²",
+                        "reproduced" if ok else "not reproduced"))
+    stable = [(s["time_to_stable_cluster"]["mean"], s) for s in summaries.values()
+              if s["time_to_stable_cluster"]["n"] > 0]
+    if stable and by_ctrl.get("lrsf-rl"):
+        # Fastest among rows that reach a stable cluster in at least half their trials.
+        eligible = [(t, s) for t, s in stable if s["time_to_stable_cluster"]["n"] * 2 >= s["trials"]] or stable
+        t, best = min(eligible, key=lambda p: p[0])
+        nums = "; ".join(f"{s['label']} {_fmt(s['time_to_stable_cluster'])} ({s['time_to_stable_cluster']['n']}/"
+                         f"{s['trials']})" for _, s in sorted(stable, key=lambda p: p[0]))
+        out.append(("RL-LRSF is the fastest to a stable cluster (among rows stable in at least half their trials)",
+                    nums, "reproduced" if best["controller"] == "lrsf-rl" else f"not reproduced (fastest: {best['label']})"))
+    if by_ctrl.get("hrsf-rl"):
+        best = max(summaries.values(), key=aabb)
+        nums = "; ".join(f"{s['label']} {_fmt(s['final']['aabb_largest'])}" for s in
+                         sorted(summaries.values(), key=aabb, reverse=True))
+        out.append(("RL-HRSF gives the largest coverage (final AABB)", nums,
+                    "reproduced" if best["controller"] == "hrsf-rl" else f"not reproduced (largest: {best['label']})"))
+        for s in by_ctrl["hrsf-rl"]:
+            t = s["time_to_one_cluster"]
+            ok = t["n"] * 2 >= s["trials"] and abs(t["mean"] - PAPER["hrsf_rl_one_cluster"]) <= 1000
+            out.append((f"RL-HRSF forms one cluster around t = {PAPER['hrsf_rl_one_cluster']:,} [{s['label']}] "
+                        "(rule: mean within ±1,000, in at least half the trials)",
+                        f"time to one cluster {_fmt(t)} ({t['n']}/{s['trials']} trials)",
+                        "reproduced" if ok else "not reproduced"))
+    return out
+
+
+def write_report(exp, out: Path, snapshot_ticks: list[int], wall_s: float, jobs: int, ran: int, total: int) -> list[Path]:
+    data = {row.slug: load_row(out, row, exp) for row in exp.rows}
+    summaries = {row.slug: aggregate(out, row, data[row.slug], exp.trials) for row in exp.rows}
+    figs = out / "figures"
+    figs.mkdir(exist_ok=True)
+    paths: list[Path] = []
+    groups = (("fig6_lrsf.png", "LRSF: RL vs hard-coded (paper Fig. 6)", lambda r: r.controller.startswith("lrsf")),
+              ("fig9_hrsf.png", "HRSF: RL vs hard-coded (paper Fig. 9)", lambda r: r.controller.startswith("hrsf")),
+              ("fig10_all.png", "All controllers (paper Fig. 10)", lambda r: True))
+    for name, title, pick in groups:
+        rows = [r for r in exp.rows if pick(r)]
+        if rows:
+            paths.append(figure_over_time(figs / name, title, rows, data))
+    for row in exp.rows:
+        paths.append(snapshot_strip(figs / f"snapshots-{row.slug}.png", exp, row, out, snapshot_ticks))
+    paths.append(_write_markdown(exp, out, summaries, paths, wall_s, jobs, ran, total))
+    return paths
+
+
+def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s: float, jobs: int, ran: int,
+                    total: int) -> Path:
+    sc0 = exp.scenario(exp.rows[0], exp.first_seed)
+    best = next(iter(summaries.values()))["best_union_mm2"]
+    L = [f"# Experiment `{exp.name}`", ""]
+    L += [f"{len(exp.rows)} rows x {exp.trials} trials (seeds {exp.first_seed}..{exp.first_seed + exp.trials - 1}) x "
+          f"{exp.ticks:,} ticks; this invocation ran {ran} of {total} trials in {wall_s:.1f} s with {jobs} job(s) "
+          f"(the others were complete already). Means are over trials; ± is the half-width of the "
+          f"{int(LEVEL * 100)}% confidence interval (Student t, n - 1 degrees of freedom).", ""]
+    L += ["## Set-up", "", "Every row runs this scenario (from `scenario.toml` of its first trial) with the row's "
+          "controller and options:", "", "```toml", sc0.to_toml().rstrip().replace(f"seed = {exp.first_seed}\n", "seed = <trial seed>\n", 1), "```", ""]
+    L += ["| row | controller | starts from | options |", "|---|---|---|---|"]
+    for row in exp.rows:
+        start = f"`{Path(row.qtable).name}` (trained by lcn train)" if row.qtable else (
+            "default (zero) table, learning online" if row.learns else "-")
+        opts = ", ".join(f"{k} = {v}" for k, v in row.overrides) or "-"
+        L.append(f"| {row.label} | {row.controller} | {start} | {opts} |")
+    L += ["", "## Results", "",
+          f"Physical bound on the union area: N pi r_c^2 = {best:,.0f} mm² (discs that touch nobody).", "",
+          "| row | final clusters | ended as one cluster | final AABB (mm²) | final union, largest (mm²) | "
+          "union / bound | LCN ratio | final max overlap | time to one cluster | reached | time to stable | stable |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for row in exp.rows:
+        s = summaries[row.slug]
+        f = s["final"]
+        t1, ts = s["time_to_one_cluster"], s["time_to_stable_cluster"]
+        L.append(f"| {row.label} | {_fmt(f['clusters'], 2)} | {s['ended_one_cluster']}/{s['trials']} | "
+                 f"{_fmt(f['aabb_largest'])} | {_fmt(f['union_largest'])} | "
+                 f"{100 * f['union_largest']['mean'] / best:.1f}% | {_fmt(f['lcn_ratio'], 3)} | "
+                 f"{_fmt(f['max_overlap'], 1, 100)}% | {_fmt(t1)} | {t1['n']}/{s['trials']} | {_fmt(ts)} | "
+                 f"{ts['n']}/{s['trials']} |")
+    L += ["", "## The paper's claims", "",
+          "| claim (paper) | ours | verdict |", "|---|---|---|"]
+    for claim, nums, verdict in _claims(summaries):
+        L.append(f"| {claim} | {nums} | **{verdict}** |")
+    L += ["", "## Figures", ""]
+    for p in figures:
+        L.append(f"![{p.stem}](figures/{p.name})")
+    L += ["", "Per row: `<row>/aggregate.csv` (per tick mean and CI) and `<row>/summary.json`; per trial: "
+          "`<row>/trial-<seed>/` with the `lcn run` outputs.", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(L) + "\n", encoding="utf-8")
+    return path
