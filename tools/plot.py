@@ -79,3 +79,23 @@ def save_final_png(path: Path, field: Field, result, title: str) -> Path:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def save_gif(path: Path, field: Field, result, title: str, max_frames: int = 120, fps: int = 10) -> Path:
+    """An animated GIF of a run's recorded frames (at most `max_frames`, evenly spaced)."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    sc = result.scenario
+    frames = np.unique(np.linspace(0, len(result.tick) - 1, min(max_frames, len(result.tick))).round().astype(int))
+    fig, ax = plt.subplots(figsize=(5.0, 5.0), dpi=80)
+
+    def draw(i: int):
+        ax.clear()
+        draw_arena(ax, field, result.x[i], result.y[i], result.heading[i], result.led[i],
+                   sc.coverage_radius_mm, sc.robot_radius_mm, sc.obstacles, f"{title}, t = {result.tick[i]}")
+        return []
+
+    anim = FuncAnimation(fig, draw, frames=list(frames), blit=False)
+    anim.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return path

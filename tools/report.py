@@ -231,8 +231,9 @@ def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s
           f"{exp.ticks:,} ticks; this invocation ran {ran} of {total} trials in {wall_s:.1f} s with {jobs} job(s) "
           f"(the others were complete already). Means are over trials; ± is the half-width of the "
           f"{int(LEVEL * 100)}% confidence interval (Student t, n - 1 degrees of freedom).", ""]
-    L += ["## Set-up", "", "Every row runs this scenario (from `scenario.toml` of its first trial) with the row's "
-          "controller and options:", "", "```toml", sc0.to_toml().rstrip().replace(f"seed = {exp.first_seed}\n", "seed = <trial seed>\n", 1), "```", ""]
+    L += ["## Set-up", "", f"Every row runs this scenario (the resolved `scenario.toml` of row `{exp.rows[0].label}`, "
+          "first trial) with its own controller, that controller's field (cone for HRSF, quadrants for LRSF) and "
+          "the options below; each trial's own `scenario.toml` has every value:", "", "```toml", sc0.to_toml().rstrip().replace(f"seed = {exp.first_seed}\n", "seed = <trial seed>\n", 1), "```", ""]
     L += ["| row | controller | starts from | options |", "|---|---|---|---|"]
     for row in exp.rows:
         start = f"`{Path(row.qtable).name}` (trained by lcn train)" if row.qtable else (
@@ -255,8 +256,11 @@ def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s
                  f"{ts['n']}/{s['trials']} |")
     L += ["", "## The paper's claims", "",
           "| claim (paper) | ours | verdict |", "|---|---|---|"]
-    for claim, nums, verdict in _claims(summaries):
+    claims = _claims(summaries)
+    for claim, nums, verdict in claims:
         L.append(f"| {claim} | {nums} | **{verdict}** |")
+    if not claims:
+        L.append("| (none of the paper's claims can be tested with these rows) | | |")
     L += ["", "## Figures", ""]
     for p in figures:
         L.append(f"![{p.stem}](figures/{p.name})")

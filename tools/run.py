@@ -10,7 +10,8 @@ Writes into the output folder (default ``runs/<controller>-<seed>/``):
 - ``summary.json``: final metrics, time_to_one_cluster, time_to_stable_cluster, wall_s,
   robot_steps_per_s, faults, trace_sha256 (SHA-256 of every tick's float64 positions);
 - ``final.png``: the arena at the last tick: field, coverage discs, robots coloured by LED;
-- ``qtables/robot-<k>.qt`` (learning controllers): each robot's table at the end of the run.
+- ``qtables/robot-<k>.qt`` (learning controllers): each robot's table at the end of the run;
+- ``run.gif`` (with ``--gif``): an animation of the recorded frames.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -30,7 +31,7 @@ from simhost.metrics import METRIC_COLUMNS
 from simhost.qtfile import QTableError, QTableFile, decode_blob, write_qt
 from simhost.scenario import Scenario, ScenarioError, load_scenario
 from simhost.sim import RunResult, Simulation
-from tools.plot import save_final_png
+from tools.plot import save_final_png, save_gif
 from tools.progress import ProgressBar
 
 
@@ -52,6 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--verbose", action="store_true", help="also print each robot's controller state size")
     p.add_argument("--record-io", metavar="FILE",
                    help="record every HAL reading and actuator call of every robot (for replay under MicroPython)")
+    p.add_argument("--gif", action="store_true", help="also write run.gif, an animation of the recorded frames")
     p.add_argument("--no-png", action="store_true", help="skip final.png (faster for batch runs)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -162,6 +164,8 @@ def main(args: argparse.Namespace) -> int:
     for fault in result.faults:
         print(fault.line(), file=sys.stderr)
     paths = write_outputs(out, result, sim, png=not args.no_png)
+    if args.gif:
+        paths.append(save_gif(out / "run.gif", sim.field, result, f"{sc.controller} seed {sc.seed}"))
     tables = write_tables(out, sim)
     if tables:
         paths.append(out / "qtables")
