@@ -138,7 +138,8 @@ def snapshot_strip(path: Path, exp, row, out: Path, ticks: list[int]) -> Path:
     sc = exp.scenario(row, seed)
     field = build_field(sc)
     rec = trace["tick"]
-    picks = sorted({int(np.searchsorted(rec, min(t, int(rec[-1])), side="left")) for t in ticks})
+    # The last recorded frame at or before each asked-for tick.
+    picks = sorted({max(0, int(np.searchsorted(rec, t, side="right")) - 1) for t in ticks})
     fig, axes = plt.subplots(1, len(picks), figsize=(4.2 * len(picks), 4.4), dpi=90, squeeze=False)
     for ax, i in zip(axes[0], picks):
         draw_arena(ax, field, trace["x"][i], trace["y"][i], trace["heading"][i], trace["led"][i],
