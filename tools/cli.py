@@ -10,56 +10,42 @@ Host code; must not be imported by simhost, firmware or hal.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 
 from hal.errors import LcnError
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from tools import experiment, qtable, replay, run, train
+#: The subcommands: name, module in tools/ (with add_arguments and main), help, description.
+COMMANDS = (
+    ("run", "run", "simulate one trial and write its results",
+     "Simulate one trial of a scenario (default: the paper's, 8 robots, HRSF hard-coded, 10,000 ticks, seed 0) "
+     "and write scenario.toml, metrics.csv, trace.npz, summary.json and final.png into the output folder."),
+    ("train", "train", "learn a Q-table in the simulator",
+     "Train a learning controller's Q-table over episodes (fresh placement each episode, table kept), at one or "
+     "several learning rates; write FILE.qt and training.csv."),
+    ("experiment", "experiment", "run a grid of trials, aggregate, plot, report",
+     "Run an experiment (built-in: paper) over trials in parallel, resumably; write per-row aggregates, figures "
+     "and report.md."),
+    ("replay", "replay", "replay a --record-io recording under MicroPython",
+     "Replay a recording (lcn run --record-io) under real MicroPython, every step() heap-locked, and check every "
+     "actuator call against the recorded one."),
+    ("qtable", "qtable", "inspect Q-table files", "Inspect Q-table (.qt) files."),
+)
 
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lcn",
         description="lcn-swarm: swarm-robot firmware written once, simulated on a laptop, checked under MicroPython.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    p = sub.add_parser(
-        "run",
-        help="simulate one trial and write its results",
-        description="Simulate one trial of a scenario (default: the paper's, 8 robots, HRSF hard-coded, "
-        "10,000 ticks, seed 0) and write scenario.toml, metrics.csv, trace.npz, summary.json and "
-        "final.png into the output folder.",
-    )
-    run.add_arguments(p)
-    p.set_defaults(func=run.main)
-    p = sub.add_parser(
-        "train",
-        help="learn a Q-table in the simulator",
-        description="Train a learning controller's Q-table over episodes (fresh placement each episode, "
-        "table kept), at one or several learning rates; write FILE.qt and training.csv.",
-    )
-    train.add_arguments(p)
-    p.set_defaults(func=train.main)
-    p = sub.add_parser(
-        "experiment",
-        help="run a grid of trials, aggregate, plot, report",
-        description="Run an experiment (built-in: paper) over trials in parallel, resumably; write per-row "
-        "aggregates, figures and report.md.",
-    )
-    experiment.add_arguments(p)
-    p.set_defaults(func=experiment.main)
-    p = sub.add_parser(
-        "replay",
-        help="replay a --record-io recording under MicroPython",
-        description="Replay a recording (lcn run --record-io) under real MicroPython, every step() heap-locked, "
-        "and check every actuator call against the recorded one.",
-    )
-    replay.add_arguments(p)
-    p.set_defaults(func=replay.main)
-    p = sub.add_parser("qtable", help="inspect Q-table files", description="Inspect Q-table (.qt) files.")
-    qtable.add_arguments(p)
-    p.set_defaults(func=qtable.main)
+    for name, module, help_text, description in COMMANDS:
+        mod = importlib.import_module(f"tools.{module}")
+        p = sub.add_parser(name, help=help_text, description=description)
+        mod.add_arguments(p)
+        p.set_defaults(func=mod.main)
     return parser
 
 
