@@ -254,7 +254,7 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     p = Path(path)
     where = str(p)
     if not p.is_file():
-        raise ScenarioError(f"scenario {where!r} does not exist")
+        raise ScenarioError(f"scenario {where!r} {'is a folder, not a file' if p.is_dir() else 'does not exist'}")
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
