@@ -23,11 +23,11 @@ Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
-from firmware.navigate import Navigator, quadrant_of
+from firmware.navigate import QUADRANT_LEDS, Navigator, quadrant_of
 from firmware.overlap import Overlap
 from hal.compat import const, zeros
 from hal.contract import require_pose, require_tracker
-from hal.palette import LED_BLUE, LED_CYAN, LED_GREEN, LED_PURPLE, LED_RED, LED_YELLOW
+from hal.palette import LED_CYAN, LED_YELLOW
 
 _NAVIGATE = const(0)
 _BACKOFF = const(1)
@@ -40,7 +40,7 @@ class LrsfHardcoded:
     NAME = "lrsf-hardcoded"
     FIELD = "quadrants"
     STATE_NAMES = ("navigate", "backoff", "waiting")
-    QUADRANT_LEDS = (LED_RED, LED_GREEN, LED_PURPLE, LED_BLUE)
+    QUADRANT_LEDS = QUADRANT_LEDS
 
     def __init__(self, hal, params):
         require_pose(hal, self.NAME)

@@ -18,11 +18,11 @@ Integers only, no allocation in step(). Imports only array, hal and firmware.
 
 from firmware.backoff import Backoff
 from firmware.learner import Learner
-from firmware.navigate import Navigator, quadrant_of
+from firmware.navigate import QUADRANT_LEDS, Navigator, quadrant_of
 from firmware.overlap import Overlap
 from hal.compat import const, zeros
 from hal.contract import require_pose, require_tracker
-from hal.palette import LED_BLUE, LED_CYAN, LED_GREEN, LED_PURPLE, LED_RED, LED_YELLOW
+from hal.palette import LED_CYAN, LED_YELLOW
 
 _MOVING = const(0)
 _BACKOFF = const(1)
@@ -53,7 +53,7 @@ class LrsfRl:
     STATE_NAMES = ("moving", "backoff", "stopped")
     RL_STATES = ("alone", "n<2/3TR", "n<TR", "n=TR")
     RL_ACTIONS = ("normal", "go-Q1", "go-Q2", "go-Q3", "go-Q4", "speed-up", "slow-down", "stop")
-    QUADRANT_LEDS = (LED_RED, LED_GREEN, LED_PURPLE, LED_BLUE)
+    QUADRANT_LEDS = QUADRANT_LEDS
 
     def __init__(self, hal, params):
         require_pose(hal, self.NAME)

@@ -12,6 +12,10 @@ Imports only array, hal and firmware.
 
 from firmware.geometry import atan2_mrad, wrap_mrad
 from hal.compat import const, zeros
+from hal.palette import LED_BLUE, LED_GREEN, LED_PURPLE, LED_RED
+
+#: The paper's Fig. 4 colours of a robot heading for Q1, Q2, Q3, Q4.
+QUADRANT_LEDS = (LED_RED, LED_GREEN, LED_PURPLE, LED_BLUE)
 
 _QUARTER_MRAD = const(1571)
 _TURN_GAIN = const(3)
