@@ -33,7 +33,6 @@ its 4-byte CRC scratch.
 Imports only array, hal and firmware.
 """
 
-from array import array
 
 from hal.compat import const, zeros
 

@@ -25,7 +25,6 @@ calls compared. `begin_tick()` consumes the TICK event that starts each step.
 MicroPython-compatible: imports only array and hal.
 """
 
-from array import array
 
 from hal.compat import const, zeros
 from hal.contract import Hal

@@ -58,6 +58,12 @@ _TWO_PI = 2.0 * math.pi
 _UNION_TIE_RTOL = 1e-9
 
 
+def _coerce(xy, r, i, j, d):
+    """The arrays of a frame's discs and close pairs, as the dtypes every function here expects."""
+    return (np.asarray(xy, dtype=np.float64).reshape(-1, 2), float(r), np.asarray(i, dtype=np.int64),
+            np.asarray(j, dtype=np.int64), np.asarray(d, dtype=np.float64))
+
+
 def lens_fraction(d: np.ndarray | float, r: float) -> np.ndarray:
     """Overlap of two discs of radius r at centre distance d, as a fraction of one disc.
 
@@ -90,12 +96,8 @@ def union_area_per_disc(
     Coincident discs (d == 0): the higher index is fully covered (share 0) and covers nothing,
     since its circle is the lower one's and would otherwise count that boundary twice.
     """
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    xy, r, i, j, d = _coerce(xy, r, i, j, d)
     n = xy.shape[0]
-    r = float(r)
-    i = np.asarray(i, dtype=np.int64)
-    j = np.asarray(j, dtype=np.int64)
-    d = np.asarray(d, dtype=np.float64)
     out = np.full(n, math.pi * r * r, dtype=np.float64)
     if n == 0:
         return out
@@ -232,12 +234,8 @@ def frame_metrics_from_pairs(
     labels (from components) and contrib (from union_area_per_disc) may be passed too, when the
     tracker has computed them this tick; they must belong to the same xy, r and pairs.
     """
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    xy, r, i, j, d = _coerce(xy, r, i, j, d)
     n = xy.shape[0]
-    r = float(r)
-    i = np.asarray(i, dtype=np.int64)
-    j = np.asarray(j, dtype=np.int64)
-    d = np.asarray(d, dtype=np.float64)
     near = d < 2.0 * r
     i, j, d = i[near], j[near], d[near]
     if n == 0:

@@ -79,7 +79,7 @@ def main(args: argparse.Namespace) -> int:
     else:
         with tempfile.TemporaryDirectory() as tmp:
             compile_mpy(Path(tmp))
-            res = run_script(REPLAY_MAIN.read_text() + f"\nmain('/rec.lcnr', None)\n",
+            res = run_script(REPLAY_MAIN.read_text() + "\nmain('/rec.lcnr', None)\n",
                              files={"/rec.lcnr": path.resolve()}, modules=Path(tmp))
         if res.returncode != 0:
             last = [ln for ln in res.stderr.splitlines() if ln.strip()][-1:]

@@ -25,7 +25,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from simhost.metrics import METRIC_COLUMNS  # noqa: E402
 from simhost.sim import build_field  # noqa: E402
 from tools.plot import draw_arena  # noqa: E402
 from tools.stats import LEVEL, mean_ci  # noqa: E402
