@@ -121,6 +121,9 @@ class Simulation:
     :param shared_table: learning controllers share robot 0's Q-table (a training mode: on
         real robots every table is a robot's own).
     :param record_io: record every robot's HAL traffic (`simhost.recording`), for `save_recording`.
+    :param firmware: False builds the world, sensors and parameters only, with no HAL and no
+        controller: a host whose firmware runs elsewhere (`simhost.plant`, over a bus)
+        overrides `think()` and `states()`.
     """
 
     def __init__(
@@ -130,6 +133,7 @@ class Simulation:
         stores: bytes | list[bytes] | None = None,
         shared_table: bool = False,
         record_io: bool = False,
+        firmware: bool = True,
     ) -> None:
         sc = scenario
         self.scenario = sc
@@ -151,15 +155,30 @@ class Simulation:
             stores = [bytes(stores or b"")] * n
         if len(stores) != n:
             raise InitError(f"stores: {len(stores)} given for {n} robots")
-        hal_cls = RecordingSimHal if record_io else SimHal
+        self.stores = [bytes(b) for b in stores]  # each robot's store at boot, for hosts that ship it
+        self.hals: list = []
+        self.controllers: list = []
         self.record_io = record_io
+        if firmware:
+            self._boot_firmware(controller_cls, stores, shared_table)
+        self.state = [0] * n
+        self.faults: list[Fault] = []
+        self._active = list(range(n))
+        self._hash = hashlib.sha256()
+        self._hash.update(np.ascontiguousarray(self.world.xy).tobytes())
+        self.frame = None
+
+    def _boot_firmware(self, controller_cls, stores, shared_table) -> None:
+        """One HAL and one controller per robot, booted in robot order."""
+        sc = self.scenario
+        n = sc.robots
+        hal_cls = RecordingSimHal if self.record_io else SimHal
         self.hals = [
             hal_cls(k, self.clock, self.cmd_v, self.cmd_w, self.cmd_led, sc.v_limit_mm_s, sc.w_limit_mrad_s, sc.seed,
                    store=bytearray(stores[k]))
             for k in range(n)
         ]
         cls = controller_cls if controller_cls is not None else CONTROLLERS[sc.controller]
-        self.controllers = []
         for hal in self.hals:
             try:
                 self.controllers.append(cls(hal, self.params))
@@ -173,12 +192,6 @@ class Simulation:
                 raise InitError(f"shared_table: controller {sc.controller!r} does not learn")
             for learner in learners[1:]:
                 learner.q.values = learners[0].q.values
-        self.state = [0] * n
-        self.faults: list[Fault] = []
-        self._active = list(range(n))
-        self._hash = hashlib.sha256()
-        self._hash.update(np.ascontiguousarray(self.world.xy).tobytes())
-        self.frame = None
 
     @property
     def tick(self) -> int:
