@@ -31,6 +31,9 @@ COMMANDS = (
      "Replay a recording (lcn run --record-io) under real MicroPython, every step() heap-locked, and check every "
      "actuator call against the recorded one."),
     ("qtable", "qtable", "inspect Q-table files", "Inspect Q-table (.qt) files."),
+    ("can-hub", "can_hub", "serve a socketcand CAN hub on 127.0.0.1",
+     "Serve a socketcand-protocol CAN hub: every frame a client sends reaches every other client on the same "
+     "channel. Nodes in other processes join with python-can (interface=socketcand, host, port, channel=can0)."),
 )
 
 

@@ -1,0 +1,553 @@
+"""A socketcand-protocol CAN hub on 127.0.0.1: CAN nodes in other processes share one virtual bus.
+
+Holds `SocketcandHub`, a TCP server speaking enough of the socketcand protocol (ASCII tokens
+`< ... >`, github.com/linux-can/socketcand) for python-can's own client to join it::
+
+    can.Bus(interface="socketcand", host="127.0.0.1", port=P, channel="can0")
+
+and `measure_throughput`, which times one python-can sender against N python-can receivers.
+
+Protocol, as python-can's client (can/interfaces/socketcand/socketcand.py) uses it:
+
+    hub -> client   < hi >                         on connect
+    client -> hub   < open CHANNEL >               any name; -> < ok >   (BCM mode: no frames yet)
+    client -> hub   < rawmode >                    -> < ok >; from now on the client receives frames
+    client -> hub   < send ID LEN B0 B1 ... >      ID 3 hex digits (standard) or 8 (extended);
+                                                   LEN 0..8; bytes in hex, with or without leading 0
+    hub -> client   < frame ID SEC.USEC HEX >      to every OTHER raw client on the same channel;
+                                                   ID 3 or 8 upper-case hex digits, HEX the data
+                                                   as one run of 2-digit hex (empty for 0 bytes)
+    client -> hub   < echo >                       -> < echo >
+    client -> hub   < bcmmode >                    -> < ok >; stops receiving frames
+    anything else   -> < error TEXT >              the client stays connected
+
+Quirks of python-can's client the hub is built around: it reads each handshake reply with one
+recv(256) and compares it to "< hi >" / "< ok >" exactly, so a frame that arrived in the same
+read would fail the handshake; the hub therefore holds (queues, never drops) frames for a newly
+raw client for `join_quiet_s`. It tells an extended id from a standard one only by the id's
+length (8 digits vs 3), and it splits a frame at its first three spaces, so the data must be one
+unspaced hex run and a 0-byte frame must still carry the space before the empty run. It treats
+`< error ... >` as an error frame and raises CanError from recv(), which is why only the client
+that sent a bad command is told. The timestamp is the hub's wall-clock time when it read the
+frame (one per socket read).
+
+One thread, non-blocking sockets and `selectors`; each client has an output buffer flushed when
+its socket is writable, and a client whose buffer passes `max_buffer` is dropped (logged and
+counted), so a slow reader never stalls the bus. Standard library only (python-can is imported
+by `measure_throughput`'s worker processes alone); it must not import `tools`.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import queue
+import selectors
+import socket
+import threading
+import time
+
+from hal.errors import InitError, LinkError, LinkTimeout
+
+__all__ = ["SocketcandHub", "measure_throughput", "LOCAL_HOSTS"]
+
+log = logging.getLogger(__name__)
+
+#: Hosts that only this machine can reach.
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+_HI = b"< hi >"
+_OK = b"< ok >"
+_ECHO = b"< echo >"
+_QUICKACK = getattr(socket, "TCP_QUICKACK", None)
+_PRINTABLE = frozenset(range(0x20, 0x7F)) - {ord("<"), ord(">")}
+
+
+def _error_line(text: str) -> bytes:
+    clean = bytes(b if b in _PRINTABLE else 0x3F for b in text.encode("ascii", "replace")[:80])
+    return b"< error " + clean + b" >"
+
+
+class _Client:
+    """One TCP connection and its protocol state (plain attributes: this is the hot path)."""
+
+    __slots__ = ("sock", "addr", "inbuf", "out", "channel", "raw", "hold_until", "writing", "closed")
+
+    def __init__(self, sock: socket.socket, addr: object) -> None:
+        self.sock = sock
+        self.addr = addr
+        #: bytes after the last '>' read so far
+        self.inbuf = b""
+        #: bytes queued for this client, not yet accepted by its socket
+        self.out = bytearray()
+        #: the channel it opened (None before `< open >`)
+        self.channel: str | None = None
+        #: True in raw mode: it receives the channel's frames
+        self.raw = False
+        #: monotonic time until which frames for it are held (0: not held)
+        self.hold_until = 0.0
+        #: registered for EVENT_WRITE
+        self.writing = False
+        self.closed = False
+
+
+class SocketcandHub:
+    """A socketcand-protocol hub: every frame a client sends goes to every other raw client that
+    opened the same channel, in the order the hub read them.
+
+    :param host: address to listen on; "127.0.0.1" keeps it on this machine.
+    :param port: TCP port; 0 picks a free one (`listen()` and `start()` return the one bound).
+    :param max_buffer: bytes queued for one client beyond which it is dropped (a reader that
+        stalls would otherwise grow the hub's memory without bound).
+    :param join_quiet_s: seconds frames are held for a client that just entered raw mode, so its
+        `< ok >` arrives alone (see the module docstring); they are delivered afterwards.
+    :param max_line: bytes a client may send without a '>' before it is told off and they are
+        discarded.
+
+    Counters (plain ints, read them any time): `clients` connected now, `accepted` in all,
+    `frames_in` valid frames received, `frames_out` frame copies queued to receivers, `errors`
+    error replies sent, `dropped` clients dropped for falling behind.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, *, max_buffer: int = 4 << 20,
+                 join_quiet_s: float = 0.1, max_line: int = 4096) -> None:
+        if not 0 <= port <= 65535:
+            raise ValueError(f"port must be 0..65535, not {port}")
+        self.host = host
+        self.port = port
+        self.max_buffer = max_buffer
+        self.join_quiet_s = join_quiet_s
+        self.max_line = max_line
+        self.clients = 0
+        self.accepted = 0
+        self.frames_in = 0
+        self.frames_out = 0
+        self.errors = 0
+        self.dropped = 0
+        self._lsock: socket.socket | None = None
+        self._wake_r: socket.socket | None = None
+        self._wake_w: socket.socket | None = None
+        self._sel: selectors.BaseSelector | None = None
+        self._thread: threading.Thread | None = None
+        self._stopping = False
+        self._channels: dict[str, list[_Client]] = {}
+        self._all: set[_Client] = set()
+        self._held: set[_Client] = set()
+        self._dirty: set[_Client] = set()
+
+    # -- life cycle -------------------------------------------------------------------------
+
+    def listen(self) -> int:
+        """Bind and listen (once); returns the bound port.
+
+        :raises InitError: the address cannot be bound (port in use, bad host).
+        """
+        if self._lsock is not None:
+            return self.port
+        family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
+        lsock = socket.socket(family, socket.SOCK_STREAM)
+        try:
+            lsock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            lsock.bind((self.host, self.port))
+            lsock.listen(128)
+        except OSError as exc:
+            lsock.close()
+            raise InitError(f"cannot listen on {self.host}:{self.port}: {exc.strerror or exc}") from exc
+        lsock.setblocking(False)
+        self._lsock = lsock
+        self.port = lsock.getsockname()[1]
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._sel = selectors.DefaultSelector()
+        self._sel.register(lsock, selectors.EVENT_READ, None)
+        self._sel.register(self._wake_r, selectors.EVENT_READ, self._wake_r)
+        return self.port
+
+    def start(self) -> int:
+        """Listen and serve in a background (daemon) thread; returns the bound port."""
+        port = self.listen()
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._serve, name=f"socketcand-hub:{port}", daemon=True)
+            self._thread.start()
+        return port
+
+    def serve_forever(self) -> None:
+        """Listen and serve in this thread until `stop()` (from another thread or a signal
+        handler) or KeyboardInterrupt, which propagates after the hub has closed."""
+        self.listen()
+        self._serve()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop serving and close every connection; waits for the background thread."""
+        self._stopping = True
+        if self._wake_w is not None:
+            try:
+                self._wake_w.send(b"x")
+            except OSError:
+                pass
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout)
+            self._thread = None
+
+    def __enter__(self) -> "SocketcandHub":
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def counters(self) -> dict[str, int]:
+        """A snapshot of the counters."""
+        return {"clients": self.clients, "accepted": self.accepted, "frames_in": self.frames_in,
+                "frames_out": self.frames_out, "errors": self.errors, "dropped": self.dropped}
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    def _serve(self) -> None:
+        sel = self._sel
+        assert sel is not None
+        monotonic = time.monotonic
+        try:
+            while not self._stopping:
+                timeout = None
+                if self._held:
+                    timeout = max(0.0, min(c.hold_until for c in self._held) - monotonic())
+                for key, mask in sel.select(timeout):
+                    client = key.data
+                    if client is None:
+                        self._accept()
+                    elif client is self._wake_r:
+                        try:
+                            self._wake_r.recv(64)
+                        except OSError:
+                            pass
+                    else:
+                        if mask & selectors.EVENT_READ and not client.closed:
+                            self._read(client)
+                        if mask & selectors.EVENT_WRITE and not client.closed:
+                            self._flush(client)
+                if self._held:
+                    now = monotonic()
+                    for c in [c for c in self._held if c.hold_until <= now]:
+                        self._held.discard(c)
+                        c.hold_until = 0.0
+                        self._dirty.add(c)
+                if self._dirty:
+                    dirty = self._dirty
+                    self._dirty = set()
+                    for c in dirty:
+                        if not c.closed:
+                            self._flush(c)
+        finally:
+            self._close_all()
+
+    def _close_all(self) -> None:
+        for c in list(self._all):
+            self._close(c, "hub stopped")
+        for s in (self._lsock, self._wake_r, self._wake_w):
+            if s is not None:
+                s.close()
+        if self._sel is not None:
+            self._sel.close()
+        self._lsock = self._wake_r = self._wake_w = None
+        self._sel = None
+
+    def _accept(self) -> None:
+        assert self._lsock is not None and self._sel is not None
+        while True:
+            try:
+                sock, addr = self._lsock.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # e.g. out of file descriptors: keep serving the others
+                log.warning("socketcand hub: accept failed: %s", exc)
+                return
+            sock.setblocking(False)
+            try:
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            except OSError:
+                pass
+            c = _Client(sock, addr)
+            self._all.add(c)
+            self.clients += 1
+            self.accepted += 1
+            self._sel.register(sock, selectors.EVENT_READ, c)
+            log.info("socketcand hub: client %s connected", addr)
+            c.out += _HI
+            self._flush(c)
+
+    def _close(self, c: _Client, why: str) -> None:
+        if c.closed:
+            return
+        c.closed = True
+        self._all.discard(c)
+        self._held.discard(c)
+        self._dirty.discard(c)
+        if c.raw and c.channel is not None:
+            self._leave(c)
+        if self._sel is not None:
+            try:
+                self._sel.unregister(c.sock)
+            except (KeyError, ValueError):
+                pass
+        c.sock.close()
+        self.clients -= 1
+        log.info("socketcand hub: client %s closed (%s)", c.addr, why)
+
+    def _leave(self, c: _Client) -> None:
+        members = self._channels.get(c.channel)  # type: ignore[arg-type]
+        if members is not None and c in members:
+            members.remove(c)
+            if not members:
+                del self._channels[c.channel]  # type: ignore[arg-type]
+        c.raw = False
+
+    def _flush(self, c: _Client) -> None:
+        out = c.out
+        if c.hold_until:
+            out = b""  # held: write nothing, and do not wait for writability
+        elif out:
+            try:
+                sent = c.sock.send(out)
+            except (BlockingIOError, InterruptedError):
+                sent = 0
+            except OSError as exc:
+                self._close(c, f"send failed: {exc}")
+                return
+            del out[:sent]
+        want = bool(out)
+        if want != c.writing and self._sel is not None:
+            self._sel.modify(c.sock, selectors.EVENT_READ | selectors.EVENT_WRITE if want else selectors.EVENT_READ, c)
+            c.writing = want
+
+    def _reply(self, c: _Client, line: bytes) -> None:
+        c.out += line
+        self._dirty.add(c)
+
+    def _error(self, c: _Client, text: str) -> None:
+        self.errors += 1
+        self._reply(c, _error_line(text))
+
+    def _read(self, c: _Client) -> None:
+        try:
+            data = c.sock.recv(1 << 18)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            self._close(c, f"recv failed: {exc}")
+            return
+        if not data:
+            self._close(c, "disconnected")
+            return
+        if _QUICKACK is not None:
+            try:
+                c.sock.setsockopt(socket.IPPROTO_TCP, _QUICKACK, 1)
+            except OSError:
+                pass
+        buf = c.inbuf + data if c.inbuf else data
+        end = buf.rfind(b">")
+        if end < 0:
+            if len(buf) > self.max_line:
+                self._error(c, f"no '>' in {len(buf)} bytes: discarded")
+                buf = b""
+            c.inbuf = buf
+            return
+        rest = buf[end + 1:]
+        if len(rest) > self.max_line:
+            self._error(c, f"no '>' in {len(rest)} bytes: discarded")
+            rest = b""
+        c.inbuf = rest
+        frames: list[bytes] = []
+        stamp = b"%.6f" % time.time()
+        for token in buf[:end].split(b">"):
+            start = token.find(b"<")
+            if start < 0 or (start and token[:start].strip()):
+                self._error(c, "expected '< command ... >'")
+                continue
+            parts = token[start + 1:].split()
+            if not parts:
+                self._error(c, "empty command")
+                continue
+            cmd = parts[0]
+            if cmd == b"send":
+                line = self._frame_line(c, parts, stamp)
+                if line is not None:
+                    frames.append(line)
+            else:
+                self._command(c, cmd, parts)
+        if frames:
+            self.frames_in += len(frames)
+            self._broadcast(c, b"".join(frames), len(frames))
+
+    def _frame_line(self, c: _Client, parts: list[bytes], stamp: bytes) -> bytes | None:
+        """`< frame ... >` for a `< send ID LEN B0 ... >`, or None after an error reply."""
+        if c.channel is None:
+            self._error(c, "send before open")
+            return None
+        if len(parts) < 3:
+            self._error(c, "send needs ID LEN [BYTES]")
+            return None
+        ident = parts[1]
+        try:
+            can_id = int(ident, 16)
+            dlc = int(parts[2], 16)
+            data = bytes([int(x, 16) for x in parts[3:]])
+        except ValueError:
+            self._error(c, "send: ID, LEN and BYTES must be hex")
+            return None
+        if len(ident) == 8:
+            if not 0 <= can_id <= 0x1FFFFFFF:
+                self._error(c, "send: extended id out of range")
+                return None
+            id_text = b"%08X" % can_id
+        elif len(ident) <= 3:
+            if not 0 <= can_id <= 0x7FF:
+                self._error(c, "send: standard id out of range")
+                return None
+            id_text = b"%03X" % can_id
+        else:
+            self._error(c, "send: ID must be 3 hex digits (standard) or 8 (extended)")
+            return None
+        if not 0 <= dlc <= 8 or dlc != len(data):
+            self._error(c, f"send: LEN {dlc} but {len(data)} data bytes (classic CAN: 0..8)")
+            return None
+        return b"< frame " + id_text + b" " + stamp + b" " + data.hex().upper().encode() + b" >"
+
+    def _command(self, c: _Client, cmd: bytes, parts: list[bytes]) -> None:
+        if cmd == b"open":
+            if len(parts) != 2:
+                self._error(c, "open needs one CHANNEL")
+            elif c.channel is not None:
+                self._error(c, f"channel {c.channel} already open")
+            else:
+                c.channel = parts[1].decode("ascii", "replace")
+                self._reply(c, _OK)
+        elif cmd == b"rawmode":
+            if c.channel is None:
+                self._error(c, "rawmode before open")
+                return
+            c.out += _OK
+            if not c.raw:
+                c.raw = True
+                self._channels.setdefault(c.channel, []).append(c)
+                self._flush(c)  # the < ok > goes out alone, then frames are held for a moment
+                if self.join_quiet_s > 0 and not c.closed:
+                    c.hold_until = time.monotonic() + self.join_quiet_s
+                    self._held.add(c)
+            else:
+                self._dirty.add(c)
+        elif cmd == b"bcmmode":
+            if c.channel is None:
+                self._error(c, "bcmmode before open")
+                return
+            if c.raw:
+                self._leave(c)
+            self._reply(c, _OK)
+        elif cmd == b"echo":
+            self._reply(c, _ECHO)
+        else:
+            self._error(c, f"unknown command {cmd.decode('ascii', 'replace')}")
+
+    def _broadcast(self, sender: _Client, chunk: bytes, count: int) -> None:
+        members = self._channels.get(sender.channel)  # type: ignore[arg-type]
+        if not members:
+            return
+        limit = self.max_buffer
+        late: list[_Client] = []
+        for peer in members:
+            if peer is sender:
+                continue
+            out = peer.out
+            out += chunk
+            self.frames_out += count
+            if len(out) > limit:
+                late.append(peer)
+            else:
+                self._dirty.add(peer)
+        for peer in late:
+            self.dropped += 1
+            log.warning("socketcand hub: dropping client %s on %s: %d bytes unsent (max_buffer %d)",
+                        peer.addr, peer.channel, len(peer.out), limit)
+            self._close(peer, "too slow")
+
+
+# -- throughput measurement ------------------------------------------------------------------
+
+def _rx_worker(port: int, channel: str, frames: int, ready, results, timeout_s: float) -> None:
+    import can
+
+    with can.Bus(interface="socketcand", host="127.0.0.1", port=port, channel=channel) as bus:
+        ready.put(1)
+        got = 0
+        in_order = True
+        deadline = time.monotonic() + timeout_s
+        last = 0.0
+        while got < frames and time.monotonic() < deadline:
+            msg = bus.recv(0.5)
+            if msg is None:
+                continue
+            if int.from_bytes(msg.data[:4], "big") != got:
+                in_order = False
+            got += 1
+            last = time.monotonic()
+        results.put((got, in_order, last))
+
+
+def _tx_worker(port: int, channel: str, frames: int, go, results) -> None:
+    import can
+
+    with can.Bus(interface="socketcand", host="127.0.0.1", port=port, channel=channel) as bus:
+        msgs = [can.Message(arbitration_id=0x100 + (k & 0x7F), is_extended_id=False,
+                            data=k.to_bytes(4, "big") + b"\xa5\x5a\x00\xff") for k in range(frames)]
+        go.wait()
+        t0 = time.monotonic()
+        for m in msgs:
+            bus.send(m)
+        results.put(("tx", t0, time.monotonic()))
+        time.sleep(0.5)  # let the hub read the tail before the connection closes
+
+
+def measure_throughput(frames: int = 20000, receivers: int = 8, channel: str = "can0",
+                       timeout_s: float = 120.0) -> float:
+    """Frames per second one python-can socketcand sender pushes through a fresh hub to
+    `receivers` python-can receivers, each in its own process: `frames` divided by the time from
+    the first send to the last frame's arrival at the slowest receiver.
+
+    :raises LinkError: a receiver lost frames or got them out of order.
+    :raises LinkTimeout: the processes did not finish within `timeout_s`.
+    """
+    ctx = multiprocessing.get_context("spawn")
+    ready, results, go = ctx.Queue(), ctx.Queue(), ctx.Event()
+    with SocketcandHub() as hub:
+        procs = [ctx.Process(target=_rx_worker, args=(hub.port, channel, frames, ready, results, timeout_s))
+                 for _ in range(receivers)]
+        procs.append(ctx.Process(target=_tx_worker, args=(hub.port, channel, frames, go, results)))
+        for p in procs:
+            p.start()
+        try:
+            for _ in range(receivers):
+                ready.get(timeout=timeout_s)
+            while hub.clients < receivers + 1:
+                time.sleep(0.01)
+            time.sleep(hub.join_quiet_s + 0.2)  # every receiver out of its join hold
+            go.set()
+            t0 = 0.0
+            lasts = []
+            for _ in range(receivers + 1):
+                item = results.get(timeout=timeout_s)
+                if item[0] == "tx":
+                    t0 = item[1]
+                else:
+                    got, in_order, last = item
+                    if got != frames or not in_order:
+                        raise LinkError(f"a receiver got {got} of {frames} frames (in order: {in_order})")
+                    lasts.append(last)
+        except queue.Empty as exc:
+            raise LinkTimeout(f"throughput run did not finish within {timeout_s} s") from exc
+        finally:
+            for p in procs:
+                p.join(5)
+                if p.is_alive():
+                    p.terminate()
+    return frames / (max(lasts) - t0)

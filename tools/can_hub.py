@@ -1,0 +1,62 @@
+"""`lcn can-hub`: serve a socketcand-protocol CAN hub, so nodes in other processes share one bus.
+
+    lcn can-hub --port 29536
+    python -c "import can; can.Bus(interface='socketcand', host='127.0.0.1', port=29536, channel='can0')"
+
+Every frame a client sends reaches every other client that opened the same channel (any name).
+Serves until Ctrl-C (or SIGTERM), then prints one line of counts. Listens on this machine only
+unless --allow-remote is given: a CAN hub has no authentication.
+
+Host code; must not be imported by simhost, firmware or hal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import time
+
+from hal.errors import InitError
+from simhost.socketcand import LOCAL_HOSTS, SocketcandHub
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--port", type=int, default=29536, help="TCP port (default 29536; 0 picks a free one)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--allow-remote", action="store_true",
+                   help="allow a --host other than 127.0.0.1, localhost or ::1 (anyone who reaches it joins the bus)")
+    p.add_argument("--max-buffer-mib", type=float, default=4.0,
+                   help="drop a client with more than this many MiB queued for it (default 4)")
+    p.add_argument("--verbose", action="store_true", help="log every connect and disconnect on stderr")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.host not in LOCAL_HOSTS and not args.allow_remote:
+        raise InitError(f"refusing to listen on {args.host!r}: a CAN hub has no authentication; "
+                        f"use 127.0.0.1, or add --allow-remote")
+    if not 0 <= args.port <= 65535:
+        raise InitError(f"--port must be 0..65535, not {args.port}")
+    if not args.max_buffer_mib > 0:
+        raise InitError(f"--max-buffer-mib must be positive, not {args.max_buffer_mib}")
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
+                        format="lcn can-hub: %(message)s")
+    hub = SocketcandHub(args.host, args.port, max_buffer=int(args.max_buffer_mib * (1 << 20)))
+    port = hub.listen()
+    host = args.host
+    print(f"lcn can-hub: socketcand hub on {host}:{port} (channel any; python-can: interface=socketcand "
+          f"host={host} port={port} channel=can0)", flush=True)
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: hub.stop())
+    t0 = time.monotonic()
+    try:
+        hub.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    c = hub.counters()
+    print(f"lcn can-hub: stopped after {time.monotonic() - t0:.1f} s: {c['accepted']} clients, "
+          f"{c['frames_in']} frames in, {c['frames_out']} frames out, {c['errors']} errors, "
+          f"{c['dropped']} dropped", flush=True)
+    return 0
