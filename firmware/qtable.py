@@ -35,6 +35,7 @@ Imports only array, hal and firmware.
 
 
 from hal.compat import const, zeros
+from hal.crc import crc32_write  # noqa: F401  (re-exported: hosts and tests check blobs with it)
 
 SCALE = const(1024)
 _Q_MAX = const(32767)
@@ -71,27 +72,6 @@ BLOB_ERRORS = (
 def blob_size(states, actions, name_len):
     """Bytes of a blob for a states x actions table and a name of name_len bytes."""
     return BLOB_HEADER + name_len + 2 + 2 * states * actions + 4
-
-
-def crc32_write(src, n, dst, pos):
-    """Write the CRC-32 (zlib's) of src[0:n] as 4 little-endian bytes at dst[pos:pos+4]."""
-    hi = 0xFFFF
-    lo = 0xFFFF
-    for i in range(n):
-        lo ^= src[i]
-        for _ in range(8):
-            lsb = lo & 1
-            lo = (lo >> 1) | ((hi & 1) << 15)
-            hi >>= 1
-            if lsb:
-                hi ^= 0xEDB8
-                lo ^= 0x8320
-    hi ^= 0xFFFF
-    lo ^= 0xFFFF
-    dst[pos] = lo & 0xFF
-    dst[pos + 1] = lo >> 8
-    dst[pos + 2] = hi & 0xFF
-    dst[pos + 3] = hi >> 8
 
 
 def pack_blob(buf, name, states, actions, values):

@@ -1,0 +1,322 @@
+"""`LinkHal`: the HAL contract served from frames received over a link (CAN or serial).
+
+The same class is the HAL of a controller on a hardware-in-the-loop node (its readings come
+from the plant, simhost.plant) and of a controller on a laptop driving a physical robot (its
+readings come from the robot). It knows nothing of the transport: the node's loop hands it
+every received frame with `feed(can_id, data, n)` and sends what `encode_drive` and
+`encode_heartbeat` write.
+
+Per tick the plant sends FLOOR, POSE, TRACK and the NEIGHBORS frames of robot `node_id`, then
+SYNC(t). `feed` keeps the latest values and the tick (seq = t & 255) each arrived for; on SYNC
+it returns EV_SYNC and `complete()` says whether every reading of tick t is in. A frame for
+another node is ignored silently (a CAN controller's acceptance filter would never pass it up);
+a malformed one (wrong length, unknown id, out-of-range value, wrong multiplexer) is counted in
+`bad_frames` / `bad_by_error[-code]`, kept in `last_error` and `last_error_id` for the node's
+log line, and dropped: it never reaches the firmware and never raises.
+
+Checks a real board would not make, the same as SimHal's, so that a controller behaves the same
+on every host: `drive` refuses non-integers, `led` refuses the host-reserved fault colour,
+`store_write` refuses more than the store's capacity. `drive` saturates at the limits the
+plant's configuration gives (v_limit mm/s, w_limit mrad/s).
+
+MicroPython-compatible: imports only hal; no allocation in `feed`, the HAL calls or the
+encoders (buffers are sized at construction).
+"""
+
+from hal import wire
+from hal.compat import const, zeros
+from hal.contract import Hal
+from hal.palette import LED_COUNT, LED_FAULT
+
+EV_NONE = const(0)  # nothing for this node (another node's frame, or a reading stored)
+EV_SYNC = const(1)  # SYNC(t): step now if complete()
+EV_NMT = const(2)  # a network command for this node: see nmt_command
+EV_XFER_BEGIN = const(3)  # XFER BEGIN for this node: values in `xv` (kind, length, crc_lo, crc_hi)
+EV_XFER_DATA = const(4)  # XFER DATA for this node: values in `xv` (seq, 6 bytes)
+EV_XFER_UPLOAD = const(5)  # the host asks for this node's store (kind in xv[0])
+EV_BAD = const(6)  # a malformed frame was dropped (see last_error)
+
+# HEARTBEAT status values (the catalog's)
+HB_BOOT = wire.STATUS_BOOT
+HB_READY = wire.STATUS_READY
+HB_RUNNING = wire.STATUS_RUNNING
+HB_FAULT = wire.STATUS_FAULT
+HB_STOPPED = wire.STATUS_STOPPED
+
+# Readings that must all be in for tick t (bit per message).
+_HAVE_FLOOR = const(1)
+_HAVE_POSE = const(2)
+_HAVE_TRACK = const(4)
+_HAVE_NEIGHBORS = const(8)
+_HAVE_ALL = const(15)
+
+
+def xorshift16(state):
+    """Next state of a 16-bit xorshift (period 65,535; never 0): rand() for a board without one."""
+    state ^= (state << 7) & 0xFFFF
+    state ^= state >> 9
+    state ^= (state << 8) & 0xFFFF
+    return state
+
+
+class LinkHal(Hal):
+    """HAL of robot `node_id` (1..127), fed by frames.
+
+    :param node_id: this node's id on the wire (robot index + 1).
+    :param neighbor_capacity: most neighbour distances kept per tick (more are counted, not kept).
+    :param store_capacity: bytes of non-volatile store.
+    :param rand: a function returning 16 random bits; None: a seeded xorshift16.
+    """
+
+    has_pose = True
+    has_tracker = True
+
+    def __init__(self, node_id, neighbor_capacity=32, store_capacity=4096, rand=None):
+        self.node_id = node_id
+        self.v = [0] * 8  # decoded values of the frame being fed
+        self.xv = self.v
+        # readings
+        self.floor_v = zeros("H", 3)
+        self.obstacle_v = 0
+        self.pose_v = zeros("H", 3)
+        self.cluster_size_v = 1
+        self.coverage_v = 0
+        self.nb = zeros("H", neighbor_capacity if neighbor_capacity > 0 else 1)
+        self.nb_count = 0
+        self.nb_frames = 0  # NEIGHBORS frames received for the set being assembled
+        self.nb_seq = -1
+        # which readings arrived for which tick
+        self.seq_floor = -1
+        self.seq_pose = -1
+        self.seq_track = -1
+        self.seq_nb = -1  # set when the neighbour set of a tick is complete
+        self.tick = 0  # the tick being stepped (SYNC's)
+        self.sync_tick = -1
+        self.nmt_command = 0
+        # actuators
+        self.v_limit = 32767
+        self.w_limit = 32767
+        self.cmd_v = 0
+        self.cmd_w = 0
+        self.cmd_led = 0
+        # store
+        self.store = bytearray(store_capacity)
+        self.store_len = 0
+        self.store_capacity = store_capacity
+        # rand
+        self._rand = rand
+        self._xs = (node_id * 40503) & 0xFFFF or 1
+        # malformed-frame accounting
+        self.bad_frames = 0
+        self.bad_by_error = [0] * 5
+        self.last_error = 0
+        self.last_error_id = 0
+
+    # -- frames in ---------------------------------------------------------------------
+
+    def feed(self, can_id, data, n):
+        """Take one received frame; return an EV_* code."""
+        m = wire.classify(can_id, data, n) if can_id <= 0x7FF else wire.ERR_UNKNOWN
+        if m < 0:
+            return self._bad(m, can_id)
+        node = can_id & 0x7F
+        if m == wire.M_SYNC:
+            r = wire.decode(m, data, n, self.v)
+            if r < 0:
+                return self._bad(r, can_id)
+            self.sync_tick = self.v[0]
+            return EV_SYNC
+        if m == wire.M_NMT:
+            r = wire.decode(m, data, n, self.v)
+            if r < 0:
+                return self._bad(r, can_id)
+            if self.v[1] != 0 and self.v[1] != self.node_id:
+                return EV_NONE
+            self.nmt_command = self.v[0]
+            return EV_NMT
+        if node != self.node_id:
+            return EV_NONE
+        if m == wire.M_DRIVE or m == wire.M_HEARTBEAT or wire.function_of(can_id) == wire.XFER_TX:
+            return EV_NONE  # our own kind of traffic echoed back, or another host's
+        r = wire.decode(m, data, n, self.v)
+        if r < 0:
+            return self._bad(r, can_id)
+        v = self.v
+        if m == wire.M_FLOOR:
+            self.floor_v[0] = v[1]
+            self.floor_v[1] = v[2]
+            self.floor_v[2] = v[3]
+            self.obstacle_v = v[4]
+            self.seq_floor = v[0]
+        elif m == wire.M_POSE:
+            self.pose_v[0] = v[1]
+            self.pose_v[1] = v[2]
+            self.pose_v[2] = v[3]
+            self.seq_pose = v[0]
+        elif m == wire.M_TRACK:
+            self.cluster_size_v = v[1]
+            self.coverage_v = v[2]
+            self.seq_track = v[0]
+        elif m == wire.M_NEIGHBORS:
+            self._neighbors_frame(v)
+        elif m == wire.M_XFER_BEGIN:
+            return EV_XFER_BEGIN
+        elif m == wire.M_XFER_DATA:
+            return EV_XFER_DATA
+        elif m == wire.M_XFER_UPLOAD:
+            return EV_XFER_UPLOAD
+        return EV_NONE
+
+    def _neighbors_frame(self, v):
+        seq = v[0]
+        count = v[1]
+        first = v[2]
+        if first == 0:
+            self.nb_seq = seq
+            self.nb_count = count
+            self.nb_frames = 0
+        elif seq != self.nb_seq or count != self.nb_count or first != 2 * self.nb_frames:
+            self.nb_seq = -1  # a frame of the set was lost: the set is incomplete
+            return
+        cap = len(self.nb)
+        if first < cap:
+            self.nb[first] = v[3]
+        if first + 1 < cap:
+            self.nb[first + 1] = v[4]
+        self.nb_frames += 1
+        if self.nb_frames == wire.neighbor_frames(count):
+            self.seq_nb = seq
+
+    def _bad(self, code, can_id):
+        self.bad_frames += 1
+        self.bad_by_error[-code] += 1
+        self.last_error = code
+        self.last_error_id = can_id
+        return EV_BAD
+
+    def complete(self):
+        """1 when every reading of the SYNC's tick has arrived."""
+        s = self.sync_tick & 255
+        if self.seq_floor == s and self.seq_pose == s and self.seq_track == s and self.seq_nb == s:
+            return 1
+        return 0
+
+    def begin_step(self):
+        """Make the SYNC's tick the one firmware sees in ticks()."""
+        self.tick = self.sync_tick
+
+    # -- frames out --------------------------------------------------------------------
+
+    def encode_drive(self, buf, state):
+        """DRIVE for the tick just stepped into buf; its length."""
+        v = self.v
+        v[0] = self.cmd_v
+        v[1] = self.cmd_w
+        v[2] = self.cmd_led
+        v[3] = state & 0xFF
+        v[4] = self.tick & 0xFFFF
+        return wire.encode(wire.M_DRIVE, v, buf)
+
+    def encode_fault_drive(self, buf):
+        """DRIVE of a robot whose firmware faulted: stopped, fault colour, state 255."""
+        v = self.v
+        v[0] = 0
+        v[1] = 0
+        v[2] = LED_FAULT
+        v[3] = 255
+        v[4] = self.tick & 0xFFFF
+        return wire.encode(wire.M_DRIVE, v, buf)
+
+    def encode_heartbeat(self, buf, status, code):
+        v = self.v
+        v[0] = status
+        v[1] = code & 0xFF
+        v[2] = self.tick if self.tick >= 0 else 0
+        return wire.encode(wire.M_HEARTBEAT, v, buf)
+
+    # -- the HAL contract --------------------------------------------------------------
+
+    def floor(self, buf3):
+        f = self.floor_v
+        buf3[0] = f[0]
+        buf3[1] = f[1]
+        buf3[2] = f[2]
+        return 3
+
+    def obstacle(self):
+        return self.obstacle_v
+
+    def neighbors(self, buf):
+        n = self.nb_count
+        if n > len(self.nb):
+            n = len(self.nb)
+        if n > len(buf):
+            n = len(buf)
+        nb = self.nb
+        for m in range(n):
+            buf[m] = nb[m]
+        return n
+
+    def cluster_size(self):
+        return self.cluster_size_v
+
+    def cluster_coverage(self):
+        return self.coverage_v
+
+    def pose(self, buf3):
+        p = self.pose_v
+        buf3[0] = p[0]
+        buf3[1] = p[1]
+        buf3[2] = p[2]
+        return 3
+
+    def ticks(self):
+        return self.tick
+
+    def rand(self):
+        if self._rand is not None:
+            return self._rand()
+        self._xs = xorshift16(self._xs)
+        return self._xs
+
+    def drive(self, v, w):
+        if type(v) is not int or type(w) is not int:
+            raise TypeError("drive(v, w) takes ints (mm/s, mrad/s)")
+        lim = self.v_limit
+        self.cmd_v = lim if v > lim else (-lim if v < -lim else v)
+        lim = self.w_limit
+        self.cmd_w = lim if w > lim else (-lim if w < -lim else w)
+
+    def led(self, color):
+        if type(color) is not int or color < 0 or color >= LED_COUNT or color == LED_FAULT:
+            raise ValueError("led(): palette index 0..6 (7 is the host's fault colour)")
+        self.cmd_led = color
+
+    def store_read(self, buf):
+        n = len(buf)
+        if n > self.store_len:
+            n = self.store_len
+        s = self.store
+        for k in range(n):
+            buf[k] = s[k]
+        return n
+
+    def store_write(self, buf):
+        n = len(buf)
+        if n > self.store_capacity:
+            raise ValueError("store_write: more bytes than the store holds")
+        s = self.store
+        for k in range(n):
+            s[k] = buf[k]
+        self.store_len = n
+        return n
+
+    def set_store(self, src, n):
+        """The host's store image (a KIND_STORE transfer): what store_read serves from now."""
+        if n > self.store_capacity:
+            return 0
+        s = self.store
+        for k in range(n):
+            s[k] = src[k]
+        self.store_len = n
+        return 1

@@ -1,0 +1,511 @@
+"""The plant: the pymunk world as the robots' bodies, their firmware on nodes over a bus.
+
+`BusPlant` is a `Simulation` without firmware (`firmware=False`): `think()` is a lockstep
+exchange over a `FrameTransport` (simhost.transport) instead of calls into controllers.
+
+Boot: NMT reset to every node; wait for each node's HEARTBEAT(boot) (up to `boot_timeout_s`);
+send each its KIND_CONFIG transfer (controller name, robot index, seed, motor limits, the
+scenario's Params) and, if its store is not empty, a KIND_STORE transfer (the Q-table blob);
+wait for HEARTBEAT(ready). A refusal (XFER_ACK with a status) or a node that never answers is
+an `InitError` naming the node and what to do.
+
+Tick t, after `sense()`:
+1. for every robot k (node k + 1): FLOOR, POSE, TRACK and its NEIGHBORS frames, then SYNC(t);
+2. nodes in this process (`local`) handle their frames at once (`NodeGroup.poll`); otherwise the
+   plant waits for DRIVE(t) from every live node up to `deadline_s` (wall clock);
+3. each robot gets its node's DRIVE(t); a robot whose DRIVE did not come keeps its last command
+   for at most `watchdog_ticks` ticks (0: it stops at once), then is stopped: the watchdog.
+   A node that misses `lost_after` deadlines in a row is lost: the plant stops waiting for it
+   (its robot stays stopped) until it answers again; a HEARTBEAT(boot) from a node already
+   configured (it restarted) gets its configuration again, and it rejoins at the next SYNC.
+Then `act()` steps physics as in-process. With no faults and every node answering, each
+robot's commands are exactly the in-process ones: the same `trace_sha256`.
+
+Accounting: every frame on the bus (`simhost.canbits.BusStats`: frames, bits with stuffing,
+load at `bitrate`), per node: deadlines missed, watchdog stops, late, repeated and malformed
+frames, restarts; the age of every command applied (never above `watchdog_ticks`).
+`can_log`: every frame sent or received, stamped in simulated bus time (tick / TICK_HZ plus the
+frames' transmission times at `bitrate`), written by python-can in the format of the file's
+suffix (.log candump, .asc, .blf).
+
+Must not import tools.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hal import wire
+from hal.contract import TICK_HZ
+from hal.errors import InitError, LinkTimeout
+from hal.link import HB_BOOT, HB_FAULT, HB_READY, HB_RUNNING, HB_STOPPED
+from hal.palette import LED_FAULT
+from hal.xfer import KIND_CONFIG, KIND_STORE, XFER_OK, XFER_STATUS_NAMES, XferReceiver, XferSender, pack_config
+from firmware.params import Params
+from simhost.canbits import BusStats
+from simhost.node import NMT_RESET, NMT_STOP, NodeGroup, seed_words
+from simhost.scenario import Scenario
+from simhost.sim import FAULT_STATE, Fault, Simulation
+from simhost.transport import FOREIGN_ID, FaultyTransport, FrameTransport
+
+log = logging.getLogger("lcn.plant")
+
+_LOG_FIRST = 20
+
+
+@dataclass
+class NodeStats:
+    """What the plant saw of one node."""
+
+    node_id: int
+    answered: int = 0
+    missed: int = 0  # ticks without its DRIVE(t) by the deadline
+    watchdog_stops: int = 0  # ticks its robot was stopped by the watchdog
+    late: int = 0  # DRIVEs that came for an older tick
+    repeated: int = 0  # a second DRIVE for the same tick
+    malformed: int = 0
+    restarts: int = 0
+    lost_events: int = 0
+    last_status: int = -1
+    refusals: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "last_status"}
+
+
+class CanLog:
+    """Frames stamped in simulated bus time, written through python-can's writers."""
+
+    def __init__(self, path: Path, bitrate: int) -> None:
+        import can
+
+        self.path = Path(path)
+        if self.path.suffix.lower() not in (".log", ".asc", ".blf"):
+            raise InitError(f"--can-log {str(self.path)!r}: the suffix picks the format: .log (candump), .asc or .blf")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._can = can
+        self.writer = can.Logger(str(self.path))
+        self.bitrate = bitrate
+        self.tick = 0
+        self.offset_s = 0.0
+
+    def start_tick(self, tick: int) -> None:
+        self.tick = tick
+        self.offset_s = 0.0
+
+    def write(self, can_id: int, data: bytes, rx: bool, bits: int) -> None:
+        stamp = self.tick / TICK_HZ + self.offset_s
+        self.offset_s += bits / self.bitrate
+        msg = self._can.Message(timestamp=stamp, arbitration_id=can_id & 0x1FFFFFFF, data=data,
+                                is_extended_id=bool(can_id & FOREIGN_ID), is_rx=rx, channel="can0", check=False)
+        self.writer.on_message_received(msg)
+
+    def close(self) -> None:
+        self.writer.stop()
+
+
+def _namer(can_id: int) -> str:
+    if can_id > 0x7FF:
+        return "FOREIGN"
+    fn = can_id & 0x780
+    for name in ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "XFER_TX", "XFER_RX", "HEARTBEAT"):
+        if getattr(wire, name) == fn:
+            return name
+    return "UNKNOWN"
+
+
+class BusPlant(Simulation):
+    """One trial with every robot's firmware on a node across `transport`.
+
+    :param local: the nodes run in this process on `local_transport` (stepped by the plant,
+        deterministic and fast); otherwise they are other processes (`lcn node`).
+    :param deadline_s: wall-clock wait for the DRIVEs of a tick (external nodes).
+    :param watchdog_ticks: how long a robot may keep its last command without a new DRIVE.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        transport: FrameTransport,
+        *,
+        local_transport: FrameTransport | None = None,
+        stores: bytes | list[bytes] | None = None,
+        deadline_s: float = 1.0,
+        watchdog_ticks: int = 0,
+        lost_after: int = 3,
+        boot_timeout_s: float = 10.0,
+        bitrate: int = 1_000_000,
+        can_log: str | Path | None = None,
+        faults=None,
+    ) -> None:
+        super().__init__(scenario, stores=stores, firmware=False)
+        n = scenario.robots
+        if n > wire.NODE_MAX:
+            raise InitError(f"--host can: {n} robots, but a bus addresses at most {wire.NODE_MAX} nodes")
+        if type(watchdog_ticks) is not int or watchdog_ticks < 0:
+            raise InitError(f"watchdog: whole ticks >= 0, got {watchdog_ticks!r}")
+        self.link: FrameTransport = FaultyTransport(transport, faults) if faults is not None and faults.any else transport
+        self.faulty = isinstance(self.link, FaultyTransport)
+        self.local = NodeGroup(local_transport, list(range(1, n + 1)), scenario.controller) if local_transport else None
+        self.deadline_s = 0.0 if self.local else float(deadline_s)
+        self.watchdog_ticks = watchdog_ticks
+        self.lost_after = lost_after
+        self.boot_timeout_s = boot_timeout_s
+        self.bitrate = int(bitrate)
+        self.bus = BusStats(_namer)
+        self.can_log = CanLog(Path(can_log), self.bitrate) if can_log else None
+        self.nodes = [NodeStats(k + 1) for k in range(n)]
+        self.configured = [False] * n
+        self.lost = [False] * n
+        self._streak = [0] * n
+        self._fresh = [False] * n
+        self._last_cmd_tick = [-1] * n  # tick of the DRIVE the robot's command came from
+        self._pending_v = [0] * n
+        self._pending_w = [0] * n
+        self.max_command_age = 0
+        self.malformed = 0
+        self._buf = bytearray(8)
+        self._v = [0] * 8
+        self._sync_frame = bytearray(8)
+        self._sender = XferSender()
+        self._acks: dict[int, tuple[int, int, int]] = {}
+        self.boot_wall_s = 0.0
+        self._upload_rx: list | None = None
+        self._uploaded: list = []
+        self._config_sent = [0.0] * n
+        if self.faulty:
+            self.link.active = False  # type: ignore[union-attr]  # faults hit the run, not the set-up
+        self._boot()
+        if self.faulty:
+            self.link.active = True  # type: ignore[union-attr]
+
+    # -- frames out and in --------------------------------------------------------------
+
+    def _send(self, can_id: int, data: bytes) -> None:
+        self.link.send(can_id, data)
+        bits = self.bus.add(can_id, data, self.clock.tick)
+        if self.can_log:
+            self.can_log.write(can_id, data, False, bits)
+
+    def _encode_send(self, msg: int, node: int, base: int | None = None) -> None:
+        n = wire.encode(msg, self._v, self._buf)
+        if n < 0:
+            raise InitError(f"internal: encoding {wire.MESSAGE_NAMES[msg]} for node {node} failed "
+                            f"({wire.ERROR_NAMES[-n]}): values {self._v}")
+        self._send(wire.can_id(wire.base_of(msg) if base is None else base, node), bytes(self._buf[:n]))
+
+    def _received(self, frame: tuple[int, bytes]) -> None:
+        can_id, data = frame
+        bits = self.bus.add(can_id & 0x1FFFFFFF, data, self.clock.tick, bool(can_id & FOREIGN_ID))
+        if self.can_log:
+            self.can_log.write(can_id, data, True, bits)
+        m = wire.classify(can_id, data, len(data)) if can_id <= 0x7FF else wire.ERR_UNKNOWN
+        if m == wire.M_NMT or m == wire.M_SYNC:
+            return  # another plant's broadcast: not for us
+        node = can_id & 0x7F
+        k = node - 1
+        if m >= 0 and not 0 <= k < len(self.nodes):
+            self._bad(can_id, data, "a node id outside this swarm", None)
+            return
+        if m < 0:
+            self._bad(can_id, data, wire.ERROR_NAMES[-m], k if 0 <= k < len(self.nodes) and can_id <= 0x7FF else None)
+            return
+        if m in (wire.M_NMT, wire.M_SYNC, wire.M_FLOOR, wire.M_POSE, wire.M_TRACK, wire.M_NEIGHBORS) or (
+                can_id & 0x780) == wire.XFER_RX:
+            return  # plant-to-node traffic (another plant's, or echoed): not for us
+        r = wire.decode(m, data, len(data), self._v)
+        if r < 0:
+            self._bad(can_id, data, wire.ERROR_NAMES[-r], k)
+            return
+        v = self._v
+        if m == wire.M_DRIVE:
+            self._drive(k, v)
+        elif m == wire.M_HEARTBEAT:
+            self._heartbeat(k, v[0], v[1])
+        elif m == wire.M_XFER_ACK:
+            self._acks[k] = (v[0], v[1], v[2])
+        else:
+            self._upload_frame(k, m, v)
+
+    def _bad(self, can_id: int, data: bytes, why: str, k: int | None) -> None:
+        self.malformed += 1
+        if k is not None:
+            self.nodes[k].malformed += 1
+        if self.malformed <= _LOG_FIRST or self.malformed % 1000 == 0:
+            log.warning("plant: dropped frame 0x%X [%d bytes] at tick %d: %s (%d malformed so far)",
+                        can_id & 0x1FFFFFFF, len(data), self.clock.tick, why, self.malformed)
+
+    def _drive(self, k: int, v: list[int]) -> None:
+        t = self.clock.tick
+        st = self.nodes[k]
+        if v[4] != t & 0xFFFF:
+            st.late += 1
+            return
+        if self._fresh[k]:
+            st.repeated += 1
+            return
+        self._fresh[k] = True
+        st.answered += 1
+        lim_v, lim_w = self.scenario.v_limit_mm_s, self.scenario.w_limit_mrad_s
+        self._pending_v[k] = max(-lim_v, min(lim_v, v[0]))  # the motors saturate, whatever a node asks
+        self._pending_w[k] = max(-lim_w, min(lim_w, v[1]))
+        self.cmd_led[k] = v[2]
+        if v[3] == FAULT_STATE and self.state[k] != FAULT_STATE:
+            self.faults.append(Fault(k, t, "firmware fault reported by its node (see the node's log)",
+                                     f"node {k + 1}"))
+        self.state[k] = v[3]
+        if self.lost[k]:
+            self.lost[k] = False
+            log.info("plant: node %d answers again at tick %d", k + 1, t)
+
+    def _heartbeat(self, k: int, status: int, code: int) -> None:
+        st = self.nodes[k]
+        previous = st.last_status
+        st.last_status = status
+        if status == HB_BOOT and self.configured[k]:
+            st.restarts += 1
+            self.configured[k] = False
+            log.warning("plant: node %d restarted at tick %d; configuring it again", k + 1, self.clock.tick)
+            self._configure(k)
+        elif status == HB_BOOT and previous != HB_BOOT and self._booted:
+            self._configure(k)
+        elif status == HB_READY:
+            self.configured[k] = True
+        elif status == HB_FAULT and code:
+            st.refusals.append(f"boot refused: {XFER_STATUS_NAMES[code] if code < len(XFER_STATUS_NAMES) else code}")
+
+    # -- boot ---------------------------------------------------------------------------
+
+    _booted = False
+
+    def _transfer(self, k: int, kind: int, payload: bytes) -> None:
+        s = self._sender
+        s.start(kind, payload, len(payload))
+        cid = wire.can_id(wire.XFER_RX, k + 1)
+        while True:
+            n = s.next_frame(self._buf)
+            if n <= 0:
+                break
+            self._send(cid, bytes(self._buf[:n]))
+
+    def _configure(self, k: int) -> None:
+        sc = self.scenario
+        name = sc.controller.encode("ascii")
+        values = [int(getattr(self.params, f)) for f in Params.FIELDS]
+        buf = bytearray(64 + len(name) + 4 * len(values))
+        store = self.stores[k]
+        n = pack_config(buf, name, k, seed_words(sc.seed), sc.v_limit_mm_s, sc.w_limit_mrad_s, len(store), values)
+        self._config_sent[k] = time.monotonic()
+        self._transfer(k, KIND_CONFIG, bytes(buf[:n]))
+        if store:
+            self._transfer(k, KIND_STORE, store)
+
+    def _pump(self, timeout: float) -> bool:
+        """Handle what arrives for up to `timeout` s (local nodes: what is there). True if any."""
+        if self.local:
+            self.local.poll()
+        got = False
+        end = time.monotonic() + timeout
+        while True:
+            frame = self.link.recv(0 if self.local else max(0.0, end - time.monotonic()))
+            if frame is None:
+                if self.local or time.monotonic() >= end:
+                    return got
+                continue
+            got = True
+            self._received(frame)
+            if self.local:
+                self.local.poll()
+
+    def _boot(self) -> None:
+        t0 = time.monotonic()
+        n = self.scenario.robots
+        self._v[0], self._v[1] = NMT_RESET, 0
+        self._encode_send(wire.M_NMT, 0)
+        seen_boot = [False] * n
+        deadline = t0 + self.boot_timeout_s
+        while True:
+            self._pump(0 if self.local else 0.05)
+            now = time.monotonic()
+            for k, st in enumerate(self.nodes):
+                if st.last_status == HB_BOOT and (not seen_boot[k] or now - self._config_sent[k] > 1.0):
+                    seen_boot[k] = True  # (again after 1 s without an answer: the transfer may have been lost)
+                    st.last_status = -1
+                    self._configure(k)
+            refused = [(k, a) for k, a in self._acks.items() if a[1] != XFER_OK]
+            if refused:
+                k, (kind, status, _) = refused[0]
+                what = "configuration" if kind == KIND_CONFIG else "store (Q-table)"
+                raise InitError(f"node {k + 1} refused its {what}: {XFER_STATUS_NAMES[status]}"
+                                + (" (is it running the same controller? lcn node --controller "
+                                   f"{self.scenario.controller})" if status == 6 else ""))
+            if all(self.configured):
+                break
+            if time.monotonic() > deadline:
+                missing = [k + 1 for k in range(n) if not self.configured[k]]
+                silent = [k + 1 for k in range(n) if not seen_boot[k]]
+                hint = (f"start them with `lcn node --node-id ID --controller {self.scenario.controller} ...` on the "
+                        "same bus" if silent else "they booted but never became ready; see their logs")
+                raise InitError(f"node(s) {_ranges(missing)} not ready after {self.boot_timeout_s:g} s: {hint}")
+        self._booted = True
+        self.boot_wall_s = time.monotonic() - t0
+
+    # -- the lockstep tick --------------------------------------------------------------
+
+    def think(self) -> None:
+        t = self.clock.tick
+        if self.can_log:
+            self.can_log.start_tick(t)
+        self.link.set_tick(t)
+        frame = self.frame
+        n = self.scenario.robots
+        v = self._v
+        seq = t & 255
+        for k in range(n):
+            node = k + 1
+            a, b, c = frame.floor[k]
+            v[0], v[1], v[2], v[3], v[4] = seq, a, b, c, frame.obstacle[k]
+            self._encode_send(wire.M_FLOOR, node)
+            x, y, h = frame.pose[k]
+            v[0], v[1], v[2], v[3] = seq, x, y, h
+            self._encode_send(wire.M_POSE, node)
+            v[0], v[1], v[2] = seq, frame.cluster_size[k], frame.coverage(k)
+            self._encode_send(wire.M_TRACK, node)
+            count = min(frame.nb_count[k], 255)
+            s = frame.nb_start[k]
+            d = frame.nb_dist
+            for f in range(wire.neighbor_frames(count)):
+                first = 2 * f
+                v[0], v[1], v[2] = seq, count, first
+                v[3] = d[s + first] if first < count else 0
+                v[4] = d[s + first + 1] if first + 1 < count else 0
+                self._encode_send(wire.M_NEIGHBORS, node)
+        v[0] = t
+        self._encode_send(wire.M_SYNC, 0)
+        self._collect(t)
+
+    def _collect(self, t: int) -> None:
+        n = self.scenario.robots
+        fresh = self._fresh
+        for k in range(n):
+            fresh[k] = False
+        waiting = sum(1 for k in range(n) if self.configured[k] and not self.lost[k])
+        if self.local:
+            self._pump(0)
+        else:
+            end = time.monotonic() + self.deadline_s
+            while sum(1 for k in range(n) if fresh[k]) < waiting:
+                left = end - time.monotonic()
+                if left <= 0:
+                    break
+                frame = self.link.recv(left)
+                if frame is not None:
+                    self._received(frame)
+            while True:  # whatever else is already there (heartbeats, late frames)
+                frame = self.link.recv(0)
+                if frame is None:
+                    break
+                self._received(frame)
+        W = self.watchdog_ticks
+        for k in range(n):
+            st = self.nodes[k]
+            if fresh[k]:
+                self._streak[k] = 0
+                self._last_cmd_tick[k] = t
+                self.cmd_v[k] = self._pending_v[k]
+                self.cmd_w[k] = self._pending_w[k]
+                continue
+            st.missed += 1
+            self._streak[k] += 1
+            if self._streak[k] == self.lost_after and not self.lost[k]:
+                self.lost[k] = True
+                st.lost_events += 1
+                log.warning("plant: node %d missed %d deadlines in a row at tick %d: not waiting for it until it "
+                            "answers", k + 1, self.lost_after, t)
+            age = t - self._last_cmd_tick[k]
+            if self._last_cmd_tick[k] < 0 or age > W:
+                self.cmd_v[k] = 0
+                self.cmd_w[k] = 0
+                st.watchdog_stops += 1
+            else:
+                self.max_command_age = max(self.max_command_age, age)
+
+    def states(self) -> list[int]:
+        return self.state
+
+    # -- the end ------------------------------------------------------------------------
+
+    def upload_stores(self, timeout_s: float = 5.0) -> list[bytes | None]:
+        """Ask every node for its store (a learning controller's newest table); None where none came."""
+        n = self.scenario.robots
+        self._upload_rx = [XferReceiver(1 << 16) for _ in range(n)]
+        self._uploaded = [None] * n
+        if self.faulty:
+            self.link.active = False  # type: ignore[union-attr]  # the run is over: collect what the nodes hold
+        for k in range(n):
+            self._v[0] = KIND_STORE
+            self._encode_send(wire.M_XFER_UPLOAD, k + 1, wire.XFER_RX)
+        end = time.monotonic() + (0 if self.local else timeout_s)
+        while any(o is None for o in self._uploaded):
+            self._pump(0 if self.local else 0.05)
+            if time.monotonic() >= end:
+                break
+        out, self._upload_rx = self._uploaded, None
+        return out
+
+    def _upload_frame(self, k: int, m: int, v: list[int]) -> None:
+        rx = self._upload_rx[k] if self._upload_rx else None
+        if rx is None:
+            return
+        done = rx.begin(v[0], v[1], v[2], v[3]) == XFER_OK and rx.done if m == wire.M_XFER_BEGIN else rx.data(v)
+        if done and rx.status == XFER_OK and rx.done == KIND_STORE:
+            self._uploaded[k] = bytes(rx.buf[:rx.length])
+
+    def finish(self) -> None:
+        """NMT stop to every node, close the log (the transport stays the caller's)."""
+        self._v[0], self._v[1] = NMT_STOP, 0
+        self._encode_send(wire.M_NMT, 0)
+        if self.local:
+            self.local.poll()
+        if self.can_log:
+            self.can_log.close()
+            self.can_log = None
+
+    def link_summary(self) -> dict:
+        ticks = max(1, self.clock.tick)
+        seconds = ticks / TICK_HZ
+        out = {
+            "host": "can",
+            "nodes": "local" if self.local else "external",
+            "transport": self.link.name,
+            "bitrate": self.bitrate,
+            "bus": self.bus.summary(seconds, self.bitrate),
+            "deadline_s": self.deadline_s,
+            "watchdog_ticks": self.watchdog_ticks,
+            "max_command_age_ticks": self.max_command_age,
+            "missed_deadlines": sum(s.missed for s in self.nodes),
+            "watchdog_stops": sum(s.watchdog_stops for s in self.nodes),
+            "late_frames": sum(s.late for s in self.nodes),
+            "repeated_frames": sum(s.repeated for s in self.nodes),
+            "malformed_frames": self.malformed,
+            "restarts": sum(s.restarts for s in self.nodes),
+            "boot_wall_s": round(self.boot_wall_s, 3),
+            "per_node": [s.as_dict() for s in self.nodes],
+        }
+        if self.faulty:
+            out["faults"] = self.link.summary()  # type: ignore[union-attr]
+        if self.local:
+            local = self.local.nodes
+            out["node_side"] = {
+                "incomplete_syncs": sum(r.incomplete for r in local.values()),
+                "repeated_syncs": sum(r.repeated_syncs for r in local.values()),
+                "malformed_frames": sum(r.hal.bad_frames for r in local.values()),
+            }
+        return out
+
+
+def _ranges(ids: list[int]) -> str:
+    return ", ".join(str(i) for i in ids) if len(ids) < 6 else f"{ids[0]}..{ids[-1]} ({len(ids)})"
