@@ -259,7 +259,7 @@ class BusPlant(Simulation):
         self.state[k] = v[3]
         if self.lost[k]:
             self.lost[k] = False
-            log.info("plant: node %d answers again at tick %d", k + 1, t)
+            log.debug("plant: node %d answers again at tick %d", k + 1, t)
 
     def _heartbeat(self, k: int, status: int, code: int) -> None:
         st = self.nodes[k]
@@ -423,7 +423,8 @@ class BusPlant(Simulation):
             if self._streak[k] == self.lost_after and not self.lost[k]:
                 self.lost[k] = True
                 st.lost_events += 1
-                log.warning("plant: node %d missed %d deadlines in a row at tick %d: not waiting for it until it "
+                if not self.local and sum(s.lost_events for s in self.nodes) <= _LOG_FIRST:
+                    log.warning("plant: node %d missed %d deadlines in a row at tick %d: not waiting for it until it "
                             "answers", k + 1, self.lost_after, t)
             age = t - self._last_cmd_tick[k]
             if self._last_cmd_tick[k] < 0 or age > W:
@@ -474,7 +475,16 @@ class BusPlant(Simulation):
             self.can_log.close()
             self.can_log = None
 
-    def link_summary(self) -> dict:
+    def close(self) -> None:
+        """Close the log and both transports."""
+        if self.can_log:
+            self.can_log.close()
+            self.can_log = None
+        self.link.close()
+        if self.local:
+            self.local.transport.close()
+
+    def link_summary(self, wall_s: float | None = None) -> dict:
         ticks = max(1, self.clock.tick)
         seconds = ticks / TICK_HZ
         out = {
@@ -483,6 +493,7 @@ class BusPlant(Simulation):
             "transport": self.link.name,
             "bitrate": self.bitrate,
             "bus": self.bus.summary(seconds, self.bitrate),
+            "frames_per_wall_s": round(self.bus.frames / wall_s, 1) if wall_s else None,
             "deadline_s": self.deadline_s,
             "watchdog_ticks": self.watchdog_ticks,
             "max_command_age_ticks": self.max_command_age,

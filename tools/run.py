@@ -13,6 +13,12 @@ Writes into the output folder (default ``runs/<controller>-<seed>/``):
 - ``qtables/robot-<k>.qt`` (learning controllers): each robot's table at the end of the run;
 - ``run.gif`` (with ``--gif``): an animation of the recorded frames.
 
+``--host can`` runs the same trial with every robot's firmware on a node across a CAN bus
+(simhost.plant): nodes in this process (``--nodes local``, the default) or `lcn node`
+processes (``--nodes external``). summary.json then has a ``link`` section (frames, bits, bus
+load, deadlines missed, watchdog stops, malformed frames, faults injected, per node), and
+``--can-log FILE`` writes every frame (.log candump, .asc, .blf) stamped in simulated time.
+
 Host code; must not be imported by simhost, firmware or hal.
 """
 
@@ -21,6 +27,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import logging
 import sys
 from pathlib import Path
 
@@ -30,7 +37,11 @@ from firmware import CONTROLLERS
 from simhost.metrics import METRIC_COLUMNS
 from simhost.qtfile import QTableError, QTableFile, decode_blob, write_qt
 from simhost.scenario import Scenario, ScenarioError, load_scenario
+from hal.errors import InitError
+from simhost.plant import BusPlant
 from simhost.sim import RunResult, Simulation
+from simhost.transport import FaultSpec
+from tools.canopts import add_can_arguments, channel_of, open_bus
 from tools.plot import save_final_png, save_gif
 from tools.progress import ProgressBar
 
@@ -56,6 +67,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gif", action="store_true", help="also write run.gif, an animation of the recorded frames")
     p.add_argument("--no-png", action="store_true", help="skip final.png (faster for batch runs)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    h = p.add_argument_group("hardware in the loop (--host can)")
+    h.add_argument("--host", choices=("sim", "can"), default="sim",
+                   help="sim: firmware in this process (default); can: every robot's firmware on a node over a CAN bus")
+    h.add_argument("--nodes", choices=("local", "external"), default="local",
+                   help="local: the nodes run in this process (default); external: `lcn node` processes on the bus")
+    h.add_argument("--deadline-ms", type=float, default=1000.0, metavar="MS",
+                   help="external nodes: how long a tick waits for every DRIVE (default 1000)")
+    h.add_argument("--watchdog-ticks", type=int, default=0, metavar="T",
+                   help="a robot keeps its last command at most T ticks without a new DRIVE, then stops (default 0)")
+    h.add_argument("--boot-timeout", type=float, default=10.0, metavar="S",
+                   help="how long to wait for every node to boot and take its configuration (default 10)")
+    h.add_argument("--can-log", metavar="FILE", help="write every frame to FILE: .log (candump), .asc or .blf")
+    h.add_argument("--fault-drop", type=float, default=0.0, metavar="P", help="drop each frame with probability P")
+    h.add_argument("--fault-delay", type=int, default=0, metavar="TICKS",
+                   help="hold back some frames (see --fault-delay-p) by TICKS ticks")
+    h.add_argument("--fault-delay-p", type=float, default=0.05, metavar="P",
+                   help="probability that a frame is delayed by --fault-delay (default 0.05)")
+    h.add_argument("--fault-duplicate", type=float, default=0.0, metavar="P",
+                   help="send each frame twice with probability P")
+    add_can_arguments(p)
 
 
 def resolve_scenario(args: argparse.Namespace) -> Scenario:
@@ -100,7 +131,8 @@ def write_tables(out: Path, sim: Simulation) -> list[Path]:
     return paths
 
 
-def write_outputs(out: Path, result: RunResult, sim: Simulation, png: bool = True) -> list[Path]:
+def write_outputs(out: Path, result: RunResult, sim: Simulation, png: bool = True,
+                  extra: dict | None = None) -> list[Path]:
     """Write every output file of a run into `out`; return their paths."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -119,7 +151,7 @@ def write_outputs(out: Path, result: RunResult, sim: Simulation, png: bool = Tru
                         led=result.led, state=result.state)
     paths.append(p)
     p = out / "summary.json"
-    p.write_text(json.dumps(result.summary(), indent=2) + "\n", encoding="utf-8")
+    p.write_text(json.dumps({**result.summary(), **(extra or {})}, indent=2) + "\n", encoding="utf-8")
     paths.append(p)
     if png:
         s = result.summary()
@@ -146,12 +178,83 @@ def summary_line(result: RunResult, out: Path) -> str:
     )
 
 
+_HIL_DEFAULTS = {"nodes": "local", "deadline_ms": 1000.0, "watchdog_ticks": 0, "boot_timeout": 10.0, "can_log": None,
+                 "fault_drop": 0.0, "fault_delay": 0, "fault_delay_p": 0.05, "fault_duplicate": 0.0,
+                 "can_interface": "virtual", "can_channel": None, "can_option": []}
+
+
+def build_plant(args: argparse.Namespace, sc: Scenario, stores: bytes | None) -> BusPlant:
+    """The HIL plant the options describe, its nodes booted and configured."""
+    if args.record_io:
+        raise InitError("--record-io records the in-process HAL; run it without --host can")
+    if args.nodes == "external" and args.can_interface == "virtual":
+        raise InitError("--nodes external: python-can's virtual bus lives in one process; use --can-interface "
+                        "socketcand with `lcn can-hub`, or a real bus")
+    faults = FaultSpec(drop=args.fault_drop, delay_ticks=args.fault_delay, delay_p=args.fault_delay_p,
+                       duplicate=args.fault_duplicate, seed=sc.seed)
+    faults.validate()
+    if args.deadline_ms <= 0 or args.boot_timeout <= 0:
+        raise InitError("--deadline-ms and --boot-timeout must be positive")
+    channel = channel_of(args)
+    plant_bus = open_bus(args, channel)
+    node_bus = None
+    try:
+        node_bus = open_bus(args, channel) if args.nodes == "local" else None
+        return BusPlant(sc, plant_bus, local_transport=node_bus, stores=stores, deadline_s=args.deadline_ms / 1000.0,
+                        watchdog_ticks=args.watchdog_ticks, boot_timeout_s=args.boot_timeout,
+                        bitrate=args.can_bitrate, can_log=args.can_log, faults=faults)
+    except BaseException:
+        plant_bus.close()
+        if node_bus is not None:
+            node_bus.close()
+        raise
+
+
+def link_line(link: dict) -> str:
+    b = link["bus"]
+    line = (f"bus {link['transport']} ({link['nodes']} nodes): {b['frames']:,} frames, {link['frames_per_wall_s']:,.0f}"
+            f" frames/s wall; in simulated time {b['frames_per_s']:,.0f} frames/s = {100 * b['load']:.1f}% of "
+            f"{link['bitrate'] / 1e6:g} Mbit/s; {link['missed_deadlines']} deadline(s) missed, "
+            f"{link['watchdog_stops']} watchdog stop(s), {link['late_frames']} late, {link['repeated_frames']} repeated, "
+            f"{link['malformed_frames']} malformed frame(s), {link['restarts']} node restart(s)")
+    f = link.get("faults")
+    if f:
+        line += (f"; faults injected: {f['dropped_to_nodes'] + f['dropped_from_nodes']:,} dropped, "
+                 f"{f['delayed_to_nodes'] + f['delayed_from_nodes']:,} delayed, "
+                 f"{f['duplicated_to_nodes'] + f['duplicated_from_nodes']:,} duplicated")
+    return line
+
+
+def write_uploaded_tables(out: Path, sc: Scenario, blobs: list[bytes | None]) -> list[Path]:
+    """The tables the nodes sent back (learning controllers), as qtables/robot-<k>.qt."""
+    cls = CONTROLLERS[sc.controller]
+    paths = []
+    for k, blob in enumerate(blobs):
+        if not blob:
+            print(f"lcn run: warning: node {k + 1} sent no Q-table back", file=sys.stderr)
+            continue
+        try:
+            table = decode_blob(blob, f"node {k + 1}'s upload", sc.controller, len(cls.RL_STATES), len(cls.RL_ACTIONS))
+        except QTableError as exc:
+            print(f"lcn run: warning: {exc}", file=sys.stderr)
+            continue
+        paths.append(write_qt(out / "qtables" / f"robot-{k}.qt", table))
+    return paths
+
+
 def main(args: argparse.Namespace) -> int:
     sc = resolve_scenario(args)
     if args.record_every < 1:
         raise ScenarioError(f"--record-every must be >= 1, got {args.record_every}")
+    if args.host == "sim":
+        used = [k for k, v in _HIL_DEFAULTS.items() if getattr(args, k) != v]
+        if used:
+            raise ScenarioError(f"--{used[0].replace('_', '-')} is a hardware-in-the-loop option: add --host can")
     out = Path(args.out) if args.out else Path("runs") / f"{sc.controller}-{sc.seed}"
-    sim = Simulation(sc, stores=boot_table(sc, args.qtable), record_io=bool(args.record_io))
+    stores = boot_table(sc, args.qtable)
+    if args.host == "can":
+        return main_can(args, sc, out, stores)
+    sim = Simulation(sc, stores=stores, record_io=bool(args.record_io))
     if args.verbose:
         size = sim.state_bytes()
         learners = sim.learners()
@@ -173,5 +276,37 @@ def main(args: argparse.Namespace) -> int:
         rec = sim.save_recording(args.record_io)
         print(f"recorded the HAL traffic of {sc.robots} robots x {sc.ticks} ticks: {rec} ({rec.stat().st_size:,} bytes)")
     print(summary_line(result, out))
+    print("wrote " + ", ".join(p.name for p in paths) + f" in {out}/")
+    return 0
+
+
+def main_can(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | None) -> int:
+    """`lcn run --host can`: the trial in lockstep with nodes over a CAN bus."""
+    logging.basicConfig(level=logging.WARNING, format="lcn run: %(message)s", stream=sys.stderr)
+    if args.nodes == "external":
+        print(f"lcn run: waiting for {sc.robots} node(s) on {args.can_interface} (start them with `lcn node --node-id "
+              f"1-{sc.robots} --controller {sc.controller} ...`)", file=sys.stderr, flush=True)
+    plant = build_plant(args, sc, stores)
+    try:
+        bar = ProgressBar(sc.ticks, f"{sc.controller} seed {sc.seed} over CAN", unit="ticks",
+                          enabled=None if not args.quiet else False)
+        result = plant.run(record_every=args.record_every, progress=lambda done, total: bar.update(done))
+        bar.close()
+        blobs = plant.upload_stores() if hasattr(CONTROLLERS[sc.controller], "RL_ACTIONS") else []
+        plant.finish()
+    finally:
+        plant.close()
+    link = plant.link_summary(result.wall_s)
+    for fault in result.faults:
+        print(fault.line(), file=sys.stderr)
+    paths = write_outputs(out, result, plant, png=not args.no_png, extra={"link": link})
+    if args.gif:
+        paths.append(save_gif(out / "run.gif", plant.field, result, f"{sc.controller} seed {sc.seed}"))
+    if write_uploaded_tables(out, sc, blobs):
+        paths.append(out / "qtables")
+    if args.can_log:
+        print(f"wrote {link['bus']['frames']:,} frames to {args.can_log}")
+    print(summary_line(result, out))
+    print(link_line(link))
     print("wrote " + ", ".join(p.name for p in paths) + f" in {out}/")
     return 0

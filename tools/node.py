@@ -1,0 +1,79 @@
+"""`lcn node`: one robot's firmware as its own process, a hardware-in-the-loop node on a CAN bus.
+
+    lcn node --node-id 3 --controller hrsf-hardcoded --can-interface socketcand --can-option port=29536
+
+The node announces itself (HEARTBEAT boot), takes its configuration and Q-table from the plant
+(`lcn run --host can --nodes external` on the same bus), then steps its controller once per
+SYNC and answers DRIVE, until the plant's NMT stop (or Ctrl-C). `--node-id` takes a list or
+range (`1-8`) to run several nodes in one process. It prints one line per node at the end:
+steps, SYNCs left unanswered because a reading was lost, malformed frames, restarts, faults.
+Malformed frames are logged (the first ones one by one) and dropped.
+
+Host code; must not be imported by simhost, firmware or hal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from firmware import CONTROLLERS
+from hal import wire
+from hal.errors import InitError
+from simhost.node import NodeGroup
+from tools.canopts import add_can_arguments, open_bus
+
+
+def parse_ids(text: str) -> list[int]:
+    ids: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        lo, sep, hi = part.partition("-")
+        try:
+            first, last = (int(lo), int(hi)) if sep else (int(part), int(part))
+        except ValueError:
+            raise InitError(f"--node-id {text!r}: write ids 1..{wire.NODE_MAX} as 3, 1,2,5 or 1-8") from None
+        if not 1 <= first <= last <= wire.NODE_MAX:
+            raise InitError(f"--node-id {text!r}: ids must be 1..{wire.NODE_MAX}, low to high")
+        ids.extend(range(first, last + 1))
+    if len(set(ids)) != len(ids):
+        raise InitError(f"--node-id {text!r}: an id is given twice")
+    return ids
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--node-id", required=True, metavar="ID",
+                   help="this node's id on the bus, 1..127 = robot index + 1 (or a list/range: 1,2 or 1-8)")
+    p.add_argument("--controller", required=True, choices=sorted(CONTROLLERS), help="the firmware to run")
+    p.add_argument("--stay", action="store_true",
+                   help="after the plant's NMT stop, wait for the next run instead of exiting")
+    p.add_argument("--timeout", type=float, metavar="S", help="give up after S seconds in all (default: never)")
+    p.add_argument("--quiet", action="store_true", help="log only errors")
+    add_can_arguments(p)
+
+
+def main(args: argparse.Namespace) -> int:
+    ids = parse_ids(args.node_id)
+    logging.basicConfig(level=logging.ERROR if args.quiet else logging.WARNING,
+                        format="lcn node: %(message)s", stream=sys.stderr)
+    bus = open_bus(args)
+    try:
+        group = NodeGroup(bus, ids, args.controller)
+        print(f"lcn node {args.node_id}: {args.controller} on {bus.name}, waiting for the plant", file=sys.stderr,
+              flush=True)
+        while True:
+            group.serve(stop_after_s=args.timeout)
+            if not args.stay or not all(n.stopped for n in group.nodes.values()):
+                break
+            for n in group.nodes.values():
+                n.stopped = False
+                n.reset()
+    finally:
+        bus.close()
+    for nid, n in sorted(group.nodes.items()):
+        how = "stopped by the plant" if n.stopped else "gave up (--timeout)"
+        print(f"node {nid}: {n.steps:,} steps, {n.incomplete} SYNC(s) with a reading missing, {n.repeated_syncs} "
+              f"repeated SYNC(s), {n.hal.bad_frames} malformed frame(s), {n.boots} boot(s), "
+              f"{len(n.faults)} fault(s); {how}")
+    return 0 if all(n.stopped for n in group.nodes.values()) else 1
