@@ -31,6 +31,9 @@ COMMANDS = (
      "Replay a recording (lcn run --record-io) under real MicroPython, every step() heap-locked, and check every "
      "actuator call against the recorded one."),
     ("qtable", "qtable", "inspect Q-table files", "Inspect Q-table (.qt) files."),
+    ("node", "node", "run one robot's firmware as a CAN node (hardware in the loop)",
+     "Run one robot's firmware (or a few) as a node on a CAN bus: it takes its configuration and Q-table from the "
+     "plant (lcn run --host can --nodes external), steps on every SYNC and answers DRIVE until the plant stops it."),
     ("can-hub", "can_hub", "serve a socketcand CAN hub on 127.0.0.1",
      "Serve a socketcand-protocol CAN hub: every frame a client sends reaches every other client on the same "
      "channel. Nodes in other processes join with python-can (interface=socketcand, host, port, channel=can0)."),
