@@ -158,7 +158,7 @@ class NodeRunner:
             n = hal.bad_frames
             if n <= _LOG_FIRST or n % 1000 == 0:
                 log.warning("node %d: dropped frame 0x%03X [%d bytes]: %s (%d malformed so far)", self.node_id,
-                            hal.last_error_id & 0x7FF, len(data), wire.ERROR_NAMES[-hal.last_error], n)
+                            hal.last_error_id & 0x1FFFFFFF, len(data), wire.ERROR_NAMES[-hal.last_error], n)
 
     def _nmt(self, command: int) -> None:
         if command == NMT_RESET:
@@ -295,8 +295,8 @@ class NodeGroup:
         node = self.nodes.get(can_id & 0x7F)
         if node is not None:
             node.handle(can_id, data)
-        elif can_id > 0x7FF:
-            self._order[0].handle(can_id, data)  # not ours to route: counted as malformed once
+        elif can_id > 0x7FF or (can_id & 0x7F) == 0:
+            self._order[0].handle(can_id, data)  # no node's to take (a foreign or node-0 id): counted once
 
     def poll(self) -> int:
         """Handle every frame waiting on the transport; return how many."""
