@@ -181,13 +181,14 @@ def test_candump_log_decodes_with_the_dbc_alone(tmp_path):
     db = cantools.database.load_file(str(ROOT / "hal/lcn.dbc"), frame_id_mask=0x780)
     floors, drives = {}, {}
     for msg in can.LogReader(str(log_path)):
-        tick = int(msg.timestamp * 30 + 1e-9)
-        name = db.get_message_by_frame_id(msg.arbitration_id).name
+        message = db.get_message_by_frame_id(msg.arbitration_id)  # masked: any node's frame
         node = msg.arbitration_id & 0x7F
-        if name == "FLOOR":
-            floors[(tick, node)] = db.decode_message(msg.arbitration_id, msg.data, decode_choices=False)
-        elif name == "DRIVE":
-            d = db.decode_message(msg.arbitration_id, msg.data, decode_choices=False)
+        if message.name == "FLOOR":
+            f = message.decode(msg.data, decode_choices=False)
+            assert abs(msg.timestamp * 30 - f["seq"]) < 0.5  # stamped in simulated time (ticks < 256 here)
+            floors[(f["seq"], node)] = f
+        elif message.name == "DRIVE":
+            d = message.decode(msg.data, decode_choices=False)
             drives[(d["tick16"], node)] = d
     sim = Simulation(sc)
     checked = 0

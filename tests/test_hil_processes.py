@@ -1,0 +1,102 @@
+"""Hardware in the loop across processes: `lcn node` processes on a socketcand hub (simhost.socketcand),
+the plant in this process. Slow (process start-up), kept in CI."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from simhost.plant import BusPlant
+from simhost.scenario import load_scenario
+from simhost.sim import Simulation
+from simhost.socketcand import SocketcandHub
+from simhost.transport import open_can
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow
+
+
+def start_nodes(port: int, ids: str, controller: str = "hrsf-hardcoded") -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "node", "--node-id", ids, "--controller", controller, "--quiet",
+         "--can-interface", "socketcand", "--can-option", f"port={port}", "--timeout", "300"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+
+
+@pytest.fixture
+def hub():
+    with SocketcandHub() as h:
+        yield h
+
+
+def plant_bus(port: int):
+    return open_can("socketcand", "can0", host="127.0.0.1", port=port, tcp_tune=True)
+
+
+def test_eight_node_processes_give_the_in_process_trace(hub):
+    sc = load_scenario(None).with_overrides(ticks=1000)
+    procs = [start_nodes(hub.port, str(i)) for i in range(1, 9)]
+    try:
+        plant = BusPlant(sc, plant_bus(hub.port), deadline_s=5.0, boot_timeout_s=60.0)
+        try:
+            result = plant.run(record_every=100)
+            plant.finish()
+        finally:
+            plant.close()
+        outs = [p.communicate(timeout=60) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    assert all(p.returncode == 0 for p in procs), [o[1][-500:] for o in outs]
+    assert result.trace_sha256 == Simulation(sc).run(record_every=100).trace_sha256
+    link = plant.link_summary(result.wall_s)
+    assert link["missed_deadlines"] == 0 and link["nodes"] == "external"
+    assert "1,000 steps" in outs[0][0] and "stopped by the plant" in outs[0][0]
+
+
+def test_a_node_killed_and_restarted_mid_run_is_stopped_then_rejoins(hub):
+    sc = load_scenario(None).with_overrides(ticks=100000)
+    others = start_nodes(hub.port, "1,2,4-8")
+    third = start_nodes(hub.port, "3")
+    restarted = None
+    try:
+        plant = BusPlant(sc, plant_bus(hub.port), deadline_s=0.2, boot_timeout_s=60.0)
+        try:
+            for _ in range(100):
+                plant.step()
+            st = plant.nodes[2]
+            assert st.missed == 0 and st.answered == 100
+            third.send_signal(signal.SIGKILL)  # power cut: no goodbye
+            third.wait(timeout=10)
+            for _ in range(30):
+                plant.step()
+            assert st.missed >= 25 and plant.lost[2]
+            killed_answers = st.answered
+            restarted = start_nodes(hub.port, "3")
+            t_end = time.monotonic() + 90
+            while st.answered == killed_answers and time.monotonic() < t_end:
+                plant.step()
+            for _ in range(50):
+                plant.step()
+            plant.finish()
+        finally:
+            plant.close()
+        others.communicate(timeout=60)
+        out, err = restarted.communicate(timeout=60)
+    finally:
+        for p in (others, third, restarted):
+            if p is not None:
+                p.kill()
+    assert st.restarts == 1
+    assert st.answered >= killed_answers + 50, err[-500:]
+    assert st.watchdog_stops == st.missed and st.missed >= 30
+    assert plant.max_command_age == 0
+    assert not plant.lost[2]
+    # The other robots never missed a tick.
+    assert all(plant.nodes[k].missed == 0 for k in range(8) if k != 2)
