@@ -23,6 +23,7 @@ Must not import tools or firmware.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +51,10 @@ class Field:
         self.width_mm = float(width_mm)
         self.height_mm = float(height_mm)
         self.sampling = sampling
+        # The grid as Python floats, row by row, and flat: `readings` (plain Python) indexes the
+        # rows, `value` (numpy) takes from the flat copy (one gather instead of a 2-D fancy index).
+        self._rows: list[list[float]] = self.grid.tolist()
+        self._flat = np.ascontiguousarray(self.grid).reshape(-1)
 
     # -- constructors ------------------------------------------------------------------
 
@@ -93,22 +98,80 @@ class Field:
         # Continuous cell coordinates: cell centres at integers.
         u = np.asarray(x, dtype=np.float64) * (cols / self.width_mm) - 0.5
         v = np.asarray(y, dtype=np.float64) * (rows / self.height_mm) - 0.5
+        g = self._flat
         if self.sampling == "nearest":
             c = np.clip(np.floor(u + 0.5), 0, cols - 1).astype(np.intp)
             r = np.clip(np.floor(v + 0.5), 0, rows - 1).astype(np.intp)
-            return self.grid[r, c]
+            return g.take(r * cols + c)
         u = np.clip(u, 0.0, cols - 1.0)
         v = np.clip(v, 0.0, rows - 1.0)
-        c0 = np.minimum(np.floor(u).astype(np.intp), max(cols - 2, 0))
-        r0 = np.minimum(np.floor(v).astype(np.intp), max(rows - 2, 0))
-        c1 = np.minimum(c0 + 1, cols - 1)
-        r1 = np.minimum(r0 + 1, rows - 1)
+        c0 = np.minimum(u.astype(np.intp), max(cols - 2, 0))  # u >= 0: truncation is floor
+        r0 = np.minimum(v.astype(np.intp), max(rows - 2, 0))
         fu = u - c0
         fv = v - r0
-        g = self.grid
-        top = g[r0, c0] * (1.0 - fu) + g[r0, c1] * fu
-        bot = g[r1, c0] * (1.0 - fu) + g[r1, c1] * fu
+        k00 = r0 * cols + c0
+        # c1 = min(c0 + 1, cols - 1) and r1 likewise: one more cell, unless the grid is 1 wide.
+        dc = 1 if cols > 1 else 0
+        dr = cols if rows > 1 else 0
+        gu = 1.0 - fu
+        top = g.take(k00) * gu + g.take(k00 + dc) * fu
+        bot = g.take(k00 + dr) * gu + g.take(k00 + (dr + dc)) * fu
         return top * (1.0 - fv) + bot * fv
+
+    def readings(self, xs: list[float], ys: list[float]) -> list[int]:
+        """`reading` at the points (xs[k], ys[k]), in plain Python: the same integers, bit for
+        bit (the same float operations in the same order), without numpy's per-call cost, which
+        dominates for the few dozen points of a small swarm."""
+        rows_n = len(self._rows)
+        cols = len(self._rows[0])
+        su = cols / self.width_mm
+        sv = rows_n / self.height_mm
+        g = self._rows
+        out = []
+        append = out.append
+        if self.sampling == "nearest":
+            cmax = cols - 1
+            rmax = rows_n - 1
+            for x, y in zip(xs, ys):
+                c = math.floor(x * su - 0.5 + 0.5)
+                r = math.floor(y * sv - 0.5 + 0.5)
+                c = 0 if c < 0 else (cmax if c > cmax else c)
+                r = 0 if r < 0 else (rmax if r > rmax else r)
+                append(round(g[r][c] * FLOOR_MAX))
+            return out
+        umax = cols - 1.0
+        vmax = rows_n - 1.0
+        c_hi = max(cols - 2, 0)
+        r_hi = max(rows_n - 2, 0)
+        dc = 1 if cols > 1 else 0
+        dr = 1 if rows_n > 1 else 0
+        for x, y in zip(xs, ys):
+            u = x * su - 0.5
+            v = y * sv - 0.5
+            if u < 0.0:
+                u = 0.0
+            elif u > umax:
+                u = umax
+            if v < 0.0:
+                v = 0.0
+            elif v > vmax:
+                v = vmax
+            c0 = int(u)
+            if c0 > c_hi:
+                c0 = c_hi
+            r0 = int(v)
+            if r0 > r_hi:
+                r0 = r_hi
+            fu = u - c0
+            fv = v - r0
+            gu = 1.0 - fu
+            g0 = g[r0]
+            g1 = g[r0 + dr]
+            c1 = c0 + dc
+            top = g0[c0] * gu + g0[c1] * fu
+            bot = g1[c0] * gu + g1[c1] * fu
+            append(round((top * (1.0 - fv) + bot * fv) * FLOOR_MAX))
+        return out
 
     def reading(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """10-bit ADC reading 0..1023 (int64) at arena points (mm)."""

@@ -223,18 +223,30 @@ class Simulation:
 
     def think(self) -> None:
         """Step 2: every live robot's firmware runs once."""
-        controllers = self.controllers
-        dead = None
         if self.record_io:
             tick = self.clock.tick
             for k in self._active:
                 self.hals[k].begin_tick(tick)
-        for k in self._active:
+        cache = getattr(self, "_steps", None)  # (the live robots, their bound step methods)
+        if cache is None or cache[0] is not self._active:
+            controllers = self.controllers
+            cache = self._steps = (self._active, [controllers[k].step for k in self._active])
+        steps = cache[1]
+        # One tight loop over pre-bound methods; a firmware exception stops that robot only,
+        # and the loop goes on with the next one.
+        start = 0
+        dead = False
+        while True:
+            k = start
             try:
-                controllers[k].step()
+                for step in steps[start:] if start else steps:
+                    step()
+                    k += 1
+                break
             except Exception as exc:  # firmware bug: stop this robot, keep the run going
-                self._fault(k, exc)
+                self._fault(self._active[k], exc)
                 dead = True
+                start = k + 1
         if dead:
             self._active = [k for k in self._active if self.state[k] != FAULT_STATE]
 
@@ -242,8 +254,9 @@ class Simulation:
         """Step 3: apply every command and step physics one tick."""
         v = np.array(self.cmd_v, dtype=np.float64)
         w = np.array(self.cmd_w, dtype=np.float64) * 1e-3
-        self.world.step(v, w)
-        self._hash.update(np.ascontiguousarray(self.world.xy).tobytes())
+        world = self.world
+        world.step(v, w)
+        self._hash.update(world.xy_contiguous())
         self.clock.tick += 1
 
     def step(self) -> None:
@@ -263,17 +276,20 @@ class Simulation:
     def states(self) -> list[int]:
         """Every robot's controller state (FAULT_STATE for a faulted one)."""
         out = self.state
+        controllers = self.controllers
         for k in self._active:
-            out[k] = getattr(self.controllers[k], "state", 0)
+            out[k] = getattr(controllers[k], "state", 0)
         return out
 
     def metrics_row(self, frame=None) -> tuple:
-        """This tick's metrics (METRIC_COLUMNS order), reusing the frame's neighbour pairs."""
+        """This tick's metrics (METRIC_COLUMNS order), reusing the frame's neighbour pairs (and
+        its union shares, when the tracker computed the coverage this tick)."""
         w = self.world
         if frame is None:
             frame = self.sensors.frame(w.xy, w.heading)
         i, j, d = frame.pairs
-        m = frame_metrics_from_pairs(w.xy, float(self.scenario.coverage_radius_mm), i, j, d, labels=frame.labels)
+        m = frame_metrics_from_pairs(w.xy, float(self.scenario.coverage_radius_mm), i, j, d, labels=frame.labels,
+                                     contrib=frame.contrib)
         return (self.clock.tick,) + tuple(m[c] for c in METRIC_COLUMNS[1:])
 
     def run(self, record_every: int = 10, progress: Callable[[int, int], None] | None = None) -> RunResult:
@@ -284,26 +300,31 @@ class Simulation:
         rows: list[tuple] = []
         rec_tick: list[int] = []
         rec_x, rec_y, rec_h, rec_led, rec_state = [], [], [], [], []
+        world = self.world
 
         def record(frame) -> None:
             rows.append(self.metrics_row(frame))
             rec_tick.append(self.clock.tick)
-            rec_x.append(self.world.xy[:, 0].copy())
-            rec_y.append(self.world.xy[:, 1].copy())
-            rec_h.append(np.mod(self.world.heading, 2.0 * math.pi))
-            rec_led.append(list(self.cmd_led))
-            rec_state.append(list(self.states()))
+            xy = world.xy
+            rec_x.append(xy[:, 0].copy())
+            rec_y.append(xy[:, 1].copy())
+            rec_h.append(np.mod(world.heading, 2.0 * math.pi))
+            # numpy, not lists: thousands of long-lived list items slow every full GC pass.
+            rec_led.append(np.array(self.cmd_led, dtype=np.uint8))
+            rec_state.append(np.array(self.states(), dtype=np.uint8))
 
         t0 = time.perf_counter()
         every = max(1, total // 200)
-        while self.clock.tick < total:
-            frame = self.sense()
-            self.think()
-            if self.clock.tick % record_every == 0:
+        clock = self.clock
+        sense, think, act = self.sense, self.think, self.act
+        while clock.tick < total:
+            frame = sense()
+            think()
+            if clock.tick % record_every == 0:
                 record(frame)
-            self.act()
-            if progress is not None and (self.clock.tick % every == 0 or self.clock.tick == total):
-                progress(self.clock.tick, total)
+            act()
+            if progress is not None and (clock.tick % every == 0 or clock.tick == total):
+                progress(clock.tick, total)
         # The final state: the last tick's metrics, with the LEDs the robots showed last.
         record(self.sense())
         wall = time.perf_counter() - t0

@@ -160,7 +160,15 @@ class World:
         self._vel = np.zeros((n_bodies, 3), dtype=np.float64)
         self._vel_buf = pbatch.Buffer()
         self._vel_buf.set_float_buf(self._vel.reshape(-1))
+        n = self.n
+        # Views made once: the robots' rows, and the control bodies' vx, vy and w columns.
+        self._vel_robots = self._vel[:n]
+        self._vel_cx = self._vel[n : 2 * n, 0]
+        self._vel_cy = self._vel[n : 2 * n, 1]
+        self._vel_cw = self._vel[n : 2 * n, 2]
         self.state = np.zeros((self.n, 6), dtype=np.float64)
+        self._state_vel = self.state[:, 3:6]
+        self._heading = self.state[:, 2]
         self.refresh()
 
     # -- construction --------------------------------------------------------------------
@@ -217,20 +225,22 @@ class World:
         """[n] robot headings in radians, unwrapped (a view of `state`)."""
         return self.state[:, 2]
 
+    def xy_contiguous(self) -> np.ndarray:
+        """A C-contiguous copy of `xy`: x0, y0, x1, y1, ... as float64 (what the trace hash reads)."""
+        return np.ascontiguousarray(self.state[:, 0:2])
+
     def step(self, v_mm_s: np.ndarray, w_rad_s: np.ndarray) -> None:
         """Drive every robot with forward speed v (mm/s) and turn rate w (rad/s) for one tick.
 
         The control body moves along the robot's current heading; the joints drag the robot
         with it as far as walls and other robots allow. Then `state` is refreshed.
         """
-        n = self.n
-        heading = self.state[:, 2]
-        vel = self._vel
-        vel[:n, 0:2] = self.state[:, 3:5]
-        vel[:n, 2] = self.state[:, 5]
-        vel[n : 2 * n, 0] = v_mm_s * np.cos(heading)
-        vel[n : 2 * n, 1] = v_mm_s * np.sin(heading)
-        vel[n : 2 * n, 2] = w_rad_s
+        heading = self._heading
+        # The robots' own velocities go back unchanged (the batch write covers every body).
+        self._vel_robots[:] = self._state_vel
+        self._vel_cx[:] = v_mm_s * np.cos(heading)
+        self._vel_cy[:] = v_mm_s * np.sin(heading)
+        self._vel_cw[:] = w_rad_s
         pbatch.set_space_bodies(self.space, _FIELDS_VEL, self._vel_buf)
         self.space.step(self.dt)
         self.refresh()
