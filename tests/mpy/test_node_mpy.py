@@ -1,0 +1,149 @@
+"""A hardware-in-the-loop node under real MicroPython: `hal.node.Node` fed the very frames a CPython
+node got in a plant run (configuration and Q-table transfers included), every frame after boot
+handled inside micropython.heap_lock(), answers the same DRIVE frames byte for byte."""
+
+from __future__ import annotations
+
+import uuid
+
+import pytest
+
+import simhost.node as host_node
+from hal import wire
+from simhost.plant import BusPlant
+from simhost.scenario import load_scenario
+from simhost.transport import FrameTransport, open_can
+from tools.mprun import ROOT, run_script
+
+TICKS = 300
+NODE = 1
+
+SCRIPT = r"""
+import micropython
+from array import array
+from firmware import CONTROLLERS
+from firmware.params import Params
+from hal.link import HB_READY
+from hal.node import Node
+
+def unhex(s):
+    b = bytearray(len(s) // 2)
+    for k in range(len(b)):
+        b[k] = int(s[2 * k:2 * k + 2], 16)
+    return b
+
+frames = []
+with open('/frames.txt') as f:
+    for line in f:
+        cid, data = line.split()
+        frames.append((int(cid, 16), unhex(data) if data != '-' else bytearray(0)))
+with open('/rand.txt') as f:
+    rnd = array('H', [int(x) for x in f.read().split()])
+
+class Rand:
+    def __init__(self, values):
+        self.values = values
+        self.pos = 0
+    def next(self):
+        v = self.values[self.pos]
+        self.pos += 1
+        return v
+
+out = bytearray(10 * len(frames))
+sent = array('i', [0])
+
+def send(can_id, buf, n):
+    p = sent[0]
+    if can_id & 0x780 == 0x380:
+        out[p] = n
+        for k in range(n):
+            out[p + 1 + k] = buf[k]
+        sent[0] = p + 9
+
+def boot(node):
+    params = Params()
+    node.config.apply_params(params, Params.FIELDS)
+    node.hal._rand = Rand(rnd).next
+    return CONTROLLERS[NAME](node.hal, params)
+
+node = Node(1, NAME.encode(), send, boot, neighbor_capacity=255)
+locked = 0
+handled = 0
+try:
+    for cid, data in frames:
+        if not locked and node.status == HB_READY:
+            micropython.heap_lock()
+            locked = 1
+        node.handle(cid, data, len(data))
+        handled += 1
+    if locked:
+        micropython.heap_unlock()
+except MemoryError:
+    micropython.heap_unlock()
+    print('MEMERR frame=%d tick=%d' % (handled, node.hal.tick))
+print('STEPS', node.steps, 'LOCKED', locked, 'BAD', node.hal.bad_frames)
+digits = '0123456789abcdef'
+for p in range(0, sent[0], 9):
+    n = out[p]
+    print('DRIVE', ''.join([digits[b >> 4] + digits[b & 15] for b in out[p + 1:p + 1 + n]]))
+"""
+
+
+class Tap(FrameTransport):
+    """The node side of the bus, keeping what node NODE received (its id or a broadcast) and sent."""
+
+    def __init__(self, inner):
+        self.inner, self.name = inner, inner.name
+        self.received: list[tuple[int, bytes]] = []
+        self.drives: list[bytes] = []
+
+    def send(self, can_id, data):
+        if can_id == wire.can_id(wire.DRIVE, NODE):
+            self.drives.append(data)
+        self.inner.send(can_id, data)
+
+    def recv(self, timeout):
+        frame = self.inner.recv(timeout)
+        if frame is not None and ((frame[0] & 0x7F) == NODE or (frame[0] & 0x780) in (wire.NMT, wire.SYNC)):
+            self.received.append(frame)
+        return frame
+
+    def close(self):
+        self.inner.close()
+
+
+@pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-rl"])
+def test_a_node_under_micropython_answers_as_the_cpython_node(controller, tmp_path, monkeypatch):
+    draws: list[int] = []
+
+    class RecordingRand(host_node.RandStream):
+        def __init__(self, seed, index):
+            super().__init__(seed, index)
+            self.mine = index == NODE - 1
+
+        def __call__(self):
+            v = super().__call__()
+            if self.mine:
+                draws.append(v)
+            return v
+
+    monkeypatch.setattr(host_node, "RandStream", RecordingRand)
+    sc = load_scenario(None).with_overrides(controller=controller, ticks=TICKS)
+    store = (ROOT / "tables/lrsf-rl/lrsf-rl.qt").read_bytes() if controller == "lrsf-rl" else None
+    ch = f"mpy-{uuid.uuid4().hex}"
+    tap = Tap(open_can("virtual", ch))
+    plant = BusPlant(sc, open_can("virtual", ch), local_transport=tap, stores=store)
+    try:
+        plant.run(record_every=100)
+    finally:
+        plant.close()
+    assert len(tap.drives) == TICKS
+    (tmp_path / "frames.txt").write_text("".join(f"{cid:x} {d.hex() or '-'}\n" for cid, d in tap.received))
+    (tmp_path / "rand.txt").write_text(" ".join(map(str, draws)) + " 0")
+    res = run_script(f"NAME = {controller!r}\n" + SCRIPT,
+                     files={"/frames.txt": tmp_path / "frames.txt", "/rand.txt": tmp_path / "rand.txt"})
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert not res.lines("MEMERR"), res.lines("MEMERR")
+    assert res.lines("STEPS") == [f"STEPS {TICKS} LOCKED 1 BAD 0"]
+    got = [ln.split()[1] for ln in res.lines("DRIVE")]
+    assert got == [d.hex() for d in tap.drives]
