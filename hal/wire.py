@@ -1,0 +1,398 @@
+"""The CAN message catalog: one layout table, and the integer codec that reads and writes it.
+
+Ids are 11 bits, CANopen-like: ``can_id = base + node``, base = function code << 7, node 1..127
+(0 for the broadcasts NMT and SYNC). Every signal is byte-aligned, little-endian (Intel), an
+integer with scale 1 and offset 0; every message has a fixed DLC. The logical messages (`M_*`,
+indices into `LAYOUT`) and their signals, in value order (offset and size in bytes):
+
+    M_NMT        NMT 0x000, dlc 2, plant -> all    command u8 @0 (1 start, 2 stop,
+                                                   128 pre_operational, 129 reset_node,
+                                                   130 reset_comm); node u8 @1 0..127 (0 = all)
+    M_SYNC       SYNC 0x080, dlc 4, plant          tick u32 @0
+    M_FLOOR      FLOOR 0x180, dlc 8, plant         seq u8 @0 (tick & 255); floor_a, floor_b,
+                                                   floor_c u16 @1, @3, @5 0..1023; obstacle u8 @7 0..3
+    M_POSE       POSE 0x200, dlc 7, plant          seq u8 @0; x u16 @1 mm; y u16 @3 mm;
+                                                   heading u16 @5 0..6282 mrad
+    M_TRACK      TRACK 0x280, dlc 5, plant         seq u8 @0; cluster_size u16 @1 1..65535;
+                                                   coverage u16 @3 0..1024 (1024 = 1.0)
+    M_NEIGHBORS  NEIGHBORS 0x300, dlc 7, plant     seq u8 @0; count u8 @1; first u8 @2;
+                                                   dist0 u16 @3 mm; dist1 u16 @5 mm
+    M_DRIVE      DRIVE 0x380, dlc 8, node          v i16 @0 mm/s; w i16 @2 mrad/s; led u8 @4 0..7;
+                                                   state u8 @5; tick16 u16 @6 (tick & 0xFFFF)
+    M_HEARTBEAT  HEARTBEAT 0x700, dlc 6, node      status u8 @0 0..4 (0 boot, 1 ready, 2 running,
+                                                   3 fault, 4 stopped); code u8 @1; tick u32 @2
+    XFER_TX 0x580 (node -> host) and XFER_RX 0x600 (host -> node), dlc 8, multiplexed on byte 0
+    `cmd`, which encode writes and decode checks (it is not among the values):
+    M_XFER_BEGIN   cmd 1   kind u8 @1 1..2 (1 config, 2 store); length u16 @2 bytes;
+                           crc_lo u16 @4; crc_hi u16 @6 (zlib's CRC-32 of the payload, in halves)
+    M_XFER_DATA    cmd 2   seq u8 @1 (segment index & 255); d0..d5 u8 @2..@7 (the last pads with 0)
+    M_XFER_UPLOAD  cmd 3   kind u8 @1 1..2; bytes 2..7 zero ("send me your store")
+    M_XFER_ACK     cmd 4   kind u8 @1 1..2; status u8 @2 (0 ok, else a refusal code);
+                           length u16 @3 bytes received; bytes 5..7 zero
+
+A tick's NEIGHBORS set of `count` distances, nearest first, travels in `neighbor_frames(count)`
+= max(1, (count + 1) // 2) frames with first = 0, 2, 4...; unused slots are 0.
+
+The codec never raises on a bad frame and never allocates: the caller owns a bytearray(8) and a
+list of >= 8 ints. `encode(msg, values, buf)` returns the DLC or ERR_RANGE/ERR_UNKNOWN (buf is
+then untouched); `decode(msg, data, n, values)` returns the number of values or
+ERR_LENGTH/ERR_RANGE/ERR_MUX (values then hold garbage); `classify(can_id, data, n)` says which
+logical message a received frame is. `ERROR_NAMES[-code]` names a code for log lines.
+Too short a `values` or `buf` is the caller's bug, not a bad frame: it raises IndexError.
+
+Integer widths: a u32 is assembled as b0 | b1 << 8 | b2 << 16 | b3 << 24. On a 32-bit port
+small ints have 31 bits, so a u32 value >= 2**30 (SYNC or HEARTBEAT tick, at 30 Hz after about
+414 days) is a heap-allocated big int there: only such values make encode/decode allocate.
+
+hal/lcn.dbc is generated from `LAYOUT` (``python -m tools.gen_dbc``; ``--check`` in the tests),
+with each per-node message at its base id (node 0). Decoders load it with
+``cantools.database.load_file("hal/lcn.dbc", frame_id_mask=0x780)`` so any node's frame
+decodes through ``db.get_message_by_frame_id(can_id)`` (cantools' ``decode_message(can_id, ...)``
+does not apply the mask: give it ``can_id & 0x780``), and candump output through
+``python -m cantools decode -m 0x780 hal/lcn.dbc``; ``python -m tools.gen_dbc --nodes N --out FILE``
+writes a DBC with every node's ids spelled out (FLOOR_3 at 0x183...) for tools that cannot mask.
+
+MicroPython-compatible: imports only hal.compat.
+"""
+
+from hal.compat import const
+
+# -- ids ---------------------------------------------------------------------------------------
+
+NMT = const(0x000)
+SYNC = const(0x080)
+FLOOR = const(0x180)
+POSE = const(0x200)
+TRACK = const(0x280)
+NEIGHBORS = const(0x300)
+DRIVE = const(0x380)
+XFER_TX = const(0x580)  # node -> host
+XFER_RX = const(0x600)  # host -> node
+HEARTBEAT = const(0x700)
+NODE_MAX = const(127)
+_NODE_MASK = const(0x7F)
+_FUNCTION_MASK = const(0x780)
+_ID_MAX = const(0x7FF)
+
+# -- logical messages (indices into LAYOUT) ----------------------------------------------------
+
+M_NMT = const(0)
+M_SYNC = const(1)
+M_FLOOR = const(2)
+M_POSE = const(3)
+M_TRACK = const(4)
+M_NEIGHBORS = const(5)
+M_DRIVE = const(6)
+M_HEARTBEAT = const(7)
+M_XFER_BEGIN = const(8)
+M_XFER_DATA = const(9)
+M_XFER_UPLOAD = const(10)
+M_XFER_ACK = const(11)
+MESSAGE_COUNT = const(12)
+
+# -- codes ---------------------------------------------------------------------------------------
+
+ERR_LENGTH = const(-1)
+ERR_RANGE = const(-2)
+ERR_MUX = const(-3)
+ERR_UNKNOWN = const(-4)
+#: Names of the codec's results for log lines, indexed by -code (0 = ok).
+ERROR_NAMES = ("ok", "wrong length", "value out of range", "wrong multiplexer", "unknown id")
+
+#: Payload bytes per M_XFER_DATA segment.
+XFER_SEGMENT = const(6)
+
+NMT_START = const(1)
+NMT_STOP = const(2)
+NMT_PRE_OPERATIONAL = const(128)
+NMT_RESET_NODE = const(129)
+NMT_RESET_COMM = const(130)
+
+STATUS_BOOT = const(0)
+STATUS_READY = const(1)
+STATUS_RUNNING = const(2)
+STATUS_FAULT = const(3)
+STATUS_STOPPED = const(4)
+
+KIND_CONFIG = const(1)
+KIND_STORE = const(2)
+
+CMD_BEGIN = const(1)
+CMD_DATA = const(2)
+CMD_UPLOAD = const(3)
+CMD_ACK = const(4)
+
+# -- the layout table --------------------------------------------------------------------------
+
+_NMT_CHOICES = ((NMT_START, "start"), (NMT_STOP, "stop"), (NMT_PRE_OPERATIONAL, "pre_operational"),
+                (NMT_RESET_NODE, "reset_node"), (NMT_RESET_COMM, "reset_comm"))
+_STATUS_CHOICES = ((STATUS_BOOT, "boot"), (STATUS_READY, "ready"), (STATUS_RUNNING, "running"),
+                   (STATUS_FAULT, "fault"), (STATUS_STOPPED, "stopped"))
+_KIND_CHOICES = ((KIND_CONFIG, "config"), (KIND_STORE, "store"))
+_SEQ = (0, 1, 0, 0, 255, "seq", "", "tick & 255 of the SYNC this frame belongs to", ())
+_KIND = (1, 1, 0, 1, 2, "kind", "", "what is transferred: 1 config (parameters), 2 store (Q-table)",
+         _KIND_CHOICES)
+
+
+def _u8(off, name, comment, lo=0, hi=255, unit="", choices=()):
+    return (off, 1, 0, lo, hi, name, unit, comment, choices)
+
+
+def _u16(off, name, comment, lo=0, hi=65535, unit=""):
+    return (off, 2, 0, lo, hi, name, unit, comment, ())
+
+
+def _d(k):
+    return _u8(2 + k, "d" + str(k), "payload byte " + str(k) + " of this segment (0 past the end)")
+
+
+#: The catalog, one entry per logical message (index = M_*):
+#:   (base, dlc, cmd, sender, comment, signals)
+#: base: the function code's id (node 0); XFER messages give XFER_RX (XFER_TX shares the layout).
+#: cmd: the multiplexer value at byte 0 (-1: not multiplexed). sender: "PLANT" or "NODE" ("" for
+#: XFER: both ways). Each signal, in value order:
+#:   (offset, size, signed, lo, hi, name, unit, comment, choices)
+#: bytes, little-endian; lo..hi the valid range; choices () or ((value, "name"), ...).
+#: Signals are contiguous and in offset order; bytes after the last one, up to dlc, are zero.
+#: The codec reads fields 0..4 of a signal; the rest is documentation that tools.gen_dbc writes.
+LAYOUT = (
+    (NMT, 2, -1, "PLANT", "Network management: a command for one node (1..127) or all (0).", (
+        _u8(0, "command", "NMT command", choices=_NMT_CHOICES),
+        _u8(1, "node", "target node id, 0 = all nodes", hi=NODE_MAX),
+    )),
+    (SYNC, 4, -1, "PLANT", "Lockstep tick: every node steps once and answers DRIVE(tick).", (
+        (0, 4, 0, 0, 4294967295, "tick", "tick", "plant tick the nodes step to", ()),
+    )),
+    (FLOOR, 8, -1, "PLANT", "Floor light under sensors A (centre), B (left), C (right), and sensor D.", (
+        _SEQ,
+        _u16(1, "floor_a", "sensor A, centre (1023 = field value 1.0)", hi=1023, unit="adc"),
+        _u16(3, "floor_b", "sensor B, left, -45 deg", hi=1023, unit="adc"),
+        _u16(5, "floor_c", "sensor C, right, +45 deg", hi=1023, unit="adc"),
+        _u8(7, "obstacle", "contact bits: 1 left (-45 deg), 2 right (+45 deg)", hi=3, unit="bits"),
+    )),
+    (POSE, 7, -1, "PLANT", "Position sensor F: where the tracker sees the robot.", (
+        _SEQ,
+        _u16(1, "x", "x, origin top-left", unit="mm"),
+        _u16(3, "y", "y, origin top-left, y down", unit="mm"),
+        _u16(5, "heading", "heading, 0..6282", hi=6282, unit="mrad"),
+    )),
+    (TRACK, 5, -1, "PLANT", "Arena tracker: the robot's connected cluster.", (
+        _SEQ,
+        _u16(1, "cluster_size", "robots in my cluster, me included", lo=1, unit="robots"),
+        _u16(3, "coverage", "cluster coverage union / best possible (1024 = 1.0)", hi=1024, unit="1/1024"),
+    )),
+    (NEIGHBORS, 7, -1, "PLANT",
+     "Range sensor E: a tick's count distances, nearest first, two per frame (first = 0, 2, 4...).", (
+         _SEQ,
+         _u8(1, "count", "distances in this tick's set"),
+         _u8(2, "first", "index of dist0 within the set"),
+         _u16(3, "dist0", "distance number first (0 if unused)", unit="mm"),
+         _u16(5, "dist1", "distance number first + 1 (0 if unused)", unit="mm"),
+     )),
+    (DRIVE, 8, -1, "NODE", "The node's answer to SYNC(tick): wheels, LED, controller state.", (
+        (0, 2, 1, -32768, 32767, "v", "mm/s", "forward speed", ()),
+        (2, 2, 1, -32768, 32767, "w", "mrad/s", "turn rate, positive = clockwise on screen", ()),
+        _u8(4, "led", "LED palette index", hi=7),
+        _u8(5, "state", "controller state"),
+        _u16(6, "tick16", "tick & 0xFFFF of the SYNC answered"),
+    )),
+    (HEARTBEAT, 6, -1, "NODE", "Node status, sent on boot, on change and periodically.", (
+        _u8(0, "status", "node state", hi=4, choices=_STATUS_CHOICES),
+        _u8(1, "code", "last refusal or error code"),
+        (2, 4, 0, 0, 4294967295, "tick", "tick", "last stepped tick", ()),
+    )),
+    (XFER_RX, 8, CMD_BEGIN, "", "Transfer start: kind, total length and CRC-32 of the payload.", (
+        _KIND,
+        _u16(2, "length", "payload bytes", unit="bytes"),
+        _u16(4, "crc_lo", "CRC-32 (zlib) of the payload, low 16 bits"),
+        _u16(6, "crc_hi", "CRC-32 (zlib) of the payload, high 16 bits"),
+    )),
+    (XFER_RX, 8, CMD_DATA, "", "Transfer segment: 6 payload bytes; the last segment pads with 0.", (
+        _u8(1, "seq", "segment index & 255"),
+        _d(0), _d(1), _d(2), _d(3), _d(4), _d(5),
+    )),
+    (XFER_RX, 8, CMD_UPLOAD, "", "Upload request: send me your store (bytes 2..7 zero).", (
+        _KIND,
+    )),
+    (XFER_RX, 8, CMD_ACK, "", "Transfer answer: status and bytes received (bytes 5..7 zero).", (
+        _KIND,
+        _u8(2, "status", "0 ok, else a refusal code"),
+        _u16(3, "length", "payload bytes received", unit="bytes"),
+    )),
+)
+
+#: Names of the logical messages (index = M_*).
+MESSAGE_NAMES = ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "HEARTBEAT",
+                 "XFER_BEGIN", "XFER_DATA", "XFER_UPLOAD", "XFER_ACK")
+#: Each logical message's signal names, in value order.
+SIGNAL_NAMES = tuple(tuple(s[5] for s in m[5]) for m in LAYOUT)
+
+_XFER = const(12)  # _BY_FUNCTION marker (MESSAGE_COUNT): multiplexed on byte 0, see _BY_CMD
+
+
+def _function_table():
+    t = [ERR_UNKNOWN] * 16
+    for k in range(MESSAGE_COUNT):
+        if LAYOUT[k][2] < 0:
+            t[LAYOUT[k][0] >> 7] = k
+    t[XFER_TX >> 7] = _XFER
+    t[XFER_RX >> 7] = _XFER
+    return tuple(t)
+
+
+def _cmd_table():
+    t = [ERR_UNKNOWN] * (CMD_ACK + 1)
+    for k in range(MESSAGE_COUNT):
+        if LAYOUT[k][2] >= 0:
+            t[LAYOUT[k][2]] = k
+    return tuple(t)
+
+
+_BY_FUNCTION = _function_table()  # function code >> 7 -> M_*, _XFER or ERR_UNKNOWN
+_BY_CMD = _cmd_table()  # XFER cmd -> M_* or ERR_UNKNOWN
+
+
+def _known(msg):
+    return type(msg) is int and 0 <= msg < MESSAGE_COUNT
+
+
+# -- ids -----------------------------------------------------------------------------------------
+
+def can_id(base, node):
+    """The 11-bit id of function `base` (NMT, SYNC, FLOOR...) for `node` (1..127; 0 for NMT/SYNC)."""
+    return base + node
+
+
+def node_of(can_id):
+    """The node id (0..127) in an 11-bit id."""
+    return can_id & _NODE_MASK
+
+
+def function_of(can_id):
+    """The function code's base id (NMT, SYNC, FLOOR...) of an 11-bit id."""
+    return can_id & _FUNCTION_MASK
+
+
+def base_of(msg):
+    """Base id of logical message `msg` (XFER ones: XFER_RX; a node sends them at XFER_TX)."""
+    if not _known(msg):
+        return ERR_UNKNOWN
+    return LAYOUT[msg][0]
+
+
+def dlc_of(msg):
+    """Data length of logical message `msg`, or ERR_UNKNOWN."""
+    if not _known(msg):
+        return ERR_UNKNOWN
+    return LAYOUT[msg][1]
+
+
+def neighbor_frames(count):
+    """NEIGHBORS frames that carry a set of `count` distances: max(1, (count + 1) // 2)."""
+    n = (count + 1) // 2
+    return n if n > 1 else 1
+
+
+# -- codec ---------------------------------------------------------------------------------------
+
+def encode(msg, values, buf):
+    """Write logical message `msg` with `values` (ints, in signal order) into buf[0:dlc].
+
+    :param values: any indexable of Python ints (not bools, not floats), at least as many as the
+        message's signals.
+    :param buf: caller-owned bytearray of >= 8 bytes; bytes past dlc are left as they are.
+    :return: the dlc (> 0); ERR_RANGE when a value is not an int or lies outside its range,
+        ERR_UNKNOWN for a bad `msg` (buf untouched in both cases).
+    """
+    if not _known(msg):
+        return ERR_UNKNOWN
+    m = LAYOUT[msg]
+    sigs = m[5]
+    count = len(sigs)
+    for i in range(count):
+        s = sigs[i]
+        v = values[i]
+        if type(v) is not int or v < s[3] or v > s[4]:
+            return ERR_RANGE
+    if m[2] >= 0:
+        buf[0] = m[2]
+    end = 0
+    for i in range(count):
+        s = sigs[i]
+        v = values[i]
+        off = s[0]
+        end = off + s[1]
+        for k in range(off, end):
+            buf[k] = v & 0xFF
+            v >>= 8
+    dlc = m[1]
+    for k in range(end, dlc):
+        buf[k] = 0
+    return dlc
+
+
+def decode(msg, data, n, values):
+    """Read logical message `msg` from data[0:n] into values[0:count].
+
+    :param data: bytes, bytearray or memoryview holding the frame's data.
+    :param values: caller-owned list of >= 8 entries.
+    :return: the number of values written (>= 0); ERR_LENGTH when n is not the dlc, ERR_MUX when
+        byte 0 is not the message's XFER cmd, ERR_RANGE when a field lies outside its range or a
+        padding byte is not zero, ERR_UNKNOWN for a bad `msg`. After an error `values` is garbage.
+    """
+    if not _known(msg):
+        return ERR_UNKNOWN
+    m = LAYOUT[msg]
+    dlc = m[1]
+    if n != dlc:
+        return ERR_LENGTH
+    if m[2] >= 0 and data[0] != m[2]:
+        return ERR_MUX
+    sigs = m[5]
+    count = len(sigs)
+    end = 0
+    for i in range(count):
+        s = sigs[i]
+        off = s[0]
+        size = s[1]
+        v = 0
+        for k in range(size):
+            v |= data[off + k] << (k << 3)
+        if s[2] and v >= 1 << ((size << 3) - 1):
+            v -= 1 << (size << 3)
+        if v < s[3] or v > s[4]:
+            return ERR_RANGE
+        values[i] = v
+        end = off + size
+    for k in range(end, dlc):
+        if data[k]:
+            return ERR_RANGE
+    return count
+
+
+def classify(can_id, data, n):
+    """Which logical message (M_*) a received frame is, from its id and (XFER) byte 0.
+
+    :return: an M_* index; ERR_UNKNOWN for an id outside 11 bits, a function code not in the
+        catalog, a per-node message from node 0, NMT or SYNC with a node id, or an XFER cmd
+        that does not exist; ERR_LENGTH for an XFER frame with n < 1. The length of the
+        other messages is decode's to check.
+    """
+    if type(can_id) is not int or can_id < 0 or can_id > _ID_MAX:
+        return ERR_UNKNOWN
+    m = _BY_FUNCTION[can_id >> 7]
+    node = can_id & _NODE_MASK
+    if m == ERR_UNKNOWN:
+        return ERR_UNKNOWN
+    if m == M_NMT or m == M_SYNC:  # the broadcasts: node 0 only
+        return m if node == 0 else ERR_UNKNOWN
+    if node == 0:
+        return ERR_UNKNOWN
+    if m != _XFER:
+        return m
+    if n < 1:
+        return ERR_LENGTH
+    cmd = data[0]
+    if cmd >= len(_BY_CMD):
+        return ERR_UNKNOWN
+    return _BY_CMD[cmd]
