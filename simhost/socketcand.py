@@ -29,7 +29,9 @@ length (8 digits vs 3), and it splits a frame at its first three spaces, so the 
 unspaced hex run and a 0-byte frame must still carry the space before the empty run. It treats
 `< error ... >` as an error frame and raises CanError from recv(), which is why only the client
 that sent a bad command is told. The timestamp is the hub's wall-clock time when it read the
-frame (one per socket read).
+frame (one per socket read). Without `tcp_tune=True` the client leaves Nagle's algorithm on, so
+its second small send waits for the hub's ACK; the hub sets TCP_QUICKACK after every read so that
+ACK is not delayed (about 5x less latency per tick of small frames in a lockstep loop).
 
 One thread, non-blocking sockets and `selectors`; each client has an output buffer flushed when
 its socket is writable, and a client whose buffer passes `max_buffer` is dropped (logged and
@@ -455,14 +457,16 @@ class SocketcandHub:
             return
         limit = self.max_buffer
         late: list[_Client] = []
-        for peer in members:
+        for peer in tuple(members):  # a flush below may close a peer and edit the list
             if peer is sender:
                 continue
             out = peer.out
             out += chunk
             self.frames_out += count
             if len(out) > limit:
-                late.append(peer)
+                self._flush(peer)  # what its socket takes at once does not count
+                if len(out) > limit and not peer.closed:
+                    late.append(peer)
             else:
                 self._dirty.add(peer)
         for peer in late:
@@ -474,9 +478,16 @@ class SocketcandHub:
 
 # -- throughput measurement ------------------------------------------------------------------
 
+def _quiet_client() -> None:
+    # python-can's client logs a WARNING for every recv(1024) that ends inside a frame, which on
+    # a busy bus is nearly every read; that is TCP being a stream, not an error.
+    logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
+
+
 def _rx_worker(port: int, channel: str, frames: int, ready, results, timeout_s: float) -> None:
     import can
 
+    _quiet_client()
     with can.Bus(interface="socketcand", host="127.0.0.1", port=port, channel=channel) as bus:
         ready.put(1)
         got = 0
@@ -497,6 +508,7 @@ def _rx_worker(port: int, channel: str, frames: int, ready, results, timeout_s: 
 def _tx_worker(port: int, channel: str, frames: int, go, results) -> None:
     import can
 
+    _quiet_client()
     with can.Bus(interface="socketcand", host="127.0.0.1", port=port, channel=channel) as bus:
         msgs = [can.Message(arbitration_id=0x100 + (k & 0x7F), is_extended_id=False,
                             data=k.to_bytes(4, "big") + b"\xa5\x5a\x00\xff") for k in range(frames)]

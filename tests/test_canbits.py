@@ -108,21 +108,30 @@ def test_accepts_any_bytes_like_and_rejects_bad_frames():
 
 
 def test_frame_bits_is_fast_enough():
+    """Best of five, so that another process on the machine cannot fail it."""
     rng = random.Random(1)
     # a run's traffic: 500 distinct frames repeated, as a plant repeats poses and commands
     frames = [(rng.getrandbits(11), bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 8)))) for _ in range(500)]
-    t0 = time.perf_counter()
-    for _ in range(40):
-        for can_id, data in frames:
+    cached, fresh, bitwise = [], [], []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(40):
+            for can_id, data in frames:
+                frame_bits(can_id, data)
+        cached.append((time.perf_counter() - t0) / 20000)
+        new = [(rng.getrandbits(11), rng.getrandbits(64).to_bytes(8, "big")) for _ in range(2000)]
+        t0 = time.perf_counter()
+        for can_id, data in new:
             frame_bits(can_id, data)
-    per_frame = (time.perf_counter() - t0) / 20000
-    assert per_frame < 5e-6, per_frame
-    # and uncached frames are still cheap
-    fresh = [(rng.getrandbits(11), rng.getrandbits(64).to_bytes(8, "big")) for _ in range(5000)]
-    t0 = time.perf_counter()
-    for can_id, data in fresh:
-        frame_bits(can_id, data)
-    assert (time.perf_counter() - t0) / 5000 < 50e-6
+        fresh.append((time.perf_counter() - t0) / 2000)
+        t0 = time.perf_counter()
+        for can_id, data in new[:500]:
+            reference_bits(can_id, data)
+        bitwise.append((time.perf_counter() - t0) / 500)
+    assert min(cached) < 5e-6, cached
+    # uncached frames (table-driven CRC and stuffing) beat the bit-by-bit way at least twice
+    # over (about 6-14 us against 70 on an idle machine); a ratio that load does not change
+    assert min(fresh) < min(bitwise) / 2, (fresh, bitwise)
 
 
 def test_bus_stats_arithmetic():
