@@ -237,3 +237,30 @@ def test_cli_host_can_refuses_bad_options_in_one_line(tmp_path, capsys, argv, ne
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert needle in err[-1] and err[-1].startswith("lcn run: error:")
+
+
+def socketcan_interfaces() -> list[str]:
+    """CAN network interfaces that are up (ARPHRD_CAN = 280), e.g. can0 or vcan0."""
+    found = []
+    for dev in Path("/sys/class/net").glob("*"):
+        try:
+            if (dev / "type").read_text().strip() == "280" and (dev / "operstate").read_text().strip() != "down":
+                found.append(dev.name)
+        except OSError:
+            continue
+    return sorted(found)
+
+
+def test_socketcan_bus_gives_the_in_process_trace_where_one_exists():
+    names = socketcan_interfaces()
+    if not names:
+        pytest.skip("no SocketCAN interface is up on this machine (ip link add vcan0 type vcan; ip link set vcan0 up)")
+    sc = scenario(ticks=100)
+    a, b = open_can("socketcan", names[0]), open_can("socketcan", names[0])
+    plant = BusPlant(sc, a, local_transport=b)
+    try:
+        result = plant.run(record_every=50)
+        plant.finish()
+    finally:
+        plant.close()
+    assert result.trace_sha256 == Simulation(sc).run(record_every=50).trace_sha256
