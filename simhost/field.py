@@ -55,6 +55,7 @@ class Field:
         # rows, `value` (numpy) takes from the flat copy (one gather instead of a 2-D fancy index).
         self._rows: list[list[float]] = self.grid.tolist()
         self._flat = np.ascontiguousarray(self.grid).reshape(-1)
+        self._cells: list[tuple[float, float, float, float]] | None = None
 
     # -- constructors ------------------------------------------------------------------
 
@@ -143,8 +144,20 @@ class Field:
         vmax = rows_n - 1.0
         c_hi = max(cols - 2, 0)
         r_hi = max(rows_n - 2, 0)
-        dc = 1 if cols > 1 else 0
-        dr = 1 if rows_n > 1 else 0
+        cells = self._cells
+        if cells is None:
+            # The four corners of every cell's interpolation, (r0, c0), (r0, c1), (r1, c0),
+            # (r1, c1), at index r0 * (c_hi + 1) + c0: one lookup a sample instead of six.
+            dc = 1 if cols > 1 else 0
+            dr = 1 if rows_n > 1 else 0
+            cells = self._cells = [
+                (g[r][c], g[r][c + dc], g[r + dr][c], g[r + dr][c + dc])
+                for r in range(r_hi + 1) for c in range(c_hi + 1)
+            ]
+        stride = c_hi + 1
+        full = FLOOR_MAX
+        _int = int
+        _round = round
         for x, y in zip(xs, ys):
             u = x * su - 0.5
             v = y * sv - 0.5
@@ -156,21 +169,17 @@ class Field:
                 v = 0.0
             elif v > vmax:
                 v = vmax
-            c0 = int(u)
+            c0 = _int(u)
             if c0 > c_hi:
                 c0 = c_hi
-            r0 = int(v)
+            r0 = _int(v)
             if r0 > r_hi:
                 r0 = r_hi
             fu = u - c0
             fv = v - r0
             gu = 1.0 - fu
-            g0 = g[r0]
-            g1 = g[r0 + dr]
-            c1 = c0 + dc
-            top = g0[c0] * gu + g0[c1] * fu
-            bot = g1[c0] * gu + g1[c1] * fu
-            append(round((top * (1.0 - fv) + bot * fv) * FLOOR_MAX))
+            g00, g01, g10, g11 = cells[r0 * stride + c0]
+            append(_round(((g00 * gu + g01 * fu) * (1.0 - fv) + (g10 * gu + g11 * fu) * fv) * full))
         return out
 
     def reading(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:

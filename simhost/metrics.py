@@ -52,6 +52,9 @@ METRIC_COLUMNS: tuple[str, ...] = (
 """CSV header order; frame_metrics returns every column but `tick`, which the caller adds."""
 
 _TWO_PI = 2.0 * math.pi
+#: Up to this many discs, `union_area_per_disc` and `frame_metrics_from_pairs` work in plain
+#: Python (bit for bit the same results as numpy's path, several times faster there).
+PYTHON_MAX = 64
 # Relative tolerance under which two cluster unions count as equal for tie-breaking: per-disc
 # contributions are taken about the origin, so two congruent clusters in different places can
 # differ in their last bits, and the tie must then go to the smaller robot index, not to noise.
@@ -95,8 +98,18 @@ def union_area_per_disc(
     (i, j, d) are the close pairs from close_pairs(xy, 2 r); pairs with d >= 2 r are ignored.
     Coincident discs (d == 0): the higher index is fully covered (share 0) and covers nothing,
     since its circle is the lower one's and would otherwise count that boundary twice.
+
+    Up to PYTHON_MAX discs the work is done in plain Python (see `_union_area_py`); the result
+    is the same, bit for bit.
     """
     xy, r, i, j, d = _coerce(xy, r, i, j, d)
+    if xy.shape[0] <= PYTHON_MAX:
+        return _union_area_py(xy, r, i, j, d)
+    return _union_area_np(xy, r, i, j, d)
+
+
+def _union_area_np(xy: np.ndarray, r: float, i: np.ndarray, j: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """union_area_per_disc in numpy, for any number of discs."""
     n = xy.shape[0]
     out = np.full(n, math.pi * r * r, dtype=np.float64)
     if n == 0:
@@ -182,6 +195,108 @@ def union_area_per_disc(
     return out
 
 
+def _union_area_py(xy: np.ndarray, r: float, i: np.ndarray, j: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """union_area_per_disc in plain Python for a few discs: numpy's cost per call (some eighty
+    calls) outweighs the work there. The same floats as `_union_area_np`, bit for bit: arccos,
+    arctan2, the wrap to [0, 2 pi), sin and cos still come from numpy, on arrays of the same
+    values; the rest is +, -, *, / and comparisons in the same order, and the shares are summed
+    per disc in the same order as np.bincount sums them (arc by arc: the uncovered gaps in order
+    of their start, then the last one up to 2 pi)."""
+    n = xy.shape[0]
+    out = [math.pi * r * r] * n
+    two_r = 2.0 * r
+    hidden = [False] * n
+    near = [(a, b, dd) for a, b, dd in zip(i.tolist(), j.tolist(), d.tolist()) if dd < two_r]
+    for a, b, dd in near:
+        if dd == 0.0:
+            hidden[a if a > b else b] = True
+    live = [(a, b, dd) for a, b, dd in near if dd != 0.0 and not hidden[a] and not hidden[b]]
+    for k in range(n):
+        if hidden[k]:
+            out[k] = 0.0
+    if not live:
+        return np.array(out, dtype=np.float64)
+
+    xs = xy[:, 0].tolist()
+    ys = xy[:, 1].tolist()
+    dx = [xs[b] - xs[a] for a, b, _ in live]
+    dy = [ys[b] - ys[a] for a, b, _ in live]
+    # Both directions of every pair in one arctan2 call (negation is exact).
+    phi = np.mod(np.arctan2(np.array(dy + [-v for v in dy]), np.array(dx + [-v for v in dx])), _TWO_PI).tolist()
+    q = [dd / two_r for _, _, dd in live]
+    alpha = np.arccos(np.array([0.0 if x < 0.0 else (1.0 if x > 1.0 else x) for x in q])).tolist()
+    owner = [a for a, _, _ in live] + [b for _, b, _ in live]
+    half = alpha + alpha
+
+    pieces = []  # (disc, start, end); an arc over 0 (or 2 pi) in two pieces, as in numpy
+    wrap_lo = []
+    wrap_hi = []
+    for c, p, h in zip(owner, phi, half):
+        lo = p - h
+        hi = p + h
+        pieces.append((c, lo if lo > 0.0 else 0.0, hi if hi < _TWO_PI else _TWO_PI))
+        if lo < 0.0:
+            wrap_lo.append((c, lo + _TWO_PI, _TWO_PI))
+        if hi > _TWO_PI:
+            wrap_hi.append((c, 0.0, hi - _TWO_PI))
+    pieces += wrap_lo
+    pieces += wrap_hi
+    # By disc, then start; pieces with equal starts may come in any order (only the first of
+    # them can open a gap, and the gap is the same), as in numpy.
+    pieces.sort(key=_disc_start)
+
+    t1: list[float] = []
+    t2: list[float] = []
+    arc_disc: list[int] = []
+    last: list[tuple[int, float]] = []
+    covered = [False] * n
+    prev = -1
+    reach = 0.0
+    for c, start, end in pieces:
+        if c != prev:
+            if prev >= 0:
+                last.append((prev, reach))
+            covered[c] = True
+            gap = 0.0
+            reach = end
+            prev = c
+        else:
+            gap = reach
+            if end > reach:
+                reach = end
+        if start > gap:
+            t1.append(gap)
+            t2.append(start)
+            arc_disc.append(c)
+    last.append((prev, reach))
+    for c, rch in last:
+        t1.append(rch)
+        t2.append(_TWO_PI)
+        arc_disc.append(c)
+    keep = [k for k in range(len(t1)) if t2[k] > t1[k]]
+    t1 = [t1[k] for k in keep]
+    t2 = [t2[k] for k in keep]
+    arc_disc = [arc_disc[k] for k in keep]
+
+    acc = [0.0] * n
+    if arc_disc:
+        m = len(t1)
+        t = np.array(t1 + t2)
+        sn = np.sin(t).tolist()
+        cs = np.cos(t).tolist()
+        hr2 = 0.5 * r * r
+        hr = 0.5 * r
+        for k, c in enumerate(arc_disc):
+            acc[c] += hr2 * (t2[k] - t1[k]) + hr * (xs[c] * (sn[m + k] - sn[k]) - ys[c] * (cs[m + k] - cs[k]))
+    for k in range(n):
+        out[k] = (0.0 if covered[k] else out[k]) + acc[k]
+    return np.array(out, dtype=np.float64)
+
+
+def _disc_start(piece: tuple) -> tuple:
+    return piece[0], piece[1]
+
+
 def cluster_union(labels: np.ndarray, contrib: np.ndarray) -> np.ndarray:
     """Union area per cluster label, float64 [labels.max() + 1], from union_area_per_disc."""
     labels = np.asarray(labels, dtype=np.int64)
@@ -236,13 +351,17 @@ def frame_metrics_from_pairs(
     """
     xy, r, i, j, d = _coerce(xy, r, i, j, d)
     n = xy.shape[0]
+    if n <= PYTHON_MAX:
+        return _frame_metrics_py(xy, r, i, j, d, labels, contrib)
+    return _frame_metrics_np(xy, r, i, j, d, labels, contrib)
+
+
+def _frame_metrics_np(xy, r, i, j, d, labels, contrib) -> dict[str, Any]:
+    n = xy.shape[0]
     near = d < 2.0 * r
     i, j, d = i[near], j[near], d[near]
     if n == 0:
-        return {
-            "clusters": 0, "largest": 0, "union_largest": 0.0, "union_all": 0.0,
-            "aabb_largest": 0.0, "max_overlap": 0.0, "pairs_over_2pct": 0, "lcn_ratio": 0.0,
-        }
+        return _empty_metrics()
     if labels is None:
         labels = components(n, i, j)
     if contrib is None:
@@ -263,6 +382,73 @@ def frame_metrics_from_pairs(
         "aabb_largest": float(span[0] * span[1]),
         "max_overlap": float(frac.max()) if frac.shape[0] else 0.0,
         "pairs_over_2pct": int(np.count_nonzero(frac > GOOD_OVERLAP)),
+        "lcn_ratio": union_largest / (n * math.pi * r * r),
+    }
+
+
+def _empty_metrics() -> dict[str, Any]:
+    return {
+        "clusters": 0, "largest": 0, "union_largest": 0.0, "union_all": 0.0,
+        "aabb_largest": 0.0, "max_overlap": 0.0, "pairs_over_2pct": 0, "lcn_ratio": 0.0,
+    }
+
+
+def _frame_metrics_py(xy, r, i, j, d, labels, contrib) -> dict[str, Any]:
+    """frame_metrics_from_pairs in plain Python for a few discs, the same values bit for bit:
+    sums per cluster in robot order (as np.bincount), the total through numpy's own sum, the
+    lens fractions through numpy's arccos and sqrt."""
+    n = xy.shape[0]
+    if n == 0:
+        return _empty_metrics()
+    near = d < 2.0 * r
+    if not near.all():
+        i, j, d = i[near], j[near], d[near]
+    if labels is None:
+        labels = components(n, i, j)
+    if contrib is None:
+        contrib = union_area_per_disc(xy, r, i, j, d)
+    lab = np.asarray(labels, dtype=np.int64).tolist()
+    con = np.asarray(contrib, dtype=np.float64).tolist()
+    k = max(lab) + 1
+    union = [0.0] * k
+    size = [0] * k
+    low = [n] * k
+    for m, (c, w) in enumerate(zip(lab, con)):
+        union[c] += w
+        size[c] += 1
+        if m < low[c]:
+            low[c] = m
+    # The largest cluster: most robots, then the larger union (within _UNION_TIE_RTOL), then
+    # the smallest robot index (largest_cluster_label).
+    big = max(size)
+    top = max(u for u, z in zip(union, size) if z == big)
+    floor_ = top - _UNION_TIE_RTOL * abs(top)
+    best = -1
+    for c in range(k):
+        if size[c] == big and union[c] >= floor_ and (best < 0 or low[c] < low[best]):
+            best = c
+    xs = xy[:, 0].tolist()
+    ys = xy[:, 1].tolist()
+    mx = [x for x, c in zip(xs, lab) if c == best]
+    my = [y for y, c in zip(ys, lab) if c == best]
+    span_x = max(mx) - min(mx) + 2.0 * r
+    span_y = max(my) - min(my) + 2.0 * r
+    if d.shape[0]:
+        frac = lens_fraction(d, r).tolist()
+        max_overlap = max(frac)
+        over = sum(1 for f in frac if f > GOOD_OVERLAP)
+    else:
+        max_overlap = 0.0
+        over = 0
+    union_largest = union[best]
+    return {
+        "clusters": k,
+        "largest": size[best],
+        "union_largest": union_largest,
+        "union_all": float(np.array(union).sum()),
+        "aabb_largest": span_x * span_y,
+        "max_overlap": max_overlap,
+        "pairs_over_2pct": over,
         "lcn_ratio": union_largest / (n * math.pi * r * r),
     }
 

@@ -45,6 +45,10 @@ CONTACT_RANGE_MM = 5.0
 UINT16_MAX = 65535
 
 
+_NO_XY = np.zeros((0, 2))
+_NO_LABELS = np.zeros(0, dtype=np.int64)
+
+
 class SensorFrame:
     """Every reading of one tick, as HAL integers. Built by `SensorModel.frame`.
 
@@ -54,7 +58,7 @@ class SensorFrame:
     """
 
     __slots__ = (
-        "floor", "obstacle", "nb_dist", "nb_start", "nb_count", "cluster_size", "pose",
+        "floor", "obstacle", "nb_dist", "nb_start", "nb_count", "cluster_size", "_pose", "_pose_src",
         "xy", "_labels", "_label_list", "_pairs", "_pair_lists", "_model", "_coverage", "contrib",
     )
 
@@ -65,9 +69,10 @@ class SensorFrame:
         self.nb_start: list[int] = []  # robot k's distances are nb_dist[nb_start[k]:...+nb_count[k]]
         self.nb_count: list[int] = []
         self.cluster_size: list[int] = []
-        self.pose: list[tuple[int, int, int]] = []
-        self.xy: np.ndarray = np.zeros((0, 2))  # the positions these readings were taken at
-        self._labels: np.ndarray | None = np.zeros(0, dtype=np.int64)
+        self._pose: list[tuple[int, int, int]] | None = []
+        self._pose_src: tuple | None = None
+        self.xy: np.ndarray = _NO_XY  # the positions these readings were taken at
+        self._labels: np.ndarray | None = _NO_LABELS
         self._label_list: list[int] | None = None
         self._pairs: tuple | None = ()
         self._pair_lists: tuple | None = None
@@ -87,6 +92,18 @@ class SensorFrame:
     @labels.setter
     def labels(self, value: np.ndarray) -> None:
         self._labels = value
+
+    @property
+    def pose(self) -> list[tuple[int, int, int]]:
+        """Position F per robot, (x mm, y mm, heading mrad); computed on first use (the HRSF
+        controllers never ask), from a copy of the positions taken with the frame."""
+        if self._pose is None:
+            self._pose = self._model._pose_of(*self._pose_src)
+        return self._pose
+
+    @pose.setter
+    def pose(self, value: list[tuple[int, int, int]]) -> None:
+        self._pose = value
 
     @property
     def pairs(self) -> tuple:
@@ -131,12 +148,13 @@ def _py_close_pairs(xs: list[float], ys: list[float], radius: float) -> tuple[li
         ya = ys[a]
         for b in range(a + 1, n):
             dx = xs[b] - xa
-            dy = ys[b] - ya
-            if dx * dx + dy * dy < r2:
-                ci.append(a)
-                cj.append(b)
-                cdx.append(dx)
-                cdy.append(dy)
+            if dx * dx < r2:
+                dy = ys[b] - ya
+                if dx * dx + dy * dy < r2:
+                    ci.append(a)
+                    cj.append(b)
+                    cdx.append(dx)
+                    cdy.append(dy)
     if not ci:
         return ci, cj, []
     d = np.hypot(np.array(cdx), np.array(cdy)).tolist()
@@ -335,10 +353,9 @@ class SensorModel:
         f._label_list = labels
         f.cluster_size = [sizes[lab] for lab in labels]
 
-        # Position F.
-        hs = heading.tolist()
-        two_pi = _TWO_PI
-        f.pose = [(round(x), round(y), round((t % two_pi) * 1000.0) % HEADING_MRAD) for x, y, t in zip(xs, ys, hs)]
+        # Position F, when first asked for.
+        f._pose = None
+        f._pose_src = (xs, ys, heading.tolist())
         return f
 
     # -- large swarms: numpy -------------------------------------------------------------
@@ -358,8 +375,8 @@ class SensorModel:
         f._labels = labels
         sizes = np.bincount(labels, minlength=1)
         f.cluster_size = sizes[labels].tolist()
-        pose = self._pose(xy, heading)
-        f.pose = list(zip(pose[:, 0].tolist(), pose[:, 1].tolist(), pose[:, 2].tolist()))
+        f._pose = None
+        f._pose_src = (xy[:, 0].copy(), xy[:, 1].copy(), heading.copy())
         return f
 
     def _floor(self, xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
@@ -408,12 +425,16 @@ class SensorModel:
         f.nb_start = starts.tolist()
         f.nb_count = counts.tolist()
 
-    def _pose(self, xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
-        out = np.empty((len(xy), 3), dtype=np.int64)
-        out[:, 0:2] = np.rint(xy)
-        mrad = np.rint(np.mod(heading, _TWO_PI) * 1000.0).astype(np.int64)
-        out[:, 2] = np.mod(mrad, HEADING_MRAD)
-        return out
+    @staticmethod
+    def _pose_of(xs, ys, hs) -> list[tuple[int, int, int]]:
+        """Position F from x, y and heading: Python lists (the plain-Python frame) or numpy
+        arrays (the numpy one), the same integers (rint and round both round half to even, and
+        float % is numpy's mod)."""
+        if isinstance(xs, list):
+            two_pi = _TWO_PI
+            return [(round(x), round(y), round((t % two_pi) * 1000.0) % HEADING_MRAD) for x, y, t in zip(xs, ys, hs)]
+        mrad = np.mod(np.rint(np.mod(hs, _TWO_PI) * 1000.0).astype(np.int64), HEADING_MRAD)
+        return list(zip(np.rint(xs).astype(np.int64).tolist(), np.rint(ys).astype(np.int64).tolist(), mrad.tolist()))
 
     def coverage(self, f: SensorFrame) -> list[int]:
         """Each robot's cluster union over TR pi r_c^2, in 1/1024, clamped to 0..1024."""

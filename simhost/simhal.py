@@ -17,6 +17,8 @@ Must not import tools or firmware.
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 
 from hal.contract import Hal
@@ -74,7 +76,7 @@ class SimHal(Hal):
         self._v_limit = int(v_limit)
         self._w_limit = int(w_limit)
         self._rng = robot_rng(seed, index)
-        self._rand_block: list[int] = []
+        self._rand_block = array("H")
         self._rand_pos = 0
         self.frame: SensorFrame = SensorFrame()
         self.store = store if store is not None else bytearray()
@@ -83,10 +85,7 @@ class SimHal(Hal):
     # -- sensors -----------------------------------------------------------------------
 
     def floor(self, buf3) -> int:
-        a, b, c = self.frame.floor[self.index]
-        buf3[0] = a
-        buf3[1] = b
-        buf3[2] = c
+        buf3[0], buf3[1], buf3[2] = self.frame.floor[self.index]
         return 3
 
     def obstacle(self) -> int:
@@ -95,9 +94,17 @@ class SimHal(Hal):
     def neighbors(self, buf) -> int:
         f = self.frame
         k = self.index
-        n = min(f.nb_count[k], len(buf))
+        n = f.nb_count[k]
+        if not n:
+            return 0
+        cap = len(buf)
+        if n > cap:
+            n = cap
         s = f.nb_start[k]
         dist = f.nb_dist
+        if n == 1:
+            buf[0] = dist[s]
+            return 1
         for m in range(n):
             buf[m] = dist[s + m]
         return n
@@ -109,10 +116,7 @@ class SimHal(Hal):
         return self.frame.coverage(self.index)
 
     def pose(self, buf3) -> int:
-        x, y, h = self.frame.pose[self.index]
-        buf3[0] = x
-        buf3[1] = y
-        buf3[2] = h
+        buf3[0], buf3[1], buf3[2] = self.frame.pose[self.index]
         return 3
 
     def ticks(self) -> int:
@@ -120,7 +124,12 @@ class SimHal(Hal):
 
     def rand(self) -> int:
         if self._rand_pos >= len(self._rand_block):
-            self._rand_block = self._rng.integers(0, 65536, size=_RAND_BLOCK, dtype=np.uint32).tolist()
+            # Drawn as uint32 (the stream depends on the dtype), kept as an array of uint16: an
+            # array is no container for the garbage collector, where 4,096 robots' lists of
+            # 1,024 ints were millions of items to walk at every full collection.
+            block = array("H")
+            block.frombytes(self._rng.integers(0, 65536, size=_RAND_BLOCK, dtype=np.uint32).astype(np.ushort).tobytes())
+            self._rand_block = block
             self._rand_pos = 0
         value = self._rand_block[self._rand_pos]
         self._rand_pos += 1

@@ -37,6 +37,19 @@ _FIELDS_ALL = (
 )
 _FIELDS_VEL = pbatch.BodyFields.VELOCITY | pbatch.BodyFields.ANGULAR_VELOCITY
 
+# pymunk.batch's own functions, called through the library it wraps: each wrapper call builds a
+# CFFI struct and a buffer object (a few microseconds a tick at eight robots, a fifth of the
+# physics). Made once per world here instead; without them (another pymunk), the wrappers.
+try:
+    from pymunk._chipmunk import ffi as _ffi, lib as _lib
+
+    _GET_FN = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
+    _SET_FN = _ffi.addressof(_lib, "pmSpaceBodySetIteratorFuncBatched")
+    if _ffi.sizeof("cpFloat") != 8:
+        raise ImportError("cpFloat is not a double")
+except (ImportError, AttributeError):  # pragma: no cover - a pymunk without these internals
+    _lib = None
+
 #: Wall segments are this thick (mm); their inner faces lie exactly on the arena's edges.
 WALL_RADIUS_MM = 5.0
 #: Robot mass (arbitrary unit) and the joints' force limits, in mass * mm / s^2. Traction must
@@ -154,6 +167,7 @@ class World:
             self.controls.append(control)
 
         self._buf = pbatch.Buffer()
+        self._direct = False  # True once the batch calls go straight to pymunk's library
         self._check_order()
         n_bodies = len(self._read())
         # One write buffer, reused every tick: robots' own velocities, then the commands.
@@ -169,6 +183,19 @@ class World:
         self.state = np.zeros((self.n, 6), dtype=np.float64)
         self._state_vel = self.state[:, 3:6]
         self._heading = self.state[:, 2]
+        if _lib is not None:
+            self._cspace = space._space
+            self._get_data = _ffi.new("pmBatchedData *")
+            self._get_data.fields = _FIELDS_ALL.value
+            self._get_data.floatArray = self._buf._float_arr
+            self._get_data.intArray = self._buf._int_arr
+            self._set_data = _ffi.new("pmBatchedData *")
+            self._set_data.fields = _FIELDS_VEL.value
+            self._set_data.floatArray = self._vel_buf._float_arr
+            self._set_data.intArray = self._vel_buf._int_arr
+            self._read_ptr = None
+            self._read_view = None
+            self._direct = True
         self.refresh()
 
     # -- construction --------------------------------------------------------------------
@@ -197,9 +224,30 @@ class World:
         self.space.add(s)
 
     def _read(self) -> np.ndarray:
-        self._buf.clear()
-        pbatch.get_space_bodies(self.space, _FIELDS_ALL, self._buf)
-        return np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, 6)
+        """Every body's x, y, angle, vx, vy, w, [bodies, 6]: a view of pymunk's buffer, valid
+        until the next read."""
+        if not self._direct:
+            self._buf.clear()
+            pbatch.get_space_bodies(self.space, _FIELDS_ALL, self._buf)
+            return np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, 6)
+        fa = self._buf._float_arr
+        fa.num = 0
+        _lib.cpSpaceEachBody(self._cspace, _GET_FN, self._get_data)
+        if fa.arr != self._read_ptr or self._read_view.size != fa.num:  # first read, or pymunk moved it
+            self._read_ptr = fa.arr
+            self._read_view = np.frombuffer(_ffi.buffer(fa.arr, 8 * fa.num), dtype=np.float64).reshape(-1, 6)
+        return self._read_view
+
+    def _write_velocities(self) -> None:
+        """Set every body's velocity and turn rate from `_vel` (pymunk.batch.set_space_bodies)."""
+        if not self._direct:
+            pbatch.set_space_bodies(self.space, _FIELDS_VEL, self._vel_buf)
+            return
+        fa = self._vel_buf._float_arr
+        num = fa.num
+        fa.num = 0  # the setter reads from the start and counts up
+        _lib.cpSpaceEachBody(self._cspace, _SET_FN, self._set_data)
+        fa.num = num
 
     def _check_order(self) -> None:
         self._buf.clear()
@@ -241,6 +289,6 @@ class World:
         self._vel_cx[:] = v_mm_s * np.cos(heading)
         self._vel_cy[:] = v_mm_s * np.sin(heading)
         self._vel_cw[:] = w_rad_s
-        pbatch.set_space_bodies(self.space, _FIELDS_VEL, self._vel_buf)
+        self._write_velocities()
         self.space.step(self.dt)
         self.refresh()
