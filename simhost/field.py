@@ -123,22 +123,36 @@ class Field:
         """`reading` at the points (xs[k], ys[k]), in plain Python: the same integers, bit for
         bit (the same float operations in the same order), without numpy's per-call cost, which
         dominates for the few dozen points of a small swarm."""
+        zero = [0.0] * len(xs)
+        return self.readings_around(xs, ys, zero, zero, 0.0)
+
+    def readings_around(
+        self, xs: list[float], ys: list[float], cs: list[float], ss: list[float], dist: float, per: int = 1
+    ) -> list[int]:
+        """`readings` at `per` points around each centre: (xs[k] + dist * cs[per k + m],
+        ys[k] + dist * ss[per k + m]) for m < per, in that order (a robot's floor sensors, with
+        cs, ss the cosines and sines of their angles). dist = 0 gives the centres themselves."""
         rows_n = len(self._rows)
         cols = len(self._rows[0])
         su = cols / self.width_mm
         sv = rows_n / self.height_mm
         g = self._rows
-        out = []
+        out: list[int] = []
         append = out.append
+        floor = math.floor  # u, v >= 0 below: the same as int(), and cheaper
+        steps = range(per)
+        it = iter(zip(cs, ss))
         if self.sampling == "nearest":
             cmax = cols - 1
             rmax = rows_n - 1
-            for x, y in zip(xs, ys):
-                c = math.floor(x * su - 0.5 + 0.5)
-                r = math.floor(y * sv - 0.5 + 0.5)
-                c = 0 if c < 0 else (cmax if c > cmax else c)
-                r = 0 if r < 0 else (rmax if r > rmax else r)
-                append(round(g[r][c] * FLOOR_MAX))
+            for x0, y0 in zip(xs, ys):
+                for _ in steps:
+                    c, s = next(it)
+                    col = floor((x0 + dist * c) * su - 0.5 + 0.5)
+                    row = floor((y0 + dist * s) * sv - 0.5 + 0.5)
+                    col = 0 if col < 0 else (cmax if col > cmax else col)
+                    row = 0 if row < 0 else (rmax if row > rmax else row)
+                    append((g[row][col] * FLOOR_MAX).__round__())
             return out
         umax = cols - 1.0
         vmax = rows_n - 1.0
@@ -156,30 +170,31 @@ class Field:
             ]
         stride = c_hi + 1
         full = FLOOR_MAX
-        _int = int
-        _round = round
-        for x, y in zip(xs, ys):
-            u = x * su - 0.5
-            v = y * sv - 0.5
-            if u < 0.0:
-                u = 0.0
-            elif u > umax:
-                u = umax
-            if v < 0.0:
-                v = 0.0
-            elif v > vmax:
-                v = vmax
-            c0 = _int(u)
-            if c0 > c_hi:
-                c0 = c_hi
-            r0 = _int(v)
-            if r0 > r_hi:
-                r0 = r_hi
-            fu = u - c0
-            fv = v - r0
-            gu = 1.0 - fu
-            g00, g01, g10, g11 = cells[r0 * stride + c0]
-            append(_round(((g00 * gu + g01 * fu) * (1.0 - fv) + (g10 * gu + g11 * fu) * fv) * full))
+        for x0, y0 in zip(xs, ys):
+            for _ in steps:
+                c, s = next(it)
+                u = (x0 + dist * c) * su - 0.5
+                v = (y0 + dist * s) * sv - 0.5
+                if u < 0.0:
+                    u = 0.0
+                elif u > umax:
+                    u = umax
+                if v < 0.0:
+                    v = 0.0
+                elif v > vmax:
+                    v = vmax
+                c0 = floor(u)
+                if c0 > c_hi:
+                    c0 = c_hi
+                r0 = floor(v)
+                if r0 > r_hi:
+                    r0 = r_hi
+                fu = u - c0
+                fv = v - r0
+                gu = 1.0 - fu
+                g00, g01, g10, g11 = cells[r0 * stride + c0]
+                # float.__round__: round() itself (half to even, an int), without its lookup.
+                append((((g00 * gu + g01 * fu) * (1.0 - fv) + (g10 * gu + g11 * fu) * fv) * full).__round__())
         return out
 
     def reading(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:

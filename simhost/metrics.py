@@ -196,17 +196,29 @@ def _union_area_np(xy: np.ndarray, r: float, i: np.ndarray, j: np.ndarray, d: np
 
 
 def _union_area_py(xy: np.ndarray, r: float, i: np.ndarray, j: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """union_area_per_disc in plain Python for a few discs: numpy's cost per call (some eighty
-    calls) outweighs the work there. The same floats as `_union_area_np`, bit for bit: arccos,
-    arctan2, the wrap to [0, 2 pi), sin and cos still come from numpy, on arrays of the same
-    values; the rest is +, -, *, / and comparisons in the same order, and the shares are summed
-    per disc in the same order as np.bincount sums them (arc by arc: the uncovered gaps in order
-    of their start, then the last one up to 2 pi)."""
-    n = xy.shape[0]
+    """union_area_per_disc in plain Python for a few discs (see `union_area_lists`)."""
+    return np.array(union_area_lists(xy[:, 0].tolist(), xy[:, 1].tolist(), r, i.tolist(), j.tolist(), d.tolist()),
+                    dtype=np.float64)
+
+
+def union_area_lists(
+    xs: list[float], ys: list[float], r: float, i: list[int], j: list[int], d: list[float]
+) -> list[float]:
+    """union_area_per_disc for discs and close pairs held as Python lists, in plain Python:
+    numpy's cost per call (some eighty calls) outweighs the work for a few discs.
+
+    The same floats as the numpy path, bit for bit: arccos, arctan2, the wrap to [0, 2 pi),
+    sin and cos still come from numpy, on arrays of the same values; the rest is +, -, *, / and
+    comparisons in the same order, and the shares are summed per disc in the order np.bincount
+    sums them (arc by arc: the uncovered gaps in order of their start, then the last one up to
+    2 pi).
+    """
+    r = float(r)
+    n = len(xs)
     out = [math.pi * r * r] * n
     two_r = 2.0 * r
     hidden = [False] * n
-    near = [(a, b, dd) for a, b, dd in zip(i.tolist(), j.tolist(), d.tolist()) if dd < two_r]
+    near = [(a, b, dd) for a, b, dd in zip(i, j, d) if dd < two_r]
     for a, b, dd in near:
         if dd == 0.0:
             hidden[a if a > b else b] = True
@@ -215,10 +227,8 @@ def _union_area_py(xy: np.ndarray, r: float, i: np.ndarray, j: np.ndarray, d: np
         if hidden[k]:
             out[k] = 0.0
     if not live:
-        return np.array(out, dtype=np.float64)
+        return out
 
-    xs = xy[:, 0].tolist()
-    ys = xy[:, 1].tolist()
     dx = [xs[b] - xs[a] for a, b, _ in live]
     dy = [ys[b] - ys[a] for a, b, _ in live]
     # Both directions of every pair in one arctan2 call (negation is exact).
@@ -290,7 +300,7 @@ def _union_area_py(xy: np.ndarray, r: float, i: np.ndarray, j: np.ndarray, d: np
             acc[c] += hr2 * (t2[k] - t1[k]) + hr * (xs[c] * (sn[m + k] - sn[k]) - ys[c] * (cs[m + k] - cs[k]))
     for k in range(n):
         out[k] = (0.0 if covered[k] else out[k]) + acc[k]
-    return np.array(out, dtype=np.float64)
+    return out
 
 
 def _disc_start(piece: tuple) -> tuple:
@@ -394,9 +404,7 @@ def _empty_metrics() -> dict[str, Any]:
 
 
 def _frame_metrics_py(xy, r, i, j, d, labels, contrib) -> dict[str, Any]:
-    """frame_metrics_from_pairs in plain Python for a few discs, the same values bit for bit:
-    sums per cluster in robot order (as np.bincount), the total through numpy's own sum, the
-    lens fractions through numpy's arccos and sqrt."""
+    """frame_metrics_from_pairs in plain Python for a few discs (see `frame_metrics_lists`)."""
     n = xy.shape[0]
     if n == 0:
         return _empty_metrics()
@@ -405,15 +413,44 @@ def _frame_metrics_py(xy, r, i, j, d, labels, contrib) -> dict[str, Any]:
         i, j, d = i[near], j[near], d[near]
     if labels is None:
         labels = components(n, i, j)
-    if contrib is None:
-        contrib = union_area_per_disc(xy, r, i, j, d)
-    lab = np.asarray(labels, dtype=np.int64).tolist()
-    con = np.asarray(contrib, dtype=np.float64).tolist()
-    k = max(lab) + 1
+    return frame_metrics_lists(
+        xy[:, 0].tolist(), xy[:, 1].tolist(), r, i.tolist(), j.tolist(), d.tolist(),
+        np.asarray(labels, dtype=np.int64).tolist(),
+        None if contrib is None else np.asarray(contrib, dtype=np.float64).tolist(),
+    )
+
+
+def frame_metrics_lists(
+    xs: list[float],
+    ys: list[float],
+    r: float,
+    i: list[int],
+    j: list[int],
+    d: list[float],
+    labels: list[int],
+    contrib: list[float] | None = None,
+) -> dict[str, Any]:
+    """frame_metrics_from_pairs for a frame held as Python lists (a small swarm's sensor
+    frame): centres xs, ys, the close pairs (i, j, d) with d < 2 r, cluster labels, and the
+    union shares if already computed. The same values bit for bit: sums per cluster in robot
+    order (as np.bincount), the total through numpy's own sum, the lens fractions through
+    numpy's arccos (sqrt is correctly rounded everywhere)."""
+    r = float(r)
+    n = len(xs)
+    if n == 0:
+        return _empty_metrics()
+    two_r = 2.0 * r
+    if any(dd >= two_r for dd in d):
+        keep = [m for m, dd in enumerate(d) if dd < two_r]
+        i = [i[m] for m in keep]
+        j = [j[m] for m in keep]
+        d = [d[m] for m in keep]
+    con = union_area_lists(xs, ys, r, i, j, d) if contrib is None else contrib
+    k = max(labels) + 1
     union = [0.0] * k
     size = [0] * k
     low = [n] * k
-    for m, (c, w) in enumerate(zip(lab, con)):
+    for m, (c, w) in enumerate(zip(labels, con)):
         union[c] += w
         size[c] += 1
         if m < low[c]:
@@ -427,19 +464,21 @@ def _frame_metrics_py(xy, r, i, j, d, labels, contrib) -> dict[str, Any]:
     for c in range(k):
         if size[c] == big and union[c] >= floor_ and (best < 0 or low[c] < low[best]):
             best = c
-    xs = xy[:, 0].tolist()
-    ys = xy[:, 1].tolist()
-    mx = [x for x, c in zip(xs, lab) if c == best]
-    my = [y for y, c in zip(ys, lab) if c == best]
+    mx = [x for x, c in zip(xs, labels) if c == best]
+    my = [y for y, c in zip(ys, labels) if c == best]
     span_x = max(mx) - min(mx) + 2.0 * r
     span_y = max(my) - min(my) + 2.0 * r
-    if d.shape[0]:
-        frac = lens_fraction(d, r).tolist()
+    max_overlap = 0.0
+    over = 0
+    if d:
+        # lens_fraction, term by term.
+        x = [v if v < 1.0 else 1.0 for v in (abs(dd) / (2.0 * r) for dd in d)]
+        acos = np.arccos(np.array(x)).tolist()
+        sqrt = math.sqrt
+        c2pi = 2.0 / math.pi
+        frac = [c2pi * (a - v * sqrt(1.0 - v * v)) for a, v in zip(acos, x)]
         max_overlap = max(frac)
         over = sum(1 for f in frac if f > GOOD_OVERLAP)
-    else:
-        max_overlap = 0.0
-        over = 0
     union_largest = union[best]
     return {
         "clusters": k,

@@ -29,12 +29,15 @@ Must not import tools or firmware.
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 
 from hal.contract import COVERAGE_ONE, HEADING_MRAD
 from simhost.field import Field
-from simhost.metrics import cluster_union, union_area_per_disc
+from simhost.metrics import (
+    cluster_union, frame_metrics_from_pairs, frame_metrics_lists, union_area_lists, union_area_per_disc,
+)
 from simhost.spatial import close_pairs, components
 from simhost.world import Obstacle
 
@@ -52,18 +55,20 @@ _NO_LABELS = np.zeros(0, dtype=np.int64)
 class SensorFrame:
     """Every reading of one tick, as HAL integers. Built by `SensorModel.frame`.
 
+    `floor_abc` holds robot k's floor readings A, B, C at 3k, 3k + 1, 3k + 2 (what SimHal reads);
     `floor[k]` and `pose[k]` are tuples (a, b, c) and (x, y, heading); `obstacle`, `cluster_size`,
     `nb_count`, `nb_start` and `nb_dist` lists of ints. `pairs` and `labels` (numpy, for the
     metrics and the coverage) are built on first use.
     """
 
     __slots__ = (
-        "floor", "obstacle", "nb_dist", "nb_start", "nb_count", "cluster_size", "_pose", "_pose_src",
-        "xy", "_labels", "_label_list", "_pairs", "_pair_lists", "_model", "_coverage", "contrib",
+        "floor_abc", "_floor", "obstacle", "nb_dist", "nb_start", "nb_count", "cluster_size", "_pose", "_pose_src",
+        "xy", "_xy_lists", "_labels", "_label_list", "_pairs", "_pair_lists", "_model", "_coverage", "contrib",
     )
 
     def __init__(self) -> None:
-        self.floor: list[tuple[int, int, int]] = []
+        self.floor_abc: list[int] | array = []
+        self._floor: list[tuple[int, int, int]] | None = []
         self.obstacle: list[int] = []
         self.nb_dist: list[int] = []  # all robots' neighbour distances, robot by robot
         self.nb_start: list[int] = []  # robot k's distances are nb_dist[nb_start[k]:...+nb_count[k]]
@@ -72,6 +77,7 @@ class SensorFrame:
         self._pose: list[tuple[int, int, int]] | None = []
         self._pose_src: tuple | None = None
         self.xy: np.ndarray = _NO_XY  # the positions these readings were taken at
+        self._xy_lists: tuple | None = None  # the same, as lists x, y (plain-Python frames)
         self._labels: np.ndarray | None = _NO_LABELS
         self._label_list: list[int] | None = None
         self._pairs: tuple | None = ()
@@ -79,8 +85,8 @@ class SensorFrame:
         self._model = None
         self._coverage: list[int] | None = None
         #: Each robot's share of the union area (`simhost.metrics.union_area_per_disc`), once
-        #: the coverage has been computed this tick; None before.
-        self.contrib: np.ndarray | None = None
+        #: the coverage has been computed this tick (a list for a plain-Python frame); None before.
+        self.contrib: np.ndarray | list[float] | None = None
 
     @property
     def labels(self) -> np.ndarray:
@@ -92,6 +98,19 @@ class SensorFrame:
     @labels.setter
     def labels(self, value: np.ndarray) -> None:
         self._labels = value
+
+    @property
+    def floor(self) -> list[tuple[int, int, int]]:
+        """Floor sensors A, B, C per robot, as tuples (built on first use from `floor_abc`)."""
+        if self._floor is None:
+            fl = self.floor_abc
+            self._floor = list(zip(fl[0::3], fl[1::3], fl[2::3]))
+        return self._floor
+
+    @floor.setter
+    def floor(self, value: list[tuple[int, int, int]]) -> None:
+        self._floor = list(value)
+        self.floor_abc = [v for abc in self._floor for v in abc]
 
     @property
     def pose(self) -> list[tuple[int, int, int]]:
@@ -124,6 +143,19 @@ class SensorFrame:
             self._coverage = self._model.coverage(self)
         return self._coverage[k]
 
+    def metrics(self, r: float) -> dict:
+        """This frame's `simhost.metrics.frame_metrics_from_pairs` for discs of radius r, from
+        the frame's own pairs and labels (and union shares, when the coverage was computed with
+        the same radius)."""
+        r = float(r)
+        contrib = self.contrib if self.contrib is not None and r == self._model.r_c else None
+        if self._xy_lists is not None and self._pair_lists is not None:
+            xs, ys = self._xy_lists
+            pi, pj, pd = self._pair_lists
+            return frame_metrics_lists(xs, ys, r, pi, pj, pd, self._label_list, contrib)
+        i, j, d = self.pairs
+        return frame_metrics_from_pairs(self.xy, r, i, j, d, labels=self.labels, contrib=contrib)
+
 
 #: Up to this many robots, `SensorModel.frame` works in plain Python (see the module docstring).
 PYTHON_MAX = 32
@@ -136,35 +168,37 @@ def _py_close_pairs(xs: list[float], ys: list[float], radius: float) -> tuple[li
     """`simhost.spatial.close_pairs` for a few points, as lists: the same pairs, in the same
     (i, j) order, with the same d (np.hypot of the same differences)."""
     n = len(xs)
-    # A pair is a candidate when its squared distance is below the radius squared with a
-    # margin far above the rounding of either side; np.hypot then decides "d < radius" exactly.
-    r2 = (radius * (1.0 + 1e-9)) ** 2
-    ci: list[int] = []
-    cj: list[int] = []
-    cdx: list[float] = []
-    cdy: list[float] = []
-    for a in range(n - 1):
+    # Candidates: a sweep along x (a pair |dx| apart is at least |dx| apart), then squared
+    # distances below the radius squared, both with a margin far above any rounding of either
+    # side; np.hypot then decides "d < radius" exactly, as in close_pairs.
+    lim = radius * (1.0 + 1e-9)
+    r2 = lim * lim
+    order = sorted(range(n), key=xs.__getitem__)
+    cand: list[tuple[int, int]] = []
+    for p in range(n - 1):
+        a = order[p]
         xa = xs[a]
         ya = ys[a]
-        for b in range(a + 1, n):
+        for q in range(p + 1, n):
+            b = order[q]
             dx = xs[b] - xa
-            if dx * dx < r2:
-                dy = ys[b] - ya
-                if dx * dx + dy * dy < r2:
-                    ci.append(a)
-                    cj.append(b)
-                    cdx.append(dx)
-                    cdy.append(dy)
-    if not ci:
-        return ci, cj, []
-    d = np.hypot(np.array(cdx), np.array(cdy)).tolist()
+            if dx >= lim:
+                break
+            dy = ys[b] - ya
+            if dx * dx + dy * dy < r2:
+                cand.append((a, b) if a < b else (b, a))
+    if not cand:
+        return [], [], []
+    if len(cand) > 1:
+        cand.sort()
+    d = np.hypot(np.array([xs[j] - xs[i] for i, j in cand]), np.array([ys[j] - ys[i] for i, j in cand])).tolist()
     pi: list[int] = []
     pj: list[int] = []
     pd: list[float] = []
-    for a, b, dd in zip(ci, cj, d):
+    for (i, j), dd in zip(cand, d):
         if dd < radius:
-            pi.append(a)
-            pj.append(b)
+            pi.append(i)
+            pj.append(j)
             pd.append(dd)
     return pi, pj, pd
 
@@ -218,6 +252,7 @@ class SensorModel:
         f.xy = xy
         xs = xy[:, 0].tolist()
         ys = xy[:, 1].tolist()
+        f._xy_lists = (xs, ys)
         # Angles as the numpy path makes them ([n, 3], heading + 0, -45, +45 degrees); the
         # contact points use the last two columns, which are the contact angles.
         ang = heading[:, None] + _FLOOR_ANGLES
@@ -231,132 +266,158 @@ class SensorModel:
             f._pairs = pairs
             pi, pj, pd = (a.tolist() for a in pairs)
 
-        # Floor A, B, C.
-        dist = FLOOR_SENSOR_DISTANCE_MM
-        fx: list[float] = []
-        fy: list[float] = []
-        for k in range(n):
-            x = xs[k]
-            y = ys[k]
-            b = 3 * k
-            fx.append(x + dist * cs[b])
-            fx.append(x + dist * cs[b + 1])
-            fx.append(x + dist * cs[b + 2])
-            fy.append(y + dist * ss[b])
-            fy.append(y + dist * ss[b + 1])
-            fy.append(y + dist * ss[b + 2])
-        rd = self.field.readings(fx, fy)
-        f.floor = list(zip(rd[0::3], rd[1::3], rd[2::3]))
+        # Floor A, B, C: three points per robot, x + 20 cos(angle), y + 20 sin(angle).
+        f.floor_abc = self.field.readings_around(xs, ys, cs, ss, FLOOR_SENSOR_DISTANCE_MM, 3)
+        f._floor = None
 
-        # Contact D: the two rim points, against walls, obstacles and other robots.
-        r = self.robot_radius_mm
-        rng = self.contact_range_mm
-        w = self.width_mm
-        h = self.height_mm
-        px: list[float] = []  # left, right, left, right, ...
-        py: list[float] = []
-        hit: list[bool] = []
-        for k in range(n):
-            x = xs[k]
-            y = ys[k]
-            b = 3 * k
-            lx = x + r * cs[b + 1]
-            ly = y + r * ss[b + 1]
-            rx = x + r * cs[b + 2]
-            ry = y + r * ss[b + 2]
-            px.append(lx)
-            px.append(rx)
-            py.append(ly)
-            py.append(ry)
-            hit.append(lx < rng or w - lx < rng or ly < rng or h - ly < rng)
-            hit.append(rx < rng or w - rx < rng or ry < rng or h - ry < rng)
-        if self.obstacles:
-            ax = np.array(px).reshape(-1, 2)
-            ay = np.array(py).reshape(-1, 2)
-            near = np.zeros(ax.shape, dtype=bool)
-            for ob in self.obstacles:
-                near |= ob.distance(ax, ay) < rng
-            hit = [a or b for a, b in zip(hit, near.ravel().tolist())]
-        reach = 2.0 * r + rng
-        if reach > 2.0 * self.r_c:  # coverage discs smaller than contact reach: search again
-            ci, cj, cd = _py_close_pairs(xs, ys, reach)
-        else:
-            ci, cj, cd = pi, pj, pd
-        src: list[int] = []
-        ddx: list[float] = []
-        ddy: list[float] = []
-        for a, b, d in zip(ci, cj, cd):
-            if d < reach:
-                for s_, t_ in ((a, b), (b, a)):
-                    xt = xs[t_]
-                    yt = ys[t_]
-                    src.append(2 * s_)
-                    ddx.append(px[2 * s_] - xt)
-                    ddy.append(py[2 * s_] - yt)
-                    src.append(2 * s_ + 1)
-                    ddx.append(px[2 * s_ + 1] - xt)
-                    ddy.append(py[2 * s_ + 1] - yt)
-        if src:
-            gap = np.hypot(np.array(ddx), np.array(ddy)).tolist()
-            for m, g in zip(src, gap):
-                if g - r < rng:
-                    hit[m] = True
-        f.obstacle = [int(a) | (int(b) << 1) for a, b in zip(hit[0::2], hit[1::2])]
+        f.obstacle = self._contacts_py(n, xs, ys, cs, ss, pi, pj, pd)
 
         # Range E: each robot's neighbours, nearest first, ties by index.
-        nb: list[list] = [[] for _ in range(n)]
-        for a, b, d in zip(pi, pj, pd):
-            nb[a].append((d, b))
-            nb[b].append((d, a))
+        nb_start = [0] * n
+        nb_count = [0] * n
         nb_dist: list[int] = []
-        nb_start: list[int] = []
-        nb_count: list[int] = []
-        for lst in nb:
-            nb_start.append(len(nb_dist))
-            nb_count.append(len(lst))
-            if lst:
-                if len(lst) > 1:
-                    lst.sort()
-                for d, _ in lst:
-                    q = int(d)
-                    nb_dist.append(q if q < UINT16_MAX else UINT16_MAX)
+        if pi:
+            nb: list = [None] * n
+            for a, b, d in zip(pi, pj, pd):
+                lst = nb[a]
+                if lst is None:
+                    nb[a] = [(d, b)]
+                else:
+                    lst.append((d, b))
+                lst = nb[b]
+                if lst is None:
+                    nb[b] = [(d, a)]
+                else:
+                    lst.append((d, a))
+            pos = 0
+            for k in range(n):
+                nb_start[k] = pos
+                lst = nb[k]
+                if lst is not None:
+                    m = len(lst)
+                    if m > 1:
+                        lst.sort()
+                    nb_count[k] = m
+                    pos += m
+                    for d, _ in lst:
+                        q = int(d)
+                        nb_dist.append(q if q < UINT16_MAX else UINT16_MAX)
         f.nb_dist = nb_dist
         f.nb_start = nb_start
         f.nb_count = nb_count
 
         # Tracker: clusters are connected components; roots are hooked under the smaller root,
         # so each root is its component's smallest index and labels come out canonical.
-        parent = list(range(n))
-        for a, b in zip(pi, pj):
-            while parent[a] != a:
-                a = parent[a]
-            while parent[b] != b:
-                b = parent[b]
-            if a < b:
-                parent[b] = a
-            elif b < a:
-                parent[a] = b
-        labels = [0] * n
-        sizes: list[int] = []
-        for k in range(n):
-            root = k
-            while parent[root] != root:
-                root = parent[root]
-            if root == k:
-                labels[k] = len(sizes)
-                sizes.append(1)
-            else:
-                lab = labels[root]
-                labels[k] = lab
-                sizes[lab] += 1
         f._labels = None
-        f._label_list = labels
-        f.cluster_size = [sizes[lab] for lab in labels]
+        if not pi:
+            f._label_list = list(range(n))
+            f.cluster_size = [1] * n
+        else:
+            parent = list(range(n))
+            for a, b in zip(pi, pj):
+                while parent[a] != a:
+                    a = parent[a]
+                while parent[b] != b:
+                    b = parent[b]
+                if a < b:
+                    parent[b] = a
+                elif b < a:
+                    parent[a] = b
+            labels = [0] * n
+            sizes: list[int] = []
+            for k in range(n):
+                root = k
+                while parent[root] != root:
+                    root = parent[root]
+                if root == k:
+                    labels[k] = len(sizes)
+                    sizes.append(1)
+                else:
+                    lab = labels[root]
+                    labels[k] = lab
+                    sizes[lab] += 1
+            f._label_list = labels
+            f.cluster_size = [sizes[lab] for lab in labels]
 
         # Position F, when first asked for.
         f._pose = None
         f._pose_src = (xs, ys, heading.tolist())
         return f
+
+    def _contacts_py(self, n, xs, ys, cs, ss, pi, pj, pd) -> list[int]:
+        """Contact bits D of every robot, in plain Python (`_obstacle`'s floats and tests).
+
+        A robot whose centre is more than r + range + 1 mm inside every wall cannot touch one
+        (a rim point is within r of the centre), so its rim points are only computed when an
+        obstacle or another robot is near enough to matter.
+        """
+        r = self.robot_radius_mm
+        rng = self.contact_range_mm
+        w = self.width_mm
+        h = self.height_mm
+        inner = r + rng + 1.0
+        x_hi = w - inner
+        y_hi = h - inner
+        if self.obstacles:
+            px = []
+            py = []
+            for k in range(n):
+                b = 3 * k
+                px.append(xs[k] + r * cs[b + 1])
+                px.append(xs[k] + r * cs[b + 2])
+                py.append(ys[k] + r * ss[b + 1])
+                py.append(ys[k] + r * ss[b + 2])
+            ax = np.array(px).reshape(-1, 2)
+            ay = np.array(py).reshape(-1, 2)
+            near = np.zeros(ax.shape, dtype=bool)
+            for ob in self.obstacles:
+                near |= ob.distance(ax, ay) < rng
+            near_bits = near[:, 0].astype(np.int64) | (near[:, 1].astype(np.int64) << 1)
+            bits = near_bits.tolist()
+        else:
+            bits = [0] * n
+        for k in range(n):
+            x = xs[k]
+            y = ys[k]
+            if inner < x < x_hi and inner < y < y_hi:
+                continue
+            b = 3 * k
+            lx = x + r * cs[b + 1]
+            ly = y + r * ss[b + 1]
+            rx = x + r * cs[b + 2]
+            ry = y + r * ss[b + 2]
+            if lx < rng or w - lx < rng or ly < rng or h - ly < rng:
+                bits[k] |= 1
+            if rx < rng or w - rx < rng or ry < rng or h - ry < rng:
+                bits[k] |= 2
+        # Robots: only pairs whose bodies are within reach of a contact point can trip it.
+        reach = 2.0 * r + rng
+        if reach > 2.0 * self.r_c:  # coverage discs smaller than contact reach: search again
+            pi, pj, pd = _py_close_pairs(xs, ys, reach)
+        src: list[int] = []
+        ddx: list[float] = []
+        ddy: list[float] = []
+        for a, b, d in zip(pi, pj, pd):
+            if d < reach:
+                for s_, t_ in ((a, b), (b, a)):
+                    xt = xs[t_]
+                    yt = ys[t_]
+                    xs_ = xs[s_]
+                    ys_ = ys[s_]
+                    q = 3 * s_
+                    src.append(s_)
+                    ddx.append((xs_ + r * cs[q + 1]) - xt)
+                    ddy.append((ys_ + r * ss[q + 1]) - yt)
+                    ddx.append((xs_ + r * cs[q + 2]) - xt)
+                    ddy.append((ys_ + r * ss[q + 2]) - yt)
+        if src:
+            gap = np.hypot(np.array(ddx), np.array(ddy)).tolist()
+            for m, k in enumerate(src):
+                if gap[2 * m] - r < rng:
+                    bits[k] |= 1
+                if gap[2 * m + 1] - r < rng:
+                    bits[k] |= 2
+        return bits
 
     # -- large swarms: numpy -------------------------------------------------------------
 
@@ -367,8 +428,12 @@ class SensorModel:
         f._model = self
         f.xy = xy
         f._pairs = (i, j, d)
-        rd = self._floor(xy, heading)
-        f.floor = list(zip(rd[:, 0].tolist(), rd[:, 1].tolist(), rd[:, 2].tolist()))
+        # As uint16 in an array: no int objects made for robots that do not read (and no
+        # thousands of tuples a tick for the garbage collector).
+        fl = array("H")
+        fl.frombytes(self._floor_readings(xy, heading).astype(np.ushort).tobytes())
+        f.floor_abc = fl
+        f._floor = None
         f.obstacle = self._obstacle(xy, heading, i, j, d).tolist()
         self._neighbors(f, n, i, j, d)
         labels = components(n, i, j)
@@ -379,7 +444,7 @@ class SensorModel:
         f._pose_src = (xy[:, 0].copy(), xy[:, 1].copy(), heading.copy())
         return f
 
-    def _floor(self, xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    def _floor_readings(self, xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
         angles = heading[:, None] + _FLOOR_ANGLES
         px = xy[:, 0:1] + FLOOR_SENSOR_DISTANCE_MM * np.cos(angles)
         py = xy[:, 1:2] + FLOOR_SENSOR_DISTANCE_MM * np.sin(angles)
@@ -438,6 +503,22 @@ class SensorModel:
 
     def coverage(self, f: SensorFrame) -> list[int]:
         """Each robot's cluster union over TR pi r_c^2, in 1/1024, clamped to 0..1024."""
+        if f._xy_lists is not None and f._pair_lists is not None:
+            # The plain-Python frame: the same sums in the same order as below.
+            xs, ys = f._xy_lists
+            pi, pj, pd = f._pair_lists
+            contrib = union_area_lists(xs, ys, self.r_c, pi, pj, pd)
+            f.contrib = contrib
+            labels = f._label_list
+            union = [0.0] * (max(labels) + 1 if labels else 0)
+            for c, w in zip(labels, contrib):
+                union[c] += w
+            best = self.best_union
+            out = []
+            for c in labels:
+                q = math.floor(union[c] * COVERAGE_ONE / best)
+                out.append(0 if q < 0 else (COVERAGE_ONE if q > COVERAGE_ONE else q))
+            return out
         i, j, d = f.pairs
         contrib = union_area_per_disc(f.xy, self.r_c, i, j, d)
         f.contrib = contrib

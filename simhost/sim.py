@@ -287,9 +287,7 @@ class Simulation:
         w = self.world
         if frame is None:
             frame = self.sensors.frame(w.xy, w.heading)
-        i, j, d = frame.pairs
-        m = frame_metrics_from_pairs(w.xy, float(self.scenario.coverage_radius_mm), i, j, d, labels=frame.labels,
-                                     contrib=frame.contrib)
+        m = frame.metrics(float(self.scenario.coverage_radius_mm))
         return (self.clock.tick,) + tuple(m[c] for c in METRIC_COLUMNS[1:])
 
     def run(self, record_every: int = 10, progress: Callable[[int, int], None] | None = None) -> RunResult:

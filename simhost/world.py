@@ -183,6 +183,8 @@ class World:
         self.state = np.zeros((self.n, 6), dtype=np.float64)
         self._state_vel = self.state[:, 3:6]
         self._heading = self.state[:, 2]
+        self._xy = self.state[:, 0:2]
+        self._xy_buf = np.zeros((self.n, 2), dtype=np.float64)
         if _lib is not None:
             self._cspace = space._space
             self._get_data = _ffi.new("pmBatchedData *")
@@ -195,6 +197,7 @@ class World:
             self._set_data.intArray = self._vel_buf._int_arr
             self._read_ptr = None
             self._read_view = None
+            self._read_robots = None
             self._direct = True
         self.refresh()
 
@@ -236,6 +239,7 @@ class World:
         if fa.arr != self._read_ptr or self._read_view.size != fa.num:  # first read, or pymunk moved it
             self._read_ptr = fa.arr
             self._read_view = np.frombuffer(_ffi.buffer(fa.arr, 8 * fa.num), dtype=np.float64).reshape(-1, 6)
+            self._read_robots = self._read_view[: self.n]
         return self._read_view
 
     def _write_velocities(self) -> None:
@@ -261,7 +265,11 @@ class World:
 
     def refresh(self) -> None:
         """Copy every robot's x, y, angle, vx, vy, w from pymunk into `self.state` [n, 6]."""
-        self.state[:] = self._read()[: self.n]
+        if self._direct:
+            self._read()
+            self.state[...] = self._read_robots
+        else:
+            self.state[:] = self._read()[: self.n]
 
     @property
     def xy(self) -> np.ndarray:
@@ -274,8 +282,10 @@ class World:
         return self.state[:, 2]
 
     def xy_contiguous(self) -> np.ndarray:
-        """A C-contiguous copy of `xy`: x0, y0, x1, y1, ... as float64 (what the trace hash reads)."""
-        return np.ascontiguousarray(self.state[:, 0:2])
+        """`xy` copied into a C-contiguous buffer: x0, y0, x1, y1, ... as float64 (what the trace
+        hash reads). The buffer is reused: valid until the next call."""
+        np.copyto(self._xy_buf, self._xy)
+        return self._xy_buf
 
     def step(self, v_mm_s: np.ndarray, w_rad_s: np.ndarray) -> None:
         """Drive every robot with forward speed v (mm/s) and turn rate w (rad/s) for one tick.
@@ -285,10 +295,10 @@ class World:
         """
         heading = self._heading
         # The robots' own velocities go back unchanged (the batch write covers every body).
-        self._vel_robots[:] = self._state_vel
-        self._vel_cx[:] = v_mm_s * np.cos(heading)
-        self._vel_cy[:] = v_mm_s * np.sin(heading)
-        self._vel_cw[:] = w_rad_s
+        self._vel_robots[...] = self._state_vel
+        np.multiply(v_mm_s, np.cos(heading), out=self._vel_cx)
+        np.multiply(v_mm_s, np.sin(heading), out=self._vel_cy)
+        self._vel_cw[...] = w_rad_s
         self._write_velocities()
         self.space.step(self.dt)
         self.refresh()
