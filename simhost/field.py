@@ -210,9 +210,16 @@ class Field:
         """
         xs = np.arange(0.0, self.width_mm + step_mm / 2, step_mm)
         ys = np.arange(0.0, self.height_mm + step_mm / 2, step_mm)
-        gx, gy = np.meshgrid(xs, ys)
-        to_wall = np.minimum.reduce([gx, self.width_mm - gx, gy, self.height_mm - gy])
-        band = to_wall <= margin_mm
-        if not band.any():
-            return 0
-        return int(self.reading(gx[band], gy[band]).max())
+        # The grid points within the margin lie in four strips along the walls: rows near the
+        # top or bottom (every column) and columns near the left or right (every row). Only
+        # those are sampled: the whole grid of a 20 m arena is 10^8 points, gigabytes.
+        rows = (ys <= margin_mm) | (self.height_mm - ys <= margin_mm)
+        cols = (xs <= margin_mm) | (self.width_mm - xs <= margin_mm)
+        best = -1
+        if rows.any():
+            gx, gy = np.meshgrid(xs, ys[rows])
+            best = max(best, int(self.reading(gx, gy).max()))
+        if cols.any():
+            gx, gy = np.meshgrid(xs[cols], ys)
+            best = max(best, int(self.reading(gx, gy).max()))
+        return best if best >= 0 else 0

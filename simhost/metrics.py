@@ -54,7 +54,7 @@ METRIC_COLUMNS: tuple[str, ...] = (
 _TWO_PI = 2.0 * math.pi
 #: Up to this many discs, `union_area_per_disc` and `frame_metrics_from_pairs` work in plain
 #: Python (bit for bit the same results as numpy's path, several times faster there).
-PYTHON_MAX = 64
+PYTHON_MAX = 48
 # Relative tolerance under which two cluster unions count as equal for tie-breaking: per-disc
 # contributions are taken about the origin, so two congruent clusters in different places can
 # differ in their last bits, and the tie must then go to the smaller robot index, not to noise.
@@ -217,43 +217,55 @@ def union_area_lists(
     n = len(xs)
     out = [math.pi * r * r] * n
     two_r = 2.0 * r
-    hidden = [False] * n
-    near = [(a, b, dd) for a, b, dd in zip(i, j, d) if dd < two_r]
-    for a, b, dd in near:
-        if dd == 0.0:
-            hidden[a if a > b else b] = True
-    live = [(a, b, dd) for a, b, dd in near if dd != 0.0 and not hidden[a] and not hidden[b]]
-    for k in range(n):
-        if hidden[k]:
-            out[k] = 0.0
+    live = [(a, b, dd) for a, b, dd in zip(i, j, d) if dd < two_r]
+    if any(dd == 0.0 for _, _, dd in live):
+        hidden = [False] * n
+        for a, b, dd in live:
+            if dd == 0.0:
+                hidden[a if a > b else b] = True
+        live = [(a, b, dd) for a, b, dd in live if dd != 0.0 and not hidden[a] and not hidden[b]]
+        for k in range(n):
+            if hidden[k]:
+                out[k] = 0.0
     if not live:
         return out
 
-    dx = [xs[b] - xs[a] for a, b, _ in live]
-    dy = [ys[b] - ys[a] for a, b, _ in live]
+    dx: list[float] = []
+    dy: list[float] = []
+    q: list[float] = []
+    owner: list[int] = []
+    other: list[int] = []
+    for a, b, dd in live:
+        dx.append(xs[b] - xs[a])
+        dy.append(ys[b] - ys[a])
+        v = dd / two_r
+        q.append(0.0 if v < 0.0 else (1.0 if v > 1.0 else v))
+        owner.append(a)
+        other.append(b)
     # Both directions of every pair in one arctan2 call (negation is exact).
     phi = np.mod(np.arctan2(np.array(dy + [-v for v in dy]), np.array(dx + [-v for v in dx])), _TWO_PI).tolist()
-    q = [dd / two_r for _, _, dd in live]
-    alpha = np.arccos(np.array([0.0 if x < 0.0 else (1.0 if x > 1.0 else x) for x in q])).tolist()
-    owner = [a for a, _, _ in live] + [b for _, b, _ in live]
-    half = alpha + alpha
+    alpha = np.arccos(np.array(q)).tolist()
+    owner += other
+    alpha += alpha
 
+    two_pi = _TWO_PI
     pieces = []  # (disc, start, end); an arc over 0 (or 2 pi) in two pieces, as in numpy
-    wrap_lo = []
-    wrap_hi = []
-    for c, p, h in zip(owner, phi, half):
+    wrap = []
+    for c, p, h in zip(owner, phi, alpha):
         lo = p - h
         hi = p + h
-        pieces.append((c, lo if lo > 0.0 else 0.0, hi if hi < _TWO_PI else _TWO_PI))
         if lo < 0.0:
-            wrap_lo.append((c, lo + _TWO_PI, _TWO_PI))
-        if hi > _TWO_PI:
-            wrap_hi.append((c, 0.0, hi - _TWO_PI))
-    pieces += wrap_lo
-    pieces += wrap_hi
-    # By disc, then start; pieces with equal starts may come in any order (only the first of
-    # them can open a gap, and the gap is the same), as in numpy.
-    pieces.sort(key=_disc_start)
+            pieces.append((c, 0.0, hi if hi < two_pi else two_pi))
+            wrap.append((c, lo + two_pi, two_pi))
+        elif hi > two_pi:
+            pieces.append((c, lo, two_pi))
+            wrap.append((c, 0.0, hi - two_pi))
+        else:
+            pieces.append((c, lo, hi))
+    pieces += wrap
+    # By disc, then start (then end: pieces with equal starts may come in any order, since only
+    # the first of them can open a gap, and the gap is the same; so as in numpy).
+    pieces.sort()
 
     t1: list[float] = []
     t2: list[float] = []
@@ -280,13 +292,10 @@ def union_area_lists(
             arc_disc.append(c)
     last.append((prev, reach))
     for c, rch in last:
-        t1.append(rch)
-        t2.append(_TWO_PI)
-        arc_disc.append(c)
-    keep = [k for k in range(len(t1)) if t2[k] > t1[k]]
-    t1 = [t1[k] for k in keep]
-    t2 = [t2[k] for k in keep]
-    arc_disc = [arc_disc[k] for k in keep]
+        if two_pi > rch:
+            t1.append(rch)
+            t2.append(two_pi)
+            arc_disc.append(c)
 
     acc = [0.0] * n
     if arc_disc:
@@ -301,10 +310,6 @@ def union_area_lists(
     for k in range(n):
         out[k] = (0.0 if covered[k] else out[k]) + acc[k]
     return out
-
-
-def _disc_start(piece: tuple) -> tuple:
-    return piece[0], piece[1]
 
 
 def cluster_union(labels: np.ndarray, contrib: np.ndarray) -> np.ndarray:

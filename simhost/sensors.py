@@ -29,7 +29,6 @@ Must not import tools or firmware.
 from __future__ import annotations
 
 import math
-from array import array
 
 import numpy as np
 
@@ -38,7 +37,7 @@ from simhost.field import Field
 from simhost.metrics import (
     cluster_union, frame_metrics_from_pairs, frame_metrics_lists, union_area_lists, union_area_per_disc,
 )
-from simhost.spatial import close_pairs, components
+from simhost.spatial import BRUTE_FORCE_MAX, NeighbourList, close_pairs, components, components_lists
 from simhost.world import Obstacle
 
 FLOOR_SENSOR_DISTANCE_MM = 20.0
@@ -55,20 +54,18 @@ _NO_LABELS = np.zeros(0, dtype=np.int64)
 class SensorFrame:
     """Every reading of one tick, as HAL integers. Built by `SensorModel.frame`.
 
-    `floor_abc` holds robot k's floor readings A, B, C at 3k, 3k + 1, 3k + 2 (what SimHal reads);
     `floor[k]` and `pose[k]` are tuples (a, b, c) and (x, y, heading); `obstacle`, `cluster_size`,
     `nb_count`, `nb_start` and `nb_dist` lists of ints. `pairs` and `labels` (numpy, for the
     metrics and the coverage) are built on first use.
     """
 
     __slots__ = (
-        "floor_abc", "_floor", "obstacle", "nb_dist", "nb_start", "nb_count", "cluster_size", "_pose", "_pose_src",
+        "floor", "obstacle", "nb_dist", "nb_start", "nb_count", "cluster_size", "_pose", "_pose_src",
         "xy", "_xy_lists", "_labels", "_label_list", "_pairs", "_pair_lists", "_model", "_coverage", "contrib",
     )
 
     def __init__(self) -> None:
-        self.floor_abc: list[int] | array = []
-        self._floor: list[tuple[int, int, int]] | None = []
+        self.floor: list[tuple[int, int, int]] = []
         self.obstacle: list[int] = []
         self.nb_dist: list[int] = []  # all robots' neighbour distances, robot by robot
         self.nb_start: list[int] = []  # robot k's distances are nb_dist[nb_start[k]:...+nb_count[k]]
@@ -98,19 +95,6 @@ class SensorFrame:
     @labels.setter
     def labels(self, value: np.ndarray) -> None:
         self._labels = value
-
-    @property
-    def floor(self) -> list[tuple[int, int, int]]:
-        """Floor sensors A, B, C per robot, as tuples (built on first use from `floor_abc`)."""
-        if self._floor is None:
-            fl = self.floor_abc
-            self._floor = list(zip(fl[0::3], fl[1::3], fl[2::3]))
-        return self._floor
-
-    @floor.setter
-    def floor(self, value: list[tuple[int, int, int]]) -> None:
-        self._floor = list(value)
-        self.floor_abc = [v for abc in self._floor for v in abc]
 
     @property
     def pose(self) -> list[tuple[int, int, int]]:
@@ -158,7 +142,7 @@ class SensorFrame:
 
 
 #: Up to this many robots, `SensorModel.frame` works in plain Python (see the module docstring).
-PYTHON_MAX = 32
+PYTHON_MAX = 20
 _FLOOR_ANGLES = np.array(FLOOR_SENSOR_ANGLES)[None, :]
 _CONTACT_ANGLES = np.array(CONTACT_ANGLES)[None, :]
 _TWO_PI = 2.0 * math.pi
@@ -232,9 +216,14 @@ class SensorModel:
         self.obstacles = tuple(obstacles)
         self.best_union = self.total_robots * math.pi * self.r_c**2
         self.python_max = int(python_max)
+        self._neighbour_list = NeighbourList(2.0 * self.r_c)
 
     def pairs(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Close pairs (i < j, d < 2 r_c), the one neighbour search of a tick."""
+        """Close pairs (i < j, d < 2 r_c), the one neighbour search of a tick: close_pairs'
+        answer, from a Verlet list (`simhost.spatial.NeighbourList`) for a large swarm, which
+        searches again only every few ticks."""
+        if len(xy) > BRUTE_FORCE_MAX:
+            return self._neighbour_list.pairs(xy)
         return close_pairs(xy, 2.0 * self.r_c)
 
     def frame(self, xy: np.ndarray, heading: np.ndarray, pairs=None) -> SensorFrame:
@@ -267,8 +256,8 @@ class SensorModel:
             pi, pj, pd = (a.tolist() for a in pairs)
 
         # Floor A, B, C: three points per robot, x + 20 cos(angle), y + 20 sin(angle).
-        f.floor_abc = self.field.readings_around(xs, ys, cs, ss, FLOOR_SENSOR_DISTANCE_MM, 3)
-        f._floor = None
+        rd = self.field.readings_around(xs, ys, cs, ss, FLOOR_SENSOR_DISTANCE_MM, 3)
+        f.floor = list(zip(rd[0::3], rd[1::3], rd[2::3]))
 
         f.obstacle = self._contacts_py(n, xs, ys, cs, ss, pi, pj, pd)
 
@@ -306,36 +295,16 @@ class SensorModel:
         f.nb_start = nb_start
         f.nb_count = nb_count
 
-        # Tracker: clusters are connected components; roots are hooked under the smaller root,
-        # so each root is its component's smallest index and labels come out canonical.
+        # Tracker: clusters are connected components (simhost.spatial's labels).
         f._labels = None
         if not pi:
             f._label_list = list(range(n))
             f.cluster_size = [1] * n
         else:
-            parent = list(range(n))
-            for a, b in zip(pi, pj):
-                while parent[a] != a:
-                    a = parent[a]
-                while parent[b] != b:
-                    b = parent[b]
-                if a < b:
-                    parent[b] = a
-                elif b < a:
-                    parent[a] = b
-            labels = [0] * n
-            sizes: list[int] = []
-            for k in range(n):
-                root = k
-                while parent[root] != root:
-                    root = parent[root]
-                if root == k:
-                    labels[k] = len(sizes)
-                    sizes.append(1)
-                else:
-                    lab = labels[root]
-                    labels[k] = lab
-                    sizes[lab] += 1
+            labels = components_lists(n, pi, pj)
+            sizes = [0] * n
+            for lab in labels:
+                sizes[lab] += 1
             f._label_list = labels
             f.cluster_size = [sizes[lab] for lab in labels]
 
@@ -428,13 +397,14 @@ class SensorModel:
         f._model = self
         f.xy = xy
         f._pairs = (i, j, d)
-        # As uint16 in an array: no int objects made for robots that do not read (and no
-        # thousands of tuples a tick for the garbage collector).
-        fl = array("H")
-        fl.frombytes(self._floor_readings(xy, heading).astype(np.ushort).tobytes())
-        f.floor_abc = fl
-        f._floor = None
-        f.obstacle = self._obstacle(xy, heading, i, j, d).tolist()
+        # One cosine and one sine per floor sensor; the contact points' angles are the last
+        # two floor angles (-45 and +45 degrees), so their cosines are those same values.
+        ang = heading[:, None] + _FLOOR_ANGLES
+        cos = np.cos(ang)
+        sin = np.sin(ang)
+        rd = self._floor_readings(xy, cos, sin)
+        f.floor = list(zip(rd[:, 0].tolist(), rd[:, 1].tolist(), rd[:, 2].tolist()))
+        f.obstacle = self._obstacle(xy, cos[:, 1:3], sin[:, 1:3], i, j, d).tolist()
         self._neighbors(f, n, i, j, d)
         labels = components(n, i, j)
         f._labels = labels
@@ -444,21 +414,25 @@ class SensorModel:
         f._pose_src = (xy[:, 0].copy(), xy[:, 1].copy(), heading.copy())
         return f
 
-    def _floor_readings(self, xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
-        angles = heading[:, None] + _FLOOR_ANGLES
-        px = xy[:, 0:1] + FLOOR_SENSOR_DISTANCE_MM * np.cos(angles)
-        py = xy[:, 1:2] + FLOOR_SENSOR_DISTANCE_MM * np.sin(angles)
+    def _floor_readings(self, xy: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
+        """[n, 3] readings A, B, C from the cosines and sines of the floor sensors' angles."""
+        px = xy[:, 0:1] + FLOOR_SENSOR_DISTANCE_MM * cos
+        py = xy[:, 1:2] + FLOOR_SENSOR_DISTANCE_MM * sin
         return self.field.reading(px, py)
 
     def contact_points(self, xy: np.ndarray, heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """[n, 2] x and y of the two contact points (left, right) on each robot's rim."""
         angles = heading[:, None] + _CONTACT_ANGLES
-        r = self.robot_radius_mm
-        return xy[:, 0:1] + r * np.cos(angles), xy[:, 1:2] + r * np.sin(angles)
+        return self._rim(xy, np.cos(angles), np.sin(angles))
 
-    def _obstacle(self, xy, heading, i, j, d) -> np.ndarray:
+    def _rim(self, xy: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r = self.robot_radius_mm
+        return xy[:, 0:1] + r * cos, xy[:, 1:2] + r * sin
+
+    def _obstacle(self, xy, cos, sin, i, j, d) -> np.ndarray:
+        """Contact bits D from the cosines and sines of the contact angles, [n, 2]."""
         n = len(xy)
-        px, py = self.contact_points(xy, heading)
+        px, py = self._rim(xy, cos, sin)
         rng = self.contact_range_mm
         # Distance from each contact point to the nearest wall face.
         hit = (px < rng) | (self.width_mm - px < rng) | (py < rng) | (self.height_mm - py < rng)

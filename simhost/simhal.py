@@ -85,11 +85,7 @@ class SimHal(Hal):
     # -- sensors -----------------------------------------------------------------------
 
     def floor(self, buf3) -> int:
-        abc = self.frame.floor_abc
-        k = 3 * self.index
-        buf3[0] = abc[k]
-        buf3[1] = abc[k + 1]
-        buf3[2] = abc[k + 2]
+        buf3[0], buf3[1], buf3[2] = self.frame.floor[self.index]
         return 3
 
     def obstacle(self) -> int:

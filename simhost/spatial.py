@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["close_pairs", "components", "pair_distances"]
+__all__ = ["NeighbourList", "close_pairs", "components", "components_lists", "pair_distances"]
 
 _EMPTY_I = np.empty(0, dtype=np.int64)
 _EMPTY_D = np.empty(0, dtype=np.float64)
@@ -56,9 +56,18 @@ def close_pairs(xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, 
         return _EMPTY_I.copy(), _EMPTY_I.copy(), _EMPTY_D.copy()
     if n <= BRUTE_FORCE_MAX:
         a, b = _all_pairs(n)
-        d = pair_distances(xy, a, b)
+        x = xy[:, 0]
+        y = xy[:, 1]
+        dx = x[b] - x[a]
+        dy = y[b] - y[a]
+        # Squared distances (cheap) pick the candidates, with a margin far above their rounding;
+        # hypot, the one distance the host uses, then decides "d < radius" for those alone.
+        lim = radius * (1.0 + 1e-9)
+        cand = np.flatnonzero(dx * dx + dy * dy < lim * lim)
+        d = np.hypot(dx[cand], dy[cand])
         keep = d < radius
-        return a[keep], b[keep], d[keep]
+        cand = cand[keep]
+        return a[cand], b[cand], d[keep]
     # The tree measures distance its own way (and keeps d <= r); a pair whose hypot is below
     # the radius but whose tree distance rounds one ulp above it would be lost. Searching a
     # hair wider and then filtering on hypot makes "d < radius" the only rule that decides.
@@ -77,6 +86,96 @@ def close_pairs(xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, 
     return i[order], j[order], d[order]
 
 
+class NeighbourList:
+    """`close_pairs(xy, radius)` for positions that change a little at a time (a Verlet list).
+
+    The candidates are the pairs closer than radius + skin at some reference positions, found
+    by `close_pairs`; a call measures every pair among them afresh (the same hypot) and keeps
+    those closer than radius. That is exactly close_pairs' answer while no point has moved more
+    than skin / 2 from its reference position (two points then close in by less than skin); the
+    call checks that, and searches again, from the new positions, when one has moved further.
+    Robots move a few mm a tick, so at the default skin of 30 mm a search every five ticks or
+    so replaces one every tick, and a tick measures a few candidates a robot.
+
+    :param radius: the distance pairs must be under (strictly).
+    :param skin: the extra margin of the candidates, same unit; larger means rarer searches
+        and more candidates to measure.
+    """
+
+    def __init__(self, radius: float, skin: float = 30.0) -> None:
+        self.radius = float(radius)
+        self.skin = float(skin)
+        self._ref: np.ndarray | None = None  # positions at the last search
+        self._ci = _EMPTY_I
+        self._cj = _EMPTY_I
+        #: Searches made so far (for tests and benchmarks).
+        self.searches = 0
+
+    def pairs(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """close_pairs(xy, radius), bit for bit: (i, j, d) sorted by (i, j), i < j."""
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        ref = self._ref
+        # Rebuild unless every point is within skin / 2 (less a rounding margin) of its
+        # reference position; squared, so no sqrt of the rounding.
+        half = 0.5 * self.skin - 1e-6 * (1.0 + self.radius + self.skin)
+        if ref is None or ref.shape != xy.shape or half <= 0.0:
+            stale = True
+        else:
+            delta = xy - ref
+            stale = not float(np.max(np.einsum("ij,ij->i", delta, delta), initial=0.0)) < half * half
+        if stale:
+            self._ref = xy.copy()
+            ci, cj, _ = close_pairs(xy, self.radius + self.skin)
+            self._ci, self._cj = ci, cj
+            self.searches += 1
+        ci, cj = self._ci, self._cj
+        if ci.shape[0] == 0:
+            return _EMPTY_I.copy(), _EMPTY_I.copy(), _EMPTY_D.copy()
+        x = xy[:, 0]
+        y = xy[:, 1]
+        dx = x[cj] - x[ci]
+        dy = y[cj] - y[ci]
+        lim = self.radius * (1.0 + 1e-9)
+        cand = np.flatnonzero(dx * dx + dy * dy < lim * lim)
+        d = np.hypot(dx[cand], dy[cand])
+        keep = d < self.radius
+        cand = cand[keep]
+        return ci[cand], cj[cand], d[keep]
+
+
+#: Up to this many edges `components` runs a plain-Python union-find (each round of the numpy
+#: one costs a dozen calls, more than the edges themselves below this).
+PYTHON_EDGES_MAX = 128
+
+
+def components_lists(n: int, i: list[int], j: list[int]) -> list[int]:
+    """`components` for edges held as Python lists, by union-find: every root is hooked under
+    the smaller root, so each root is its component's smallest node, and labels come out
+    numbered in order of it, as `components` numbers them."""
+    parent = list(range(n))
+    for a, b in zip(i, j):
+        while parent[a] != a:
+            a = parent[a]
+        while parent[b] != b:
+            b = parent[b]
+        if a < b:
+            parent[b] = a
+        elif b < a:
+            parent[a] = b
+    labels = [0] * n
+    count = 0
+    for k in range(n):
+        root = parent[k]
+        if root == k:
+            labels[k] = count
+            count += 1
+        else:
+            while parent[root] != root:
+                root = parent[root]
+            labels[k] = labels[root]
+    return labels
+
+
 def components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     """Connected-component label per node, int64 [n], for the undirected edges (i, j).
 
@@ -88,9 +187,11 @@ def components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         return _EMPTY_I.copy()
     i = np.asarray(i, dtype=np.int64)
     j = np.asarray(j, dtype=np.int64)
-    root = np.arange(n, dtype=np.int64)
     if i.shape[0] == 0:
-        return root
+        return np.arange(n, dtype=np.int64)
+    if i.shape[0] <= PYTHON_EDGES_MAX:
+        return np.array(components_lists(n, i.tolist(), j.tolist()), dtype=np.int64)
+    root = np.arange(n, dtype=np.int64)
     # Hook the larger root of every edge under the smaller one, then jump pointers until every
     # node points at its root; repeat until no edge joins two roots. Roots only ever decrease,
     # so each component ends at its smallest node index.

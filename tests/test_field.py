@@ -80,3 +80,37 @@ def test_wall_band_max_of_the_cone_is_the_contour_r_c_from_the_walls():
     want = round((1.0 - 375.0 / math.hypot(450, 450)) * 1023)
     assert abs(f.wall_band_max(75.0) - want) <= 3
     assert f.wall_band_max(75.0) > f.wall_band_max(20.0)  # a wider margin is a higher contour
+
+
+@pytest.mark.parametrize("shape,sampling", [((64, 64), "bilinear"), ((37, 53), "bilinear"), ((37, 53), "nearest"),
+                                            ((2, 2), "nearest"), ((1, 7), "bilinear"), ((7, 1), "bilinear"),
+                                            ((1, 1), "bilinear")])
+def test_plain_python_readings_are_numpys_bit_for_bit(shape, sampling):
+    rng = np.random.default_rng(sum(shape))
+    f = Field(rng.random(shape), 900, 600, sampling)
+    x = rng.uniform(-50, 950, 3000)
+    y = rng.uniform(-50, 650, 3000)
+    x[:200] = np.round(x[:200])  # on and around cell edges and centres
+    y[:200] = np.round(y[:200])
+    want = f.reading(x, y).tolist()
+    assert f.readings(x.tolist(), y.tolist()) == want
+    # Around centres: the points x + d cos, y + d sin, as the floor sensors make them.
+    c, s = np.cos(x), np.sin(x)
+    cx, cy = x - 20.0 * c, y - 20.0 * s
+    around = f.readings_around(cx.tolist(), cy.tolist(), c.tolist(), s.tolist(), 20.0)
+    assert around == f.reading(cx + 20.0 * c, cy + 20.0 * s).tolist()
+
+
+def test_wall_band_max_samples_only_the_band_and_finds_the_same_maximum():
+    """The maximum over the wall band, from its four strips, equals the one over the whole grid
+    restricted to the band (the brute force, kept here as the reference)."""
+    rng = np.random.default_rng(4)
+
+    def brute(f, margin, step=2.0):
+        gx, gy = np.meshgrid(np.arange(0.0, f.width_mm + step / 2, step), np.arange(0.0, f.height_mm + step / 2, step))
+        band = np.minimum.reduce([gx, f.width_mm - gx, gy, f.height_mm - gy]) <= margin
+        return int(f.reading(gx[band], gy[band]).max()) if band.any() else 0
+
+    for f in (Field.cone(900, 900), Field(rng.random((20, 30)), 333.3, 1200.0), Field.quadrants(900, 600)):
+        for margin in (0.0, 1.0, 75.0, 200.0, 5000.0):
+            assert f.wall_band_max(margin) == brute(f, margin)

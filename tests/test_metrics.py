@@ -400,3 +400,26 @@ def test_4096_random_discs_against_strip_integration() -> None:
     size = np.bincount(labels)
     assert np.all(union <= size * DISC * (1 + 1e-12))
     assert np.all(union >= DISC * (1 - 1e-12))
+
+
+def test_plain_python_and_numpy_metrics_are_the_same_bit_for_bit() -> None:
+    """Up to PYTHON_MAX discs the union and the frame metrics are computed in plain Python;
+    they must equal the numpy path's to the last bit, coincident discs and wrapping arcs too."""
+    import simhost.metrics as m
+
+    rng = np.random.default_rng(2)
+    for t in range(150):
+        n = int(rng.integers(1, m.PYTHON_MAX + 2))
+        xy = rng.uniform(0.0, float(rng.choice([200.0, 400.0, 900.0])), size=(n, 2))
+        if n > 2 and t % 5 == 0:
+            xy[1] = xy[0]
+            xy[2] = np.round(xy[2] / 10.0) * 10.0
+        if t % 7 == 0:
+            xy = np.round(xy / 25.0) * 25.0  # equal distances, equal arc ends
+        i, j, d = close_pairs(xy, 2 * 75.0)
+        a = m._union_area_np(xy, 75.0, i, j, d)
+        b = m._union_area_py(xy, 75.0, i, j, d)
+        assert np.array_equal(a.view(np.int64), b.view(np.int64))
+        want = m._frame_metrics_np(xy, 75.0, i, j, d, None, None)
+        got = m._frame_metrics_py(xy, 75.0, i, j, d, None, None)
+        assert repr(got) == repr(want) and [type(v) for v in got.values()] == [type(v) for v in want.values()]

@@ -127,3 +127,33 @@ def test_pose_is_whole_mm_and_mrad_in_range():
     assert list(buf) == [123, 457, round((2 * math.pi - 0.5) * 1000)]
     hals[1].pose(buf)
     assert buf[2] == 250
+
+
+def _frame_values(f, n):
+    return (f.floor, f.obstacle, f.nb_dist, f.nb_start, f.nb_count, f.cluster_size, f.pose,
+            f.labels.tolist(), [a.tolist() for a in f.pairs], [f.coverage(k) for k in range(n)], f.metrics(R_C))
+
+
+@pytest.mark.parametrize("r_c", [75.0, 9.0])  # 9 mm: contact reach beyond 2 r_c, a second search
+def test_plain_python_and_numpy_frames_are_the_same_bit_for_bit(r_c):
+    """The frame of a small swarm is built in plain Python, a large one's with numpy; both
+    give every reading, pair, label, coverage and metric the same, to the last bit."""
+    rng = np.random.default_rng(int(r_c))
+    fields = (ramp_x(), Field.cone(900, 900), Field.quadrants(900, 900))
+    obstacles = (CircleObstacle(450.0, 450.0, 60.0), BoxObstacle(200.0, 650.0, 120.0, 40.0, 25.0))
+    for t in range(120):
+        n = int(rng.integers(1, 40))
+        xy = rng.uniform(0.0, 900.0, size=(n, 2))
+        if n > 3 and t % 3 == 0:
+            xy[: n // 2] = 450.0 + rng.normal(0.0, 30.0, size=(n // 2, 2))  # a clump: contacts, big clusters
+        if t % 5 == 0:
+            xy[0] = (rng.uniform(9.0, 16.0), rng.uniform(0.0, 900.0))  # against the left wall
+        if n > 1 and t % 7 == 0:
+            xy[1] = xy[0]  # coincident
+        state = np.zeros((n, 6))  # strided views, as the world hands them over
+        state[:, 0:2] = xy
+        state[:, 2] = rng.uniform(-10.0, 10.0, n)
+        args = (fields[t % 3], 900, 900, 10.0, r_c, n, obstacles if t % 4 == 0 else ())
+        small = SensorModel(*args, python_max=10**9).frame(state[:, 0:2], state[:, 2])
+        large = SensorModel(*args, python_max=0).frame(state[:, 0:2], state[:, 2])
+        assert repr(_frame_values(small, n)) == repr(_frame_values(large, n))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 
@@ -92,3 +93,26 @@ def test_brute_force_and_tree_neighbour_search_agree():
     big = close_pairs(np.vstack([xy, [[5000.0, 5000.0]]]), 150.0)  # one more point: the k-d tree
     for a, b in zip(small, big):
         assert np.array_equal(a, b)
+
+
+def test_a_scaled_arena_of_512_robots_is_repeatable_and_matches_a_fresh_search():
+    """The paper's density at 512 robots (a 7.2 m arena): the numpy frame, the Verlet list of
+    the neighbour search and the batch I/O of a large world, checked against a fresh search."""
+    side = 900.0 * math.sqrt(512 / 8)
+    sc = Scenario().with_overrides(robots=512, ticks=40, seed=3, arena_width_mm=side, arena_height_mm=side)
+    sim = Simulation(sc)
+    for _ in range(sc.ticks):
+        frame = sim.sense()
+        want = close_pairs(sim.world.xy, 2.0 * sc.coverage_radius_mm)
+        for a, b in zip(want, frame.pairs):
+            assert np.array_equal(a, b)
+        sim.think()
+        sim.act()
+    nl = sim.sensors._neighbour_list
+    assert 1 <= nl.searches < sc.ticks  # the candidates were reused between searches
+    xy = sim.world.xy
+    r = sc.robot_radius_mm
+    assert xy.min() > r - 1.0 and xy.max() < side - r + 1.0
+    again = Simulation(sc).run(record_every=10)
+    assert again.trace_sha256 == Simulation(sc).run(record_every=10).trace_sha256
+    assert again.x.shape == (5, 512) and again.metrics[-1][METRIC_COLUMNS.index("tick")] == 40

@@ -106,3 +106,46 @@ def test_components_match_union_find() -> None:
     # The same graph with shuffled edges gets the same labels.
     perm = rng.permutation(i.shape[0])
     np.testing.assert_array_equal(components(500, j[perm], i[perm]), expected)
+
+
+def test_components_lists_and_both_paths_of_components_agree() -> None:
+    import simhost.spatial as spatial
+
+    rng = np.random.default_rng(11)
+    for t in range(200):
+        n = int(rng.integers(1, 400))
+        xy = rng.uniform(0.0, 900.0 * np.sqrt(n / 8), size=(n, 2))
+        if t % 3 == 0:
+            xy[: n // 2] *= 0.2  # a dense clump: long chains, many edges
+        i, j, _ = close_pairs(xy, 150.0)
+        want = _union_find_labels(n, i, j)
+        perm = rng.permutation(i.shape[0])
+        assert spatial.components_lists(n, j[perm].tolist(), i[perm].tolist()) == want.tolist()
+        old = spatial.PYTHON_EDGES_MAX
+        try:
+            for cap in (0, 10**9):  # always numpy, always Python
+                spatial.PYTHON_EDGES_MAX = cap
+                assert np.array_equal(components(n, i, j), want)
+        finally:
+            spatial.PYTHON_EDGES_MAX = old
+
+
+@pytest.mark.parametrize("skin", [0.5, 10.0, 30.0, 200.0])
+def test_neighbour_list_is_close_pairs_bit_for_bit_as_points_move(skin: float) -> None:
+    from simhost.spatial import NeighbourList
+
+    rng = np.random.default_rng(int(skin * 10))
+    n = 600
+    xy = rng.uniform(0.0, 900.0 * np.sqrt(n / 8), size=(n, 2))
+    nl = NeighbourList(150.0, skin=skin)
+    for t in range(80):
+        step = (0.0, 1.0, 3.0, 25.0)[t % 4]  # still, small steps, a jump past skin / 2
+        xy = xy + rng.normal(0.0, step, size=xy.shape)
+        if t % 13 == 0:
+            xy[: n // 3] *= 0.97  # a third of the swarm closes in
+        want = close_pairs(xy, 150.0)
+        got = nl.pairs(xy)
+        for a, b in zip(want, got):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+    assert 1 < nl.searches < 80 or skin < 1.0  # it reused its candidates, and searched again
+    assert [a.shape for a in nl.pairs(xy[:1])] == [(0,), (0,), (0,)]  # a new size: a new search

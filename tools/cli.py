@@ -31,6 +31,10 @@ COMMANDS = (
      "Replay a recording (lcn run --record-io) under real MicroPython, every step() heap-locked, and check every "
      "actuator call against the recorded one."),
     ("qtable", "qtable", "inspect Q-table files", "Inspect Q-table (.qt) files."),
+    ("bench", "bench", "measure simulation speed",
+     "Measure the closed loop's ticks/s and robot-steps/s at 8, 64, 512 and 4,096 robots (HRSF hard-coded, arena "
+     "scaled to the paper's density), split into sensors, firmware, physics and metrics, against a bare pymunk loop; "
+     "peak memory; a table, and --json."),
     ("node", "node", "run one robot's firmware as a CAN node (hardware in the loop)",
      "Run one robot's firmware (or a few) as a node on a CAN bus: it takes its configuration and Q-table from the "
      "plant (lcn run --host can --nodes external), steps on every SYNC and answers DRIVE until the plant stops it."),

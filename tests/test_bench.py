@@ -1,0 +1,81 @@
+"""`lcn bench`: it runs, its JSON has the documented shape, and its numbers are consistent.
+
+No timing thresholds here: how fast a machine is is for the bench to say, not for a test.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from tools import bench, cli
+
+STAGES = ("sensors", "firmware", "physics", "metrics")
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory) -> dict:
+    out = tmp_path_factory.mktemp("bench") / "bench.json"
+    assert cli.main(["bench", "--quick", "--json", str(out)]) == 0
+    return json.loads(out.read_text())
+
+
+def test_quick_json_on_stdout_has_the_schema(capsys):
+    assert cli.main(["bench", "--quick", "--json", "-"]) == 0
+    out, err = capsys.readouterr()
+    data = json.loads(out)  # stdout is the JSON alone; the table went to stderr
+    assert "closed loop" in err and "robots" in err
+    assert set(data) >= {"closed_loop", "hil", "peak_rss_mb", "machine"}
+    assert [row["robots"] for row in data["closed_loop"]] == list(bench.QUICK_ROBOTS)
+    for row in data["closed_loop"]:
+        assert set(row) >= {"robots", "ticks_per_s", "robot_steps_per_s", "bare_pymunk_ticks_per_s", "split_s"}
+        assert set(row["split_s"]) == set(STAGES)
+    assert data["hil"] == {"virtual_frames_per_s": None, "socketcand_frames_per_s": None}
+    assert set(data["machine"]) >= {"cpu", "cores", "python", "numpy", "pymunk"}
+
+
+def test_numbers_are_positive_and_the_split_fits_in_the_wall_time(quick):
+    assert quick["peak_rss_mb"] > 0
+    for row in quick["closed_loop"]:
+        n, ticks = row["robots"], row["ticks"]
+        assert row["ticks_per_s"] > 0 and row["bare_pymunk_ticks_per_s"] > 0
+        assert row["robot_steps_per_s"] == pytest.approx(n * row["ticks_per_s"], rel=1e-3)
+        assert row["ticks_per_s"] == pytest.approx(ticks / row["wall_s"], rel=1e-3)
+        assert all(row["split_s"][k] > 0 for k in STAGES)
+        assert sum(row["split_s"].values()) <= row["wall_s"] + 1e-6
+        assert row["faults"] == 0
+        assert row["arena_mm"] == pytest.approx(900.0 * math.sqrt(n / 8), abs=0.1)
+
+
+def test_options_sizes_ticks_and_repeat(capsys):
+    assert cli.main(["bench", "--robots", "3,5", "--ticks", "7,9", "--repeat", "2", "--json", "-"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    rows = data["closed_loop"]
+    assert [(r["robots"], r["ticks"], r["repeat"], len(r["wall_s_all"])) for r in rows] == [(3, 7, 2, 2), (5, 9, 2, 2)]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--robots", "8,x"], "--robots"),
+    (["--robots", "0"], "--robots"),
+    (["--ticks", "-3"], "--ticks"),
+])
+def test_bad_options_are_refused_by_the_parser(argv, message, capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["bench", *argv])
+    assert message in capsys.readouterr().err
+
+
+def test_mismatched_ticks_and_bad_repeat_are_one_line_errors(capsys):
+    assert cli.main(["bench", "--robots", "8,64", "--ticks", "1,2,3"]) == 2
+    assert capsys.readouterr().err.startswith("lcn bench: error: --ticks gives 3 values for 2 sizes")
+    assert cli.main(["bench", "--quick", "--repeat", "0"]) == 2
+    assert "--repeat must be >= 1" in capsys.readouterr().err
+
+
+def test_scaled_scenario_keeps_the_papers_density():
+    for n in (8, 64, 512, 4096):
+        sc = bench.scaled_scenario(n, 10)
+        assert sc.robots == n and sc.controller == "hrsf-hardcoded"
+        assert n / (sc.arena_width_mm * sc.arena_height_mm) == pytest.approx(8 / 900.0**2)

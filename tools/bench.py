@@ -1,0 +1,314 @@
+"""`lcn bench`: how fast the closed loop runs, where its time goes, and how it compares with
+pymunk alone.
+
+    lcn bench                              # 8, 64, 512 and 4,096 robots, median of 3
+    lcn bench --robots 8,512 --repeat 5 --json bench.json
+    lcn bench --quick --json -             # a few seconds in all; JSON on stdout
+
+For each swarm size N: the default scenario with HRSF hard-coded robots, the arena scaled so
+the density stays the paper's (8 robots in 900 x 900 mm: side = 900 sqrt(N / 8) mm), run from
+tick 0 for T ticks by `Simulation.run` (metrics every 10 ticks, as `lcn run`). Reported:
+
+- ticks/s and robot-steps/s (N x ticks / s), the median of --repeat runs;
+- the split of that run's wall time into sensors (`sense`), firmware (`think`: every robot's
+  step() through its HAL), physics (`act`: commands into pymunk, one step, state back) and
+  metrics (`metrics_row`), the rest (loop, trace recording) as other;
+- a bare pymunk loop over the same bodies (the same world, placed the same way) that only sets
+  velocities and steps, and the closed loop's speed as a fraction of it;
+- the peak resident memory of the process (resource.getrusage), in MB;
+- "hil": CAN frames per second on the virtual bus and over the socketcand hub (`hil_bench`).
+
+Machine info (CPU, cores, Python, numpy, pymunk) heads the table. `--json FILE` writes every
+number (`--json -`: to stdout, the table then goes to stderr). Progress is drawn on stderr.
+
+Host code; must not be imported by simhost, firmware or hal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+from dataclasses import replace
+from typing import Any, Callable
+
+import numpy as np
+import pymunk
+import pymunk.batch as pbatch
+
+from hal.errors import LcnError
+from simhost.placement import place_robots
+from simhost.scenario import Scenario
+from simhost.sim import Simulation
+from simhost.world import World
+from tools.progress import ProgressBar
+
+DEFAULT_ROBOTS = (8, 64, 512, 4096)
+QUICK_ROBOTS = (8, 64)
+#: Ticks per size by default: a few seconds each on a laptop core.
+DEFAULT_TICKS = {8: 10_000, 64: 2_000, 512: 400, 4096: 50}
+QUICK_TICKS = {8: 300, 64: 60}
+#: The paper's density: 8 robots in a 900 x 900 mm arena.
+PAPER_ROBOTS = 8
+PAPER_SIDE_MM = 900.0
+RECORD_EVERY = 10
+STAGES = ("sensors", "firmware", "physics", "metrics")
+#: Simulation methods timed for each stage.
+_STAGE_METHODS = (("sensors", "sense"), ("firmware", "think"), ("physics", "act"), ("metrics", "metrics_row"))
+
+
+class BenchError(LcnError):
+    """A bad --robots, --ticks or --repeat."""
+
+
+def scaled_scenario(robots: int, ticks: int, controller: str = "hrsf-hardcoded", seed: int = 0) -> Scenario:
+    """The default scenario with `robots` robots in a square arena of the paper's density.
+
+    Built without the scenario file's checks: 4,096 robots need a 20.4 m arena, beyond the
+    16 m a scenario file may ask for (a limit on what the LRSF firmware's integers hold; the
+    HRSF controllers never read the arena's size).
+    """
+    side = PAPER_SIDE_MM * math.sqrt(robots / PAPER_ROBOTS)
+    return replace(Scenario(), robots=robots, ticks=ticks, controller=controller, seed=seed,
+                   arena_width_mm=side, arena_height_mm=side)
+
+
+def default_ticks(robots: int) -> int:
+    """Ticks for a size without a table entry: about 80,000 robot-steps, 20..10,000 ticks."""
+    return DEFAULT_TICKS.get(robots, max(20, min(10_000, round(80_000 / robots))))
+
+
+# -- one measurement ----------------------------------------------------------------------
+
+
+def closed_loop(sc: Scenario) -> dict[str, Any]:
+    """Run `sc` once through Simulation.run; wall time and the time of each stage, seconds."""
+    sim = Simulation(sc)
+    spent = {stage: 0.0 for stage in STAGES}
+    clock = time.perf_counter
+    for stage, name in _STAGE_METHODS:  # instance attributes shadow the methods run() calls
+        method = getattr(sim, name)
+
+        def timed(*args, _method=method, _stage=stage):
+            t0 = clock()
+            out = _method(*args)
+            spent[_stage] += clock() - t0
+            return out
+
+        setattr(sim, name, timed)
+    t0 = clock()
+    sim.run(record_every=RECORD_EVERY)
+    wall = clock() - t0
+    return {"wall_s": wall, "split_s": spent, "faults": len(sim.faults)}
+
+
+def bare_pymunk(sc: Scenario) -> float:
+    """Wall time of `sc.ticks` steps of the same bodies with no sensors, firmware or metrics:
+    each tick only writes every body's velocity (pymunk.batch, one buffer made once) and steps."""
+    xy, heading = place_robots(sc.robots, sc.arena_width_mm, sc.arena_height_mm, sc.robot_radius_mm, sc.seed,
+                               sc.obstacles)
+    world = World(sc.arena_width_mm, sc.arena_height_mm, sc.robot_radius_mm, xy, heading, sc.obstacles)
+    n = sc.robots
+    count = pbatch.Buffer()
+    pbatch.get_space_bodies(world.space, pbatch.BodyFields.BODY_ID, count)
+    bodies = len(count.int_buf()) // np.dtype(np.uintp).itemsize  # robots, control bodies, static body
+    vel = np.zeros((bodies, 3), dtype=np.float64)
+    v = sc.forward_mm_per_tick * 30.0
+    vel[n : 2 * n, 0] = v * np.cos(heading)  # the control bodies: straight ahead, turning gently
+    vel[n : 2 * n, 1] = v * np.sin(heading)
+    vel[n : 2 * n, 2] = 0.3
+    buf = pbatch.Buffer()
+    buf.set_float_buf(vel.reshape(-1))
+    fields = pbatch.BodyFields.VELOCITY | pbatch.BodyFields.ANGULAR_VELOCITY
+    space = world.space
+    dt = world.dt
+    t0 = time.perf_counter()
+    for _ in range(sc.ticks):
+        pbatch.set_space_bodies(space, fields, buf)
+        space.step(dt)
+    return time.perf_counter() - t0
+
+
+def hil_bench(quick: bool) -> dict[str, float | None]:
+    """CAN frames per second of the hardware-in-the-loop path: on python-can's virtual bus and
+    over the socketcand hub.
+
+    TODO(simhost/plant.py): measure `simhost.plant`'s closed loop over a virtual bus and over
+    the socketcand hub (frames on the bus / wall seconds); `quick` keeps it to a second or two.
+    Until then both are None.
+    """
+    return {"virtual_frames_per_s": None, "socketcand_frames_per_s": None}
+
+
+def peak_rss_mb() -> float:
+    """The process's peak resident memory so far, MB (ru_maxrss: kB on Linux, bytes on macOS)."""
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024.0 * 1024.0) if sys.platform == "darwin" else rss / 1024.0
+
+
+def bench_size(robots: int, ticks: int, repeat: int, tick: Callable[[], None] = lambda: None) -> dict[str, Any]:
+    """Median of `repeat` closed-loop runs and of `repeat` bare loops for one size."""
+    sc = scaled_scenario(robots, ticks)
+    runs = []
+    bare = []
+    for _ in range(repeat):
+        runs.append(closed_loop(sc))
+        tick()
+        bare.append(bare_pymunk(sc))
+        tick()
+    walls = [r["wall_s"] for r in runs]
+    wall = statistics.median(walls)
+    mid = min(runs, key=lambda r: abs(r["wall_s"] - wall))  # the median run (its own split)
+    bare_wall = statistics.median(bare)
+    split = {k: round(v, 6) for k, v in mid["split_s"].items()}
+    tps = ticks / wall
+    bare_tps = ticks / bare_wall
+    return {
+        "robots": robots,
+        "arena_mm": round(sc.arena_width_mm, 1),
+        "ticks": ticks,
+        "repeat": repeat,
+        "wall_s": round(mid["wall_s"], 6),
+        "ticks_per_s": round(tps, 1),
+        "robot_steps_per_s": round(tps * robots, 1),
+        "bare_pymunk_ticks_per_s": round(bare_tps, 1),
+        "fraction_of_bare": round(tps / bare_tps, 4),
+        "split_s": split,
+        "other_s": round(max(0.0, mid["wall_s"] - sum(mid["split_s"].values())), 6),
+        "wall_s_all": [round(w, 6) for w in walls],
+        "faults": mid["faults"],
+    }
+
+
+# -- report -------------------------------------------------------------------------------
+
+
+def machine_info() -> dict[str, Any]:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "pymunk": pymunk.version,
+        "platform": platform.platform(),
+    }
+
+
+def table(result: dict[str, Any]) -> str:
+    m = result["machine"]
+    lines = [
+        f"lcn bench: {m['cpu']}, {m['cores']} cores; Python {m['python']}, numpy {m['numpy']}, pymunk {m['pymunk']}",
+        f"closed loop: HRSF hard-coded, default scenario, arena scaled to 8 robots per 900 x 900 mm; "
+        f"median of {result['repeat']}; metrics every {RECORD_EVERY} ticks",
+        "",
+        f"{'robots':>7} {'arena m':>8} {'ticks':>6} {'ticks/s':>9} {'robot-steps/s':>14} {'bare/s':>9} {'of bare':>8}"
+        f" | {'sensors':>8} {'firmware':>8} {'physics':>8} {'metrics':>8} {'other':>7}  (share of wall)",
+    ]
+    for r in result["closed_loop"]:
+        wall = r["wall_s"] or 1.0
+        shares = " ".join(f"{100 * r['split_s'][k] / wall:7.1f}%" for k in STAGES)
+        lines.append(
+            f"{r['robots']:>7} {r['arena_mm'] / 1000:>8.2f} {r['ticks']:>6} {r['ticks_per_s']:>9,.1f} "
+            f"{r['robot_steps_per_s']:>14,.0f} {r['bare_pymunk_ticks_per_s']:>9,.1f} {100 * r['fraction_of_bare']:>7.1f}%"
+            f" | {shares} {100 * r['other_s'] / wall:6.1f}%"
+        )
+    hil = result["hil"]
+    fmt = lambda v: "not measured" if v is None else f"{v:,.0f} frames/s"  # noqa: E731
+    lines += ["", f"HIL: virtual bus {fmt(hil['virtual_frames_per_s'])}; socketcand hub {fmt(hil['socketcand_frames_per_s'])}",
+              f"peak RSS: {result['peak_rss_mb']:,.1f} MB; total {result['total_s']:.1f} s"]
+    return "\n".join(lines)
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--robots takes whole numbers separated by commas, got {text!r}") from None
+    if not sizes or min(sizes) < 1:
+        raise argparse.ArgumentTypeError(f"--robots needs sizes >= 1, got {text!r}")
+    return sizes
+
+
+def _ticks(text: str) -> tuple[int, ...]:
+    try:
+        ticks = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--ticks takes T or T1,T2,... (one per size), got {text!r}") from None
+    if not ticks or min(ticks) < 1:
+        raise argparse.ArgumentTypeError(f"--ticks needs ticks >= 1, got {text!r}")
+    return ticks
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robots", type=_sizes, metavar="N[,N...]",
+                   help="swarm sizes (default 8,64,512,4096; with --quick 8,64)")
+    p.add_argument("--ticks", type=_ticks, metavar="T[,T...]",
+                   help="ticks per run: one for every size, or one per size (default: a few seconds a size, "
+                        "10000 ticks at 8 robots down to 50 at 4096)")
+    p.add_argument("--repeat", type=int, metavar="R", help="runs per size; the median is reported (default 3; --quick 1)")
+    p.add_argument("--quick", action="store_true", help="small sizes and few ticks (a few seconds in all; for tests)")
+    p.add_argument("--json", metavar="FILE", help="also write the results as JSON to FILE ('-': stdout, the table to stderr)")
+
+
+def main(args: argparse.Namespace) -> int:
+    sizes = args.robots or (QUICK_ROBOTS if args.quick else DEFAULT_ROBOTS)
+    repeat = args.repeat if args.repeat is not None else (1 if args.quick else 3)
+    if repeat < 1:
+        raise BenchError(f"--repeat must be >= 1, got {repeat}")
+    if args.ticks is None:
+        ticks = [QUICK_TICKS.get(n, 20) if args.quick else default_ticks(n) for n in sizes]
+    elif len(args.ticks) == 1:
+        ticks = [args.ticks[0]] * len(sizes)
+    elif len(args.ticks) == len(sizes):
+        ticks = list(args.ticks)
+    else:
+        raise BenchError(f"--ticks gives {len(args.ticks)} values for {len(sizes)} sizes; give one, or one per size")
+    t_start = time.perf_counter()
+    bar = ProgressBar(2 * repeat * len(sizes), "bench", unit="runs")
+    done = [0]
+
+    def tick() -> None:
+        done[0] += 1
+        bar.update(done[0])
+
+    rows = []
+    for n, t in zip(sizes, ticks):
+        bar.label = f"bench: {n} robots x {t} ticks"
+        rows.append(bench_size(n, t, repeat, tick))
+    bar.close()
+    result = {
+        "machine": machine_info(),
+        "repeat": repeat,
+        "record_every": RECORD_EVERY,
+        "closed_loop": rows,
+        "hil": hil_bench(args.quick),
+        "peak_rss_mb": round(peak_rss_mb(), 1),
+        "total_s": round(time.perf_counter() - t_start, 3),
+    }
+    text = table(result)
+    if args.json == "-":
+        print(text, file=sys.stderr)
+        print(json.dumps(result, indent=2))
+    else:
+        print(text)
+        if args.json:
+            with open(args.json, "w", encoding="utf-8") as fh:
+                json.dump(result, fh, indent=2)
+                fh.write("\n")
+            print(f"wrote {args.json}")
+    return 0
