@@ -392,7 +392,8 @@ class SensorModel:
 
     def _frame_np(self, xy: np.ndarray, heading: np.ndarray, pairs) -> SensorFrame:
         n = len(xy)
-        i, j, d = self.pairs(xy) if pairs is None else pairs
+        own = pairs is None
+        i, j, d = self.pairs(xy) if own else pairs
         f = SensorFrame()
         f._model = self
         f.xy = xy
@@ -405,7 +406,7 @@ class SensorModel:
         rd = self._floor_readings(xy, cos, sin)
         f.floor = list(zip(rd[:, 0].tolist(), rd[:, 1].tolist(), rd[:, 2].tolist()))
         f.obstacle = self._obstacle(xy, cos[:, 1:3], sin[:, 1:3], i, j, d).tolist()
-        self._neighbors(f, n, i, j, d)
+        self._neighbors(f, n, i, j, d, sorted_pairs=own)
         labels = components(n, i, j)
         f._labels = labels
         sizes = np.bincount(labels, minlength=1)
@@ -453,11 +454,21 @@ class SensorModel:
         bits = hit[:, 0].astype(np.int64) | (hit[:, 1].astype(np.int64) << 1)
         return bits if n else np.zeros(0, dtype=np.int64)
 
-    def _neighbors(self, f: SensorFrame, n: int, i, j, d) -> None:
-        src = np.concatenate([i, j])
-        dst = np.concatenate([j, i])
+    def _neighbors(self, f: SensorFrame, n: int, i, j, d, sorted_pairs: bool = False) -> None:
+        """Range E of every robot: neighbours by robot, nearest first, ties by index.
+
+        :param sorted_pairs: the pairs are sorted by (i, j) (as close_pairs gives them): each
+            robot's entries, j-side first, then come in the order of the other robot, and two
+            stable sorts (by distance, then by robot) replace a three-key lexsort.
+        """
         dd = np.concatenate([d, d])
-        order = np.lexsort((dst, dd, src))
+        if sorted_pairs:
+            src = np.concatenate([j, i])
+            o = np.argsort(dd, kind="stable")
+            order = o[np.argsort(src[o], kind="stable")]
+        else:
+            src = np.concatenate([i, j])
+            order = np.lexsort((np.concatenate([j, i]), dd, src))
         counts = np.bincount(src, minlength=n) if n else np.zeros(0, dtype=np.int64)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]]) if n else counts
         f.nb_dist = np.minimum(np.floor(dd[order]), UINT16_MAX).astype(np.int64).tolist()

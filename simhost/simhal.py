@@ -26,6 +26,7 @@ from hal.palette import LED_COUNT, LED_FAULT
 from simhost.sensors import SensorFrame
 
 _RAND_BLOCK = 1024
+_LED_OK = frozenset(range(LED_COUNT)) - {LED_FAULT}  # what led() accepts
 STORE_CAPACITY = 4096  # bytes of non-volatile storage per simulated robot
 
 
@@ -140,13 +141,14 @@ class SimHal(Hal):
     def drive(self, v, w) -> None:
         if type(v) is not int or type(w) is not int:
             raise TypeError(f"drive(v, w) takes ints (mm/s, mrad/s), got {type(v).__name__}, {type(w).__name__}")
+        k = self.index
         lim = self._v_limit
-        self._cmd_v[self.index] = lim if v > lim else (-lim if v < -lim else v)
+        self._cmd_v[k] = lim if v > lim else (-lim if v < -lim else v)
         lim = self._w_limit
-        self._cmd_w[self.index] = lim if w > lim else (-lim if w < -lim else w)
+        self._cmd_w[k] = lim if w > lim else (-lim if w < -lim else w)
 
     def led(self, color) -> None:
-        if type(color) is not int or not 0 <= color < LED_COUNT or color == LED_FAULT:
+        if type(color) is not int or color not in _LED_OK:
             raise ValueError(f"led({color!r}): palette index 0..{LED_COUNT - 1} except {LED_FAULT} (fault, host only)")
         self._cmd_led[self.index] = color
 
