@@ -15,7 +15,6 @@ has no need of `firmware` or `hal`: this is float geometry for the host, never f
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 __all__ = ["NeighbourList", "close_pairs", "components", "components_lists", "pair_distances"]
 
@@ -72,6 +71,8 @@ def close_pairs(xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, 
     # the radius but whose tree distance rounds one ulp above it would be lost. Searching a
     # hair wider and then filtering on hypot makes "d < radius" the only rule that decides.
     search = radius * (1.0 + 1e-12) + 1e-300
+    from scipy.spatial import cKDTree  # here, not at import: half a second that small swarms never need
+
     pairs = cKDTree(xy).query_pairs(search, output_type="ndarray")
     if pairs.shape[0] == 0:
         return _EMPTY_I.copy(), _EMPTY_I.copy(), _EMPTY_D.copy()
