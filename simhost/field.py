@@ -56,6 +56,7 @@ class Field:
         self._rows: list[list[float]] = self.grid.tolist()
         self._flat = np.ascontiguousarray(self.grid).reshape(-1)
         self._cells: list[tuple[float, float, float, float]] | None = None
+        self._corners: tuple | None = None
 
     # -- constructors ------------------------------------------------------------------
 
@@ -104,20 +105,53 @@ class Field:
             c = np.clip(np.floor(u + 0.5), 0, cols - 1).astype(np.intp)
             r = np.clip(np.floor(v + 0.5), 0, rows - 1).astype(np.intp)
             return g.take(r * cols + c)
-        u = np.clip(u, 0.0, cols - 1.0)
-        v = np.clip(v, 0.0, rows - 1.0)
-        c0 = np.minimum(u.astype(np.intp), max(cols - 2, 0))  # u >= 0: truncation is floor
-        r0 = np.minimum(v.astype(np.intp), max(rows - 2, 0))
-        fu = u - c0
-        fv = v - r0
-        k00 = r0 * cols + c0
-        # c1 = min(c0 + 1, cols - 1) and r1 likewise: one more cell, unless the grid is 1 wide.
-        dc = 1 if cols > 1 else 0
-        dr = cols if rows > 1 else 0
+        # Clamped in place (the clip of u >= 0 and <= cols - 1; u is never -0.0 here).
+        np.maximum(u, 0.0, out=u)
+        np.minimum(u, cols - 1.0, out=u)
+        np.maximum(v, 0.0, out=v)
+        np.minimum(v, rows - 1.0, out=v)
+        c_hi = max(cols - 2, 0)
+        c0 = u.astype(np.intp)  # u >= 0: truncation is floor
+        np.minimum(c0, c_hi, out=c0)
+        r0 = v.astype(np.intp)
+        np.minimum(r0, max(rows - 2, 0), out=r0)
+        fu = np.subtract(u, c0, out=u)
+        fv = np.subtract(v, r0, out=v)
+        # The four corners of each cell, c1 = min(c0 + 1, cols - 1) and r1 likewise, one table
+        # each, indexed by the cell: four gathers, no index arithmetic per point.
+        k = r0
+        k *= c_hi + 1
+        k += c0
+        t00, t01, t10, t11 = self._corner_tables()
         gu = 1.0 - fu
-        top = g.take(k00) * gu + g.take(k00 + dc) * fu
-        bot = g.take(k00 + dr) * gu + g.take(k00 + (dr + dc)) * fu
-        return top * (1.0 - fv) + bot * fv
+        top = t00.take(k)
+        top *= gu
+        top += t01.take(k) * fu
+        bot = t10.take(k)
+        bot *= gu
+        bot += t11.take(k) * fu
+        top *= 1.0 - fv
+        bot *= fv
+        top += bot
+        return top
+
+    def _corner_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """g[r0, c0], g[r0, c1], g[r1, c0], g[r1, c1] for every cell (r0, c0) a bilinear sample
+        can start from (c0 <= cols - 2, r0 <= rows - 2), flat, row by row."""
+        tables = self._corners
+        if tables is None:
+            g = self.grid
+            rows, cols = g.shape
+            c_hi = max(cols - 2, 0)
+            r_hi = max(rows - 2, 0)
+            dc = 1 if cols > 1 else 0
+            dr = 1 if rows > 1 else 0
+            c = np.arange(c_hi + 1)
+            r = np.arange(r_hi + 1)[:, None]
+            tables = self._corners = tuple(
+                np.ascontiguousarray(g[r + a, c + b]).reshape(-1) for a, b in ((0, 0), (0, dc), (dr, 0), (dr, dc))
+            )
+        return tables
 
     def readings(self, xs: list[float], ys: list[float]) -> list[int]:
         """`reading` at the points (xs[k], ys[k]), in plain Python: the same integers, bit for

@@ -470,8 +470,11 @@ class SensorModel:
             src = np.concatenate([i, j])
             order = np.lexsort((np.concatenate([j, i]), dd, src))
         counts = np.bincount(src, minlength=n) if n else np.zeros(0, dtype=np.int64)
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]]) if n else counts
-        f.nb_dist = np.minimum(np.floor(dd[order]), UINT16_MAX).astype(np.int64).tolist()
+        starts = np.cumsum(counts) - counts  # each robot's first entry
+        near = dd[order]
+        if 2.0 * self.r_c > UINT16_MAX:  # (d < 2 r_c: with r_c in whole mm up to 8 m, never)
+            np.minimum(near, UINT16_MAX, out=near)
+        f.nb_dist = near.astype(np.int64).tolist()  # d >= 0: truncation is the floor
         f.nb_start = starts.tolist()
         f.nb_count = counts.tolist()
 

@@ -233,20 +233,18 @@ class Simulation:
             cache = self._steps = (self._active, [controllers[k].step for k in self._active])
         steps = cache[1]
         # One tight loop over pre-bound methods; a firmware exception stops that robot only,
-        # and the loop goes on with the next one.
-        start = 0
+        # and the loop goes on with the next one (the same iterator: what it has left says
+        # which robot raised, so the loop itself counts nothing).
         dead = False
+        it = iter(steps)
         while True:
-            k = start
             try:
-                for step in steps[start:] if start else steps:
+                for step in it:
                     step()
-                    k += 1
                 break
             except Exception as exc:  # firmware bug: stop this robot, keep the run going
-                self._fault(self._active[k], exc)
+                self._fault(self._active[len(steps) - 1 - it.__length_hint__()], exc)
                 dead = True
-                start = k + 1
         if dead:
             self._active = [k for k in self._active if self.state[k] != FAULT_STATE]
 

@@ -95,7 +95,7 @@ class NeighbourList:
     those closer than radius. That is exactly close_pairs' answer while no point has moved more
     than skin / 2 from its reference position (two points then close in by less than skin); the
     call checks that, and searches again, from the new positions, when one has moved further.
-    Robots move a few mm a tick, so at the default skin of 30 mm a search every five ticks or
+    Robots move a few mm a tick, so at the default skin of 80 mm a search every twenty ticks or
     so replaces one every tick, and a tick measures a few candidates a robot.
 
     :param radius: the distance pairs must be under (strictly).
@@ -103,7 +103,7 @@ class NeighbourList:
         and more candidates to measure.
     """
 
-    def __init__(self, radius: float, skin: float = 30.0) -> None:
+    def __init__(self, radius: float, skin: float = 80.0) -> None:
         self.radius = float(radius)
         self.skin = float(skin)
         self._ref: np.ndarray | None = None  # positions at the last search
@@ -196,17 +196,18 @@ def components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     # Hook the larger root of every edge under the smaller one, then jump pointers until every
     # node points at its root; repeat until no edge joins two roots. Roots only ever decrease,
     # so each component ends at its smallest node index.
+    # An edge whose ends share a root keeps them together from then on (both follow that root
+    # wherever it is hooked), so each round looks only at the edges still split.
     while True:
         ri, rj = root[i], root[j]
         split = ri != rj
         if not split.any():
             break
-        lo = np.minimum(ri[split], rj[split])
-        hi = np.maximum(ri[split], rj[split])
-        np.minimum.at(root, hi, lo)
+        i, j, ri, rj = i[split], j[split], ri[split], rj[split]
+        np.minimum.at(root, np.maximum(ri, rj), np.minimum(ri, rj))
         while True:
             up = root[root]
-            if np.array_equal(up, root):
+            if not (up != root).any():
                 break
             root = up
     # Canonical labels: components numbered in order of their smallest node (= their root).

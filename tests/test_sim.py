@@ -116,3 +116,29 @@ def test_a_scaled_arena_of_512_robots_is_repeatable_and_matches_a_fresh_search()
     again = Simulation(sc).run(record_every=10)
     assert again.trace_sha256 == Simulation(sc).run(record_every=10).trace_sha256
     assert again.x.shape == (5, 512) and again.metrics[-1][METRIC_COLUMNS.index("tick")] == 40
+
+
+class _FaultsAt:
+    """Robots 0, 3 and the last one raise at tick 4; robot 5 at tick 9."""
+
+    def __init__(self, hal, params):
+        self.hal = hal
+        self.state = 0
+        self.last = params.tr - 1
+
+    def step(self):
+        k, t = self.hal.index, self.hal.ticks()
+        if (k in (0, 3, self.last) and t == 4) or (k == 5 and t == 9):
+            raise RuntimeError(f"robot {k}")
+        self.hal.drive(30, 0)
+        self.hal.led(LED_RED)
+
+
+def test_several_faults_in_one_tick_stop_exactly_those_robots():
+    sim = Simulation(Scenario(ticks=20, seed=2), controller_cls=_FaultsAt)
+    r = sim.run(record_every=5)
+    assert [(f.robot, f.tick, f.error) for f in r.faults] == [
+        (0, 4, "RuntimeError: robot 0"), (3, 4, "RuntimeError: robot 3"), (7, 4, "RuntimeError: robot 7"),
+        (5, 9, "RuntimeError: robot 5")]
+    assert [int(s) for s in r.state[-1]] == [FAULT_STATE if k in (0, 3, 5, 7) else 0 for k in range(8)]
+    assert [int(c) for c in r.led[-1]] == [LED_FAULT if k in (0, 3, 5, 7) else LED_RED for k in range(8)]
