@@ -123,7 +123,8 @@ class NeighbourList:
             stale = True
         else:
             delta = xy - ref
-            stale = not float(np.max(np.einsum("ij,ij->i", delta, delta), initial=0.0)) < half * half
+            np.multiply(delta, delta, out=delta)  # (not einsum: it wakes BLAS threads on the other cores)
+            stale = not float(np.max(delta[:, 0] + delta[:, 1], initial=0.0)) < half * half
         if stale:
             self._ref = xy.copy()
             ci, cj, _ = close_pairs(xy, self.radius + self.skin)

@@ -41,6 +41,7 @@ from typing import Any, Callable
 import numpy as np
 import pymunk
 import pymunk.batch as pbatch
+import scipy.spatial  # noqa: F401  (the k-d tree, imported on first use by simhost.spatial: not in the timings)
 
 from hal.errors import LcnError
 from simhost.placement import place_robots
