@@ -392,12 +392,14 @@ class BusPlant(Simulation):
         fresh = self._fresh
         for k in range(n):
             fresh[k] = False
-        waiting = sum(1 for k in range(n) if self.configured[k] and not self.lost[k])
+        # Wait for exactly the nodes that are live now: a lost node that answers again must not
+        # stand in for a live one that has not answered yet.
+        waiting = [k for k in range(n) if self.configured[k] and not self.lost[k]]
         if self.local:
             self._pump(0)
         else:
             end = time.monotonic() + self.deadline_s
-            while sum(1 for k in range(n) if fresh[k]) < waiting:
+            while not all(fresh[k] for k in waiting):
                 left = end - time.monotonic()
                 if left <= 0:
                     break

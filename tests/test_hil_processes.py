@@ -66,7 +66,9 @@ def test_a_node_killed_and_restarted_mid_run_is_stopped_then_rejoins(hub):
     third = start_nodes(hub.port, "3")
     restarted = None
     try:
-        plant = BusPlant(sc, plant_bus(hub.port), deadline_s=0.2, boot_timeout_s=60.0)
+        # A lost node is not waited for, so a generous deadline costs only lost_after ticks of it, and
+        # keeps a 2-core machine starting a new Python process from starving the live nodes.
+        plant = BusPlant(sc, plant_bus(hub.port), deadline_s=1.0, boot_timeout_s=60.0)
         try:
             for _ in range(100):
                 plant.step()
