@@ -32,7 +32,7 @@ def test_quick_json_on_stdout_has_the_schema(capsys):
     for row in data["closed_loop"]:
         assert set(row) >= {"robots", "ticks_per_s", "robot_steps_per_s", "bare_pymunk_ticks_per_s", "split_s"}
         assert set(row["split_s"]) == set(STAGES)
-    assert data["hil"] == {"virtual_frames_per_s": None, "socketcand_frames_per_s": None}
+    assert set(data["hil"]) >= {"virtual_frames_per_s", "socketcand_frames_per_s"}
     assert set(data["machine"]) >= {"cpu", "cores", "python", "numpy", "pymunk"}
 
 
@@ -47,6 +47,15 @@ def test_numbers_are_positive_and_the_split_fits_in_the_wall_time(quick):
         assert sum(row["split_s"].values()) <= row["wall_s"] + 1e-6
         assert row["faults"] == 0
         assert row["arena_mm"] == pytest.approx(900.0 * math.sqrt(n / 8), abs=0.1)
+
+
+def test_hil_rates_come_from_lockstep_runs(quick):
+    hil = quick["hil"]
+    assert hil["robots"] == 8 and hil["ticks"] == bench.QUICK_HIL_TICKS
+    # A lockstep tick moves at least SYNC + 8 x (FLOOR, POSE, TRACK, DRIVE) frames: the rate is
+    # a real count over a real run, not a placeholder.
+    for key in ("virtual_frames_per_s", "socketcand_frames_per_s"):
+        assert hil[key] > 0
 
 
 def test_options_sizes_ticks_and_repeat(capsys):

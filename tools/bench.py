@@ -136,15 +136,68 @@ def bare_pymunk(sc: Scenario) -> float:
     return time.perf_counter() - t0
 
 
-def hil_bench(quick: bool) -> dict[str, float | None]:
-    """CAN frames per second of the hardware-in-the-loop path: on python-can's virtual bus and
-    over the socketcand hub.
+#: HIL runs: 8 robots (the paper's swarm), this many ticks; frames counted both ways on the bus.
+HIL_TICKS = 2_000
+QUICK_HIL_TICKS = 200
 
-    TODO(simhost/plant.py): measure `simhost.plant`'s closed loop over a virtual bus and over
-    the socketcand hub (frames on the bus / wall seconds); `quick` keeps it to a second or two.
-    Until then both are None.
+
+def _hil_frames_per_s(sc: Scenario, plant_bus, node_bus=None, deadline_s: float = 5.0) -> float:
+    """Frames on the bus (both directions) per wall second of the lockstep run, boot excluded."""
+    from simhost.plant import BusPlant
+
+    plant = BusPlant(sc, plant_bus, local_transport=node_bus, deadline_s=deadline_s, boot_timeout_s=60.0)
+    try:
+        booted = plant.bus.frames
+        t0 = time.perf_counter()
+        plant.run(record_every=RECORD_EVERY)
+        wall = time.perf_counter() - t0
+        frames = plant.bus.frames - booted
+        missed = sum(s.missed for s in plant.nodes)
+        plant.finish()
+    finally:
+        plant.close()
+    if missed:
+        raise BenchError(f"HIL bench: {missed} deadlines missed over {plant_bus.name}; the figure would not be "
+                         "a lockstep run's (is the machine busy?)")
+    return frames / wall
+
+
+def hil_bench(quick: bool) -> dict[str, float | None]:
+    """CAN frames per second of the hardware-in-the-loop path (`lcn run --host can`), 8 robots.
+
+    virtual: python-can's virtual bus, every node in this process (the default of `--host can`).
+    socketcand: an in-process `SocketcandHub`, the 8 nodes in one `lcn node --node-id 1-8`
+    process, the plant here over python-can's socketcand client: the cross-process path.
+    Frames are every frame the plant sent or received after boot, over the run's wall time.
     """
-    return {"virtual_frames_per_s": None, "socketcand_frames_per_s": None}
+    import subprocess
+    import uuid
+
+    from simhost.socketcand import SocketcandHub
+    from simhost.transport import open_can
+
+    ticks = QUICK_HIL_TICKS if quick else HIL_TICKS
+    sc = scaled_scenario(PAPER_ROBOTS, ticks)
+    channel = f"bench-{uuid.uuid4().hex[:8]}"
+    virtual = _hil_frames_per_s(sc, open_can("virtual", channel), open_can("virtual", channel))
+    with SocketcandHub() as hub:
+        node = subprocess.Popen(
+            [sys.executable, "-m", "tools.cli", "node", "--node-id", f"1-{PAPER_ROBOTS}", "--controller",
+             sc.controller, "--quiet", "--can-interface", "socketcand", "--can-option", f"port={hub.port}",
+             "--timeout", "120"],
+            cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            hub_rate = _hil_frames_per_s(sc, open_can("socketcand", "can0", host="127.0.0.1", port=hub.port,
+                                                      tcp_tune=True))
+            _, err = node.communicate(timeout=60)
+        finally:
+            node.kill()
+        if node.returncode != 0:
+            raise BenchError(f"HIL bench: the `lcn node` process failed ({node.returncode}): "
+                             f"{err.strip().splitlines()[-1] if err.strip() else 'no message'}")
+    return {"virtual_frames_per_s": round(virtual, 1), "socketcand_frames_per_s": round(hub_rate, 1),
+            "ticks": ticks, "robots": PAPER_ROBOTS}
 
 
 def peak_rss_mb() -> float:
@@ -230,7 +283,8 @@ def table(result: dict[str, Any]) -> str:
         )
     hil = result["hil"]
     fmt = lambda v: "not measured" if v is None else f"{v:,.0f} frames/s"  # noqa: E731
-    lines += ["", f"HIL: virtual bus {fmt(hil['virtual_frames_per_s'])}; socketcand hub {fmt(hil['socketcand_frames_per_s'])}",
+    lines += ["", f"HIL ({hil.get('robots', PAPER_ROBOTS)} robots, {hil.get('ticks', '?')} ticks, lockstep): virtual bus "
+              f"{fmt(hil['virtual_frames_per_s'])}; socketcand hub + one node process {fmt(hil['socketcand_frames_per_s'])}",
               f"peak RSS: {result['peak_rss_mb']:,.1f} MB; total {result['total_s']:.1f} s"]
     return "\n".join(lines)
 
