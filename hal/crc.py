@@ -1,8 +1,13 @@
-"""Checksums for firmware and hosts alike: CRC-32 (zlib's) without big ints.
+"""Checksums for firmware and hosts alike: CRC-32 (zlib's) without big ints, and CRC-16/CCITT.
 
 A 32-bit CRC held as one int would be a heap-allocated big int on a 32-bit MicroPython port
 (small ints there have 31 bits), so the register is kept as two 16-bit halves. Used by the
 Q-table blob (firmware.qtable) and the wire's segmented transfers (hal.xfer).
+
+`crc16_ccitt` is CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, not reflected, no final xor;
+the catalogue name is CRC-16/IBM-3740; check value 0x29B1 for b"123456789"), the CRC most UART
+protocols of small robots call "CRC-16 CCITT". Used by the serial framing (hal.framing). It
+works a nibble at a time from a 16-entry table: two lookups a byte, 32 bytes of table.
 
 MicroPython-compatible: imports nothing; integers only; allocates nothing.
 """
@@ -27,3 +32,25 @@ def crc32_write(src, n, dst, pos):
     dst[pos + 1] = lo >> 8
     dst[pos + 2] = hi & 0xFF
     dst[pos + 3] = hi >> 8
+
+
+_CRC16_NIBBLE = (
+    0x0000, 0x1021, 0x2042, 0x3063, 0x4084, 0x50A5, 0x60C6, 0x70E7,
+    0x8108, 0x9129, 0xA14A, 0xB16B, 0xC18C, 0xD1AD, 0xE1CE, 0xF1EF,
+)
+
+
+def crc16_byte(crc, b):
+    """The CRC-16/CCITT-FALSE register after one more byte b."""
+    crc = ((crc << 4) & 0xFFFF) ^ _CRC16_NIBBLE[(crc >> 12) ^ (b >> 4)]
+    return ((crc << 4) & 0xFFFF) ^ _CRC16_NIBBLE[(crc >> 12) ^ (b & 0x0F)]
+
+
+def crc16_ccitt(src, start, n, crc=0xFFFF):
+    """CRC-16/CCITT-FALSE of src[start:start+n], continuing from `crc` (0xFFFF to begin)."""
+    table = _CRC16_NIBBLE
+    for i in range(start, start + n):
+        b = src[i]
+        crc = ((crc << 4) & 0xFFFF) ^ table[(crc >> 12) ^ (b >> 4)]
+        crc = ((crc << 4) & 0xFFFF) ^ table[(crc >> 12) ^ (b & 0x0F)]
+    return crc
