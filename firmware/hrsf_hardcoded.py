@@ -19,6 +19,7 @@ allocation in step(). Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
+from firmware.geometry import GOOD_FRAC
 from firmware.orbit import Contour
 from firmware.overlap import Overlap
 from hal.compat import const
@@ -58,13 +59,14 @@ class HrsfHardcoded:
         ov = self.overlap
         ov.read()
         n = hal.cluster_size()
-        if ov.too_much():
+        if ov.f_max > GOOD_FRAC:  # ov.too_much() without a call: step() runs every tick
             v = self.backoff.speed(ov.f_max)
             hal.drive(v, contour.turn(v < 0))
             hal.led(LED_GREEN)
             self.state = _BACKOFF
             return
-        self.backoff.stop()
+        if self.backoff.active:  # most ticks: no back-off to end
+            self.backoff.stop()
         if n >= self.tr:
             hal.drive(0, 0)
             hal.led(LED_YELLOW)

@@ -23,6 +23,7 @@ Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
+from firmware.geometry import GOOD_FRAC
 from firmware.navigate import QUADRANT_LEDS, Navigator, quadrant_of
 from firmware.overlap import Overlap
 from hal.compat import const, zeros
@@ -72,7 +73,7 @@ class LrsfHardcoded:
         if self.leave > 0:
             self.leave -= 1
 
-        if ov.too_much():
+        if ov.f_max > GOOD_FRAC:  # ov.too_much() without a call: step() runs every tick
             hal.drive(self.backoff.speed(ov.f_max), self.backoff.w)
             hal.led(LED_CYAN)
             self.state = _BACKOFF
@@ -81,7 +82,8 @@ class LrsfHardcoded:
         if self.state == _BACKOFF:
             # The way to the target ran into a neighbour: try another spot.
             nav.dest = 0
-        self.backoff.stop()
+        if self.backoff.active:  # most ticks: no back-off to end
+            self.backoff.stop()
 
         if (ov.n > 0 and q == 1 and self.leave == 0) or n >= self.tr:
             now = hal.ticks()

@@ -17,6 +17,7 @@ Integers only, no allocation in step(). Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
+from firmware.geometry import GOOD_FRAC
 from firmware.learner import Learner
 from firmware.navigate import QUADRANT_LEDS, Navigator, quadrant_of
 from firmware.overlap import Overlap
@@ -99,12 +100,13 @@ class LrsfRl:
         ov = self.overlap
         ov.read()
         n = hal.cluster_size()
-        if ov.too_much():
+        if ov.f_max > GOOD_FRAC:  # ov.too_much() without a call: step() runs every tick
             hal.drive(self.backoff.speed(ov.f_max), self.backoff.w)
             hal.led(LED_CYAN)
             self.state = _BACKOFF
             return
-        self.backoff.stop()
+        if self.backoff.active:  # most ticks: no back-off to end
+            self.backoff.stop()
         nav = self.nav
         nav.read_pose()
         s = size_state(n, self.tr)

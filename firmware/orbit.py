@@ -59,9 +59,11 @@ class Contour:
         floor = self.floor
         self.hal.floor(floor)
         a = floor[0]
-        if a < self.lowest:
-            self.lowest = a
-        self.tau = self.lowest if self.lowest > self.tau_floor else self.tau_floor
+        lowest = self.lowest
+        if a < lowest:
+            self.lowest = lowest = a
+        tau_floor = self.tau_floor
+        self.tau = lowest if lowest > tau_floor else tau_floor
         return a
 
     def turn(self, reversing):

@@ -26,10 +26,11 @@ class Overlap:
 
     def read(self):
         """Read sensor E; return the neighbour count."""
-        n = self.hal.neighbors(self.dist)
+        dist = self.dist
+        n = self.hal.neighbors(dist)
         self.n = n
         # Nearest first: the nearest neighbour has the largest overlap.
-        self.f_max = lens_frac(self.dist[0], self.r_c) if n > 0 else 0
+        self.f_max = lens_frac(dist[0], self.r_c) if n > 0 else 0
         return n
 
     def too_much(self):
