@@ -1,0 +1,52 @@
+"""Pinned trajectories: each controller's trace_sha256 at seeds 0 and 1 (2,000 ticks), and two
+scaled swarms (130 robots: the neighbour list past 96; 512: the numpy frame path), must stay
+these exact values.
+
+Speed work (issue 8) rewrites the sensors, the frame, the metrics and the firmware's inner loops
+on the promise "same bits". The other tests compare two paths of today's code with each other;
+these compare today's code with the trajectories the simulator has always produced (the same as
+the 10,000-tick hashes in the HIL issue's note). A change that means to alter behaviour updates
+them, and says so in its commit. The hashes hold on x86-64 Linux with the pinned numpy/pymunk
+majors; another platform's libm could differ in the last bit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from simhost.scenario import load_scenario
+from simhost.sim import Simulation
+from tools.bench import scaled_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+PAPER = {
+    ("hrsf-hardcoded", 0): "70ef68a829ee6de9e1ba9d60875229e73e407e0bcef496123f93c3ae73478047",
+    ("hrsf-hardcoded", 1): "73d6800d1d81253fe3e3e4ff958b1cad2b60837b9816c7825f498d88314324a8",
+    ("lrsf-hardcoded", 0): "4526da023df8389d1c79f090a849156d37641a41a86dc73c233a25415c7d6b4c",
+    ("lrsf-hardcoded", 1): "01ca59a89a1325e5752a83af9f8a8a9824be75bad960e17ba9fd4b155422dc67",
+    ("hrsf-rl", 0): "4d76d40641a0da8ac47c2cdcefb88a41726c6ec97c5fcc0aa39b4893e52e64bb",
+    ("hrsf-rl", 1): "8dcbaa16ebf686e420aee1a525bcc048c10d2e3c6ab6615806de6a44ba7e931e",
+    ("lrsf-rl", 0): "f75ee7eb63f3b0f01529e519b5f7228e0be05439f852a29328bd08aa729ec8c2",
+    ("lrsf-rl", 1): "a4988c4209d12c1ba6ec6d066f9783f18542861dd412e4999696b4262181ce5f",
+}
+
+SCALED = {
+    (130, 200): "cdc0435de29f22f6cbeff964b8b74c35c3ca4454a27b04d6831e61d81f29502e",
+    (512, 40): "5b725e8f468346a9e8c530d0bda009bce3586640c69d302a8c5846561402b6e1",
+}
+
+
+@pytest.mark.parametrize("controller, seed", sorted(PAPER))
+def test_paper_scenario_trajectory_is_pinned(controller, seed):
+    sc = load_scenario(None).with_overrides(controller=controller, seed=seed, ticks=2000)
+    table = ROOT / "tables" / controller / f"{controller}.qt"
+    stores = table.read_bytes() if controller.endswith("-rl") else None
+    assert Simulation(sc, stores=stores).run(record_every=10).trace_sha256 == PAPER[controller, seed]
+
+
+@pytest.mark.parametrize("robots, ticks", sorted(SCALED))
+def test_scaled_swarm_trajectory_is_pinned(robots, ticks):
+    assert Simulation(scaled_scenario(robots, ticks)).run(record_every=10).trace_sha256 == SCALED[robots, ticks]
