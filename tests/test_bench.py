@@ -23,11 +23,12 @@ def quick(tmp_path_factory) -> dict:
 
 
 def test_quick_json_on_stdout_has_the_schema(capsys):
-    assert cli.main(["bench", "--quick", "--json", "-"]) == 0
+    assert cli.main(["bench", "--quick", "--no-experiment", "--json", "-"]) == 0
     out, err = capsys.readouterr()
     data = json.loads(out)  # stdout is the JSON alone; the table went to stderr
     assert "closed loop" in err and "robots" in err
-    assert set(data) >= {"closed_loop", "hil", "peak_rss_mb", "machine"}
+    assert set(data) >= {"closed_loop", "hil", "peak_rss_mb", "machine", "experiment"}
+    assert data["experiment"] is None  # --no-experiment
     assert [row["robots"] for row in data["closed_loop"]] == list(bench.QUICK_ROBOTS)
     for row in data["closed_loop"]:
         assert set(row) >= {"robots", "ticks_per_s", "robot_steps_per_s", "bare_pymunk_ticks_per_s", "split_s"}
@@ -58,8 +59,17 @@ def test_hil_rates_come_from_lockstep_runs(quick):
         assert hil[key] > 0
 
 
+def test_experiment_timing_runs_the_four_controllers_at_one_and_two_jobs(quick):
+    exp = quick["experiment"]
+    assert exp["rows"] == ["lrsf-hardcoded", "lrsf-rl", "hrsf-hardcoded", "hrsf-rl"]
+    assert (exp["trials"], exp["ticks"], exp["robots"]) == (bench.QUICK_EXPERIMENT_TRIALS, bench.QUICK_EXPERIMENT_TICKS, 8)
+    assert set(exp["wall_s"]) == {"1", "2"} and all(w > 0 for w in exp["wall_s"].values())
+    assert exp["speedup"]["1"] == 1.0
+    assert exp["speedup"]["2"] == pytest.approx(exp["wall_s"]["1"] / exp["wall_s"]["2"], rel=1e-2)
+
+
 def test_options_sizes_ticks_and_repeat(capsys):
-    assert cli.main(["bench", "--robots", "3,5", "--ticks", "7,9", "--repeat", "2", "--json", "-"]) == 0
+    assert cli.main(["bench", "--robots", "3,5", "--ticks", "7,9", "--repeat", "2", "--no-experiment", "--json", "-"]) == 0
     data = json.loads(capsys.readouterr().out)
     rows = data["closed_loop"]
     assert [(r["robots"], r["ticks"], r["repeat"], len(r["wall_s_all"])) for r in rows] == [(3, 7, 2, 2), (5, 9, 2, 2)]

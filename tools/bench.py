@@ -16,7 +16,11 @@ tick 0 for T ticks by `Simulation.run` (metrics every 10 ticks, as `lcn run`). R
 - a bare pymunk loop over the same bodies (the same world, placed the same way) that only sets
   velocities and steps, and the closed loop's speed as a fraction of it;
 - the peak resident memory of the process (resource.getrusage), in MB;
-- "hil": CAN frames per second on the virtual bus and over the socketcand hub (`hil_bench`).
+- "hil": CAN frames per second of `lcn run --host can` in lockstep, 8 robots, on the virtual
+  bus and over the socketcand hub with the nodes in another process (`hil_bench`);
+- "experiment": the wall time of the paper experiment's trials (four controllers x 10 trials x
+  10,000 ticks x 8 robots) with 1 and 2 worker processes, and the speed-up (`experiment_bench`;
+  `--no-experiment` skips it).
 
 Machine info (CPU, cores, Python, numpy, pymunk) heads the table. `--json FILE` writes every
 number (`--json -`: to stdout, the table then goes to stderr). Progress is drawn on stderr.
@@ -200,6 +204,46 @@ def hil_bench(quick: bool) -> dict[str, float | None]:
             "ticks": ticks, "robots": PAPER_ROBOTS}
 
 
+#: The paper experiment's trials (the four controllers, RL ones learning online), for the
+#: --jobs speed-up: the grid `lcn experiment paper` runs first, without its two trained rows.
+EXPERIMENT_TRIALS, EXPERIMENT_TICKS = 10, 10_000
+QUICK_EXPERIMENT_TRIALS, QUICK_EXPERIMENT_TICKS = 2, 200
+
+
+def experiment_bench(quick: bool, jobs: tuple[int, ...] = (1, 2)) -> dict[str, Any]:
+    """Wall time of the paper experiment's four controller rows x trials x ticks (8 robots) with
+    each number of worker processes in `jobs`, through `tools.experiment.run_grid` (the same
+    pool `lcn experiment --jobs N` uses; trial outputs written to a temporary folder, the report
+    and figures not made), and the speed-up over one job."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from tools.experiment import paper_experiment, run_grid
+
+    trials = QUICK_EXPERIMENT_TRIALS if quick else EXPERIMENT_TRIALS
+    ticks = QUICK_EXPERIMENT_TICKS if quick else EXPERIMENT_TICKS
+    exp = paper_experiment(trials=trials, ticks=ticks)
+    exp.rows = [r for r in exp.rows if not r.qtable]
+    walls: dict[str, float] = {}
+    for j in jobs:
+        out = Path(tempfile.mkdtemp(prefix="lcn-bench-exp-"))
+        try:
+            _, _, wall = run_grid(exp, out, j, quiet=quick)
+        finally:
+            shutil.rmtree(out, ignore_errors=True)
+        walls[str(j)] = round(wall, 3)
+    one = walls.get("1")
+    return {
+        "rows": [r.label for r in exp.rows],
+        "trials": trials,
+        "ticks": ticks,
+        "robots": exp.base.robots,
+        "wall_s": walls,
+        "speedup": {k: round(one / v, 3) for k, v in walls.items()} if one else {},
+    }
+
+
 def peak_rss_mb() -> float:
     """The process's peak resident memory so far, MB (ru_maxrss: kB on Linux, bytes on macOS)."""
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -286,6 +330,11 @@ def table(result: dict[str, Any]) -> str:
     lines += ["", f"HIL ({hil.get('robots', PAPER_ROBOTS)} robots, {hil.get('ticks', '?')} ticks, lockstep): virtual bus "
               f"{fmt(hil['virtual_frames_per_s'])}; socketcand hub + one node process {fmt(hil['socketcand_frames_per_s'])}",
               f"peak RSS: {result['peak_rss_mb']:,.1f} MB; total {result['total_s']:.1f} s"]
+    exp = result.get("experiment")
+    if exp:
+        runs = "; ".join(f"{j} job(s) {w:.1f} s (x{exp['speedup'].get(j, 1.0):.2f})" for j, w in exp["wall_s"].items())
+        lines.insert(-1, f"experiment paper, {len(exp['rows'])} controllers x {exp['trials']} trials x {exp['ticks']} ticks "
+                         f"x {exp['robots']} robots: {runs}")
     return "\n".join(lines)
 
 
@@ -317,6 +366,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "10000 ticks at 8 robots down to 50 at 4096)")
     p.add_argument("--repeat", type=int, metavar="R", help="runs per size; the median is reported (default 3; --quick 1)")
     p.add_argument("--quick", action="store_true", help="small sizes and few ticks (a few seconds in all; for tests)")
+    p.add_argument("--no-experiment", action="store_true",
+                   help="skip the paper experiment's --jobs 1 vs 2 timing (about 1.5 minutes on 2 cores)")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON to FILE ('-': stdout, the table to stderr)")
 
 
@@ -352,6 +403,7 @@ def main(args: argparse.Namespace) -> int:
         "record_every": RECORD_EVERY,
         "closed_loop": rows,
         "hil": hil_bench(args.quick),
+        "experiment": None if args.no_experiment else experiment_bench(args.quick),
         "peak_rss_mb": round(peak_rss_mb(), 1),
         "total_s": round(time.perf_counter() - t_start, 3),
     }
