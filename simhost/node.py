@@ -20,7 +20,6 @@ import time
 import traceback
 from typing import Callable
 
-import numpy as np
 
 from firmware import CONTROLLERS
 from firmware.params import Params
@@ -29,32 +28,14 @@ from hal.contract import TICK_HZ
 from hal.link import HB_BOOT
 from hal.node import EVT_BAD_FRAME, EVT_REFUSED, Node
 from hal.xfer import KIND_CONFIG, XFER_STATUS_NAMES
-from simhost.simhal import STORE_CAPACITY, robot_rng
+from simhost.simhal import STORE_CAPACITY, RandStream
 from simhost.transport import FrameTransport
 
 log = logging.getLogger("lcn.node")
 
 NMT_STOP, NMT_RESET = wire.NMT_STOP, wire.NMT_RESET_NODE  # the plant's commands
 BOOT_HEARTBEAT_S = 0.25  # an unconfigured node repeats HEARTBEAT(boot) this often (wall clock)
-_RAND_BLOCK = 1024
 _LOG_FIRST = 20  # malformed frames logged one by one per node, then every 1000th
-
-
-class RandStream:
-    """rand() of robot `index` in a trial with `seed`: the same numbers as the simulator's SimHal."""
-
-    def __init__(self, seed: int, index: int) -> None:
-        self._rng = robot_rng(seed, index)
-        self._block: list[int] = []
-        self._pos = 0
-
-    def __call__(self) -> int:
-        if self._pos >= len(self._block):
-            self._block = self._rng.integers(0, 65536, size=_RAND_BLOCK, dtype=np.uint32).tolist()
-            self._pos = 0
-        value = self._block[self._pos]
-        self._pos += 1
-        return value
 
 
 def seed_words(seed: int) -> list[int]:

@@ -35,6 +35,34 @@ def robot_rng(seed: int, robot_id: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(1, robot_id))))
 
 
+class RandStream:
+    """rand() of robot `index` in a trial with `seed`: uniform 0..65535, drawn from `robot_rng`
+    in blocks of _RAND_BLOCK. The one stream both the simulator's HAL and a HIL node
+    (simhost.node) use, so a robot draws the same numbers in every host.
+
+    Drawn as uint32 (the stream depends on the dtype), kept as an array of uint16: an array is
+    no container for the garbage collector, where 4,096 robots' lists of 1,024 ints were
+    millions of items to walk at every full collection.
+    """
+
+    __slots__ = ("_rng", "_block", "_pos")
+
+    def __init__(self, seed: int, index: int) -> None:
+        self._rng = robot_rng(seed, index)
+        self._block = array("H")
+        self._pos = 0
+
+    def __call__(self) -> int:
+        if self._pos >= len(self._block):
+            block = array("H")
+            block.frombytes(self._rng.integers(0, 65536, size=_RAND_BLOCK, dtype=np.uint32).astype(np.ushort).tobytes())
+            self._block = block
+            self._pos = 0
+        value = self._block[self._pos]
+        self._pos += 1
+        return value
+
+
 class SimClock:
     """The tick counter shared by every SimHal of one simulation."""
 
@@ -76,9 +104,7 @@ class SimHal(Hal):
         self._cmd_led = cmd_led
         self._v_limit = int(v_limit)
         self._w_limit = int(w_limit)
-        self._rng = robot_rng(seed, index)
-        self._rand_block = array("H")
-        self._rand_pos = 0
+        self._rand = RandStream(seed, index)
         self.frame: SensorFrame = SensorFrame()
         self.store = store if store is not None else bytearray()
         self.store_capacity = STORE_CAPACITY
@@ -124,17 +150,7 @@ class SimHal(Hal):
         return self._clock.tick
 
     def rand(self) -> int:
-        if self._rand_pos >= len(self._rand_block):
-            # Drawn as uint32 (the stream depends on the dtype), kept as an array of uint16: an
-            # array is no container for the garbage collector, where 4,096 robots' lists of
-            # 1,024 ints were millions of items to walk at every full collection.
-            block = array("H")
-            block.frombytes(self._rng.integers(0, 65536, size=_RAND_BLOCK, dtype=np.uint32).astype(np.ushort).tobytes())
-            self._rand_block = block
-            self._rand_pos = 0
-        value = self._rand_block[self._rand_pos]
-        self._rand_pos += 1
-        return value
+        return self._rand()
 
     # -- actuators ---------------------------------------------------------------------
 
