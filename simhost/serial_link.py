@@ -190,7 +190,7 @@ class SerialTransport(FrameTransport):
         self._frames: deque[tuple[int, bytes]] = deque()
         self._sink = self._append
         self._frame = bytearray(framing.MAX_WIRE)
-        self._out = bytearray()
+        self._out = bytearray(b"\x00")  # a delimiter first: the other end resyncs at once
         self._fd = self._fileno(port)
         self.flips = (ByteFlipper(flip, flip_seed, 0), ByteFlipper(flip, flip_seed, 1)) if flip > 0 else None
         self.flipping = self.flips is not None  # False: bytes pass untouched (the plant's boot and upload)
@@ -282,7 +282,7 @@ class SerialTransport(FrameTransport):
         self._fd = self._fileno(port)
         self._prepare(port)
         self.decoder.reset()
-        self._out.clear()
+        self._out[:] = b"\x00"
         self._cut_since = None
         self.reopens += 1
         self._last_rx = time.monotonic()
@@ -503,3 +503,194 @@ def open_serial(url: str, baudrate: int = 1_000_000, *, reopen_s: float | None =
     port = open_port(url, baudrate, **kw)
     return SerialTransport(port, url, baudrate, opener=lambda: open_port(url, baudrate, **kw), reopen_s=reopen_s,
                            silence_s=silence_s, flip=flip, flip_seed=flip_seed)
+
+
+class NodeThread:
+    """A `simhost.node.NodeGroup` serving on `transport` in a daemon thread: the nodes at the other
+    end of an in-process line (`lcn run --host serial` with local nodes).
+
+    It runs until every node got the plant's NMT stop, or `stop()`; `error` holds what ended it
+    otherwise (a LinkError when its line was cut and not reopened).
+    """
+
+    def __init__(self, transport: FrameTransport, node_ids: list[int], controller: str) -> None:
+        from simhost.node import NodeGroup
+
+        self.transport = transport
+        self.group = NodeGroup(transport, node_ids, controller)
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._serve, name="lcn-serial-nodes", daemon=True)
+
+    def start(self) -> NodeThread:
+        self.thread.start()
+        return self
+
+    def _serve(self) -> None:
+        recv = self.transport.recv
+        dispatch = self.group.dispatch
+        nodes = list(self.group.nodes.values())
+        stop = self._stop
+        quiet = 0
+        try:
+            while not stop.is_set():
+                frame = recv(0.05)
+                if frame is not None:
+                    dispatch(*frame)
+                    quiet += 1
+                    if quiet < 64:
+                        continue
+                quiet = 0
+                for node in nodes:
+                    node.idle()
+                if all(n.stopped for n in nodes):
+                    break
+        except BaseException as exc:  # reported by whoever joins the thread
+            self.error = exc
+        finally:
+            flush = getattr(self.transport, "flush", None)
+            if flush is not None:
+                try:
+                    flush()
+                except LinkError:
+                    pass
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Ask the thread to end and wait for it (up to timeout_s)."""
+        self._stop.set()
+        self.join(timeout_s)
+
+    def join(self, timeout_s: float = 5.0) -> bool:
+        """Wait for the thread (the plant's NMT stop ends it); True if it ended."""
+        if self.thread.is_alive():
+            self.thread.join(timeout_s)
+        return not self.thread.is_alive()
+
+    @property
+    def nodes(self) -> dict:
+        return self.group.nodes
+
+
+class NullModem:
+    """A null-modem cable between two socket:// clients: a TCP server on `host` (127.0.0.1) that
+    passes every byte one client sends to the other, in order.
+
+    A third client is turned away; bytes sent while the other end is not connected are dropped
+    (counted in `dropped`), as on a cable with one end unplugged. Either end may leave and come
+    back. `port=0` picks a free port (`self.port`). `cut()` disconnects both ends (a pulled
+    cable; they may reconnect). Runs in a daemon thread until `close()`.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
+        import selectors
+
+        self._selectors = selectors
+        try:
+            self.server = socket.create_server((host, port))
+        except OSError as exc:
+            raise InitError(f"null modem on {host}:{port}: cannot listen: {exc.strerror or exc}") from exc
+        self.server.setblocking(False)
+        self.host, self.port = self.server.getsockname()[:2]
+        self.url = f"socket://{self.host}:{self.port}"
+        self.clients: list[socket.socket] = []
+        self.passed = 0
+        self.dropped = 0
+        self.refused = 0
+        self.connections = 0
+        self._lock = threading.Lock()
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._cut = False
+        self._closing = False
+        self.thread = threading.Thread(target=self._serve, name="lcn-null-modem", daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        sel = self._selectors.DefaultSelector()
+        sel.register(self.server, self._selectors.EVENT_READ)
+        sel.register(self._wake_r, self._selectors.EVENT_READ)
+        try:
+            while not self._closing:
+                for key, _ in sel.select(0.5):
+                    s = key.fileobj
+                    if s is self._wake_r:
+                        self._wake_r.recv(64)
+                        if self._cut:
+                            self._cut = False
+                            for c in list(self.clients):
+                                self._drop(sel, c)
+                    elif s is self.server:
+                        self._accept(sel)
+                    else:
+                        self._pass(sel, s)  # type: ignore[arg-type]
+        finally:
+            for c in list(self.clients):
+                self._drop(sel, c)
+            sel.close()
+            self.server.close()
+
+    def _accept(self, sel) -> None:
+        try:
+            conn, _ = self.server.accept()
+        except OSError:
+            return
+        if len(self.clients) >= 2:
+            self.refused += 1
+            conn.close()
+            return
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        conn.settimeout(2.0)  # a client that stops reading is dropped, not waited for
+        with self._lock:
+            self.clients.append(conn)
+            self.connections += 1
+        sel.register(conn, self._selectors.EVENT_READ)
+
+    def _drop(self, sel, conn: socket.socket) -> None:
+        try:
+            sel.unregister(conn)
+        except (KeyError, ValueError):
+            pass
+        with self._lock:
+            if conn in self.clients:
+                self.clients.remove(conn)
+        try:
+            conn.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        conn.close()
+
+    def _pass(self, sel, conn: socket.socket) -> None:
+        try:
+            data = conn.recv(65536)
+        except OSError:
+            data = b""
+        if not data:
+            self._drop(sel, conn)
+            return
+        others = [c for c in self.clients if c is not conn]
+        if not others:
+            self.dropped += len(data)
+            return
+        for other in others:
+            try:
+                other.sendall(data)
+                self.passed += len(data)
+            except OSError:
+                self._drop(sel, other)
+
+    def cut(self) -> None:
+        """Disconnect both ends now (they see their socket closed; they may connect again)."""
+        self._cut = True
+        self._wake_w.send(b"x")
+
+    def close(self) -> None:
+        self._closing = True
+        self._wake_w.send(b"x")
+        self.thread.join(5.0)
+        self._wake_r.close()
+        self._wake_w.close()
+
+    def __enter__(self) -> NullModem:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -35,12 +35,16 @@ COMMANDS = (
      "Measure the closed loop's ticks/s and robot-steps/s at 8, 64, 512 and 4,096 robots (HRSF hard-coded, arena "
      "scaled to the paper's density), split into sensors, firmware, physics and metrics, against a bare pymunk loop; "
      "peak memory; a table, and --json."),
-    ("node", "node", "run one robot's firmware as a CAN node (hardware in the loop)",
-     "Run one robot's firmware (or a few) as a node on a CAN bus: it takes its configuration and Q-table from the "
-     "plant (lcn run --host can --nodes external), steps on every SYNC and answers DRIVE until the plant stops it."),
+    ("node", "node", "run one robot's firmware as a CAN or serial node (hardware in the loop)",
+     "Run one robot's firmware (or a few) as a node on a CAN bus or a serial line (--serial-port): it takes its "
+     "configuration and Q-table from the plant (lcn run --host can|serial --nodes external), steps on every SYNC and "
+     "answers DRIVE until the plant stops it."),
     ("can-hub", "can_hub", "serve a socketcand CAN hub on 127.0.0.1",
      "Serve a socketcand-protocol CAN hub: every frame a client sends reaches every other client on the same "
      "channel. Nodes in other processes join with python-can (interface=socketcand, host, port, channel=can0)."),
+    ("serial-pair", "serial_pair", "serve a null-modem serial line on 127.0.0.1 (two socket:// ends)",
+     "Serve a null-modem cable for pyserial's socket:// URLs: every byte one end sends reaches the other. Run the "
+     "plant (lcn run --host serial --nodes external) and the nodes (lcn node --serial-port) at its two ends."),
 )
 
 

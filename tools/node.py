@@ -1,13 +1,18 @@
-"""`lcn node`: one robot's firmware as its own process, a hardware-in-the-loop node on a CAN bus.
+"""`lcn node`: one robot's firmware as its own process, a hardware-in-the-loop node on a CAN bus
+or at the end of a serial line.
 
     lcn node --node-id 3 --controller hrsf-hardcoded --can-interface socketcand --can-option port=29536
+    lcn node --node-id 1-8 --controller hrsf-hardcoded --serial-port socket://127.0.0.1:29540
 
 The node announces itself (HEARTBEAT boot), takes its configuration and Q-table from the plant
-(`lcn run --host can --nodes external` on the same bus), then steps its controller once per
+(`lcn run --host can --nodes external` on the same bus, or `lcn run --host serial --nodes
+external` at the other end of the line), then steps its controller once per
 SYNC and answers DRIVE, until the plant's NMT stop (or Ctrl-C). `--node-id` takes a list or
 range (`1-8`) to run several nodes in one process. It prints one line per node at the end:
 steps, SYNCs left unanswered because a reading was lost, malformed frames, restarts, faults.
-Malformed frames are logged (the first ones one by one) and dropped.
+Malformed frames are logged (the first ones one by one) and dropped. Over a serial line, a cut
+(the port closes, the peer goes away) is one line and the node reopens the port every second;
+the plant's watchdog stops its robot meanwhile.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -23,6 +28,7 @@ from hal import wire
 from hal.errors import InitError
 from simhost.node import NodeGroup
 from tools.canopts import add_can_arguments, open_bus
+from tools.serialopts import DEFAULT_BAUD, add_serial_arguments, check_baud, open_port_of, used_can_option
 
 
 def parse_ids(text: str) -> list[int]:
@@ -51,13 +57,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, metavar="S", help="give up after S seconds in all (default: never)")
     p.add_argument("--quiet", action="store_true", help="log only errors")
     add_can_arguments(p)
+    add_serial_arguments(p)
+
+
+def open_link(args: argparse.Namespace):
+    """The CAN bus or (with --serial-port) the serial line the options name."""
+    if args.serial_port is None:
+        if args.baud != DEFAULT_BAUD:
+            raise InitError("--baud is a serial-line option: add --serial-port URL")
+        return open_bus(args)
+    can = used_can_option(args)
+    if can:
+        raise InitError(f"{can} is a CAN-bus option; with --serial-port the node talks over that line")
+    check_baud(args)
+    return open_port_of(args)
 
 
 def main(args: argparse.Namespace) -> int:
     ids = parse_ids(args.node_id)
     logging.basicConfig(level=logging.ERROR if args.quiet else logging.WARNING,
                         format="lcn node: %(message)s", stream=sys.stderr)
-    bus = open_bus(args)
+    bus = open_link(args)
     try:
         group = NodeGroup(bus, ids, args.controller)
         print(f"lcn node {args.node_id}: {args.controller} on {bus.name}, waiting for the plant", file=sys.stderr,

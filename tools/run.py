@@ -19,6 +19,13 @@ processes (``--nodes external``). summary.json then has a ``link`` section (fram
 load, deadlines missed, watchdog stops, malformed frames, faults injected, per node), and
 ``--can-log FILE`` writes every frame (.log candump, .asc, .blf) stamped in simulated time.
 
+``--host serial`` runs the same lockstep over a serial line (simhost.serial_link, COBS frames):
+with ``--nodes local`` the nodes run in a thread of this process at the other end of a pty pair
+(no ``--serial-port``); with ``--nodes external`` the plant opens ``--serial-port URL`` and waits
+for `lcn node --serial-port` (or robots) at the other end. The ``link`` section then says the
+port, bytes, frames, refused frames and line load at ``--baud``; ``--fault-flip P`` corrupts
+each byte on the line with probability P.
+
 Host code; must not be imported by simhost, firmware or hal.
 """
 
@@ -28,6 +35,7 @@ import argparse
 import csv
 import json
 import logging
+import math
 import sys
 from pathlib import Path
 
@@ -40,8 +48,10 @@ from simhost.scenario import Scenario, ScenarioError, load_scenario
 from hal.errors import InitError
 from simhost.plant import BusPlant
 from simhost.sim import RunResult, Simulation
-from simhost.transport import FaultSpec
+from simhost.serial_link import NodeThread, SerialTransport, pty_pair
+from simhost.transport import FaultSpec, FrameTransport
 from tools.canopts import add_can_arguments, channel_of, open_bus
+from tools.serialopts import DEFAULT_BAUD, add_serial_arguments, check_baud, open_port_of, used_can_option
 from tools.plot import save_final_png, save_gif
 from tools.progress import ProgressBar
 
@@ -67,11 +77,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gif", action="store_true", help="also write run.gif, an animation of the recorded frames")
     p.add_argument("--no-png", action="store_true", help="skip final.png (faster for batch runs)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    h = p.add_argument_group("hardware in the loop (--host can)")
-    h.add_argument("--host", choices=("sim", "can"), default="sim",
-                   help="sim: firmware in this process (default); can: every robot's firmware on a node over a CAN bus")
+    h = p.add_argument_group("hardware in the loop (--host can, --host serial)")
+    h.add_argument("--host", choices=("sim", "can", "serial"), default="sim",
+                   help="sim: firmware in this process (default); can: every robot's firmware on a node over a CAN bus; "
+                        "serial: the same over a serial line")
     h.add_argument("--nodes", choices=("local", "external"), default="local",
-                   help="local: the nodes run in this process (default); external: `lcn node` processes on the bus")
+                   help="local: the nodes run in this process (default; serial: across a pty pair); external: "
+                        "`lcn node` processes (or robots) on the bus or at the other end of --serial-port")
     h.add_argument("--deadline-ms", type=float, default=1000.0, metavar="MS",
                    help="external nodes: how long a tick waits for every DRIVE (default 1000)")
     h.add_argument("--watchdog-ticks", type=int, default=0, metavar="T",
@@ -86,7 +98,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="probability that a frame is delayed by --fault-delay (default 0.05)")
     h.add_argument("--fault-duplicate", type=float, default=0.0, metavar="P",
                    help="send each frame twice with probability P")
+    h.add_argument("--fault-flip", type=float, default=0.0, metavar="P",
+                   help="--host serial: corrupt each byte on the line (one bit) with probability P, both directions")
     add_can_arguments(p)
+    add_serial_arguments(p)
 
 
 def resolve_scenario(args: argparse.Namespace) -> Scenario:
@@ -180,49 +195,164 @@ def summary_line(result: RunResult, out: Path) -> str:
 
 _HIL_DEFAULTS = {"nodes": "local", "deadline_ms": 1000.0, "watchdog_ticks": 0, "boot_timeout": 10.0, "can_log": None,
                  "fault_drop": 0.0, "fault_delay": 0, "fault_delay_p": 0.05, "fault_duplicate": 0.0,
-                 "can_interface": "virtual", "can_channel": None, "can_option": []}
+                 "can_interface": "virtual", "can_channel": None, "can_option": [],
+                 "fault_flip": 0.0, "serial_port": None, "baud": DEFAULT_BAUD}
+_SERIAL_ONLY = ("serial_port", "baud", "fault_flip")
 
 
-def build_plant(args: argparse.Namespace, sc: Scenario, stores: bytes | None) -> BusPlant:
-    """The HIL plant the options describe, its nodes booted and configured."""
+def _option(key: str) -> str:
+    return "--" + key.replace("_", "-")
+
+
+def check_hil_options(args: argparse.Namespace) -> None:
+    """One line for options that make no sense together (`lcn` exits 2)."""
+    if args.host == "sim":
+        used = [k for k, v in _HIL_DEFAULTS.items() if getattr(args, k) != v]
+        if used:
+            raise ScenarioError(f"{_option(used[0])} is a hardware-in-the-loop option: add --host can (or --host serial)")
+        return
     if args.record_io:
-        raise InitError("--record-io records the in-process HAL; run it without --host can")
-    if args.nodes == "external" and args.can_interface == "virtual":
-        raise InitError("--nodes external: python-can's virtual bus lives in one process; use --can-interface "
-                        "socketcand with `lcn can-hub`, or a real bus")
+        raise InitError(f"--record-io records the in-process HAL; run it without --host {args.host}")
+    if args.deadline_ms <= 0 or args.boot_timeout <= 0:
+        raise InitError("--deadline-ms and --boot-timeout must be positive")
+    if args.host == "can":
+        used = [k for k in _SERIAL_ONLY if getattr(args, k) != _HIL_DEFAULTS[k]]
+        if used:
+            raise InitError(f"{_option(used[0])} is a serial-line option: use --host serial")
+        if args.nodes == "external" and args.can_interface == "virtual":
+            raise InitError("--nodes external: python-can's virtual bus lives in one process; use --can-interface "
+                            "socketcand with `lcn can-hub`, or a real bus")
+        return
+    can = used_can_option(args)
+    if can:
+        raise InitError(f"{can} is a CAN-bus option; --host serial takes --serial-port and --baud")
+    check_baud(args)
+    if not (math.isfinite(args.fault_flip) and 0.0 <= args.fault_flip <= 1.0):
+        raise InitError(f"--fault-flip: a probability 0..1, got {args.fault_flip!r}")
+    if args.nodes == "local" and args.serial_port:
+        raise InitError("--serial-port: with --nodes local the nodes run in this process across a pty pair made for "
+                        "the run; to use a port add --nodes external and start `lcn node --serial-port URL` (or a "
+                        "robot) at its other end")
+    if args.nodes == "external" and not args.serial_port:
+        raise InitError("--host serial --nodes external: give the plant's end with --serial-port URL (/dev/ttyUSB0, "
+                        "socket://HOST:PORT, ...)")
+
+
+class Line:
+    """The plant's end of the link, and the local nodes': a bus handle the plant steps (CAN) or a
+    NodeThread at the other end of a pty pair (serial)."""
+
+    def __init__(self, transport: FrameTransport, local: FrameTransport | None = None,
+                 thread: NodeThread | None = None) -> None:
+        self.transport = transport
+        self.local = local
+        self.thread = thread
+        self.serial = transport if isinstance(transport, SerialTransport) else None
+
+    def finish(self) -> None:
+        """Send what is buffered and let the local nodes' thread end (after the plant's NMT stop)."""
+        if self.serial is not None:
+            self.serial.flush()
+        if self.thread is not None and not self.thread.join(5.0):
+            print("lcn run: warning: the local nodes did not stop within 5 s", file=sys.stderr)
+
+    def close(self) -> None:
+        self.transport.close()
+        if self.local is not None:
+            self.local.close()
+        if self.thread is not None:
+            self.thread.stop()
+            self.thread.transport.close()
+
+
+def open_line(args: argparse.Namespace, sc: Scenario) -> Line:
+    """Open the link the options describe; with local nodes, their end too."""
+    if args.host == "can":
+        channel = channel_of(args)
+        plant_bus = open_bus(args, channel)
+        try:
+            return Line(plant_bus, open_bus(args, channel) if args.nodes == "local" else None)
+        except BaseException:
+            plant_bus.close()
+            raise
+    kw = {"flip": args.fault_flip, "flip_seed": sc.seed}
+    if args.nodes == "external":
+        plant_end = open_port_of(args, silence_s=max(2.0, 2 * args.deadline_ms / 1000.0), **kw)
+        plant_end.flipping = False  # until the run starts: the boot and the configuration get through
+        return Line(plant_end)
+    path, master = pty_pair()
+    try:
+        plant_end = open_port_of(args, path, **kw)
+    except BaseException:
+        master.close()
+        raise
+    plant_end.flipping = False
+    nodes_end = SerialTransport(master, f"pty master of {path}", args.baud, reopen_s=None)
+    return Line(plant_end, thread=NodeThread(nodes_end, list(range(1, sc.robots + 1)), sc.controller).start())
+
+
+def build_plant(args: argparse.Namespace, sc: Scenario, stores: bytes | None, line: Line) -> BusPlant:
+    """The HIL plant the options describe over `line`, its nodes booted and configured."""
     faults = FaultSpec(drop=args.fault_drop, delay_ticks=args.fault_delay, delay_p=args.fault_delay_p,
                        duplicate=args.fault_duplicate, seed=sc.seed)
     faults.validate()
-    if args.deadline_ms <= 0 or args.boot_timeout <= 0:
-        raise InitError("--deadline-ms and --boot-timeout must be positive")
-    channel = channel_of(args)
-    plant_bus = open_bus(args, channel)
-    node_bus = None
-    try:
-        node_bus = open_bus(args, channel) if args.nodes == "local" else None
-        return BusPlant(sc, plant_bus, local_transport=node_bus, stores=stores, deadline_s=args.deadline_ms / 1000.0,
-                        watchdog_ticks=args.watchdog_ticks, boot_timeout_s=args.boot_timeout,
-                        bitrate=args.can_bitrate, can_log=args.can_log, faults=faults)
-    except BaseException:
-        plant_bus.close()
-        if node_bus is not None:
-            node_bus.close()
-        raise
+    return BusPlant(sc, line.transport, local_transport=line.local, stores=stores, deadline_s=args.deadline_ms / 1000.0,
+                    watchdog_ticks=args.watchdog_ticks, boot_timeout_s=args.boot_timeout,
+                    bitrate=args.can_bitrate, can_log=args.can_log, faults=faults)
 
 
-def link_line(link: dict) -> str:
-    b = link["bus"]
-    line = (f"bus {link['transport']} ({link['nodes']} nodes): {b['frames']:,} frames, {link['frames_per_wall_s']:,.0f}"
-            f" frames/s wall; in simulated time {b['frames_per_s']:,.0f} frames/s = {100 * b['load']:.1f}% of "
-            f"{link['bitrate'] / 1e6:g} Mbit/s; {link['missed_deadlines']} deadline(s) missed, "
-            f"{link['watchdog_stops']} watchdog stop(s), {link['late_frames']} late, {link['repeated_frames']} repeated, "
-            f"{link['malformed_frames']} malformed frame(s), {link['restarts']} node restart(s)")
+def _node_side(nodes: dict) -> dict:
+    """What the nodes of this process counted (NodeRunner by id)."""
+    return {
+        "incomplete_syncs": sum(r.incomplete for r in nodes.values()),
+        "repeated_syncs": sum(r.repeated_syncs for r in nodes.values()),
+        "malformed_frames": sum(r.hal.bad_frames for r in nodes.values()),
+    }
+
+
+def serial_link(link: dict, line: Line, wall_s: float | None) -> dict:
+    """The plant's link summary for a serial line: the line's counts and load instead of CAN's bits."""
+    assert line.serial is not None
+    bus = link["bus"]
+    for key in ("bits", "mean_bits_per_frame", "peak_tick_bits", "peak_tick", "bitrate", "load"):
+        bus.pop(key, None)
+    for m in bus["messages"].values():
+        m.pop("bits", None)
+    link.pop("bitrate", None)
+    link.update(host="serial", nodes="local" if line.thread else "external", transport=line.serial.name)
+    link["serial"] = line.serial.summary(bus.get("sim_seconds"), wall_s)
+    if line.thread is not None:
+        link["node_side"] = _node_side(line.thread.nodes)
+    return link
+
+
+def _hil_tail(link: dict) -> str:
+    line = (f"{link['missed_deadlines']} deadline(s) missed, {link['watchdog_stops']} watchdog stop(s), "
+            f"{link['late_frames']} late, {link['repeated_frames']} repeated, {link['malformed_frames']} malformed "
+            f"frame(s), {link['restarts']} node restart(s)")
     f = link.get("faults")
     if f:
         line += (f"; faults injected: {f['dropped_to_nodes'] + f['dropped_from_nodes']:,} dropped, "
                  f"{f['delayed_to_nodes'] + f['delayed_from_nodes']:,} delayed, "
                  f"{f['duplicated_to_nodes'] + f['duplicated_from_nodes']:,} duplicated")
     return line
+
+
+def link_line(link: dict) -> str:
+    b = link["bus"]
+    if link["host"] == "serial":
+        s = link["serial"]
+        line = (f"line {link['transport']} ({link['nodes']} nodes, {s['baudrate']:,} baud 8N1): {b['frames']:,} "
+                f"frames, {link['frames_per_wall_s']:,.0f} frames/s wall; {s['bytes_out']:,} bytes to the nodes, "
+                f"{s['bytes_in']:,} from them = {100 * s.get('load_out', 0):.1f}% / {100 * s.get('load_in', 0):.1f}% "
+                f"of the line in simulated time; {s['refused_frames']:,} frame(s) refused, {s['skipped_bytes']:,} "
+                f"byte(s) skipped, {s['cuts']} cut(s), {s['reopens']} reopen(s); ")
+        if "flip_p" in s:
+            line += f"{s['flipped_out'] + s['flipped_in']:,} byte(s) flipped; "
+        return line + _hil_tail(link)
+    return (f"bus {link['transport']} ({link['nodes']} nodes): {b['frames']:,} frames, {link['frames_per_wall_s']:,.0f}"
+            f" frames/s wall; in simulated time {b['frames_per_s']:,.0f} frames/s = {100 * b['load']:.1f}% of "
+            f"{link['bitrate'] / 1e6:g} Mbit/s; " + _hil_tail(link))
 
 
 def write_uploaded_tables(out: Path, sc: Scenario, blobs: list[bytes | None]) -> list[Path]:
@@ -246,14 +376,11 @@ def main(args: argparse.Namespace) -> int:
     sc = resolve_scenario(args)
     if args.record_every < 1:
         raise ScenarioError(f"--record-every must be >= 1, got {args.record_every}")
-    if args.host == "sim":
-        used = [k for k, v in _HIL_DEFAULTS.items() if getattr(args, k) != v]
-        if used:
-            raise ScenarioError(f"--{used[0].replace('_', '-')} is a hardware-in-the-loop option: add --host can")
+    check_hil_options(args)
     out = Path(args.out) if args.out else Path("runs") / f"{sc.controller}-{sc.seed}"
     stores = boot_table(sc, args.qtable)
-    if args.host == "can":
-        return main_can(args, sc, out, stores)
+    if args.host != "sim":
+        return main_hil(args, sc, out, stores)
     sim = Simulation(sc, stores=stores, record_io=bool(args.record_io))
     if args.verbose:
         size = sim.state_bytes()
@@ -280,23 +407,40 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def main_can(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | None) -> int:
-    """`lcn run --host can`: the trial in lockstep with nodes over a CAN bus."""
+def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | None) -> int:
+    """`lcn run --host can|serial`: the trial in lockstep with nodes over a CAN bus or a serial line."""
     logging.basicConfig(level=logging.WARNING, format="lcn run: %(message)s", stream=sys.stderr)
     if args.nodes == "external":
-        print(f"lcn run: waiting for {sc.robots} node(s) on {args.can_interface} (start them with `lcn node --node-id "
-              f"1-{sc.robots} --controller {sc.controller} ...`)", file=sys.stderr, flush=True)
-    plant = build_plant(args, sc, stores)
+        where, how = ((args.serial_port, "--serial-port OTHER_END") if args.host == "serial"
+                      else (args.can_interface, "..."))
+        print(f"lcn run: waiting for {sc.robots} node(s) on {where} (start them with `lcn node --node-id "
+              f"1-{sc.robots} --controller {sc.controller} {how}`)", file=sys.stderr, flush=True)
+    line = open_line(args, sc)
     try:
-        bar = ProgressBar(sc.ticks, f"{sc.controller} seed {sc.seed} over CAN", unit="ticks",
+        plant = build_plant(args, sc, stores, line)
+    except BaseException:
+        line.close()
+        raise
+    try:
+        bar = ProgressBar(sc.ticks, f"{sc.controller} seed {sc.seed} over {args.host}", unit="ticks",
                           enabled=None if not args.quiet else False)
+        if line.serial is not None:
+            line.serial.flipping = args.fault_flip > 0  # the run's bytes, not the boot's nor the upload's
         result = plant.run(record_every=args.record_every, progress=lambda done, total: bar.update(done))
         bar.close()
+        if line.serial is not None:
+            line.serial.flipping = False
         blobs = plant.upload_stores() if hasattr(CONTROLLERS[sc.controller], "RL_ACTIONS") else []
         plant.finish()
+        line.finish()
     finally:
         plant.close()
+        line.close()
     link = plant.link_summary(result.wall_s)
+    if line.serial is not None:
+        link = serial_link(link, line, result.wall_s)
+    if line.thread is not None and line.thread.error is not None:
+        print(f"lcn run: warning: the local nodes ended early: {line.thread.error}", file=sys.stderr)
     for fault in result.faults:
         print(fault.line(), file=sys.stderr)
     paths = write_outputs(out, result, plant, png=not args.no_png, extra={"link": link})

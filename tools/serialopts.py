@@ -1,0 +1,47 @@
+"""The command-line options that choose a serial line, shared by `lcn run --host serial` and `lcn node`.
+
+    --serial-port URL   anything pyserial opens: /dev/ttyUSB0, /dev/pts/3, COM3, socket://HOST:PORT,
+                        rfc2217://HOST:PORT, loop://
+    --baud B            the line's bit rate (default 1,000,000; ptys and sockets ignore it, the
+                        line-load figures use it)
+
+Host code; must not be imported by simhost, firmware or hal.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from hal.errors import InitError
+from simhost.serial_link import SerialTransport, open_serial
+
+DEFAULT_BAUD = 1_000_000
+
+
+def add_serial_arguments(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
+    g = p.add_argument_group("serial line (pyserial)")
+    g.add_argument("--serial-port", metavar="URL",
+                   help="the serial port: /dev/ttyUSB0, a pty path, socket://HOST:PORT, rfc2217://HOST:PORT, ...")
+    g.add_argument("--baud", type=int, default=DEFAULT_BAUD, metavar="B",
+                   help=f"the line's bit rate, 8N1 (default {DEFAULT_BAUD}); also the line-load figures' rate")
+    return g
+
+
+def check_baud(args: argparse.Namespace) -> None:
+    if args.baud <= 0:
+        raise InitError(f"--baud must be a positive bit rate, got {args.baud}")
+
+
+def used_can_option(args: argparse.Namespace) -> str | None:
+    """The first CAN-bus option given away from its default (they mean nothing on a serial line)."""
+    defaults = {"can_interface": "virtual", "can_channel": None, "can_bitrate": 1_000_000, "can_option": []}
+    for key, default in defaults.items():
+        if getattr(args, key, default) != default:
+            return "--" + key.replace("_", "-")
+    return None
+
+
+def open_port_of(args: argparse.Namespace, url: str | None = None, **kw) -> SerialTransport:
+    """Open the port the options name (`url` overrides theirs)."""
+    check_baud(args)
+    return open_serial(url or args.serial_port, args.baud, **kw)
