@@ -8,6 +8,7 @@ host (simhost.node adds logging, the simulator's rand() and the controller regis
    parameters) and, if it says so, a KIND_STORE transfer (the Q-table blob), each answered
    with XFER_ACK(status); then `boot_controller(node)` (the owner's function: it builds the
    controller from `node.config` and `node.hal`, and returns it) and HEARTBEAT(ready);
+   `configure(blob, n, store, store_n)` does the same from a blob the owner holds (lcn bridge);
 3. running: on SYNC(t) with every reading of tick t in, one `step()` and DRIVE(t); a SYNC with
    a reading missing is left unanswered (`incomplete`), a repeated SYNC(t) is not stepped twice;
    HEARTBEAT(running) every `heartbeat_steps` steps;
@@ -170,18 +171,40 @@ class Node:
         n = wire.encode(wire.M_XFER_ACK, v, self.buf)
         self.send(self.id_xfer, self.buf, n)
 
+    def _take_config(self, buf, n):
+        """Parse and check a configuration blob; set the motor limits. XFER_OK or a refusal."""
+        status = self.config.parse(buf, n)
+        if status == XFER_OK and not self.config.name_is(self.name):
+            status = XFER_WRONG_CONTROLLER
+        if status == XFER_OK:
+            self.hal.v_limit = self.config.v_limit
+            self.hal.w_limit = self.config.w_limit
+            self.hal.store_len = 0
+        return status
+
+    def configure(self, blob, n, store, store_n):
+        """Configure and boot from a blob held here, not transferred (a brain that configures its
+        own controller: lcn bridge), with the checks of a KIND_CONFIG transfer (and KIND_STORE
+        when store_n > 0). Returns XFER_OK, or the refusal code (kept in `code`); a controller
+        that faults at boot is reported through on_fault and leaves `controller` None."""
+        status = self._take_config(blob, n)
+        if status == XFER_OK and store_n != self.config.store_len:
+            status = XFER_BAD_CONFIG
+        if status == XFER_OK and store_n and not self.hal.set_store(store, store_n):
+            status = XFER_BAD_STORE
+        if status != XFER_OK:
+            self.code = status
+            return status
+        self._boot()
+        return XFER_OK
+
     def _transfer_done(self):
         rx = self.rx
         kind = rx.done
         status = rx.status
         if status == XFER_OK and kind == KIND_CONFIG:
-            status = self.config.parse(rx.buf, rx.length)
-            if status == XFER_OK and not self.config.name_is(self.name):
-                status = XFER_WRONG_CONTROLLER
+            status = self._take_config(rx.buf, rx.length)
             if status == XFER_OK:
-                self.hal.v_limit = self.config.v_limit
-                self.hal.w_limit = self.config.w_limit
-                self.hal.store_len = 0
                 self._ack(kind, status, rx.length)
                 if self.config.store_len == 0:
                     self._boot()

@@ -1,0 +1,295 @@
+"""The body side of `lcn bridge`: the I/O loop a robot runs when its brain is a laptop.
+
+The laptop runs the controller (hal.link.LinkHal behind hal.node.Node); the robot is its body,
+the Webots remote-control pattern. Each control tick t the robot
+
+1. reads its sensors through its `Board`: floor A, B, C, contact bits, pose, cluster size and
+   coverage, neighbour distances;
+2. sends FLOOR, POSE, TRACK and its NEIGHBORS frames (seq = t & 255, node = its id), then SYNC(t),
+   the end of tick t's readings (hal.wire's catalog, the frames a HIL plant sends);
+3. waits for DRIVE(t) from the brain up to `deadline_ms`, polling its link;
+4. applies it (`set_motors`, `set_led`); without one by the deadline it stops its motors (the
+   watchdog) and counts the miss; then `wait_tick()` and t + 1.
+
+A DRIVE for another tick (the brain answering late) is counted in `late` and dropped. Until the
+brain's first DRIVE the robot *holds* (`hold_ms` > 0): motors off, it sends tick 0 again every
+`hold_ms` without advancing, so a brain that starts after the robot misses nothing and the run is
+the same as the simulator's. `hold_ms=0` streams from the start whatever answers.
+
+Links: `link.send(can_id, buf, n)` transmits one frame and `link.poll(sink)` calls
+`sink(can_id, data, n)` for every frame received since the last call and returns how many (it may
+block briefly, e.g. a UART's read timeout). `SerialLink` is that over a byte stream with COBS and
+CRC-16 framing (hal.framing): a UART, a USB-serial or radio dongle. A CAN board's port gives its
+CAN controller the same two methods.
+
+Several bodies in one host on one bus (a simulator, simhost.sim_robot) share one clock: they
+call `send_readings()` each and a single `send_sync()`, then `poll()`/`on_frame()`, `apply()`
+and `advance()`, which `step()` composes for one robot.
+
+MicroPython-compatible: imports only hal; integers only; nothing is allocated per tick once the
+loop is constructed (buffers and the bound sink are made in __init__).
+"""
+
+from hal import wire
+from hal.compat import const, zeros
+from hal.framing import MAX_WIRE, FrameDecoder, encode_frame
+
+#: Board.ms() counts milliseconds modulo 2**30, as MicroPython's time.ticks_ms() does on a
+#: 32-bit port; the loop takes differences with this mask.
+MS_MASK = const(0x3FFFFFFF)
+NEIGHBORS_MAX = const(255)  # a NEIGHBORS set counts at most 255 distances (u8)
+
+
+class Board:
+    """What a robot's board port implements for `RemoteLoop`; ints in and out, buffers owned by
+    the caller, nothing allocated. The simulator's board is simhost.sim_robot.SimBoard.
+    """
+
+    def read_floor(self, buf3):
+        """Floor light under sensors A (centre), B (left, -45 deg), C (right, +45 deg), each
+        0..1023 (a 10-bit ADC; shift a 12-bit one right by 2), into buf3[0..2]. Return 3."""
+        raise NotImplementedError("this board has no floor sensors")
+
+    def read_contacts(self):
+        """Contact sensor D: bit 0 something within 5 mm of the rim at -45 deg, bit 1 at +45 deg (0..3)."""
+        raise NotImplementedError("this board has no contact sensors")
+
+    def read_pose(self, buf3):
+        """Position F from the robot's localisation (an overhead tracker, odometry): x mm, y mm
+        (0..65535, origin top-left, y down), heading mrad 0..6282, into buf3[0..2]. Return 3.
+        A board without localisation writes zeros (only controllers that never use pose()
+        then behave)."""
+        raise NotImplementedError("this board has no localisation")
+
+    def read_cluster(self, buf2):
+        """The arena tracker's (or the comm sensor's) view of my cluster: buf2[0] robots in my
+        connected cluster, me included (1..65535), buf2[1] its coverage 0..1024. Return 2."""
+        raise NotImplementedError("this board has no cluster information")
+
+    def read_neighbors(self, buf):
+        """Comm/range sensor E: centre distances in mm of robots within 2 r_c, nearest first,
+        at most len(buf) of them, into buf. Return how many."""
+        raise NotImplementedError("this board has no range sensor")
+
+    def set_motors(self, v, w):
+        """Drive: v forward mm/s, w turn mrad/s (positive = right); the board saturates at its limits."""
+        raise NotImplementedError("this board has no motors")
+
+    def set_led(self, color):
+        """Indicator colour, palette index 0..7 (hal.palette; 7: the brain's firmware faulted)."""
+
+    def ms(self):
+        """A millisecond counter modulo 2**30 (MicroPython: time.ticks_ms())."""
+        raise NotImplementedError("this board has no millisecond clock")
+
+    def wait_tick(self):
+        """Return at the start of the next control tick (1 / TICK_HZ after the last one). A real
+        board sleeps out the rest of the period; the simulator steps its physics."""
+
+
+class SerialLink:
+    """Catalog frames over a byte stream (hal.framing: COBS, CRC-16, 0x00-delimited).
+
+    :param stream: has `write(buf, n)` (send buf[0:n]) and `readinto(buf)` (the bytes read, 0 or
+        None when none came within the stream's own timeout): a MicroPython `machine.UART`
+        (`UART(1, 115200, timeout=2)`) as it is; on CPython an adapter (simhost.sim_robot).
+    :param rx_size: bytes read per `readinto` call.
+    """
+
+    def __init__(self, stream, rx_size=64):
+        self.stream = stream
+        self.out = bytearray(MAX_WIRE)
+        self.rx = bytearray(rx_size)
+        self.decoder = FrameDecoder()
+        self.sent = 0
+
+    def send(self, can_id, data, n):
+        m = encode_frame(can_id, data, n, self.out)
+        if m > 0:
+            self.stream.write(self.out, m)
+            self.sent += 1
+
+    def poll(self, sink):
+        n = self.stream.readinto(self.rx)
+        if not n:
+            return 0
+        return self.decoder.feed(self.rx, n, sink)
+
+    def refused(self):
+        """Frames refused by the decoder so far (bad CRC, bad COBS, unknown id, wrong length)."""
+        return self.decoder.refused()
+
+
+class RemoteLoop:
+    """One robot's body on a link, its brain elsewhere; see the module docstring.
+
+    :param board: the `Board`.
+    :param link: `send(can_id, buf, n)` and `poll(sink)` (`SerialLink`, or a CAN port's).
+    :param node_id: this robot's id on the wire, 1..127 (robot index + 1; `lcn bridge --robot-id`).
+    :param deadline_ms: how long a tick waits for DRIVE(t) before the watchdog stops the motors.
+    :param hold_ms: until the brain's first DRIVE, resend tick 0 this often (0: do not hold).
+    :param neighbor_capacity: most neighbour distances read per tick (<= 255).
+    """
+
+    def __init__(self, board, link, node_id, deadline_ms=100, hold_ms=250, neighbor_capacity=32):
+        if node_id < 1 or node_id > wire.NODE_MAX:
+            raise ValueError("node_id must be 1..127")
+        if neighbor_capacity < 1 or neighbor_capacity > NEIGHBORS_MAX:
+            raise ValueError("neighbor_capacity must be 1..255")
+        self.board = board
+        self.link = link
+        self.node_id = node_id
+        self.deadline_ms = deadline_ms
+        self.hold_ms = hold_ms
+        self.holding = 1 if hold_ms > 0 else 0
+        self.v = [0] * 8
+        self.buf = bytearray(8)
+        self.floor = zeros("H", 3)
+        self.pose = zeros("H", 3)
+        self.cluster = zeros("H", 2)
+        self.nb = zeros("H", neighbor_capacity)
+        self.id_floor = wire.can_id(wire.FLOOR, node_id)
+        self.id_pose = wire.can_id(wire.POSE, node_id)
+        self.id_track = wire.can_id(wire.TRACK, node_id)
+        self.id_neighbors = wire.can_id(wire.NEIGHBORS, node_id)
+        self.id_drive = wire.can_id(wire.DRIVE, node_id)
+        self.tick = 0
+        self.got = 0  # DRIVE(tick) has come
+        self.cmd_v = 0
+        self.cmd_w = 0
+        self.cmd_led = 0
+        self.state = 0
+        # counters
+        self.answered = 0  # ticks that got their DRIVE
+        self.missed = 0  # ticks stopped by the watchdog
+        self.late = 0  # DRIVEs for another tick, dropped
+        self.repeats = 0  # tick-0 rounds resent while holding
+        self.bad_readings = 0  # board values outside the catalog's ranges (that frame not sent)
+        self._sink = self.on_frame  # bound once: poll() allocates nothing
+
+    # -- frames out ------------------------------------------------------------------------
+
+    def _send(self, msg, can_id):
+        n = wire.encode(msg, self.v, self.buf)
+        if n < 0:
+            self.bad_readings += 1
+            return
+        self.link.send(can_id, self.buf, n)
+
+    def send_readings(self):
+        """Read the board and send FLOOR, POSE, TRACK and NEIGHBORS of this tick."""
+        board = self.board
+        v = self.v
+        seq = self.tick & 255
+        f = self.floor
+        board.read_floor(f)
+        v[0] = seq
+        v[1] = f[0]
+        v[2] = f[1]
+        v[3] = f[2]
+        v[4] = board.read_contacts()
+        self._send(wire.M_FLOOR, self.id_floor)
+        p = self.pose
+        board.read_pose(p)
+        v[0] = seq
+        v[1] = p[0]
+        v[2] = p[1]
+        v[3] = p[2]
+        self._send(wire.M_POSE, self.id_pose)
+        c = self.cluster
+        board.read_cluster(c)
+        v[0] = seq
+        v[1] = c[0]
+        v[2] = c[1]
+        self._send(wire.M_TRACK, self.id_track)
+        nb = self.nb
+        count = board.read_neighbors(nb)
+        if count > len(nb):
+            count = len(nb)
+        for k in range(wire.neighbor_frames(count)):
+            first = 2 * k
+            v[0] = seq
+            v[1] = count
+            v[2] = first
+            v[3] = nb[first] if first < count else 0
+            v[4] = nb[first + 1] if first + 1 < count else 0
+            self._send(wire.M_NEIGHBORS, self.id_neighbors)
+
+    def send_sync(self):
+        """SYNC(tick): this tick's readings are complete."""
+        self.v[0] = self.tick
+        self._send(wire.M_SYNC, wire.SYNC)
+
+    # -- frames in -------------------------------------------------------------------------
+
+    def on_frame(self, can_id, data, n):
+        """Take one received frame: DRIVE(tick) for this robot sets the command; the rest is ignored."""
+        if can_id != self.id_drive:
+            return
+        v = self.v
+        if wire.decode(wire.M_DRIVE, data, n, v) < 0:
+            return
+        if v[4] != self.tick & 0xFFFF:
+            self.late += 1
+            return
+        if self.got:
+            return  # the same answer twice
+        self.cmd_v = v[0]
+        self.cmd_w = v[1]
+        self.cmd_led = v[2]
+        self.state = v[3]
+        self.got = 1
+
+    def poll(self):
+        """Handle what the link has received; return how many frames."""
+        return self.link.poll(self._sink)
+
+    def wait_drive(self):
+        """Poll until DRIVE(tick) comes, or deadline_ms (hold_ms while holding) has passed; return got."""
+        board = self.board
+        limit = self.hold_ms if self.holding else self.deadline_ms
+        start = board.ms()
+        while not self.got:
+            self.link.poll(self._sink)
+            if ((board.ms() - start) & MS_MASK) >= limit:
+                break
+        return self.got
+
+    # -- actuators and time ------------------------------------------------------------------
+
+    def apply(self):
+        """The tick's command to the motors and LED, or stop (the watchdog) without one; return got."""
+        if self.got:
+            self.board.set_motors(self.cmd_v, self.cmd_w)
+            self.board.set_led(self.cmd_led)
+            return 1
+        self.board.set_motors(0, 0)
+        return 0
+
+    def advance(self):
+        """Count the tick (answered or missed) and move to the next one."""
+        if self.got:
+            self.answered += 1
+        else:
+            self.missed += 1
+        self.holding = 0
+        self.got = 0
+        self.tick += 1
+
+    def step(self):
+        """One tick of one robot; 1 when it advanced, 0 when it is still holding for its brain."""
+        self.send_readings()
+        self.send_sync()
+        self.wait_drive()
+        got = self.apply()
+        if self.holding and not got:
+            self.repeats += 1
+            return 0
+        self.advance()
+        self.board.wait_tick()
+        return 1
+
+    def run(self, ticks=0):
+        """Run `ticks` ticks (0: forever)."""
+        while ticks == 0 or self.tick < ticks:
+            self.step()

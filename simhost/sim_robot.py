@@ -1,0 +1,273 @@
+"""Simulated robot bodies for `lcn bridge`: the pymunk world behind the reference body loop.
+
+`SimBodies` is a `Simulation` without firmware (as simhost.plant.BusPlant is) whose robots each
+run `hal.ports.remote.RemoteLoop`, the very loop a physical robot runs, under CPython with a
+`SimBoard`: a `hal.ports.remote.Board` whose sensors are the tick's `SensorFrame` (the values the
+in-process HAL serves and the plant sends) and whose motors are the simulator's command lists.
+The brains are `lcn bridge` processes (or `simhost.bridge.Bridge` objects), one per robot, at the
+other end of the links. `think()` is one tick of every body: each sends its readings and SYNC(t),
+then they wait together for their DRIVE(t) up to `deadline_ms`; a body without one stops (the
+watchdog). Until every brain has answered once the world holds at tick 0 (`hold_ms`), so the
+brains may start after the bodies. With every DRIVE in time, `run()` gives the in-process
+`trace_sha256`, LEDs and states.
+
+Links, each a hal.ports.remote link (`send(can_id, buf, n)`, `poll(sink)`):
+- serial: `serial_link(port)`: `hal.ports.remote.SerialLink` (the robot's own COBS framing) over a
+  `PortStream` of a pyserial-like port: the master of `simhost.serial_link.pty_pair()` (the
+  bridge opens the slave's path), or one end of a `NullModem` (socket://; the bridge opens the
+  other), or a real port; one per robot;
+- CAN: `TransportLink` over a `FrameTransport` (python-can's virtual bus, the socketcand hub),
+  one shared by every body (`shared=True`): one SYNC per tick for them all, as one bus has one
+  clock.
+
+Must not import tools.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+
+from hal.errors import InitError, LinkTimeout
+from hal.ports.remote import MS_MASK, Board, RemoteLoop, SerialLink
+from simhost.scenario import Scenario
+from simhost.sim import Simulation
+from simhost.transport import FrameTransport
+
+
+class SimBoard(Board):
+    """Robot `index` of `body` as a `Board`: readings from its SensorFrame, motors into its commands."""
+
+    def __init__(self, body: "SimBodies", index: int) -> None:
+        self.body = body
+        self.index = index
+        self.v_limit = body.scenario.v_limit_mm_s
+        self.w_limit = body.scenario.w_limit_mrad_s
+
+    def read_floor(self, buf3) -> int:
+        buf3[0], buf3[1], buf3[2] = self.body.frame.floor[self.index]
+        return 3
+
+    def read_contacts(self) -> int:
+        return self.body.frame.obstacle[self.index]
+
+    def read_pose(self, buf3) -> int:
+        buf3[0], buf3[1], buf3[2] = self.body.frame.pose[self.index]
+        return 3
+
+    def read_cluster(self, buf2) -> int:
+        f = self.body.frame
+        buf2[0] = f.cluster_size[self.index]
+        buf2[1] = f.coverage(self.index)
+        return 2
+
+    def read_neighbors(self, buf) -> int:
+        f = self.body.frame
+        k = self.index
+        n = min(f.nb_count[k], len(buf))
+        s = f.nb_start[k]
+        for m in range(n):
+            buf[m] = f.nb_dist[s + m]
+        return n
+
+    def set_motors(self, v: int, w: int) -> None:
+        k = self.index
+        self.body.cmd_v[k] = max(-self.v_limit, min(self.v_limit, v))  # the motors saturate
+        self.body.cmd_w[k] = max(-self.w_limit, min(self.w_limit, w))
+
+    def set_led(self, color: int) -> None:
+        self.body.cmd_led[self.index] = color
+
+    def ms(self) -> int:
+        return int(time.monotonic() * 1000.0) & MS_MASK
+
+    def wait_tick(self) -> None:
+        """Nothing: the host steps the world once every body has finished its tick."""
+
+
+class PortStream:
+    """A pyserial port (any URL `simhost.serial_link.open_port` takes, or the master `PtyPort` of
+    `simhost.serial_link.pty_pair()`) as the robot loop's byte stream: `write(buf, n)`,
+    `readinto(buf)`, as a MicroPython UART has them.
+
+    Reads never block (the host waits on `fileno()`); once the line is cut (the port raises, a
+    socket:// peer leaves) both do nothing and `closed` is set, as a UART with its cable out.
+    """
+
+    def __init__(self, port) -> None:
+        self.port = port
+        self.closed = False
+        port.timeout = 0
+
+    def fileno(self) -> int:
+        return self.port.fileno()
+
+    def write(self, buf, n: int) -> None:
+        if self.closed:
+            return
+        try:
+            self.port.write(memoryview(buf)[:n])
+        except Exception as exc:
+            self._cut(exc)
+
+    def readinto(self, buf) -> int:
+        if self.closed:
+            return 0
+        try:
+            data = self.port.read(len(buf))
+        except Exception as exc:
+            self._cut(exc)
+            return 0
+        k = len(data)
+        buf[:k] = data
+        return k
+
+    def _cut(self, exc: BaseException) -> None:
+        if not isinstance(exc, (OSError, TimeoutError)) and type(exc).__module__.split(".")[0] != "serial":
+            raise exc
+        self.closed = True
+
+    def close(self) -> None:
+        self.closed = True
+        try:
+            self.port.close()
+        except Exception:  # a port that already failed
+            pass
+
+
+def serial_link(port) -> SerialLink:
+    """The robot loop's COBS link (hal.ports.remote.SerialLink) over a pyserial-like port."""
+    return SerialLink(PortStream(port))
+
+
+class TransportLink:
+    """A `FrameTransport` (a CAN bus) as a robot loop's link; `poll` waits up to `timeout_s`."""
+
+    def __init__(self, transport: FrameTransport, timeout_s: float = 0.002) -> None:
+        self.transport = transport
+        self.timeout_s = timeout_s
+
+    def send(self, can_id: int, data, n: int) -> None:
+        self.transport.send(can_id, bytes(data[:n]))
+
+    def poll(self, sink) -> int:
+        count = 0
+        frame = self.transport.recv(self.timeout_s)
+        while frame is not None:
+            can_id, data = frame
+            sink(can_id, data, len(data))
+            count += 1
+            frame = self.transport.recv(0)
+        return count
+
+
+class SimBodies(Simulation):
+    """The robots of `scenario` as bodies, each running `RemoteLoop` on its link.
+
+    :param links: one link per robot (robot k is node k + 1), or with `shared` one for all.
+    :param deadline_ms: how long a tick waits for every DRIVE(t) (wall clock).
+    :param hold_ms: until every brain has answered once, resend tick 0 this often.
+    :param hold_timeout_s: give up holding after this long (LinkTimeout).
+    """
+
+    def __init__(self, scenario: Scenario, links: list, *, shared: bool = False, deadline_ms: int = 5000,
+                 hold_ms: int = 250, hold_timeout_s: float = 60.0, stores=None) -> None:
+        super().__init__(scenario, stores=stores, firmware=False)
+        n = scenario.robots
+        if len(links) != (1 if shared else n):
+            raise InitError(f"sim bodies: {len(links)} link(s) for {n} robot(s) ({'shared' if shared else 'one each'})")
+        self.links = links
+        self.shared = shared
+        self.deadline_ms = deadline_ms
+        self.hold_ms = hold_ms
+        self.hold_timeout_s = hold_timeout_s
+        self.boards = [SimBoard(self, k) for k in range(n)]
+        self.loops = [RemoteLoop(self.boards[k], links[0 if shared else k], k + 1, deadline_ms, hold_ms,
+                                 neighbor_capacity=255) for k in range(n)]
+        self.holding = hold_ms > 0
+        self.hold_rounds = 0
+        self._fds = {}
+        if not shared:
+            for loop in self.loops:
+                stream = getattr(loop.link, "stream", None)
+                if stream is None or not hasattr(stream, "fileno"):
+                    raise InitError("sim bodies: a link of its own per robot must be serial_link(port) (a port with fileno())")
+                self._fds[stream.fileno()] = loop
+
+    def _dispatch(self, can_id: int, data, n: int) -> None:
+        for loop in self.loops:
+            loop.on_frame(can_id, data, n)
+
+    def _send_round(self) -> None:
+        for loop in self.loops:
+            if not loop.got:
+                loop.send_readings()
+                if not self.shared:
+                    loop.send_sync()
+        if self.shared:
+            self.loops[0].send_sync()
+
+    def _wait(self, limit_s: float) -> bool:
+        """Poll until every body has its DRIVE or limit_s passed; True if all came."""
+        loops = self.loops
+        end = time.monotonic() + limit_s
+        while True:
+            if all(loop.got for loop in loops):
+                return True
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            if self.shared:
+                self.links[0].poll(self._dispatch)
+                continue
+            live = [fd for fd, loop in self._fds.items() if not loop.got and not loop.link.stream.closed]
+            if not live:
+                time.sleep(min(left, 0.01))
+                continue
+            for fd in select.select(live, [], [], min(left, 0.05))[0]:
+                self._fds[fd].poll()
+
+    def think(self) -> None:
+        loops = self.loops
+        if self.holding:
+            t_end = time.monotonic() + self.hold_timeout_s
+            while True:
+                self._send_round()
+                if self._wait(self.hold_ms / 1000.0):
+                    break
+                self.hold_rounds += 1
+                for loop in loops:
+                    loop.repeats += not loop.got
+                if time.monotonic() > t_end:
+                    silent = [loop.node_id for loop in loops if not loop.got]
+                    raise LinkTimeout(f"sim bodies: no DRIVE from the brain(s) of robot(s) {silent} in "
+                                      f"{self.hold_timeout_s:g} s")
+            self.holding = False
+        else:
+            self._send_round()
+            self._wait(self.deadline_ms / 1000.0)
+        for k, loop in enumerate(loops):
+            if loop.apply():
+                self.state[k] = loop.state  # (a stopped robot keeps showing its last state)
+            loop.advance()
+
+    def states(self) -> list[int]:
+        return self.state
+
+    def body_summary(self) -> dict:
+        """Per robot: ticks answered, watchdog stops, late DRIVEs, hold rounds, refused frames."""
+        out = []
+        for loop in self.loops:
+            refused = getattr(loop.link, "refused", None)
+            out.append({"robot": loop.node_id, "answered": loop.answered, "missed": loop.missed, "late": loop.late,
+                        "repeats": loop.repeats, "bad_readings": loop.bad_readings,
+                        "refused": refused() if callable(refused) else 0})
+        return {"hold_rounds": self.hold_rounds, "per_robot": out,
+                "answered": sum(r["answered"] for r in out), "missed": sum(r["missed"] for r in out)}
+
+    def close(self) -> None:
+        """Close every link's stream or transport."""
+        for link in self.links:
+            inner = getattr(link, "stream", None) or getattr(link, "transport", None)
+            if inner is not None and hasattr(inner, "close"):
+                inner.close()
