@@ -6,8 +6,11 @@ with the repository's hal/ and firmware/ (or their .mpy builds) in its file syst
 `compile_mpy(out_dir)` builds every hal/ and firmware/ module with mpy-cross (PyPI, the same
 MicroPython release as the npm package) and returns the .mpy sizes.
 
+`compile_module`, `firmware_imports` and `module_closure` also serve `lcn export` (a controller's
+modules, found statically from the imports).
+
 A missing Node.js, npm package or mpy-cross is an error, never a skip: `make test` installs them.
-Used by `lcn replay` and by the tests (tests/mpy).
+Used by `lcn replay`, `lcn export` and by the tests (tests/mpy).
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -78,22 +81,60 @@ def mpy_cross() -> list[str]:
         return [str(exe)]
     found = shutil.which("mpy-cross")
     if found is None:
-        raise MicroPythonMissing("mpy-cross is missing: `make test` installs it (the dev extra)")
+        raise MicroPythonMissing("mpy-cross is missing: `make install` installs it "
+                                 "(pip install mpy-cross==1.27.0.post2)")
     return [found]
+
+
+def compile_module(src: Path, dst: Path) -> int:
+    """Compile one module with mpy-cross to dst; return its bytes.
+
+    The source name stored in the .mpy (tracebacks show it) is the path relative to the
+    repository, e.g. hal/wire.py, never this machine's absolute path.
+    """
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    name = src.relative_to(ROOT).as_posix() if src.is_relative_to(ROOT) else src.name
+    res = subprocess.run(mpy_cross() + ["-s", name, "-o", str(dst), str(src)], capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"mpy-cross failed on {name}: {res.stderr.strip()}")
+    return dst.stat().st_size
+
+
+def mpy_cross_version() -> str:
+    """What `mpy-cross --version` says, e.g. "MicroPython v1.27.0 on 2025-12-13; mpy-cross emitting mpy v6.3"."""
+    res = subprocess.run(mpy_cross() + ["--version"], capture_output=True, text=True)
+    return res.stdout.strip()
 
 
 def compile_mpy(out_dir: Path) -> dict[str, int]:
     """Compile every hal/ and firmware/ module to out_dir/<pkg>/<mod>.mpy; {module: bytes}."""
     sizes: dict[str, int] = {}
     for pkg in FIRMWARE_PACKAGES:
-        (out_dir / pkg).mkdir(parents=True, exist_ok=True)
         for src in sorted((ROOT / pkg).glob("*.py")):
-            dst = out_dir / pkg / (src.stem + ".mpy")
-            res = subprocess.run(mpy_cross() + ["-o", str(dst), str(src)], capture_output=True, text=True)
-            if res.returncode != 0:
-                raise RuntimeError(f"mpy-cross failed on {src.relative_to(ROOT)}: {res.stderr.strip()}")
-            sizes[f"{pkg}.{src.stem}"] = dst.stat().st_size
+            sizes[f"{pkg}.{src.stem}"] = compile_module(src, out_dir / pkg / (src.stem + ".mpy"))
     return sizes
+
+
+def firmware_imports(path: Path) -> list[str]:
+    """The hal/firmware modules a source file imports by name (`from hal import wire` names hal.wire)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in FIRMWARE_PACKAGES:
+            found.append(node.module)
+            pkg = ROOT / Path(*node.module.split("."))
+            found += [f"{node.module}.{a.name}" for a in node.names if (pkg / f"{a.name}.py").is_file()]
+        elif isinstance(node, ast.Import):
+            found += [a.name for a in node.names if a.name.split(".")[0] in FIRMWARE_PACKAGES]
+    return found
+
+
+def module_path(module: str) -> Path | None:
+    """The source file of a hal/firmware module (a package's __init__.py), or None."""
+    path = ROOT / Path(*module.split(".")).with_suffix(".py")
+    if path.is_file():
+        return path
+    path = ROOT / Path(*module.split(".")) / "__init__.py"
+    return path if path.is_file() else None
 
 
 def module_closure(module: str) -> set[str]:
@@ -104,17 +145,11 @@ def module_closure(module: str) -> set[str]:
         mod = todo.pop()
         if mod in seen:
             continue
-        path = ROOT / Path(*mod.split(".")).with_suffix(".py")
-        if not path.is_file():
-            path = ROOT / Path(*mod.split(".")) / "__init__.py"
-            if not path.is_file():
-                continue
+        path = module_path(mod)
+        if path is None:
+            continue
         seen.add(mod)
-        if path.name == "__init__.py":
-            continue  # a package's __init__ is not pulled in by its submodules here
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in FIRMWARE_PACKAGES:
-                todo.append(node.module)
-            elif isinstance(node, ast.Import):
-                todo += [a.name for a in node.names if a.name.split(".")[0] in FIRMWARE_PACKAGES]
+        # A package's __init__ comes in only when something imports the package itself (`import hal`,
+        # `from hal import wire`), never for its submodules: MicroPython imports a folder without one.
+        todo += firmware_imports(path)
     return seen
