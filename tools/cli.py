@@ -42,6 +42,11 @@ COMMANDS = (
     ("can-hub", "can_hub", "serve a socketcand CAN hub on 127.0.0.1",
      "Serve a socketcand-protocol CAN hub: every frame a client sends reaches every other client on the same "
      "channel. Nodes in other processes join with python-can (interface=socketcand, host, port, channel=can0)."),
+    ("export", "export", "write a flashing-ready bundle of one controller (MicroPython or C)",
+     "Export one controller for a robot: --target micropython writes its hal/ and firmware/ modules compiled by "
+     "mpy-cross, the Q-table blob, a main.py board port and a manifest; --target c writes const-array headers "
+     "(Q-table, lookup tables, parameters) and the CAN codec from hal/lcn.dbc. Both print a size report against "
+     "target boards."),
     ("serial-pair", "serial_pair", "serve a null-modem serial line on 127.0.0.1 (two socket:// ends)",
      "Serve a null-modem cable for pyserial's socket:// URLs: every byte one end sends reaches the other. Run the "
      "plant (lcn run --host serial --nodes external) and the nodes (lcn node --serial-port) at its two ends."),
