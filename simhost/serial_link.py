@@ -39,6 +39,7 @@ from __future__ import annotations
 import errno
 import logging
 import os
+import queue
 import select
 import socket
 import threading
@@ -56,6 +57,12 @@ log = logging.getLogger("lcn.serial")
 BITS_PER_BYTE = 10  #: 8N1: a start bit, 8 data bits, a stop bit
 _READ_CHUNK = 4096
 _FLUSH_AT = 4096
+
+
+def _line_error(exc: BaseException) -> bool:
+    """What a port raises when the line fails (pyserial's SerialException is an OSError; loop://
+    raises queue.Full when nobody reads), as against a bug."""
+    return isinstance(exc, (OSError, TimeoutError, queue.Full)) or type(exc).__module__.split(".")[0] == "serial"
 
 
 class SerialLinkTimeout(LinkTimeout, TimeoutError):
@@ -103,14 +110,20 @@ class ByteFlipper:
 
 
 class PtyPort:
-    """The master side of a pty as the little of pyserial's API SerialTransport uses."""
+    """The master side of a pty as the little of pyserial's API SerialTransport uses.
 
-    def __init__(self, fd: int, name: str) -> None:
+    `slave_fd`, if given, is closed with it: a pty pair keeps one slave descriptor open so that
+    the master does not read EIO while nobody (yet) holds the slave's path open.
+    """
+
+    def __init__(self, fd: int, name: str, slave_fd: int | None = None, write_timeout_s: float = 2.0) -> None:
         os.set_blocking(fd, False)
         self.fd = fd
+        self.slave_fd = slave_fd
         self.port = name
         self.is_open = True
         self.timeout = 0.0
+        self.write_timeout_s = write_timeout_s
 
     def fileno(self) -> int:
         return self.fd
@@ -120,13 +133,11 @@ class PtyPort:
             return os.read(self.fd, size)
         except BlockingIOError:
             return b""
-        except OSError as exc:  # EIO: every slave fd is closed
-            raise OSError(exc.errno, f"read failed: {exc.strerror}") from exc
 
     def write(self, data) -> int:
         view = memoryview(data)
         done = 0
-        end = time.monotonic() + 2.0
+        end = time.monotonic() + self.write_timeout_s
         while done < len(view):
             try:
                 done += os.write(self.fd, view[done:])
@@ -140,6 +151,8 @@ class PtyPort:
         if self.is_open:
             self.is_open = False
             os.close(self.fd)
+            if self.slave_fd is not None:
+                os.close(self.slave_fd)
 
 
 def pty_pair() -> tuple[str, PtyPort]:
@@ -149,19 +162,7 @@ def pty_pair() -> tuple[str, PtyPort]:
     master, slave = os.openpty()
     tty.setraw(slave)
     path = os.ttyname(slave)
-    # Keep the slave open until pyserial has opened it too: closing the last slave fd makes
-    # the master read EIO. SerialTransport over the master closes it with the master.
-    port = PtyPort(master, f"pty master of {path}")
-    port._slave_fd = slave  # type: ignore[attr-defined]
-    original_close = port.close
-
-    def close() -> None:
-        if port.is_open:
-            os.close(slave)
-        original_close()
-
-    port.close = close  # type: ignore[method-assign]
-    return path, port
+    return path, PtyPort(master, f"pty master of {path}", slave_fd=slave)
 
 
 class SerialTransport(FrameTransport):
@@ -239,13 +240,12 @@ class SerialTransport(FrameTransport):
         log.log(level, "%s", line)
 
     def _cut(self, exc: BaseException, doing: str) -> None:
-        why = str(exc) or type(exc).__name__
-        if isinstance(exc, TimeoutError):
-            what = "stopped answering"
-            hint = "is the other end still running and reading?"
+        why = _why(exc)
+        timed_out = isinstance(exc, (TimeoutError, queue.Full)) or type(exc).__name__ == "SerialTimeoutException"
+        if timed_out:
+            what, hint = "stopped answering", "is the other end still running and reading?"
         else:
-            what = "line cut"
-            hint = "the other end closed the port, the cable is out or the peer exited"
+            what, hint = "line cut", "the other end closed the port, the cable is out or the peer went away"
         self.cuts += 1
         self._cut_since = time.monotonic()
         self._next_reopen = self._cut_since + (self.reopen_s or 0.0)
@@ -256,10 +256,10 @@ class SerialTransport(FrameTransport):
         except Exception:  # a port that just failed: nothing more to learn from closing it
             pass
         if self.reopen_s is None or self._opener is None:
-            cls = SerialLinkTimeout if isinstance(exc, TimeoutError) else LinkError
+            cls = SerialLinkTimeout if timed_out else LinkError
             raise cls(f"serial {self.url}: {what} while {doing}: {why} ({hint})") from exc
-        self._report(logging.WARNING, f"{what} while {doing}: {why} ({hint}); frames dropped until it reopens, "
-                                      f"trying every {self.reopen_s:g} s")
+        self._report(logging.WARNING, f"{what} while {doing}: {why} ({hint}); dropping frames, reopening every "
+                                      f"{self.reopen_s:g} s")
 
     def reopen(self) -> bool:
         """Try once to open the port again; True if it is open (the decoder starts afresh)."""
@@ -276,7 +276,8 @@ class SerialTransport(FrameTransport):
             self.reopen_failures += 1
             self._next_reopen = time.monotonic() + (self.reopen_s or 0.0)
             if self.reopen_failures == 1 or self.reopen_failures % 100 == 0:
-                self._report(logging.WARNING, f"reopening failed ({self.reopen_failures} tries so far): {exc}")
+                text = str(exc).removeprefix(f"serial {self.url}: ")
+                self._report(logging.WARNING, f"reopening failed ({self.reopen_failures} tries so far): {text}")
             return False
         self.port = port
         self._fd = self._fileno(port)
@@ -321,7 +322,7 @@ class SerialTransport(FrameTransport):
         try:
             self.port.write(out)
         except Exception as exc:
-            if not isinstance(exc, (OSError, TimeoutError)) and type(exc).__module__.split(".")[0] != "serial":
+            if not _line_error(exc):
                 raise
             self._cut(exc, "writing")
             return
@@ -337,7 +338,7 @@ class SerialTransport(FrameTransport):
         try:
             chunk = self.port.read(_READ_CHUNK)
         except Exception as exc:
-            if not isinstance(exc, OSError) and type(exc).__module__.split(".")[0] != "serial":
+            if not _line_error(exc):
                 raise
             self._cut(exc, "reading")
             return -1
@@ -368,7 +369,7 @@ class SerialTransport(FrameTransport):
             port.timeout = timeout
             b = port.read(1)
         except Exception as exc:
-            if not isinstance(exc, OSError) and type(exc).__module__.split(".")[0] != "serial":
+            if not _line_error(exc):
                 raise
             self._cut(exc, "reading")
             return
@@ -460,6 +461,21 @@ class SerialTransport(FrameTransport):
             out["frames_per_wall_s"] = round((self.frames_out + d.frames) / wall_s, 1)
             out["bytes_per_wall_s"] = round((self.bytes_out + self.bytes_in) / wall_s, 1)
         return out
+
+
+#: pyserial's words for a port that went away, and ours.
+_GONE = (("readiness to read but returned no data", "the device is gone (no data where data was announced)"),
+         ("socket disconnected", "the peer closed the connection"),
+         ("input/output error", "I/O error"))
+
+
+def _why(exc: BaseException) -> str:
+    text = (str(exc) or type(exc).__name__).strip()
+    low = text.lower()
+    for words, ours in _GONE:
+        if words in low:
+            return ours
+    return text
 
 
 def _hint(url: str, exc: BaseException) -> str:

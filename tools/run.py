@@ -322,7 +322,11 @@ def serial_link(link: dict, line: Line, wall_s: float | None) -> dict:
     link.update(host="serial", nodes="local" if line.thread else "external", transport=line.serial.name)
     link["serial"] = line.serial.summary(bus.get("sim_seconds"), wall_s)
     if line.thread is not None:
-        link["node_side"] = _node_side(line.thread.nodes)
+        side = _node_side(line.thread.nodes)
+        decoder = line.thread.transport.decoder  # type: ignore[attr-defined]
+        side["refused_frames"] = decoder.refused()
+        side["skipped_bytes"] = decoder.skipped
+        link["node_side"] = side
     return link
 
 
@@ -346,7 +350,11 @@ def link_line(link: dict) -> str:
                 f"frames, {link['frames_per_wall_s']:,.0f} frames/s wall; {s['bytes_out']:,} bytes to the nodes, "
                 f"{s['bytes_in']:,} from them = {100 * s.get('load_out', 0):.1f}% / {100 * s.get('load_in', 0):.1f}% "
                 f"of the line in simulated time; {s['refused_frames']:,} frame(s) refused, {s['skipped_bytes']:,} "
-                f"byte(s) skipped, {s['cuts']} cut(s), {s['reopens']} reopen(s); ")
+                f"byte(s) skipped")
+        side = link.get("node_side")
+        if side:
+            line += f" (at the nodes {side['refused_frames']:,} and {side['skipped_bytes']:,})"
+        line += f", {s['cuts']} cut(s), {s['reopens']} reopen(s); "
         if "flip_p" in s:
             line += f"{s['flipped_out'] + s['flipped_in']:,} byte(s) flipped; "
         return line + _hil_tail(link)
