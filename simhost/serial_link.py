@@ -20,8 +20,8 @@ CRC-16/CCITT-FALSE (2 bytes), COBS-stuffed, one 0x00 after it.
   N s", or one line at the first failure); the plant's watchdog stops the robots meanwhile, and
   nodes that come back announce themselves and are configured again. With `reopen_s=None` a cut
   raises `LinkError` (one line) from the call that found it. `reopen()` tries once by hand.
-- `silence_s`: a line open but silent that long is reported once ("nothing received for N s"),
-  and again when bytes come back.
+- `silence_s`: a line that has carried bytes and then stays silent that long is reported once
+  ("nothing received for N s"), and again when bytes come back.
 - `ByteFlipper`: seeded fault injection on the line: each byte is corrupted (one bit flipped)
   with probability p, in each direction, decided by its ordinal in that direction's stream (so
   the same run flips the same bytes however the reads happen to be chunked).
@@ -208,7 +208,7 @@ class SerialTransport(FrameTransport):
         self.events: list[str] = []  # the one-line reports, in order
         self._cut_since: float | None = None
         self._next_reopen = 0.0
-        self._last_rx = time.monotonic()
+        self._last_rx: float | None = None  # None: nothing yet (silence counts from the first byte)
         self._silent = False
         self._t0 = time.monotonic()
         self._prepare(port)
@@ -286,7 +286,7 @@ class SerialTransport(FrameTransport):
         self._out[:] = b"\x00"
         self._cut_since = None
         self.reopens += 1
-        self._last_rx = time.monotonic()
+        self._last_rx = None
         gone = f" after {time.monotonic() - since:.1f} s" if since is not None else ""
         self._report(logging.WARNING, f"reopened{gone}")
         return True
@@ -402,7 +402,8 @@ class SerialTransport(FrameTransport):
             if self._read_waiting() > 0 and frames:
                 return frames.popleft()
             now = time.monotonic()
-            if self.silence_s is not None and not self._silent and now - self._last_rx > self.silence_s:
+            last = self._last_rx
+            if self.silence_s is not None and not self._silent and last is not None and now - last > self.silence_s:
                 self._silent = True
                 self.silences += 1
                 self._report(logging.WARNING, f"nothing received for {self.silence_s:g} s (is the other end running?)")

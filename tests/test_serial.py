@@ -250,6 +250,50 @@ def test_pulled_cable_reopens_and_the_robots_rejoin(caplog):
     assert all(n.steps > 50 for n in nodes.nodes.values())
 
 
+@pytest.mark.slow
+def test_a_node_process_killed_is_silence_then_it_rejoins(caplog):
+    """Kill `lcn node` mid-run: the line goes silent (one line), the watchdog stops every robot; a
+    new `lcn node` on the same line boots, is configured again and the robots move again."""
+    sc = scenario(ticks=100_000)
+    caplog.set_level(logging.WARNING, logger="lcn")
+    with NullModem() as modem:
+        first = start_node_process(modem.url, sc.controller)
+        again = None
+        plant_end = open_serial(modem.url, silence_s=0.5)
+        try:
+            plant = BusPlant(sc, plant_end, deadline_s=1.0, boot_timeout_s=60)
+            for _ in range(50):
+                plant.step()
+            first.kill()
+            first.wait(timeout=10)
+            t_end = time.monotonic() + 5
+            while not all(plant.lost) and time.monotonic() < t_end:
+                plant.step()
+            assert plant_end.silences == 1
+            assert all(plant.lost) and plant.cmd_v == [0] * 8
+            stops = plant.link_summary()["watchdog_stops"]
+            again = start_node_process(modem.url, sc.controller)
+            t_end = time.monotonic() + 60
+            while any(st.restarts == 0 or plant.lost[k] for k, st in enumerate(plant.nodes)) \
+                    and time.monotonic() < t_end:
+                plant.step()
+            for _ in range(20):
+                plant.step()
+            plant.finish()
+            plant_end.flush()
+            out, err = again.communicate(timeout=30)
+        finally:
+            plant_end.close()
+            for p in (first, again):
+                if p is not None:
+                    p.kill()
+    lines = [r.getMessage() for r in caplog.records if r.name == "lcn.serial"]
+    assert sum("nothing received" in m for m in lines) == 1 and sum("receiving again" in m for m in lines) == 1
+    link = plant.link_summary()
+    assert link["restarts"] == 8 and link["watchdog_stops"] >= stops >= 8 * 3 and not any(plant.lost)
+    assert again.returncode == 0 and "stopped by the plant" in out, err[-500:]
+
+
 def test_a_port_that_stops_reading_is_one_line_timeout():
     path, master = pty_pair()
     t = open_serial(path, reopen_s=None, write_timeout=0.2)
@@ -270,6 +314,8 @@ def test_silence_and_its_end_are_reported_once_each():
         a = open_serial(modem.url, silence_s=0.2)
         b = open_serial(modem.url)
         try:
+            assert a.recv(0.3) is None and not a.events  # nothing yet: not a silence
+            assert passes(b, a, bytes([8, 0, 0, 0]))
             assert a.recv(0.3) is None and a.recv(0.3) is None
             assert passes(b, a, bytes([9, 0, 0, 0]))
         finally:
