@@ -12,9 +12,9 @@ CRC-16/CCITT-FALSE (2 bytes), COBS-stuffed, one 0x00 after it.
 - Receiving reads whatever the port holds (non-blocking), decodes every frame in it at once
   (hal.framing.FrameDecoder: refused frames and skipped bytes counted, never raised) into a
   small deque, and waits on the port's file descriptor only when that is empty.
-- A cut line (the port closes, a read or write raises, a socket:// peer goes away, a write
-  that blocks past `write_timeout_s`) is one warning line ("serial PORT: line cut at ...: why;
-  what to do"). With `reopen_s` set (open_serial's default, 1 s) the transport then keeps the
+- A cut line (the port closes, a read or write raises, a socket:// peer goes away) is one
+  warning line ("serial PORT: line cut while reading: why (what to do)"); a write that blocks
+  past pyserial's `write_timeout` (2 s) is one too ("stopped answering", `SerialLinkTimeout`). With `reopen_s` set (open_serial's default, 1 s) the transport then keeps the
   caller running: frames sent while cut are dropped and counted, recv returns None after its
   timeout, and it tries to open the port again every `reopen_s` s ("serial PORT: reopened after
   N s", or one line at the first failure); the plant's watchdog stops the robots meanwhile, and
@@ -57,6 +57,7 @@ log = logging.getLogger("lcn.serial")
 BITS_PER_BYTE = 10  #: 8N1: a start bit, 8 data bits, a stop bit
 _READ_CHUNK = 4096
 _FLUSH_AT = 4096
+_EVENTS_KEPT = 100  # one-line reports kept for the summary (all of them are logged)
 
 
 def _line_error(exc: BaseException) -> bool:
@@ -205,7 +206,7 @@ class SerialTransport(FrameTransport):
         self.reopen_failures = 0
         self.dropped_while_cut = 0
         self.silences = 0
-        self.events: list[str] = []  # the one-line reports, in order
+        self.events: list[str] = []  # the first one-line reports, in order
         self._cut_since: float | None = None
         self._next_reopen = 0.0
         self._last_rx: float | None = None  # None: nothing yet (silence counts from the first byte)
@@ -236,7 +237,8 @@ class SerialTransport(FrameTransport):
 
     def _report(self, level: int, text: str) -> None:
         line = f"serial {self.url}: {text}"
-        self.events.append(line)
+        if len(self.events) < _EVENTS_KEPT:
+            self.events.append(line)
         log.log(level, "%s", line)
 
     def _cut(self, exc: BaseException, doing: str) -> None:
@@ -502,8 +504,9 @@ def open_port(url: str, baudrate: int = 1_000_000, **kw):
     serial = _pyserial()
     if not isinstance(baudrate, int) or baudrate <= 0:
         raise InitError(f"serial {url}: the baud rate must be a positive integer, got {baudrate!r}")
+    options = {"write_timeout": 2.0, **kw}
     try:
-        return serial.serial_for_url(url, baudrate=baudrate, timeout=0, write_timeout=kw.pop("write_timeout", 2.0), **kw)
+        return serial.serial_for_url(url, baudrate=baudrate, timeout=0, **options)
     except (serial.SerialException, OSError, ValueError) as exc:
         raise InitError(f"serial {url}: cannot open: {str(exc).strip()}; {_hint(url, exc)}") from exc
 
