@@ -26,6 +26,7 @@ Must not import tools.
 from __future__ import annotations
 
 import select
+import socket
 import time
 
 from hal.errors import InitError, LinkTimeout
@@ -98,6 +99,9 @@ class PortStream:
         self.port = port
         self.closed = False
         port.timeout = 0
+        sock = getattr(port, "_socket", None)  # socket://: a tick is several small writes, no Nagle
+        if sock is not None:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
     def fileno(self) -> int:
         return self.port.fileno()

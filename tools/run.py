@@ -112,12 +112,12 @@ def resolve_scenario(args: argparse.Namespace) -> Scenario:
     )
 
 
-def boot_table(sc: Scenario, path: str | None) -> bytes | None:
+def boot_table(sc: Scenario, path: str | None, strict: bool = False) -> bytes | None:
     """The blob every robot's store holds at boot, from --qtable; warns when it will be refused.
 
     The robots get the file's bytes as they are and check them themselves (firmware.learner); the
     host checks them the same way first, so that a refusal is said in one line, and the robots
-    start from their default table.
+    start from their default table. `strict`: a refusal is a QTableError instead (lcn bridge).
     """
     if path is None:
         return None
@@ -132,6 +132,8 @@ def boot_table(sc: Scenario, path: str | None) -> bytes | None:
     try:
         decode_blob(data, str(p), sc.controller, len(cls.RL_STATES), len(cls.RL_ACTIONS))
     except QTableError as exc:
+        if strict:
+            raise
         print(f"lcn run: warning: {exc}; the robots start from their default table", file=sys.stderr)
     return data
 

@@ -1,0 +1,271 @@
+"""hal.ports.remote on real MicroPython: the robot-side loop of `lcn bridge` runs heap-locked with a
+scripted board and a loopback link whose other end is a scripted brain (hal.framing both ways).
+
+What it shows: every tick's readings reach the brain as catalog frames (the brain checks each
+value against the board's script), DRIVE(t) reaches the motors, the loop holds at tick 0 until
+the brain's first answer, a DRIVE for an old tick is counted late and dropped, a tick without
+an answer (the brain skips it, or a reading out of range kept a frame back) stops the motors,
+garbage on the line is refused; all inside micropython.heap_lock(), the same as in CPython."""
+
+from __future__ import annotations
+
+from tests.mpy.test_wire_mpy import run_in_cpython
+from tools.mprun import ROOT, run_script
+
+TICKS = 8
+SKIP = 3  # the brain does not answer this tick
+BAD = 5  # the board reports floor A = 1024 (out of range) at this tick: FLOOR is not sent
+
+SCRIPT = r'''
+import micropython
+from hal import wire
+from hal.compat import zeros
+from hal.framing import MAX_WIRE, FrameDecoder, encode_frame
+from hal.ports.remote import MS_MASK, Board, RemoteLoop, SerialLink
+
+TICKS = %(ticks)d
+SKIP = %(skip)d
+BAD = %(bad)d
+NODE = 5
+
+
+class ScriptedBoard(Board):
+    """Readings are functions of the tick; motors and LED are logged per tick."""
+
+    def __init__(self):
+        self.t = 0
+        self.clock = 0
+        self.v = zeros("h", TICKS)
+        self.w = zeros("h", TICKS)
+        self.led = zeros("B", TICKS)
+        self.stops = 0
+
+    def read_floor(self, b):
+        t = self.t
+        b[0] = 1024 if t == BAD else 100 + t
+        b[1] = 200 + t
+        b[2] = 1023 - t
+        return 3
+
+    def read_contacts(self):
+        return self.t & 3
+
+    def read_pose(self, b):
+        t = self.t
+        b[0] = 400 + t
+        b[1] = 450 - t
+        b[2] = (t * 1000) %% 6283
+        return 3
+
+    def read_cluster(self, b):
+        b[0] = 1 + self.t %% 3
+        b[1] = 10 * self.t
+        return 2
+
+    def read_neighbors(self, b):
+        n = self.t %% 4
+        for i in range(n):
+            b[i] = 100 + 10 * i + self.t
+        return n
+
+    def set_motors(self, v, w):
+        t = self.t
+        if t < TICKS:
+            self.v[t] = v
+            self.w[t] = w
+        if v == 0 and w == 0:
+            self.stops += 1
+
+    def set_led(self, color):
+        if self.t < TICKS:
+            self.led[self.t] = color
+
+    def ms(self):
+        self.clock += 1
+        return self.clock & MS_MASK
+
+    def wait_tick(self):
+        self.t += 1
+
+
+class Brain:
+    """The far end of the line: decodes the robot's frames, checks every value against the
+    board's script, answers DRIVE(t) (not the first round of tick 0, not SKIP), and puts a late
+    DRIVE and some garbage on the line now and then."""
+
+    def __init__(self):
+        self.dec = FrameDecoder()
+        self.v = [0] * 8
+        self.buf = bytearray(8)
+        self.out = bytearray(MAX_WIRE)
+        self.q = bytearray(512)
+        self.head = 0
+        self.tail = 0
+        self.syncs = 0
+        self.checked = 0
+        self.wrong = 0
+        self.have = 0
+        self.nb_seen = 0
+        self.sink = self.frame
+
+    def expect(self, k, want):
+        if self.v[k] != want:
+            self.wrong += 1
+        self.checked += 1
+
+    def frame(self, can_id, data, n):
+        v = self.v
+        m = wire.classify(can_id, data, n)
+        if m < 0 or wire.decode(m, data, n, v) < 0:
+            self.wrong += 1
+            return
+        if m == wire.M_SYNC:
+            self.answer(v[0])
+            return
+        if wire.node_of(can_id) != NODE:
+            self.wrong += 1
+            return
+        t = self.syncs_tick()
+        self.expect(0, t & 255)
+        if m == wire.M_FLOOR:
+            self.expect(1, 100 + t)
+            self.expect(2, 200 + t)
+            self.expect(3, 1023 - t)
+            self.expect(4, t & 3)
+            self.have |= 1
+        elif m == wire.M_POSE:
+            self.expect(1, 400 + t)
+            self.expect(2, 450 - t)
+            self.expect(3, (t * 1000) %% 6283)
+            self.have |= 2
+        elif m == wire.M_TRACK:
+            self.expect(1, 1 + t %% 3)
+            self.expect(2, 10 * t)
+            self.have |= 4
+        elif m == wire.M_NEIGHBORS:
+            count = t %% 4
+            self.expect(1, count)
+            first = v[2]
+            self.expect(3, 100 + 10 * first + t if first < count else 0)
+            self.expect(4, 100 + 10 * (first + 1) + t if first + 1 < count else 0)
+            self.nb_seen += 1
+            self.have |= 8
+
+    def syncs_tick(self):
+        return self.next_tick
+
+    def answer(self, t):
+        self.syncs += 1
+        complete = self.have == 15
+        self.have = 0
+        if t == 0 and self.syncs == 1:
+            return  # the brain is not up yet: the robot holds
+        if t == SKIP or not complete:
+            self.next_tick = t + 1
+            return
+        if t == 2:
+            self.drive(1, 1, 0, 1)  # late: DRIVE for tick 1 again
+            self.put(0x55)  # garbage, then a delimiter: one refused frame
+            self.put(0x13)
+            self.put(0)
+        self.drive(10 * t - 20, -7 * t, t %% 7, t)
+        self.next_tick = t + 1
+
+    def drive(self, v, w, led, t):
+        x = self.v
+        x[0] = v
+        x[1] = w
+        x[2] = led
+        x[3] = t & 255
+        x[4] = t & 0xFFFF
+        n = wire.encode(wire.M_DRIVE, x, self.buf)
+        m = encode_frame(wire.can_id(wire.DRIVE, NODE), self.buf, n, self.out)
+        for i in range(m):
+            self.put(self.out[i])
+
+    def put(self, b):
+        self.q[self.tail] = b
+        self.tail = (self.tail + 1) %% len(self.q)
+
+
+class Loopback:
+    """The robot's stream: write() goes to the brain, readinto() gives what the brain sent, 3 bytes at most."""
+
+    def __init__(self, brain):
+        self.brain = brain
+
+    def write(self, buf, n):
+        b = self.brain
+        b.dec.feed(buf, n, b.sink)
+
+    def readinto(self, buf):
+        b = self.brain
+        k = 0
+        while b.head != b.tail and k < 3 and k < len(buf):
+            buf[k] = b.q[b.head]
+            b.head = (b.head + 1) %% len(b.q)
+            k += 1
+        return k
+
+
+def main():
+    board = ScriptedBoard()
+    brain = Brain()
+    brain.next_tick = 0
+    link = SerialLink(Loopback(brain), rx_size=16)
+    loop = RemoteLoop(board, link, NODE, deadline_ms=20, hold_ms=10, neighbor_capacity=8)
+    ok = False
+    micropython.heap_lock()
+    try:
+        loop.run(TICKS)
+        ok = True
+    except MemoryError:
+        pass
+    micropython.heap_unlock()
+    print("LOCKED", "ok" if ok else "MemoryError")
+    print("TICKS", loop.tick, loop.answered, loop.missed, loop.late, loop.repeats, loop.bad_readings)
+    print("BRAIN", brain.syncs, brain.checked, brain.wrong, brain.nb_seen, brain.dec.frames)
+    print("REFUSED", link.refused(), link.decoder.frames)
+    for t in range(TICKS):
+        print("T", t, board.v[t], board.w[t], board.led[t])
+
+
+main()
+print("DONE")
+'''
+
+
+def script() -> str:
+    return SCRIPT % {"ticks": TICKS, "skip": SKIP, "bad": BAD}
+
+
+def check(lines: list[str]) -> None:
+    assert lines[0] == "LOCKED ok", lines[:3]
+    assert lines[-1] == "DONE"
+    ticks = [int(x) for x in lines[1].split()[1:]]
+    tick, answered, missed, late, repeats, bad = ticks
+    assert tick == TICKS
+    assert missed == 2 and answered == TICKS - 2  # SKIP unanswered, BAD incomplete at the brain
+    assert late == 1 and repeats == 1 and bad == 1
+    syncs, checked, wrong, nb_seen, frames = (int(x) for x in lines[2].split()[1:])
+    assert wrong == 0 and checked > 100
+    assert syncs == TICKS + 1  # tick 0 twice (the hold)
+    assert nb_seen == sum(max(1, (t % 4 + 1) // 2) for t in range(TICKS)) + 1  # (tick 0 twice)
+    refused, got = (int(x) for x in lines[3].split()[1:])
+    assert refused == 1 and got == answered + late
+    for line in lines[4:4 + TICKS]:
+        t, v, w, led = (int(x) for x in line.split()[1:])
+        if t in (SKIP, BAD):
+            assert (v, w) == (0, 0)  # the watchdog
+        else:
+            assert (v, w, led) == (10 * t - 20, -7 * t, t % 7)
+
+
+def test_remote_loop_under_micropython_heap_locked_equals_cpython():
+    code = script()
+    files = {f"/hal/ports/{name}": ROOT / "hal" / "ports" / name for name in ("__init__.py", "remote.py")}
+    res = run_script(code, files=files, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    mp = res.stdout.splitlines()
+    check(mp)
+    assert mp == run_in_cpython(code)

@@ -1,0 +1,322 @@
+"""`lcn bridge`: the laptop drives simulated robots (simhost.sim_robot: the world behind the reference
+body loop hal.ports.remote) over a pty, a socket:// line, python-can's virtual bus and the
+socketcand hub, and their trajectories are the in-process run's bit for bit; --dry-run prints the
+simulator's readings and sends nothing; a silent robot, a cut line and bad options end in one line."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import uuid
+from pathlib import Path
+
+import pytest
+
+from simhost.bridge import Bridge
+from simhost.scenario import load_scenario
+from simhost.serial_link import NullModem, open_port, open_serial, pty_pair
+from simhost.sim import Simulation
+from simhost.sim_robot import SimBodies, TransportLink, serial_link
+from simhost.socketcand import SocketcandHub
+from simhost.transport import open_can
+from tools import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLES = {"hrsf-rl": ROOT / "tables/hrsf-rl/hrsf-rl.qt", "lrsf-rl": ROOT / "tables/lrsf-rl/lrsf-rl.qt"}
+TICKS = 500
+
+
+def scenario(controller: str = "hrsf-hardcoded", robots: int = 3, ticks: int = TICKS, seed: int = 0):
+    return load_scenario(None).with_overrides(controller=controller, robots=robots, ticks=ticks, seed=seed)
+
+
+def table(controller: str) -> bytes:
+    p = TABLES.get(controller)
+    return p.read_bytes() if p else b""
+
+
+@pytest.fixture
+def procs():
+    """`lcn bridge` processes started by a test; killed at its end whatever happened."""
+    started: list[subprocess.Popen] = []
+    yield started
+    for p in started:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+
+
+def lcn_bridge(procs: list, sc, robot_id: int, *link: str, extra: tuple[str, ...] = (),
+               quiet: bool = True) -> subprocess.Popen:
+    args = [sys.executable, "-m", "tools.cli", "bridge", "--controller", sc.controller, "--robot-id", str(robot_id),
+            "--robots", str(sc.robots), "--seed", str(sc.seed), *(["--quiet"] if quiet else []), *link, *extra]
+    if sc.controller in TABLES:
+        args += ["--qtable", str(TABLES[sc.controller])]
+    p = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs.append(p)
+    return p
+
+
+def assert_same_run(sc, got) -> None:
+    expected = Simulation(sc, stores=table(sc.controller) or None).run(record_every=50)
+    assert got.trace_sha256 == expected.trace_sha256
+    assert (got.led == expected.led).all() and (got.state == expected.state).all()
+
+
+def finish(procs: list, bodies: SimBodies) -> list[tuple[str, str]]:
+    """Every bridge's (stdout, stderr) once it exits; each exited 0 and answered every tick."""
+    outs = [p.communicate(timeout=60) for p in procs]
+    for p, (out, err) in zip(procs, outs):
+        assert p.returncode == 0, err
+        assert f"{TICKS} tick(s) answered" in out and "0 incomplete" in out and "0 malformed" in out, out
+        assert "Traceback" not in err
+    s = bodies.body_summary()
+    assert s["missed"] == 0 and s["answered"] == TICKS * bodies.scenario.robots, s
+    return outs
+
+
+# -- in process: Bridge objects in threads ------------------------------------------------------
+
+
+def run_with_threads(sc, bridge_transports, links, shared: bool):
+    store = table(sc.controller)
+    bridges = [Bridge(t, sc, k + 1, store, deadline_s=5.0) for k, t in enumerate(bridge_transports)]
+    threads = [threading.Thread(target=b.run, kwargs={"ticks": sc.ticks, "wait_s": 30.0, "silence_s": 30.0},
+                                daemon=True) for b in bridges]
+    for th in threads:
+        th.start()
+    bodies = SimBodies(sc, links, shared=shared, stores=store or None)
+    try:
+        result = bodies.run(record_every=50)
+    finally:
+        for th in threads:
+            th.join(30)
+        bodies.close()
+        for t in bridge_transports:
+            t.close()
+    return bodies, bridges, result
+
+
+@pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-rl"])
+def test_bridges_on_a_virtual_can_bus_drive_the_bodies_bit_for_bit(controller):
+    sc = scenario(controller, robots=4)
+    ch = f"bridge-{uuid.uuid4().hex}"
+    bodies, bridges, got = run_with_threads(sc, [open_can("virtual", ch) for _ in range(sc.robots)],
+                                            [TransportLink(open_can("virtual", ch))], shared=True)
+    assert_same_run(sc, got)
+    for b in bridges:
+        st = b.stats
+        assert st.end == "ticks" and st.answered == TICKS and (st.first_tick, st.last_tick) == (0, TICKS - 1)
+        assert st.incomplete == st.skipped == st.malformed == st.link_errors == 0
+    assert bodies.body_summary()["missed"] == 0
+
+
+def test_bridges_over_pty_pairs_drive_the_bodies_bit_for_bit():
+    sc = scenario("hrsf-rl", robots=4)
+    pairs = [pty_pair() for _ in range(sc.robots)]
+    bodies, bridges, got = run_with_threads(sc, [open_serial(path, reopen_s=None) for path, _ in pairs],
+                                            [serial_link(master) for _, master in pairs], shared=False)
+    assert_same_run(sc, got)
+    assert all(b.stats.answered == TICKS and b.stats.malformed == 0 for b in bridges)
+    assert bodies.body_summary()["missed"] == 0
+
+
+# -- lcn bridge processes ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("controller, robots", [("hrsf-hardcoded", 3), ("hrsf-rl", 2)])
+def test_lcn_bridge_processes_over_ptys_give_the_in_process_trace(procs, controller, robots):
+    sc = scenario(controller, robots=robots)
+    pairs = [pty_pair() for _ in range(sc.robots)]
+    for k, (path, _) in enumerate(pairs):
+        lcn_bridge(procs, sc, k + 1, "--serial-port", path, extra=("--ticks", str(TICKS), "--deadline-ms", "5000"))
+    bodies = SimBodies(sc, [serial_link(master) for _, master in pairs], stores=table(controller) or None)
+    try:
+        got = bodies.run(record_every=50)
+    finally:
+        bodies.close()
+    outs = finish(procs, bodies)
+    assert_same_run(sc, got)
+    assert "robot 2 (%s) on serial:%s" % (controller, pairs[1][0]) in outs[1][0]
+
+
+def test_lcn_bridge_processes_over_socket_urls_give_the_in_process_trace(procs):
+    sc = scenario("lrsf-rl", robots=2)
+    modems = [NullModem() for _ in range(sc.robots)]
+    try:
+        ports = [open_port(m.url) for m in modems]  # the bodies' ends of the null-modem cables
+        for k, m in enumerate(modems):
+            lcn_bridge(procs, sc, k + 1, "--serial-port", m.url, extra=("--ticks", str(TICKS), "--deadline-ms", "5000"))
+        bodies = SimBodies(sc, [serial_link(p) for p in ports], stores=table(sc.controller))
+        try:
+            got = bodies.run(record_every=50)
+        finally:
+            bodies.close()
+        finish(procs, bodies)
+    finally:
+        for m in modems:
+            m.close()
+    assert_same_run(sc, got)
+
+
+@pytest.mark.slow  # three bridge processes each reading every robot's frames off the hub: ~11 s on 2 busy cores
+def test_lcn_bridge_processes_on_the_socketcand_hub_give_the_in_process_trace(procs):
+    sc = scenario("hrsf-rl")
+    with SocketcandHub() as hub:
+        for k in range(sc.robots):
+            lcn_bridge(procs, sc, k + 1, "--can-interface", "socketcand", "--can-option", f"port={hub.port}",
+                       extra=("--ticks", str(TICKS), "--deadline-ms", "5000"))
+        bus = open_can("socketcand", "can0", host="127.0.0.1", port=hub.port, tcp_tune=True)
+        bodies = SimBodies(sc, [TransportLink(bus)], shared=True, stores=table(sc.controller))
+        try:
+            got = bodies.run(record_every=50)
+        finally:
+            bodies.close()
+        finish(procs, bodies)
+    assert_same_run(sc, got)
+
+
+# -- dry run ----------------------------------------------------------------------------------
+
+
+class RecordingBodies(SimBodies):
+    """SimBodies that keep what robot 1's board read each tick."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.readings: dict[int, dict[str, int]] = {}
+
+    def sense(self):
+        f = super().sense()
+        x, y, h = f.pose[0]
+        (a, b, c), k = f.floor[0], f.nb_start[0]
+        self.readings[self.clock.tick] = {
+            "A": a, "B": b, "C": c, "obst": f.obstacle[0], "x": x, "y": y, "hdg": h, "n": f.cluster_size[0],
+            "cov": f.coverage(0), "nb": ",".join(str(d) for d in f.nb_dist[k:k + f.nb_count[0]]) or "-"}
+        return f
+
+
+def parse_tick(line: str) -> tuple[int, dict[str, str], dict[str, int]]:
+    readings, _, command = line.partition(" -> ")
+    fields = dict(kv.split("=") for kv in readings.split())
+    return int(fields.pop("t")), fields, {k: int(v) for k, v in (kv.split("=") for kv in command.split())}
+
+
+def test_dry_run_prints_the_simulators_readings_and_sends_nothing(procs):
+    sc = scenario("lrsf-hardcoded", robots=1, ticks=20)
+    path, master = pty_pair()
+    p = lcn_bridge(procs, sc, 1, "--serial-port", path, extra=("--dry-run", "--ticks", "20"), quiet=False)
+    first = p.stdout.readline()  # the bridge has the port open: start streaming
+    assert "dry run, sending nothing" in first, first + p.stderr.read()
+    bodies = RecordingBodies(sc, [serial_link(master)], deadline_ms=30, hold_ms=0)
+    try:
+        bodies.run(record_every=50)
+    finally:
+        bodies.close()
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 0, err
+    lines = [ln for ln in out.splitlines() if ln.startswith("t=")]
+    assert len(lines) == 20, out
+    for line in lines:
+        t, fields, command = parse_tick(line)
+        want = bodies.readings[t]
+        assert fields == {k: str(v) for k, v in want.items()}, (t, line)
+        assert set(command) == {"v", "w", "led", "state"}
+    # What it would have sent at tick 0 is the in-process robot's first command.
+    sim = Simulation(sc)
+    sim.step()
+    t0 = parse_tick(lines[0])
+    assert t0[0] == 0 and (t0[2]["v"], t0[2]["w"], t0[2]["led"]) == (sim.cmd_v[0], sim.cmd_w[0], sim.cmd_led[0])
+    assert bodies.loops[0].link.decoder.frames == 0  # nothing came back to the robot
+    assert bodies.body_summary()["missed"] == 20  # its watchdog stopped it every tick
+    assert "0 out (dry run: 20 DRIVE(s) not sent)" in out.splitlines()[-1]
+
+
+# -- a silent robot, a cut line, bad options ----------------------------------------------------
+
+
+def one_line(err: str) -> str:
+    assert "Traceback" not in err
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def test_a_robot_that_never_streams_is_one_line_and_exit_1(procs):
+    sc = scenario(robots=1)
+    path, master = pty_pair()
+    try:
+        p = lcn_bridge(procs, sc, 1, "--serial-port", path, extra=("--wait", "0.5"))
+        out, err = p.communicate(timeout=30)
+    finally:
+        master.close()
+    assert p.returncode == 1
+    line = one_line(err)
+    assert line.startswith("lcn bridge: robot 1 silent: nothing received in 0.5 s on serial:"), line
+    assert "0 tick(s) answered" in out and "the robot fell silent" in out
+
+
+def drive_for(procs: list, ticks: int, *extra: str) -> tuple[subprocess.Popen, SimBodies]:
+    """One lcn bridge driving one body over a pty for `ticks` ticks; the line is still open."""
+    sc = scenario(robots=1)
+    path, master = pty_pair()
+    p = lcn_bridge(procs, sc, 1, "--serial-port", path, extra=("--deadline-ms", "5000", *extra))
+    bodies = SimBodies(sc, [serial_link(master)])
+    for _ in range(ticks):
+        bodies.step()
+    return p, bodies
+
+
+def test_a_robot_that_falls_silent_mid_run_is_one_line_and_exit_1(procs):
+    p, bodies = drive_for(procs, 40, "--silence", "0.5")
+    try:
+        out, err = p.communicate(timeout=30)  # the line stays open, nothing more comes
+    finally:
+        bodies.close()
+    assert p.returncode == 1
+    line = one_line(err)
+    assert line.startswith("lcn bridge: robot 1 silent: no frame for 0.5 s after tick 39 on serial:"), line
+    assert "40 tick(s) answered" in out and "ticks 0..39" in out
+
+
+def test_a_cut_line_is_one_line_and_exit_1(procs):
+    p, bodies = drive_for(procs, 25)
+    bodies.close()  # the pty's master goes away: the bridge's reads fail
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 1
+    line = one_line(err)
+    assert line.startswith("lcn bridge: robot 1: link lost after tick 24: serial "), line
+    assert "line cut" in line and "25 tick(s) answered" in out and "the line was cut" in out
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--robot-id", "0", "--serial-port", "loop://"], ["--robot-id 0", "1..127"]),
+    (["--robot-id", "9", "--serial-port", "loop://"], ["--robot-id 9", "8 robot(s)"]),
+    (["--robot-id", "3", "--robots", "2", "--serial-port", "loop://"], ["--robot-id 3", "2 robot(s)"]),
+    (["--robot-id", "1"], ["--serial-port URL", "--can-interface NAME"]),
+    (["--robot-id", "1", "--serial-port", "loop://", "--can-interface", "virtual"], ["not both"]),
+    (["--robot-id", "1", "--serial-port", "loop://", "--can-channel", "can0"], ["--can-channel is a CAN option"]),
+    (["--robot-id", "1", "--serial-port", "loop://", "--ticks", "0"], ["--ticks"]),
+    (["--robot-id", "1", "--serial-port", "loop://", "--silence", "0"], ["--silence"]),
+    (["--robot-id", "1", "--serial-port", "loop://", "--qtable", "tables/hrsf-rl/hrsf-rl.qt"],
+     ["--qtable needs a learning controller"]),
+    (["--robot-id", "1", "--serial-port", "/dev/no-such-robot"], ["/dev/no-such-robot", "cannot open"]),
+    (["--robot-id", "1", "--serial-port", "loop://", "--baud", "-5"], ["--baud"]),
+])
+def test_bad_options_are_one_line_and_exit_2(capsys, args, words):
+    rc = cli.main(["bridge", "--controller", "hrsf-hardcoded", *args])
+    out, err = capsys.readouterr()
+    assert rc == 2
+    line = one_line(err)
+    assert line.startswith("lcn bridge: error: "), line
+    for w in words:
+        assert w in line, line
+    assert out == ""
+
+
+def test_a_table_for_another_controller_is_refused_in_one_line(capsys):
+    rc = cli.main(["bridge", "--controller", "lrsf-rl", "--robot-id", "1", "--serial-port", "loop://",
+                   "--qtable", str(TABLES["hrsf-rl"])])
+    _, err = capsys.readouterr()
+    assert rc == 2 and "hrsf-rl" in one_line(err)

@@ -1,0 +1,147 @@
+"""`lcn bridge`: drive a physical robot from the laptop; the firmware is the brain, the robot the body.
+
+    lcn bridge --controller hrsf-hardcoded --robot-id 1 --serial-port /dev/ttyUSB0 --baud 115200
+    lcn bridge --controller hrsf-rl --qtable tables/hrsf-rl/hrsf-rl.qt --robot-id 3 \\
+        --can-interface socketcan --can-channel can0
+    lcn bridge --controller lrsf-hardcoded --robot-id 1 --serial-port socket://192.168.4.1:23 --dry-run
+
+The robot runs hal.ports.remote.RemoteLoop (or anything that streams FLOOR, POSE, TRACK,
+NEIGHBORS and SYNC(t) and obeys DRIVE); the bridge runs the controller behind
+simhost.bridge.Bridge, configured here from the scenario (`--scenario`, `--robots`: the swarm's
+size TR and the arena the controller is tuned for), `--seed` and `--qtable`, and answers every
+complete tick with DRIVE(t). It prints a progress line while it runs (stderr, on a terminal)
+and one summary line at the end: ticks answered, response times, late / incomplete / repeated /
+skipped ticks, malformed frames, link errors. `--dry-run` prints every tick's decoded readings
+and the command it would send, and sends nothing.
+
+Exit codes: 0 after `--ticks` answers or Ctrl-C; 1 when the robot fell silent (`--wait` before
+its first frame, `--silence` after) or the line was cut: the summary, then one line on stderr;
+2 when it could not start (bad options, a port or bus that does not open, a refused table).
+
+Host code; must not be imported by simhost, firmware or hal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from firmware import CONTROLLERS
+from hal import wire
+from hal.errors import InitError
+from simhost.bridge import Bridge, TickView
+from simhost.scenario import Scenario, load_scenario
+from simhost.transport import FrameTransport
+from tools.canopts import add_can_arguments, open_bus
+from tools.progress import ProgressBar
+from tools.run import boot_table
+from tools.serialopts import add_serial_arguments, open_port_of
+
+_CAN_DEFAULTS = {"can_channel": None, "can_bitrate": 1_000_000, "can_option": []}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--controller", required=True, choices=sorted(CONTROLLERS), help="the firmware to run")
+    p.add_argument("--robot-id", required=True, type=int, metavar="ID",
+                   help="the robot's id on the wire, 1..127 (robot index + 1): the node id its body sends as")
+    p.add_argument("--qtable", metavar="FILE.qt", help="learning controllers: the table the robot boots from")
+    p.add_argument("--seed", type=int, metavar="S", help="trial seed of the robot's rand() stream (default: the scenario's, 0)")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML the controller is configured from (default: the paper's)")
+    p.add_argument("--robots", type=int, metavar="N", help="robots in the swarm, TR (default: the scenario's, 8)")
+    p.add_argument("--ticks", type=int, metavar="N", help="stop after answering N ticks (default: run until Ctrl-C)")
+    p.add_argument("--deadline-ms", type=float, default=100.0, metavar="MS",
+                   help="an answer sent later than MS after its SYNC counts as late (default 100: match the robot's)")
+    p.add_argument("--wait", type=float, default=10.0, metavar="S",
+                   help="give up when nothing comes from the robot for S seconds at the start (default 10)")
+    p.add_argument("--silence", type=float, default=2.0, metavar="S",
+                   help="give up when the robot falls silent for S seconds once it has streamed (default 2)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print every tick's decoded readings and the DRIVE it would send; send nothing")
+    p.add_argument("--quiet", action="store_true", help="no progress line, only errors and the summary")
+    add_serial_arguments(p)
+    add_can_arguments(p)
+    p.set_defaults(can_interface=None)  # given or not: the bridge needs exactly one of serial and CAN
+
+
+def resolve(args: argparse.Namespace) -> Scenario:
+    """The scenario the options describe, every option checked (InitError in one line)."""
+    if not 1 <= args.robot_id <= wire.NODE_MAX:
+        raise InitError(f"--robot-id {args.robot_id}: ids are 1..{wire.NODE_MAX} (robot index + 1)")
+    if args.serial_port and args.can_interface:
+        raise InitError("give either --serial-port or --can-interface, not both: one robot, one link")
+    if not args.serial_port and not args.can_interface:
+        raise InitError("give the robot's link: --serial-port URL (e.g. /dev/ttyUSB0) or --can-interface NAME "
+                        "--can-channel CH")
+    if args.serial_port:
+        used = [k for k, v in _CAN_DEFAULTS.items() if getattr(args, k) != v]
+        if used:
+            raise InitError(f"--{used[0].replace('_', '-')} is a CAN option; the robot is on --serial-port")
+    if args.ticks is not None and args.ticks < 1:
+        raise InitError(f"--ticks must be at least 1, got {args.ticks}")
+    for name in ("deadline_ms", "wait", "silence"):
+        if not getattr(args, name) > 0:
+            raise InitError(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
+    sc = load_scenario(args.scenario).with_overrides(controller=args.controller, robots=args.robots, seed=args.seed)
+    if args.robot_id > sc.robots:
+        raise InitError(f"--robot-id {args.robot_id}: the swarm has {sc.robots} robot(s) (--robots N); ids 1..{sc.robots}")
+    return sc
+
+
+def open_link(args: argparse.Namespace) -> FrameTransport:
+    if args.serial_port:
+        return open_port_of(args, reopen_s=None)  # a cut line ends the run (one line), it is not retried
+    return open_bus(args)
+
+
+def main(args: argparse.Namespace) -> int:
+    sc = resolve(args)
+    store = boot_table(sc, args.qtable, strict=True) or b""  # a table the firmware would refuse: an error here
+    logging.basicConfig(level=logging.WARNING, format="lcn bridge: %(message)s", stream=sys.stderr)
+    transport = open_link(args)
+    tty = sys.stderr.isatty() and not args.quiet and not args.dry_run
+    bar = ProgressBar(args.ticks or 1, f"robot {args.robot_id}", unit="ticks", enabled=tty and bool(args.ticks))
+    status_every = [0]
+
+    def on_tick(view: TickView) -> None:
+        if args.dry_run:
+            print(view.line(), flush=True)
+            return
+        st = bridge.stats
+        if bar.enabled:
+            bar.postfix = f"{st.late} late, {st.incomplete} incomplete, {st.malformed} malformed"
+            bar.update(st.answered)
+        elif tty and st.answered >= status_every[0]:
+            status_every[0] = st.answered + 30
+            sys.stderr.write(f"\rrobot {args.robot_id}: tick {view.tick}, {st.answered:,} answered, {st.late} late, "
+                             f"{st.incomplete} incomplete")
+            sys.stderr.flush()
+
+    try:
+        bridge = Bridge(transport, sc, args.robot_id, store, deadline_s=args.deadline_ms / 1000.0,
+                        dry_run=args.dry_run, on_tick=on_tick)
+        if not args.quiet:
+            mode = "dry run, sending nothing" if args.dry_run else "answering DRIVE"
+            print(f"lcn bridge: {sc.controller} for robot {args.robot_id} on {transport.name} ({mode}); waiting for "
+                  "the robot's frames", flush=True)
+        try:
+            stats = bridge.run(args.ticks, wait_s=args.wait, silence_s=args.silence)
+        except KeyboardInterrupt:
+            stats = bridge.stats
+            stats.end = "interrupted"
+    finally:
+        transport.close()
+    if bar.enabled:
+        bar.close()
+    elif tty and stats.answered:
+        sys.stderr.write("\n")
+    how = {"ticks": f"--ticks {args.ticks} reached", "interrupted": "stopped by Ctrl-C",
+           "silent": "the robot fell silent", "cut": "the line was cut"}.get(stats.end, stats.end)
+    print(f"lcn bridge: robot {args.robot_id} ({sc.controller}) on {transport.name}: "
+          f"{stats.line(args.deadline_ms)}; {how}", flush=True)
+    for fault in bridge.runner.faults:
+        print(f"lcn bridge: {fault}", file=sys.stderr)
+    if not stats.ok:
+        print(f"lcn bridge: {stats.message}", file=sys.stderr)
+        return 1
+    return 0
