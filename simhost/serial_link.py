@@ -158,6 +158,9 @@ class PtyPort:
 
 def pty_pair() -> tuple[str, PtyPort]:
     """A pseudo-terminal in raw mode: (the slave's path, for pyserial; the master, as a PtyPort)."""
+    if not hasattr(os, "openpty"):
+        raise InitError("this system has no pseudo-terminals: join two socket:// ends with `lcn serial-pair` "
+                        "(--nodes external) instead")
     import tty
 
     master, slave = os.openpty()
