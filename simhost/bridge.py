@@ -40,6 +40,7 @@ from simhost.transport import FrameTransport
 
 _CUT_AFTER_S = 1.0  # every send failing this long: the line is cut
 _POLL_S = 0.25  # longest single wait in recv (Ctrl-C and the silence check stay prompt)
+_READINGS = (wire.FLOOR, wire.POSE, wire.TRACK, wire.NEIGHBORS)  # what a robot streams, by function code
 
 
 def brain_params(sc: Scenario) -> Params:
@@ -124,6 +125,7 @@ class BridgeStats:
     response_ms_sum: float = 0.0
     response_ms_max: float = 0.0
     wall_s: float = 0.0
+    other_nodes: set[int] = field(default_factory=set)  # ids whose readings came instead (a wrong --robot-id?)
     end: str = ""  # "ticks", "silent", "cut", "interrupted"
     message: str = ""
     per_error: dict[str, int] = field(default_factory=dict)
@@ -141,7 +143,9 @@ class BridgeStats:
                 f"max {self.response_ms_max:.2f} ms; {self.late} late (> {deadline_ms:g} ms), {self.incomplete} "
                 f"incomplete, {self.repeated} repeated SYNC(s), {self.skipped} skipped, {self.restarts} restart(s), "
                 f"{self.malformed} malformed frame(s), {self.link_errors} link error(s), {self.faults} fault(s); "
-                f"frames {self.frames_in:,} in, {sent}")
+                f"frames {self.frames_in:,} in, {sent}" + (
+                    f"; readings for other node id(s) {', '.join(str(k) for k in sorted(self.other_nodes))} came "
+                    "(is --robot-id the robot's node id?)" if self.other_nodes else ""))
 
 
 class Bridge:
@@ -296,6 +300,8 @@ class Bridge:
                         self._sync_seen(arrived, steps, incomplete)
                 else:
                     runner.handle(can_id, data)
+                    if can_id <= 0x7FF and (can_id & 0x780) in _READINGS and (can_id & 0x7F) != self.robot_id:
+                        st.other_nodes.add(can_id & 0x7F)
             else:
                 st.end = "ticks"
         finally:

@@ -28,6 +28,8 @@ from __future__ import annotations
 import select
 import socket
 import time
+from collections.abc import Callable, MutableSequence
+from typing import Any
 
 from hal.errors import InitError, LinkTimeout
 from hal.ports.remote import MS_MASK, Board, RemoteLoop, SerialLink
@@ -45,24 +47,24 @@ class SimBoard(Board):
         self.v_limit = body.scenario.v_limit_mm_s
         self.w_limit = body.scenario.w_limit_mrad_s
 
-    def read_floor(self, buf3) -> int:
+    def read_floor(self, buf3: MutableSequence[int]) -> int:
         buf3[0], buf3[1], buf3[2] = self.body.frame.floor[self.index]
         return 3
 
     def read_contacts(self) -> int:
         return self.body.frame.obstacle[self.index]
 
-    def read_pose(self, buf3) -> int:
+    def read_pose(self, buf3: MutableSequence[int]) -> int:
         buf3[0], buf3[1], buf3[2] = self.body.frame.pose[self.index]
         return 3
 
-    def read_cluster(self, buf2) -> int:
+    def read_cluster(self, buf2: MutableSequence[int]) -> int:
         f = self.body.frame
         buf2[0] = f.cluster_size[self.index]
         buf2[1] = f.coverage(self.index)
         return 2
 
-    def read_neighbors(self, buf) -> int:
+    def read_neighbors(self, buf: MutableSequence[int]) -> int:
         f = self.body.frame
         k = self.index
         n = min(f.nb_count[k], len(buf))
@@ -95,7 +97,7 @@ class PortStream:
     socket:// peer leaves) both do nothing and `closed` is set, as a UART with its cable out.
     """
 
-    def __init__(self, port) -> None:
+    def __init__(self, port: Any) -> None:
         self.port = port
         self.closed = False
         port.timeout = 0
@@ -106,7 +108,7 @@ class PortStream:
     def fileno(self) -> int:
         return self.port.fileno()
 
-    def write(self, buf, n: int) -> None:
+    def write(self, buf: bytes | bytearray, n: int) -> None:
         if self.closed:
             return
         try:
@@ -114,7 +116,7 @@ class PortStream:
         except Exception as exc:
             self._cut(exc)
 
-    def readinto(self, buf) -> int:
+    def readinto(self, buf: bytearray) -> int:
         if self.closed:
             return 0
         try:
@@ -139,7 +141,7 @@ class PortStream:
             pass
 
 
-def serial_link(port) -> SerialLink:
+def serial_link(port: Any) -> SerialLink:
     """The robot loop's COBS link (hal.ports.remote.SerialLink) over a pyserial-like port."""
     return SerialLink(PortStream(port))
 
@@ -151,10 +153,10 @@ class TransportLink:
         self.transport = transport
         self.timeout_s = timeout_s
 
-    def send(self, can_id: int, data, n: int) -> None:
+    def send(self, can_id: int, data: bytes | bytearray, n: int) -> None:
         self.transport.send(can_id, bytes(data[:n]))
 
-    def poll(self, sink) -> int:
+    def poll(self, sink: Callable[[int, bytes, int], None]) -> int:
         count = 0
         frame = self.transport.recv(self.timeout_s)
         while frame is not None:
@@ -174,8 +176,9 @@ class SimBodies(Simulation):
     :param hold_timeout_s: give up holding after this long (LinkTimeout).
     """
 
-    def __init__(self, scenario: Scenario, links: list, *, shared: bool = False, deadline_ms: int = 5000,
-                 hold_ms: int = 250, hold_timeout_s: float = 60.0, stores=None) -> None:
+    def __init__(self, scenario: Scenario, links: list[Any], *, shared: bool = False, deadline_ms: int = 5000,
+                 hold_ms: int = 250, hold_timeout_s: float = 60.0,
+                 stores: bytes | list[bytes] | None = None) -> None:
         super().__init__(scenario, stores=stores, firmware=False)
         n = scenario.robots
         if len(links) != (1 if shared else n):
@@ -198,7 +201,7 @@ class SimBodies(Simulation):
                     raise InitError("sim bodies: a link of its own per robot must be serial_link(port) (a port with fileno())")
                 self._fds[stream.fileno()] = loop
 
-    def _dispatch(self, can_id: int, data, n: int) -> None:
+    def _dispatch(self, can_id: int, data: bytes | bytearray, n: int) -> None:
         for loop in self.loops:
             loop.on_frame(can_id, data, n)
 

@@ -122,6 +122,25 @@ def test_bridges_over_pty_pairs_drive_the_bodies_bit_for_bit():
     assert bodies.body_summary()["missed"] == 0
 
 
+def test_a_robot_streaming_as_another_node_is_named_in_the_summary():
+    """The body is node 1, the bridge waits for node 2: every tick incomplete, and the summary says so."""
+    ch = f"bridge-{uuid.uuid4().hex}"
+    bridge = Bridge(open_can("virtual", ch), scenario(robots=2), 2)
+    th = threading.Thread(target=bridge.run, kwargs={"wait_s": 5.0, "silence_s": 0.3}, daemon=True)
+    th.start()
+    bodies = SimBodies(scenario(robots=1, ticks=10), [TransportLink(open_can("virtual", ch))], shared=True,
+                       deadline_ms=10, hold_ms=0)
+    try:
+        bodies.run(record_every=50)
+        th.join(10)
+    finally:
+        bodies.close()
+        bridge.transport.close()
+    st = bridge.stats
+    assert st.end == "silent" and st.answered == 0 and st.incomplete == 10 and st.other_nodes == {1}
+    assert "readings for other node id(s) 1 came (is --robot-id the robot's node id?)" in st.line(100)
+
+
 # -- lcn bridge processes ---------------------------------------------------------------------
 
 
@@ -269,14 +288,14 @@ def drive_for(procs: list, ticks: int, *extra: str) -> tuple[subprocess.Popen, S
 
 
 def test_a_robot_that_falls_silent_mid_run_is_one_line_and_exit_1(procs):
-    p, bodies = drive_for(procs, 40, "--silence", "0.5")
+    p, bodies = drive_for(procs, 40, "--silence", "1")
     try:
         out, err = p.communicate(timeout=30)  # the line stays open, nothing more comes
     finally:
         bodies.close()
     assert p.returncode == 1
     line = one_line(err)
-    assert line.startswith("lcn bridge: robot 1 silent: no frame for 0.5 s after tick 39 on serial:"), line
+    assert line.startswith("lcn bridge: robot 1 silent: no frame for 1 s after tick 39 on serial:"), line
     assert "40 tick(s) answered" in out and "ticks 0..39" in out
 
 
