@@ -45,7 +45,6 @@ from typing import Any, Callable
 import numpy as np
 import pymunk
 import pymunk.batch as pbatch
-import scipy.spatial  # noqa: F401  (the k-d tree, imported on first use by simhost.spatial: not in the timings)
 
 from hal.errors import LcnError
 from simhost.placement import place_robots
@@ -372,6 +371,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    import scipy.spatial  # noqa: F401  (the k-d tree simhost.spatial imports on first use: not in the timings)
+
     sizes = args.robots or (QUICK_ROBOTS if args.quick else DEFAULT_ROBOTS)
     repeat = args.repeat if args.repeat is not None else (1 if args.quick else 3)
     if repeat < 1:

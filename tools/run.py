@@ -52,7 +52,6 @@ from simhost.serial_link import NodeThread, SerialTransport, pty_pair
 from simhost.transport import FaultSpec, FrameTransport
 from tools.canopts import add_can_arguments, channel_of, open_bus
 from tools.serialopts import DEFAULT_BAUD, add_serial_arguments, check_baud, open_port_of, used_can_option
-from tools.plot import save_final_png, save_gif
 from tools.progress import ProgressBar
 
 
@@ -175,6 +174,8 @@ def write_outputs(out: Path, result: RunResult, sim: Simulation, png: bool = Tru
         f = s["final"]
         title = (f"{result.scenario.controller}, seed {result.scenario.seed}, t = {result.tick[-1]}: "
                  f"{f['clusters']} cluster(s), max overlap {100 * f['max_overlap']:.1f}%")
+        from tools.plot import save_final_png  # matplotlib: a third of a second, only when a PNG is made
+
         paths.append(save_final_png(out / "final.png", sim.field, result, title))
     return paths
 
@@ -405,6 +406,8 @@ def main(args: argparse.Namespace) -> int:
         print(fault.line(), file=sys.stderr)
     paths = write_outputs(out, result, sim, png=not args.no_png)
     if args.gif:
+        from tools.plot import save_gif
+
         paths.append(save_gif(out / "run.gif", sim.field, result, f"{sc.controller} seed {sc.seed}"))
     tables = write_tables(out, sim)
     if tables:
@@ -455,6 +458,8 @@ def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | 
         print(fault.line(), file=sys.stderr)
     paths = write_outputs(out, result, plant, png=not args.no_png, extra={"link": link})
     if args.gif:
+        from tools.plot import save_gif
+
         paths.append(save_gif(out / "run.gif", plant.field, result, f"{sc.controller} seed {sc.seed}"))
     if write_uploaded_tables(out, sc, blobs):
         paths.append(out / "qtables")
