@@ -25,6 +25,7 @@ import hashlib
 import math
 import time
 import traceback
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -250,8 +251,9 @@ class Simulation:
 
     def act(self) -> None:
         """Step 3: apply every command and step physics one tick."""
-        v = np.array(self.cmd_v, dtype=np.float64)
-        w = np.array(self.cmd_w, dtype=np.float64) * 1e-3
+        # Through an int64 array: half the cost of np.array(list) at hundreds of robots, same values.
+        v = np.frombuffer(array("q", self.cmd_v), dtype=np.int64).astype(np.float64)
+        w = np.frombuffer(array("q", self.cmd_w), dtype=np.int64).astype(np.float64) * 1e-3
         world = self.world
         world.step(v, w)
         self._hash.update(world.xy_contiguous())
