@@ -144,7 +144,8 @@ class BusPlant(Simulation):
         super().__init__(scenario, stores=stores, firmware=False)
         n = scenario.robots
         if n > wire.NODE_MAX:
-            raise InitError(f"--host can: {n} robots, but a bus addresses at most {wire.NODE_MAX} nodes")
+            raise InitError(f"hardware in the loop: {n} robots, but the message catalog addresses nodes 1..{wire.NODE_MAX} "
+                            "only; run fewer robots, or run this scenario in process (--host sim)")
         if type(watchdog_ticks) is not int or watchdog_ticks < 0:
             raise InitError(f"watchdog: whole ticks >= 0, got {watchdog_ticks!r}")
         self.link: FrameTransport = FaultyTransport(transport, faults) if faults is not None and faults.any else transport

@@ -231,6 +231,7 @@ def test_cli_host_can_writes_the_link_summary(tmp_path, capsys):
     (["--host", "can", "--can-option", "nonsense"], "KEY=VALUE"),
     (["--host", "can", "--can-interface", "no-such-bus", "--can-channel", "x"], "no-such-bus"),
     (["--host", "can", "--can-log", "bus.txt"], ".log (candump), .asc or .blf"),
+    (["--host", "can", "--robots", "128"], "addresses nodes 1..127 only"),
 ])
 def test_cli_host_can_refuses_bad_options_in_one_line(tmp_path, capsys, argv, needle):
     rc = lcn(["run", "--ticks", "10", "--no-png", "--quiet", "--out", str(tmp_path / "o"), *argv])
