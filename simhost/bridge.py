@@ -32,8 +32,8 @@ from typing import Callable
 from firmware.params import Params
 from hal import wire
 from hal.errors import InitError, LinkError
-from hal.xfer import XFER_OK, XFER_STATUS_NAMES, pack_config
-from simhost.node import NodeRunner, seed_words
+from hal.xfer import XFER_OK, XFER_STATUS_NAMES
+from simhost.node import NodeRunner, config_blob
 from simhost.scenario import Scenario
 from simhost.sim import build_field
 from simhost.transport import FrameTransport
@@ -47,15 +47,6 @@ def brain_params(sc: Scenario) -> Params:
     """The controllers' boot parameters for `sc`, as the simulator and the plant compute them."""
     tau_floor = build_field(sc).wall_band_max(float(sc.coverage_radius_mm))
     return sc.firmware_params(tau_floor)
-
-
-def config_blob(sc: Scenario, params: Params, index: int, store_len: int) -> bytes:
-    """The KIND_CONFIG blob of robot `index` (hal.xfer.pack_config): what a plant sends a node."""
-    name = sc.controller.encode("ascii")
-    values = [int(getattr(params, f)) for f in Params.FIELDS]
-    buf = bytearray(64 + len(name) + 4 * len(values))
-    n = pack_config(buf, name, index, seed_words(sc.seed), sc.v_limit_mm_s, sc.w_limit_mrad_s, store_len, values)
-    return bytes(buf[:n])
 
 
 def configure_node(runner: NodeRunner, sc: Scenario, store: bytes = b"") -> None:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import time
 import traceback
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 
 from firmware import CONTROLLERS
@@ -27,9 +27,12 @@ from hal import wire
 from hal.contract import TICK_HZ
 from hal.link import HB_BOOT
 from hal.node import EVT_BAD_FRAME, EVT_REFUSED, Node
-from hal.xfer import KIND_CONFIG, XFER_STATUS_NAMES
+from hal.xfer import KIND_CONFIG, XFER_STATUS_NAMES, pack_config
 from simhost.simhal import STORE_CAPACITY, RandStream
 from simhost.transport import FrameTransport
+
+if TYPE_CHECKING:
+    from simhost.scenario import Scenario
 
 log = logging.getLogger("lcn.node")
 
@@ -45,6 +48,16 @@ def seed_words(seed: int) -> list[int]:
 
 def seed_from_words(words) -> int:
     return sum(int(words[k]) << (16 * k) for k in range(4))
+
+
+def config_blob(sc: "Scenario", params: Params, index: int, store_len: int) -> bytes:
+    """The KIND_CONFIG blob of robot `index` of `sc` (hal.xfer.pack_config): what a plant sends a
+    node, and what `lcn bridge` configures its own controller with."""
+    name = sc.controller.encode("ascii")
+    values = [int(getattr(params, f)) for f in Params.FIELDS]
+    buf = bytearray(64 + len(name) + 4 * len(values))
+    n = pack_config(buf, name, index, seed_words(sc.seed), sc.v_limit_mm_s, sc.w_limit_mrad_s, store_len, values)
+    return bytes(buf[:n])
 
 
 class NodeRunner:

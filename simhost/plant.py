@@ -43,10 +43,9 @@ from hal.contract import TICK_HZ
 from hal.errors import InitError, LinkTimeout
 from hal.link import HB_BOOT, HB_FAULT, HB_READY, HB_RUNNING, HB_STOPPED
 from hal.palette import LED_FAULT
-from hal.xfer import KIND_CONFIG, KIND_STORE, XFER_OK, XFER_STATUS_NAMES, XferReceiver, XferSender, pack_config
-from firmware.params import Params
+from hal.xfer import KIND_CONFIG, KIND_STORE, XFER_OK, XFER_STATUS_NAMES, XferReceiver, XferSender
 from simhost.canbits import BusStats
-from simhost.node import NMT_RESET, NMT_STOP, NodeGroup, seed_words
+from simhost.node import NMT_RESET, NMT_STOP, NodeGroup, config_blob
 from simhost.scenario import Scenario
 from simhost.sim import FAULT_STATE, Fault, Simulation
 from simhost.transport import FOREIGN_ID, FaultyTransport, FrameTransport
@@ -293,14 +292,10 @@ class BusPlant(Simulation):
             self._send(cid, bytes(self._buf[:n]))
 
     def _configure(self, k: int) -> None:
-        sc = self.scenario
-        name = sc.controller.encode("ascii")
-        values = [int(getattr(self.params, f)) for f in Params.FIELDS]
-        buf = bytearray(64 + len(name) + 4 * len(values))
         store = self.stores[k]
-        n = pack_config(buf, name, k, seed_words(sc.seed), sc.v_limit_mm_s, sc.w_limit_mrad_s, len(store), values)
+        blob = config_blob(self.scenario, self.params, k, len(store))
         self._config_sent[k] = time.monotonic()
-        self._transfer(k, KIND_CONFIG, bytes(buf[:n]))
+        self._transfer(k, KIND_CONFIG, blob)
         if store:
             self._transfer(k, KIND_STORE, store)
 
