@@ -123,6 +123,7 @@ class BusPlant(Simulation):
         deterministic and fast); otherwise they are other processes (`lcn node`).
     :param deadline_s: wall-clock wait for the DRIVEs of a tick (external nodes).
     :param watchdog_ticks: how long a robot may keep its last command without a new DRIVE.
+    :param host: "can" or "serial", for the link summary (the frames are the same catalog's).
     """
 
     def __init__(
@@ -139,8 +140,10 @@ class BusPlant(Simulation):
         bitrate: int = 1_000_000,
         can_log: str | Path | None = None,
         faults=None,
+        host: str = "can",
     ) -> None:
         super().__init__(scenario, stores=stores, firmware=False)
+        self.host = host  # "can" or "serial": what the link summary says the frames crossed
         n = scenario.robots
         if n > wire.NODE_MAX:
             raise InitError(f"hardware in the loop: {n} robots, but the message catalog addresses nodes 1..{wire.NODE_MAX} "
@@ -486,7 +489,7 @@ class BusPlant(Simulation):
         ticks = max(1, self.clock.tick)
         seconds = ticks / TICK_HZ
         out = {
-            "host": "can",
+            "host": self.host,
             "nodes": "local" if self.local else "external",
             "transport": self.link.name,
             "bitrate": self.bitrate,

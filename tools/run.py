@@ -301,7 +301,7 @@ def build_plant(args: argparse.Namespace, sc: Scenario, stores: bytes | None, li
     faults.validate()
     return BusPlant(sc, line.transport, local_transport=line.local, stores=stores, deadline_s=args.deadline_ms / 1000.0,
                     watchdog_ticks=args.watchdog_ticks, boot_timeout_s=args.boot_timeout,
-                    bitrate=args.can_bitrate, can_log=args.can_log, faults=faults)
+                    bitrate=args.can_bitrate, can_log=args.can_log, faults=faults, host=args.host)
 
 
 def _node_side(nodes: dict) -> dict:
