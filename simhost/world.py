@@ -12,8 +12,14 @@ dt = 1 / TICK_HZ, single-threaded, bodies in a fixed insertion order: the same s
 same trajectory bit for bit.
 
 State crosses between pymunk and numpy through `pymunk.batch` (one read and one write per tick,
-not per-body properties). Space iteration order is robots, then control bodies, then the static
-body; the constructor checks it.
+not per-body properties). The batch API is marked experimental and its record layout has changed
+(pymunk 7.4 packs the angle before the position), so the field offsets are asked of
+`pymunk.batch.get_body_layout` where it exists and taken from the order documented before 7.4
+where it does not (`batch_layout`). Space iteration order is robots, then control bodies, then
+the static body. The constructor checks both, the order by body id and the layout by one batch
+write and one batch read compared with the bodies' own properties, and refuses to build a world
+(`InitError`, one line naming the pymunk version) when either differs: wrong offsets would put
+every robot's x in its angle and give a plausible-looking but wrong run.
 
 Must not import tools or firmware (this module knows nothing of controllers).
 """
@@ -28,6 +34,7 @@ import pymunk
 import pymunk.batch as pbatch
 
 from hal.contract import TICK_HZ
+from hal.errors import InitError
 
 _FIELDS_ALL = (
     pbatch.BodyFields.POSITION
@@ -36,6 +43,42 @@ _FIELDS_ALL = (
     | pbatch.BodyFields.ANGULAR_VELOCITY
 )
 _FIELDS_VEL = pbatch.BodyFields.VELOCITY | pbatch.BodyFields.ANGULAR_VELOCITY
+
+#: The float record order that pymunk 7.0-7.3 packed (its BodyFields declaration order; those
+#: releases have no get_body_layout). BODY_ID goes to the integer buffer and takes no float slot.
+_PRE_7_4_FLOAT_ORDER = (
+    (pbatch.BodyFields.POSITION, 2),
+    (pbatch.BodyFields.ANGLE, 1),
+    (pbatch.BodyFields.VELOCITY, 2),
+    (pbatch.BodyFields.ANGULAR_VELOCITY, 1),
+    (pbatch.BodyFields.FORCE, 2),
+    (pbatch.BodyFields.TORQUE, 1),
+)
+
+
+def batch_layout(fields: pbatch.BodyFields) -> tuple[dict[pbatch.BodyFields, int], int]:
+    """Where each selected body field starts in a `pymunk.batch` float record, and the record's
+    length in floats: ({field: offset}, stride).
+
+    Asked of `pymunk.batch.get_body_layout` (pymunk 7.4 and later); before it existed, the
+    order those releases documented. `World` checks the answer against real bodies.
+    """
+    get_layout = getattr(pbatch, "get_body_layout", None)
+    if get_layout is not None:
+        layout = get_layout(fields)
+        offsets = {f: int(off) for f, (off, _size) in layout.fields.items() if f != pbatch.BodyFields.BODY_ID}
+        return offsets, int(layout.float_stride)
+    offsets, stride = {}, 0
+    for field, size in _PRE_7_4_FLOAT_ORDER:
+        if field in fields:
+            offsets[field] = stride
+            stride += size
+    return offsets, stride
+
+
+def pymunk_versions() -> str:
+    """'pymunk 7.4.0 (Chipmunk 2.4.1-...)': what an error about pymunk's behaviour names."""
+    return f"pymunk {pymunk.version} (Chipmunk {getattr(pymunk, 'chipmunk_version', '?')})"
 
 # pymunk.batch's own functions, called through the library it wraps: each wrapper call builds a
 # CFFI struct and a buffer object (a few microseconds a tick at eight robots, a fifth of the
@@ -116,6 +159,10 @@ class World:
     :param robot_radius_mm: the robots' physical radius (the body, not the coverage disc).
     :param start_xy: [n, 2] start positions in mm; `start_heading`: [n] radians.
     :param obstacles: static circles and boxes.
+    :param fast_path: call pymunk's batch iterators in its library directly (a fifth of the
+        physics time at eight robots) where this pymunk has them; False uses the public
+        `pymunk.batch` functions. Both give the same numbers and pass the same check.
+    :raises InitError: pymunk's batch I/O does not match its bodies (see `_verify_batch_io`).
     """
 
     def __init__(
@@ -126,6 +173,8 @@ class World:
         start_xy: np.ndarray,
         start_heading: np.ndarray,
         obstacles: tuple[Obstacle, ...] = (),
+        *,
+        fast_path: bool = True,
     ) -> None:
         self.width_mm = float(width_mm)
         self.height_mm = float(height_mm)
@@ -167,25 +216,36 @@ class World:
             self.controls.append(control)
 
         self._buf = pbatch.Buffer()
-        self._direct = False  # True once the batch calls go straight to pymunk's library
         self._check_order()
-        n_bodies = len(self._read())
+        # Column offsets of pymunk's records, asked for once; `_verify_batch_io` proves them.
+        read_off, self._read_stride = batch_layout(_FIELDS_ALL)
+        write_off, write_stride = batch_layout(_FIELDS_VEL)
+        F = pbatch.BodyFields
+        pos, ang, vel, angv = read_off[F.POSITION], read_off[F.ANGLE], read_off[F.VELOCITY], read_off[F.ANGULAR_VELOCITY]
+        #: state column j comes from read column _state_cols[j]: x, y, angle, vx, vy, w.
+        self._state_cols = np.array([pos, pos + 1, ang, vel, vel + 1, angv], dtype=np.intp)
+        self._state_cols_identity = self._read_stride == 6 and bool(np.all(self._state_cols == np.arange(6)))
+        n_bodies = len(self.bodies) + len(self.controls)
         # One write buffer, reused every tick: robots' own velocities, then the commands.
-        self._vel = np.zeros((n_bodies, 3), dtype=np.float64)
+        self._vel = np.zeros((n_bodies, write_stride), dtype=np.float64)
         self._vel_buf = pbatch.Buffer()
         self._vel_buf.set_float_buf(self._vel.reshape(-1))
+        wv, ww = write_off[F.VELOCITY], write_off[F.ANGULAR_VELOCITY]
+        self._vel_vx, self._vel_vy, self._vel_w = self._vel[:, wv], self._vel[:, wv + 1], self._vel[:, ww]
         n = self.n
-        # Views made once: the robots' rows, and the control bodies' vx, vy and w columns.
-        self._vel_robots = self._vel[:n]
-        self._vel_cx = self._vel[n : 2 * n, 0]
-        self._vel_cy = self._vel[n : 2 * n, 1]
-        self._vel_cw = self._vel[n : 2 * n, 2]
+        # Views made once: the robots' vx, vy, w (one block where they are adjacent, as in every
+        # pymunk so far), and the control bodies' vx, vy and w columns.
+        self._vel_robots = self._vel[:n, wv : wv + 3] if ww == wv + 2 else None
+        self._vel_cx = self._vel_vx[n : 2 * n]
+        self._vel_cy = self._vel_vy[n : 2 * n]
+        self._vel_cw = self._vel_w[n : 2 * n]
         self.state = np.zeros((self.n, 6), dtype=np.float64)
         self._state_vel = self.state[:, 3:6]
         self._heading = self.state[:, 2]
         self._xy = self.state[:, 0:2]
         self._xy_buf = np.zeros((self.n, 2), dtype=np.float64)
-        if _lib is not None:
+        self._direct = False  # True once the batch calls go straight to pymunk's library
+        if _lib is not None and fast_path:
             self._cspace = space._space
             self._get_data = _ffi.new("pmBatchedData *")
             self._get_data.fields = _FIELDS_ALL.value
@@ -199,6 +259,7 @@ class World:
             self._read_view = None
             self._read_robots = None
             self._direct = True
+        self._verify_batch_io()
         self.refresh()
 
     # -- construction --------------------------------------------------------------------
@@ -227,18 +288,19 @@ class World:
         self.space.add(s)
 
     def _read(self) -> np.ndarray:
-        """Every body's x, y, angle, vx, vy, w, [bodies, 6]: a view of pymunk's buffer, valid
-        until the next read."""
+        """Every body's batch record, [bodies, stride] in pymunk's own layout (see
+        `_state_cols`): a view of pymunk's buffer, valid until the next read."""
+        stride = self._read_stride
         if not self._direct:
             self._buf.clear()
             pbatch.get_space_bodies(self.space, _FIELDS_ALL, self._buf)
-            return np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, 6)
+            return np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, stride)
         fa = self._buf._float_arr
         fa.num = 0
         _lib.cpSpaceEachBody(self._cspace, _GET_FN, self._get_data)
         if fa.arr != self._read_ptr or self._read_view.size != fa.num:  # first read, or pymunk moved it
             self._read_ptr = fa.arr
-            self._read_view = np.frombuffer(_ffi.buffer(fa.arr, 8 * fa.num), dtype=np.float64).reshape(-1, 6)
+            self._read_view = np.frombuffer(_ffi.buffer(fa.arr, 8 * fa.num), dtype=np.float64).reshape(-1, stride)
             self._read_robots = self._read_view[: self.n]
         return self._read_view
 
@@ -259,17 +321,65 @@ class World:
         ids = np.frombuffer(self._buf.int_buf(), dtype=np.uintp)
         want = [b.id for b in self.bodies] + [c.id for c in self.controls]
         if list(ids[: 2 * self.n]) != want:
-            raise RuntimeError("pymunk iterates bodies in an unexpected order; batch I/O would mix robots up")
+            raise InitError(
+                f"{pymunk_versions()}: pymunk.batch iterates bodies in an unexpected order, so batch I/O "
+                "would mix robots up; install the pymunk in the lock (make install)"
+            )
+
+    def _verify_batch_io(self) -> None:
+        """One batch write and one batch read, compared with the bodies' own properties.
+
+        Distinct probe velocities go in through the batch write (every body is new and at rest,
+        so zeros written back afterwards restore it exactly); then every body's position, angle,
+        velocity and turn rate as the batch read packs them must equal its properties.
+        :raises InitError: in one line, naming the pymunk version and the first field that differs.
+        """
+        bodies = self.bodies + self.controls
+        k = np.arange(len(bodies), dtype=np.float64)
+        self._vel_vx[...] = 1000.0 + k
+        self._vel_vy[...] = -2000.0 - k
+        self._vel_w[...] = (k + 1.0) / 64.0
+        self._write_velocities()
+        for i, body in enumerate(bodies):
+            got = (body.velocity.x, body.velocity.y, body.angular_velocity)
+            want = (self._vel_vx[i], self._vel_vy[i], self._vel_w[i])
+            for name, g, w in zip(("velocity.x", "velocity.y", "angular_velocity"), got, want):
+                if g != w:
+                    self._layout_mismatch("write", name, i, g, w)
+        rec = self._read()
+        if rec.shape[0] < len(bodies):
+            self._layout_mismatch("read", "record count", 0, rec.shape[0], len(bodies))
+        names = ("position.x", "position.y", "angle", "velocity.x", "velocity.y", "angular_velocity")
+        for i, body in enumerate(bodies):
+            want = (body.position.x, body.position.y, body.angle, body.velocity.x, body.velocity.y, body.angular_velocity)
+            for j, name in enumerate(names):
+                g = float(rec[i, self._state_cols[j]])
+                if g != want[j]:
+                    self._layout_mismatch("read", name, i, g, want[j])
+        self._vel[...] = 0.0
+        self._write_velocities()
+        for body in bodies:
+            if body.velocity.x != 0.0 or body.velocity.y != 0.0 or body.angular_velocity != 0.0:
+                self._layout_mismatch("write", "velocity after reset", bodies.index(body), body.velocity, 0.0)
+
+    def _layout_mismatch(self, direction: str, name: str, index: int, got: object, want: object) -> None:
+        path = "pymunk's library directly" if self._direct else "pymunk.batch"
+        raise InitError(
+            f"{pymunk_versions()}: a batch {direction} through {path} disagrees with the bodies' own "
+            f"properties ({name} of body {index}: batch {got!r}, body {want!r}); the batch record layout "
+            "changed: install the pymunk in the lock (make install) or report it"
+        )
 
     # -- per tick ------------------------------------------------------------------------
 
     def refresh(self) -> None:
         """Copy every robot's x, y, angle, vx, vy, w from pymunk into `self.state` [n, 6]."""
-        if self._direct:
-            self._read()
-            self.state[...] = self._read_robots
+        rec = self._read()
+        robots = self._read_robots if self._direct else rec[: self.n]
+        if self._state_cols_identity:
+            self.state[...] = robots
         else:
-            self.state[:] = self._read()[: self.n]
+            np.take(robots, self._state_cols, axis=1, out=self.state)
 
     @property
     def xy(self) -> np.ndarray:
@@ -295,7 +405,13 @@ class World:
         """
         heading = self._heading
         # The robots' own velocities go back unchanged (the batch write covers every body).
-        self._vel_robots[...] = self._state_vel
+        if self._vel_robots is not None:
+            self._vel_robots[...] = self._state_vel
+        else:
+            n = self.n
+            self._vel_vx[:n] = self._state_vel[:, 0]
+            self._vel_vy[:n] = self._state_vel[:, 1]
+            self._vel_w[:n] = self._state_vel[:, 2]
         np.multiply(v_mm_s, np.cos(heading), out=self._vel_cx)
         np.multiply(v_mm_s, np.sin(heading), out=self._vel_cy)
         self._vel_cw[...] = w_rad_s
