@@ -62,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lcn",
         description="lcn-swarm: swarm-robot firmware written once, simulated on a laptop, checked under MicroPython.",
     )
+    parser.add_argument("--version", action="store_true",
+                        help="print lcn's version, its git commit and the versions of the libraries its numbers depend on")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, module, help_text, description in COMMANDS:
@@ -73,6 +75,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--version"]:
+        from tools.provenance import version_lines
+
+        print("\n".join(version_lines()))
+        return 0
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

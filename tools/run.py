@@ -50,6 +50,7 @@ from simhost.plant import BusPlant
 from simhost.sim import RunResult, Simulation
 from simhost.serial_link import NodeThread, SerialTransport, pty_pair
 from simhost.transport import FaultSpec, FrameTransport
+from tools.provenance import provenance
 from tools.canopts import add_can_arguments, channel_of, open_bus
 from tools.serialopts import DEFAULT_BAUD, add_serial_arguments, check_baud, open_port_of, used_can_option
 from tools.progress import ProgressBar
@@ -167,7 +168,8 @@ def write_outputs(out: Path, result: RunResult, sim: Simulation, png: bool = Tru
                         led=result.led, state=result.state)
     paths.append(p)
     p = out / "summary.json"
-    p.write_text(json.dumps({**result.summary(), **(extra or {})}, indent=2) + "\n", encoding="utf-8")
+    p.write_text(json.dumps({**result.summary(), **(extra or {}), "provenance": provenance()}, indent=2) + "\n",
+                 encoding="utf-8")
     paths.append(p)
     if png:
         s = result.summary()
