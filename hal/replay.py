@@ -31,6 +31,9 @@ from hal.contract import Hal
 
 MAGIC = const(0x524E434C)
 VERSION = const(1)
+#: Bounds a header is checked against (with the file's length) before anything is allocated.
+NAME_WORDS_MAX = const(64)
+PARAMS_MAX = const(1024)
 
 EV_TICK = const(1)
 EV_FLOOR = const(2)
@@ -203,11 +206,21 @@ class ReplayHal(Hal):
 class Recording:
     """A recording's header, read from an open binary file; streams are loaded one robot at a time.
 
-    Reading allocates (buffers sized from the header): do it before any heap_lock().
+    Every count in the header is checked against the file's length before a buffer is sized
+    from it, so a damaged or truncated file is a ValueError that says so, never a huge allocation
+    or a stream cut short (which would replay as a divergence). Reading allocates (buffers
+    sized from the header): do it before any heap_lock().
     """
 
     def __init__(self, f):
         self.f = f
+        size = f.seek(0, 2)  # the new position: CPython and MicroPython streams both return it
+        f.seek(0)
+        if size % 4:
+            raise ValueError("damaged recording: %d bytes is not a whole number of int32 words (truncated?)" % size)
+        words = size // 4
+        if words < 6:
+            raise ValueError("damaged recording: %d bytes, shorter than any header (truncated?)" % size)
         head = zeros("i", 5)
         f.readinto(head)
         if head[0] != MAGIC:
@@ -216,20 +229,45 @@ class Recording:
             raise ValueError("unsupported recording version")
         self.robots = head[2]
         self.ticks = head[3]
-        name = zeros("i", head[4])
+        n_name = head[4]
+        if self.robots < 0 or self.ticks < 0:
+            raise ValueError("damaged recording: header says %d robots x %d ticks" % (self.robots, self.ticks))
+        if n_name < 1 or n_name > NAME_WORDS_MAX or 6 + n_name > words:
+            raise ValueError("damaged recording: controller name of %d characters (1..%d that fit in the file)"
+                             % (n_name, NAME_WORDS_MAX))
+        name = zeros("i", n_name)
         f.readinto(name)
+        for c in name:
+            if c < 0x20 or c > 0x7E:
+                raise ValueError("damaged recording: the controller name is not printable ASCII")
         self.controller = "".join([chr(c) for c in name])
         count = zeros("i", 1)
         f.readinto(count)
+        used = 6 + n_name
+        if count[0] < 0 or count[0] > PARAMS_MAX or used + count[0] > words:
+            raise ValueError("damaged recording: %d parameters (0..%d that fit in the file)" % (count[0], PARAMS_MAX))
         self.params = zeros("i", count[0])
         f.readinto(self.params)
+        used += count[0]
+        if self.robots > (words - used) // 2:
+            raise ValueError("damaged recording: %d robots' stream tables do not fit in its %d words (truncated?)"
+                             % (self.robots, words))
         self.offsets = zeros("i", self.robots)
         f.readinto(self.offsets)
         self.lengths = zeros("i", self.robots)
         f.readinto(self.lengths)
+        used += 2 * self.robots
+        for k in range(self.robots):
+            o = self.offsets[k]
+            n = self.lengths[k]
+            if o < used or n < 0 or o + n > words:
+                raise ValueError("damaged recording: robot %d's stream (words %d..%d) lies outside the file's "
+                                 "%d words (truncated?)" % (k, o, o + n, words))
 
     def apply_params(self, params, fields):
         """Set `params`' attributes named by `fields` (Params.FIELDS) from the header."""
+        if len(self.params) < len(fields):
+            raise ValueError("recording holds %d parameters, this firmware needs %d" % (len(self.params), len(fields)))
         for k in range(len(fields)):
             setattr(params, fields[k], self.params[k])
         return params
@@ -238,5 +276,6 @@ class Recording:
         """Robot `robot`'s events as an array('i')."""
         words = zeros("i", self.lengths[robot])
         self.f.seek(4 * self.offsets[robot])
-        self.f.readinto(words)
+        if self.f.readinto(words) != 4 * len(words):
+            raise ValueError("damaged recording: robot %d's stream ends early (truncated?)" % robot)
         return words

@@ -9,7 +9,10 @@ cell (row, col) covers x in [col*cw, (col+1)*cw), y in [row*ch, (row+1)*ch). Kin
 - ``quadrants``: the LRSF layout, a 2 x 2 grid, Q1 upper-left, Q2 upper-right, Q3 lower-right,
   Q4 lower-left, with the values (2q - 1) / 8 (0.125, 0.375, 0.625, 0.875), so that the 10-bit
   reading A identifies the quadrant as q = A * 4 // 1024 + 1.
-- ``image``: a grey-scale PNG stretched over the arena, black = 0.0, white = 1.0.
+- ``image``: a grey-scale PNG stretched over the arena, black = 0.0, white = 1.0. An image of
+  more than `MAX_IMAGE_PIXELS` (4096 x 4096) pixels is refused from its header, before it is
+  decoded: the grid holds 8 bytes a pixel, and a 4096 x 4096 image already covers the largest
+  arena (16 m) at 4 mm a cell, finer than a robot's floor sensors can tell apart.
 - ``uniform``: one value everywhere.
 
 Sampling: ``bilinear`` interpolates between cell centres (a photodiode under a projected image
@@ -24,6 +27,7 @@ Must not import tools or firmware.
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +36,8 @@ from hal.contract import FLOOR_MAX
 from hal.errors import InitError
 
 SAMPLINGS = ("bilinear", "nearest")
+#: The most pixels an image field may have (4096 x 4096: 134 MB as a float64 grid).
+MAX_IMAGE_PIXELS = 4096 * 4096
 
 
 class FieldImageError(InitError):
@@ -85,10 +91,22 @@ class Field:
         p = Path(path)
         if not p.is_file():
             raise FieldImageError(f"field image {str(p)!r} does not exist")
+        too_big = (f"field image {str(p)!r}: more than {MAX_IMAGE_PIXELS:,} pixels (4096 x 4096) are refused before "
+                   "decoding; scale the image down")
         try:
-            with Image.open(p) as im:
-                grey = np.asarray(im.convert("L"), dtype=np.float64) / 255.0
-        except (UnidentifiedImageError, OSError) as exc:
+            # Image.open reads the header only: the size is known before a pixel is decoded.
+            # PIL's own bomb limit is kept (its warning becomes an error) for formats whose
+            # frames are larger than the size the header declares.
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", Image.DecompressionBombWarning)
+                with Image.open(p) as im:
+                    w, h = im.size
+                    if w * h > MAX_IMAGE_PIXELS:
+                        raise FieldImageError(f"{too_big}: it is {w} x {h}")
+                    grey = np.asarray(im.convert("L"), dtype=np.float64) / 255.0
+        except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
+            raise FieldImageError(f"{too_big} ({exc})") from exc
+        except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
             raise FieldImageError(f"field image {str(p)!r} is not a readable image ({exc})") from exc
         return cls(grey, width_mm, height_mm, sampling)
 

@@ -6,11 +6,16 @@ values, CRC-32). The checks are the firmware's own (`check_blob`), so the host r
 what a robot would refuse; the refusal becomes a `QTableError` that names the file and the fault.
 Nothing is ever loaded with pickle or eval.
 
+A file is refused by its size before it is read: states and actions are one byte each in the
+header and the name at most NAME_MAX bytes, so no valid table is longer than `MAX_QT_BYTES`
+(blob_size(255, 255, NAME_MAX) = 130,096 bytes); `read_qt_bytes` is the one reader.
+
 Must not import tools.
 """
 
 from __future__ import annotations
 
+import hashlib
 from array import array
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +26,10 @@ from firmware.qtable import (
     BLOB_ERRORS, BLOB_HEADER, BLOB_OK, NAME_MAX, SCALE, blob_size, check_blob, pack_blob, unpack_values,
 )
 from hal.errors import LcnError
+
+
+#: The longest blob the format can describe (one-byte shape fields, the longest name).
+MAX_QT_BYTES = blob_size(255, 255, NAME_MAX)
 
 
 class QTableError(LcnError):
@@ -75,11 +84,28 @@ def decode_blob(data: bytes, where: str, controller: str = "", states: int = 0, 
     return QTableFile(name, s, a, tuple(vals))
 
 
-def read_qt(path: str | Path, controller: str = "", states: int = 0, actions: int = 0) -> QTableFile:
+def read_qt_bytes(path: str | Path) -> bytes:
+    """A .qt file's bytes, refused by its size (os.stat) before anything is read."""
     p = Path(path)
     if not p.is_file():
-        raise QTableError(f"Q-table file {str(p)!r} does not exist")
-    return decode_blob(p.read_bytes(), str(p), controller, states, actions)
+        raise QTableError(f"Q-table file {str(p)!r} {'is a folder' if p.is_dir() else 'does not exist'}")
+    size = p.stat().st_size
+    if size > MAX_QT_BYTES:
+        raise QTableError(f"Q-table file {str(p)!r} holds {size:,} bytes, more than any table can ({MAX_QT_BYTES:,}: "
+                          "255 x 255 int16 values and a 32-byte name); it is not a .qt file")
+    with p.open("rb") as fh:
+        data = fh.read(MAX_QT_BYTES + 1)  # the file may have grown since the stat
+    if len(data) > MAX_QT_BYTES:
+        raise QTableError(f"Q-table file {str(p)!r} grew past {MAX_QT_BYTES:,} bytes while it was read")
+    return data
+
+
+def sha256_hex(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def read_qt(path: str | Path, controller: str = "", states: int = 0, actions: int = 0) -> QTableFile:
+    return decode_blob(read_qt_bytes(path), str(path), controller, states, actions)
 
 
 def write_qt(path: str | Path, table: QTableFile) -> Path:

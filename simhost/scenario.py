@@ -1,51 +1,56 @@
 """Scenarios: what one simulated trial is, read from TOML, checked, with the paper's defaults.
 
-A scenario file holds any subset of these keys (everything else is refused):
+A scenario file holds any subset of these keys (everything else is refused); the allowed range
+of each number is given after the comment's "in" (integers a..b, numbers in intervals):
 
-    seed = 0                      # trial seed: placement and every robot's rand()
-    ticks = 10000                 # control ticks to run (TICK_HZ = 30 per second)
-    robots = 8                    # TR
+    seed = 0                      # trial seed: placement and every robot's rand(), in 0..2**63-1
+    ticks = 10000                 # control ticks to run (TICK_HZ = 30 per second), in 1..10**9
+    robots = 8                    # TR, in 1..100000 (and they must fit: half the free area)
     controller = "hrsf-hardcoded" # a name in firmware.CONTROLLERS
-    coverage_radius_mm = 75       # r_c, whole mm (the firmware sees integer mm)
-    robot_radius_mm = 10          # the robots' bodies
+    coverage_radius_mm = 75       # r_c, whole mm (the firmware sees integer mm), in 1..8000
+    robot_radius_mm = 10          # the robots' bodies, in [1, (shorter arena side - 2) / 2]
 
     [arena]
-    width_mm = 900
-    height_mm = 900
+    width_mm = 900                # in [10, 16000]
+    height_mm = 900               # in [10, 16000]
 
-    [speeds]
-    forward_mm_per_tick = 2.0     # V_MAX of Eq. 3 (and LRSF cruising)
-    max_turn_rad_per_tick = 0.3   # the maximum turn rate
-    limit_mm_per_tick = 3.0       # the motors' top speed: drive() saturates here
+    [speeds]                      # drive() takes int16 mm/s and mrad/s: the upper bounds
+    forward_mm_per_tick = 2.0     # V_MAX of Eq. 3 (and LRSF cruising), in (0, 1092.23]
+    max_turn_rad_per_tick = 0.3   # the maximum turn rate, in (0, 1.09223]
+    limit_mm_per_tick = 3.0       # the motors' top speed: drive() saturates here, in [forward, 1092.23]
 
     [field]                       # default: the controller's own (cone for HRSF, quadrants for LRSF)
     kind = "cone"                 # cone | quadrants | image | uniform
-    resolution = 64               # cone: grid cells per side
-    image = "floor.png"           # image: grey-scale PNG, relative to the scenario file
-    value = 0.5                   # uniform: the value everywhere, 0..1
+    resolution = 64               # cone: grid cells per side, in 1..4096
+    image = "floor.png"           # image: grey-scale PNG, relative to the scenario file (at most
+                                  # 4096 x 4096 pixels: simhost.field.MAX_IMAGE_PIXELS)
+    value = 0.5                   # uniform: the value everywhere, in [0, 1]
     sampling = "bilinear"         # bilinear | nearest (default nearest for quadrants)
 
     [[obstacles]]                 # any number, static
     kind = "circle"               # circle: x_mm, y_mm, radius_mm
-    x_mm = 450
+    x_mm = 450                    # the centre lies in the arena: x in [0, width], y in [0, height]
     y_mm = 450
-    radius_mm = 40
+    radius_mm = 40                # in (0, the arena's diagonal]
     [[obstacles]]
-    kind = "box"                  # box: x_mm, y_mm (centre), width_mm, height_mm, angle_deg
-    ...
+    kind = "box"                  # box: x_mm, y_mm (centre), width_mm, height_mm (each in (0, the
+    ...                           # arena's diagonal]), angle_deg in [-360, 360]
 
     [params]                      # controller parameters, integers (firmware.params.Params.TUNABLE)
     wait_ticks = 600
 
     [learning]                    # the RL controllers
-    learning_rate = 0.1           # alpha, 0 < alpha <= 1 (firmware: numerator/256)
-    discount = 0.9                # gamma, 0 <= gamma < 1 (firmware: numerator/256)
-    epsilon = 0.1                 # exploration, 0..1 (firmware: numerator/65536)
-    decision_ticks = 60           # a decision epoch at least this often
-    save_ticks = 3000             # write the Q-table to the store this often (0 = never)
+    learning_rate = 0.1           # alpha, in (0, 1] (firmware: numerator/256)
+    discount = 0.9                # gamma, in [0, 1) (firmware: numerator/256)
+    epsilon = 0.1                 # exploration, in [0, 1] (firmware: numerator/65536)
+    decision_ticks = 60           # a decision epoch at least this often, in 1..10**6
+    save_ticks = 3000             # write the Q-table to the store this often (0 = never), in 0..10**9
     frozen = false                # true: the table does not learn (it still explores: see greedy)
-    greedy = false                # true: never explore, always a best action
+    greedy = false                # true: never explore, always a best action (TOML true/false only)
+    qtable = "qtable.qt"          # optional: every robot boots from this table (relative to the file)
+    qtable_sha256 = "..."         # optional: the table's SHA-256; another file is refused
 
+Every number must be finite (TOML's nan and inf are refused) and every flag a TOML boolean.
 A wrong key, a wrong type or an impossible value raises `ScenarioError` with one line that names
 the key and what is allowed. `Scenario.to_toml()` writes the fully resolved scenario, which
 `load_scenario` reads back to the same scenario.
@@ -70,6 +75,7 @@ from firmware import CONTROLLERS
 from firmware.params import Params
 from hal.contract import TICK_HZ
 from hal.errors import InitError
+from simhost.qtfile import QTableError, read_qt_bytes, sha256_hex
 from simhost.world import BoxObstacle, CircleObstacle, Obstacle
 
 MAX_ROBOTS = 100_000
@@ -119,6 +125,10 @@ class Scenario:
     save_ticks: int = 3000
     frozen: bool = False
     greedy: bool = False
+    #: The Q-table every robot boots from ("" = the controller's own), relative to base_dir, and
+    #: its SHA-256 ("" = not checked). `lcn run` boots from it when --qtable is not given.
+    qtable: str = ""
+    qtable_sha256: str = ""
     #: Folder that relative paths (the field image) are resolved against.
     base_dir: str = "."
 
@@ -137,6 +147,11 @@ class Scenario:
     @property
     def image_path(self) -> Path:
         p = Path(self.field.image)
+        return p if p.is_absolute() else Path(self.base_dir) / p
+
+    @property
+    def qtable_path(self) -> Path:
+        p = Path(self.qtable)
         return p if p.is_absolute() else Path(self.base_dir) / p
 
     def with_overrides(self, **changes: Any) -> "Scenario":
@@ -177,13 +192,17 @@ class Scenario:
 
     # -- TOML --------------------------------------------------------------------------
 
-    def to_dict(self) -> dict[str, Any]:
-        """The fully resolved scenario as TOML-ready data (defaults made explicit)."""
+    def to_dict(self, base: str | Path | None = None) -> dict[str, Any]:
+        """The fully resolved scenario as TOML-ready data (defaults made explicit).
+
+        Paths (the field image, the Q-table) are written absolute, except those inside `base`,
+        the folder the scenario is written to, which are written relative to it (a run folder
+        that holds its table can be moved)."""
         fd: dict[str, Any] = {"kind": self.field_kind, "sampling": self.field_sampling}
         if self.field_kind == "cone":
             fd["resolution"] = self.field.resolution
         elif self.field_kind == "image":
-            fd["image"] = str(self.image_path.resolve())
+            fd["image"] = _path_for(self.image_path, base)
         elif self.field_kind == "uniform":
             fd["value"] = self.field.value
         obstacles = []
@@ -222,11 +241,24 @@ class Scenario:
                 "save_ticks": self.save_ticks,
                 "frozen": self.frozen,
                 "greedy": self.greedy,
+                # only when set: scenarios without a table stay as they were
+                **({"qtable": _path_for(self.qtable_path, base)} if self.qtable else {}),
+                **({"qtable_sha256": self.qtable_sha256} if self.qtable_sha256 else {}),
             },
         }
 
-    def to_toml(self) -> str:
-        return dump_toml(self.to_dict())
+    def to_toml(self, base: str | Path | None = None) -> str:
+        return dump_toml(self.to_dict(base))
+
+
+def _path_for(p: Path, base: str | Path | None) -> str:
+    full = p.resolve()
+    if base is not None:
+        try:
+            return str(full.relative_to(Path(base).resolve()))
+        except ValueError:
+            pass
+    return str(full)
 
 
 # -- reading ---------------------------------------------------------------------------
@@ -242,7 +274,7 @@ _FIELD = {"kind": str, "resolution": int, "image": str, "value": float, "samplin
 _CIRCLE = {"kind": str, "x_mm": float, "y_mm": float, "radius_mm": float}
 _BOX = {"kind": str, "x_mm": float, "y_mm": float, "width_mm": float, "height_mm": float, "angle_deg": float}
 _LEARNING = {"learning_rate": float, "discount": float, "epsilon": float, "decision_ticks": int,
-             "save_ticks": int, "frozen": bool, "greedy": bool}
+             "save_ticks": int, "frozen": bool, "greedy": bool, "qtable": str, "qtable_sha256": str}
 _TYPE_WORDS = {int: "an integer", float: "a number", str: "a string", dict: "a table", list: "an array of tables",
                bool: "true or false"}
 
@@ -352,71 +384,149 @@ def _need(ok: bool, where: str, message: str) -> None:
         raise ScenarioError(f"{where}: {message}")
 
 
+#: Limits of drive()'s int16 arguments (mm/s and mrad/s at TICK_HZ), as per-tick speeds.
+MAX_SPEED_MM_PER_TICK = 32767 / TICK_HZ
+MAX_TURN_RAD_PER_TICK = 32767 / (1000 * TICK_HZ)
+#: Below a millimetre a robot is finer than the integer mm its firmware sees (and pymunk's
+#: moment of a circle underflows to 0 near 1e-160 mm).
+MIN_ROBOT_RADIUS_MM = 1.0
+MIN_ARENA_MM = 10.0
+
+_Limit = Any  # a number, or a function of the scenario (for bounds set by other keys)
+
+#: Every numeric key and its allowed range, checked in this order (a bound may depend on a key
+#: above it): (key in the file, Scenario attribute, integer?, low, high, which ends are
+#: included, unit, what the key is). Obstacles are checked by `_obstacle_ranges`, params by
+#: Params.TUNABLE. nan fails every comparison, so each row also refuses nan and inf.
+_RANGES: tuple[tuple[str, str, bool, _Limit, _Limit, str, str, str], ...] = (
+    ("seed", "seed", True, 0, 2**63 - 1, "[]", "", "the trial seed"),
+    ("ticks", "ticks", True, 1, 10**9, "[]", "", "control ticks to run"),
+    ("robots", "robots", True, 1, MAX_ROBOTS, "[]", "", "TR, the robots in the swarm"),
+    ("coverage_radius_mm", "coverage_radius_mm", True, 1, MAX_COVERAGE_MM, "[]", " mm",
+     "r_c, whole mm: the firmware's integers stay small"),
+    ("arena.width_mm", "arena_width_mm", False, MIN_ARENA_MM, MAX_ARENA_MM, "[]", " mm",
+     "room for a robot; pose fits the firmware's int16"),
+    ("arena.height_mm", "arena_height_mm", False, MIN_ARENA_MM, MAX_ARENA_MM, "[]", " mm",
+     "room for a robot; pose fits the firmware's int16"),
+    ("robot_radius_mm", "robot_radius_mm", False, MIN_ROBOT_RADIUS_MM,
+     lambda sc: (min(sc.arena_width_mm, sc.arena_height_mm) - 2.0) / 2.0, "[]", " mm",
+     "the robots' bodies; the firmware sees whole mm, and one robot must fit in the arena"),
+    ("speeds.forward_mm_per_tick", "forward_mm_per_tick", False, 0, MAX_SPEED_MM_PER_TICK, "(]", " mm/tick",
+     "V_MAX; drive() takes int16 mm/s"),
+    ("speeds.limit_mm_per_tick", "limit_mm_per_tick", False, lambda sc: sc.forward_mm_per_tick,
+     MAX_SPEED_MM_PER_TICK, "[]", " mm/tick",
+     "the motors' top speed: at least speeds.forward_mm_per_tick, and drive() takes int16 mm/s"),
+    ("speeds.max_turn_rad_per_tick", "max_turn_rad_per_tick", False, 0, MAX_TURN_RAD_PER_TICK, "(]", " rad/tick",
+     "drive() takes int16 mrad/s"),
+    ("field.resolution", "field.resolution", True, 1, 4096, "[]", "", "cone grid cells per side"),
+    ("field.value", "field.value", False, 0.0, 1.0, "[]", "", "a uniform field's value"),
+    ("learning.learning_rate", "learning_rate", False, 0.0, 1.0, "(]", "", "alpha"),
+    ("learning.discount", "discount", False, 0.0, 1.0, "[)", "", "gamma, below 1"),
+    ("learning.epsilon", "epsilon", False, 0.0, 1.0, "[]", "", "the exploration probability"),
+    ("learning.decision_ticks", "decision_ticks", True, 1, 10**6, "[]", "", "a decision epoch at least this often"),
+    ("learning.save_ticks", "save_ticks", True, 0, 10**9, "[]", "", "0 = never save"),
+)
+
+
+def _bound(limit: _Limit, sc: Scenario) -> float:
+    return limit(sc) if callable(limit) else limit
+
+
+def _interval(lo: float, hi: float, integer: bool, ends: str) -> str:
+    if integer:
+        return f"{lo}..{hi}" if hi < 2**62 else f"{lo}..2**63-1"
+    return f"{ends[0]}{lo:g}, {hi:g}{ends[1]}"
+
+
+def check_range(where: str, key: str, value: Any, lo: float, hi: float, integer: bool = False,
+                ends: str = "[]", unit: str = "", what: str = "") -> None:
+    """Refuse a value outside lo..hi (`ends`: "[]", "(]" or "[)"), not finite, or of the wrong
+    kind, in one line: the key, the range, what the key is, the value, what to do."""
+    if integer:
+        ok = type(value) is int and lo <= value <= hi
+    else:
+        ok = (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+              and (lo < value if ends[0] == "(" else lo <= value) and (value < hi if ends[1] == ")" else value <= hi))
+    if not ok:
+        kind = "an integer" if integer else "a finite number"
+        raise ScenarioError(f"{where}: '{key}' must be {kind} in {_interval(lo, hi, integer, ends)}{unit} "
+                            f"({what}), got {value!r}; set it within that range")
+
+
+def _obstacle_ranges(sc: Scenario, k: int, ob: Obstacle) -> list[tuple[str, Any, float, float, str, str]]:
+    """(key, value, low, high, ends included, what) of one obstacle: the centre in the arena, sizes
+    positive and at most the arena's diagonal (a larger one covers the whole arena anyway)."""
+    diag = math.hypot(sc.arena_width_mm, sc.arena_height_mm)
+    p = f"obstacles[{k}]."
+    rows = [(p + "x_mm", ob.x_mm, 0.0, sc.arena_width_mm, "[]", "the centre lies in the arena"),
+            (p + "y_mm", ob.y_mm, 0.0, sc.arena_height_mm, "[]", "the centre lies in the arena")]
+    if isinstance(ob, CircleObstacle):
+        rows.append((p + "radius_mm", ob.radius_mm, 0.0, diag, "(]", "at most the arena's diagonal"))
+    else:
+        rows += [(p + "width_mm", ob.width_mm, 0.0, diag, "(]", "at most the arena's diagonal"),
+                 (p + "height_mm", ob.height_mm, 0.0, diag, "(]", "at most the arena's diagonal"),
+                 (p + "angle_deg", ob.angle_deg, -360.0, 360.0, "[]", "degrees")]
+    return rows
+
+
+def _attr(sc: Scenario, name: str) -> Any:
+    obj: Any = sc
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
 def validate(sc: Scenario, where: str = "scenario") -> None:
-    """Refuse impossible values with one line naming the key and the allowed range."""
+    """Refuse impossible values with one line naming the key, the value and the allowed range."""
     names = ", ".join(CONTROLLERS)
     _need(isinstance(sc.controller, str) and sc.controller in CONTROLLERS, where,
           f"'controller' must be one of {names}; got {sc.controller!r}")
-    _need(type(sc.seed) is int and 0 <= sc.seed < 2**63, where, f"'seed' must be an integer 0..2**63-1, got {sc.seed!r}")
-    _need(type(sc.ticks) is int and 1 <= sc.ticks <= 10**9, where, f"'ticks' must be an integer 1..10**9, got {sc.ticks!r}")
-    _need(type(sc.robots) is int and 1 <= sc.robots <= MAX_ROBOTS, where,
-          f"'robots' must be an integer 1..{MAX_ROBOTS}, got {sc.robots!r}")
-    _need(0 < sc.arena_width_mm <= MAX_ARENA_MM and 0 < sc.arena_height_mm <= MAX_ARENA_MM, where,
-          f"'arena.width_mm' and 'arena.height_mm' must be in (0, {MAX_ARENA_MM}] mm, "
-          f"got {sc.arena_width_mm} x {sc.arena_height_mm}")
-    _need(sc.robot_radius_mm > 0, where, f"'robot_radius_mm' must be > 0, got {sc.robot_radius_mm}")
-    _need(type(sc.coverage_radius_mm) is int and 1 <= sc.coverage_radius_mm <= MAX_COVERAGE_MM, where,
-          f"'coverage_radius_mm' must be a whole number of mm, 1..{MAX_COVERAGE_MM}, got {sc.coverage_radius_mm!r}")
-    _need(sc.forward_mm_per_tick > 0, where, f"'speeds.forward_mm_per_tick' must be > 0, got {sc.forward_mm_per_tick}")
-    _need(sc.max_turn_rad_per_tick > 0, where, f"'speeds.max_turn_rad_per_tick' must be > 0, got {sc.max_turn_rad_per_tick}")
-    _need(sc.limit_mm_per_tick >= sc.forward_mm_per_tick, where,
-          f"'speeds.limit_mm_per_tick' ({sc.limit_mm_per_tick}) must be >= 'speeds.forward_mm_per_tick' "
-          f"({sc.forward_mm_per_tick})")
-    _need(sc.limit_mm_per_tick * TICK_HZ <= 32767 and sc.max_turn_rad_per_tick * 1000 * TICK_HZ <= 32767, where,
-          "speeds must fit drive()'s int16 (limit_mm_per_tick <= 1092, max_turn_rad_per_tick <= 1.09)")
-    side = 2.0 * sc.robot_radius_mm
-    _need(sc.arena_width_mm > side + 2 and sc.arena_height_mm > side + 2, where,
-          f"the arena ({sc.arena_width_mm} x {sc.arena_height_mm} mm) is too small for one robot of radius "
-          f"{sc.robot_radius_mm} mm")
+    for key, attr, integer, lo, hi, ends, unit, what in _RANGES:
+        check_range(where, key, _attr(sc, attr), _bound(lo, sc), _bound(hi, sc), integer, ends, unit, what)
+    for name in ("frozen", "greedy"):
+        value = getattr(sc, name)
+        _need(type(value) is bool, where, f"'learning.{name}' must be true or false, got {value!r}")
     f = sc.field
     _need(f.kind in ("",) + FIELD_KINDS, where, f"'field.kind' must be one of {', '.join(FIELD_KINDS)}; got {f.kind!r}")
     _need(f.sampling in ("",) + SAMPLINGS, where,
           f"'field.sampling' must be one of {', '.join(SAMPLINGS)}; got {f.sampling!r}")
-    _need(type(f.resolution) is int and 1 <= f.resolution <= 4096, where,
-          f"'field.resolution' must be an integer 1..4096, got {f.resolution!r}")
-    _need(0.0 <= f.value <= 1.0, where, f"'field.value' must be in 0..1, got {f.value}")
     if sc.field_kind == "image":
         _need(bool(f.image), where, "'field.image' is needed when field.kind = \"image\"")
         _need(sc.image_path.is_file(), where, f"'field.image': {str(sc.image_path)!r} does not exist")
     for k, ob in enumerate(sc.obstacles):
-        if isinstance(ob, CircleObstacle):
-            _need(ob.radius_mm > 0, where, f"'obstacles[{k}].radius_mm' must be > 0, got {ob.radius_mm}")
-        else:
-            _need(ob.width_mm > 0 and ob.height_mm > 0, where,
-                  f"'obstacles[{k}].width_mm' and 'height_mm' must be > 0, got {ob.width_mm} x {ob.height_mm}")
-            _need(math.isfinite(ob.angle_deg), where, f"'obstacles[{k}].angle_deg' must be finite, got {ob.angle_deg}")
-        _need(0 <= ob.x_mm <= sc.arena_width_mm and 0 <= ob.y_mm <= sc.arena_height_mm, where,
-              f"'obstacles[{k}]' centre ({ob.x_mm}, {ob.y_mm}) lies outside the "
-              f"{sc.arena_width_mm} x {sc.arena_height_mm} mm arena")
-    _need(0.0 < sc.learning_rate <= 1.0, where, f"'learning.learning_rate' must be in (0, 1], got {sc.learning_rate}")
-    _need(0.0 <= sc.discount < 1.0, where, f"'learning.discount' must be in [0, 1), got {sc.discount}")
-    _need(0.0 <= sc.epsilon <= 1.0, where, f"'learning.epsilon' must be in [0, 1], got {sc.epsilon}")
-    _need(type(sc.decision_ticks) is int and 1 <= sc.decision_ticks <= 10**6, where,
-          f"'learning.decision_ticks' must be an integer 1..1000000, got {sc.decision_ticks!r}")
-    _need(type(sc.save_ticks) is int and 0 <= sc.save_ticks <= 10**9, where,
-          f"'learning.save_ticks' must be an integer 0..10**9 (0 = never), got {sc.save_ticks!r}")
-    _need(type(sc.frozen) is bool, where, f"'learning.frozen' must be true or false, got {sc.frozen!r}")
-    _need(type(sc.greedy) is bool, where, f"'learning.greedy' must be true or false, got {sc.greedy!r}")
+        for key, value, lo, hi, ends, what in _obstacle_ranges(sc, k, ob):
+            check_range(where, key, value, lo, hi, ends=ends, unit=" mm" if key.endswith("_mm") else "", what=what)
     for name, value in sc.params:
         lo, hi = Params.TUNABLE[name]
-        _need(lo <= value <= hi, where, f"'params.{name}' must be {lo}..{hi}, got {value}")
+        _need(type(value) is int and lo <= value <= hi, where, f"'params.{name}' must be {lo}..{hi}, got {value!r}")
+    _check_qtable(sc, where)
     # Robots that cannot fit: random placement needs room; refuse beyond half the free area.
+    side = 2.0 * sc.robot_radius_mm
     free = sc.arena_width_mm * sc.arena_height_mm - sum(_obstacle_area(o) for o in sc.obstacles)
     need = sc.robots * (side + 1.0) ** 2
     _need(need <= 0.5 * free, where,
           f"'robots': {sc.robots} robots of radius {sc.robot_radius_mm} mm do not fit in a "
-          f"{sc.arena_width_mm:g} x {sc.arena_height_mm:g} mm arena (at most {int(0.5 * free / (side + 1.0) ** 2)} "
+          f"{sc.arena_width_mm:g} x {sc.arena_height_mm:g} mm arena (at most {max(0, int(0.5 * free / (side + 1.0) ** 2))} "
           "can be placed at random); use fewer robots or a larger arena")
+
+
+def _check_qtable(sc: Scenario, where: str) -> None:
+    """`learning.qtable` names a readable table for a learning controller; `learning.qtable_sha256`,
+    when given, is the SHA-256 of exactly that file (a rerun boots from the same bytes)."""
+    if not sc.qtable:
+        _need(not sc.qtable_sha256, where, "'learning.qtable_sha256' needs 'learning.qtable'")
+        return
+    _need(hasattr(CONTROLLERS[sc.controller], "RL_ACTIONS"), where,
+          f"'learning.qtable' needs a learning controller, not {sc.controller!r}")
+    try:
+        data = read_qt_bytes(sc.qtable_path)
+    except QTableError as exc:
+        raise ScenarioError(f"{where}: 'learning.qtable': {exc}") from exc
+    if sc.qtable_sha256:
+        got = sha256_hex(data)
+        _need(got == sc.qtable_sha256.lower(), where,
+              f"'learning.qtable': {str(sc.qtable_path)!r} has SHA-256 {got[:16]}..., not the "
+              f"{sc.qtable_sha256[:16]}... 'learning.qtable_sha256' records; restore that table or remove the hash")
 
 
 def _obstacle_area(ob: Obstacle) -> float:

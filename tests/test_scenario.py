@@ -286,7 +286,7 @@ def test_wrong_type(tmp_path, text, key):
         ("robot_radius_mm = nan\n", "robot_radius_mm"),
         ("[arena]\nwidth_mm = inf\n", "arena.width_mm"),
         ("[field]\nvalue = nan\nkind = \"uniform\"\n", "field.value"),
-        ("[[obstacles]]\nkind = \"circle\"\nx_mm = nan\ny_mm = 100\nradius_mm = 4\n", "obstacles[0]"),
+        ("[[obstacles]]\nkind = \"circle\"\nx_mm = nan\ny_mm = 100\nradius_mm = 4\n", "obstacles[0].x_mm"),
         ("[[obstacles]]\nkind = \"box\"\nx_mm = 100\ny_mm = 100\nwidth_mm = 4\nheight_mm = 4\nangle_deg = nan\n",
          "obstacles[0].angle_deg"),
     ],
@@ -348,8 +348,8 @@ def test_image_that_is_not_an_image_fails_at_build(tmp_path):
 
 def test_obstacle_outside_the_arena(tmp_path):
     msg = refusal(tmp_path, '[[obstacles]]\nkind = "circle"\nx_mm = 1000\ny_mm = 100\nradius_mm = 10\n')
-    assert "'obstacles[0]'" in msg
-    assert "outside" in msg
+    assert "'obstacles[0].x_mm'" in msg
+    assert "[0, 900] mm (the centre lies in the arena), got 1000" in msg
 
 
 def test_second_obstacle_is_named_by_index(tmp_path):
@@ -366,7 +366,7 @@ def test_second_obstacle_is_named_by_index(tmp_path):
         width_mm = 10
         height_mm = 10
         """)
-    assert "'obstacles[1]'" in msg
+    assert "'obstacles[1].y_mm'" in msg
 
 
 @pytest.mark.parametrize("kind_line", ['kind = "triangle"', ""])

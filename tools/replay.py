@@ -41,10 +41,14 @@ def _header(path: Path) -> tuple[str, int, int]:
     with path.open("rb") as f:
         try:
             rec = Recording(f)
+            rec.apply_params(Params(), Params.FIELDS)
         except (ValueError, OSError, EOFError) as exc:
             raise ReplayError(f"{path}: {exc}") from exc
     if rec.controller not in CONTROLLERS:
         raise ReplayError(f"{path}: recorded controller {rec.controller!r} is not in firmware.CONTROLLERS")
+    if rec.robots == 0:
+        raise ReplayError(f"{path}: the recording holds no robots: nothing to replay (record one with lcn run "
+                          "--record-io FILE)")
     return rec.controller, rec.robots, rec.ticks
 
 
@@ -91,9 +95,11 @@ def main(args: argparse.Namespace) -> int:
             info = _parse(ln)
             failures.append(f"robot {info.get('robot')}: step() at tick {info.get('tick')}: " +
                             ("allocated (MemoryError under heap_lock)" if ln.startswith("MEMERR") else ln.split(" ", 3)[-1]))
-    calls = 0
+    calls = sum(int(r["calls"]) for r in results)
+    if calls == 0 and not failures:
+        raise ReplayError(f"{path}: the recording holds no actuator call ({robots} robot(s) x {ticks} ticks): "
+                          "nothing was compared")
     for r in results:
-        calls += int(r["calls"])
         if r["mismatch"] != "0" or r["done"] != "1":
             what = EVENT_NAMES[int(r["code"])] if r["mismatch"] != "0" else "the end of the recording"
             failures.append(f"robot {r['robot']}: diverged at tick {r['tick']}, after {r['call']} actuator calls "
