@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from pathlib import Path
 
 import numpy as np
@@ -91,8 +90,10 @@ def test_small_experiment_writes_trials_aggregates_figures_and_report(tiny):
     rl_aabb = sum(json.loads((out / "lrsf-rl" / f"trial-{s}" / "summary.json").read_text())["final"]["aabb_largest"]
                   for s in (0, 1)) / 2
     assert f"{rl_aabb:,.0f}" in line and f"{mean_aabb:,.0f}" in line
-    assert re.search(r"\*\*(not )?reproduced\*\*", line)
+    assert line.endswith("| **not judged: not the paper's set-up** |")  # 2 trials, a custom grid
+    assert "(n<3)" in line and "±" not in line  # two trials: the means only, no interval
     assert "fastest to a stable cluster" not in claims or "| RL-LRSF" in claims
+    assert "Welch's t-test" in claims and "## Environment" in report and "- pymunk " in report
     assert "![fig10_all](figures/fig10_all.png)" in report
     assert 'controller = "lrsf-hardcoded"' in report and "wait_ticks = 600" in report  # every parameter
 

@@ -25,9 +25,23 @@ the paper) plus both RL controllers starting from the tables of `tables/` (train
 see tables/*/training.csv), 10 trials of 10,000 ticks, 8 robots.
 
 Each trial writes the `lcn run` outputs (no PNG) into <out>/<row>/trial-<seed>/, through a
-temporary folder renamed when complete, so a rerun skips complete trials and redoes a
-half-written one. A trial's result depends only on its scenario and seed, never on --jobs.
-After the grid: aggregate.csv and summary.json per row, figures and report.md (tools/report.py).
+temporary folder renamed when complete, with trial.json: the SHA-256 of the resolved scenario
+TOML, of the Q-table the robots booted from, and record_every. A rerun reuses a complete trial
+only when its trial.json equals what the row asks for now; it redoes a half-written one and one
+made for another scenario (and the report counts those). A trial's result depends only on its
+scenario, table and seed, never on --jobs. After the grid: aggregate.csv and summary.json per
+row, figures and report.md (tools/report.py).
+
+A row's folder is its label's slug: lower case, [a-z0-9._-] only, no leading dot (so never `.`,
+`..` or a path); two rows whose slugs are equal are refused, as are the report's own names
+(figures, report.md). Nothing is ever deleted outside --out. While an experiment runs, <out>/.lock
+holds its pid: a second experiment into the same folder is refused; a lock whose process is gone
+(a killed run) is taken over with a warning.
+
+An experiment file's keys are type-checked (`trials = "abc"`, `rows = [1]` or
+`vary.learning_rate = ["0.1"]` are one-line errors), and every row's Q-table is read and checked
+against its controller before anything runs: a refused table fails the experiment in one line,
+never runs the row from a default table.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -35,26 +49,59 @@ Host code; must not be imported by simhost, firmware or hal.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import math
 import multiprocessing
 import os
 import re
 import shutil
+import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from firmware import CONTROLLERS
-from simhost.scenario import Scenario, ScenarioError, load_scenario, tomllib
+from hal.errors import LcnError
+from simhost.qtfile import QTableError, read_qt
+from simhost.scenario import Scenario, ScenarioError, _check_keys, load_scenario, tomllib
 from simhost.sim import Simulation
 from tools.progress import ProgressBar
 from tools.run import write_outputs
 
 ROOT = Path(__file__).resolve().parents[1]
-VARYING = ("learning_rate", "discount", "epsilon", "decision_ticks", "coverage_radius_mm", "robots")
-_ROW_KEYS = {"label", "controller", "qtable", "frozen", "greedy", "vary"}
-_TOP_KEYS = {"name", "trials", "ticks", "scenario", "record_every", "first_seed", "rows"}
+#: The keys a row may vary, with the type each value must have.
+VARY_TYPES: dict[str, type] = {"learning_rate": float, "discount": float, "epsilon": float, "decision_ticks": int,
+                               "coverage_radius_mm": int, "robots": int}
+VARYING = tuple(VARY_TYPES)
+_ROW_KEYS: dict[str, type] = {"label": str, "controller": str, "qtable": str, "frozen": bool, "greedy": bool,
+                              "vary": dict}
+_TOP_KEYS: dict[str, type] = {"name": str, "trials": int, "ticks": int, "scenario": str, "record_every": int,
+                              "first_seed": int, "rows": list}
+#: Bounds that keep a grid's job list in memory (every job is planned before the first runs).
+MAX_TRIALS = 10_000
+MAX_ROWS = 1_000
+MAX_TICKS = 10**9
+#: The paper's set-up (section 3): a report judges its claims only for this.
+PAPER_TRIALS, PAPER_TICKS, PAPER_ROBOTS = 10, 10_000, 8
+#: Names the report writes into --out; a row's folder must not take one.
+RESERVED = ("figures", "report.md")
+LOCK_NAME = ".lock"
+TRIAL_KEY = "trial.json"
+_SLUG_MAX = 80
+
+
+class ExperimentError(LcnError):
+    """An experiment's file, rows, tables or output folder are refused."""
+
+
+def slug_of(label: str) -> str:
+    """A row label's folder name: lower case, runs of other characters as one "_", no leading dot."""
+    s = re.sub(r"[^a-z0-9._-]+", "_", label.lower()).lstrip("._-")
+    return s[:_SLUG_MAX].rstrip("_")
 
 
 @dataclass(frozen=True)
@@ -68,11 +115,27 @@ class Row:
 
     @property
     def slug(self) -> str:
-        return re.sub(r"[^A-Za-z0-9._-]+", "_", self.label).strip("_")
+        return slug_of(self.label)
 
     @property
     def learns(self) -> bool:
         return hasattr(CONTROLLERS[self.controller], "RL_ACTIONS")
+
+
+def check_rows(rows: list[Row]) -> None:
+    """Every row gets a folder of its own inside --out, or one line says which labels clash."""
+    seen: dict[str, str] = {}
+    for row in rows:
+        slug = row.slug
+        if not slug:
+            raise ExperimentError(f"row label {row.label!r} gives no folder name (it needs a letter or a digit)")
+        if slug in RESERVED:
+            raise ExperimentError(f"row label {row.label!r} would write into {slug!r}, which the report uses; "
+                                  "give the row another label")
+        if slug in seen:
+            raise ExperimentError(f"rows {seen[slug]!r} and {row.label!r} would share the folder {slug!r}; "
+                                  "give one of them another label")
+        seen[slug] = row.label
 
 
 @dataclass
@@ -84,6 +147,11 @@ class Experiment:
     record_every: int = 10
     first_seed: int = 0
     base: Scenario = field(default_factory=Scenario)
+    #: The built-in `paper` grid (not a file): the only one whose claims the report judges.
+    builtin: bool = False
+
+    def __post_init__(self) -> None:
+        check_rows(self.rows)
 
     def scenario(self, row: Row, seed: int) -> Scenario:
         return self.base.with_overrides(controller=row.controller, ticks=self.ticks, seed=seed, **dict(row.overrides))
@@ -91,63 +159,136 @@ class Experiment:
     def seeds(self) -> range:
         return range(self.first_seed, self.first_seed + self.trials)
 
+    def differences_from_paper(self) -> list[str]:
+        """How this grid differs from the paper's set-up; empty when it is the paper's."""
+        out = []
+        if not self.builtin:
+            out.append("a custom grid (the paper's set-up is the built-in `paper` experiment)")
+        if self.trials < PAPER_TRIALS:
+            out.append(f"{self.trials} trial(s) per row (the paper: {PAPER_TRIALS})")
+        if self.ticks != PAPER_TICKS:
+            out.append(f"{self.ticks:,} ticks per trial (the paper: {PAPER_TICKS:,})")
+        robots = sorted({self.scenario(r, self.first_seed).robots for r in self.rows})
+        if robots != [PAPER_ROBOTS]:
+            out.append(f"{', '.join(map(str, robots))} robots (the paper: {PAPER_ROBOTS})")
+        return out
+
 
 def paper_experiment(trials: int = 10, ticks: int = 10_000) -> Experiment:
     rows = [Row(c, c) for c in ("lrsf-hardcoded", "lrsf-rl", "hrsf-hardcoded", "hrsf-rl")]
     for c in ("lrsf-rl", "hrsf-rl"):
         rows.append(Row(f"{c} trained", c, qtable=str(ROOT / "tables" / c / f"{c}.qt")))
-    return Experiment("paper", rows, trials=trials, ticks=ticks)
+    return Experiment("paper", rows, trials=trials, ticks=ticks, builtin=True)
+
+
+def check_count(value: int, name: str, lo: int, hi: int) -> int:
+    """An integer setting within [lo, hi], or one line naming it."""
+    if type(value) is not int or not lo <= value <= hi:
+        raise ExperimentError(f"{name} must be an integer {lo}..{hi:,}, got {value!r}")
+    return value
+
+
+def _vary_value(value: Any, want: type, where: str) -> Any:
+    ok = isinstance(value, (int, float)) if want is float else isinstance(value, int)
+    if not ok or isinstance(value, bool):
+        word = "numbers" if want is float else "integers"
+        raise ExperimentError(f"{where} must hold {word}, got {value!r} ({type(value).__name__})")
+    if want is float:
+        value = float(value)
+        if not math.isfinite(value):
+            raise ExperimentError(f"{where} must hold finite numbers, got {value!r}")
+    return value
 
 
 def load_experiment(path: Path) -> Experiment:
     where = str(path)
     if not path.is_file():
-        raise ScenarioError(f"experiment {where!r} is neither a built-in name (paper) nor a file")
+        raise ExperimentError(f"experiment {where!r} is neither a built-in name (paper) nor a file")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"experiment {where!r} is not valid TOML: {exc}") from exc
-    unknown = set(data) - _TOP_KEYS
-    if unknown:
-        raise ScenarioError(f"{where}: unknown key {sorted(unknown)[0]!r}; allowed: {', '.join(sorted(_TOP_KEYS))}")
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ExperimentError(f"experiment {where!r} is not valid TOML: {exc}") from exc
+    _check_keys(data, _TOP_KEYS, "", where)
+    trials = check_count(data.get("trials", 10), f"{where}: 'trials'", 1, MAX_TRIALS)
+    ticks = check_count(data.get("ticks", 10_000), f"{where}: 'ticks'", 1, MAX_TICKS)
+    record_every = check_count(data.get("record_every", 10), f"{where}: 'record_every'", 1, MAX_TICKS)
+    first_seed = check_count(data.get("first_seed", 0), f"{where}: 'first_seed'", 0, 2**63 - 1 - MAX_TRIALS)
     base = load_scenario(path.parent / data["scenario"]) if "scenario" in data else Scenario()
     rows: list[Row] = []
     for k, r in enumerate(data.get("rows", [])):
-        bad = set(r) - _ROW_KEYS
-        if bad:
-            raise ScenarioError(f"{where}: unknown key 'rows[{k}].{sorted(bad)[0]}'; allowed: {', '.join(sorted(_ROW_KEYS))}")
+        if not isinstance(r, dict):
+            raise ExperimentError(f"{where}: 'rows[{k}]' must be a table ([[rows]] with controller = ...), got {r!r}")
+        _check_keys(r, _ROW_KEYS, f"rows[{k}].", where)
         ctrl = r.get("controller")
         if ctrl not in CONTROLLERS:
-            raise ScenarioError(f"{where}: 'rows[{k}].controller' must be one of {', '.join(CONTROLLERS)}; got {ctrl!r}")
+            raise ExperimentError(f"{where}: 'rows[{k}].controller' must be one of {', '.join(CONTROLLERS)}; "
+                                  f"got {ctrl!r}")
         qt = r.get("qtable", "")
+        if qt and not hasattr(CONTROLLERS[ctrl], "RL_ACTIONS"):
+            raise ExperimentError(f"{where}: 'rows[{k}].qtable' needs a learning controller, not {ctrl!r}")
         if qt and not Path(qt).is_absolute():
             qt = str((path.parent / qt).resolve())
-        fixed: list[tuple[str, Any]] = []
-        for key in ("frozen", "greedy"):
-            if key in r:
-                fixed.append((key, bool(r[key])))
+        fixed: list[tuple[str, Any]] = [(key, r[key]) for key in ("frozen", "greedy") if key in r]
         vary = r.get("vary", {})
+        grid: list[tuple[str, list[Any]]] = []
+        size = 1
         for key, values in vary.items():
-            if key not in VARYING or not isinstance(values, list) or not values:
-                raise ScenarioError(f"{where}: 'rows[{k}].vary.{key}' must be a non-empty list, and the key one of "
-                                    f"{', '.join(VARYING)}")
+            at = f"{where}: 'rows[{k}].vary.{key}'"
+            if key not in VARY_TYPES:
+                raise ExperimentError(f"{where}: unknown key 'rows[{k}].vary.{key}'; allowed here: {', '.join(VARYING)}")
+            if not isinstance(values, list) or not values:
+                raise ExperimentError(f"{at} must be a non-empty list of values, got {values!r}")
+            grid.append((key, [_vary_value(v, VARY_TYPES[key], at) for v in values]))
+            size *= len(values)
+        if len(rows) + size > MAX_ROWS:
+            raise ExperimentError(f"{where}: 'rows[{k}]' takes the grid past {MAX_ROWS:,} rows; vary fewer values")
         label = r.get("label", ctrl)
         combos: list[list[tuple[str, Any]]] = [[]]
-        for key, values in vary.items():
+        for key, values in grid:
             combos = [c + [(key, v)] for c in combos for v in values]
         for combo in combos:
             suffix = " ".join(f"{key}={v}" for key, v in combo)
             rows.append(Row(f"{label} {suffix}".strip(), ctrl, qt, tuple(fixed + combo)))
     if not rows:
-        raise ScenarioError(f"{where}: no [[rows]]")
-    exp = Experiment(data.get("name", path.stem), rows, int(data.get("trials", 10)), int(data.get("ticks", 10_000)),
-                     int(data.get("record_every", 10)), int(data.get("first_seed", 0)), base)
+        raise ExperimentError(f"{where}: no [[rows]]")
+    exp = Experiment(data.get("name", path.stem), rows, trials, ticks, record_every, first_seed, base)
     for row in rows:  # check every scenario now, not in a worker an hour later
-        exp.scenario(row, exp.first_seed)
+        try:
+            exp.scenario(row, exp.first_seed)
+        except ScenarioError as exc:
+            raise ExperimentError(f"{where}: row {row.label!r}: {str(exc).removeprefix('command line: ')}") from None
     return exp
 
 
-# -- running ---------------------------------------------------------------------------
+# -- the rows' tables and the trials' keys -------------------------------------------------
+
+
+def row_tables(exp: Experiment) -> dict[str, bytes | None]:
+    """Each row's boot table (by slug), read and checked as its robots would check it.
+
+    A table that is missing or refused (corrupt, another controller's, another shape) is an
+    error naming the row: the row is never run from a default table under a "trained" label."""
+    tables: dict[str, bytes | None] = {}
+    for row in exp.rows:
+        if not row.qtable:
+            tables[row.slug] = None
+            continue
+        cls = CONTROLLERS[row.controller]
+        try:
+            table = read_qt(row.qtable, row.controller, len(cls.RL_STATES), len(cls.RL_ACTIONS))
+        except QTableError as exc:
+            raise ExperimentError(f"row {row.label!r}: {exc}; nothing was run (make the table with lcn train)") from None
+        tables[row.slug] = table.blob()
+    return tables
+
+
+def trial_key(sc: Scenario, table: bytes | None, record_every: int) -> dict[str, Any]:
+    """What a trial's outputs depend on, as trial.json records it."""
+    return {
+        "scenario_sha256": hashlib.sha256(sc.to_toml().encode("utf-8")).hexdigest(),
+        "qtable_sha256": hashlib.sha256(table).hexdigest() if table is not None else None,
+        "record_every": record_every,
+    }
 
 
 def trial_dir(out: Path, row: Row, seed: int) -> Path:
@@ -160,37 +301,71 @@ def trial_complete(d: Path, ticks: int) -> bool:
         s = json.loads((d / "summary.json").read_text())
     except (OSError, ValueError):
         return False
-    return (s.get("ticks") == ticks and isinstance(s.get("trace_sha256"), str)
+    return (isinstance(s, dict) and s.get("ticks") == ticks and isinstance(s.get("trace_sha256"), str)
             and all((d / f).is_file() for f in ("metrics.csv", "trace.npz", "scenario.toml")))
 
 
-def _run_trial(job: tuple[Scenario, str, str, int]) -> str:
-    sc, qtable, dest, record_every = job
+def trial_matches(d: Path, key: dict[str, Any]) -> bool:
+    """The trial in `d` was made from exactly `key` (its trial.json)."""
+    try:
+        return json.loads((d / TRIAL_KEY).read_text()) == key
+    except (OSError, ValueError):
+        return False
+
+
+def _inside(out: Path, d: Path) -> None:
+    """Refuse to delete or replace anything that is not strictly below --out (links followed)."""
+    base, target = out.resolve(), d.resolve()
+    if target == base or base not in target.parents:
+        raise ExperimentError(f"internal: {str(d)!r} is not inside --out {str(out)!r}; nothing was deleted")
+
+
+# -- running ---------------------------------------------------------------------------
+
+
+def _run_trial(job: tuple[Scenario, bytes | None, str, str, int, dict[str, Any]]) -> str:
+    sc, table, out, dest, record_every, key = job
     d = Path(dest)
     tmp = d.with_name(d.name + ".partial")
+    _inside(Path(out), tmp)
+    _inside(Path(out), d)
     shutil.rmtree(tmp, ignore_errors=True)
-    stores = Path(qtable).read_bytes() if qtable else None
-    sim = Simulation(sc, stores=stores)
+    sim = Simulation(sc, stores=table)
     result = sim.run(record_every=record_every)
     write_outputs(tmp, result, sim, png=False)
+    (tmp / TRIAL_KEY).write_text(json.dumps(key, indent=2) + "\n", encoding="utf-8")
     shutil.rmtree(d, ignore_errors=True)
     tmp.rename(d)
     return dest
 
 
-def run_grid(exp: Experiment, out: Path, jobs: int, quiet: bool = False) -> tuple[int, int, float]:
-    """Run every missing trial; return (trials run, trials skipped, wall seconds)."""
-    todo: list[tuple[Scenario, str, str, int]] = []
-    skipped = 0
+@dataclass(frozen=True)
+class GridResult:
+    ran: int
+    skipped: int
+    #: Of `ran`: trials whose folder held a complete trial made for another scenario, table or record_every.
+    redone: int
+    wall_s: float
+
+
+def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
+               tables: dict[str, bytes | None] | None = None) -> GridResult:
+    """Run every trial that is missing, half-written or made for something else; reuse the others."""
+    tables = row_tables(exp) if tables is None else tables
+    todo: list[tuple[Scenario, bytes | None, str, str, int, dict[str, Any]]] = []
+    skipped = redone = 0
     for row in exp.rows:
-        if row.qtable and not Path(row.qtable).is_file():
-            raise ScenarioError(f"row {row.label!r}: Q-table {row.qtable!r} does not exist (make one with lcn train)")
+        table = tables[row.slug]
         for seed in exp.seeds():
             d = trial_dir(out, row, seed)
+            sc = exp.scenario(row, seed)
+            key = trial_key(sc, table, exp.record_every)
             if trial_complete(d, exp.ticks):
-                skipped += 1
-                continue
-            todo.append((exp.scenario(row, seed), row.qtable, str(d), exp.record_every))
+                if trial_matches(d, key):
+                    skipped += 1
+                    continue
+                redone += 1
+            todo.append((sc, table, str(out), str(d), exp.record_every, key))
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     bar = ProgressBar(len(todo), f"experiment {exp.name}", unit="trials", enabled=False if quiet else None)
@@ -208,7 +383,71 @@ def run_grid(exp: Experiment, out: Path, jobs: int, quiet: bool = False) -> tupl
                     done += 1
                     bar.update(done)
         bar.close()
-    return len(todo), skipped, time.perf_counter() - t0
+    return GridResult(len(todo), skipped, redone, time.perf_counter() - t0)
+
+
+def run_grid(exp: Experiment, out: Path, jobs: int, quiet: bool = False) -> tuple[int, int, float]:
+    """Run every missing trial; return (trials run, trials skipped, wall seconds)."""
+    g = run_trials(exp, out, jobs, quiet)
+    return g.ran, g.skipped, g.wall_s
+
+
+# -- one experiment per output folder ----------------------------------------------------------
+
+
+def _lock_pid(lock: Path) -> int | None:
+    """The pid in a lock file; None when it holds none (being written, or not ours); -1 when gone."""
+    try:
+        text = lock.read_text(encoding="ascii", errors="replace").strip()
+    except FileNotFoundError:
+        return -1
+    except OSError:
+        return None
+    return int(text) if text.isdigit() else None
+
+
+def _alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: alive
+        return True
+    return True
+
+
+@contextmanager
+def out_lock(out: Path) -> Iterator[Path]:
+    """Hold <out>/.lock (our pid) while the block runs; removed at the end, also on an error."""
+    out.mkdir(parents=True, exist_ok=True)
+    lock = out / LOCK_NAME
+    for _ in range(3):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            pid = _lock_pid(lock)
+            if pid == -1:  # released between our two looks: try again
+                continue
+            if pid is None or _alive(pid):
+                who = f"pid {pid}" if pid is not None else "a process that wrote no pid"
+                raise ExperimentError(f"--out {str(out)!r} is in use by another lcn experiment ({who}, lock file "
+                                      f"{str(lock)!r}); wait for it to end, or use another --out") from None
+            print(f"lcn experiment: warning: {str(lock)!r} was left by pid {pid}, which no longer runs; "
+                  "taking it over (its half-written trials are redone)", file=sys.stderr)
+            lock.unlink(missing_ok=True)
+            continue
+        with os.fdopen(fd, "w", encoding="ascii") as fh:
+            fh.write(f"{os.getpid()}\n")
+        break
+    else:
+        raise ExperimentError(f"could not take the lock {str(lock)!r} (other experiments keep taking it)")
+    try:
+        yield lock
+    finally:
+        if _lock_pid(lock) == os.getpid():
+            lock.unlink(missing_ok=True)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -217,7 +456,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ticks", type=int, metavar="T", help="ticks per trial")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
                    help=f"worker processes (default: all cores, {os.cpu_count()})")
-    p.add_argument("--out", metavar="DIR", help="output folder (default runs/experiment-<name>/)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/experiment-<name>/); one experiment at a "
+                   "time (<out>/.lock)")
     p.add_argument("--snapshots", default="1,1000,3000,10000", metavar="T,T,...",
                    help="ticks of the snapshot strips (default 1,1000,3000,10000)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -231,24 +471,23 @@ def main(args: argparse.Namespace) -> int:
     else:
         exp = load_experiment(Path(args.experiment))
     if args.trials is not None:
-        if args.trials < 1:
-            raise ScenarioError(f"--trials must be >= 1, got {args.trials}")
-        exp.trials = args.trials
+        exp.trials = check_count(args.trials, "--trials", 1, MAX_TRIALS)
     if args.ticks is not None:
-        if args.ticks < 1:
-            raise ScenarioError(f"--ticks must be >= 1, got {args.ticks}")
-        exp.ticks = args.ticks
-    if args.jobs < 1:
-        raise ScenarioError(f"--jobs must be >= 1, got {args.jobs}")
+        exp.ticks = check_count(args.ticks, "--ticks", 1, MAX_TICKS)
+    check_count(args.jobs, "--jobs", 1, 1024)
     try:
         snaps = sorted({int(t) for t in args.snapshots.split(",") if t.strip()})
     except ValueError:
-        raise ScenarioError(f"--snapshots takes ticks separated by commas, got {args.snapshots!r}") from None
-    out = Path(args.out) if args.out else Path("runs") / f"experiment-{exp.name}"
-    ran, skipped, wall = run_grid(exp, out, args.jobs, args.quiet)
-    total = len(exp.rows) * exp.trials
-    print(f"experiment {exp.name}: {len(exp.rows)} rows x {exp.trials} trials x {exp.ticks} ticks: ran {ran}, "
-          f"skipped {skipped} complete, in {wall:.1f} s with {args.jobs} job(s)")
-    paths = write_report(exp, out, snaps, wall_s=wall, jobs=args.jobs, ran=ran, total=total)
+        raise ExperimentError(f"--snapshots takes ticks separated by commas, got {args.snapshots!r}") from None
+    tables = row_tables(exp)  # every row's table checked before anything runs or is locked
+    out = Path(args.out) if args.out else Path("runs") / f"experiment-{slug_of(exp.name) or 'unnamed'}"
+    with out_lock(out):
+        g = run_trials(exp, out, args.jobs, args.quiet, tables)
+        total = len(exp.rows) * exp.trials
+        redone = f" ({g.redone} redone: made for another scenario, Q-table or record_every)" if g.redone else ""
+        print(f"experiment {exp.name}: {len(exp.rows)} rows x {exp.trials} trials x {exp.ticks} ticks: ran {g.ran}"
+              f"{redone}, skipped {g.skipped} complete, in {g.wall_s:.1f} s with {args.jobs} job(s)")
+        paths = write_report(exp, out, snaps, wall_s=g.wall_s, jobs=args.jobs, ran=g.ran, total=total,
+                             redone=g.redone)
     print("wrote " + ", ".join(str(p.relative_to(out)) for p in paths) + f" in {out}/")
     return 0

@@ -7,7 +7,14 @@ analogues of the paper's Fig. 6 (LRSF: RL vs hard-coded), Fig. 9 (HRSF) and Fig.
 with clusters and AABB coverage over time, thick mean lines, shaded 90% bands and every line
 labelled at its end; snapshot strips (field, coverage discs, robots coloured by LED) of each row's
 first trial. report.md: every parameter, a table per row, the paper's claims beside our numbers
-with a verdict each. Every number comes from the trial files; none is typed in.
+with a verdict each, and the environment (tools.provenance). Every number comes from the trial
+files; none is typed in.
+
+Verdicts (VERDICT_RULE, printed in report.md): a claim is "reproduced" or "not reproduced" only
+when 90% statistics decide it: two rows by Welch's t-test, a row against a range the paper states
+by its one-sample Student-t interval (tools.stats). Otherwise it is "inconclusive". An experiment
+that is not the paper's set-up (fewer than 10 trials, other ticks or robots, a custom grid) judges
+nothing: "not judged: not the paper's set-up". Fewer than 3 values show a mean only, marked "n<3".
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -27,7 +34,8 @@ import numpy as np  # noqa: E402
 
 from simhost.sim import build_field  # noqa: E402
 from tools.plot import draw_arena  # noqa: E402
-from tools.stats import LEVEL, mean_ci  # noqa: E402
+from tools.provenance import markdown_lines, provenance  # noqa: E402
+from tools.stats import LEVEL, MIN_INTERVAL_N, mean_ci, shown_half, welch, within  # noqa: E402
 
 CURVES = ("clusters", "aabb_largest", "union_largest", "lcn_ratio")
 COLOURS = {"lrsf-hardcoded": "#1f77b4", "lrsf-rl": "#ff7f0e", "hrsf-hardcoded": "#2ca02c", "hrsf-rl": "#d62728"}
@@ -38,6 +46,22 @@ PAPER = {
     "lrsf_aabb_hc": 270_000,
     "hrsf_rl_one_cluster": 3_000,
 }
+#: "Around t = 3,000" read as this window either side.
+ONE_CLUSTER_TOLERANCE = 1_000
+NOT_JUDGED = "not judged: not the paper's set-up"
+VERDICT_RULE = (
+    f"A claim is **reproduced** or **not reproduced** only when {int(LEVEL * 100)}% statistics decide it. "
+    f"Two rows are compared by Welch's t-test (unequal variances, two-sided, decided when p < "
+    f"{1 - LEVEL:.2f}: the {int(LEVEL * 100)}% interval of the difference of the means excludes 0). "
+    f"A row is compared with a range the paper states by its one-sample {int(LEVEL * 100)}% Student-t interval: "
+    "wholly inside the range is reproduced, wholly outside is not. When the test does not decide (the intervals "
+    "overlap the other row or the range's edge) the verdict is **inconclusive**. "
+    f"A row with fewer than {MIN_INTERVAL_N} values decides nothing and shows its mean only (marked n<{MIN_INTERVAL_N}). "
+    "Times (to one cluster, to a stable cluster) are over the trials that got there; a row that got there in fewer "
+    "than half its trials does not have the property the claim names (not reproduced). "
+    f"An experiment that differs from the paper's set-up (the built-in `paper` grid, at least 10 trials, "
+    f"10,000 ticks, 8 robots) judges no claim: **{NOT_JUDGED}**."
+)
 
 
 def load_row(out: Path, row, exp) -> dict:
@@ -62,14 +86,22 @@ def load_row(out: Path, row, exp) -> dict:
 
 
 def _stat(values) -> dict:
-    m, h, n = mean_ci(np.asarray(values, dtype=np.float64).reshape(-1, 1))
-    return {"mean": float(m[0]), "ci90": float(h[0]), "n": int(n[0])}
+    """Mean, shown 90% half-width (NaN below MIN_INTERVAL_N), sd and n of one value per trial (NaN: not there)."""
+    v = np.asarray(values, dtype=np.float64).reshape(-1, 1)
+    m, h, n = mean_ci(v)
+    ok = v[~np.isnan(v)]
+    sd = float(np.std(ok, ddof=1)) if ok.size > 1 else float("nan")
+    return {"mean": float(m[0]), "ci90": float(shown_half(h, n)[0]), "sd": sd, "n": int(n[0]),
+            "values": [float(x) for x in v[:, 0]]}
 
 
 def aggregate(out: Path, row, data: dict, trials: int) -> dict:
     """Write the row's aggregate.csv and summary.json; return the summary."""
     d = out / row.slug
-    stats = {c: mean_ci(data["series"][c]) for c in CURVES}
+    stats = {}
+    for c in CURVES:
+        m, h, n = mean_ci(data["series"][c])
+        stats[c] = (m, shown_half(h, n), n)
     with (d / "aggregate.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["tick"] + [f"{c}_{k}" for c in CURVES for k in ("mean", "ci90")])
@@ -89,6 +121,7 @@ def aggregate(out: Path, row, data: dict, trials: int) -> dict:
                                          for x in s]),
         "ended_one_cluster": sum(1 for x in s if x["final"]["clusters"] == 1),
         "best_union_mm2": s[0]["best_union_mm2"],
+        "provenance": provenance(),
     }
     (d / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
     return summary
@@ -108,12 +141,12 @@ def figure_over_time(path: Path, title: str, rows: list, data: dict[str, dict]) 
                                (axes[1], "aabb_largest", "AABB coverage of the largest cluster (mm²)")):
         for k, row in enumerate(rows):
             d = data[row.slug]
-            mean, half, _ = mean_ci(d["series"][metric])
+            mean, half, n = mean_ci(d["series"][metric])
             t = d["tick"]
             colour = _colour(row)
             style = "--" if "trained" in row.label else "-"
             ax.plot(t, mean, style, color=colour, linewidth=2.6, label=row.label)
-            band = np.nan_to_num(half)
+            band = shown_half(half, n)  # NaN: no band where fewer than MIN_INTERVAL_N trials count
             ax.fill_between(t, mean - band, mean + band, color=colour, alpha=0.18, linewidth=0)
             ax.annotate(row.label, (t[-1], mean[-1]), xytext=(4, 6 * (k - len(rows) / 2)), textcoords="offset points",
                         color=colour, fontsize=8, va="center")
@@ -153,57 +186,89 @@ def snapshot_strip(path: Path, exp, row, out: Path, ticks: list[int]) -> Path:
 # -- the report ------------------------------------------------------------------------
 
 
-def _fmt(stat: dict, digits: int = 0, scale: float = 1.0) -> str:
+def _fmt(stat: dict, digits: int = 0, scale: float = 1.0, unit: str = "") -> str:
+    """"mean ± half-width" (unit after each), or "mean (n<3)" below MIN_INTERVAL_N values, "-" without any."""
     if stat["n"] == 0 or math.isnan(stat["mean"]):
         return "-"
-    m = stat["mean"] * scale
+    body = f"{stat['mean'] * scale:,.{digits}f}{unit}"
+    if stat["n"] < MIN_INTERVAL_N:
+        return body + f" (n<{MIN_INTERVAL_N})"
     h = stat["ci90"] * scale
-    body = f"{m:,.{digits}f}"
-    return body + (f" ± {h:,.{digits}f}" if not math.isnan(h) else "")
+    return body + (f" ± {h:,.{digits}f}{unit}" if not math.isnan(h) else "")
 
 
-def _claims(summaries: dict[str, dict]) -> list[tuple[str, str, str]]:
-    """(claim, our numbers, verdict) for each of the paper's claims that our rows can test."""
+def _verdict(sign: int, judged: bool, against: str = "") -> str:
+    """+1 reproduced, -1 not reproduced, 0 inconclusive; `against` names what decided a refusal."""
+    if not judged:
+        return NOT_JUDGED
+    if sign > 0:
+        return "reproduced"
+    if sign < 0:
+        return "not reproduced" + (f" ({against})" if against else "")
+    return "inconclusive"
+
+
+def _beats_all(a: dict, others: list[dict], key, sign: int = 1) -> tuple[int, str]:
+    """Is `a` decided better than every row of `others` (sign +1: larger is better, -1: smaller)?
+
+    +1 better than each; -1 some row decided better than `a` (named); 0 otherwise."""
+    results = [(sign * welch(key(a), key(b)), b) for b in others]
+    worse = [b["label"] for r, b in results if r < 0]
+    if worse:
+        return -1, ("decided better: " + ", ".join(worse))
+    return (1 if all(r > 0 for r, _ in results) else 0), ""
+
+
+def _claims(summaries: dict[str, dict], judged: bool = True) -> list[tuple[str, str, str]]:
+    """(claim, our numbers, verdict) for each of the paper's claims that our rows can test (rule: VERDICT_RULE)."""
     by_ctrl: dict[str, list[dict]] = {}
     for s in summaries.values():
         by_ctrl.setdefault(s["controller"], []).append(s)
+    rows = list(summaries.values())
     out = []
-    aabb = lambda s: s["final"]["aabb_largest"]["mean"]  # noqa: E731
-    lhc = by_ctrl.get("lrsf-hardcoded", [])
+    aabb = lambda s: s["final"]["aabb_largest"]  # noqa: E731
     for rl in by_ctrl.get("lrsf-rl", []):
-        for hc in lhc:
-            ok = aabb(rl) > aabb(hc)
+        for hc in by_ctrl.get("lrsf-hardcoded", []):
             out.append((f"LRSF coverage: RL (about {PAPER['lrsf_aabb_rl']:,}) beats hard-coded (about "
-                        f"{PAPER['lrsf_aabb_hc']:,}) [{rl['label']}]",
-                        f"final AABB {_fmt(rl['final']['aabb_largest'])} vs {_fmt(hc['final']['aabb_largest'])} mm²",
-                        "reproduced" if ok else "not reproduced"))
-    stable = [(s["time_to_stable_cluster"]["mean"], s) for s in summaries.values()
-              if s["time_to_stable_cluster"]["n"] > 0]
-    if stable and by_ctrl.get("lrsf-rl"):
-        # Fastest among rows that reach a stable cluster in at least half their trials.
-        eligible = [(t, s) for t, s in stable if s["time_to_stable_cluster"]["n"] * 2 >= s["trials"]] or stable
-        t, best = min(eligible, key=lambda p: p[0])
-        nums = "; ".join(f"{s['label']} {_fmt(s['time_to_stable_cluster'])} ({s['time_to_stable_cluster']['n']}/"
-                         f"{s['trials']})" for _, s in sorted(stable, key=lambda p: p[0]))
-        out.append(("RL-LRSF is the fastest to a stable cluster (among rows stable in at least half their trials)",
-                    nums, "reproduced" if best["controller"] == "lrsf-rl" else f"not reproduced (fastest: {best['label']})"))
-    if by_ctrl.get("hrsf-rl"):
-        best = max(summaries.values(), key=aabb)
-        nums = "; ".join(f"{s['label']} {_fmt(s['final']['aabb_largest'])}" for s in
-                         sorted(summaries.values(), key=aabb, reverse=True))
-        out.append(("RL-HRSF gives the largest coverage (final AABB)", nums,
-                    "reproduced" if best["controller"] == "hrsf-rl" else f"not reproduced (largest: {best['label']})"))
-        for s in by_ctrl["hrsf-rl"]:
-            t = s["time_to_one_cluster"]
-            ok = t["n"] * 2 >= s["trials"] and abs(t["mean"] - PAPER["hrsf_rl_one_cluster"]) <= 1000
-            out.append((f"RL-HRSF forms one cluster around t = {PAPER['hrsf_rl_one_cluster']:,} [{s['label']}] "
-                        "(rule: mean within ±1,000, in at least half the trials)",
-                        f"time to one cluster {_fmt(t)} ({t['n']}/{s['trials']} trials)",
-                        "reproduced" if ok else "not reproduced"))
+                        f"{PAPER['lrsf_aabb_hc']:,}) [{rl['label']} vs {hc['label']}] (Welch, final AABB)",
+                        f"final AABB {_fmt(aabb(rl))} vs {_fmt(aabb(hc))} mm²",
+                        _verdict(welch(aabb(rl), aabb(hc)), judged)))
+    stable = lambda s: s["time_to_stable_cluster"]  # noqa: E731
+    candidates = [s for s in rows if stable(s)["n"] * 2 >= s["trials"] and stable(s)["n"] > 0]
+    nums = "; ".join(f"{s['label']} {_fmt(stable(s))} ({stable(s)['n']}/{s['trials']})"
+                     for s in sorted(rows, key=lambda s: (stable(s)["n"] == 0, stable(s)["mean"])))
+    for a in by_ctrl.get("lrsf-rl", []):
+        claim = (f"RL-LRSF is the fastest to a stable cluster [{a['label']}] (Welch against every other "
+                 "controller's row stable in at least half its trials)")
+        if a not in candidates:
+            out.append((claim, nums, _verdict(-1, judged, f"stable in {stable(a)['n']}/{a['trials']} trials")))
+            continue
+        others = [b for b in candidates if b["controller"] != "lrsf-rl"]
+        sign, why = _beats_all(a, others, stable, sign=-1)
+        out.append((claim, nums, _verdict(sign, judged, why)))
+    nums = "; ".join(f"{s['label']} {_fmt(aabb(s))}" for s in sorted(rows, key=lambda s: aabb(s)["mean"], reverse=True))
+    for a in by_ctrl.get("hrsf-rl", []):
+        others = [b for b in rows if b["controller"] != "hrsf-rl"]
+        sign, why = _beats_all(a, others, aabb)
+        out.append((f"RL-HRSF gives the largest coverage [{a['label']}] (final AABB, Welch against every other "
+                    "controller's row)", nums, _verdict(sign, judged, why)))
+    lo = PAPER["hrsf_rl_one_cluster"] - ONE_CLUSTER_TOLERANCE
+    hi = PAPER["hrsf_rl_one_cluster"] + ONE_CLUSTER_TOLERANCE
+    for s in by_ctrl.get("hrsf-rl", []):
+        t = s["time_to_one_cluster"]
+        if t["n"] * 2 < s["trials"]:
+            sign, why = -1, f"one cluster in {t['n']}/{s['trials']} trials"
+        else:
+            sign, why = within(t, lo, hi), f"interval outside {lo:,}..{hi:,}"
+        out.append((f"RL-HRSF forms one cluster around t = {PAPER['hrsf_rl_one_cluster']:,} [{s['label']}] "
+                    f"(the 90% interval of the time, in at least half the trials, within {lo:,}..{hi:,})",
+                    f"time to one cluster {_fmt(t)} ({t['n']}/{s['trials']} trials)",
+                    _verdict(sign, judged, why)))
     return out
 
 
-def write_report(exp, out: Path, snapshot_ticks: list[int], wall_s: float, jobs: int, ran: int, total: int) -> list[Path]:
+def write_report(exp, out: Path, snapshot_ticks: list[int], wall_s: float, jobs: int, ran: int, total: int,
+                 redone: int = 0) -> list[Path]:
     data = {row.slug: load_row(out, row, exp) for row in exp.rows}
     summaries = {row.slug: aggregate(out, row, data[row.slug], exp.trials) for row in exp.rows}
     figs = out / "figures"
@@ -218,19 +283,23 @@ def write_report(exp, out: Path, snapshot_ticks: list[int], wall_s: float, jobs:
             paths.append(figure_over_time(figs / name, title, rows, data))
     for row in exp.rows:
         paths.append(snapshot_strip(figs / f"snapshots-{row.slug}.png", exp, row, out, snapshot_ticks))
-    paths.append(_write_markdown(exp, out, summaries, paths, wall_s, jobs, ran, total))
+    paths.append(_write_markdown(exp, out, summaries, paths, wall_s, jobs, ran, total, redone))
     return paths
 
 
 def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s: float, jobs: int, ran: int,
-                    total: int) -> Path:
+                    total: int, redone: int = 0) -> Path:
     sc0 = exp.scenario(exp.rows[0], exp.first_seed)
     best = next(iter(summaries.values()))["best_union_mm2"]
     L = [f"# Experiment `{exp.name}`", ""]
     L += [f"{len(exp.rows)} rows x {exp.trials} trials (seeds {exp.first_seed}..{exp.first_seed + exp.trials - 1}) x "
           f"{exp.ticks:,} ticks; this invocation ran {ran} of {total} trials in {wall_s:.1f} s with {jobs} job(s) "
-          f"(the others were complete already). Means are over trials; ± is the half-width of the "
-          f"{int(LEVEL * 100)}% confidence interval (Student t, n - 1 degrees of freedom).", ""]
+          f"(the others were complete already, made for the same scenario, Q-table and record_every)"
+          + (f"; {redone} of the {ran} were redone because their folder held a trial made for another scenario, "
+             "Q-table or record_every" if redone else "")
+          + f". Means are over trials; ± is the half-width of the "
+          f"{int(LEVEL * 100)}% confidence interval (Student t, n - 1 degrees of freedom); fewer than "
+          f"{MIN_INTERVAL_N} values show the mean only (n<{MIN_INTERVAL_N}).", ""]
     L += ["## Set-up", "", f"Every row runs this scenario (the resolved `scenario.toml` of row `{exp.rows[0].label}`, "
           "first trial) with its own controller, that controller's field (cone for HRSF, quadrants for LRSF) and "
           "the options below; each trial's own `scenario.toml` has every value:", "", "```toml", sc0.to_toml().rstrip().replace(f"seed = {exp.first_seed}\n", "seed = <trial seed>\n", 1), "```", ""]
@@ -252,11 +321,15 @@ def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s
         L.append(f"| {row.label} | {_fmt(f['clusters'], 2)} | {s['ended_one_cluster']}/{s['trials']} | "
                  f"{_fmt(f['aabb_largest'])} | {_fmt(f['union_largest'])} | "
                  f"{100 * f['union_largest']['mean'] / best:.1f}% | {_fmt(f['lcn_ratio'], 3)} | "
-                 f"{_fmt(f['max_overlap'], 1, 100)}% | {_fmt(t1)} | {t1['n']}/{s['trials']} | {_fmt(ts)} | "
+                 f"{_fmt(f['max_overlap'], 1, 100, '%')} | {_fmt(t1)} | {t1['n']}/{s['trials']} | {_fmt(ts)} | "
                  f"{ts['n']}/{s['trials']} |")
-    L += ["", "## The paper's claims", "",
-          "| claim (paper) | ours | verdict |", "|---|---|---|"]
-    claims = _claims(summaries)
+    differences = exp.differences_from_paper()
+    L += ["", "## The paper's claims", "", "How a verdict is decided: " + VERDICT_RULE, ""]
+    if differences:
+        L += ["This experiment is not the paper's set-up (" + "; ".join(differences) + "), so no claim is judged; "
+              "the numbers are shown for reference.", ""]
+    L += ["| claim (paper) | ours | verdict |", "|---|---|---|"]
+    claims = _claims(summaries, judged=not differences)
     for claim, nums, verdict in claims:
         L.append(f"| {claim} | {nums} | **{verdict}** |")
     if not claims:
@@ -265,7 +338,8 @@ def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s
     for p in figures:
         L.append(f"![{p.stem}](figures/{p.name})")
     L += ["", "Per row: `<row>/aggregate.csv` (per tick mean and CI) and `<row>/summary.json`; per trial: "
-          "`<row>/trial-<seed>/` with the `lcn run` outputs.", ""]
+          "`<row>/trial-<seed>/` with the `lcn run` outputs and `trial.json` (what it was made from).", ""]
+    L += ["## Environment", "", "This report was written with:", ""] + markdown_lines() + [""]
     path = out / "report.md"
     path.write_text("\n".join(L) + "\n", encoding="utf-8")
     return path

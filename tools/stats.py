@@ -1,21 +1,31 @@
-"""Statistics over trials: means and Student-t confidence intervals, per tick and per trial.
+"""Statistics over trials: means, Student-t confidence intervals, and the comparisons that decide
+a verdict.
 
-`mean_ci(values, level)` is the one implementation: mean over axis 0 and the half-width
-t_{(1+level)/2, n-1} * s / sqrt(n), with s the sample standard deviation (ddof = 1). With one
-trial the half-width is NaN (no spread to estimate); NaN entries (a trial that never got there)
-are left out of their column.
+`mean_ci(values, level)` is the one implementation of an interval: mean over axis 0 and the
+half-width t_{(1+level)/2, n-1} * s / sqrt(n), with s the sample standard deviation (ddof = 1).
+With one trial the half-width is NaN (no spread to estimate); NaN entries (a trial that never
+got there) are left out of their column. An interval is shown only from MIN_INTERVAL_N trials
+on: with two, t_{0.95, 1} = 6.3 makes it mostly noise.
+
+`welch(a, b, level)` compares two rows from their summaries (mean, sd, n): Welch's t-test
+(unequal variances), two-sided at 1 - level. +1: a is larger, -1: a is smaller, 0: the test
+does not decide. `within(stat, lo, hi)` places a row's one-sample interval against a range the
+paper states: +1 inside it, -1 wholly outside, 0 overlapping its edge.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
 from scipy import stats
 
 LEVEL = 0.90
+#: Fewer trials than this: the mean only, no interval (report.md says "n<3").
+MIN_INTERVAL_N = 3
 
 
 def mean_ci(values, level: float = LEVEL) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -30,3 +40,40 @@ def mean_ci(values, level: float = LEVEL) -> tuple[np.ndarray, np.ndarray, np.nd
         half = np.where(n > 1, t * sd / np.sqrt(np.maximum(n, 1)), np.nan)
     mean = np.where(n > 0, mean, np.nan)
     return mean, half, n
+
+
+def shown_half(half: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """The half-widths that are shown: NaN where fewer than MIN_INTERVAL_N trials count."""
+    return np.where(np.asarray(n) >= MIN_INTERVAL_N, half, np.nan)
+
+
+def welch(a: dict, b: dict, level: float = LEVEL) -> int:
+    """Welch's t-test of two summaries {"mean", "sd", "n"}: +1 a > b, -1 a < b, 0 undecided.
+
+    Decided when the two-sided p-value is below 1 - level, which is the same as the `level`
+    interval of mean(a) - mean(b) (Welch-Satterthwaite degrees of freedom) excluding 0. Fewer
+    than MIN_INTERVAL_N values on either side never decide. Two rows without spread (every trial
+    the same value) are decided by their means alone."""
+    if min(a["n"], b["n"]) < MIN_INTERVAL_N or math.isnan(a["mean"]) or math.isnan(b["mean"]):
+        return 0
+    diff = a["mean"] - b["mean"]
+    if a["sd"] == 0 and b["sd"] == 0:
+        return 0 if diff == 0 else (1 if diff > 0 else -1)
+    res = stats.ttest_ind_from_stats(a["mean"], a["sd"], a["n"], b["mean"], b["sd"], b["n"], equal_var=False)
+    if not res.pvalue < 1.0 - level:  # NaN p-values do not decide either
+        return 0
+    return 1 if diff > 0 else -1
+
+
+def within(stat: dict, lo: float, hi: float, level: float = LEVEL) -> int:
+    """A summary {"mean", "sd", "n"} against [lo, hi]: +1 its one-sample `level` interval (Student t)
+    lies inside, -1 wholly outside, 0 it overlaps an edge. Fewer than MIN_INTERVAL_N values never decide."""
+    m, n = stat["mean"], stat["n"]
+    if n < MIN_INTERVAL_N or math.isnan(m) or math.isnan(stat["sd"]):
+        return 0
+    h = float(stats.t.ppf(0.5 + level / 2.0, n - 1)) * stat["sd"] / math.sqrt(n)
+    if lo <= m - h and m + h <= hi:
+        return 1
+    if m + h < lo or m - h > hi:
+        return -1
+    return 0
