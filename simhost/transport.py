@@ -9,7 +9,12 @@ serial line are interchangeable under them.
   slcan, ...); `open_can()` opens one and turns python-can's errors into one-line `InitError`s.
   Frames python-can hands up that are not classic data frames with an 11-bit id (extended ids,
   remote and error frames) come through with their id | FOREIGN_ID, so the receiver counts and
-  drops them as unknown ids.
+  drops them as unknown ids. A link that fails or ends (a socket error, the hub closing the
+  connection) is a one-line `LinkError` from send() or recv(), never an OSError: the CLI reads
+  a BrokenPipeError as "the reader of stdout went away" and would exit 0 in silence.
+  python-can's socketcand client reads an ended connection as "no frame yet" (recv() returns
+  None at once, forever: a node spun at 96% CPU on it), so on a socketcand bus recv() waits on
+  the socket itself and raises when it reaches the end.
 - `FaultyTransport`: wraps another transport and, seeded, drops, delays (by whole ticks) and
   duplicates frames in both directions. Each decision is a hash of (seed, tick, direction, id,
   the frame's ordinal among that id's frames in this tick), so it does not depend on the order
@@ -20,7 +25,11 @@ Must not import tools or firmware.
 
 from __future__ import annotations
 
+import logging
 import math
+import select
+import socket
+import time
 from dataclasses import dataclass
 
 from hal.errors import InitError, LinkError
@@ -54,27 +63,78 @@ class FrameTransport:
 
 
 class CanTransport(FrameTransport):
-    """A python-can bus as a FrameTransport."""
+    """A python-can bus as a FrameTransport.
 
-    def __init__(self, bus, description: str) -> None:
+    :param hub: (host, port) of a socketcand hub (interface "socketcand"): its errors name it,
+        and recv() notices the connection's end (see the module docstring).
+    """
+
+    def __init__(self, bus, description: str, hub: tuple[str, int] | None = None) -> None:
         import can
 
         self._can = can
         self.bus = bus
         self.name = description
         self._message = can.Message
+        self.hub = hub
+        # python-can keeps the client's socket private; without it recv() falls back to bus.recv()
+        sock = getattr(bus, "_SocketCanDaemonBus__socket", None) if hub is not None else None
+        self._sock: socket.socket | None = sock if isinstance(sock, socket.socket) else None
+
+    def _ended(self, exc: BaseException | None) -> LinkError:
+        """The one-line error for a link that failed or ended under us."""
+        detail = "closed by the other end" if exc is None else (getattr(exc, "strerror", None) or str(exc).splitlines()[0])
+        if self.hub is not None:
+            host, port = self.hub
+            return LinkError(f"{self.name}: the connection to the CAN hub at {host}:{port} ended ({detail}): was "
+                             "`lcn can-hub` stopped, or did it drop this client (its log says which)? Start the hub "
+                             "again, then this command")
+        return LinkError(f"{self.name}: the CAN link failed ({detail}): check the interface and the cable, "
+                         "then run again")
 
     def send(self, can_id: int, data: bytes) -> None:
         try:
             self.bus.send(self._message(arbitration_id=can_id, data=data, is_extended_id=False, check=False))
         except self._can.CanError as exc:
-            raise LinkError(f"{self.name}: sending frame 0x{can_id:03X} failed: {exc}") from exc
+            if isinstance(exc.__cause__, OSError):
+                raise self._ended(exc.__cause__) from exc
+            raise LinkError(f"{self.name}: sending frame 0x{can_id:03X} failed: {_first_line(exc)}") from exc
+        except OSError as exc:  # BrokenPipeError, ConnectionResetError, ENOBUFS, ...
+            raise self._ended(exc) from exc
+
+    def _recv_bus(self, timeout: float | None):
+        try:
+            return self.bus.recv(timeout)
+        except self._can.CanError as exc:
+            if isinstance(exc.__cause__, OSError):
+                raise self._ended(exc.__cause__) from exc
+            raise LinkError(f"{self.name}: receiving failed: {_first_line(exc)}") from exc
+        except OSError as exc:
+            raise self._ended(exc) from exc
+
+    def _recv_stream(self, sock: socket.socket, timeout: float | None):
+        """bus.recv() on a socketcand bus, waiting on its socket so that its end is seen."""
+        end = None if timeout is None else time.monotonic() + timeout
+        while True:
+            msg = self._recv_bus(0)  # a frame python-can already parsed, or one read of the socket
+            if msg is not None:
+                return msg
+            left = None if end is None else end - time.monotonic()
+            if left is not None and left <= 0:
+                return None
+            try:
+                if not select.select([sock], [], [], left)[0]:
+                    return None
+                if sock.recv(1, socket.MSG_PEEK) == b"":
+                    raise self._ended(None)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except (OSError, ValueError) as exc:  # reset by the peer, or the socket closed here
+                raise self._ended(exc) from exc
 
     def recv(self, timeout: float | None) -> tuple[int, bytes] | None:
-        try:
-            msg = self.bus.recv(timeout)
-        except self._can.CanError as exc:
-            raise LinkError(f"{self.name}: receiving failed: {exc}") from exc
+        sock = self._sock
+        msg = self._recv_bus(timeout) if sock is None else self._recv_stream(sock, timeout)
         if msg is None:
             return None
         if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:
@@ -88,6 +148,12 @@ class CanTransport(FrameTransport):
             pass
 
 
+def _first_line(exc: BaseException) -> str:
+    # python-can's socketcand client puts a whole traceback into its CanError's message
+    text = str(exc).strip()
+    return text.splitlines()[0].strip() if text else type(exc).__name__
+
+
 def open_can(interface: str, channel: str | None, bitrate: int | None = None, **options) -> CanTransport:
     """Open a python-can bus; InitError in one line if the interface or channel cannot be opened."""
     import can
@@ -98,6 +164,10 @@ def open_can(interface: str, channel: str | None, bitrate: int | None = None, **
     if interface == "virtual":
         kwargs.setdefault("receive_own_messages", False)
     where = f"CAN interface {interface!r} channel {channel!r}"
+    if interface == "socketcand":
+        # Its client warns on every TCP read that splits a frame (TCP is a stream, not news), and
+        # logs a traceback for a failed read before raising: CanTransport raises that as one line.
+        logging.getLogger("can.interfaces.socketcand").setLevel(logging.CRITICAL)
     try:
         bus = can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanInterfaceNotImplementedError, ImportError) as exc:
@@ -109,7 +179,8 @@ def open_can(interface: str, channel: str | None, bitrate: int | None = None, **
         elif interface == "socketcan":
             hint = "; does `ip link show` list it, and is it up (`sudo ip link set CHANNEL up type can bitrate 1000000`)?"
         raise InitError(f"{where}: cannot open: {exc}{hint}") from exc
-    return CanTransport(bus, f"{interface}:{channel}")
+    hub = (str(kwargs.get("host")), int(kwargs.get("port", 0))) if interface == "socketcand" else None
+    return CanTransport(bus, f"{interface}:{channel}", hub)
 
 
 @dataclass(frozen=True)

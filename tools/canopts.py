@@ -14,7 +14,6 @@ Host code; must not be imported by simhost, firmware or hal.
 from __future__ import annotations
 
 import argparse
-import logging
 import os
 import uuid
 
@@ -75,7 +74,4 @@ def channel_of(args: argparse.Namespace) -> str:
 
 def open_bus(args: argparse.Namespace, channel: str | None = None) -> CanTransport:
     """Open the bus the options name (`channel` overrides theirs: the local nodes' second handle)."""
-    # python-can's socketcand client warns on every TCP read that splits a frame: normal, not news.
-    logging.getLogger("can.socketcand").setLevel(logging.ERROR)
-    logging.getLogger("can.interfaces.socketcand").setLevel(logging.ERROR)
     return open_can(args.can_interface, channel or channel_of(args), args.can_bitrate, **can_options(args))
