@@ -12,6 +12,9 @@ A firmware exception stops that robot only: it is shown in LED_FAULT with state 
 drives nothing from then on, and the fault (robot, tick, exception, file:line) is kept in
 `faults`; the run goes on.
 
+Physical invariants (simhost/invariants.py: inside the arena, finite, no faster than the motors
+allow) are checked at every recorded tick; a violation raises `InvariantError` and no result.
+
 Determinism: one thread, fixed order, fixed dt, seeded placement and rand(): the same scenario
 gives the same `trace_sha256` (SHA-256 of the float64 x, y of every robot at every tick) in
 every process.
@@ -36,6 +39,7 @@ from firmware import CONTROLLERS
 from hal.errors import InitError
 from hal.palette import LED_FAULT
 from simhost.field import Field
+from simhost.invariants import InvariantChecker
 from simhost.metrics import METRIC_COLUMNS, frame_metrics_from_pairs, time_to_one_cluster, time_to_stable_cluster
 from simhost.placement import place_robots
 from simhost.recording import RecordingSimHal, write_recording
@@ -299,8 +303,12 @@ class Simulation:
         rec_tick: list[int] = []
         rec_x, rec_y, rec_h, rec_led, rec_state = [], [], [], [], []
         world = self.world
+        sc = self.scenario
+        checker = InvariantChecker(sc.arena_width_mm, sc.arena_height_mm, sc.robot_radius_mm, sc.v_limit_mm_s,
+                                   sc.w_limit_mrad_s * 1e-3)
 
         def record(frame) -> None:
+            checker.check(world.state, self.clock.tick)  # a broken world stops here, before any number is kept
             rows.append(self.metrics_row(frame))
             rec_tick.append(self.clock.tick)
             xy = world.xy

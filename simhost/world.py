@@ -216,7 +216,9 @@ class World:
             self.controls.append(control)
 
         self._buf = pbatch.Buffer()
-        self._check_order()
+        # Every body the batch calls visit, the static body included: the write buffer must
+        # hold a record for each, or the setter reads past its end.
+        n_bodies = self._check_order()
         # Column offsets of pymunk's records, asked for once; `_verify_batch_io` proves them.
         read_off, self._read_stride = batch_layout(_FIELDS_ALL)
         write_off, write_stride = batch_layout(_FIELDS_VEL)
@@ -225,7 +227,6 @@ class World:
         #: state column j comes from read column _state_cols[j]: x, y, angle, vx, vy, w.
         self._state_cols = np.array([pos, pos + 1, ang, vel, vel + 1, angv], dtype=np.intp)
         self._state_cols_identity = self._read_stride == 6 and bool(np.all(self._state_cols == np.arange(6)))
-        n_bodies = len(self.bodies) + len(self.controls)
         # One write buffer, reused every tick: robots' own velocities, then the commands.
         self._vel = np.zeros((n_bodies, write_stride), dtype=np.float64)
         self._vel_buf = pbatch.Buffer()
@@ -315,7 +316,9 @@ class World:
         _lib.cpSpaceEachBody(self._cspace, _SET_FN, self._set_data)
         fa.num = num
 
-    def _check_order(self) -> None:
+    def _check_order(self) -> int:
+        """Check that batch records come robots first, then control bodies; return how many bodies
+        the batch calls visit."""
         self._buf.clear()
         pbatch.get_space_bodies(self.space, pbatch.BodyFields.BODY_ID, self._buf)
         ids = np.frombuffer(self._buf.int_buf(), dtype=np.uintp)
@@ -325,6 +328,7 @@ class World:
                 f"{pymunk_versions()}: pymunk.batch iterates bodies in an unexpected order, so batch I/O "
                 "would mix robots up; install the pymunk in the lock (make install)"
             )
+        return len(ids)
 
     def _verify_batch_io(self) -> None:
         """One batch write and one batch read, compared with the bodies' own properties.
@@ -334,28 +338,29 @@ class World:
         velocity and turn rate as the batch read packs them must equal its properties.
         :raises InitError: in one line, naming the pymunk version and the first field that differs.
         """
-        bodies = self.bodies + self.controls
-        k = np.arange(len(bodies), dtype=np.float64)
-        self._vel_vx[...] = 1000.0 + k
-        self._vel_vy[...] = -2000.0 - k
-        self._vel_w[...] = (k + 1.0) / 64.0
+        bodies = self.bodies + self.controls  # the static body's record (last) stays at zero
+        m = len(bodies)
+        k = np.arange(m, dtype=np.float64)
+        self._vel_vx[:m] = 1000.0 + k
+        self._vel_vy[:m] = -2000.0 - k
+        self._vel_w[:m] = (k + 1.0) / 64.0
         self._write_velocities()
         for i, body in enumerate(bodies):
             got = (body.velocity.x, body.velocity.y, body.angular_velocity)
             want = (self._vel_vx[i], self._vel_vy[i], self._vel_w[i])
             for name, g, w in zip(("velocity.x", "velocity.y", "angular_velocity"), got, want):
                 if g != w:
-                    self._layout_mismatch("write", name, i, g, w)
+                    self._layout_mismatch("write", name, i, float(g), float(w))
         rec = self._read()
-        if rec.shape[0] < len(bodies):
-            self._layout_mismatch("read", "record count", 0, rec.shape[0], len(bodies))
+        if rec.shape[0] != self._vel.shape[0]:
+            self._layout_mismatch("read", "record count", 0, rec.shape[0], self._vel.shape[0])
         names = ("position.x", "position.y", "angle", "velocity.x", "velocity.y", "angular_velocity")
         for i, body in enumerate(bodies):
             want = (body.position.x, body.position.y, body.angle, body.velocity.x, body.velocity.y, body.angular_velocity)
             for j, name in enumerate(names):
                 g = float(rec[i, self._state_cols[j]])
                 if g != want[j]:
-                    self._layout_mismatch("read", name, i, g, want[j])
+                    self._layout_mismatch("read", name, i, g, float(want[j]))
         self._vel[...] = 0.0
         self._write_velocities()
         for body in bodies:

@@ -2,7 +2,8 @@
 
 Every error this project raises on purpose (`hal.errors.LcnError` and subclasses) and every
 OS error writing a result becomes one line on stderr, "lcn <command>: error: ...", and exit
-code 2; a traceback means a bug in lcn itself.
+code 2 (bad input, a missing device, a lost link), or the error's own `exit_code` (3: a run whose
+physics broke an invariant, simhost.invariants); a traceback means a bug in lcn itself.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -90,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except LcnError as exc:
         print(f"lcn {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return int(getattr(exc, "exit_code", 2))
     except OSError as exc:
         print(f"lcn {args.command}: error: {exc.strerror or exc} ({exc.filename or ''})", file=sys.stderr)
         return 2
