@@ -98,3 +98,30 @@ def test_scaled_scenario_keeps_the_papers_density():
         sc = bench.scaled_scenario(n, 10)
         assert sc.robots == n and sc.controller == "hrsf-hardcoded"
         assert n / (sc.arena_width_mm * sc.arena_height_mm) == pytest.approx(8 / 900.0**2)
+
+
+def test_the_json_records_the_versions_it_was_measured_with(quick):
+    p = quick["provenance"]
+    import pymunk
+
+    assert p["pymunk"] == pymunk.version and p["numpy"] and p["python"] and "micropython" in p
+    assert "git_commit" in p
+
+
+def test_a_failure_mid_bench_keeps_the_sizes_already_measured(tmp_path, monkeypatch, capsys):
+    from hal.errors import LinkError
+
+    real = bench.bench_size
+
+    def failing(n, t, repeat, tick):
+        if n == 64:
+            raise LinkError("node 3 went silent (test)")
+        return real(n, t, repeat, tick)
+
+    monkeypatch.setattr(bench, "bench_size", failing)
+    out = tmp_path / "b.json"
+    assert cli.main(["bench", "--quick", "--no-experiment", "--json", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "lcn bench: error: node 3 went silent (test)" in err
+    data = json.loads(out.read_text())
+    assert [row["robots"] for row in data["closed_loop"]] == [8] and data["error"] == "node 3 went silent (test)"

@@ -50,8 +50,9 @@ from hal.errors import LcnError
 from simhost.placement import place_robots
 from simhost.scenario import Scenario
 from simhost.sim import Simulation
-from simhost.world import World
+from simhost.world import World, batch_layout
 from tools.progress import ProgressBar
+from tools.provenance import provenance
 
 DEFAULT_ROBOTS = (8, 64, 512, 4096)
 QUICK_ROBOTS = (8, 64)
@@ -122,14 +123,16 @@ def bare_pymunk(sc: Scenario) -> float:
     count = pbatch.Buffer()
     pbatch.get_space_bodies(world.space, pbatch.BodyFields.BODY_ID, count)
     bodies = len(count.int_buf()) // np.dtype(np.uintp).itemsize  # robots, control bodies, static body
-    vel = np.zeros((bodies, 3), dtype=np.float64)
+    fields = pbatch.BodyFields.VELOCITY | pbatch.BodyFields.ANGULAR_VELOCITY
+    offsets, stride = batch_layout(fields)  # the layout this pymunk packs (World checked it)
+    ov, ow = offsets[pbatch.BodyFields.VELOCITY], offsets[pbatch.BodyFields.ANGULAR_VELOCITY]
+    vel = np.zeros((bodies, stride), dtype=np.float64)
     v = sc.forward_mm_per_tick * 30.0
-    vel[n : 2 * n, 0] = v * np.cos(heading)  # the control bodies: straight ahead, turning gently
-    vel[n : 2 * n, 1] = v * np.sin(heading)
-    vel[n : 2 * n, 2] = 0.3
+    vel[n : 2 * n, ov] = v * np.cos(heading)  # the control bodies: straight ahead, turning gently
+    vel[n : 2 * n, ov + 1] = v * np.sin(heading)
+    vel[n : 2 * n, ow] = 0.3
     buf = pbatch.Buffer()
     buf.set_float_buf(vel.reshape(-1))
-    fields = pbatch.BodyFields.VELOCITY | pbatch.BodyFields.ANGULAR_VELOCITY
     space = world.space
     dt = world.dt
     t0 = time.perf_counter()
@@ -393,21 +396,35 @@ def main(args: argparse.Namespace) -> int:
         done[0] += 1
         bar.update(done[0])
 
-    rows = []
-    for n, t in zip(sizes, ticks):
-        bar.label = f"bench: {n} robots x {t} ticks"
-        rows.append(bench_size(n, t, repeat, tick))
-    bar.close()
-    result = {
+    rows: list = []
+    result: dict[str, Any] = {
         "machine": machine_info(),
+        "provenance": provenance(),
         "repeat": repeat,
         "record_every": RECORD_EVERY,
         "closed_loop": rows,
-        "hil": hil_bench(args.quick),
-        "experiment": None if args.no_experiment else experiment_bench(args.quick),
-        "peak_rss_mb": round(peak_rss_mb(), 1),
-        "total_s": round(time.perf_counter() - t_start, 3),
+        "hil": None,
+        "experiment": None,
     }
+    try:
+        for n, t in zip(sizes, ticks):
+            bar.label = f"bench: {n} robots x {t} ticks"
+            rows.append(bench_size(n, t, repeat, tick))
+        bar.close()
+        result["hil"] = hil_bench(args.quick)
+        result["experiment"] = None if args.no_experiment else experiment_bench(args.quick)
+    except LcnError as exc:
+        # What was measured before the failure is kept: the JSON says where it stopped.
+        bar.close()
+        result["error"] = str(exc)
+        if args.json and args.json != "-":
+            _write_json(args.json, result)
+            print(f"lcn bench: kept the {len(rows)} size(s) measured before the error in {args.json}", file=sys.stderr)
+        elif args.json == "-":
+            print(json.dumps(result, indent=2))
+        raise
+    result["peak_rss_mb"] = round(peak_rss_mb(), 1)
+    result["total_s"] = round(time.perf_counter() - t_start, 3)
     text = table(result)
     if args.json == "-":
         print(text, file=sys.stderr)
@@ -415,8 +432,12 @@ def main(args: argparse.Namespace) -> int:
     else:
         print(text)
         if args.json:
-            with open(args.json, "w", encoding="utf-8") as fh:
-                json.dump(result, fh, indent=2)
-                fh.write("\n")
+            _write_json(args.json, result)
             print(f"wrote {args.json}")
     return 0
+
+
+def _write_json(path: str, result: dict) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(result, fh, indent=2)
+        fh.write("\n")
