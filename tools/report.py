@@ -155,7 +155,8 @@ def figure_over_time(path: Path, title: str, rows: list, data: dict[str, dict]) 
         ax.grid(alpha=0.3)
         ax.set_xlim(0, data[rows[0].slug]["tick"][-1] * 1.22)
     axes[0].legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"{title}: mean over trials, shaded {int(LEVEL * 100)}% confidence band (Student t)", fontsize=11)
+    fig.suptitle(f"{title}: mean over trials, shaded {int(LEVEL * 100)}% confidence band (Student t; none below "
+                 f"{MIN_INTERVAL_N} trials)", fontsize=11)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -237,7 +238,7 @@ def _claims(summaries: dict[str, dict], judged: bool = True) -> list[tuple[str, 
     candidates = [s for s in rows if stable(s)["n"] * 2 >= s["trials"] and stable(s)["n"] > 0]
     nums = "; ".join(f"{s['label']} {_fmt(stable(s))} ({stable(s)['n']}/{s['trials']})"
                      for s in sorted(rows, key=lambda s: (stable(s)["n"] == 0, stable(s)["mean"])))
-    for a in by_ctrl.get("lrsf-rl", []):
+    for a in by_ctrl.get("lrsf-rl", []) if any(s["controller"] != "lrsf-rl" for s in rows) else []:
         claim = (f"RL-LRSF is the fastest to a stable cluster [{a['label']}] (Welch against every other "
                  "controller's row stable in at least half its trials)")
         if a not in candidates:
@@ -247,8 +248,8 @@ def _claims(summaries: dict[str, dict], judged: bool = True) -> list[tuple[str, 
         sign, why = _beats_all(a, others, stable, sign=-1)
         out.append((claim, nums, _verdict(sign, judged, why)))
     nums = "; ".join(f"{s['label']} {_fmt(aabb(s))}" for s in sorted(rows, key=lambda s: aabb(s)["mean"], reverse=True))
-    for a in by_ctrl.get("hrsf-rl", []):
-        others = [b for b in rows if b["controller"] != "hrsf-rl"]
+    others = [b for b in rows if b["controller"] != "hrsf-rl"]
+    for a in by_ctrl.get("hrsf-rl", []) if others else []:  # largest of what: needs another controller's row
         sign, why = _beats_all(a, others, aabb)
         out.append((f"RL-HRSF gives the largest coverage [{a['label']}] (final AABB, Welch against every other "
                     "controller's row)", nums, _verdict(sign, judged, why)))
