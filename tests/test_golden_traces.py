@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from tools.provenance import provenance
 from simhost.scenario import load_scenario
 from simhost.sim import Simulation
 from tools.bench import scaled_scenario
@@ -39,14 +40,42 @@ SCALED = {
 }
 
 
+#: What the hashes above were pinned (and re-checked) under. pymunk 7.3.1 and 7.4.0 give the same
+#: bits; the lock (requirements/) installs one of them.
+PINNED_UNDER = {"python": "3.11", "numpy": "2.4.6", "pymunk": "7.3.1, 7.4.0", "scipy": "1.17.1"}
+
+
+def assert_pinned(got: str, want: str) -> None:
+    """Equal hashes, or a failure that says which library versions differ from the pinning ones
+    (a drifted dependency is a diagnosis, not a mystery)."""
+    if got == want:
+        return
+    now = provenance()
+    diff = ", ".join(f"{k} {now[k].split(' ')[0]} (pinned under {v})" for k, v in PINNED_UNDER.items()
+                     if not any(now[k].startswith(x.strip()) for x in v.split(",")))
+    pytest.fail(f"trajectory {got[:16]}... differs from the pinned {want[:16]}...; installed versions that differ "
+                f"from the pinning ones: {diff or 'none (the change is in lcn itself)'}. If a new release moved "
+                "the trajectories, see the README (Environment: when a new release changes trajectories).",
+                pytrace=False)
+
+
 @pytest.mark.parametrize("controller, seed", sorted(PAPER))
 def test_paper_scenario_trajectory_is_pinned(controller, seed):
     sc = load_scenario(None).with_overrides(controller=controller, seed=seed, ticks=2000)
     table = ROOT / "tables" / controller / f"{controller}.qt"
     stores = table.read_bytes() if controller.endswith("-rl") else None
-    assert Simulation(sc, stores=stores).run(record_every=10).trace_sha256 == PAPER[controller, seed]
+    assert_pinned(Simulation(sc, stores=stores).run(record_every=10).trace_sha256, PAPER[controller, seed])
 
 
 @pytest.mark.parametrize("robots, ticks", sorted(SCALED))
 def test_scaled_swarm_trajectory_is_pinned(robots, ticks):
-    assert Simulation(scaled_scenario(robots, ticks)).run(record_every=10).trace_sha256 == SCALED[robots, ticks]
+    assert_pinned(Simulation(scaled_scenario(robots, ticks)).run(record_every=10).trace_sha256, SCALED[robots, ticks])
+
+
+def test_a_moved_trajectory_names_the_versions_that_differ(monkeypatch):
+    fake = {**provenance(), "pymunk": "9.9.9", "numpy": "2.4.6"}
+    monkeypatch.setitem(globals(), "provenance", lambda: fake)
+    with pytest.raises(pytest.fail.Exception) as err:
+        assert_pinned("a" * 64, "b" * 64)
+    msg = str(err.value)
+    assert "pymunk 9.9.9 (pinned under 7.3.1, 7.4.0)" in msg and "numpy 2.4.6 (pinned" not in msg

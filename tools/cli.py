@@ -80,7 +80,10 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["--version"]:
         from tools.provenance import version_lines
 
-        print("\n".join(version_lines()))
+        try:
+            print("\n".join(version_lines()))
+        except BrokenPipeError:  # lcn --version | head -1
+            sys.stderr.close()
         return 0
     parser = build_parser()
     args = parser.parse_args(argv)
