@@ -11,7 +11,23 @@ Writes into the output folder (default ``runs/<controller>-<seed>/``):
   robot_steps_per_s, faults, trace_sha256 (SHA-256 of every tick's float64 positions);
 - ``final.png``: the arena at the last tick: field, coverage discs, robots coloured by LED;
 - ``qtables/robot-<k>.qt`` (learning controllers): each robot's table at the end of the run;
+- ``qtable.qt`` (with ``--qtable``, or a scenario's ``learning.qtable``): a copy of the table every
+  robot booted from; scenario.toml names it (``learning.qtable = "qtable.qt"``) with its SHA-256
+  (``learning.qtable_sha256``), and summary.json says its source, size and hash, so
+  ``lcn run --scenario OUT/scenario.toml`` boots from the same bytes and reproduces the trace;
 - ``run.gif`` (with ``--gif``): an animation of the recorded frames.
+
+The output folder is checked before anything is simulated (`check_out`): it must be a folder this
+process can write, or a path one can be made at. A folder that already holds files is taken only
+when it is an earlier run's (it holds summary.json, or nothing but the names above), and then every
+file of that earlier run (the names above, ``qtables/robot-*.qt``) is removed just before the new
+files are written, so no stale final.png, run.gif or qtables/ stays beside a new summary. Other
+files in it (notes, a --record-io file) are left alone; a folder with other files and no
+summary.json is refused (it is not a run folder: writing there would overwrite someone's
+scenario.toml). The earlier run stays intact when the new one fails.
+
+A swarm whose estimated memory exceeds what the machine can give is refused before it is built
+(simhost.footprint).
 
 ``--host can`` runs the same trial with every robot's firmware on a node across a CAN bus
 (simhost.plant): nodes in this process (``--nodes local``, the default) or `lcn node`
@@ -36,14 +52,17 @@ import csv
 import json
 import logging
 import math
+import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from firmware import CONTROLLERS
 from simhost.metrics import METRIC_COLUMNS
-from simhost.qtfile import QTableError, QTableFile, decode_blob, write_qt
+from simhost.footprint import check_memory
+from simhost.qtfile import QTableError, QTableFile, decode_blob, read_qt_bytes, sha256_hex, write_qt
 from simhost.scenario import Scenario, ScenarioError, load_scenario
 from hal.errors import InitError
 from simhost.plant import BusPlant
@@ -126,9 +145,7 @@ def boot_table(sc: Scenario, path: str | None, strict: bool = False) -> bytes | 
         learners = ", ".join(sorted(n for n, c in CONTROLLERS.items() if hasattr(c, "RL_ACTIONS")))
         raise ScenarioError(f"--qtable needs a learning controller ({learners}), not {sc.controller!r}")
     p = Path(path)
-    if not p.is_file():
-        raise QTableError(f"Q-table file {str(p)!r} does not exist")
-    data = p.read_bytes()
+    data = read_qt_bytes(p)
     try:
         decode_blob(data, str(p), sc.controller, len(cls.RL_STATES), len(cls.RL_ACTIONS))
     except QTableError as exc:
@@ -149,12 +166,26 @@ def write_tables(out: Path, sim: Simulation) -> list[Path]:
 
 
 def write_outputs(out: Path, result: RunResult, sim: Simulation, png: bool = True,
-                  extra: dict | None = None) -> list[Path]:
-    """Write every output file of a run into `out`; return their paths."""
+                  extra: dict | None = None, table: bytes | None = None) -> list[Path]:
+    """Write every output file of a run into `out`; return their paths.
+
+    `table`: the bytes every robot booted from (the scenario's `qtable`), copied to qtable.qt,
+    which scenario.toml then names, relative to itself, with its SHA-256."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
+    sc = result.scenario
+    extra = dict(extra or {})
+    if table is not None:
+        p = out / QTABLE_COPY
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_bytes(table)
+        tmp.replace(p)
+        paths.append(p)
+        extra["qtable"] = {"source": str(sc.qtable_path.resolve()) if sc.qtable else None,
+                           "sha256": sha256_hex(table), "bytes": len(table), "copy": QTABLE_COPY}
+        sc = replace(sc, qtable=str(p.resolve()), qtable_sha256=sha256_hex(table))
     p = out / "scenario.toml"
-    p.write_text(result.scenario.to_toml(), encoding="utf-8")
+    p.write_text(sc.to_toml(base=out), encoding="utf-8")
     paths.append(p)
     p = out / "metrics.csv"
     with p.open("w", newline="", encoding="utf-8") as fh:
@@ -168,7 +199,7 @@ def write_outputs(out: Path, result: RunResult, sim: Simulation, png: bool = Tru
                         led=result.led, state=result.state)
     paths.append(p)
     p = out / "summary.json"
-    p.write_text(json.dumps({**result.summary(), **(extra or {}), "provenance": provenance()}, indent=2) + "\n",
+    p.write_text(json.dumps({**result.summary(), **extra, "provenance": provenance()}, indent=2) + "\n",
                  encoding="utf-8")
     paths.append(p)
     if png:
@@ -180,6 +211,73 @@ def write_outputs(out: Path, result: RunResult, sim: Simulation, png: bool = Tru
 
         paths.append(save_final_png(out / "final.png", sim.field, result, title))
     return paths
+
+
+#: Every name `lcn run` writes into its output folder (the files, then the folder of tables).
+QTABLE_COPY = "qtable.qt"
+RUN_FILES = ("scenario.toml", "metrics.csv", "trace.npz", "summary.json", "final.png", "run.gif", QTABLE_COPY)
+RUN_DIRS = ("qtables",)
+
+
+def _nearest_existing(p: Path) -> Path:
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_out(out: Path) -> None:
+    """Refuse, in one line and before anything is simulated, an --out this run cannot write
+    (see the module docstring for which folders are taken)."""
+    name = str(out)
+    if out.exists() and not out.is_dir():
+        raise InitError(f"--out {name!r} is a file, not a folder; give a folder for the run's files")
+    if not out.exists():
+        base = _nearest_existing(out.absolute())
+        if not base.is_dir():
+            raise InitError(f"--out {name!r}: {str(base)!r} is a file, so no folder can be made there")
+        if not os.access(base, os.W_OK | os.X_OK):
+            raise InitError(f"--out {name!r}: cannot create it, {str(base)!r} is not writable")
+        return
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise InitError(f"--out {name!r} is not writable; give a folder you can write")
+    entries = sorted(e.name for e in out.iterdir())
+    others = [e for e in entries if e not in RUN_FILES + RUN_DIRS]
+    if others and "summary.json" not in entries:
+        raise InitError(f"--out {name!r} holds files lcn run does not write ({', '.join(repr(e) for e in others[:3])}"
+                        f"{', ...' if len(others) > 3 else ''}) and no summary.json: it is not a run folder; "
+                        "give a new or empty folder, or an earlier run's")
+
+
+def check_file_target(path: Path, option: str) -> None:
+    """Refuse, before the simulation, a file option (--record-io) that cannot be written."""
+    if path.is_dir():
+        raise InitError(f"{option} {str(path)!r} is a folder; give a file name")
+    base = _nearest_existing(path.absolute().parent)
+    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise InitError(f"{option} {str(path)!r} cannot be written ({str(base)!r} is not a writable folder)")
+
+
+def clear_previous(out: Path) -> None:
+    """Remove an earlier run's files from `out` (only the names lcn run writes), so that what
+    the new run writes is all there is of a run in it."""
+    for name in RUN_FILES:
+        p = out / name
+        if p.is_file() or p.is_symlink():
+            p.unlink()
+    tables = out / "qtables"
+    if tables.is_dir() and not tables.is_symlink():
+        for p in tables.glob("robot-*.qt*"):  # the tables and a half-written .tmp
+            if p.is_file():
+                p.unlink()
+        if not any(tables.iterdir()):
+            tables.rmdir()
+
+
+def with_table(sc: Scenario, path: str | None, data: bytes | None) -> Scenario:
+    """The scenario as run: it names the table the robots booted from and its SHA-256."""
+    if path is None or data is None:
+        return sc
+    return replace(sc, qtable=str(Path(path).resolve()), qtable_sha256=sha256_hex(data))
 
 
 def summary_line(result: RunResult, out: Path) -> str:
@@ -391,7 +489,13 @@ def main(args: argparse.Namespace) -> int:
         raise ScenarioError(f"--record-every must be >= 1, got {args.record_every}")
     check_hil_options(args)
     out = Path(args.out) if args.out else Path("runs") / f"{sc.controller}-{sc.seed}"
-    stores = boot_table(sc, args.qtable)
+    check_out(out)
+    if args.record_io:
+        check_file_target(Path(args.record_io), "--record-io")
+    table_path = args.qtable or (str(sc.qtable_path) if sc.qtable else None)
+    stores = boot_table(sc, table_path)
+    sc = with_table(sc, table_path, stores)
+    check_memory(sc, args.record_every, bool(args.record_io))
     if args.host != "sim":
         return main_hil(args, sc, out, stores)
     sim = Simulation(sc, stores=stores, record_io=bool(args.record_io))
@@ -406,7 +510,8 @@ def main(args: argparse.Namespace) -> int:
     bar.close()
     for fault in result.faults:
         print(fault.line(), file=sys.stderr)
-    paths = write_outputs(out, result, sim, png=not args.no_png)
+    clear_previous(out)
+    paths = write_outputs(out, result, sim, png=not args.no_png, table=stores)
     if args.gif:
         from tools.plot import save_gif
 
@@ -458,7 +563,8 @@ def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | 
         print(f"lcn run: warning: the local nodes ended early: {line.thread.error}", file=sys.stderr)
     for fault in result.faults:
         print(fault.line(), file=sys.stderr)
-    paths = write_outputs(out, result, plant, png=not args.no_png, extra={"link": link})
+    clear_previous(out)
+    paths = write_outputs(out, result, plant, png=not args.no_png, extra={"link": link}, table=stores)
     if args.gif:
         from tools.plot import save_gif
 
