@@ -5,7 +5,7 @@
 `name==version` lines only (hashes and markers ignored); prints one line per difference, or
 that there is none. Always exits 0: it informs, the tests decide.
 
-Host code, standard library only; must not be imported by simhost, firmware or hal.
+Host code, the standard library and `packaging` only; must not be imported by simhost, firmware or hal.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
-_PIN = re.compile(r"^([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s;\\]+)")
+_PIN = re.compile(r"^([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s;\\]+)\s*(?:;\s*([^\\]+?))?\s*\\?$")
 
 
 def _norm(name: str) -> str:
@@ -23,11 +23,14 @@ def _norm(name: str) -> str:
 
 
 def read_pins(path: Path) -> dict[str, str]:
-    """{normalized name: version} of every `name==version` line of a pip/uv lock."""
+    """{normalized name: version} of every `name==version` line of a pip/uv lock whose
+    environment marker (if any) holds for this interpreter."""
+    from packaging.markers import Marker  # a dependency of matplotlib, so in every lcn venv
+
     pins = {}
     for line in path.read_text(encoding="utf-8").splitlines():
         m = _PIN.match(line.strip())
-        if m:
+        if m and (m.group(3) is None or Marker(m.group(3)).evaluate()):
             pins[_norm(m.group(1))] = m.group(2)
     return pins
 
