@@ -33,14 +33,29 @@ frame (one per socket read). Without `tcp_tune=True` the client leaves Nagle's a
 its second small send waits for the hub's ACK; the hub sets TCP_QUICKACK after every read so that
 ACK is not delayed (about 5x less latency per tick of small frames in a lockstep loop).
 
-One thread, non-blocking sockets and `selectors`; each client has an output buffer flushed when
-its socket is writable, and a client whose buffer passes `max_buffer` is dropped (logged and
-counted), so a slow reader never stalls the bus. Standard library only (python-can is imported
-by `measure_throughput`'s worker processes alone); it must not import `tools`.
+One thread, non-blocking sockets and `selectors`; each client has an output queue flushed when
+its socket is writable, and no queue (frames, replies) ever grows past `max_buffer`. When a
+frame does not fit a receiver's queue, the hub drops one client, logged in one line and counted:
+
+- the receiver, if its socket took no bytes for `stall_s` (it is not reading), or if another
+  receiver on the channel keeps up with the same traffic (it is the slow one);
+- otherwise the channel's flooder: the client that sent more than half of the channel's bytes
+  in the last 0.5..1 s, while every receiver falls behind. The backlog it left in the others'
+  queues is then excused (each may drain it on top of a fresh `max_buffer`);
+- the receiver, when no sender dominates (many ordinary senders, one slow reader).
+
+A client that does not read its own replies (`< echo >` on and on) is dropped when they pass
+`max_buffer`. Running out of file descriptors (EMFILE on accept) pauses accepting with a
+back-off (0.05 s doubling to 1 s) and logs once per episode, instead of a busy loop. The hub
+has no authentication: any process that reaches its port can send frames to every client.
+
+Standard library only (python-can is imported by `measure_throughput`'s worker processes
+alone); it must not import `tools`.
 """
 
 from __future__ import annotations
 
+import errno
 import logging
 import multiprocessing
 import queue
@@ -51,7 +66,7 @@ import time
 
 from hal.errors import InitError, LinkError, LinkTimeout
 
-__all__ = ["SocketcandHub", "measure_throughput", "LOCAL_HOSTS"]
+__all__ = ["SocketcandHub", "measure_throughput", "LOCAL_HOSTS", "MIN_BUFFER"]
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +78,17 @@ _OK = b"< ok >"
 _ECHO = b"< echo >"
 _QUICKACK = getattr(socket, "TCP_QUICKACK", None)
 _PRINTABLE = frozenset(range(0x20, 0x7F)) - {ord("<"), ord(">")}
+#: Seconds per window of the senders' byte counts (a flooder is judged on the last one or two).
+_SHARE_WINDOW_S = 0.5
+#: Accept back-off after EMFILE and the like: first pause, longest pause (seconds).
+_ACCEPT_PAUSE_S = 0.05
+_ACCEPT_PAUSE_MAX_S = 1.0
+#: accept() errors that concern one connection only (it went away before it was taken).
+_ACCEPT_TRANSIENT = frozenset({errno.ECONNABORTED, errno.EPROTO, errno.EINTR})
+#: Error replies per socket read; more in the same read are counted, not answered.
+_ERRORS_PER_READ = 16
+#: The smallest max_buffer: a tick of 127 robots' frames must fit with room to spare.
+MIN_BUFFER = 64 << 10
 
 
 def _error_line(text: str) -> bytes:
@@ -73,9 +99,10 @@ def _error_line(text: str) -> bytes:
 class _Client:
     """One TCP connection and its protocol state (plain attributes: this is the hot path)."""
 
-    __slots__ = ("sock", "addr", "inbuf", "out", "channel", "raw", "hold_until", "writing", "closed")
+    __slots__ = ("sock", "addr", "inbuf", "out", "channel", "raw", "hold_until", "writing", "closed",
+                 "progress", "excess", "fed_cur", "fed_prev", "fed_window")
 
-    def __init__(self, sock: socket.socket, addr: object) -> None:
+    def __init__(self, sock: socket.socket, addr: object, now: float) -> None:
         self.sock = sock
         self.addr = addr
         #: bytes after the last '>' read so far
@@ -91,6 +118,14 @@ class _Client:
         #: registered for EVENT_WRITE
         self.writing = False
         self.closed = False
+        #: monotonic time its socket last took bytes (or it connected)
+        self.progress = now
+        #: queued bytes excused from max_buffer (a dropped flooder's backlog), shrinks as it drains
+        self.excess = 0
+        #: frame bytes it sent in share window `fed_window` and in the one before
+        self.fed_cur = 0
+        self.fed_prev = 0
+        self.fed_window = 0
 
 
 class SocketcandHub:
@@ -99,33 +134,47 @@ class SocketcandHub:
 
     :param host: address to listen on; "127.0.0.1" keeps it on this machine.
     :param port: TCP port; 0 picks a free one (`listen()` and `start()` return the one bound).
-    :param max_buffer: bytes queued for one client beyond which it is dropped (a reader that
-        stalls would otherwise grow the hub's memory without bound).
+    :param max_buffer: bytes that may be queued for one client (at least `MIN_BUFFER`); a frame
+        or reply that does not fit drops a client (see the module docstring for which).
     :param join_quiet_s: seconds frames are held for a client that just entered raw mode, so its
         `< ok >` arrives alone (see the module docstring); they are delivered afterwards.
     :param max_line: bytes a client may send without a '>' before it is told off and they are
         discarded.
+    :param stall_s: a receiver whose socket took nothing for this long is not reading.
 
     Counters (plain ints, read them any time): `clients` connected now, `accepted` in all,
     `frames_in` valid frames received, `frames_out` frame copies queued to receivers, `errors`
-    error replies sent, `dropped` clients dropped for falling behind.
+    bad commands, `dropped` clients dropped (not reading, too slow, or flooding), `flooders`
+    those of them dropped for flooding, `accept_errors` failed accepts (out of descriptors),
+    `peak_queue` the most bytes ever queued for one client.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, *, max_buffer: int = 4 << 20,
-                 join_quiet_s: float = 0.1, max_line: int = 4096) -> None:
+                 join_quiet_s: float = 0.1, max_line: int = 4096, stall_s: float = 1.0) -> None:
         if not 0 <= port <= 65535:
             raise ValueError(f"port must be 0..65535, not {port}")
+        if type(max_buffer) is not int or max_buffer < MIN_BUFFER:
+            raise ValueError(f"max_buffer must be an int >= {MIN_BUFFER}, not {max_buffer!r}")
         self.host = host
         self.port = port
         self.max_buffer = max_buffer
         self.join_quiet_s = join_quiet_s
         self.max_line = max_line
+        self.stall_s = stall_s
+        # one read's frame lines (up to ~3x the bytes read) stay well under max_buffer
+        self._read_size = min(1 << 18, max_buffer // 16)
         self.clients = 0
         self.accepted = 0
         self.frames_in = 0
         self.frames_out = 0
         self.errors = 0
         self.dropped = 0
+        self.flooders = 0
+        self.accept_errors = 0
+        self.peak_queue = 0
+        self._read_errors = 0  # error replies in the current read
+        self._accept_failures = 0  # in the current episode
+        self._accept_resume = 0.0  # monotonic time to listen again (0: listening)
         self._lsock: socket.socket | None = None
         self._wake_r: socket.socket | None = None
         self._wake_w: socket.socket | None = None
@@ -202,7 +251,8 @@ class SocketcandHub:
     def counters(self) -> dict[str, int]:
         """A snapshot of the counters."""
         return {"clients": self.clients, "accepted": self.accepted, "frames_in": self.frames_in,
-                "frames_out": self.frames_out, "errors": self.errors, "dropped": self.dropped}
+                "frames_out": self.frames_out, "errors": self.errors, "dropped": self.dropped,
+                "flooders": self.flooders, "accept_errors": self.accept_errors, "peak_queue": self.peak_queue}
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -215,6 +265,13 @@ class SocketcandHub:
                 timeout = None
                 if self._held:
                     timeout = max(0.0, min(c.hold_until for c in self._held) - monotonic())
+                if self._accept_resume:
+                    wait = self._accept_resume - monotonic()
+                    if wait <= 0:
+                        self._accept_resume = 0.0
+                        sel.register(self._lsock, selectors.EVENT_READ, None)  # type: ignore[arg-type]
+                    else:
+                        timeout = wait if timeout is None else min(timeout, wait)
                 for key, mask in sel.select(timeout):
                     client = key.data
                     if client is None:
@@ -262,15 +319,20 @@ class SocketcandHub:
                 sock, addr = self._lsock.accept()
             except (BlockingIOError, InterruptedError):
                 return
-            except OSError as exc:  # e.g. out of file descriptors: keep serving the others
-                log.warning("socketcand hub: accept failed: %s", exc)
+            except OSError as exc:
+                if exc.errno in _ACCEPT_TRANSIENT:
+                    continue
+                self._pause_accepting(exc)
                 return
+            if self._accept_failures:
+                log.info("socketcand hub: accepting connections again after %d failed tries", self._accept_failures)
+                self._accept_failures = 0
             sock.setblocking(False)
             try:
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             except OSError:
                 pass
-            c = _Client(sock, addr)
+            c = _Client(sock, addr, time.monotonic())
             self._all.add(c)
             self.clients += 1
             self.accepted += 1
@@ -278,6 +340,20 @@ class SocketcandHub:
             log.info("socketcand hub: client %s connected", addr)
             c.out += _HI
             self._flush(c)
+
+    def _pause_accepting(self, exc: OSError) -> None:
+        """Stop listening for a while: the pending connection keeps the listening socket readable,
+        so retrying at once would spin (and log) as fast as the loop turns."""
+        assert self._lsock is not None and self._sel is not None
+        self.accept_errors += 1
+        self._accept_failures += 1
+        pause = min(_ACCEPT_PAUSE_MAX_S, _ACCEPT_PAUSE_S * 2 ** min(self._accept_failures - 1, 16))
+        if self._accept_failures == 1:
+            log.warning("socketcand hub: cannot accept a connection: %s (%d clients connected); new clients wait, "
+                        "retried every %g..%g s (raise the limit: ulimit -n)", exc.strerror or exc, self.clients,
+                        _ACCEPT_PAUSE_S, _ACCEPT_PAUSE_MAX_S)
+        self._sel.unregister(self._lsock)
+        self._accept_resume = time.monotonic() + pause
 
     def _close(self, c: _Client, why: str) -> None:
         if c.closed:
@@ -317,23 +393,42 @@ class SocketcandHub:
             except OSError as exc:
                 self._close(c, f"send failed: {exc}")
                 return
-            del out[:sent]
+            if sent:
+                del out[:sent]
+                c.progress = time.monotonic()
+                if c.excess > len(out):
+                    c.excess = len(out)
         want = bool(out)
         if want != c.writing and self._sel is not None:
             self._sel.modify(c.sock, selectors.EVENT_READ | selectors.EVENT_WRITE if want else selectors.EVENT_READ, c)
             c.writing = want
 
     def _reply(self, c: _Client, line: bytes) -> None:
+        if len(c.out) + len(line) > self.max_buffer + c.excess:
+            self._flush(c)
+            if c.closed:
+                return
+            if len(c.out) + len(line) > self.max_buffer + c.excess:
+                self._drop(c, f"it does not read its replies: {len(c.out)} bytes unsent (max_buffer {self.max_buffer})")
+                return
         c.out += line
+        self._note_queue(len(c.out))
         self._dirty.add(c)
 
     def _error(self, c: _Client, text: str) -> None:
         self.errors += 1
-        self._reply(c, _error_line(text))
+        self._read_errors += 1
+        if self._read_errors <= _ERRORS_PER_READ:
+            self._reply(c, _error_line(text))
+
+    def _note_queue(self, size: int) -> None:
+        if size > self.peak_queue:
+            self.peak_queue = size
 
     def _read(self, c: _Client) -> None:
+        self._read_errors = 0
         try:
-            data = c.sock.recv(1 << 18)
+            data = c.sock.recv(self._read_size)
         except (BlockingIOError, InterruptedError):
             return
         except OSError as exc:
@@ -363,6 +458,8 @@ class SocketcandHub:
         frames: list[bytes] = []
         stamp = b"%.6f" % time.time()
         for token in buf[:end].split(b">"):
+            if c.closed:  # dropped for not reading its replies
+                return
             start = token.find(b"<")
             if start < 0 or (start and token[:start].strip()):
                 self._error(c, "expected '< command ... >'")
@@ -380,7 +477,10 @@ class SocketcandHub:
                 self._command(c, cmd, parts)
         if frames:
             self.frames_in += len(frames)
-            self._broadcast(c, b"".join(frames), len(frames))
+            chunk = b"".join(frames)
+            self._fed(c, self._window())
+            c.fed_cur += len(chunk)
+            self._broadcast(c, chunk, len(frames))
 
     def _frame_line(self, c: _Client, parts: list[bytes], stamp: bytes) -> bytes | None:
         """`< frame ... >` for a `< send ID LEN B0 ... >`, or None after an error reply."""
@@ -429,7 +529,9 @@ class SocketcandHub:
             if c.channel is None:
                 self._error(c, "rawmode before open")
                 return
-            c.out += _OK
+            self._reply(c, _OK)
+            if c.closed:
+                return
             if not c.raw:
                 c.raw = True
                 self._channels.setdefault(c.channel, []).append(c)
@@ -455,25 +557,83 @@ class SocketcandHub:
         members = self._channels.get(sender.channel)  # type: ignore[arg-type]
         if not members:
             return
-        limit = self.max_buffer
-        late: list[_Client] = []
-        for peer in tuple(members):  # a flush below may close a peer and edit the list
-            if peer is sender:
+        over = [peer for peer in tuple(members) if peer is not sender and not self._queue(peer, chunk, count)]
+        while over:
+            peer = over.pop(0)
+            if peer.closed:
                 continue
-            out = peer.out
-            out += chunk
-            self.frames_out += count
-            if len(out) > limit:
-                self._flush(peer)  # what its socket takes at once does not count
-                if len(out) > limit and not peer.closed:
-                    late.append(peer)
-            else:
-                self._dirty.add(peer)
-        for peer in late:
-            self.dropped += 1
-            log.warning("socketcand hub: dropping client %s on %s: %d bytes unsent (max_buffer %d)",
-                        peer.addr, peer.channel, len(peer.out), limit)
-            self._close(peer, "too slow")
+            culprit = self._culprit(peer)
+            if culprit is peer:
+                self._drop(peer, self._lag_reason(peer))
+                continue
+            self.flooders += 1
+            self._drop(culprit, self._flood_reason(culprit))
+            for m in members:  # its frames fill every receiver's queue: let them drain them
+                m.excess = max(m.excess, len(m.out))
+            if culprit is sender:
+                return  # the rest of this chunk is its own
+            over = [p for p in [peer] + over if not p.closed and not self._queue(p, chunk, count)]
+
+    def _queue(self, peer: _Client, chunk: bytes, count: int) -> bool:
+        """Queue a chunk of frames for `peer`; False if it does not fit under max_buffer."""
+        out = peer.out
+        if len(out) + len(chunk) > self.max_buffer + peer.excess:
+            self._flush(peer)  # what its socket takes at once does not count
+            if peer.closed:
+                return True
+            if len(out) + len(chunk) > self.max_buffer + peer.excess:
+                return False
+        out += chunk
+        self.frames_out += count
+        self._note_queue(len(out))
+        self._dirty.add(peer)
+        return True
+
+    def _window(self) -> int:
+        return int(time.monotonic() / _SHARE_WINDOW_S)
+
+    @staticmethod
+    def _fed(c: _Client, window: int) -> int:
+        """Frame bytes `c` sent in this share window and the one before."""
+        if c.fed_window != window:
+            c.fed_prev = c.fed_cur if c.fed_window == window - 1 else 0
+            c.fed_cur = 0
+            c.fed_window = window
+        return c.fed_prev + c.fed_cur
+
+    def _culprit(self, r: _Client) -> _Client:
+        """Whom to drop when a frame does not fit receiver `r`'s queue: `r`, or a flooder."""
+        if time.monotonic() - r.progress >= self.stall_s:
+            return r  # it is not reading
+        window = self._window()
+        total = top_fed = 0
+        top = r
+        for c in self._all:
+            if c.channel == r.channel:
+                fed = self._fed(c, window)
+                total += fed
+                if fed > top_fed:
+                    top, top_fed = c, fed
+        if top is r or 2 * top_fed <= total:
+            return r  # no sender dominates: r is slower than the ordinary traffic
+        for m in self._channels.get(r.channel, ()):  # type: ignore[arg-type]
+            if m is not r and m is not top and len(m.out) <= self.max_buffer // 4:
+                return r  # another receiver keeps up with the same traffic
+        return top
+
+    def _lag_reason(self, c: _Client) -> str:
+        idle = time.monotonic() - c.progress
+        how = f"it has read nothing for {idle:.1f} s" if idle >= self.stall_s else "it reads slower than the others"
+        return f"{how}: {len(c.out)} bytes unsent (max_buffer {self.max_buffer})"
+
+    def _flood_reason(self, c: _Client) -> str:
+        return (f"it flooded the channel ({self._fed(c, self._window())} bytes of frames in the last "
+                f"{2 * _SHARE_WINDOW_S:g} s) faster than its receivers read (max_buffer {self.max_buffer})")
+
+    def _drop(self, c: _Client, why: str) -> None:
+        log.warning("socketcand hub: dropping client %s on %s: %s", c.addr, c.channel, why)
+        self._close(c, "dropped")
+        self.dropped += 1
 
 
 # -- throughput measurement ------------------------------------------------------------------
