@@ -10,9 +10,11 @@ cell (row, col) covers x in [col*cw, (col+1)*cw), y in [row*ch, (row+1)*ch). Kin
   Q4 lower-left, with the values (2q - 1) / 8 (0.125, 0.375, 0.625, 0.875), so that the 10-bit
   reading A identifies the quadrant as q = A * 4 // 1024 + 1.
 - ``image``: a grey-scale PNG stretched over the arena, black = 0.0, white = 1.0. An image of
-  more than `MAX_IMAGE_PIXELS` (4096 x 4096) pixels is refused from its header, before it is
-  decoded: the grid holds 8 bytes a pixel, and a 4096 x 4096 image already covers the largest
-  arena (16 m) at 4 mm a cell, finer than a robot's floor sensors can tell apart.
+  more than `MAX_IMAGE_PIXELS` (2048 x 2048) pixels is refused from its header, before it is
+  decoded: a field holds about 130 bytes a cell (the numpy grid and the plain-Python rows and
+  cell corners that `readings` uses; 550 MB measured at 2048 x 2048), and 2048 cells already
+  cover the largest arena (16 m) at 8 mm a cell, finer than floor sensors 14 mm apart tell apart.
+  A cone's `resolution` has the same bound, `MAX_GRID_SIDE`.
 - ``uniform``: one value everywhere.
 
 Sampling: ``bilinear`` interpolates between cell centres (a photodiode under a projected image
@@ -36,8 +38,9 @@ from hal.contract import FLOOR_MAX
 from hal.errors import InitError
 
 SAMPLINGS = ("bilinear", "nearest")
-#: The most pixels an image field may have (4096 x 4096: 134 MB as a float64 grid).
-MAX_IMAGE_PIXELS = 4096 * 4096
+#: The largest grid a field may have: cells per side of a cone, pixels of an image.
+MAX_GRID_SIDE = 2048
+MAX_IMAGE_PIXELS = MAX_GRID_SIDE * MAX_GRID_SIDE
 
 
 class FieldImageError(InitError):
@@ -91,7 +94,7 @@ class Field:
         p = Path(path)
         if not p.is_file():
             raise FieldImageError(f"field image {str(p)!r} does not exist")
-        too_big = (f"field image {str(p)!r}: more than {MAX_IMAGE_PIXELS:,} pixels (4096 x 4096) are refused before "
+        too_big = (f"field image {str(p)!r}: more than {MAX_IMAGE_PIXELS:,} pixels ({MAX_GRID_SIDE} x {MAX_GRID_SIDE}) are refused before "
                    "decoding; scale the image down")
         try:
             # Image.open reads the header only: the size is known before a pixel is decoded.

@@ -21,9 +21,9 @@ of each number is given after the comment's "in" (integers a..b, numbers in inte
 
     [field]                       # default: the controller's own (cone for HRSF, quadrants for LRSF)
     kind = "cone"                 # cone | quadrants | image | uniform
-    resolution = 64               # cone: grid cells per side, in 1..4096
+    resolution = 64               # cone: grid cells per side, in 1..2048
     image = "floor.png"           # image: grey-scale PNG, relative to the scenario file (at most
-                                  # 4096 x 4096 pixels: simhost.field.MAX_IMAGE_PIXELS)
+                                  # 2048 x 2048 pixels: simhost.field.MAX_IMAGE_PIXELS)
     value = 0.5                   # uniform: the value everywhere, in [0, 1]
     sampling = "bilinear"         # bilinear | nearest (default nearest for quadrants)
 
@@ -75,6 +75,7 @@ from firmware import CONTROLLERS
 from firmware.params import Params
 from hal.contract import TICK_HZ
 from hal.errors import InitError
+from simhost.field import MAX_GRID_SIDE
 from simhost.qtfile import QTableError, read_qt_bytes, sha256_hex
 from simhost.world import BoxObstacle, CircleObstacle, Obstacle
 
@@ -83,6 +84,8 @@ MAX_ROBOTS = 100_000
 #: distances and d << 15 stay under 2**30).
 MAX_ARENA_MM = 16_000
 MAX_COVERAGE_MM = 8_000
+#: A scenario file is read whole: 1 MiB is thousands of obstacles, and refuses a wrong file early.
+MAX_SCENARIO_BYTES = 2**20
 FIELD_KINDS = ("cone", "quadrants", "image", "uniform")
 SAMPLINGS = ("bilinear", "nearest")
 
@@ -287,6 +290,10 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     where = str(p)
     if not p.is_file():
         raise ScenarioError(f"scenario {where!r} {'is a folder, not a file' if p.is_dir() else 'does not exist'}")
+    size = p.stat().st_size
+    if size > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"scenario {where!r} holds {size:,} bytes, more than a scenario can need "
+                            f"({MAX_SCENARIO_BYTES:,}); is it the right file?")
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -418,7 +425,7 @@ _RANGES: tuple[tuple[str, str, bool, _Limit, _Limit, str, str, str], ...] = (
      "the motors' top speed: at least speeds.forward_mm_per_tick, and drive() takes int16 mm/s"),
     ("speeds.max_turn_rad_per_tick", "max_turn_rad_per_tick", False, 0, MAX_TURN_RAD_PER_TICK, "(]", " rad/tick",
      "drive() takes int16 mrad/s"),
-    ("field.resolution", "field.resolution", True, 1, 4096, "[]", "", "cone grid cells per side"),
+    ("field.resolution", "field.resolution", True, 1, MAX_GRID_SIDE, "[]", "", "cone grid cells per side"),
     ("field.value", "field.value", False, 0.0, 1.0, "[]", "", "a uniform field's value"),
     ("learning.learning_rate", "learning_rate", False, 0.0, 1.0, "(]", "", "alpha"),
     ("learning.discount", "discount", False, 0.0, 1.0, "[)", "", "gamma, below 1"),

@@ -128,7 +128,7 @@ def test_a_6000_x_6000_field_image_is_refused_before_decoding(tmp_path, capsys):
     scen.write_text('[field]\nkind = "image"\nimage = "huge.png"\n', encoding="utf-8")
     out = tmp_path / "o"
     line = one_line_error(capsys, ["run", "--scenario", str(scen), "--out", str(out)] + QUICK)
-    assert "huge.png" in line and "6000 x 6000" in line and "16,777,216 pixels" in line
+    assert "huge.png" in line and "6000 x 6000" in line and "4,194,304 pixels (2048 x 2048)" in line
     assert not out.exists()
 
 
@@ -359,3 +359,9 @@ def test_a_refused_run_leaves_the_earlier_run_intact(tmp_path, capsys):
     scen.write_text("robot_radius_mm = 1e-300\n")
     one_line_error(capsys, ["run", "--scenario", str(scen), "--out", str(out)] + QUICK)
     assert snapshot(out) == before
+
+
+def test_a_huge_scenario_file_is_refused_by_its_size(tmp_path, capsys):
+    scen = sparse(tmp_path / "s.toml", 2**30)
+    line = one_line_error(capsys, ["run", "--scenario", str(scen), "--out", str(tmp_path / "o")] + QUICK)
+    assert "1,073,741,824 bytes" in line and not (tmp_path / "o").exists()
