@@ -36,10 +36,10 @@ from typing import Any, Callable
 import numpy as np
 
 from firmware import CONTROLLERS
-from hal.errors import InitError
+from hal.errors import InitError, LcnError
 from hal.palette import LED_FAULT
 from simhost.field import Field
-from simhost.invariants import InvariantChecker
+from simhost.invariants import InvariantChecker, InvariantError
 from simhost.metrics import METRIC_COLUMNS, frame_metrics_from_pairs, time_to_one_cluster, time_to_stable_cluster
 from simhost.placement import place_robots
 from simhost.recording import RecordingSimHal, write_recording
@@ -323,27 +323,38 @@ class Simulation:
         every = max(1, total // 200)
         clock = self.clock
         sense, think, act = self.sense, self.think, self.act
-        while clock.tick < total:
-            frame = sense()
-            think()
-            if clock.tick % record_every == 0:
-                record(frame)
-            act()
-            if progress is not None and (clock.tick % every == 0 or clock.tick == total):
-                progress(clock.tick, total)
-        # The final state: the last tick's metrics, with the LEDs the robots showed last.
-        record(self.sense())
-        wall = time.perf_counter() - t0
-        return RunResult(
-            scenario=self.scenario,
-            metrics=rows,
-            tick=np.array(rec_tick, dtype=np.int64),
-            x=np.array(rec_x),
-            y=np.array(rec_y),
-            heading=np.array(rec_h),
-            led=np.array(rec_led, dtype=np.uint8),
-            state=np.array(rec_state, dtype=np.uint8),
-            trace_sha256=self._hash.hexdigest(),
-            wall_s=wall,
-            faults=list(self.faults),
-        )
+
+        def result() -> RunResult:
+            return RunResult(
+                scenario=self.scenario,
+                metrics=rows,
+                tick=np.array(rec_tick, dtype=np.int64),
+                x=np.array(rec_x),
+                y=np.array(rec_y),
+                heading=np.array(rec_h),
+                led=np.array(rec_led, dtype=np.uint8),
+                state=np.array(rec_state, dtype=np.uint8),
+                trace_sha256=self._hash.hexdigest(),
+                wall_s=time.perf_counter() - t0,
+                faults=list(self.faults),
+            )
+
+        try:
+            while clock.tick < total:
+                frame = sense()
+                think()
+                if clock.tick % record_every == 0:
+                    record(frame)
+                act()
+                if progress is not None and (clock.tick % every == 0 or clock.tick == total):
+                    progress(clock.tick, total)
+            # The final state: the last tick's metrics, with the LEDs the robots showed last.
+            record(self.sense())
+        except LcnError as exc:
+            # A lost link or a reading that does not fit its frame (HIL) ends the run, but what was
+            # recorded up to it is sound and is kept for the caller (`exc.partial`) to write out.
+            # A broken invariant keeps nothing: those numbers are not to be trusted.
+            if not isinstance(exc, InvariantError) and rec_tick:
+                exc.partial = result()  # type: ignore[attr-defined]
+            raise
+        return result()
