@@ -46,7 +46,7 @@ from hal.palette import LED_FAULT
 from hal.xfer import KIND_CONFIG, KIND_STORE, XFER_OK, XFER_STATUS_NAMES, XferReceiver, XferSender
 from simhost.canbits import BusStats
 from simhost.node import NMT_RESET, NMT_STOP, NodeGroup, config_blob
-from simhost.scenario import Scenario
+from simhost.scenario import Scenario, check_range
 from simhost.sim import FAULT_STATE, Fault, Simulation
 from simhost.transport import FOREIGN_ID, FaultyTransport, FrameTransport
 
@@ -142,6 +142,10 @@ class BusPlant(Simulation):
         faults=None,
         host: str = "can",
     ) -> None:
+        check_range("hardware in the loop", "deadline_s", deadline_s, 0.0, 3600.0, ends="(]", unit=" s",
+                    what="the wall-clock wait for a tick's DRIVEs; lcn run --deadline-ms gives it in ms")
+        check_range("hardware in the loop", "boot_timeout_s", boot_timeout_s, 0.0, 86400.0, ends="(]", unit=" s",
+                    what="the wait for every node to boot; lcn run --boot-timeout")
         super().__init__(scenario, stores=stores, firmware=False)
         self.host = host  # "can" or "serial": what the link summary says the frames crossed
         n = scenario.robots

@@ -5,7 +5,10 @@
 
 Every frame a client sends reaches every other client that opened the same channel (any name).
 Serves until Ctrl-C (or SIGTERM), then prints one line of counts. Listens on this machine only
-unless --allow-remote is given: a CAN hub has no authentication.
+unless --allow-remote is given: a CAN hub has no authentication, so any process that can reach
+the port (on 127.0.0.1: any local process, any user) can send frames to every node and plant.
+No client's queue passes --max-buffer-mib; which client is dropped when one would is
+simhost.socketcand's rule (a stalled reader, or a flooder), logged in one line.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -19,7 +22,11 @@ import sys
 import time
 
 from hal.errors import InitError
-from simhost.socketcand import LOCAL_HOSTS, SocketcandHub
+from simhost.scenario import check_range
+from simhost.socketcand import LOCAL_HOSTS, MIN_BUFFER, SocketcandHub
+
+MIN_MIB = MIN_BUFFER / (1 << 20)
+MAX_MIB = 4096.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,8 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--allow-remote", action="store_true",
                    help="allow a --host other than 127.0.0.1, localhost or ::1 (anyone who reaches it joins the bus)")
-    p.add_argument("--max-buffer-mib", type=float, default=4.0,
-                   help="drop a client with more than this many MiB queued for it (default 4)")
+    p.add_argument("--max-buffer-mib", type=float, default=4.0, metavar="MIB",
+                   help=f"the most MiB queued for one client, {MIN_MIB:g}..{MAX_MIB:g} (default 4); a frame that does "
+                        "not fit drops the client that stalls, or the one flooding the bus")
     p.add_argument("--verbose", action="store_true", help="log every connect and disconnect on stderr")
 
 
@@ -38,8 +46,8 @@ def main(args: argparse.Namespace) -> int:
                         f"use 127.0.0.1, or add --allow-remote")
     if not 0 <= args.port <= 65535:
         raise InitError(f"--port must be 0..65535, not {args.port}")
-    if not args.max_buffer_mib > 0:
-        raise InitError(f"--max-buffer-mib must be positive, not {args.max_buffer_mib}")
+    check_range("command line", "--max-buffer-mib", args.max_buffer_mib, MIN_MIB, MAX_MIB, unit=" MiB",
+                what="the queue the hub keeps for one client")
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
                         format="lcn can-hub: %(message)s")
     hub = SocketcandHub(args.host, args.port, max_buffer=int(args.max_buffer_mib * (1 << 20)))
@@ -58,5 +66,6 @@ def main(args: argparse.Namespace) -> int:
     c = hub.counters()
     print(f"lcn can-hub: stopped after {time.monotonic() - t0:.1f} s: {c['accepted']} clients, "
           f"{c['frames_in']} frames in, {c['frames_out']} frames out, {c['errors']} errors, "
-          f"{c['dropped']} dropped", flush=True)
+          f"{c['dropped']} dropped ({c['flooders']} for flooding), {c['accept_errors']} failed accepts, "
+          f"peak queue {c['peak_queue']} bytes", flush=True)
     return 0

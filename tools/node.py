@@ -27,6 +27,7 @@ from firmware import CONTROLLERS
 from hal import wire
 from hal.errors import InitError
 from simhost.node import NodeGroup
+from simhost.scenario import check_range
 from tools.canopts import add_can_arguments, open_bus
 from tools.serialopts import DEFAULT_BAUD, add_serial_arguments, check_baud, open_port_of, used_can_option
 
@@ -75,6 +76,9 @@ def open_link(args: argparse.Namespace):
 
 def main(args: argparse.Namespace) -> int:
     ids = parse_ids(args.node_id)
+    if args.timeout is not None:
+        check_range("command line", "--timeout", args.timeout, 0.0, 1e7, ends="(]", unit=" s",
+                    what="how long the node waits for the plant in all")
     logging.basicConfig(level=logging.ERROR if args.quiet else logging.WARNING,
                         format="lcn node: %(message)s", stream=sys.stderr)
     bus = open_link(args)
