@@ -213,13 +213,17 @@ def test_the_memory_estimate_covers_a_measured_build(tmp_path):
     import subprocess
     import sys
 
+    # VmHWM (the peak RSS of this process image), not ru_maxrss: Linux carries ru_maxrss over
+    # from the parent across exec, and pytest's process is larger than the build.
     code = (
-        "import resource, gc\n"
+        "import gc\n"
         "from simhost.scenario import Scenario\nfrom simhost.sim import Simulation\n"
+        "def kb(key):\n"
+        "    return int(next(ln for ln in open('/proc/self/status') if ln.startswith(key)).split()[1])\n"
         "sc = Scenario(robots=4000, ticks=2, arena_width_mm=16000, arena_height_mm=16000)\n"
-        "gc.collect(); base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "gc.collect(); base = kb('VmRSS:')\n"
         "sim = Simulation(sc); sim.run(record_every=1)\n"
-        "print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) * 1024)\n"
+        "print((kb('VmHWM:') - base) * 1024)\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr
