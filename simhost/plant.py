@@ -40,7 +40,7 @@ from pathlib import Path
 
 from hal import wire
 from hal.contract import TICK_HZ
-from hal.errors import InitError, LinkTimeout
+from hal.errors import InitError, LcnError, LinkTimeout
 from hal.link import HB_BOOT, HB_FAULT, HB_READY, HB_RUNNING, HB_STOPPED
 from hal.palette import LED_FAULT
 from hal.xfer import KIND_CONFIG, KIND_STORE, XFER_OK, XFER_STATUS_NAMES, XferReceiver, XferSender
@@ -53,6 +53,43 @@ from simhost.transport import FOREIGN_ID, FaultyTransport, FrameTransport
 log = logging.getLogger("lcn.plant")
 
 _LOG_FIRST = 20
+
+
+class ReadingRangeError(LcnError):
+    """A value the plant must send does not fit its frame's field (hal.wire's ranges): the world
+    produced a reading no robot could receive, so the run stops. `exit_code` 3, as a broken
+    physics invariant (simhost.invariants): the input was fine, the numbers are not. The results
+    recorded before it stay sound (Simulation.run hands them over as the error's `partial`)."""
+
+    exit_code = 3
+
+
+#: What most likely produced an unfit value, by message (and field).
+_UNFIT_CAUSE = {
+    (wire.M_POSE, "heading"): "the heading was not wrapped to 0..2 pi (a bug in simhost.sensors)",
+    wire.M_POSE: "the robot left the arena or the physics is wrong",
+    wire.M_NEIGHBORS: "a robot left the arena or the physics is wrong",
+    wire.M_FLOOR: "the floor model read outside the 10-bit ADC's range (a bug in simhost.sensors or the field)",
+    wire.M_TRACK: "the arena tracker's cluster figures are wrong (a bug in simhost.metrics)",
+}
+
+
+def unfit_reading(msg: int, values: list, node: int, tick: int) -> LcnError:
+    """The one-line error for `values` that wire.encode refused for message `msg` to `node`:
+    the robot, the message, the first field that does not fit, its value and its range."""
+    name = wire.MESSAGE_NAMES[msg] if 0 <= msg < len(wire.MESSAGE_NAMES) else str(msg)
+    signals = wire.LAYOUT[msg][5] if 0 <= msg < len(wire.LAYOUT) else ()
+    to = "every node" if node == 0 else f"robot {node - 1} (node {node})"
+    for i, sig in enumerate(signals):
+        v = values[i]
+        lo, hi, field_name, unit = sig[3], sig[4], sig[5], sig[6]
+        if type(v) is int and lo <= v <= hi:
+            continue
+        shown = f"{v!r}" if type(v) is int else f"{v!r} ({type(v).__name__}, not an int)"
+        cause = _UNFIT_CAUSE.get((msg, field_name)) or _UNFIT_CAUSE.get(msg) or "a bug in lcn's plant"
+        return ReadingRangeError(f"tick {tick}: the {name} frame for {to}: field {field_name} = {shown} does not fit "
+                                 f"its range ({lo}..{hi}{' ' + unit if unit else ''}); {cause}")
+    return InitError(f"internal: encoding {name} for node {node} failed: values {list(values[:len(signals)])}")
 
 
 @dataclass
@@ -200,8 +237,7 @@ class BusPlant(Simulation):
     def _encode_send(self, msg: int, node: int, base: int | None = None) -> None:
         n = wire.encode(msg, self._v, self._buf)
         if n < 0:
-            raise InitError(f"internal: encoding {wire.MESSAGE_NAMES[msg]} for node {node} failed "
-                            f"({wire.ERROR_NAMES[-n]}): values {self._v}")
+            raise unfit_reading(msg, self._v, node, self.clock.tick)
         self._send(wire.can_id(wire.base_of(msg) if base is None else base, node), bytes(self._buf[:n]))
 
     def _received(self, frame: tuple[int, bytes]) -> None:

@@ -232,6 +232,11 @@ def test_cli_host_can_writes_the_link_summary(tmp_path, capsys):
     (["--host", "can", "--can-interface", "no-such-bus", "--can-channel", "x"], "no-such-bus"),
     (["--host", "can", "--can-log", "bus.txt"], ".log (candump), .asc or .blf"),
     (["--host", "can", "--robots", "128"], "addresses nodes 1..127 only"),
+    (["--host", "can", "--deadline-ms", "nan"], "'deadline_s' must be a finite number in (0, 3600] s"),
+    (["--host", "can", "--deadline-ms", "inf"], "got inf"),
+    (["--host", "can", "--deadline-ms", "1e400"], "got inf"),
+    (["--host", "can", "--deadline-ms", "-5"], "must be positive"),
+    (["--host", "can", "--boot-timeout", "nan"], "'boot_timeout_s' must be a finite number"),
 ])
 def test_cli_host_can_refuses_bad_options_in_one_line(tmp_path, capsys, argv, needle):
     rc = lcn(["run", "--ticks", "10", "--no-png", "--quiet", "--out", str(tmp_path / "o"), *argv])
@@ -265,3 +270,38 @@ def test_socketcan_bus_gives_the_in_process_trace_where_one_exists():
     finally:
         plant.close()
     assert result.trace_sha256 == Simulation(sc).run(record_every=50).trace_sha256
+
+
+def test_a_reading_that_does_not_fit_its_frame_is_one_line_naming_the_robot_field_and_value(tmp_path, capsys,
+                                                                                            monkeypatch):
+    real = BusPlant.sense
+
+    def sense(self):
+        frame = real(self)
+        if self.clock.tick == 15:  # robot 7 is seen left of the arena's edge
+            _, y, h = frame.pose[7]
+            frame.pose[7] = (-1, y, h)
+        return frame
+
+    monkeypatch.setattr(BusPlant, "sense", sense)
+    rc = lcn(["run", "--host", "can", "--ticks", "40", "--no-png", "--quiet", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 3, err
+    assert err[-1] == ("lcn run: error: tick 15: the POSE frame for robot 7 (node 8): field x = -1 does not fit its "
+                       "range (0..65535 mm); the robot left the arena or the physics is wrong")
+    assert not any("Traceback" in line or "internal" in line for line in err)
+
+
+def test_unfit_reading_names_the_first_field_out_of_range_and_a_value_of_the_wrong_type():
+    import numpy as np
+
+    from simhost.plant import ReadingRangeError, unfit_reading
+
+    e = unfit_reading(wire.M_FLOOR, [3, 512, 2000, -4, 0, 0, 0, 0], 2, 9)
+    assert isinstance(e, ReadingRangeError) and e.exit_code == 3
+    assert str(e).startswith("tick 9: the FLOOR frame for robot 1 (node 2): field floor_b = 2000 does not fit its range "
+                             "(0..1023 adc); the floor model")
+    e = unfit_reading(wire.M_POSE, [3, np.int64(5), 7, 0, 0, 0, 0, 0], 1, 0)
+    assert "field x = np.int64(5) (int64, not an int)" in str(e) or "field x = 5 (int64, not an int)" in str(e)
+    e = unfit_reading(wire.M_SYNC, [-1, 0, 0, 0, 0, 0, 0, 0], 0, 4)
+    assert str(e).startswith("tick 4: the SYNC frame for every node: field tick = -1 does not fit its range")
