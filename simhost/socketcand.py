@@ -46,7 +46,8 @@ frame does not fit a receiver's queue, the hub drops one client, logged in one l
 
 A client that does not read its own replies (`< echo >` on and on) is dropped when they pass
 `max_buffer`. Running out of file descriptors (EMFILE on accept) pauses accepting with a
-back-off (0.05 s doubling to 1 s) and logs once per episode, instead of a busy loop. The hub
+back-off (0.05 s doubling to 1 s) and logs once per episode (at most once a minute), instead of
+a busy loop. The hub
 has no authentication: any process that reaches its port can send frames to every client.
 
 Standard library only (python-can is imported by `measure_throughput`'s worker processes
@@ -83,6 +84,8 @@ _SHARE_WINDOW_S = 0.5
 #: Accept back-off after EMFILE and the like: first pause, longest pause (seconds).
 _ACCEPT_PAUSE_S = 0.05
 _ACCEPT_PAUSE_MAX_S = 1.0
+#: An episode is logged if none was in this many seconds (a limit that flaps would log each time).
+_ACCEPT_LOG_EVERY_S = 60.0
 #: accept() errors that concern one connection only (it went away before it was taken).
 _ACCEPT_TRANSIENT = frozenset({errno.ECONNABORTED, errno.EPROTO, errno.EINTR})
 #: Error replies per socket read; more in the same read are counted, not answered.
@@ -175,6 +178,7 @@ class SocketcandHub:
         self._read_errors = 0  # error replies in the current read
         self._accept_failures = 0  # in the current episode
         self._accept_resume = 0.0  # monotonic time to listen again (0: listening)
+        self._accept_logged = -_ACCEPT_LOG_EVERY_S  # when an episode was last logged
         self._lsock: socket.socket | None = None
         self._wake_r: socket.socket | None = None
         self._wake_w: socket.socket | None = None
@@ -348,12 +352,14 @@ class SocketcandHub:
         self.accept_errors += 1
         self._accept_failures += 1
         pause = min(_ACCEPT_PAUSE_MAX_S, _ACCEPT_PAUSE_S * 2 ** min(self._accept_failures - 1, 16))
-        if self._accept_failures == 1:
+        now = time.monotonic()
+        if self._accept_failures == 1 and now - self._accept_logged >= _ACCEPT_LOG_EVERY_S:
+            self._accept_logged = now
             log.warning("socketcand hub: cannot accept a connection: %s (%d clients connected); new clients wait, "
                         "retried every %g..%g s (raise the limit: ulimit -n)", exc.strerror or exc, self.clients,
                         _ACCEPT_PAUSE_S, _ACCEPT_PAUSE_MAX_S)
         self._sel.unregister(self._lsock)
-        self._accept_resume = time.monotonic() + pause
+        self._accept_resume = now + pause
 
     def _close(self, c: _Client, why: str) -> None:
         if c.closed:
