@@ -64,7 +64,7 @@ from simhost.metrics import METRIC_COLUMNS
 from simhost.footprint import check_memory
 from simhost.qtfile import QTableError, QTableFile, decode_blob, read_qt_bytes, sha256_hex, write_qt
 from simhost.scenario import Scenario, ScenarioError, load_scenario
-from hal.errors import InitError
+from hal.errors import InitError, LcnError
 from simhost.plant import BusPlant
 from simhost.sim import RunResult, Simulation
 from simhost.serial_link import NodeThread, SerialTransport, pty_pair
@@ -527,6 +527,24 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
+def write_partial(out: Path, exc: LcnError, plant: BusPlant, stores: bytes | None) -> None:
+    """After a link error mid-run: write what was recorded up to it (`exc.partial`, see
+    Simulation.run), marked as incomplete in summary.json (`"incomplete"`: the error), and say
+    where on stderr. Nothing is written when nothing was recorded (or for a broken invariant)."""
+    partial = getattr(exc, "partial", None)
+    if partial is None:
+        return
+    try:
+        link = plant.link_summary(partial.wall_s)
+    except Exception:  # noqa: BLE001 - the plant is half-stopped: the counts are a bonus, the error is the news
+        link = None
+    clear_previous(out)
+    extra = {"incomplete": f"stopped at tick {int(partial.tick[-1])}: {exc}", "link": link}
+    paths = write_outputs(out, partial, plant, png=False, extra=extra, table=stores)
+    print(f"lcn run: wrote the {len(partial.tick)} ticks recorded before the error "
+          f"({', '.join(p.name for p in paths)}, summary marked incomplete) in {out}/", file=sys.stderr)
+
+
 def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | None) -> int:
     """`lcn run --host can|serial`: the trial in lockstep with nodes over a CAN bus or a serial line."""
     logging.basicConfig(level=logging.WARNING, format="lcn run: %(message)s", stream=sys.stderr)
@@ -546,7 +564,12 @@ def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | 
                           enabled=None if not args.quiet else False)
         if line.serial is not None:
             line.serial.flipping = args.fault_flip > 0  # the run's bytes, not the boot's nor the upload's
-        result = plant.run(record_every=args.record_every, progress=lambda done, total: bar.update(done))
+        try:
+            result = plant.run(record_every=args.record_every, progress=lambda done, total: bar.update(done))
+        except LcnError as exc:
+            bar.close()
+            write_partial(out, exc, plant, stores)
+            raise
         bar.close()
         if line.serial is not None:
             line.serial.flipping = False
