@@ -50,8 +50,9 @@ def check_exit(proc: subprocess.Popen, command: str, hub: SocketcandHub, timeout
         pytest.fail(f"lcn {command} did not exit within {timeout} s of the hub's end")
     assert proc.returncode == 2, err
     assert "Traceback" not in err, err
-    errors = [line for line in err.splitlines() if "error" in line.lower()]
-    assert len(errors) == 1 and errors[0].startswith(f"lcn {command}: error: socketcand:can0: {the_end_line(hub)}"), err
+    errors = [line for line in err.splitlines() if line.startswith(f"lcn {command}: error:")]
+    assert len(errors) == 1 and errors[0] == err.strip().splitlines()[-1], err
+    assert errors[0].startswith(f"lcn {command}: error: socketcand:can0: {the_end_line(hub)}"), err
     assert "lcn can-hub" in errors[0]  # says what to do
     return err
 
