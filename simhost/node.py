@@ -38,7 +38,13 @@ log = logging.getLogger("lcn.node")
 
 NMT_STOP, NMT_RESET = wire.NMT_STOP, wire.NMT_RESET_NODE  # the plant's commands
 BOOT_HEARTBEAT_S = 0.25  # an unconfigured node repeats HEARTBEAT(boot) this often (wall clock)
-_LOG_FIRST = 20  # malformed frames logged one by one per node, then every 1000th
+_LOG_FIRST = 20  # malformed frames logged one by one per node, then the 100th, 1000th, 10000th...
+
+
+def worth_logging(n: int) -> bool:
+    """Whether the n-th occurrence of a repeated problem gets a log line: the first `_LOG_FIRST`,
+    then each power of ten (a flood of a million bad frames logs 25 lines, not a thousand)."""
+    return n <= _LOG_FIRST or (n >= 100 and str(n).rstrip("0") == "1")
 
 
 def seed_words(seed: int) -> list[int]:
@@ -120,7 +126,7 @@ class NodeRunner:
     def _event(self, code: int, a: int, b: int) -> None:
         if code == EVT_BAD_FRAME:
             n = self.node.hal.bad_frames
-            if n <= _LOG_FIRST or n % 1000 == 0:
+            if worth_logging(n):
                 log.warning("node %d: dropped frame 0x%03X: %s (%d malformed so far)", self.node_id, b & 0x1FFFFFFF,
                             wire.ERROR_NAMES[-a], n)
         elif code == EVT_REFUSED:

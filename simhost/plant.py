@@ -45,7 +45,7 @@ from hal.link import HB_BOOT, HB_FAULT, HB_READY, HB_RUNNING, HB_STOPPED
 from hal.palette import LED_FAULT
 from hal.xfer import KIND_CONFIG, KIND_STORE, XFER_OK, XFER_STATUS_NAMES, XferReceiver, XferSender
 from simhost.canbits import BusStats
-from simhost.node import NMT_RESET, NMT_STOP, NodeGroup, config_blob
+from simhost.node import NMT_RESET, NMT_STOP, NodeGroup, config_blob, worth_logging
 from simhost.scenario import Scenario, check_range
 from simhost.sim import FAULT_STATE, Fault, Simulation
 from simhost.transport import FOREIGN_ID, FaultyTransport, FrameTransport
@@ -277,7 +277,7 @@ class BusPlant(Simulation):
         self.malformed += 1
         if k is not None:
             self.nodes[k].malformed += 1
-        if self.malformed <= _LOG_FIRST or self.malformed % 1000 == 0:
+        if worth_logging(self.malformed):
             log.warning("plant: dropped frame 0x%X [%d bytes] at tick %d: %s (%d malformed so far)",
                         can_id & 0x1FFFFFFF, len(data), self.clock.tick, why, self.malformed)
 

@@ -34,21 +34,27 @@ its second small send waits for the hub's ACK; the hub sets TCP_QUICKACK after e
 ACK is not delayed (about 5x less latency per tick of small frames in a lockstep loop).
 
 One thread, non-blocking sockets and `selectors`; each client has an output queue flushed when
-its socket is writable, and no queue (frames, replies) ever grows past `max_buffer`. When a
-frame does not fit a receiver's queue, the hub drops one client, logged in one line and counted:
+its socket is writable, and no queue (frames, replies) ever grows past `max_buffer`:
 
-- the receiver, if its socket took no bytes for `stall_s` (it is not reading), or if another
-  receiver on the channel keeps up with the same traffic (it is the slow one);
-- otherwise the channel's flooder: the client that sent more than half of the channel's bytes
-  in the last 0.5..1 s, while every receiver falls behind. The backlog it left in the others'
-  queues is then excused (each may drain it on top of a fresh `max_buffer`);
-- the receiver, when no sender dominates (many ordinary senders, one slow reader).
+- a receiver whose queue passes half of `max_buffer` while its socket has taken nothing for
+  `stall_s` is not reading: it is dropped;
+- otherwise the channel's dominant sender (more than half of its frame bytes in the last
+  0.5..1 s) is paused: the hub stops reading from it, so TCP holds it back, until every
+  receiver is under a quarter of `max_buffer` again. A sender held back for `stall_s` in all
+  by receivers that kept reading is a flooder: it is dropped. A receiver that holds it back
+  and stops reading is dropped after `stall_s`, and the sender goes on;
+- a frame that does not fit a queue at all drops that receiver (it is slower than even the
+  traffic left after the pause).
+
+A lockstep plant sends a tick's frames and waits for the answers, so its traffic never fills a
+reading node's queue; a burst (a Q-table transfer) is paused for a moment at most. Each drop is
+one log line and counted.
 
 A client that does not read its own replies (`< echo >` on and on) is dropped when they pass
 `max_buffer`. Running out of file descriptors (EMFILE on accept) pauses accepting with a
 back-off (0.05 s doubling to 1 s) and logs once per episode (at most once a minute), instead of
-a busy loop. The hub
-has no authentication: any process that reaches its port can send frames to every client.
+a busy loop. The hub has no authentication: any process that reaches its port can send frames
+to every client.
 
 Standard library only (python-can is imported by `measure_throughput`'s worker processes
 alone); it must not import `tools`.
@@ -88,6 +94,8 @@ _ACCEPT_PAUSE_MAX_S = 1.0
 _ACCEPT_LOG_EVERY_S = 60.0
 #: accept() errors that concern one connection only (it went away before it was taken).
 _ACCEPT_TRANSIENT = frozenset({errno.ECONNABORTED, errno.EPROTO, errno.EINTR})
+#: How often (seconds) paused senders are judged while any is paused.
+_PAUSE_CHECK_S = 0.05
 #: Error replies per socket read; more in the same read are counted, not answered.
 _ERRORS_PER_READ = 16
 #: The smallest max_buffer: a tick of 127 robots' frames must fit with room to spare.
@@ -103,7 +111,7 @@ class _Client:
     """One TCP connection and its protocol state (plain attributes: this is the hot path)."""
 
     __slots__ = ("sock", "addr", "inbuf", "out", "channel", "raw", "hold_until", "writing", "closed",
-                 "progress", "excess", "fed_cur", "fed_prev", "fed_window")
+                 "progress", "window", "fed_cur", "fed_prev", "paused", "registered", "held_s", "checked", "resumed")
 
     def __init__(self, sock: socket.socket, addr: object, now: float) -> None:
         self.sock = sock
@@ -123,12 +131,18 @@ class _Client:
         self.closed = False
         #: monotonic time its socket last took bytes (or it connected)
         self.progress = now
-        #: queued bytes excused from max_buffer (a dropped flooder's backlog), shrinks as it drains
-        self.excess = 0
-        #: frame bytes it sent in share window `fed_window` and in the one before
+        #: frame bytes it sent in share window `window` and in the one before
+        self.window = 0
         self.fed_cur = 0
         self.fed_prev = 0
-        self.fed_window = 0
+        #: not read from (its receivers are behind); registered with the selector at all
+        self.paused = False
+        self.registered = True
+        #: seconds it was held back by receivers that kept reading; when that was last judged;
+        #: when it was last let go
+        self.held_s = 0.0
+        self.checked = 0.0
+        self.resumed = 0.0
 
 
 class SocketcandHub:
@@ -166,6 +180,7 @@ class SocketcandHub:
         self.stall_s = stall_s
         # one read's frame lines (up to ~3x the bytes read) stay well under max_buffer
         self._read_size = min(1 << 18, max_buffer // 16)
+        self._sndbuf = min(1 << 18, max_buffer // 4)
         self.clients = 0
         self.accepted = 0
         self.frames_in = 0
@@ -189,6 +204,8 @@ class SocketcandHub:
         self._all: set[_Client] = set()
         self._held: set[_Client] = set()
         self._dirty: set[_Client] = set()
+        self._paused: set[_Client] = set()
+        self._next_check = 0.0
 
     # -- life cycle -------------------------------------------------------------------------
 
@@ -269,6 +286,8 @@ class SocketcandHub:
                 timeout = None
                 if self._held:
                     timeout = max(0.0, min(c.hold_until for c in self._held) - monotonic())
+                if self._paused:
+                    timeout = _PAUSE_CHECK_S if timeout is None else min(timeout, _PAUSE_CHECK_S)
                 if self._accept_resume:
                     wait = self._accept_resume - monotonic()
                     if wait <= 0:
@@ -302,6 +321,8 @@ class SocketcandHub:
                     for c in dirty:
                         if not c.closed:
                             self._flush(c)
+                if self._paused and monotonic() >= self._next_check:
+                    self._judge_paused()
         finally:
             self._close_all()
 
@@ -334,6 +355,10 @@ class SocketcandHub:
             sock.setblocking(False)
             try:
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                # Left alone, Linux grows a send buffer to megabytes, which hides from the hub
+                # whether a client reads (its socket turns writable only when a third is free)
+                # and holds that much kernel memory per client outside max_buffer.
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self._sndbuf)
             except OSError:
                 pass
             c = _Client(sock, addr, time.monotonic())
@@ -370,7 +395,8 @@ class SocketcandHub:
         self._dirty.discard(c)
         if c.raw and c.channel is not None:
             self._leave(c)
-        if self._sel is not None:
+        self._paused.discard(c)
+        if self._sel is not None and c.registered:
             try:
                 self._sel.unregister(c.sock)
             except (KeyError, ValueError):
@@ -402,23 +428,37 @@ class SocketcandHub:
             if sent:
                 del out[:sent]
                 c.progress = time.monotonic()
-                if c.excess > len(out):
-                    c.excess = len(out)
         want = bool(out)
-        if want != c.writing and self._sel is not None:
-            self._sel.modify(c.sock, selectors.EVENT_READ | selectors.EVENT_WRITE if want else selectors.EVENT_READ, c)
+        if want != c.writing:
             c.writing = want
+            self._events(c)
+
+    def _events(self, c: _Client) -> None:
+        """Tell the selector what to wait for on `c`: reads unless paused, writes while it has a queue."""
+        if self._sel is None or c.closed:
+            return
+        events = (0 if c.paused else selectors.EVENT_READ) | (selectors.EVENT_WRITE if c.writing else 0)
+        if not events:
+            if c.registered:
+                self._sel.unregister(c.sock)
+                c.registered = False
+        elif c.registered:
+            self._sel.modify(c.sock, events, c)
+        else:
+            self._sel.register(c.sock, events, c)
+            c.registered = True
 
     def _reply(self, c: _Client, line: bytes) -> None:
-        if len(c.out) + len(line) > self.max_buffer + c.excess:
+        if len(c.out) + len(line) > self.max_buffer:
             self._flush(c)
             if c.closed:
                 return
-            if len(c.out) + len(line) > self.max_buffer + c.excess:
+            if len(c.out) + len(line) > self.max_buffer:
                 self._drop(c, f"it does not read its replies: {len(c.out)} bytes unsent (max_buffer {self.max_buffer})")
                 return
         c.out += line
-        self._note_queue(len(c.out))
+        if len(c.out) > self.peak_queue:
+            self.peak_queue = len(c.out)
         self._dirty.add(c)
 
     def _error(self, c: _Client, text: str) -> None:
@@ -426,10 +466,6 @@ class SocketcandHub:
         self._read_errors += 1
         if self._read_errors <= _ERRORS_PER_READ:
             self._reply(c, _error_line(text))
-
-    def _note_queue(self, size: int) -> None:
-        if size > self.peak_queue:
-            self.peak_queue = size
 
     def _read(self, c: _Client) -> None:
         self._read_errors = 0
@@ -484,7 +520,7 @@ class SocketcandHub:
         if frames:
             self.frames_in += len(frames)
             chunk = b"".join(frames)
-            self._fed(c, self._window())
+            _roll(c, self._window())
             c.fed_cur += len(chunk)
             self._broadcast(c, chunk, len(frames))
 
@@ -540,6 +576,7 @@ class SocketcandHub:
                 return
             if not c.raw:
                 c.raw = True
+                c.progress = time.monotonic()  # it has read nothing of this channel yet
                 self._channels.setdefault(c.channel, []).append(c)
                 self._flush(c)  # the < ok > goes out alone, then frames are held for a moment
                 if self.join_quiet_s > 0 and not c.closed:
@@ -563,83 +600,110 @@ class SocketcandHub:
         members = self._channels.get(sender.channel)  # type: ignore[arg-type]
         if not members:
             return
-        over = [peer for peer in tuple(members) if peer is not sender and not self._queue(peer, chunk, count)]
-        while over:
-            peer = over.pop(0)
-            if peer.closed:
+        limit = self.max_buffer
+        soft = limit // 2
+        for peer in tuple(members):  # a flush or a drop below edits the list
+            if peer is sender or peer.closed:
                 continue
-            culprit = self._culprit(peer)
-            if culprit is peer:
-                self._drop(peer, self._lag_reason(peer))
-                continue
-            self.flooders += 1
-            self._drop(culprit, self._flood_reason(culprit))
-            for m in members:  # its frames fill every receiver's queue: let them drain them
-                m.excess = max(m.excess, len(m.out))
-            if culprit is sender:
-                return  # the rest of this chunk is its own
-            over = [p for p in [peer] + over if not p.closed and not self._queue(p, chunk, count)]
+            out = peer.out
+            if len(out) + len(chunk) > limit:
+                self._flush(peer)  # what its socket takes at once does not count
+                if peer.closed:
+                    continue
+                if len(out) + len(chunk) > limit:
+                    self._drop(peer, f"it reads slower than the traffic: {len(out)} bytes unsent (max_buffer {limit})")
+                    continue
+            out += chunk
+            self.frames_out += count
+            if len(out) > self.peak_queue:
+                self.peak_queue = len(out)
+            self._dirty.add(peer)
+            if len(out) > soft:
+                self._behind(peer)
 
-    def _queue(self, peer: _Client, chunk: bytes, count: int) -> bool:
-        """Queue a chunk of frames for `peer`; False if it does not fit under max_buffer."""
-        out = peer.out
-        if len(out) + len(chunk) > self.max_buffer + peer.excess:
-            self._flush(peer)  # what its socket takes at once does not count
-            if peer.closed:
-                return True
-            if len(out) + len(chunk) > self.max_buffer + peer.excess:
-                return False
-        out += chunk
-        self.frames_out += count
-        self._note_queue(len(out))
-        self._dirty.add(peer)
-        return True
+    def _behind(self, r: _Client) -> None:
+        """Receiver `r`'s queue passed half of max_buffer: drop it if it is not reading, else
+        pause the channel's dominant sender."""
+        self._flush(r)
+        if r.closed or len(r.out) <= self.max_buffer // 2:
+            return
+        now = time.monotonic()
+        if now - r.progress >= self.stall_s:
+            self._drop(r, self._stall_reason(r, now))
+            return
+        top = self._dominant(r.channel)  # type: ignore[arg-type]
+        if top is None or top is r or top.paused:
+            return
+        if now - top.resumed > 2 * self.stall_s:
+            top.held_s = 0.0  # an old episode
+        if not self._paused:
+            self._next_check = now + _PAUSE_CHECK_S
+        top.paused = True
+        top.checked = now
+        self._paused.add(top)
+        self._events(top)
+
+    def _dominant(self, channel: str) -> _Client | None:
+        """The client that sent more than half of `channel`'s frame bytes lately, if one did."""
+        window = self._window()
+        total = top_fed = 0
+        top = None
+        for c in self._all:
+            if c.channel == channel:
+                _roll(c, window)
+                fed = c.fed_prev + c.fed_cur
+                total += fed
+                if fed > top_fed:
+                    top, top_fed = c, fed
+        return top if 2 * top_fed > total else None
+
+    def _judge_paused(self) -> None:
+        """Each paused sender: let it go once its receivers caught up; drop those of them that
+        stopped reading; drop it once it was held back `stall_s` by receivers that kept reading."""
+        now = time.monotonic()
+        self._next_check = now + _PAUSE_CHECK_S
+        low = self.max_buffer // 4
+        for d in list(self._paused):
+            if d.closed:
+                continue
+            since, d.checked = d.checked, now
+            blockers = [m for m in self._channels.get(d.channel, ()) if m is not d and len(m.out) > low]  # type: ignore[arg-type]
+            for m in blockers:
+                if now - m.progress >= self.stall_s:
+                    self._drop(m, self._stall_reason(m, now))
+            blockers = [m for m in blockers if not m.closed]
+            if not blockers:
+                d.paused = False
+                d.resumed = now
+                self._paused.discard(d)
+                self._events(d)
+                continue
+            if any(m.progress > since for m in blockers):  # they read: it is sending too fast
+                d.held_s += now - since
+                if d.held_s >= self.stall_s:
+                    self.flooders += 1
+                    self._drop(d, f"it flooded the channel: held back {d.held_s:.1f} s while its receivers "
+                               f"read as fast as they could (max_buffer {self.max_buffer})")
 
     def _window(self) -> int:
         return int(time.monotonic() / _SHARE_WINDOW_S)
 
-    @staticmethod
-    def _fed(c: _Client, window: int) -> int:
-        """Frame bytes `c` sent in this share window and the one before."""
-        if c.fed_window != window:
-            c.fed_prev = c.fed_cur if c.fed_window == window - 1 else 0
-            c.fed_cur = 0
-            c.fed_window = window
-        return c.fed_prev + c.fed_cur
-
-    def _culprit(self, r: _Client) -> _Client:
-        """Whom to drop when a frame does not fit receiver `r`'s queue: `r`, or a flooder."""
-        if time.monotonic() - r.progress >= self.stall_s:
-            return r  # it is not reading
-        window = self._window()
-        total = top_fed = 0
-        top = r
-        for c in self._all:
-            if c.channel == r.channel:
-                fed = self._fed(c, window)
-                total += fed
-                if fed > top_fed:
-                    top, top_fed = c, fed
-        if top is r or 2 * top_fed <= total:
-            return r  # no sender dominates: r is slower than the ordinary traffic
-        for m in self._channels.get(r.channel, ()):  # type: ignore[arg-type]
-            if m is not r and m is not top and len(m.out) <= self.max_buffer // 4:
-                return r  # another receiver keeps up with the same traffic
-        return top
-
-    def _lag_reason(self, c: _Client) -> str:
-        idle = time.monotonic() - c.progress
-        how = f"it has read nothing for {idle:.1f} s" if idle >= self.stall_s else "it reads slower than the others"
-        return f"{how}: {len(c.out)} bytes unsent (max_buffer {self.max_buffer})"
-
-    def _flood_reason(self, c: _Client) -> str:
-        return (f"it flooded the channel ({self._fed(c, self._window())} bytes of frames in the last "
-                f"{2 * _SHARE_WINDOW_S:g} s) faster than its receivers read (max_buffer {self.max_buffer})")
+    def _stall_reason(self, c: _Client, now: float) -> str:
+        return (f"it has read nothing for {now - c.progress:.1f} s: {len(c.out)} bytes unsent "
+                f"(max_buffer {self.max_buffer})")
 
     def _drop(self, c: _Client, why: str) -> None:
         log.warning("socketcand hub: dropping client %s on %s: %s", c.addr, c.channel, why)
         self._close(c, "dropped")
         self.dropped += 1
+
+
+def _roll(c: _Client, window: int) -> None:
+    """Move `c`'s byte counts on to share window `window` (the previous one kept, older ones gone)."""
+    if c.window != window:
+        c.fed_prev = c.fed_cur if c.window == window - 1 else 0
+        c.fed_cur = 0
+        c.window = window
 
 
 # -- throughput measurement ------------------------------------------------------------------

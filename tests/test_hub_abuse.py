@@ -197,12 +197,14 @@ def test_a_flooder_is_dropped_not_the_receivers_it_swamped(caplog):
             r.start()
         try:
             plant.send(b"< send 101 1 1 >")
-            flood = b"< send 7ff 8 1 2 3 4 5 6 7 8 >" * 20000  # 600 kB in one go: 10 max_buffers
+            flood = b"< send 7ff 8 1 2 3 4 5 6 7 8 >" * 2000  # 60 kB a go, on and on
+            deadline = time.monotonic() + 20
             try:
-                flooder.send(flood)
-            except OSError:  # dropped while it was still sending
+                while hub.dropped == 0 and time.monotonic() < deadline:
+                    flooder.send(flood)
+            except OSError:  # dropped while it was sending
                 pass
-            assert wait_for(lambda: hub.dropped == 1, timeout=20), hub.counters()
+            assert wait_for(lambda: hub.dropped == 1, timeout=5), hub.counters()
             assert hub.flooders == 1
             plant.send(b"< send 102 1 2 >")  # the bus goes on: the readers get it after the backlog
             assert wait_for(lambda: all(0x102 in r.ids() for r in readers), timeout=30), hub.counters()
@@ -211,7 +213,7 @@ def test_a_flooder_is_dropped_not_the_receivers_it_swamped(caplog):
                 ids = r.ids()
                 assert ids[0] == 0x101 and ids[-1] == 0x102 and set(ids) == {0x101, 0x7FF, 0x102}
             assert hub.clients == 3 and hub.dropped == 1
-            assert hub.peak_queue <= 2 * LIMIT  # its backlog is excused once, on top of a fresh max_buffer
+            assert hub.peak_queue <= LIMIT
         finally:
             for r in readers:
                 r.stop.set()

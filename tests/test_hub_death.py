@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import resource
+import select
 import socket
 import subprocess
 import sys
@@ -16,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from hal.errors import LinkError
-from simhost.socketcand import SocketcandHub
+from simhost.socketcand import MIN_BUFFER, SocketcandHub
 from simhost.transport import open_can
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,10 +95,10 @@ def test_a_node_whose_hub_dies_exits_with_one_line():
                                    "--timeout", "120"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     try:
-        assert wait_for(lambda: hub.clients == 1, 30), "the node never joined the hub"
+        ready, _, _ = select.select([node.stderr], [], [], 30)
+        assert ready and "waiting for the plant" in node.stderr.readline()  # type: ignore[union-attr]
         hub.stop()
-        err = check_exit(node, "node", hub)
-        assert "waiting for the plant" in err
+        check_exit(node, "node", hub)
     finally:
         if node.poll() is None:
             node.kill()
@@ -177,3 +178,59 @@ def test_lcn_can_hub_out_of_file_descriptors_keeps_serving_and_logs_once():
     assert len([ln for ln in lines if "cannot accept" in ln]) >= 1
     assert len(lines) <= 5, lines  # once per episode, not once per try (54 MB of log before)
     assert "failed accepts" in out.strip().splitlines()[-1]
+
+
+def test_a_flood_does_not_get_the_plant_or_a_node_dropped(tmp_path, caplog):
+    """Before, the hub dropped the plant (the slowest reader of the flood) and the plant exited 0.
+    Now the flooder is held back (and dropped if it keeps on): the run ends as in process."""
+    import json
+    import logging
+
+    from simhost.scenario import load_scenario
+    from simhost.sim import Simulation
+
+    caplog.set_level(logging.WARNING, logger="simhost.socketcand")
+    hub = SocketcandHub(max_buffer=MIN_BUFFER)  # the old hub dropped whichever receiver passed it first
+    hub.start()
+    out = tmp_path / "run"
+    procs: list[subprocess.Popen] = []
+    flooder = None
+    try:
+        procs.append(subprocess.Popen(LCN + ["node", "--node-id", "1-8", "--controller", "hrsf-hardcoded",
+                                             *hub_option(hub), "--timeout", "120", "--quiet"],
+                                      cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        run = subprocess.Popen(LCN + ["run", "--host", "can", "--nodes", "external", *hub_option(hub), "--ticks", "600",
+                                      "--out", str(out), "--no-png", "--quiet", "--deadline-ms", "5000"],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(run)
+        assert wait_for(lambda: hub.frames_in > 2000 or run.poll() is not None, 60), hub.counters()
+        assert run.poll() is None, run.communicate()
+        flooder = socket.create_connection(("127.0.0.1", hub.port), timeout=10)
+        flooder.sendall(b"< open can0 >")
+        flood = b"< send 7ff 8 1 2 3 4 5 6 7 8 >" * 20000  # 600 kB a go, as fast as TCP takes it
+        try:
+            for _ in range(5):
+                flooder.sendall(flood)
+        except OSError:  # dropped as a flooder
+            pass
+        stdout, err = run.communicate(timeout=120)
+        assert run.returncode == 0, (hub.counters(), err[-2000:], [r.getMessage() for r in caplog.records])
+        procs[0].communicate(timeout=60)
+    finally:
+        if flooder is not None:
+            flooder.close()
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+        hub.stop()
+    assert run.returncode == 0, err[-2000:]
+    assert procs[0].returncode == 0
+    assert hub.dropped == hub.flooders <= 1  # the flooder at most: never the plant or the node
+    lines = [r.getMessage() for r in caplog.records if "dropping client" in r.getMessage()]
+    assert all("flooded" in line for line in lines), lines
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["link"]["missed_deadlines"] == 0
+    sc = load_scenario(None).with_overrides(ticks=600)
+    assert summary["trace_sha256"] == Simulation(sc).run(record_every=10).trace_sha256
+    assert len(err.strip().splitlines()) <= 40  # the plant's log of the flood's frames stays short
