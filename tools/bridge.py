@@ -31,7 +31,7 @@ from firmware import CONTROLLERS
 from hal import wire
 from hal.errors import InitError
 from simhost.bridge import Bridge, TickView
-from simhost.scenario import Scenario, load_scenario
+from simhost.scenario import Scenario, check_range, load_scenario
 from simhost.transport import FrameTransport
 from tools.canopts import add_can_arguments, open_bus
 from tools.progress import ProgressBar
@@ -79,9 +79,10 @@ def resolve(args: argparse.Namespace) -> Scenario:
             raise InitError(f"--{used[0].replace('_', '-')} is a CAN option; the robot is on --serial-port")
     if args.ticks is not None and args.ticks < 1:
         raise InitError(f"--ticks must be at least 1, got {args.ticks}")
-    for name in ("deadline_ms", "wait", "silence"):
-        if not getattr(args, name) > 0:
-            raise InitError(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
+    # Finite and bounded (an hour), not just positive: inf or nan would wait for ever or never.
+    for name, unit, hi in (("deadline_ms", " ms", 3_600_000.0), ("wait", " s", 3600.0), ("silence", " s", 3600.0)):
+        check_range("command line", "--" + name.replace("_", "-"), getattr(args, name), 0.0, hi, ends="(]", unit=unit,
+                    what="how long to wait")
     sc = load_scenario(args.scenario).with_overrides(controller=args.controller, robots=args.robots, seed=args.seed)
     if args.robot_id > sc.robots:
         raise InitError(f"--robot-id {args.robot_id}: the swarm has {sc.robots} robot(s) (--robots N); ids 1..{sc.robots}")
