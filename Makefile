@@ -1,6 +1,6 @@
 # The README's two commands: `make run` and `make test`. Everything else is a helper of theirs.
 #
-# Installs come from the committed locks (requirements/*.lock: every package at an exact version,
+# Installs come from the committed locks (requirements*.lock: every package at an exact version,
 # with hashes), never from what the registry serves that day; pyproject.toml keeps the ranges
 # that are tested. `make lock` refreshes the locks, `make test-latest` tries the newest releases
 # that pyproject.toml allows in a separate venv.
@@ -10,8 +10,8 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEVSTAMP := $(VENV)/.installed-dev
 NODESTAMP := node_modules/.installed
-LOCK     := requirements/runtime.lock
-DEVLOCK  := requirements/dev.lock
+LOCK     := requirements.lock
+DEVLOCK  := requirements-dev.lock
 LATEST   := .venv-latest
 # uv resolves the locks (make lock only; installing needs nothing but pip).
 UV_VERSION := 0.13.15
@@ -60,12 +60,12 @@ test: $(DEVSTAMP) $(NODESTAMP)
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests: that is a failure" >&2; exit 1; fi; \
 	exit $$rc
 
-## make lock: re-resolve requirements/*.lock from pyproject.toml (newest allowed releases, all platforms)
+## make lock: re-resolve requirements*.lock from pyproject.toml (newest allowed releases, all platforms)
 lock: $(BIN)/python
 	$(BIN)/python -m pip install --quiet "uv==$(UV_VERSION)"
-	$(BIN)/uv pip compile --quiet pyproject.toml requirements/build.in requirements/choices.txt --universal --fork-strategy fewest \
+	$(BIN)/uv pip compile --quiet pyproject.toml requirements/build.in requirements/choices.in --universal --fork-strategy fewest \
 	  --python-version 3.11 --generate-hashes --no-header -o $(LOCK)
-	$(BIN)/uv pip compile --quiet pyproject.toml requirements/build.in requirements/choices.txt --extra dev \
+	$(BIN)/uv pip compile --quiet pyproject.toml requirements/build.in requirements/choices.in --extra dev \
 	  --universal --fork-strategy fewest --python-version 3.11 --generate-hashes --no-header -c $(LOCK) -o $(DEVLOCK)
 	@echo "make lock: wrote $(LOCK) and $(DEVLOCK); run make test, and commit them if it passes"
 

@@ -14,8 +14,8 @@ import pytest
 from tools.lockdiff import differences, read_pins
 
 ROOT = Path(__file__).resolve().parents[1]
-LOCK = ROOT / "requirements" / "runtime.lock"
-DEVLOCK = ROOT / "requirements" / "dev.lock"
+LOCK = ROOT / "requirements.lock"
+DEVLOCK = ROOT / "requirements-dev.lock"
 
 if sys.version_info >= (3, 11):
     import tomllib

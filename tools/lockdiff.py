@@ -50,7 +50,7 @@ def differences(pins: dict[str, str]) -> list[str]:
 
 def main(argv: list[str]) -> int:
     if len(argv) != 1:
-        print("usage: python -m tools.lockdiff requirements/dev.lock", file=sys.stderr)
+        print("usage: python -m tools.lockdiff requirements-dev.lock", file=sys.stderr)
         return 2
     path = Path(argv[0])
     try:
