@@ -40,7 +40,7 @@ from hal.errors import InitError, LcnError
 from hal.palette import LED_FAULT
 from simhost.field import Field
 from simhost.invariants import InvariantChecker, InvariantError
-from simhost.metrics import METRIC_COLUMNS, frame_metrics_from_pairs, time_to_one_cluster, time_to_stable_cluster
+from simhost.metrics import METRIC_COLUMNS, time_to_one_cluster, time_to_stable_cluster
 from simhost.placement import place_robots
 from simhost.recording import RecordingSimHal, write_recording
 from simhost.scenario import Scenario

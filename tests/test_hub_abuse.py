@@ -15,57 +15,22 @@ import can
 import pytest
 
 from simhost.socketcand import MIN_BUFFER, SocketcandHub
+from tests.test_socketcand import Raw as HubClient, bus, recv_n
 
 LIMIT = MIN_BUFFER  # 64 KiB: small enough to overflow in a fraction of a second
 
 
-def bus(hub: SocketcandHub) -> can.BusABC:
-    return can.Bus(interface="socketcand", host="127.0.0.1", port=hub.port, channel="can0")
-
-
-def recv_n(b: can.BusABC, n: int, timeout: float = 10.0) -> list[can.Message]:
-    got: list[can.Message] = []
-    deadline = time.monotonic() + timeout
-    while len(got) < n and time.monotonic() < deadline:
-        m = b.recv(0.2)
-        if m is not None:
-            got.append(m)
-    return got
-
-
-class Raw:
-    """A hand-written socketcand client on a plain TCP socket."""
+class Raw(HubClient):
+    """tests.test_socketcand's hand-written client, joined to can0 (in raw mode unless raw=False)."""
 
     def __init__(self, port: int, rcvbuf: int | None = None, raw: bool = True) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        if rcvbuf:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
-        self.sock.settimeout(5.0)
-        self.sock.connect(("127.0.0.1", port))
+        super().__init__(port, rcvbuf)
         self.addr = self.sock.getsockname()
-        self.buf = b""
-        assert self.token() == b"< hi >"
         self.send(b"< open can0 >")
         assert self.token() == b"< ok >"
         if raw:
             self.send(b"< rawmode >")
             assert self.token() == b"< ok >"
-
-    def send(self, data: bytes) -> None:
-        self.sock.sendall(data)
-
-    def token(self) -> bytes:
-        while b">" not in self.buf:
-            chunk = self.sock.recv(4096)
-            if not chunk:
-                raise ConnectionError("hub closed the connection")
-            self.buf += chunk
-        end = self.buf.index(b">") + 1
-        tok, self.buf = self.buf[:end].strip(), self.buf[end:]
-        return tok
-
-    def close(self) -> None:
-        self.sock.close()
 
 
 def frames(start: int, n: int) -> bytes:
@@ -111,7 +76,7 @@ def test_a_client_that_never_reads_is_dropped_alone_and_its_queue_never_passes_m
             sent = 0
             for _ in range(200):  # 500 frames (about 24 kB of frame lines) a round
                 sender.send(frames(sent, 500))
-                got = recv_n(reader, 500)
+                got = recv_n(reader, 500, 10.0)
                 assert [int.from_bytes(m.data[:4], "big") for m in got] == list(range(sent, sent + 500))
                 sent += 500
                 if hub.dropped:
@@ -121,7 +86,7 @@ def test_a_client_that_never_reads_is_dropped_alone_and_its_queue_never_passes_m
             assert closed_by_hub(stuck.sock)
             # the bus goes on without it, and the sender was never blamed
             sender.send(frames(sent, 3))
-            assert [int.from_bytes(m.data[:4], "big") for m in recv_n(reader, 3)] == [sent, sent + 1, sent + 2]
+            assert [int.from_bytes(m.data[:4], "big") for m in recv_n(reader, 3, 10.0)] == [sent, sent + 1, sent + 2]
         finally:
             stuck.close()
             sender.close()
@@ -147,7 +112,7 @@ def test_a_client_that_never_reads_its_replies_is_dropped(caplog):
             assert wait_for(lambda: hub.dropped == 1 and hub.clients == 2)
             assert hub.peak_queue <= LIMIT
             a.send(can.Message(arbitration_id=0x42, is_extended_id=False, data=[7]))
-            m = recv_n(b, 1)[0]
+            m = recv_n(b, 1, 10.0)[0]
             assert (m.arbitration_id, bytes(m.data)) == (0x42, b"\x07")
         finally:
             asker.close()
@@ -259,7 +224,7 @@ def test_out_of_file_descriptors_backs_off_logs_once_and_keeps_serving(caplog):
         pending = socket.create_connection(("127.0.0.1", hub.port), timeout=5)  # waits in the backlog
         for k in range(20):  # the clients already in are served as before, over about 1.5 s
             a.send(can.Message(arbitration_id=0x100 + k, is_extended_id=False, data=[k]))
-            m = recv_n(b, 1)[0]
+            m = recv_n(b, 1, 10.0)[0]
             assert (m.arbitration_id, bytes(m.data)) == (0x100 + k, bytes([k]))
             time.sleep(0.075)
         # a busy loop would have called accept() hundreds of thousands of times, and logged each

@@ -59,12 +59,12 @@ MSGS = [
 class Raw:
     """A hand-written socketcand client on a plain TCP socket."""
 
-    def __init__(self, hub: SocketcandHub, rcvbuf: int | None = None) -> None:
+    def __init__(self, hub: SocketcandHub | int, rcvbuf: int | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         if rcvbuf:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
-        self.sock.connect(("127.0.0.1", hub.port))
         self.sock.settimeout(5.0)
+        self.sock.connect(("127.0.0.1", hub if isinstance(hub, int) else hub.port))
         self.buf = b""
         assert self.token() == b"< hi >"
 
