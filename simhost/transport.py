@@ -80,6 +80,11 @@ class CanTransport(FrameTransport):
         # python-can keeps the client's socket private; without it recv() falls back to bus.recv()
         sock = getattr(bus, "_SocketCanDaemonBus__socket", None) if hub is not None else None
         self._sock: socket.socket | None = sock if isinstance(sock, socket.socket) else None
+        if hub is not None and self._sock is None:  # checked once: another python-can moved it
+            logging.getLogger(__name__).warning(
+                "%s: python-can %s's socketcand client hides its socket elsewhere: a hub that stops will not "
+                "be noticed (the run waits for its deadlines); install the python-can in the lock",
+                description, getattr(can, "__version__", "?"))
 
     def _ended(self, exc: BaseException | None) -> LinkError:
         """The one-line error for a link that failed or ended under us."""
