@@ -232,11 +232,11 @@ def test_cli_host_can_writes_the_link_summary(tmp_path, capsys):
     (["--host", "can", "--can-interface", "no-such-bus", "--can-channel", "x"], "no-such-bus"),
     (["--host", "can", "--can-log", "bus.txt"], ".log (candump), .asc or .blf"),
     (["--host", "can", "--robots", "128"], "addresses nodes 1..127 only"),
-    (["--host", "can", "--deadline-ms", "nan"], "'deadline_s' must be a finite number in (0, 3600] s"),
+    (["--host", "can", "--deadline-ms", "nan"], "'--deadline-ms' must be a finite number in (0, 600000] ms"),
     (["--host", "can", "--deadline-ms", "inf"], "got inf"),
     (["--host", "can", "--deadline-ms", "1e400"], "got inf"),
-    (["--host", "can", "--deadline-ms", "-5"], "must be positive"),
-    (["--host", "can", "--boot-timeout", "nan"], "'boot_timeout_s' must be a finite number"),
+    (["--host", "can", "--deadline-ms", "-5"], "got -5.0"),
+    (["--host", "can", "--boot-timeout", "nan"], "'--boot-timeout' must be a finite number in (0, 3600] s"),
 ])
 def test_cli_host_can_refuses_bad_options_in_one_line(tmp_path, capsys, argv, needle):
     rc = lcn(["run", "--ticks", "10", "--no-png", "--quiet", "--out", str(tmp_path / "o"), *argv])

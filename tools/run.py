@@ -63,7 +63,7 @@ from firmware import CONTROLLERS
 from simhost.metrics import METRIC_COLUMNS
 from simhost.footprint import check_memory
 from simhost.qtfile import QTableError, QTableFile, decode_blob, read_qt_bytes, sha256_hex, write_qt
-from simhost.scenario import Scenario, ScenarioError, load_scenario
+from simhost.scenario import Scenario, ScenarioError, check_range, load_scenario
 from hal.errors import InitError, LcnError
 from simhost.plant import BusPlant
 from simhost.sim import RunResult, Simulation
@@ -316,8 +316,11 @@ def check_hil_options(args: argparse.Namespace) -> None:
         return
     if args.record_io:
         raise InitError(f"--record-io records the in-process HAL; run it without --host {args.host}")
-    if args.deadline_ms <= 0 or args.boot_timeout <= 0:
-        raise InitError("--deadline-ms and --boot-timeout must be positive")
+    # In the units the user typed (the plant checks its own seconds again).
+    check_range("command line", "--deadline-ms", args.deadline_ms, 0.0, 600_000.0, ends="(]", unit=" ms",
+                what="how long a tick waits for the nodes' DRIVEs")
+    check_range("command line", "--boot-timeout", args.boot_timeout, 0.0, 3600.0, ends="(]", unit=" s",
+                what="how long the plant waits for the nodes to boot")
     if args.host == "can":
         used = [k for k in _SERIAL_ONLY if getattr(args, k) != _HIL_DEFAULTS[k]]
         if used:
