@@ -19,6 +19,7 @@ import pytest
 from hal.errors import LinkError
 from simhost.socketcand import MIN_BUFFER, SocketcandHub
 from simhost.transport import open_can
+from tests.test_hub_abuse import wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 LCN = [sys.executable, "-m", "tools.cli"]
@@ -26,15 +27,6 @@ LCN = [sys.executable, "-m", "tools.cli"]
 
 def hub_option(hub: SocketcandHub) -> list[str]:
     return ["--can-interface", "socketcand", "--can-option", f"port={hub.port}"]
-
-
-def wait_for(predicate, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 def the_end_line(hub: SocketcandHub) -> str:
