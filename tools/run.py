@@ -183,7 +183,7 @@ def write_outputs(out: Path, result: RunResult, sim: Simulation, png: bool = Tru
         paths.append(p)
         extra["qtable"] = {"source": str(sc.qtable_path.resolve()) if sc.qtable else None,
                            "sha256": sha256_hex(table), "bytes": len(table), "copy": QTABLE_COPY}
-        sc = replace(sc, qtable=str(p.resolve()), qtable_sha256=sha256_hex(table))
+        sc = with_table(sc, str(p), table)
     p = out / "scenario.toml"
     p.write_text(sc.to_toml(base=out), encoding="utf-8")
     paths.append(p)
