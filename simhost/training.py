@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -32,6 +33,12 @@ from simhost.sim import RunResult, Simulation
 from simhost.spatial import close_pairs, components
 
 TRAINING_COLUMNS = ("learning_rate", "episode", "seed", "mean_reward", "ticks_to_one_cluster", "final_lcn_ratio")
+
+
+def training_csv_path(table: Path) -> Path:
+    """Where a table's training log goes: beside it, named after it (tables/hrsf-rl/hrsf-rl.qt ->
+    tables/hrsf-rl/hrsf-rl.training.csv), so two tables trained into one folder keep their own."""
+    return table.with_name(f"{table.stem}.training.csv")
 
 
 @dataclass

@@ -64,8 +64,19 @@ def test_experiment_timing_runs_the_four_controllers_at_one_and_two_jobs(quick):
     assert exp["rows"] == ["lrsf-hardcoded", "lrsf-rl", "hrsf-hardcoded", "hrsf-rl"]
     assert (exp["trials"], exp["ticks"], exp["robots"]) == (bench.QUICK_EXPERIMENT_TRIALS, bench.QUICK_EXPERIMENT_TICKS, 8)
     assert set(exp["wall_s"]) == {"1", "2"} and all(w > 0 for w in exp["wall_s"].values())
-    assert exp["speedup"]["1"] == 1.0
-    assert exp["speedup"]["2"] == pytest.approx(exp["wall_s"]["1"] / exp["wall_s"]["2"], rel=1e-2)
+    # --quick is far too short to measure a speed-up: none is given, and the note says why.
+    assert exp["wall_s"]["1"] < bench.MIN_SPEEDUP_S
+    assert exp["speedup"] == {} and "speed-up not given" in exp["speedup_note"]
+
+
+def test_the_table_gives_a_speedup_only_when_measured(quick):
+    result = dict(quick)
+    text = bench.table(result)
+    assert "speed-up not given" in text and "(x" not in text.split("experiment paper")[1]
+    result["experiment"] = dict(quick["experiment"], wall_s={"1": 40.0, "2": 25.0}, speedup={"1": 1.0, "2": 1.6},
+                                speedup_note=None)
+    line = [ln for ln in bench.table(result).splitlines() if ln.startswith("experiment paper")][0]
+    assert "1 job(s) 40.0 s (x1.00); 2 job(s) 25.0 s (x1.60)" in line and "not given" not in line
 
 
 def test_options_sizes_ticks_and_repeat(capsys):

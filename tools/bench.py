@@ -20,7 +20,8 @@ tick 0 for T ticks by `Simulation.run` (metrics every 10 ticks, as `lcn run`). R
   bus and over the socketcand hub with the nodes in another process (`hil_bench`);
 - "experiment": the wall time of the paper experiment's trials (four controllers x 10 trials x
   10,000 ticks x 8 robots) with 1 and 2 worker processes, and the speed-up (`experiment_bench`;
-  `--no-experiment` skips it).
+  `--no-experiment` skips it); a one-job run under MIN_SPEEDUP_S (10 s, so any --quick run) gets
+  no speed-up figure, and a `speedup_note` saying why.
 
 Machine info (CPU, cores, Python, numpy, pymunk) heads the table. `--json FILE` writes every
 number (`--json -`: to stdout, the table then goes to stderr). Progress is drawn on stderr.
@@ -210,6 +211,8 @@ def hil_bench(quick: bool) -> dict[str, float | None]:
 #: --jobs speed-up: the grid `lcn experiment paper` runs first, without its two trained rows.
 EXPERIMENT_TRIALS, EXPERIMENT_TICKS = 10, 10_000
 QUICK_EXPERIMENT_TRIALS, QUICK_EXPERIMENT_TICKS = 2, 200
+#: The least one-job wall time (s) whose speed-up is reported (see experiment_bench).
+MIN_SPEEDUP_S = 10.0
 
 
 def experiment_bench(quick: bool, jobs: tuple[int, ...] = (1, 2)) -> dict[str, Any]:
@@ -236,13 +239,20 @@ def experiment_bench(quick: bool, jobs: tuple[int, ...] = (1, 2)) -> dict[str, A
             shutil.rmtree(out, ignore_errors=True)
         walls[str(j)] = round(wall, 3)
     one = walls.get("1")
+    # A pool's start-up (a worker imports numpy, pymunk and the firmware: about a second) is paid
+    # once per run whatever its length: below MIN_SPEEDUP_S of one-job work it is most of what is
+    # timed, and the ratio says nothing about the trials (--quick: x0.4). Left out then, and said.
+    measurable = one is not None and one >= MIN_SPEEDUP_S
     return {
         "rows": [r.label for r in exp.rows],
         "trials": trials,
         "ticks": ticks,
         "robots": exp.base.robots,
         "wall_s": walls,
-        "speedup": {k: round(one / v, 3) for k, v in walls.items()} if one else {},
+        "speedup": {k: round(one / v, 3) for k, v in walls.items()} if measurable and one else {},
+        "speedup_note": None if measurable else (f"speed-up not given: the 1-job run took {one:.1f} s, under the "
+                                                 f"{MIN_SPEEDUP_S:g} s it takes to measure one (worker start-up "
+                                                 "dominates); run lcn bench without --quick"),
     }
 
 
@@ -334,9 +344,12 @@ def table(result: dict[str, Any]) -> str:
               f"peak RSS: {result['peak_rss_mb']:,.1f} MB; total {result['total_s']:.1f} s"]
     exp = result.get("experiment")
     if exp:
-        runs = "; ".join(f"{j} job(s) {w:.1f} s (x{exp['speedup'].get(j, 1.0):.2f})" for j, w in exp["wall_s"].items())
+        speedup = exp["speedup"]
+        runs = "; ".join(f"{j} job(s) {w:.1f} s" + (f" (x{speedup[j]:.2f})" if j in speedup else "")
+                         for j, w in exp["wall_s"].items())
+        note = f"; {exp['speedup_note']}" if exp.get("speedup_note") else ""
         lines.insert(-1, f"experiment paper, {len(exp['rows'])} controllers x {exp['trials']} trials x {exp['ticks']} ticks "
-                         f"x {exp['robots']} robots: {runs}")
+                         f"x {exp['robots']} robots: {runs}{note}")
     return "\n".join(lines)
 
 

@@ -27,7 +27,6 @@ import argparse
 import logging
 import sys
 
-from firmware import CONTROLLERS
 from hal import wire
 from hal.errors import InitError
 from simhost.bridge import Bridge, TickView
@@ -35,14 +34,14 @@ from simhost.scenario import Scenario, check_range, load_scenario
 from simhost.transport import FrameTransport
 from tools.canopts import add_can_arguments, open_bus
 from tools.progress import ProgressBar
+from tools.options import (BRIDGE_SILENCE_S, BRIDGE_WAIT_S, CAN_OPTIONS, SERIAL_OPTIONS, add_controller, add_deadline,
+                           add_quiet, given, refuse_given, refuse_rl_options)
 from tools.run import boot_table
-from tools.serialopts import add_serial_arguments, open_port_of
-
-_CAN_DEFAULTS = {"can_channel": None, "can_bitrate": 1_000_000, "can_option": []}
+from tools.serialopts import add_serial_arguments, check_baud, open_port_of
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--controller", required=True, choices=sorted(CONTROLLERS), help="the firmware to run")
+    add_controller(p)
     p.add_argument("--robot-id", required=True, type=int, metavar="ID",
                    help="the robot's id on the wire, 1..127 (robot index + 1): the node id its body sends as")
     p.add_argument("--qtable", metavar="FILE.qt", help="learning controllers: the table the robot boots from")
@@ -50,33 +49,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML the controller is configured from (default: the paper's)")
     p.add_argument("--robots", type=int, metavar="N", help="robots in the swarm, TR (default: the scenario's, 8)")
     p.add_argument("--ticks", type=int, metavar="N", help="stop after answering N ticks (default: run until Ctrl-C)")
-    p.add_argument("--deadline-ms", type=float, default=100.0, metavar="MS",
-                   help="an answer sent later than MS after its SYNC counts as late (default 100: match the robot's)")
-    p.add_argument("--wait", type=float, default=10.0, metavar="S",
-                   help="give up when nothing comes from the robot for S seconds at the start (default 10)")
-    p.add_argument("--silence", type=float, default=2.0, metavar="S",
-                   help="give up when the robot falls silent for S seconds once it has streamed (default 2)")
+    add_deadline(p)  # an answer later than that counts as late: give the robot's own deadline_ms
+    p.add_argument("--wait", type=float, default=BRIDGE_WAIT_S, metavar="S",
+                   help="give up when nothing comes from the robot for S seconds at the start")
+    p.add_argument("--silence", type=float, default=BRIDGE_SILENCE_S, metavar="S",
+                   help="give up when the robot falls silent for S seconds once it has streamed")
     p.add_argument("--dry-run", action="store_true",
                    help="print every tick's decoded readings and the DRIVE it would send; send nothing")
-    p.add_argument("--quiet", action="store_true", help="no progress line, only errors and the summary")
+    add_quiet(p)
     add_serial_arguments(p)
     add_can_arguments(p)
-    p.set_defaults(can_interface=None)  # given or not: the bridge needs exactly one of serial and CAN
 
 
 def resolve(args: argparse.Namespace) -> Scenario:
     """The scenario the options describe, every option checked (InitError in one line)."""
     if not 1 <= args.robot_id <= wire.NODE_MAX:
         raise InitError(f"--robot-id {args.robot_id}: ids are 1..{wire.NODE_MAX} (robot index + 1)")
-    if args.serial_port and args.can_interface:
+    can = given(args, "can_interface", CAN_OPTIONS["can_interface"])
+    if args.serial_port and can:
         raise InitError("give either --serial-port or --can-interface, not both: one robot, one link")
-    if not args.serial_port and not args.can_interface:
+    if not args.serial_port and not can:
         raise InitError("give the robot's link: --serial-port URL (e.g. /dev/ttyUSB0) or --can-interface NAME "
                         "--can-channel CH")
     if args.serial_port:
-        used = [k for k, v in _CAN_DEFAULTS.items() if getattr(args, k) != v]
-        if used:
-            raise InitError(f"--{used[0].replace('_', '-')} is a CAN option; the robot is on --serial-port")
+        refuse_given(args, CAN_OPTIONS, "is a CAN option; the robot is on --serial-port")
+        check_baud(args)
+    else:
+        refuse_given(args, SERIAL_OPTIONS, "is a serial-line option; the robot is on --can-interface")
     if args.ticks is not None and args.ticks < 1:
         raise InitError(f"--ticks must be at least 1, got {args.ticks}")
     # Finite and bounded (an hour), not just positive: inf or nan would wait for ever or never.
@@ -84,6 +83,7 @@ def resolve(args: argparse.Namespace) -> Scenario:
         check_range("command line", "--" + name.replace("_", "-"), getattr(args, name), 0.0, hi, ends="(]", unit=unit,
                     what="how long to wait")
     sc = load_scenario(args.scenario).with_overrides(controller=args.controller, robots=args.robots, seed=args.seed)
+    refuse_rl_options(args, sc.controller)
     if args.robot_id > sc.robots:
         raise InitError(f"--robot-id {args.robot_id}: the swarm has {sc.robots} robot(s) (--robots N); ids 1..{sc.robots}")
     return sc
@@ -97,7 +97,7 @@ def open_link(args: argparse.Namespace) -> FrameTransport:
 
 def main(args: argparse.Namespace) -> int:
     sc = resolve(args)
-    store = boot_table(sc, args.qtable, strict=True) or b""  # a table the firmware would refuse: an error here
+    store = boot_table(sc, args.qtable) or b""  # a table the firmware would refuse: an error here
     logging.basicConfig(level=logging.WARNING, format="lcn bridge: %(message)s", stream=sys.stderr)
     transport = open_link(args)
     tty = sys.stderr.isatty() and not args.quiet and not args.dry_run

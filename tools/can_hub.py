@@ -24,19 +24,20 @@ import time
 from hal.errors import InitError
 from simhost.scenario import check_range
 from simhost.socketcand import LOCAL_HOSTS, MIN_BUFFER, SocketcandHub
+from tools.options import HUB_BUFFER_MIB, LOCAL_HOST, SOCKETCAND_PORT
 
 MIN_MIB = MIN_BUFFER / (1 << 20)
 MAX_MIB = 4096.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--port", type=int, default=29536, help="TCP port (default 29536; 0 picks a free one)")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=SOCKETCAND_PORT, metavar="PORT", help="TCP port (0 picks a free one)")
+    p.add_argument("--host", default=LOCAL_HOST, metavar="ADDRESS", help="address to listen on")
     p.add_argument("--allow-remote", action="store_true",
                    help="allow a --host other than 127.0.0.1, localhost or ::1 (anyone who reaches it joins the bus)")
-    p.add_argument("--max-buffer-mib", type=float, default=4.0, metavar="MIB",
-                   help=f"the most MiB queued for one client, {MIN_MIB:g}..{MAX_MIB:g} (default 4); a frame that does "
-                        "not fit drops the client that stalls, or the one flooding the bus")
+    p.add_argument("--max-buffer-mib", type=float, default=HUB_BUFFER_MIB, metavar="MIB",
+                   help=f"the most MiB queued for one client, {MIN_MIB:g}..{MAX_MIB:g} (default %(default)g); a frame "
+                        "that does not fit drops the client that stalls, or the one flooding the bus")
     p.add_argument("--verbose", action="store_true", help="log every connect and disconnect on stderr")
 
 

@@ -5,6 +5,8 @@
     --can-channel NAME     its channel: can0, PCAN_USBBUS1, /dev/ttyACM0@1000000 ...
                            (virtual: a private name per run; socketcand: can0)
     --can-bitrate BPS      bit rate of a real bus, and of the bus-load figures (default 1,000,000)
+
+The defaults are tools.options' (CAN_INTERFACE, CAN_BITRATE, SOCKETCAND_PORT).
     --can-option K=V       any other python-can argument, e.g. host=127.0.0.1 port=29536 for
                            socketcand (repeatable; integers and true/false are converted)
 
@@ -19,21 +21,21 @@ import uuid
 
 from hal.errors import InitError
 from simhost.transport import CanTransport, open_can
+from tools.options import CAN_BITRATE, CAN_INTERFACE, SOCKETCAND_PORT
 
-DEFAULT_SOCKETCAND_PORT = 29536
 
-
-def add_can_arguments(p: argparse.ArgumentParser) -> None:
+def add_can_arguments(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
     g = p.add_argument_group("CAN bus (python-can)")
-    g.add_argument("--can-interface", default="virtual", metavar="NAME",
-                   help="python-can interface: virtual (default, in this process), socketcand (lcn can-hub), "
+    g.add_argument("--can-interface", default=CAN_INTERFACE, metavar="NAME",
+                   help="python-can interface: virtual (in this process), socketcand (lcn can-hub), "
                         "socketcan, pcan, slcan, ...")
     g.add_argument("--can-channel", metavar="NAME",
                    help="the interface's channel (socketcan: can0; socketcand: can0; virtual: a private name)")
-    g.add_argument("--can-bitrate", type=int, default=1_000_000, metavar="BPS",
-                   help="bit rate of the bus and of the bus-load figures (default 1000000)")
+    g.add_argument("--can-bitrate", type=int, default=CAN_BITRATE, metavar="BPS",
+                   help="bit rate of the bus and of the bus-load figures")
     g.add_argument("--can-option", action="append", default=[], metavar="KEY=VALUE",
                    help="another python-can argument, e.g. --can-option port=29536 (socketcand); repeatable")
+    return g
 
 
 def _value(text: str):
@@ -55,7 +57,7 @@ def can_options(args: argparse.Namespace) -> dict:
         out[key.strip()] = _value(value.strip())
     if args.can_interface == "socketcand":
         out.setdefault("host", "127.0.0.1")
-        out.setdefault("port", DEFAULT_SOCKETCAND_PORT)
+        out.setdefault("port", SOCKETCAND_PORT)
         out.setdefault("tcp_tune", True)  # no Nagle: a lockstep tick is many small frames
     if args.can_bitrate <= 0:
         raise InitError(f"--can-bitrate must be positive, got {args.can_bitrate}")

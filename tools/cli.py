@@ -1,5 +1,9 @@
 """The `lcn` command: one subcommand per module of tools/.
 
+A usage error (an unknown option, a missing or malformed value) is one line on stderr too,
+"lcn <command>: error: ...; see `lcn <command> --help`", exit code 2: every parser is a
+`tools.options.Parser`, which also shows each option's default in `--help`.
+
 Every error this project raises on purpose (`hal.errors.LcnError` and subclasses) and every
 OS error writing a result becomes one line on stderr, "lcn <command>: error: ...", and exit
 code 2 (bad input, a missing device, a lost link), or the error's own `exit_code` (3: a run whose
@@ -15,6 +19,7 @@ import importlib
 import sys
 
 from hal.errors import LcnError
+from tools.options import Parser
 
 
 #: The subcommands: name, module in tools/ (with add_arguments and main), help, description.
@@ -24,7 +29,7 @@ COMMANDS = (
      "and write scenario.toml, metrics.csv, trace.npz, summary.json and final.png into the output folder."),
     ("train", "train", "learn a Q-table in the simulator",
      "Train a learning controller's Q-table over episodes (fresh placement each episode, table kept), at one or "
-     "several learning rates; write FILE.qt and training.csv."),
+     "several learning rates; write FILE.qt and FILE.training.csv (default: runs/train-<controller>/)."),
     ("experiment", "experiment", "run a grid of trials, aggregate, plot, report",
      "Run an experiment (built-in: paper) over trials in parallel, resumably; write per-row aggregates, figures "
      "and report.md."),
@@ -58,12 +63,28 @@ COMMANDS = (
 )
 
 
+class _Version(argparse.Action):
+    """`lcn --version`: the versions, then exit 0 (before any subcommand is required)."""
+
+    def __init__(self, option_strings, dest, **kwargs) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        from tools.provenance import version_lines
+
+        try:
+            print("\n".join(version_lines()), flush=True)
+        except BrokenPipeError:  # lcn --version | head -1
+            sys.stderr.close()
+        parser.exit(0)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="lcn",
         description="lcn-swarm: swarm-robot firmware written once, simulated on a laptop, checked under MicroPython.",
     )
-    parser.add_argument("--version", action="store_true",
+    parser.add_argument("--version", action=_Version,
                         help="print lcn's version, its git commit and the versions of the libraries its numbers depend on")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -77,16 +98,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["--version"]:
-        from tools.provenance import version_lines
-
-        try:
-            print("\n".join(version_lines()))
-        except BrokenPipeError:  # lcn --version | head -1
-            sys.stderr.close()
-        return 0
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except LcnError as exc:  # a type= converter's typed error (argparse passes those through)
+        print(f"lcn {argv[0] if argv else ''}: error: {exc}", file=sys.stderr)
+        return int(getattr(exc, "exit_code", 2))
     try:
         return int(args.func(args) or 0)
     except BrokenPipeError:  # the reader went away (lcn ... | head): not an error of ours

@@ -22,7 +22,7 @@ An experiment is a list of rows, each a controller with its options, run for tri
 
 `paper` is built in: the four controllers (RL learning online from their default tables, as in
 the paper) plus both RL controllers starting from the tables of `tables/` (trained by `lcn train`,
-see tables/*/training.csv), 10 trials of 10,000 ticks, 8 robots.
+see tables/<name>/<name>.training.csv), 10 trials of 10,000 ticks, 8 robots.
 
 Each trial writes the `lcn run` outputs (no PNG) into <out>/<row>/trial-<seed>/, through a
 temporary folder renamed when complete, with trial.json: the SHA-256 of the resolved scenario
@@ -69,6 +69,7 @@ from hal.errors import LcnError
 from simhost.qtfile import QTableError, read_qt
 from simhost.scenario import Scenario, ScenarioError, _check_keys, load_scenario, tomllib
 from simhost.sim import Simulation
+from tools.options import SNAPSHOTS, add_quiet
 from tools.progress import ProgressBar
 from tools.run import write_outputs
 
@@ -224,8 +225,9 @@ def load_experiment(path: Path) -> Experiment:
             raise ExperimentError(f"{where}: 'rows[{k}].controller' must be one of {', '.join(CONTROLLERS)}; "
                                   f"got {ctrl!r}")
         qt = r.get("qtable", "")
-        if qt and not hasattr(CONTROLLERS[ctrl], "RL_ACTIONS"):
-            raise ExperimentError(f"{where}: 'rows[{k}].qtable' needs a learning controller, not {ctrl!r}")
+        rl_only = [key for key in ("qtable", "frozen", "greedy") if r.get(key)]  # meaningless for a hard-coded one
+        if rl_only and not hasattr(CONTROLLERS[ctrl], "RL_ACTIONS"):
+            raise ExperimentError(f"{where}: 'rows[{k}].{rl_only[0]}' needs a learning controller, not {ctrl!r}")
         if qt and not Path(qt).is_absolute():
             qt = str((path.parent / qt).resolve())
         fixed: list[tuple[str, Any]] = [(key, r[key]) for key in ("frozen", "greedy") if key in r]
@@ -452,15 +454,15 @@ def out_lock(out: Path) -> Iterator[Path]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("experiment", metavar="NAME|FILE", help="a built-in experiment (paper) or an experiment TOML")
-    p.add_argument("--trials", type=int, metavar="N", help="trials per row (seeds 0..N-1)")
-    p.add_argument("--ticks", type=int, metavar="T", help="ticks per trial")
+    p.add_argument("--trials", type=int, metavar="N",
+                   help="trials per row, seeds 0..N-1 (default: the experiment's; paper: 10)")
+    p.add_argument("--ticks", type=int, metavar="T", help="ticks per trial (default: the experiment's; paper: 10000)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
-                   help=f"worker processes (default: all cores, {os.cpu_count()})")
+                   help="worker processes (default: all cores, here %(default)s)")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/experiment-<name>/); one experiment at a "
                    "time (<out>/.lock)")
-    p.add_argument("--snapshots", default="1,1000,3000,10000", metavar="T,T,...",
-                   help="ticks of the snapshot strips (default 1,1000,3000,10000)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--snapshots", default=SNAPSHOTS, metavar="T,T,...", help="ticks of the snapshot strips")
+    add_quiet(p)
 
 
 def main(args: argparse.Namespace) -> int:

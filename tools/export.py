@@ -43,6 +43,7 @@ from firmware.params import Params
 from hal.errors import LcnError
 from simhost.qtfile import QTableFile, read_qt
 from tools import mprun
+from tools.options import add_controller, refuse_rl_options
 
 BOARD_MAIN = Path(__file__).with_name("mp") / "board_main.py"
 BUNDLE_HEAP = Path(__file__).with_name("mp") / "bundle_heap.py"
@@ -90,8 +91,7 @@ class Sizes:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--controller", required=True, metavar="NAME",
-                   help=f"the controller to export: {', '.join(CONTROLLERS)}")
+    add_controller(p, help="the controller to export")
     p.add_argument("--qtable", type=Path, metavar="FILE.qt",
                    help="the Q-table a learning controller boots with (default: all zeros, the firmware's own)")
     p.add_argument("--target", required=True, choices=("micropython", "c"),
@@ -103,6 +103,7 @@ def main(args: argparse.Namespace) -> int:
     cls = CONTROLLERS.get(args.controller)
     if cls is None:
         raise ExportError(f"unknown controller {args.controller!r} (known: {', '.join(CONTROLLERS)})")
+    refuse_rl_options(args, args.controller, ("qtable",))
     table = load_table(args.controller, args.qtable)
     if args.target == "micropython":
         mprun.mpy_cross()  # missing: one line now, before anything is written

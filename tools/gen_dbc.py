@@ -24,7 +24,6 @@ Host code; must not be imported by simhost, firmware or hal.
 
 from __future__ import annotations
 
-import argparse
 import functools
 import sys
 from pathlib import Path
@@ -35,6 +34,7 @@ from cantools.database.can import Bus, Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
 from hal import wire
+from tools.options import Parser
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTPUT = ROOT / "hal" / "lcn.dbc"
@@ -209,7 +209,7 @@ def stale(path: Path = OUTPUT, nodes: int = 0) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tools.gen_dbc", description=__doc__.split("\n\n")[0])
+    ap = Parser(prog="python -m tools.gen_dbc", description=__doc__.split("\n\n")[0])
     ap.add_argument("--check", action="store_true",
                     help="exit 1 when hal/lcn.dbc (or --out, for --nodes) is not what this would write")
     ap.add_argument("--nodes", type=int, default=0, metavar="N",

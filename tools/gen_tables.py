@@ -4,7 +4,9 @@ Host code (CPython only; it may use floats and math). The firmware cannot comput
 atan, so they are tabulated here once and committed; tests/test_geometry.py checks that the
 committed file equals `render()`. Regenerate after changing anything here with
 
-    python -m tools.gen_tables
+    python -m tools.gen_tables            # write firmware/_tables.py
+    python -m tools.gen_tables --check    # exit 1 when it is stale
+    python -m tools.gen_tables --help
 
 Tables (all `array('H')`, 257 entries, linear interpolation between entries in the firmware):
 
@@ -124,8 +126,19 @@ def render() -> str:
     return "".join(parts)
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    from tools.options import Parser
+
+    ap = Parser(prog="python -m tools.gen_tables", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--check", action="store_true", help=f"exit 1 when {OUTPUT.name} is not what this would write")
+    args = ap.parse_args(argv)
     text = render()
+    if args.check:
+        if OUTPUT.read_text(encoding="utf-8") != text:
+            print(f"{OUTPUT} is stale: run python -m tools.gen_tables", file=sys.stderr)
+            return 1
+        print(f"{OUTPUT} is current")
+        return 0
     OUTPUT.write_text(text, encoding="utf-8", newline="\n")
     print(f"gen_tables: wrote {OUTPUT}")
     return 0

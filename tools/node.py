@@ -23,13 +23,13 @@ import argparse
 import logging
 import sys
 
-from firmware import CONTROLLERS
 from hal import wire
 from hal.errors import InitError
 from simhost.node import NodeGroup
 from simhost.scenario import check_range
 from tools.canopts import add_can_arguments, open_bus
-from tools.serialopts import DEFAULT_BAUD, add_serial_arguments, check_baud, open_port_of, used_can_option
+from tools.options import SERIAL_OPTIONS, add_controller, add_quiet, refuse_given
+from tools.serialopts import add_serial_arguments, check_baud, open_port_of, used_can_option
 
 
 def parse_ids(text: str) -> list[int]:
@@ -52,11 +52,11 @@ def parse_ids(text: str) -> list[int]:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--node-id", required=True, metavar="ID",
                    help="this node's id on the bus, 1..127 = robot index + 1 (or a list/range: 1,2 or 1-8)")
-    p.add_argument("--controller", required=True, choices=sorted(CONTROLLERS), help="the firmware to run")
+    add_controller(p)
     p.add_argument("--stay", action="store_true",
                    help="after the plant's NMT stop, wait for the next run instead of exiting")
     p.add_argument("--timeout", type=float, metavar="S", help="give up after S seconds in all (default: never)")
-    p.add_argument("--quiet", action="store_true", help="log only errors")
+    add_quiet(p)
     add_can_arguments(p)
     add_serial_arguments(p)
 
@@ -64,8 +64,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def open_link(args: argparse.Namespace):
     """The CAN bus or (with --serial-port) the serial line the options name."""
     if args.serial_port is None:
-        if args.baud != DEFAULT_BAUD:
-            raise InitError("--baud is a serial-line option: add --serial-port URL")
+        refuse_given(args, SERIAL_OPTIONS, "is a serial-line option: add --serial-port URL")
         return open_bus(args)
     can = used_can_option(args)
     if can:
@@ -79,13 +78,13 @@ def main(args: argparse.Namespace) -> int:
     if args.timeout is not None:
         check_range("command line", "--timeout", args.timeout, 0.0, 1e7, ends="(]", unit=" s",
                     what="how long the node waits for the plant in all")
-    logging.basicConfig(level=logging.ERROR if args.quiet else logging.WARNING,
-                        format="lcn node: %(message)s", stream=sys.stderr)
+    logging.basicConfig(level=logging.WARNING, format="lcn node: %(message)s", stream=sys.stderr)
     bus = open_link(args)
     try:
         group = NodeGroup(bus, ids, args.controller)
-        print(f"lcn node {args.node_id}: {args.controller} on {bus.name}, waiting for the plant", file=sys.stderr,
-              flush=True)
+        if not args.quiet:
+            print(f"lcn node {args.node_id}: {args.controller} on {bus.name}, waiting for the plant", file=sys.stderr,
+                  flush=True)
         while True:
             group.serve(stop_after_s=args.timeout)
             if not args.stay or not all(n.stopped for n in group.nodes.values()):

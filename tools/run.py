@@ -71,21 +71,26 @@ from simhost.serial_link import NodeThread, SerialTransport, pty_pair
 from simhost.transport import FaultSpec, FrameTransport
 from tools.provenance import provenance
 from tools.canopts import add_can_arguments, channel_of, open_bus
-from tools.serialopts import DEFAULT_BAUD, add_serial_arguments, check_baud, open_port_of, used_can_option
+from tools.serialopts import add_serial_arguments, check_baud, open_port_of
+from tools.options import (BOOT_TIMEOUT_S, CAN_ONLY, FAULT_DELAY_P, HIL_OPTIONS, RECORD_EVERY, SERIAL_ONLY, WATCHDOG_TICKS,
+                           LEARNERS, add_controller, add_deadline, add_quiet, refuse_given, refuse_rl_options)
 from tools.progress import ProgressBar
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    d = Scenario()  # the paper's set-up: what an option left out takes when the scenario does not say
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the paper's set-up)")
-    p.add_argument("--controller", choices=sorted(CONTROLLERS), help="controller (default: hrsf-hardcoded)")
-    p.add_argument("--robots", type=int, metavar="N", help="robots in the swarm, TR (default 8)")
-    p.add_argument("--ticks", type=int, metavar="T", help="control ticks to run (default 10000)")
-    p.add_argument("--seed", type=int, metavar="S", help="trial seed (default 0)")
-    p.add_argument("--coverage-radius", type=int, metavar="MM", help="coverage radius r_c in mm (default 75)")
-    p.add_argument("--record-every", type=int, default=10, metavar="K",
-                   help="record metrics and the trace every K ticks (default 10)")
+    add_controller(p, required=False, help=f"controller (default: the scenario's; the paper's {d.controller})")
+    p.add_argument("--robots", type=int, metavar="N", help=f"robots in the swarm, TR (default: the scenario's; {d.robots})")
+    p.add_argument("--ticks", type=int, metavar="T", help=f"control ticks to run (default: the scenario's; {d.ticks})")
+    p.add_argument("--seed", type=int, metavar="S", help=f"trial seed (default: the scenario's; {d.seed})")
+    p.add_argument("--coverage-radius", type=int, metavar="MM",
+                   help=f"coverage radius r_c in mm (default: the scenario's; {d.coverage_radius_mm})")
+    p.add_argument("--record-every", type=int, default=RECORD_EVERY, metavar="K",
+                   help="record metrics and the trace every K ticks")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<controller>-<seed>/)")
-    p.add_argument("--qtable", metavar="FILE.qt", help="learning controllers: every robot boots from this table")
+    p.add_argument("--qtable", metavar="FILE.qt",
+                   help="learning controllers: every robot boots from this table; one that does not fit is refused")
     p.add_argument("--frozen", action="store_true",
                    help="learning controllers: the table does not learn (evaluate a table as it is)")
     p.add_argument("--greedy", action="store_true",
@@ -95,32 +100,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="record every HAL reading and actuator call of every robot (for replay under MicroPython)")
     p.add_argument("--gif", action="store_true", help="also write run.gif, an animation of the recorded frames")
     p.add_argument("--no-png", action="store_true", help="skip final.png (faster for batch runs)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     h = p.add_argument_group("hardware in the loop (--host can, --host serial)")
     h.add_argument("--host", choices=("sim", "can", "serial"), default="sim",
-                   help="sim: firmware in this process (default); can: every robot's firmware on a node over a CAN bus; "
+                   help="sim: firmware in this process; can: every robot's firmware on a node over a CAN bus; "
                         "serial: the same over a serial line")
-    h.add_argument("--nodes", choices=("local", "external"), default="local",
-                   help="local: the nodes run in this process (default; serial: across a pty pair); external: "
+    h.add_argument("--nodes", choices=("local", "external"), default=HIL_OPTIONS["nodes"],
+                   help="local: the nodes run in this process (serial: across a pty pair); external: "
                         "`lcn node` processes (or robots) on the bus or at the other end of --serial-port")
-    h.add_argument("--deadline-ms", type=float, default=1000.0, metavar="MS",
-                   help="external nodes: how long a tick waits for every DRIVE (default 1000)")
-    h.add_argument("--watchdog-ticks", type=int, default=0, metavar="T",
-                   help="a robot keeps its last command at most T ticks without a new DRIVE, then stops (default 0)")
-    h.add_argument("--boot-timeout", type=float, default=10.0, metavar="S",
-                   help="how long to wait for every node to boot and take its configuration (default 10)")
-    h.add_argument("--can-log", metavar="FILE", help="write every frame to FILE: .log (candump), .asc or .blf")
+    add_deadline(h)
+    h.add_argument("--watchdog-ticks", type=int, default=WATCHDOG_TICKS, metavar="T",
+                   help="a robot keeps its last command at most T ticks without a new DRIVE, then stops")
+    h.add_argument("--boot-timeout", type=float, default=BOOT_TIMEOUT_S, metavar="S",
+                   help="how long to wait for every node to boot and take its configuration")
     h.add_argument("--fault-drop", type=float, default=0.0, metavar="P", help="drop each frame with probability P")
     h.add_argument("--fault-delay", type=int, default=0, metavar="TICKS",
                    help="hold back some frames (see --fault-delay-p) by TICKS ticks")
-    h.add_argument("--fault-delay-p", type=float, default=0.05, metavar="P",
-                   help="probability that a frame is delayed by --fault-delay (default 0.05)")
+    h.add_argument("--fault-delay-p", type=float, default=FAULT_DELAY_P, metavar="P",
+                   help="probability that a frame is delayed by --fault-delay")
     h.add_argument("--fault-duplicate", type=float, default=0.0, metavar="P",
                    help="send each frame twice with probability P")
-    h.add_argument("--fault-flip", type=float, default=0.0, metavar="P",
+    c = add_can_arguments(p)
+    c.add_argument("--can-log", metavar="FILE", help="--host can: write every frame to FILE: .log (candump), .asc or .blf")
+    g = add_serial_arguments(p)
+    g.add_argument("--fault-flip", type=float, default=0.0, metavar="P",
                    help="--host serial: corrupt each byte on the line (one bit) with probability P, both directions")
-    add_can_arguments(p)
-    add_serial_arguments(p)
 
 
 def resolve_scenario(args: argparse.Namespace) -> Scenario:
@@ -131,27 +135,23 @@ def resolve_scenario(args: argparse.Namespace) -> Scenario:
     )
 
 
-def boot_table(sc: Scenario, path: str | None, strict: bool = False) -> bytes | None:
-    """The blob every robot's store holds at boot, from --qtable; warns when it will be refused.
+def boot_table(sc: Scenario, path: str | None) -> bytes | None:
+    """The blob every robot's store holds at boot, from --qtable (or the scenario's table).
 
-    The robots get the file's bytes as they are and check them themselves (firmware.learner); the
-    host checks them the same way first, so that a refusal is said in one line, and the robots
-    start from their default table. `strict`: a refusal is a QTableError instead (lcn bridge).
+    The host checks it as the robots' firmware would (firmware.learner) and refuses one that
+    does not fit the controller (truncated, corrupt, another controller's or shape) with a
+    QTableError: one line, exit 2, as lcn bridge, lcn export and lcn experiment do. A run never
+    goes on from a default table the user did not ask for.
     """
     if path is None:
         return None
     cls = CONTROLLERS[sc.controller]
     if not hasattr(cls, "RL_ACTIONS"):
-        learners = ", ".join(sorted(n for n, c in CONTROLLERS.items() if hasattr(c, "RL_ACTIONS")))
-        raise ScenarioError(f"--qtable needs a learning controller ({learners}), not {sc.controller!r}")
+        raise ScenarioError(f"a Q-table is for the learning controllers ({', '.join(LEARNERS)}); {sc.controller} does "
+                            "not learn: drop the table or pick a learning controller")
     p = Path(path)
     data = read_qt_bytes(p)
-    try:
-        decode_blob(data, str(p), sc.controller, len(cls.RL_STATES), len(cls.RL_ACTIONS))
-    except QTableError as exc:
-        if strict:
-            raise
-        print(f"lcn run: warning: {exc}; the robots start from their default table", file=sys.stderr)
+    decode_blob(data, str(p), sc.controller, len(cls.RL_STATES), len(cls.RL_ACTIONS))
     return data
 
 
@@ -296,23 +296,13 @@ def summary_line(result: RunResult, out: Path) -> str:
     )
 
 
-_HIL_DEFAULTS = {"nodes": "local", "deadline_ms": 1000.0, "watchdog_ticks": 0, "boot_timeout": 10.0, "can_log": None,
-                 "fault_drop": 0.0, "fault_delay": 0, "fault_delay_p": 0.05, "fault_duplicate": 0.0,
-                 "can_interface": "virtual", "can_channel": None, "can_option": [],
-                 "fault_flip": 0.0, "serial_port": None, "baud": DEFAULT_BAUD}
-_SERIAL_ONLY = ("serial_port", "baud", "fault_flip")
-
-
-def _option(key: str) -> str:
-    return "--" + key.replace("_", "-")
-
-
 def check_hil_options(args: argparse.Namespace) -> None:
-    """One line for options that make no sense together (`lcn` exits 2)."""
+    """One line for options that make no sense together (`lcn` exits 2): an option of the
+    hardware-in-the-loop plant without --host, one of the other link's (tools.options)."""
     if args.host == "sim":
-        used = [k for k, v in _HIL_DEFAULTS.items() if getattr(args, k) != v]
-        if used:
-            raise ScenarioError(f"{_option(used[0])} is a hardware-in-the-loop option: add --host can (or --host serial)")
+        refuse_given(args, CAN_ONLY, "is a CAN-bus option: add --host can")
+        refuse_given(args, SERIAL_ONLY, "is a serial-line option: add --host serial")
+        refuse_given(args, HIL_OPTIONS, "is a hardware-in-the-loop option: add --host can (or --host serial)")
         return
     if args.record_io:
         raise InitError(f"--record-io records the in-process HAL; run it without --host {args.host}")
@@ -322,16 +312,12 @@ def check_hil_options(args: argparse.Namespace) -> None:
     check_range("command line", "--boot-timeout", args.boot_timeout, 0.0, 3600.0, ends="(]", unit=" s",
                 what="how long the plant waits for the nodes to boot")
     if args.host == "can":
-        used = [k for k in _SERIAL_ONLY if getattr(args, k) != _HIL_DEFAULTS[k]]
-        if used:
-            raise InitError(f"{_option(used[0])} is a serial-line option: use --host serial")
+        refuse_given(args, SERIAL_ONLY, "is a serial-line option: use --host serial")
         if args.nodes == "external" and args.can_interface == "virtual":
             raise InitError("--nodes external: python-can's virtual bus lives in one process; use --can-interface "
                             "socketcand with `lcn can-hub`, or a real bus")
         return
-    can = used_can_option(args)
-    if can:
-        raise InitError(f"{can} is a CAN-bus option; --host serial takes --serial-port and --baud")
+    refuse_given(args, CAN_ONLY, "is a CAN-bus option; --host serial takes --serial-port and --baud")
     check_baud(args)
     if not (math.isfinite(args.fault_flip) and 0.0 <= args.fault_flip <= 1.0):
         raise InitError(f"--fault-flip: a probability 0..1, got {args.fault_flip!r}")
@@ -488,6 +474,7 @@ def write_uploaded_tables(out: Path, sc: Scenario, blobs: list[bytes | None]) ->
 
 def main(args: argparse.Namespace) -> int:
     sc = resolve_scenario(args)
+    refuse_rl_options(args, sc.controller)
     if args.record_every < 1:
         raise ScenarioError(f"--record-every must be >= 1, got {args.record_every}")
     check_hil_options(args)

@@ -23,13 +23,13 @@ import time
 from hal.errors import InitError
 from simhost.serial_link import NullModem
 from simhost.socketcand import LOCAL_HOSTS
+from tools.options import LOCAL_HOST, SERIAL_PAIR_PORT
 
-DEFAULT_PORT = 29540
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT}; 0 picks a free one)")
-    p.add_argument("--host", default="127.0.0.1", help="a local address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=SERIAL_PAIR_PORT, metavar="PORT", help="TCP port (0 picks a free one)")
+    p.add_argument("--host", default=LOCAL_HOST, metavar="ADDRESS", help="a local address to listen on")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -5,6 +5,8 @@
     --baud B            the line's bit rate (default 1,000,000; ptys and sockets ignore it, the
                         line-load figures use it)
 
+The default is tools.options' SERIAL_BAUD.
+
 Host code; must not be imported by simhost, firmware or hal.
 """
 
@@ -14,8 +16,9 @@ import argparse
 
 from hal.errors import InitError
 from simhost.serial_link import SerialTransport, open_serial
+from tools.options import CAN_OPTIONS, SERIAL_BAUD, first_given
 
-DEFAULT_BAUD = 1_000_000
+DEFAULT_BAUD = SERIAL_BAUD  # kept for the modules that import it from here
 
 
 def add_serial_arguments(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
@@ -23,7 +26,7 @@ def add_serial_arguments(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
     g.add_argument("--serial-port", metavar="URL",
                    help="the serial port: /dev/ttyUSB0, a pty path, socket://HOST:PORT, rfc2217://HOST:PORT, ...")
     g.add_argument("--baud", type=int, default=DEFAULT_BAUD, metavar="B",
-                   help=f"the line's bit rate, 8N1 (default {DEFAULT_BAUD}); also the line-load figures' rate")
+                   help="the line's bit rate, 8N1; also the line-load figures' rate")
     return g
 
 
@@ -33,12 +36,8 @@ def check_baud(args: argparse.Namespace) -> None:
 
 
 def used_can_option(args: argparse.Namespace) -> str | None:
-    """The first CAN-bus option given away from its default (they mean nothing on a serial line)."""
-    defaults = {"can_interface": "virtual", "can_channel": None, "can_bitrate": 1_000_000, "can_option": []}
-    for key, default in defaults.items():
-        if getattr(args, key, default) != default:
-            return "--" + key.replace("_", "-")
-    return None
+    """The first CAN-bus option given on the command line (they mean nothing on a serial line)."""
+    return first_given(args, CAN_OPTIONS)
 
 
 def open_port_of(args: argparse.Namespace, url: str | None = None, **kw) -> SerialTransport:

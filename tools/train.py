@@ -1,10 +1,12 @@
 """`lcn train`: Q-tables learned in the simulator, over episodes, at one or more learning rates.
 
-    lcn train --controller hrsf-rl --episodes 20 --ticks 10000 --seed 1000 --out tables/hrsf-rl.qt
-    lcn train --controller lrsf-rl --learning-rates 0.05,0.1,0.3 --out tables/lrsf-rl.qt
+    lcn train --controller hrsf-rl --episodes 20 --ticks 10000 --seed 1000
+    lcn train --controller lrsf-rl --learning-rates 0.05,0.1,0.3 --out runs/lrsf/lrsf-rl.qt
 
-Writes FILE.qt (the best learning rate's table; with several rates also FILE-lr<rate>.qt for
-each) and training.csv beside it (learning_rate, episode, seed, mean_reward,
+Writes FILE.qt (default ``runs/train-<controller>/<controller>.qt``, never the committed
+tables/: copy a table there by hand), the best learning rate's table; with several rates also
+FILE-lr<rate>.qt for each; and FILE.training.csv beside it, named after the table so that two
+tables trained into one folder keep their own (learning_rate, episode, seed, mean_reward,
 ticks_to_one_cluster, final_lcn_ratio). The best rate is the one with the highest mean reward
 over the last quarter of its episodes. Episodes use seeds S, S+1, ... (default S = 1000, apart
 from the evaluation seeds 0-9 of the paper's experiments).
@@ -18,13 +20,11 @@ import argparse
 import csv
 from pathlib import Path
 
-from firmware import CONTROLLERS
-from simhost.scenario import ScenarioError, load_scenario
+from simhost.scenario import Scenario, ScenarioError, load_scenario
 from simhost.qtfile import write_qt
-from simhost.training import TRAINING_COLUMNS, TrainingOutcome, train
+from simhost.training import TRAINING_COLUMNS, TrainingOutcome, train, training_csv_path
+from tools.options import TRAIN_EPISODES, TRAIN_SEED, add_controller, add_quiet
 from tools.progress import ProgressBar
-
-LEARNERS = sorted(name for name, cls in CONTROLLERS.items() if hasattr(cls, "RL_ACTIONS"))
 
 
 def _rates(text: str) -> list[float]:
@@ -38,24 +38,27 @@ def _rates(text: str) -> list[float]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--controller", required=True, choices=LEARNERS, help="the learning controller to train")
-    p.add_argument("--episodes", type=int, default=20, metavar="E", help="episodes per learning rate (default 20)")
-    p.add_argument("--ticks", type=int, metavar="T", help="ticks per episode (default: the scenario's, 10000)")
-    p.add_argument("--seed", type=int, default=1000, metavar="S", help="first episode's seed (default 1000)")
-    p.add_argument("--out", required=True, metavar="FILE.qt", help="where to write the trained table")
+    d = Scenario()
+    add_controller(p, learners_only=True, help="the learning controller to train")
+    p.add_argument("--episodes", type=int, default=TRAIN_EPISODES, metavar="E", help="episodes per learning rate")
+    p.add_argument("--ticks", type=int, metavar="T", help=f"ticks per episode (default: the scenario's; {d.ticks})")
+    p.add_argument("--seed", type=int, default=TRAIN_SEED, metavar="S", help="first episode's seed")
+    p.add_argument("--out", metavar="FILE.qt",
+                   help="where to write the trained table (default runs/train-<controller>/<controller>.qt); "
+                        "FILE.training.csv goes beside it")
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the paper's set-up)")
     p.add_argument("--learning-rates", type=_rates, metavar="A[,A...]",
-                   help="learning rates to try (default: the scenario's, 0.1)")
+                   help=f"learning rates to try (default: the scenario's; {d.learning_rate:g})")
     p.add_argument("--per-robot", action="store_true",
                    help="each robot learns its own table (default: one table shared by all robots)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
 
 
 def main(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario).with_overrides(controller=args.controller, ticks=args.ticks, seed=args.seed)
     if args.episodes < 1:
         raise ScenarioError(f"--episodes must be >= 1, got {args.episodes}")
-    out = Path(args.out)
+    out = Path(args.out) if args.out else Path("runs") / f"train-{sc.controller}" / f"{sc.controller}.qt"
     if out.suffix != ".qt":
         raise ScenarioError(f"--out must name a .qt file, got {str(out)!r}")
     rates = args.learning_rates or [sc.learning_rate]
@@ -66,7 +69,7 @@ def main(args: argparse.Namespace) -> int:
 
         def episode_done(row: tuple, bar: ProgressBar = bar) -> None:
             bar.postfix = f"episode {row[1] + 1}: mean reward {row[3]:+.3f}"
-            if not bar.enabled:
+            if not bar.enabled and not args.quiet:
                 print(f"{sc.controller} lr={row[0]:g} episode {row[1] + 1}/{args.episodes} (seed {row[2]}): "
                       f"mean reward {row[3]:+.3f}, one cluster at {row[4]}, final LCN ratio {row[5]:.3f}")
 
@@ -78,7 +81,7 @@ def main(args: argparse.Namespace) -> int:
     if len(outcomes) > 1:
         for o in outcomes:
             written.append(write_qt(out.with_name(f"{out.stem}-lr{o.learning_rate:g}.qt"), o.table))
-    csv_path = out.with_name("training.csv")
+    csv_path = training_csv_path(out)
     with csv_path.open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(TRAINING_COLUMNS)

@@ -1,0 +1,197 @@
+"""The command-line options every `lcn` command shares: their defaults (this module is the one
+place they are written), the parser whose usage errors are one line, and the checks that refuse
+an option that means nothing for the host, link or controller chosen.
+
+- `Parser`: an `argparse.ArgumentParser` whose usage errors are one line on stderr,
+  ``lcn <command>: error: <what>; see `lcn <command> --help```, exit code 2 (the usage block is
+  printed only with ``--help``), whose help shows every option's default, and which records
+  which options were given on the command line (`given`), so that an option typed with its
+  default value is still an option typed;
+- the defaults (`DEADLINE_MS`, `CAN_BITRATE`, `SERIAL_BAUD`, ...), read by the options'
+  `add_argument` calls and by `lcn run`'s hardware-in-the-loop checks alike, so they cannot drift;
+- the shared options: `add_quiet` (one meaning of ``--quiet`` everywhere), `add_controller`
+  (the choices are `firmware.CONTROLLERS`), `add_deadline`;
+- the refusals: `refuse_given` (an option of another host or link), `refuse_rl_options`
+  (``--qtable``, ``--frozen``, ``--greedy`` for a controller that does not learn).
+
+Host code; must not be imported by simhost, firmware or hal. Imports nothing of tools but the
+firmware's controller table, so every command module may import it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Iterable, Sequence
+
+from firmware import CONTROLLERS
+from hal.errors import InitError
+
+# -- the defaults: one table ---------------------------------------------------------------
+
+#: --deadline-ms, everywhere: how long after its SYNC a robot's DRIVE may come before the robot
+#: (the plant's body, a bridged robot) stops for that tick. The same value in `lcn run --host`
+#: and `lcn bridge`; a bridged robot's own deadline (hal.ports.remote.RemoteLoop deadline_ms)
+#: is its firmware's: give the bridge the same number.
+DEADLINE_MS = 1000.0
+#: lcn run --host: ticks a robot keeps its last command without a new DRIVE.
+WATCHDOG_TICKS = 0
+#: lcn run --host: seconds to wait for every node to boot and take its configuration.
+BOOT_TIMEOUT_S = 10.0
+#: lcn run --host: probability that a frame is held back by --fault-delay ticks.
+FAULT_DELAY_P = 0.05
+#: CAN (python-can): the interface, and the bit rate of a real bus and of the bus-load figures.
+CAN_INTERFACE = "virtual"
+CAN_BITRATE = 1_000_000
+#: lcn can-hub's TCP port, and the port a socketcand client connects to by default.
+SOCKETCAND_PORT = 29536
+#: Serial (pyserial): the line's bit rate, 8N1, and of the line-load figures.
+SERIAL_BAUD = 1_000_000
+#: lcn serial-pair's TCP port.
+SERIAL_PAIR_PORT = 29540
+#: The address a local server (can-hub, serial-pair) listens on.
+LOCAL_HOST = "127.0.0.1"
+#: lcn can-hub: the most MiB queued for one client.
+HUB_BUFFER_MIB = 4.0
+#: lcn bridge: seconds of silence before the robot's first frame, and after it has streamed.
+BRIDGE_WAIT_S = 10.0
+BRIDGE_SILENCE_S = 2.0
+#: lcn run: record metrics and the trace every K ticks.
+RECORD_EVERY = 10
+#: lcn train: episodes per learning rate, and the first episode's seed (apart from the
+#: evaluation seeds 0-9 of the paper's experiments).
+TRAIN_EPISODES = 20
+TRAIN_SEED = 1000
+#: lcn experiment: the ticks of the snapshot strips.
+SNAPSHOTS = "1,1000,3000,10000"
+
+#: The options of each link, by destination, with their defaults (what `given` falls back to
+#: when a namespace was not made by a `Parser`).
+CAN_OPTIONS = {"can_interface": CAN_INTERFACE, "can_channel": None, "can_bitrate": CAN_BITRATE, "can_option": []}
+SERIAL_OPTIONS = {"serial_port": None, "baud": SERIAL_BAUD}
+#: lcn run: the options of the hardware-in-the-loop plant on either link.
+HIL_OPTIONS = {"nodes": "local", "deadline_ms": DEADLINE_MS, "watchdog_ticks": WATCHDOG_TICKS,
+               "boot_timeout": BOOT_TIMEOUT_S, "fault_drop": 0.0, "fault_delay": 0, "fault_delay_p": FAULT_DELAY_P,
+               "fault_duplicate": 0.0}
+#: lcn run: options of one link only (on top of CAN_OPTIONS and SERIAL_OPTIONS).
+CAN_ONLY = {**CAN_OPTIONS, "can_log": None}
+SERIAL_ONLY = {**SERIAL_OPTIONS, "fault_flip": 0.0}
+#: Options that only a learning controller can use.
+RL_OPTIONS = {"qtable": None, "frozen": False, "greedy": False}
+
+LEARNERS = tuple(sorted(name for name, cls in CONTROLLERS.items() if hasattr(cls, "RL_ACTIONS")))
+
+
+def learns(controller: str) -> bool:
+    return hasattr(CONTROLLERS[controller], "RL_ACTIONS")
+
+
+# -- the parser ------------------------------------------------------------------------------
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's help, with every option's default appended from the option itself (never
+    typed twice in a help text), unless the help already says what it defaults to."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (not action.option_strings or "default" in text or default is None or default is False
+                or default == [] or default is argparse.SUPPRESS or isinstance(action, argparse._HelpAction)):
+            return text
+        shown = f"{default:,}" if isinstance(default, int) and not isinstance(default, bool) else f"{default:g}" \
+            if isinstance(default, float) else str(default)
+        return f"{text} (default {shown.replace('%', '%%')})"
+
+
+class Parser(argparse.ArgumentParser):
+    """A usage error is one line, ``<prog>: error: <what>; see `<prog> --help```, exit 2."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        kwargs.setdefault("allow_abbrev", False)  # `given` reads option names as typed
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}; see `{self.prog} --help`\n")
+
+    def parse_known_args(self, args: Sequence[str] | None = None, namespace=None):  # type: ignore[override]
+        argv = list(sys.argv[1:] if args is None else args)
+        ns, rest = super().parse_known_args(argv, namespace)
+        typed = set(getattr(ns, "_given", ()))
+        for token in argv:
+            if token == "--":
+                break
+            action = self._option_string_actions.get(token.split("=", 1)[0]) if token.startswith("-") else None
+            if action is not None:
+                typed.add(action.dest)
+        ns._given = frozenset(typed)
+        if not hasattr(ns, "_parser"):  # the innermost subcommand's parser: it names the errors
+            ns._parser = self
+        return ns, rest
+
+    def parse_args(self, args: Sequence[str] | None = None, namespace=None):  # type: ignore[override]
+        ns, rest = self.parse_known_args(args, namespace)
+        if rest:  # said by the subcommand they were given to: `lcn run: error: ...`
+            getattr(ns, "_parser", self).error(f"unrecognized arguments: {' '.join(rest)}")
+        return ns
+
+
+def given(args: argparse.Namespace, dest: str, default=None) -> bool:
+    """Whether option `dest` was given on the command line (for a namespace not made by a
+    Parser: whether it differs from `default`)."""
+    typed = getattr(args, "_given", None)
+    if typed is not None:
+        return dest in typed
+    return getattr(args, dest, default) != default
+
+
+def _flag(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def first_given(args: argparse.Namespace, options: dict) -> str | None:
+    """The first of `options` (destination -> default) given on the command line, as typed."""
+    for dest, default in options.items():
+        if hasattr(args, dest) and given(args, dest, default):
+            return _flag(dest)
+    return None
+
+
+def refuse_given(args: argparse.Namespace, options: dict, why: str) -> None:
+    """InitError `"<--option> <why>"` for the first of `options` given on the command line."""
+    flag = first_given(args, options)
+    if flag:
+        raise InitError(f"{flag} {why}")
+
+
+def refuse_rl_options(args: argparse.Namespace, controller: str, options: Iterable[str] = RL_OPTIONS) -> None:
+    """Refuse --qtable, --frozen, --greedy (those of `options` the command has) for a
+    controller that does not learn."""
+    if learns(controller):
+        return
+    for dest in options:
+        if hasattr(args, dest) and given(args, dest, RL_OPTIONS.get(dest)):
+            raise InitError(f"{_flag(dest)} is for the learning controllers ({', '.join(LEARNERS)}); "
+                            f"{controller} does not learn: drop {_flag(dest)} or pick a learning controller")
+
+
+# -- shared options --------------------------------------------------------------------------
+
+QUIET_HELP = "no progress bar or status lines on stderr; errors, warnings and the results are still printed"
+
+
+def add_quiet(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
+
+
+def add_controller(p: argparse.ArgumentParser, required: bool = True, learners_only: bool = False,
+                   help: str = "the firmware to run") -> None:
+    names = LEARNERS if learners_only else tuple(sorted(CONTROLLERS))
+    p.add_argument("--controller", required=required, choices=names, metavar="NAME",
+                   help=f"{help}: {', '.join(names)}")
+
+
+def add_deadline(p) -> None:
+    p.add_argument("--deadline-ms", type=float, default=DEADLINE_MS, metavar="MS",
+                   help="how long after its SYNC a robot's DRIVE may come before the robot stops for that tick")
