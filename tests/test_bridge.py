@@ -322,7 +322,7 @@ def test_a_cut_line_is_one_line_and_exit_1(procs):
     (["--robot-id", "1", "--serial-port", "loop://", "--wait", "nan"], ["'--wait' must be a finite", "nan"]),
     (["--robot-id", "1", "--serial-port", "loop://", "--silence", "1e400"], ["'--silence' must be a finite"]),
     (["--robot-id", "1", "--serial-port", "loop://", "--qtable", "tables/hrsf-rl/hrsf-rl.qt"],
-     ["--qtable needs a learning controller"]),
+     ["--qtable is for the learning controllers"]),
     (["--robot-id", "1", "--serial-port", "/dev/no-such-robot"], ["/dev/no-such-robot", "cannot open"]),
     (["--robot-id", "1", "--serial-port", "loop://", "--baud", "-5"], ["--baud"]),
 ])

@@ -30,7 +30,8 @@ def test_train_writes_the_best_table_one_per_rate_and_training_csv(trained, caps
     t = read_qt(trained / "hrsf-rl.qt", "hrsf-rl", 4, 3)
     assert any(t.values)  # it learned something
     assert (trained / "hrsf-rl-lr0.1.qt").is_file() and (trained / "hrsf-rl-lr0.5.qt").is_file()
-    rows = list(csv.DictReader((trained / "training.csv").open()))
+    assert not (trained / "training.csv").exists()  # named after the table: another table's log stays
+    rows = list(csv.DictReader((trained / "hrsf-rl.training.csv").open()))
     assert list(rows[0]) == ["learning_rate", "episode", "seed", "mean_reward", "ticks_to_one_cluster",
                              "final_lcn_ratio"]
     assert [(r["learning_rate"][:3], r["episode"], r["seed"]) for r in rows] == [
@@ -68,25 +69,36 @@ def test_run_learning_online_changes_each_robots_own_table(trained, tmp_path):
     assert len(set(tables)) > 1  # one table per robot: they learned apart
 
 
-def test_a_broken_table_is_refused_in_one_line_and_the_run_goes_on(trained, tmp_path):
+def test_a_table_that_does_not_fit_is_refused_in_one_line_and_nothing_runs(trained, tmp_path):
+    """One rule for a table that does not fit its controller (corrupt, another controller's):
+    refused, exit 2, as lcn bridge and lcn export do; the run does not go on from a default table."""
     bad = tmp_path / "bad.qt"
-    data = bytearray((trained / "hrsf-rl.qt").read_bytes())
-    data[12] ^= 0x40
-    bad.write_bytes(bytes(data))
-    res = run_lcn("run", "--controller", "hrsf-rl", "--ticks", "50", "--qtable", str(bad), "--no-png",
-                  "--out", str(tmp_path / "r"))
-    assert res.returncode == 0, res.stderr
-    assert res.stderr.count("\n") == 1 and "warning" in res.stderr and "Traceback" not in res.stderr
-    assert "default table" in res.stderr
+    bad.write_bytes((trained / "hrsf-rl.qt").read_bytes()[:-3])  # truncated
     other = write_qt(tmp_path / "l.qt", QTableFile("lrsf-rl", 4, 8, tuple(range(32))))
-    res = run_lcn("run", "--controller", "hrsf-rl", "--ticks", "50", "--qtable", str(other), "--no-png",
-                  "--out", str(tmp_path / "r2"))
-    assert res.returncode == 0 and "another controller" in res.stderr
+    for table, words in ((bad, "Q-table refused"), (other, "another controller")):
+        res = run_lcn("run", "--controller", "hrsf-rl", "--ticks", "50", "--qtable", str(table), "--no-png",
+                      "--out", str(tmp_path / "r"))
+        assert res.returncode == 2, res.stderr
+        assert res.stderr.count("\n") == 1 and res.stderr.startswith("lcn run: error:") and "Traceback" not in res.stderr
+        assert words in res.stderr, res.stderr
+        assert not (tmp_path / "r").exists()
+
+
+def test_train_writes_under_runs_by_default_and_two_tables_keep_their_logs(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert lcn(["train", "--controller", "hrsf-rl", "--episodes", "1", "--ticks", "30", "--quiet"]) == 0
+    folder = tmp_path / "runs" / "train-hrsf-rl"
+    assert sorted(p.name for p in folder.iterdir()) == ["hrsf-rl.qt", "hrsf-rl.training.csv"]
+    assert not (tmp_path / "tables").exists()
+    assert lcn(["train", "--controller", "lrsf-rl", "--episodes", "1", "--ticks", "30", "--quiet",
+                "--out", str(folder / "lrsf-rl.qt")]) == 0
+    names = sorted(p.name for p in folder.iterdir())
+    assert names == ["hrsf-rl.qt", "hrsf-rl.training.csv", "lrsf-rl.qt", "lrsf-rl.training.csv"]
 
 
 def test_qtable_errors_are_one_line(tmp_path):
     res = run_lcn("run", "--controller", "hrsf-hardcoded", "--qtable", str(tmp_path / "x.qt"))
-    assert res.returncode == 2 and "needs a learning controller" in res.stderr and "Traceback" not in res.stderr
+    assert res.returncode == 2 and "is for the learning controllers" in res.stderr and "Traceback" not in res.stderr
     res = run_lcn("qtable", "show", str(tmp_path / "missing.qt"))
     assert res.returncode == 2 and res.stderr.strip().count("\n") == 0 and "does not exist" in res.stderr
     res = run_lcn("train", "--controller", "hrsf-rl", "--episodes", "0", "--out", str(tmp_path / "t.qt"))

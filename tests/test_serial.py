@@ -385,8 +385,8 @@ def test_a_cut_without_reopen_raises_link_error():
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["--serial-port", "loop://"], "add --host can"),
-    (["--fault-flip", "0.01"], "add --host can"),
+    (["--serial-port", "loop://"], "add --host serial"),
+    (["--fault-flip", "0.01"], "add --host serial"),
     (["--host", "can", "--serial-port", "loop://"], "--serial-port is a serial-line option"),
     (["--host", "can", "--baud", "9600"], "--baud is a serial-line option"),
     (["--host", "serial", "--can-interface", "socketcand"], "--can-interface is a CAN-bus option"),
