@@ -92,8 +92,7 @@ def test_options_sizes_ticks_and_repeat(capsys):
     (["--ticks", "-3"], "--ticks"),
 ])
 def test_bad_options_are_refused_by_the_parser(argv, message, capsys):
-    with pytest.raises(SystemExit):
-        cli.main(["bench", *argv])
+    assert cli.main(["bench", *argv]) == 2
     assert message in capsys.readouterr().err
 
 

@@ -244,9 +244,7 @@ def test_record_every_does_not_change_the_trace(tmp_path, capsys):
 
 
 def test_help_lists_every_option(capsys):
-    with pytest.raises(SystemExit) as info:
-        cli.main(["run", "--help"])
-    assert info.value.code == 0
+    assert cli.main(["run", "--help"]) == 0
     text = capsys.readouterr().out
     for opt in OPTIONS:
         assert opt in text, opt

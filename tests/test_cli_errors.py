@@ -97,9 +97,7 @@ def test_a_bad_value_and_a_missing_argument_are_one_line_and_exit_2(words, parse
     if any(a.required or not a.option_strings for a in parser._actions if not isinstance(a, argparse._HelpAction)):
         cases.append(([], "required"))
     for argv, word in cases:
-        with pytest.raises(SystemExit) as info:
-            cli.main([*words, *argv])
-        assert info.value.code == 2
+        assert cli.main([*words, *argv]) == 2
         out, err = capsys.readouterr()
         line = one_line(err)
         assert line.startswith(f"lcn {' '.join(words)}: error: ") and word in line, line
@@ -108,9 +106,7 @@ def test_a_bad_value_and_a_missing_argument_are_one_line_and_exit_2(words, parse
 
 @pytest.mark.parametrize("words, parser", COMMANDS, ids=IDS)
 def test_help_prints_the_usage_and_every_default(words, parser, capsys):
-    with pytest.raises(SystemExit) as info:
-        cli.main([*words, "--help"])
-    assert info.value.code == 0
+    assert cli.main([*words, "--help"]) == 0
     out = capsys.readouterr().out
     assert out.startswith(f"usage: lcn {' '.join(words)}")
     text = " ".join(out.split())

@@ -229,7 +229,7 @@ def corrupt(tmp_path: Path) -> Path:
 
 
 @pytest.mark.parametrize("case,args,expect", [
-    ("unknown controller", ["--controller", "nope", "--target", "c"], "unknown controller 'nope'"),
+    ("unknown controller", ["--controller", "nope", "--target", "c"], "invalid choice: 'nope'"),
     ("missing table", ["--controller", "hrsf-rl", "--qtable", "{tmp}/none.qt", "--target", "c"], "does not exist"),
     ("corrupt table", ["--controller", "hrsf-rl", "--qtable", "{bad}", "--target", "c"], "corrupted (CRC-32"),
     ("other controller's table", ["--controller", "hrsf-rl", "--qtable", str(LRSF_QT), "--target", "c"],

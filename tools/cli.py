@@ -101,9 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except LcnError as exc:  # a type= converter's typed error (argparse passes those through)
-        print(f"lcn {argv[0] if argv else ''}: error: {exc}", file=sys.stderr)
-        return int(getattr(exc, "exit_code", 2))
+    except SystemExit as exc:  # --help, --version (0) or a usage error, already said in one line (2)
+        return int(exc.code or 0)
     try:
         return int(args.func(args) or 0)
     except BrokenPipeError:  # the reader went away (lcn ... | head): not an error of ours
