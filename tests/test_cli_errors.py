@@ -192,15 +192,14 @@ def refused(argv: list[str], capsys, tmp_path) -> str:
     (["--can-bitrate", "5"], "--can-bitrate is a CAN-bus option: add --host can"),
     (["--can-bitrate", "1000000"], "--can-bitrate is a CAN-bus option: add --host can"),
     (["--can-interface", "virtual"], "--can-interface is a CAN-bus option: add --host can"),
-    (["--can-log", "bus.log"], "--can-log is a CAN-bus option: add --host can"),
     (["--host", "serial", "--can-channel", "can0"], "--can-channel is a CAN-bus option"),
-    (["--host", "serial", "--can-log", "bus.log"], "--can-log is a CAN-bus option"),
     # serial options without --host serial
     (["--baud", "9600"], "--baud is a serial-line option: add --host serial"),
     (["--host", "can", "--fault-flip", "0.1"], "--fault-flip is a serial-line option"),
     # plant options without a host
     (["--deadline-ms", "1000"], "--deadline-ms is a hardware-in-the-loop option"),
     (["--watchdog-ticks", "2"], "--watchdog-ticks is a hardware-in-the-loop option"),
+    (["--can-log", "bus.log"], "--can-log is a hardware-in-the-loop option"),
 ])
 def test_run_refuses_an_option_of_another_host(argv, words, capsys, tmp_path):
     assert words in refused(["run", "--ticks", "5", "--no-png", "--quiet", *argv], capsys, tmp_path)

@@ -120,8 +120,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="probability that a frame is delayed by --fault-delay")
     h.add_argument("--fault-duplicate", type=float, default=0.0, metavar="P",
                    help="send each frame twice with probability P")
-    c = add_can_arguments(p)
-    c.add_argument("--can-log", metavar="FILE", help="--host can: write every frame to FILE: .log (candump), .asc or .blf")
+    h.add_argument("--can-log", metavar="FILE", help="write every frame to FILE: .log (candump), .asc or .blf")
+    add_can_arguments(p)
     g = add_serial_arguments(p)
     g.add_argument("--fault-flip", type=float, default=0.0, metavar="P",
                    help="--host serial: corrupt each byte on the line (one bit) with probability P, both directions")
