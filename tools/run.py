@@ -538,7 +538,7 @@ def write_partial(out: Path, exc: LcnError, plant: BusPlant, stores: bytes | Non
 def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | None) -> int:
     """`lcn run --host can|serial`: the trial in lockstep with nodes over a CAN bus or a serial line."""
     logging.basicConfig(level=logging.WARNING, format="lcn run: %(message)s", stream=sys.stderr)
-    if args.nodes == "external":
+    if args.nodes == "external" and not args.quiet:  # a status line (--quiet: none)
         where, how = ((args.serial_port, "--serial-port OTHER_END") if args.host == "serial"
                       else (args.can_interface, "..."))
         print(f"lcn run: waiting for {sc.robots} node(s) on {where} (start them with `lcn node --node-id "
