@@ -131,7 +131,6 @@ def test_no_command_unknown_command_and_version():
 
 #: Options whose name is shared by commands that mean different things by it, and why.
 DIFFERENT = {
-    "--host": "lcn run: where the firmware runs (sim/can/serial); can-hub, serial-pair: the address to listen on",
     "--port": "the TCP port of two different servers (can-hub, serial-pair)",
     "--seed": "lcn train: the first episode's seed, 1000, apart from the evaluation seeds 0-9",
     "--robots": "lcn bench: a list of swarm sizes",

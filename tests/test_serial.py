@@ -418,7 +418,7 @@ def test_cli_host_serial_refuses_bad_options_in_one_line(tmp_path, capsys, argv,
      "no such port"),
     (["node", "--node-id", "1", "--controller", "hrsf-hardcoded", "--serial-port", "loop://", "--baud", "-5"],
      "--baud must be a positive"),
-    (["serial-pair", "--host", "10.1.2.3"], "refusing to listen"),
+    (["serial-pair", "--bind", "10.1.2.3"], "refusing to listen"),
     (["serial-pair", "--port", "70000"], "--port must be 0..65535"),
 ])
 def test_cli_node_and_serial_pair_refuse_bad_options_in_one_line(capsys, argv, needle):

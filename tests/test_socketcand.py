@@ -333,7 +333,7 @@ def test_lcn_can_hub_port_in_use_is_one_line():
 
 
 def test_lcn_can_hub_refuses_a_remote_host_without_allow_remote():
-    proc = subprocess.run(lcn_command() + ["can-hub", "--host", "0.0.0.0", "--port", "0"], cwd=ROOT,
+    proc = subprocess.run(lcn_command() + ["can-hub", "--bind", "0.0.0.0", "--port", "0"], cwd=ROOT,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()

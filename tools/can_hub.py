@@ -32,9 +32,9 @@ MAX_MIB = 4096.0
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, default=SOCKETCAND_PORT, metavar="PORT", help="TCP port (0 picks a free one)")
-    p.add_argument("--host", default=LOCAL_HOST, metavar="ADDRESS", help="address to listen on")
+    p.add_argument("--bind", default=LOCAL_HOST, metavar="ADDRESS", help="address to listen on")
     p.add_argument("--allow-remote", action="store_true",
-                   help="allow a --host other than 127.0.0.1, localhost or ::1 (anyone who reaches it joins the bus)")
+                   help="allow a --bind address other than 127.0.0.1, localhost or ::1 (anyone who reaches it joins the bus)")
     p.add_argument("--max-buffer-mib", type=float, default=HUB_BUFFER_MIB, metavar="MIB",
                    help=f"the most MiB queued for one client, {MIN_MIB:g}..{MAX_MIB:g} (default %(default)g); a frame "
                         "that does not fit drops the client that stalls, or the one flooding the bus")
@@ -42,8 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.host not in LOCAL_HOSTS and not args.allow_remote:
-        raise InitError(f"refusing to listen on {args.host!r}: a CAN hub has no authentication; "
+    if args.bind not in LOCAL_HOSTS and not args.allow_remote:
+        raise InitError(f"refusing to listen on {args.bind!r}: a CAN hub has no authentication; "
                         f"use 127.0.0.1, or add --allow-remote")
     if not 0 <= args.port <= 65535:
         raise InitError(f"--port must be 0..65535, not {args.port}")
@@ -51,9 +51,9 @@ def main(args: argparse.Namespace) -> int:
                 what="the queue the hub keeps for one client")
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
                         format="lcn can-hub: %(message)s")
-    hub = SocketcandHub(args.host, args.port, max_buffer=int(args.max_buffer_mib * (1 << 20)))
+    hub = SocketcandHub(args.bind, args.port, max_buffer=int(args.max_buffer_mib * (1 << 20)))
     port = hub.listen()
-    host = args.host
+    host = args.bind
     print(f"lcn can-hub: socketcand hub on {host}:{port} (channel any; python-can: interface=socketcand "
           f"host={host} port={port} channel=can0)", flush=True)
     previous = signal.signal(signal.SIGTERM, lambda signum, frame: hub.stop())

@@ -29,15 +29,15 @@ from tools.options import LOCAL_HOST, SERIAL_PAIR_PORT
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, default=SERIAL_PAIR_PORT, metavar="PORT", help="TCP port (0 picks a free one)")
-    p.add_argument("--host", default=LOCAL_HOST, metavar="ADDRESS", help="a local address to listen on")
+    p.add_argument("--bind", default=LOCAL_HOST, metavar="ADDRESS", help="a local address to listen on")
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.host not in LOCAL_HOSTS:
-        raise InitError(f"refusing to listen on {args.host!r}: the line has no authentication; use 127.0.0.1")
+    if args.bind not in LOCAL_HOSTS:
+        raise InitError(f"refusing to listen on {args.bind!r}: the line has no authentication; use 127.0.0.1")
     if not 0 <= args.port <= 65535:
         raise InitError(f"--port must be 0..65535, not {args.port}")
-    modem = NullModem(args.host, args.port)
+    modem = NullModem(args.bind, args.port)
     print(f"lcn serial-pair: null modem on {modem.url}: open it from both ends (--serial-port {modem.url}); "
           "Ctrl-C stops it", flush=True)
     done = threading.Event()
