@@ -45,9 +45,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot-id", required=True, type=int, metavar="ID",
                    help="the robot's id on the wire, 1..127 (robot index + 1): the node id its body sends as")
     p.add_argument("--qtable", metavar="FILE.qt", help="learning controllers: the table the robot boots from")
-    p.add_argument("--seed", type=int, metavar="S", help="trial seed of the robot's rand() stream (default: the scenario's, 0)")
+    d = Scenario()  # the paper's set-up: what an option left out takes when the scenario does not say
+    p.add_argument("--seed", type=int, metavar="S",
+                   help=f"trial seed of the robot's rand() stream (default: the scenario's; {d.seed})")
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML the controller is configured from (default: the paper's)")
-    p.add_argument("--robots", type=int, metavar="N", help="robots in the swarm, TR (default: the scenario's, 8)")
+    p.add_argument("--robots", type=int, metavar="N", help=f"robots in the swarm, TR (default: the scenario's; {d.robots})")
     p.add_argument("--ticks", type=int, metavar="N", help="stop after answering N ticks (default: run until Ctrl-C)")
     add_deadline(p)  # an answer later than that counts as late: give the robot's own deadline_ms
     p.add_argument("--wait", type=float, default=BRIDGE_WAIT_S, metavar="S",
