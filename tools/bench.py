@@ -249,7 +249,7 @@ def experiment_bench(quick: bool, jobs: tuple[int, ...] = (1, 2)) -> dict[str, A
         "ticks": ticks,
         "robots": exp.base.robots,
         "wall_s": walls,
-        "speedup": {k: round(one / v, 3) for k, v in walls.items()} if measurable and one else {},
+        "speedup": {k: round(one / v, 3) for k, v in walls.items()} if measurable else {},
         "speedup_note": None if measurable else (f"speed-up not given: the 1-job run took {one:.1f} s, under the "
                                                  f"{MIN_SPEEDUP_S:g} s it takes to measure one (worker start-up "
                                                  "dominates); run lcn bench without --quick"),

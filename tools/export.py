@@ -43,7 +43,7 @@ from firmware.params import Params
 from hal.errors import LcnError
 from simhost.qtfile import QTableFile, read_qt
 from tools import mprun
-from tools.options import add_controller, refuse_rl_options
+from tools.options import LEARNERS, add_controller, refuse_rl_options
 
 BOARD_MAIN = Path(__file__).with_name("mp") / "board_main.py"
 BUNDLE_HEAP = Path(__file__).with_name("mp") / "bundle_heap.py"
@@ -141,8 +141,7 @@ def load_table(name: str, path: Path | None) -> QTableFile | None:
     learns = hasattr(cls, "RL_STATES")
     if not learns:
         if path is not None:
-            learners = ", ".join(n for n, c in CONTROLLERS.items() if hasattr(c, "RL_STATES"))
-            raise ExportError(f"{name} does not learn: --qtable is only for {learners}")
+            raise ExportError(f"{name} does not learn: --qtable is only for {', '.join(LEARNERS)}")
         return None
     states, actions = len(cls.RL_STATES), len(cls.RL_ACTIONS)
     if path is None:

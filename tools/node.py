@@ -28,8 +28,8 @@ from hal.errors import InitError
 from simhost.node import NodeGroup
 from simhost.scenario import check_range
 from tools.canopts import add_can_arguments, open_bus
-from tools.options import SERIAL_OPTIONS, add_controller, add_quiet, refuse_given
-from tools.serialopts import add_serial_arguments, check_baud, open_port_of, used_can_option
+from tools.options import CAN_OPTIONS, SERIAL_OPTIONS, add_controller, add_quiet, refuse_given
+from tools.serialopts import add_serial_arguments, check_baud, open_port_of
 
 
 def parse_ids(text: str) -> list[int]:
@@ -66,9 +66,7 @@ def open_link(args: argparse.Namespace):
     if args.serial_port is None:
         refuse_given(args, SERIAL_OPTIONS, "is a serial-line option: add --serial-port URL")
         return open_bus(args)
-    can = used_can_option(args)
-    if can:
-        raise InitError(f"{can} is a CAN-bus option; with --serial-port the node talks over that line")
+    refuse_given(args, CAN_OPTIONS, "is a CAN-bus option; with --serial-port the node talks over that line")
     check_baud(args)
     return open_port_of(args)
 

@@ -98,7 +98,7 @@ class HelpFormatter(argparse.HelpFormatter):
         text = action.help or ""
         default = action.default
         if (not action.option_strings or "default" in text or default is None or default is False
-                or default == [] or default is argparse.SUPPRESS or isinstance(action, argparse._HelpAction)):
+                or default == [] or default is argparse.SUPPRESS):
             return text
         shown = f"{default:,}" if isinstance(default, int) and not isinstance(default, bool) else f"{default:g}" \
             if isinstance(default, float) else str(default)
@@ -151,19 +151,12 @@ def _flag(dest: str) -> str:
     return "--" + dest.replace("_", "-")
 
 
-def first_given(args: argparse.Namespace, options: dict) -> str | None:
-    """The first of `options` (destination -> default) given on the command line, as typed."""
+def refuse_given(args: argparse.Namespace, options: dict, why: str) -> None:
+    """InitError `"<--option> <why>"` for the first of `options` (destination -> default) given on
+    the command line."""
     for dest, default in options.items():
         if hasattr(args, dest) and given(args, dest, default):
-            return _flag(dest)
-    return None
-
-
-def refuse_given(args: argparse.Namespace, options: dict, why: str) -> None:
-    """InitError `"<--option> <why>"` for the first of `options` given on the command line."""
-    flag = first_given(args, options)
-    if flag:
-        raise InitError(f"{flag} {why}")
+            raise InitError(f"{_flag(dest)} {why}")
 
 
 def refuse_rl_options(args: argparse.Namespace, controller: str, options: Iterable[str] = RL_OPTIONS) -> None:

@@ -16,16 +16,14 @@ import argparse
 
 from hal.errors import InitError
 from simhost.serial_link import SerialTransport, open_serial
-from tools.options import CAN_OPTIONS, SERIAL_BAUD, first_given
-
-DEFAULT_BAUD = SERIAL_BAUD  # kept for the modules that import it from here
+from tools.options import SERIAL_BAUD
 
 
 def add_serial_arguments(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
     g = p.add_argument_group("serial line (pyserial)")
     g.add_argument("--serial-port", metavar="URL",
                    help="the serial port: /dev/ttyUSB0, a pty path, socket://HOST:PORT, rfc2217://HOST:PORT, ...")
-    g.add_argument("--baud", type=int, default=DEFAULT_BAUD, metavar="B",
+    g.add_argument("--baud", type=int, default=SERIAL_BAUD, metavar="B",
                    help="the line's bit rate, 8N1; also the line-load figures' rate")
     return g
 
@@ -33,11 +31,6 @@ def add_serial_arguments(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
 def check_baud(args: argparse.Namespace) -> None:
     if args.baud <= 0:
         raise InitError(f"--baud must be a positive bit rate, got {args.baud}")
-
-
-def used_can_option(args: argparse.Namespace) -> str | None:
-    """The first CAN-bus option given on the command line (they mean nothing on a serial line)."""
-    return first_given(args, CAN_OPTIONS)
 
 
 def open_port_of(args: argparse.Namespace, url: str | None = None, **kw) -> SerialTransport:
