@@ -256,3 +256,23 @@ def test_a_table_that_does_not_fit_is_refused_everywhere(argv, misfits, capsys, 
     for table in misfits:
         line = refused([*argv, "--qtable", table], capsys, tmp_path)
         assert "Q-table refused" in line and Path(table).name in line, line
+
+
+# -- the generators: python -m tools.gen_tables / tools.gen_dbc --------------------------------
+
+
+@pytest.mark.parametrize("module, output", [("tools.gen_tables", ROOT / "firmware" / "_tables.py"),
+                                            ("tools.gen_dbc", ROOT / "hal" / "lcn.dbc")])
+def test_generators_print_help_and_refuse_bad_options_without_writing(module, output):
+    before = (output.read_bytes(), output.stat().st_mtime_ns)
+    run = lambda *argv: subprocess.run([sys.executable, "-m", module, *argv], cwd=ROOT, capture_output=True,  # noqa: E731
+                                       text=True, timeout=120)
+    proc = run("--help")
+    assert proc.returncode == 0 and proc.stdout.startswith(f"usage: python -m {module}") and "--check" in proc.stdout
+    proc = run("--no-such-option")
+    assert proc.returncode == 2
+    assert one_line(proc.stderr) == (f"python -m {module}: error: unrecognized arguments: --no-such-option; "
+                                     f"see `python -m {module} --help`")
+    proc = run("--check")
+    assert proc.returncode == 0 and "is current" in proc.stdout, proc.stderr
+    assert (output.read_bytes(), output.stat().st_mtime_ns) == before  # none of these wrote the file

@@ -29,7 +29,7 @@ COMMANDS = (
      "and write scenario.toml, metrics.csv, trace.npz, summary.json and final.png into the output folder."),
     ("train", "train", "learn a Q-table in the simulator",
      "Train a learning controller's Q-table over episodes (fresh placement each episode, table kept), at one or "
-     "several learning rates; write FILE.qt and FILE.training.csv (default: runs/train-<controller>/)."),
+     "several learning rates; write NAME.qt and NAME.training.csv beside it (default: runs/train-<controller>/<controller>.qt)."),
     ("experiment", "experiment", "run a grid of trials, aggregate, plot, report",
      "Run an experiment (built-in: paper) over trials in parallel, resumably; write per-row aggregates, figures "
      "and report.md."),

@@ -3,11 +3,11 @@
     lcn train --controller hrsf-rl --episodes 20 --ticks 10000 --seed 1000
     lcn train --controller lrsf-rl --learning-rates 0.05,0.1,0.3 --out runs/lrsf/lrsf-rl.qt
 
-Writes FILE.qt (default ``runs/train-<controller>/<controller>.qt``, never the committed
-tables/: copy a table there by hand), the best learning rate's table; with several rates also
-FILE-lr<rate>.qt for each; and FILE.training.csv beside it, named after the table so that two
-tables trained into one folder keep their own (learning_rate, episode, seed, mean_reward,
-ticks_to_one_cluster, final_lcn_ratio). The best rate is the one with the highest mean reward
+Writes NAME.qt (--out; default ``runs/train-<controller>/<controller>.qt``, never the
+committed tables/: copy a table there by hand), the best learning rate's table; with several
+rates also NAME-lr<rate>.qt for each; and NAME.training.csv beside it, named after the table so
+that two tables trained into one folder keep their own logs (learning_rate, episode, seed,
+mean_reward, ticks_to_one_cluster, final_lcn_ratio). The best rate is the one with the highest mean reward
 over the last quarter of its episodes. Episodes use seeds S, S+1, ... (default S = 1000, apart
 from the evaluation seeds 0-9 of the paper's experiments).
 
@@ -45,7 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=TRAIN_SEED, metavar="S", help="first episode's seed")
     p.add_argument("--out", metavar="FILE.qt",
                    help="where to write the trained table (default runs/train-<controller>/<controller>.qt); "
-                        "FILE.training.csv goes beside it")
+                        "its log, NAME.training.csv for NAME.qt, goes beside it")
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the paper's set-up)")
     p.add_argument("--learning-rates", type=_rates, metavar="A[,A...]",
                    help=f"learning rates to try (default: the scenario's; {d.learning_rate:g})")
