@@ -11,6 +11,11 @@ watchdog). Until every brain has answered once the world holds at tick 0 (`hold_
 brains may start after the bodies. With every DRIVE in time, `run()` gives the in-process
 `trace_sha256`, LEDs and states.
 
+`remote` picks which robots are bodies (default: all); the others run their firmware here, in
+process, exactly as in `simhost.sim.Simulation` (their own HAL and rand() stream), so one bridge
+can drive one robot of an eight-robot swarm and the run is still the in-process one (`lcn
+sim-robot` is this behind a command line).
+
 Links, each a hal.ports.remote link (`send(can_id, buf, n)`, `poll(sink)`):
 - serial: `serial_link(port)`: `hal.ports.remote.SerialLink` (the robot's own COBS framing) over a
   `PortStream` of a pyserial-like port: the master of `simhost.serial_link.pty_pair()` (the
@@ -34,7 +39,7 @@ from typing import Any
 from hal.errors import InitError, LinkTimeout
 from hal.ports.remote import MS_MASK, Board, RemoteLoop, SerialLink
 from simhost.scenario import Scenario
-from simhost.sim import Simulation
+from simhost.sim import FAULT_STATE, Simulation
 from simhost.transport import FrameTransport
 
 
@@ -168,29 +173,41 @@ class TransportLink:
 
 
 class SimBodies(Simulation):
-    """The robots of `scenario` as bodies, each running `RemoteLoop` on its link.
+    """The robots of `scenario` as bodies, each running `RemoteLoop` on its link (robots not in
+    `remote` run their firmware here).
 
-    :param links: one link per robot (robot k is node k + 1), or with `shared` one for all.
+    :param links: one link per remote robot, in the order of `remote` (robot k is node k + 1),
+        or with `shared` one for all.
+    :param remote: the indexes (0-based) of the robots whose brains are across the links;
+        None: every robot.
     :param deadline_ms: how long a tick waits for every DRIVE(t) (wall clock).
     :param hold_ms: until every brain has answered once, resend tick 0 this often.
     :param hold_timeout_s: give up holding after this long (LinkTimeout).
     """
 
-    def __init__(self, scenario: Scenario, links: list[Any], *, shared: bool = False, deadline_ms: int = 5000,
-                 hold_ms: int = 250, hold_timeout_s: float = 60.0,
+    def __init__(self, scenario: Scenario, links: list[Any], *, shared: bool = False, remote: list[int] | None = None,
+                 deadline_ms: int = 5000, hold_ms: int = 250, hold_timeout_s: float = 60.0,
                  stores: bytes | list[bytes] | None = None) -> None:
-        super().__init__(scenario, stores=stores, firmware=False)
         n = scenario.robots
-        if len(links) != (1 if shared else n):
-            raise InitError(f"sim bodies: {len(links)} link(s) for {n} robot(s) ({'shared' if shared else 'one each'})")
+        remote = list(range(n)) if remote is None else sorted(set(remote))
+        if not remote or not 0 <= remote[0] <= remote[-1] < n:
+            raise InitError(f"sim bodies: the remote robots {[k + 1 for k in remote]} are not ids 1..{n} of the swarm")
+        self.remote = remote
+        self.local = [k for k in range(n) if k not in set(remote)]
+        # Robots with their firmware here boot as in Simulation (every robot gets a HAL and a
+        # controller, in robot order; the remote ones' are never stepped).
+        super().__init__(scenario, stores=stores, firmware=bool(self.local))
+        if len(links) != (1 if shared else len(remote)):
+            raise InitError(f"sim bodies: {len(links)} link(s) for {len(remote)} remote robot(s) "
+                            f"({'shared' if shared else 'one each'})")
         self.links = links
         self.shared = shared
         self.deadline_ms = deadline_ms
         self.hold_ms = hold_ms
         self.hold_timeout_s = hold_timeout_s
-        self.boards = [SimBoard(self, k) for k in range(n)]
-        self.loops = [RemoteLoop(self.boards[k], links[0 if shared else k], k + 1, deadline_ms, hold_ms,
-                                 neighbor_capacity=255) for k in range(n)]
+        self.boards = [SimBoard(self, k) for k in remote]
+        self.loops = [RemoteLoop(self.boards[i], links[0 if shared else i], k + 1, deadline_ms, hold_ms,
+                                 neighbor_capacity=255) for i, k in enumerate(remote)]
         self.holding = hold_ms > 0
         self.hold_rounds = 0
         self._fds = {}
@@ -253,12 +270,28 @@ class SimBodies(Simulation):
         else:
             self._send_round()
             self._wait(self.deadline_ms / 1000.0)
-        for k, loop in enumerate(loops):
+        self._think_here()
+        for k, loop in zip(self.remote, loops):
             if loop.apply():
                 self.state[k] = loop.state  # (a stopped robot keeps showing its last state)
             loop.advance()
 
+    def _think_here(self) -> None:
+        """One step() of every robot whose firmware runs here; a firmware exception stops that robot only."""
+        controllers = self.controllers
+        for k in self.local:
+            if self.state[k] == FAULT_STATE:
+                continue
+            try:
+                controllers[k].step()
+            except Exception as exc:  # firmware bug: as in Simulation.think
+                self._fault(k, exc)
+
     def states(self) -> list[int]:
+        controllers = self.controllers
+        for k in self.local:
+            if self.state[k] != FAULT_STATE:
+                self.state[k] = getattr(controllers[k], "state", 0)
         return self.state
 
     def body_summary(self) -> dict:

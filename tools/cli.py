@@ -55,6 +55,12 @@ COMMANDS = (
      "Run one robot's firmware on this laptop against a robot that streams FLOOR, POSE, TRACK, NEIGHBORS and SYNC "
      "over a serial line or a CAN bus (hal/ports/remote.py is what it runs) and obeys the DRIVE answers; --dry-run "
      "prints the decoded readings and the commands it would send, and sends nothing."),
+    ("sim-robot", "sim_robot", "simulated robot bodies for lcn bridge (try a bridge without hardware)",
+     "Run a scenario's world with some robots (--robot-id, default 1) as bodies that stream their readings over a "
+     "serial line (--serial-port, e.g. lcn serial-pair's socket:// URL) or a CAN bus (--can-interface, e.g. "
+     "socketcand with lcn can-hub) to their brains, lcn bridge processes, and obey their DRIVE answers; the other "
+     "robots run here. Prints each body's counts and the run's trace_sha256, the in-process run's when no DRIVE "
+     "was missed."),
 )
 
 

@@ -32,7 +32,8 @@ from tools.canopts import add_can_arguments, open_bus
 from tools.serialopts import DEFAULT_BAUD, add_serial_arguments, check_baud, open_port_of, used_can_option
 
 
-def parse_ids(text: str) -> list[int]:
+def parse_ids(text: str, option: str = "--node-id") -> list[int]:
+    """Robot ids from `3`, `1,2,5` or `1-8` (InitError naming `option` if they are not ids)."""
     ids: list[int] = []
     for part in text.split(","):
         part = part.strip()
@@ -40,12 +41,12 @@ def parse_ids(text: str) -> list[int]:
         try:
             first, last = (int(lo), int(hi)) if sep else (int(part), int(part))
         except ValueError:
-            raise InitError(f"--node-id {text!r}: write ids 1..{wire.NODE_MAX} as 3, 1,2,5 or 1-8") from None
+            raise InitError(f"{option} {text!r}: write ids 1..{wire.NODE_MAX} as 3, 1,2,5 or 1-8") from None
         if not 1 <= first <= last <= wire.NODE_MAX:
-            raise InitError(f"--node-id {text!r}: ids must be 1..{wire.NODE_MAX}, low to high")
+            raise InitError(f"{option} {text!r}: ids must be 1..{wire.NODE_MAX}, low to high")
         ids.extend(range(first, last + 1))
     if len(set(ids)) != len(ids):
-        raise InitError(f"--node-id {text!r}: an id is given twice")
+        raise InitError(f"{option} {text!r}: an id is given twice")
     return ids
 
 

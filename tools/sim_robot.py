@@ -1,0 +1,161 @@
+"""`lcn sim-robot`: simulated robot bodies for `lcn bridge`, so a bridge can be tried without hardware.
+
+    lcn serial-pair --port 29540 &
+    lcn sim-robot --ticks 500 --serial-port socket://127.0.0.1:29540 &
+    lcn bridge --controller hrsf-hardcoded --robot-id 1 --ticks 500 --serial-port socket://127.0.0.1:29540
+
+    lcn can-hub &
+    lcn sim-robot --ticks 500 --robot-id 1-8 --can-interface socketcand &
+    lcn bridge --controller hrsf-hardcoded --robot-id 3 --ticks 500 --can-interface socketcand   # one per id
+
+The scenario's world (`--scenario`, `--controller`, `--robots`, `--seed`, `--qtable`, as for `lcn
+run`) with the robots of `--robot-id` (default 1) as bodies: each runs hal.ports.remote.RemoteLoop,
+the loop a physical robot runs (simhost.sim_robot), and streams its readings to its brain, an `lcn
+bridge` at the other end of the line. The other robots run their firmware here, as `lcn run` does.
+Over a serial line each body needs a line of its own (`--serial-port URL` once per id, in order);
+on a CAN bus (`--can-interface`, `--can-channel`, ... as for `lcn run --host can`) they share it.
+The world holds at tick 0 until every brain has answered once (`--hold-timeout`), then steps once
+every body has its DRIVE or `--deadline-ms` passed (a body without one stops: its watchdog).
+
+It prints a start line and, at the end, one line per body and one line with the run's
+`trace_sha256`: with no DRIVE missed, the same as `lcn run` writes into summary.json for the
+same scenario and seed (the bridged robot is the in-process robot, bit for bit).
+
+Exit codes: 0 after the run; 1 when a body missed DRIVEs (the run is not the in-process one);
+2 when it cannot start or no brain answered within `--hold-timeout` (one line).
+
+Host code; must not be imported by simhost, firmware or hal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from firmware import CONTROLLERS
+from hal.errors import InitError
+from simhost.scenario import Scenario, check_range, load_scenario
+from simhost.serial_link import open_port
+from simhost.sim_robot import SimBodies, TransportLink, serial_link
+from tools.canopts import add_can_arguments, open_bus
+from tools.node import parse_ids
+from tools.progress import ProgressBar
+from tools.run import boot_table, with_table
+from tools.serialopts import DEFAULT_BAUD
+
+_CAN_DEFAULTS = {"can_channel": None, "can_bitrate": 1_000_000, "can_option": []}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the paper's)")
+    p.add_argument("--controller", choices=sorted(CONTROLLERS),
+                   help="the firmware of the robots that run here (default: the scenario's); give the bridges the same")
+    p.add_argument("--qtable", metavar="FILE.qt", help="learning controllers: the table every robot boots from")
+    p.add_argument("--robots", type=int, metavar="N", help="robots in the swarm (default: the scenario's, 8)")
+    p.add_argument("--seed", type=int, metavar="S", help="trial seed (default: the scenario's, 0)")
+    p.add_argument("--ticks", type=int, metavar="N", help="ticks to run (default: the scenario's, 10,000)")
+    p.add_argument("--robot-id", default="1", metavar="IDS",
+                   help="the robots that are bodies for a bridge: 1, 1,3 or 1-8 (default 1); the others run here")
+    p.add_argument("--deadline-ms", type=float, default=1000.0, metavar="MS",
+                   help="how long a tick waits for every DRIVE before a body stops on its watchdog (default 1000)")
+    p.add_argument("--hold-timeout", type=float, default=60.0, metavar="S",
+                   help="give up when the brains have not all answered S seconds after the start (default 60)")
+    p.add_argument("--quiet", action="store_true", help="no progress line, only errors and the summary")
+    g = p.add_argument_group("serial line (pyserial)")
+    g.add_argument("--serial-port", action="append", default=[], metavar="URL",
+                   help="a body's line (socket://127.0.0.1:29540 from lcn serial-pair, a pty, /dev/ttyUSB0): "
+                        "once per --robot-id, in order")
+    g.add_argument("--baud", type=int, default=DEFAULT_BAUD, metavar="B", help=f"8N1 (default {DEFAULT_BAUD})")
+    add_can_arguments(p)
+    p.set_defaults(can_interface=None)  # given or not: the bodies need exactly one of serial and CAN
+
+
+def resolve(args: argparse.Namespace) -> tuple[Scenario, list[int]]:
+    """The scenario and the bodies' robot indexes (0-based) the options describe (InitError in one line)."""
+    ids = parse_ids(args.robot_id, "--robot-id")
+    if args.serial_port and args.can_interface:
+        raise InitError("give either --serial-port or --can-interface, not both")
+    if not args.serial_port and not args.can_interface:
+        raise InitError("give the bodies' link: --serial-port URL (e.g. socket://127.0.0.1:29540 from lcn serial-pair) "
+                        "or --can-interface NAME (e.g. socketcand with lcn can-hub)")
+    if args.serial_port:
+        for key, default in _CAN_DEFAULTS.items():
+            if getattr(args, key) != default:
+                raise InitError(f"--{key.replace('_', '-')} is a CAN option; the bodies are on --serial-port")
+        if len(args.serial_port) != len(ids):
+            raise InitError(f"{len(args.serial_port)} --serial-port(s) for {len(ids)} robot id(s) (--robot-id "
+                            f"{args.robot_id}): a serial line carries one robot, give one --serial-port per id")
+        if args.baud <= 0:
+            raise InitError(f"--baud must be a positive bit rate, got {args.baud}")
+    elif args.baud != DEFAULT_BAUD:
+        raise InitError("--baud is a serial-line option; the bodies are on --can-interface")
+    if args.ticks is not None and args.ticks < 1:
+        raise InitError(f"--ticks must be at least 1, got {args.ticks}")
+    check_range("command line", "--deadline-ms", args.deadline_ms, 0.0, 3_600_000.0, ends="(]", unit=" ms",
+                what="how long a tick waits")
+    check_range("command line", "--hold-timeout", args.hold_timeout, 0.0, 3600.0, ends="(]", unit=" s",
+                what="how long to wait for the brains")
+    sc = load_scenario(args.scenario).with_overrides(controller=args.controller, robots=args.robots, seed=args.seed,
+                                                     ticks=args.ticks)
+    if ids[-1] > sc.robots:
+        raise InitError(f"--robot-id {args.robot_id}: the swarm has {sc.robots} robot(s) (--robots N); ids 1..{sc.robots}")
+    return sc, [k - 1 for k in ids]
+
+
+def _ids(indexes: list[int]) -> str:
+    ids = [k + 1 for k in indexes]
+    return f"{ids[0]}..{ids[-1]}" if len(ids) > 2 and ids == list(range(ids[0], ids[-1] + 1)) else \
+        ", ".join(str(k) for k in ids)
+
+
+def main(args: argparse.Namespace) -> int:
+    sc, remote = resolve(args)
+    table_path = args.qtable or (str(sc.qtable_path) if sc.qtable else None)
+    stores = boot_table(sc, table_path, strict=True)
+    sc = with_table(sc, table_path, stores)
+    links = []
+    try:
+        if args.serial_port:
+            for url in args.serial_port:
+                links.append(serial_link(open_port(url, args.baud)))
+            where = ", ".join(args.serial_port)
+        else:
+            bus = open_bus(args)
+            links.append(TransportLink(bus))
+            where = bus.name
+        bodies = SimBodies(sc, links, shared=not args.serial_port, remote=remote,
+                           deadline_ms=max(1, round(args.deadline_ms)), hold_timeout_s=args.hold_timeout,
+                           stores=stores)
+    except BaseException:
+        for link in links:
+            (getattr(link, "stream", None) or link.transport).close()
+        raise
+    here = [k for k in range(sc.robots) if k not in remote]
+    others = f"robot(s) {_ids(here)} run here" if here else "none runs here"
+    brains = " ".join(f"--robot-id {k + 1}" for k in remote[:3]) + (" ..." if len(remote) > 3 else "")
+    if not args.quiet:
+        print(f"lcn sim-robot: {sc.robots} robots of {sc.controller}, seed {sc.seed}, {sc.ticks:,} ticks; robot(s) "
+              f"{_ids(remote)} are bodies on {where}, {others}; holding at tick 0 until their brains answer (lcn bridge "
+              f"--controller {sc.controller} {brains} ...)", flush=True)
+    bar = ProgressBar(sc.ticks, "sim-robot", unit="ticks", enabled=None if not args.quiet else False)
+    t0 = time.monotonic()
+    try:
+        result = bodies.run(record_every=max(1, sc.ticks // 100), progress=lambda done, total: bar.update(done))
+    finally:
+        bar.close()
+        bodies.close()
+    wall = time.monotonic() - t0
+    s = bodies.body_summary()
+    for r in s["per_robot"]:
+        print(f"robot {r['robot']}: {r['answered']:,} DRIVE(s) in time, {r['missed']:,} missed (watchdog stop), "
+              f"{r['late']:,} late, {r['bad_readings']:,} reading(s) not sent, {r['refused']:,} frame(s) refused")
+    for fault in result.faults:
+        print(fault.line(), file=sys.stderr)
+    f = result.summary()["final"]
+    same = ("the in-process run's (lcn run, same scenario and seed)" if s["missed"] == 0 else
+            f"NOT the in-process run's: {s['missed']:,} DRIVE(s) missed")
+    print(f"lcn sim-robot: {sc.robots} robots x {sc.ticks:,} ticks in {wall:.1f} s ({s['hold_rounds']} hold round(s) "
+          f"at tick 0); final: {f['clusters']} cluster(s), LCN ratio {f['lcn_ratio']:.3f}; trace_sha256 "
+          f"{result.trace_sha256}: {same}", flush=True)
+    return 0 if s["missed"] == 0 else 1
