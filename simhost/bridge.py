@@ -14,7 +14,8 @@ Per tick it counts (`BridgeStats`): SYNCs answered, late (the answer went out mo
 (not stepped twice), skipped ticks (the robot's SYNC jumped ahead), restarts (it went back),
 malformed frames (LinkHal's and the transport's), link errors (failed sends), response times.
 `on_tick(TickView)` hears every SYNC (the dry run prints it, the CLI draws its progress).
-`dry_run`: the controller steps and its DRIVE is shown, nothing is sent.
+`dry_run`: the controller steps and its DRIVE is shown, nothing is sent (the summary says
+"stepped, none answered", and counts no late answers: there were none).
 
 The run ends (`stats.end`) after `ticks` answers ("ticks"), when the robot stays silent
 `wait_s` before its first frame or `silence_s` after one ("silent"), or when the transport
@@ -111,6 +112,7 @@ class BridgeStats:
     frames_in: int = 0
     frames_out: int = 0
     not_sent: int = 0  # DRIVEs a dry run did not send
+    dry_run: bool = False  # `answered` then counts the ticks stepped: nothing was sent
     first_tick: int = -1
     last_tick: int = -1
     response_ms_sum: float = 0.0
@@ -129,14 +131,20 @@ class BridgeStats:
         mean = self.response_ms_sum / self.answered if self.answered else 0.0
         rate = f" ({self.answered / self.wall_s:,.0f} ticks/s)" if self.wall_s > 0 and self.answered else ""
         ticks = f", ticks {self.first_tick}..{self.last_tick}" if self.first_tick >= 0 else ""
-        sent = f"{self.frames_out:,} out" if not self.not_sent else f"0 out (dry run: {self.not_sent:,} DRIVE(s) not sent)"
-        return (f"{self.answered:,} tick(s) answered in {self.wall_s:.1f} s{rate}{ticks}; response mean {mean:.2f} ms, "
-                f"max {self.response_ms_max:.2f} ms; {self.late} late (> {deadline_ms:g} ms), {self.incomplete} "
+        sent = f"{self.frames_out:,} out" if not self.dry_run else f"0 out (dry run: {self.not_sent:,} DRIVE(s) not sent)"
+        if self.dry_run:  # nothing went back: "answered" would be a claim the robot cannot confirm
+            head = (f"{self.answered:,} tick(s) stepped, none answered (dry run) in {self.wall_s:.1f} s{rate}{ticks}; "
+                    f"step mean {mean:.2f} ms, max {self.response_ms_max:.2f} ms; ")
+        else:
+            head = (f"{self.answered:,} tick(s) answered in {self.wall_s:.1f} s{rate}{ticks}; response mean {mean:.2f} "
+                    f"ms, max {self.response_ms_max:.2f} ms; {self.late} late (> {deadline_ms:g} ms), ")
+        return (f"{head}{self.incomplete} "
                 f"incomplete, {self.repeated} repeated SYNC(s), {self.skipped} skipped, {self.restarts} restart(s), "
                 f"{self.malformed} malformed frame(s), {self.link_errors} link error(s), {self.faults} fault(s); "
                 f"frames {self.frames_in:,} in, {sent}" + (
+                    # Only when none of ours were answered: on a shared bus other robots stream too.
                     f"; readings for other node id(s) {', '.join(str(k) for k in sorted(self.other_nodes))} came "
-                    "(is --robot-id the robot's node id?)" if self.other_nodes else ""))
+                    "(is --robot-id the robot's node id?)" if self.other_nodes and not self.answered else ""))
 
 
 class Bridge:
@@ -159,7 +167,7 @@ class Bridge:
         self.deadline_s = float(deadline_s)
         self.dry_run = dry_run
         self.on_tick = on_tick
-        self.stats = BridgeStats()
+        self.stats = BridgeStats(dry_run=dry_run)
         self._fail_since: float | None = None
         self._id_drive = wire.can_id(wire.DRIVE, robot_id)
         self.runner = NodeRunner(robot_id, sc.controller, self._transmit)

@@ -82,6 +82,7 @@ class NodeRunner:
         self.controller_name = controller
         self.faults: list[str] = []
         self._send = send
+        self.local_resets = 0
         self._last_boot_hb = time.monotonic()
         self.node = Node(node_id, controller.encode("ascii"), self._transmit, self._boot_controller,
                          neighbor_capacity=neighbor_capacity, store_capacity=store_capacity,
@@ -104,7 +105,22 @@ class NodeRunner:
         return bool(self.node.stopped)
 
     def reset(self) -> None:
+        """Back to power-on here (not on the plant's word): counted apart from the plant's resets."""
+        self.local_resets += 1
         self.node.reset()
+
+    @property
+    def plant_resets(self) -> int:
+        """NMT resets from the plant: one at the start of every run the node joins, one more each time
+        it was configured again (it came back after a cut or a restart)."""
+        return self.node.boots - 1 - self.local_resets  # boots = power-on + every reset
+
+    def boots_line(self) -> str:
+        """`1 power-on + 1 reset by the plant (one per run, at its start)`: why a node booted more than once."""
+        p, k = self.plant_resets, self.local_resets
+        why = " (one per run, at its start; more: it was configured again after a cut or restart)" if p else ""
+        here = f" + {k} reset(s) between runs (--stay)" if k else ""
+        return f"1 power-on + {p} reset(s) by the plant{why}{here}"
 
     def handle(self, can_id: int, data: bytes) -> None:
         self.node.handle(can_id, data, len(data))

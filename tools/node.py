@@ -92,13 +92,12 @@ def main(args: argparse.Namespace) -> int:
             if not args.stay or not all(n.stopped for n in group.nodes.values()):
                 break
             for n in group.nodes.values():
-                n.stopped = False
-                n.reset()
+                n.reset()  # (clears the stop too; NodeRunner.stopped has no setter)
     finally:
         bus.close()
     for nid, n in sorted(group.nodes.items()):
         how = "stopped by the plant" if n.stopped else "gave up (--timeout)"
         print(f"node {nid}: {n.steps:,} steps, {n.incomplete} SYNC(s) with a reading missing, {n.repeated_syncs} "
-              f"repeated SYNC(s), {n.hal.bad_frames} malformed frame(s), {n.boots} boot(s), "
+              f"repeated SYNC(s), {n.hal.bad_frames} malformed frame(s), {n.boots_line()}, "
               f"{len(n.faults)} fault(s); {how}")
     return 0 if all(n.stopped for n in group.nodes.values()) else 1
