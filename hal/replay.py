@@ -232,9 +232,11 @@ class Recording:
         n_name = head[4]
         if self.robots < 0 or self.ticks < 0:
             raise ValueError("damaged recording: header says %d robots x %d ticks" % (self.robots, self.ticks))
-        if n_name < 1 or n_name > NAME_WORDS_MAX or 6 + n_name > words:
-            raise ValueError("damaged recording: controller name of %d characters (1..%d that fit in the file)"
-                             % (n_name, NAME_WORDS_MAX))
+        if n_name < 1 or n_name > NAME_WORDS_MAX:
+            raise ValueError("damaged recording: controller name of %d characters (1..%d)" % (n_name, NAME_WORDS_MAX))
+        if 6 + n_name > words:
+            raise ValueError("damaged recording: its controller name does not fit in the file's %d words (truncated?)"
+                             % words)
         name = zeros("i", n_name)
         f.readinto(name)
         for c in name:
@@ -244,8 +246,11 @@ class Recording:
         count = zeros("i", 1)
         f.readinto(count)
         used = 6 + n_name
-        if count[0] < 0 or count[0] > PARAMS_MAX or used + count[0] > words:
-            raise ValueError("damaged recording: %d parameters (0..%d that fit in the file)" % (count[0], PARAMS_MAX))
+        if count[0] < 0 or count[0] > PARAMS_MAX:
+            raise ValueError("damaged recording: %d parameters (0..%d)" % (count[0], PARAMS_MAX))
+        if used + count[0] > words:
+            raise ValueError("damaged recording: its %d parameters do not fit in the file's %d words (truncated?)"
+                             % (count[0], words))
         self.params = zeros("i", count[0])
         f.readinto(self.params)
         used += count[0]

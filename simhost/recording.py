@@ -43,6 +43,36 @@ def iter_events(words) -> "Iterator[tuple[int, int, list[int]]]":
         p += 1 + k
 
 
+def check_stream(words, robot: int, ticks: int) -> None:
+    """Check robot `robot`'s stream as a recording writes it: known event codes, each whole, counts
+    in range, TICK 0, 1, 2, ... and at most `ticks` of them (the header's); ValueError "damaged
+    recording: ..." in one line otherwise. A replay of a stream that passes this can only stop on
+    the firmware's own divergence, never on a cut or damaged file."""
+    p, n = 0, len(words)
+    seen = 0
+    while p < n:
+        code = words[p]
+        if code in _FIXED:
+            k = _FIXED[code]
+        elif code in _COUNTED:
+            k = 1 + (words[p + 1] if p + 1 < n else 0)
+            if p + 1 < n and not 0 <= words[p + 1] <= 0xFFFF:
+                raise ValueError(f"damaged recording: robot {robot}'s stream: event at word {p} counts "
+                                 f"{words[p + 1]} values")
+        else:
+            raise ValueError(f"damaged recording: robot {robot}'s stream: word {p} ({code}) is no event code")
+        if p + 1 + k > n:
+            raise ValueError(f"damaged recording: robot {robot}'s stream ends inside its last event (truncated?)")
+        if code == EV_TICK:
+            if words[p + 1] != seen:
+                raise ValueError(f"damaged recording: robot {robot}'s stream: tick {words[p + 1]} where tick {seen} "
+                                 "was due")
+            seen += 1
+        p += 1 + k
+    if seen > ticks:  # (fewer is a robot whose firmware faulted: the simulator stopped stepping it)
+        raise ValueError(f"damaged recording: robot {robot}'s stream holds {seen} ticks, the header says {ticks}")
+
+
 class RecordingSimHal(SimHal):
     """A SimHal that records its traffic into `events` (a list of ints)."""
 

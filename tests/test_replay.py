@@ -96,3 +96,54 @@ def test_lcn_replay_in_cpython_reports_all_equal(tmp_path, capsys):
     bad.write_bytes(b"nope" * 10)
     assert lcn(["replay", str(bad)]) == 2
     assert "bad magic" in capsys.readouterr().err
+
+
+def _damaged_copy(path, tmp_path, name: str, change) -> str:
+    """A copy of the recording at `path` with `change(words, rec)` applied to its int32 words."""
+    data = array("i")
+    data.frombytes(path.read_bytes())
+    with open(path, "rb") as f:
+        change(data, Recording(f))
+    out = tmp_path / name
+    out.write_bytes(data.tobytes())
+    return str(out)
+
+
+def _one_line(capsys) -> str:
+    out, err = capsys.readouterr()
+    assert out == "" and "Traceback" not in err and len(err.splitlines()) == 1, err
+    return err.strip()
+
+
+def test_a_damaged_stream_is_a_damaged_file_in_one_line_and_exit_2_never_a_divergence(tmp_path, capsys):
+    _, path = record(tmp_path, "hrsf-hardcoded", 40)
+
+    def no_code(words, rec):  # robot 2's first event code overwritten
+        words[rec.offsets[2]] = 99
+
+    def wrong_tick(words, rec):  # robot 1's first TICK says 7
+        words[rec.offsets[1] + 1] = 7
+
+    def cut_inside(words, rec):  # robot 7's stream declared one word short: its last event is cut
+        words[5 + words[4] + 1 + words[5 + words[4]] + rec.robots + 7] -= 1
+
+    for name, change, words in (("code.lcnr", no_code, "robot 2's stream: word 0 (99) is no event code"),
+                                ("tick.lcnr", wrong_tick, "robot 1's stream: tick 7 where tick 0 was due"),
+                                ("cut.lcnr", cut_inside, "robot 7's stream ends inside its last event")):
+        bad = _damaged_copy(path, tmp_path, name, change)
+        for extra in (["--cpython"], []):  # the check comes before either replay
+            assert lcn(["replay", bad, *extra]) == 2
+            line = _one_line(capsys)
+            assert line.startswith(f"lcn replay: error: {bad}: damaged recording: ") and words in line, line
+            assert "diverged" not in line
+
+
+def test_a_truncated_file_is_a_damaged_file_in_one_line_and_exit_2(tmp_path, capsys):
+    _, path = record(tmp_path, "hrsf-hardcoded", 40)
+    data = path.read_bytes()
+    for cut in (len(data) - 4, len(data) // 2, 100):
+        bad = tmp_path / f"cut-{cut}.lcnr"
+        bad.write_bytes(data[:cut])
+        assert lcn(["replay", str(bad), "--cpython"]) == 2
+        line = _one_line(capsys)
+        assert "damaged recording" in line and "(truncated?)" in line and "diverged" not in line, line

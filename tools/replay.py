@@ -8,7 +8,10 @@ Every robot's firmware is rebuilt from the recording's header (controller, Param
 recorded readings through hal.replay.ReplayHal; each drive(), led() and store_write() must equal
 the recorded one. Under MicroPython every step() runs inside micropython.heap_lock(), so a step
 that allocates fails with its robot and tick. Prints one line per robot and a summary; exit 0 when
-every robot replayed equal, 1 when one diverged or allocated.
+every robot replayed equal, 1 when one diverged or allocated; 2 (one line) when the file is
+missing, not a recording, or damaged: the header's counts and every robot's stream (known
+events, each whole, ticks 0..T-1) are checked before anything is replayed, so a cut or damaged
+file is never reported as a divergence.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -23,6 +26,7 @@ from firmware import CONTROLLERS
 from firmware.params import Params
 from hal.errors import LcnError
 from hal.replay import EVENT_NAMES, Recording, ReplayHal
+from simhost.recording import check_stream
 from tools.mprun import REPLAY_MAIN, compile_mpy, run_script
 
 
@@ -42,6 +46,8 @@ def _header(path: Path) -> tuple[str, int, int]:
         try:
             rec = Recording(f)
             rec.apply_params(Params(), Params.FIELDS)
+            for k in range(rec.robots):  # a damaged stream is said here, not replayed as a divergence
+                check_stream(rec.stream(k), k, rec.ticks)
         except (ValueError, OSError, EOFError) as exc:
             raise ReplayError(f"{path}: {exc}") from exc
     if rec.controller not in CONTROLLERS:
@@ -102,7 +108,8 @@ def main(args: argparse.Namespace) -> int:
     for r in results:
         if r["mismatch"] != "0" or r["done"] != "1":
             what = EVENT_NAMES[int(r["code"])] if r["mismatch"] != "0" else "the end of the recording"
-            failures.append(f"robot {r['robot']}: diverged at tick {r['tick']}, after {r['call']} actuator calls "
+            when = "at boot (constructing the controller)" if int(r["tick"]) < 0 else f"at tick {r['tick']}"
+            failures.append(f"robot {r['robot']}: diverged {when}, after {r['call']} actuator calls "
                             f"(expected {what})")
         else:
             print(f"robot {r['robot']}: {r['ticks']} ticks, {r['calls']} calls equal")
