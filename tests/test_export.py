@@ -205,7 +205,13 @@ int main(void) {
 
 def test_c_report_and_no_floats_in_the_codec(c_bundle):
     out, printed = c_bundle
-    assert "size report: hrsf-rl, c" in printed
+    assert "size report: hrsf-rl, c (the C bundle: tables, parameters and CAN codec, not the controller)" in printed
+    # It says what the bundle holds and that the controller is not in it: "fits" is the bundle's.
+    report = printed[printed.index("size report: hrsf-rl, c"):]
+    assert "C bundle fits" in report and "\n  holds: the lookup tables (LENS, EXP, ATAN)" in report
+    assert "CAN codec" in report and "\n  not in it: the controller itself: hrsf-rl's step()" in report
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["size"]["not_in_it"].startswith("the controller itself")
     # Packing, unpacking and the raw range checks are integers only. cantools (since its PR #783)
     # also emits a `*_is_in_phys_range(double)` check per signal whatever floating_point_numbers
     # says; nothing else calls them, so a linker with --gc-sections drops them.

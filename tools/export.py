@@ -87,6 +87,8 @@ class Sizes:
     ram_how: str
     needs_micropython: bool
     detail: dict[str, int] = field(default_factory=dict)
+    holds: str = ""  # what the bundle's numbers cover, said in the report
+    lacks: str = ""  # what a robot needs on top that they do not cover
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -232,7 +234,10 @@ def export_micropython(name: str, table: QTableFile | None, out: Path) -> tuple[
         flash=flash, ram=ram[0], needs_micropython=True,
         flash_how=f"the bundle's files on the board (.mpy {mpy_bytes:,} B, main.py"
                   f"{', ' + QTABLE_NAME if table is not None else ''}); the MicroPython firmware itself comes on top",
-        ram_how=ram[1], detail={"mpy_bytes": mpy_bytes, **ram[2]})
+        ram_how=ram[1], detail={"mpy_bytes": mpy_bytes, **ram[2]},
+        holds=f"the whole controller: {name} and every hal/ and firmware/ module it imports (.mpy), main.py"
+              f"{', the Q-table' if table is not None else ''}",
+        lacks="the MicroPython firmware of the board")
 
 
 def measure_heap(name: str, modules: list[str], out: Path, has_table: bool) -> tuple[int, str, dict[str, int]]:
@@ -386,6 +391,10 @@ def export_c(name: str, table: QTableFile | None, out: Path, source: str) -> tup
     const_bytes = 2 * (len(_tables.LENS) + len(_tables.EXP) + len(_tables.ATAN)) + 4 * len(Params.FIELDS)
     const_bytes += 2 * len(table.values) if table is not None else 0
     state = estimate_state_bytes(name, None)
+    holds = ("the lookup tables (LENS, EXP, ATAN), the parameters" + (", the Q-table" if table is not None else "")
+             + " and the CAN codec of hal/lcn.dbc, as const arrays and functions")
+    lacks = (f"the controller itself: {name}'s step() exists in Python only (firmware/), so the numbers are what a C "
+             "port would build on, not a controller that runs; its code comes on top, its state is estimated")
     objects = object_sizes(out, ["lcn_tables.c", "lcn_can.c"])
     if objects is None:
         return written, Sizes(
@@ -393,7 +402,7 @@ def export_c(name: str, table: QTableFile | None, out: Path, source: str) -> tup
             flash_how="the const arrays' bytes only (gcc or size is missing: the codec is not counted); "
                       "a C port of the controller itself comes on top",
             ram_how=f"the controller's state in a C port, {state:,} B (controller.nbytes(), estimated)",
-            detail={"const_bytes": const_bytes, "controller_bytes": state})
+            detail={"const_bytes": const_bytes, "controller_bytes": state}, holds=holds, lacks=lacks)
     text, data, bss = objects
     return written, Sizes(
         flash=text + data, ram=data + bss + state, needs_micropython=False,
@@ -402,7 +411,8 @@ def export_c(name: str, table: QTableFile | None, out: Path, source: str) -> tup
                   "a C port of the controller itself comes on top",
         ram_how=f"data + bss {data + bss:,} B (the arrays are const: flash) + the controller's state in a C port, "
                 f"{state:,} B (controller.nbytes(), estimated)",
-        detail={"text": text, "data": data, "bss": bss, "const_bytes": const_bytes, "controller_bytes": state})
+        detail={"text": text, "data": data, "bss": bss, "const_bytes": const_bytes, "controller_bytes": state},
+        holds=holds, lacks=lacks)
 
 
 def object_sizes(src_dir: Path, sources: list[str]) -> tuple[int, int, int] | None:
@@ -440,12 +450,21 @@ def fits(board: Board, sizes: Sizes) -> str:
 
 
 def size_report(name: str, target: str, sizes: Sizes) -> str:
-    rows = [("board", "RAM needed / has", "flash needed / has", "fits")]
+    # The C bundle is not the controller: its column says what fits (the bundle), not "the controller fits".
+    bundle_only = not sizes.needs_micropython
+    rows = [("board", "RAM needed / has", "flash needed / has", "C bundle fits" if bundle_only else "fits")]
     for b in BOARDS:
         rows.append((b.name, f"{sizes.ram:,} / {b.ram:,} B", f"{sizes.flash:,} / {b.flash:,} B", fits(b, sizes)))
     widths = [max(len(r[k]) for r in rows) for k in range(3)]
-    lines = [f"size report: {name}, {target}"]
+    title = f"size report: {name}, {target}"
+    if bundle_only:
+        title += " (the C bundle: tables, parameters and CAN codec, not the controller)"
+    lines = [title]
     lines += ["  " + "  ".join(c.ljust(w) for c, w in zip(r[:3], widths)) + "  " + r[3] for r in rows]
+    if sizes.holds:
+        lines.append(f"  holds: {sizes.holds}")
+    if sizes.lacks:
+        lines.append(f"  not in it: {sizes.lacks}")
     lines.append(f"  flash: {sizes.flash_how}")
     lines.append(f"  RAM: {sizes.ram_how}")
     return "\n".join(lines)
@@ -471,7 +490,7 @@ def write_manifest(out: Path, name: str, target: str, table: QTableFile | None, 
         "files": [{"path": p.relative_to(out).as_posix(), "bytes": p.stat().st_size,
                    "sha256": hashlib.sha256(p.read_bytes()).hexdigest()} for p in files],
         "size": {"flash_bytes": sizes.flash, "ram_bytes": sizes.ram, "flash": sizes.flash_how,
-                 "ram": sizes.ram_how, **sizes.detail,
+                 "ram": sizes.ram_how, "holds": sizes.holds, "not_in_it": sizes.lacks, **sizes.detail,
                  "boards": {b.name: {"ram": b.ram, "flash": b.flash, "fits": fits(b, sizes)} for b in BOARDS}},
     }
     if target == "micropython":
