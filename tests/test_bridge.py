@@ -1,7 +1,9 @@
 """`lcn bridge`: the laptop drives simulated robots (simhost.sim_robot: the world behind the reference
 body loop hal.ports.remote) over a pty, a socket:// line, python-can's virtual bus and the
-socketcand hub, and their trajectories are the in-process run's bit for bit; --dry-run prints the
-simulator's readings and sends nothing; a silent robot, a cut line and bad options end in one line."""
+socketcand hub, and their trajectories are the in-process run's bit for bit; the README's laptop
+walk-through (lcn serial-pair or lcn can-hub, lcn sim-robot, lcn bridge as processes) gives the
+in-process trace_sha256; --dry-run prints the simulator's readings and sends nothing; a silent
+robot, a cut line and bad options end in one line."""
 
 from __future__ import annotations
 
@@ -196,6 +198,129 @@ def test_lcn_bridge_processes_on_the_socketcand_hub_give_the_in_process_trace(pr
     assert_same_run(sc, got)
 
 
+# -- the README's laptop walk-through: lcn serial-pair / lcn can-hub + lcn sim-robot + lcn bridge ------
+
+
+def lcn_proc(procs: list, *args: str) -> subprocess.Popen:
+    p = subprocess.Popen([sys.executable, "-m", "tools.cli", *args], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    procs.append(p)
+    return p
+
+
+def served_at(p: subprocess.Popen, prefix: str) -> str:
+    """The first stdout line of a serving process (serial-pair, can-hub): it is listening then."""
+    line = p.stdout.readline()
+    assert line.startswith(prefix), line + p.stderr.read()
+    return line
+
+
+def check_walk_through(sim_robot: subprocess.Popen, bridges: list[subprocess.Popen], sc, ticks: int,
+                       ids: list[int]) -> None:
+    """Every bridge answered every tick, every body got every DRIVE, and the run is the in-process one."""
+    for b in bridges:
+        out, err = b.communicate(timeout=120)
+        assert b.returncode == 0, out + err
+        last = out.splitlines()[-1]
+        assert f"{ticks} tick(s) answered" in last and f"ticks 0..{ticks - 1}" in last, last
+        assert "0 incomplete" in last and "0 malformed" in last and "other node id" not in last, last
+    out, err = sim_robot.communicate(timeout=120)
+    assert sim_robot.returncode == 0, out + err
+    lines = out.splitlines()
+    assert lines[0].startswith(f"lcn sim-robot: {sc.robots} robots of {sc.controller}, seed {sc.seed}"), lines[0]
+    for k in ids:
+        assert f"robot {k}: {ticks:,} DRIVE(s) in time, 0 missed (watchdog stop)" in out, out
+    expected = Simulation(sc, stores=table(sc.controller) or None).run(record_every=50).trace_sha256
+    assert lines[-1].endswith(f"trace_sha256 {expected}: the in-process run's (lcn run, same scenario and seed)"), \
+        lines[-1]
+    assert "Traceback" not in err
+
+
+def test_readme_walk_through_serial_pair_sim_robot_and_bridge_give_the_in_process_run(procs):
+    """As the README's bridge section says: a null modem, one simulated robot body at one end (robot 1
+    of eight, the other seven simulated in process), lcn bridge at the other."""
+    ticks = 300
+    sc = scenario("hrsf-hardcoded", robots=8, ticks=ticks)
+    pair = lcn_proc(procs, "serial-pair", "--port", "0")
+    url = served_at(pair, "lcn serial-pair: null modem on ").split()[5].rstrip(":")
+    assert url.startswith("socket://127.0.0.1:"), url
+    body = lcn_proc(procs, "sim-robot", "--ticks", str(ticks), "--serial-port", url)
+    bridge = lcn_proc(procs, "bridge", "--controller", "hrsf-hardcoded", "--robot-id", "1", "--ticks", str(ticks),
+                      "--serial-port", url)
+    check_walk_through(body, [bridge], sc, ticks, [1])
+    pair.terminate()
+    out, _ = pair.communicate(timeout=30)
+    assert pair.returncode == 0 and "2 connection(s)" in out.splitlines()[-1], out
+
+
+@pytest.mark.slow  # five processes (a hub, a body, three bridges): 2.5 s on a quiet machine, far more under load
+def test_readme_walk_through_can_hub_sim_robot_and_bridges_give_the_in_process_run(procs):
+    """The CAN variant: lcn can-hub, three bodies of an eight-robot hrsf-rl swarm on it, one lcn bridge each."""
+    ticks = 300
+    sc = scenario("hrsf-rl", robots=8, ticks=ticks)
+    qt = str(TABLES["hrsf-rl"])
+    hub = lcn_proc(procs, "can-hub", "--port", "0")
+    port = served_at(hub, "lcn can-hub: socketcand hub on 127.0.0.1:").split("127.0.0.1:")[1].split()[0]
+    can = ("--can-interface", "socketcand", "--can-option", f"port={port}")
+    body = lcn_proc(procs, "sim-robot", "--controller", "hrsf-rl", "--qtable", qt, "--ticks", str(ticks),
+                    "--robot-id", "1-3", *can)
+    bridges = [lcn_proc(procs, "bridge", "--controller", "hrsf-rl", "--qtable", qt, "--robot-id", str(k),
+                        "--ticks", str(ticks), *can) for k in (1, 2, 3)]
+    check_walk_through(body, bridges, sc, ticks, [1, 2, 3])
+
+
+def test_sim_robot_bad_options_are_one_line_and_exit_2(capsys):
+    for args, words in (
+        (["--ticks", "10"], "--serial-port URL"),
+        (["--serial-port", "loop://", "--can-interface", "virtual"], "not both"),
+        (["--robot-id", "1-2", "--serial-port", "loop://"], "1 --serial-port(s) for 2 robot id(s)"),
+        (["--robot-id", "9", "--serial-port", "loop://"], "the swarm has 8 robot(s)"),
+        (["--robot-id", "x", "--can-interface", "virtual"], "--robot-id 'x'"),
+        (["--serial-port", "loop://", "--can-bitrate", "5"], "--can-bitrate is a CAN option"),
+        (["--can-interface", "virtual", "--baud", "9600"], "--baud is a serial-line option"),
+        (["--serial-port", "loop://", "--deadline-ms", "0"], "--deadline-ms"),
+        (["--serial-port", "loop://", "--qtable", "tables/hrsf-rl/hrsf-rl.qt"], "--qtable needs a learning"),
+        (["--serial-port", "/dev/no-such-robot"], "/dev/no-such-robot"),
+    ):
+        rc = cli.main(["sim-robot", *args])
+        out, err = capsys.readouterr()
+        assert rc == 2 and out == "", (args, out, err)
+        line = one_line(err)
+        assert line.startswith("lcn sim-robot: error: ") and words in line, line
+
+
+def test_sim_robot_gives_up_in_one_line_when_no_brain_answers(capsys):
+    rc = cli.main(["sim-robot", "--ticks", "5", "--robots", "2", "--can-interface", "virtual", "--hold-timeout", "0.5",
+                   "--quiet"])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == ""
+    assert one_line(err) == "lcn sim-robot: error: sim bodies: no DRIVE from the brain(s) of robot(s) [1] in 0.5 s"
+
+
+def test_bodies_with_the_others_in_process_give_the_in_process_run():
+    """SimBodies(remote=...): robots 2 and 4 behind bridges, the rest simulated here: the same run."""
+    sc = scenario("lrsf-rl", robots=5, ticks=200)
+    ch = f"bridge-{uuid.uuid4().hex}"
+    store = table(sc.controller)
+    bridges = [Bridge(open_can("virtual", ch), sc, k, store, deadline_s=5.0) for k in (2, 4)]
+    threads = [threading.Thread(target=b.run, kwargs={"ticks": sc.ticks, "wait_s": 30.0, "silence_s": 30.0},
+                                daemon=True) for b in bridges]
+    for th in threads:
+        th.start()
+    bodies = SimBodies(sc, [TransportLink(open_can("virtual", ch))], shared=True, remote=[1, 3], stores=store)
+    try:
+        got = bodies.run(record_every=50)
+    finally:
+        for th in threads:
+            th.join(30)
+        bodies.close()
+        for b in bridges:
+            b.transport.close()
+    assert_same_run(sc, got)
+    assert [r["robot"] for r in bodies.body_summary()["per_robot"]] == [2, 4]
+    assert all(b.stats.answered == sc.ticks for b in bridges)
+
+
 # -- dry run ----------------------------------------------------------------------------------
 
 
@@ -249,7 +374,9 @@ def test_dry_run_prints_the_simulators_readings_and_sends_nothing(procs):
     assert t0[0] == 0 and (t0[2]["v"], t0[2]["w"], t0[2]["led"]) == (sim.cmd_v[0], sim.cmd_w[0], sim.cmd_led[0])
     assert bodies.loops[0].link.decoder.frames == 0  # nothing came back to the robot
     assert bodies.body_summary()["missed"] == 20  # its watchdog stopped it every tick
-    assert "0 out (dry run: 20 DRIVE(s) not sent)" in out.splitlines()[-1]
+    last = out.splitlines()[-1]
+    assert "0 out (dry run: 20 DRIVE(s) not sent)" in last
+    assert "20 tick(s) stepped, none answered (dry run)" in last and "answered in" not in last, last
 
 
 # -- a silent robot, a cut line, bad options ----------------------------------------------------
@@ -342,3 +469,20 @@ def test_a_table_for_another_controller_is_refused_in_one_line(capsys):
                    "--qtable", str(TABLES["hrsf-rl"])])
     _, err = capsys.readouterr()
     assert rc == 2 and "hrsf-rl" in one_line(err)
+
+
+def test_a_node_says_why_it_booted_more_than_once():
+    """`lcn node` prints boots as power-on + the plant's resets (the plant resets every node at the start
+    of a run), not a bare "2 boot(s)"."""
+    from hal import wire
+    from simhost.node import NodeRunner
+
+    runner = NodeRunner(1, "hrsf-hardcoded", lambda can_id, data: None)
+    assert runner.boots_line() == "1 power-on + 0 reset(s) by the plant"
+    buf = bytearray(8)
+    n = wire.encode(wire.M_NMT, [wire.NMT_RESET_NODE, 0], buf)
+    runner.handle(wire.can_id(wire.NMT, 0), bytes(buf[:n]))  # what a plant sends first
+    assert runner.boots == 2 and runner.plant_resets == 1
+    assert runner.boots_line().startswith("1 power-on + 1 reset(s) by the plant (one per run, at its start")
+    runner.reset()  # lcn node --stay, between two runs
+    assert runner.boots_line().endswith(" + 1 reset(s) between runs (--stay)")
