@@ -14,8 +14,9 @@ the loop a physical robot runs (simhost.sim_robot), and streams its readings to 
 bridge` at the other end of the line. The other robots run their firmware here, as `lcn run` does.
 Over a serial line each body needs a line of its own (`--serial-port URL` once per id, in order);
 on a CAN bus (`--can-interface`, `--can-channel`, ... as for `lcn run --host can`) they share it.
-The world holds at tick 0 until every brain has answered once (`--hold-timeout`), then steps once
-every body has its DRIVE or `--deadline-ms` passed (a body without one stops: its watchdog).
+The world holds at tick 0 until every brain has answered once (`--hold-ms`, `--hold-timeout`;
+`--hold-ms 0` streams from the start, for a `lcn bridge --dry-run`), then steps once every body has
+its DRIVE or `--deadline-ms` passed (a body without one stops: its watchdog).
 
 It prints a start line and, at the end, one line per body and one line with the run's
 `trace_sha256`: with no DRIVE missed, the same as `lcn run` writes into summary.json for the
@@ -61,6 +62,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="how long a tick waits for every DRIVE before a body stops on its watchdog (default 1000)")
     p.add_argument("--hold-timeout", type=float, default=60.0, metavar="S",
                    help="give up when the brains have not all answered S seconds after the start (default 60)")
+    p.add_argument("--hold-ms", type=int, default=250, metavar="MS",
+                   help="until every brain has answered, send tick 0 again every MS (default 250); 0: no hold, "
+                        "stream from the start (for lcn bridge --dry-run, which never answers)")
     p.add_argument("--quiet", action="store_true", help="no progress line, only errors and the summary")
     g = p.add_argument_group("serial line (pyserial)")
     g.add_argument("--serial-port", action="append", default=[], metavar="URL",
@@ -94,6 +98,8 @@ def resolve(args: argparse.Namespace) -> tuple[Scenario, list[int]]:
         raise InitError(f"--ticks must be at least 1, got {args.ticks}")
     check_range("command line", "--deadline-ms", args.deadline_ms, 0.0, 3_600_000.0, ends="(]", unit=" ms",
                 what="how long a tick waits")
+    if not 0 <= args.hold_ms <= 60_000:
+        raise InitError(f"--hold-ms must be 0..60000 (0: no hold), got {args.hold_ms}")
     check_range("command line", "--hold-timeout", args.hold_timeout, 0.0, 3600.0, ends="(]", unit=" s",
                 what="how long to wait for the brains")
     sc = load_scenario(args.scenario).with_overrides(controller=args.controller, robots=args.robots, seed=args.seed,
@@ -125,7 +131,7 @@ def main(args: argparse.Namespace) -> int:
             links.append(TransportLink(bus))
             where = bus.name
         bodies = SimBodies(sc, links, shared=not args.serial_port, remote=remote,
-                           deadline_ms=max(1, round(args.deadline_ms)), hold_timeout_s=args.hold_timeout,
+                           deadline_ms=max(1, round(args.deadline_ms)), hold_ms=args.hold_ms, hold_timeout_s=args.hold_timeout,
                            stores=stores)
     except BaseException:
         for link in links:
@@ -133,11 +139,12 @@ def main(args: argparse.Namespace) -> int:
         raise
     here = [k for k in range(sc.robots) if k not in remote]
     others = f"robot(s) {_ids(here)} run here" if here else "none runs here"
-    brains = " ".join(f"--robot-id {k + 1}" for k in remote[:3]) + (" ..." if len(remote) > 3 else "")
+    brains = f"--robot-id {remote[0] + 1}" if len(remote) == 1 else f"--robot-id K for each K of {_ids(remote)}"
+    hold = "holding at tick 0 until their brains answer" if args.hold_ms else "streaming from tick 0 (no hold)"
     if not args.quiet:
-        print(f"lcn sim-robot: {sc.robots} robots of {sc.controller}, seed {sc.seed}, {sc.ticks:,} ticks; robot(s) "
-              f"{_ids(remote)} are bodies on {where}, {others}; holding at tick 0 until their brains answer (lcn bridge "
-              f"--controller {sc.controller} {brains} ...)", flush=True)
+        print(f"lcn sim-robot: {sc.robots} robots of {sc.controller}, seed {sc.seed}, {sc.ticks:,} ticks; bodies: "
+              f"robot(s) {_ids(remote)} on {where}; {others}; {hold} (lcn bridge --controller {sc.controller} "
+              f"{brains} and this link)", flush=True)
     bar = ProgressBar(sc.ticks, "sim-robot", unit="ticks", enabled=None if not args.quiet else False)
     t0 = time.monotonic()
     try:
