@@ -263,9 +263,10 @@ class SimBodies(Simulation):
                 for loop in loops:
                     loop.repeats += not loop.got
                 if time.monotonic() > t_end:
-                    silent = [loop.node_id for loop in loops if not loop.got]
+                    silent = ", ".join(str(loop.node_id) for loop in loops if not loop.got)
                     raise LinkTimeout(f"sim bodies: no DRIVE from the brain(s) of robot(s) {silent} in "
-                                      f"{self.hold_timeout_s:g} s")
+                                      f"{self.hold_timeout_s:g} s: is each one started, with its robot id, on the "
+                                      "same line or bus?")
             self.holding = False
         else:
             self._send_round()

@@ -81,14 +81,16 @@ def finish(procs: list, bodies: SimBodies) -> list[tuple[str, str]]:
 # -- in process: Bridge objects in threads ------------------------------------------------------
 
 
-def run_with_threads(sc, bridge_transports, links, shared: bool):
+def run_with_threads(sc, bridge_transports, links, shared: bool, remote: list[int] | None = None):
+    """Bridges (robot ids: `remote` + 1, default every robot) in threads, the bodies here."""
     store = table(sc.controller)
-    bridges = [Bridge(t, sc, k + 1, store, deadline_s=5.0) for k, t in enumerate(bridge_transports)]
+    ids = [k + 1 for k in (remote if remote is not None else range(len(bridge_transports)))]
+    bridges = [Bridge(t, sc, k, store, deadline_s=5.0) for k, t in zip(ids, bridge_transports)]
     threads = [threading.Thread(target=b.run, kwargs={"ticks": sc.ticks, "wait_s": 30.0, "silence_s": 30.0},
                                 daemon=True) for b in bridges]
     for th in threads:
         th.start()
-    bodies = SimBodies(sc, links, shared=shared, stores=store or None)
+    bodies = SimBodies(sc, links, shared=shared, remote=remote, stores=store or None)
     try:
         result = bodies.run(record_every=50)
     finally:
@@ -294,28 +296,16 @@ def test_sim_robot_gives_up_in_one_line_when_no_brain_answers(capsys):
                    "--quiet"])
     out, err = capsys.readouterr()
     assert rc == 2 and out == ""
-    assert one_line(err) == "lcn sim-robot: error: sim bodies: no DRIVE from the brain(s) of robot(s) [1] in 0.5 s"
+    assert one_line(err) == ("lcn sim-robot: error: sim bodies: no DRIVE from the brain(s) of robot(s) 1 in 0.5 s: "
+                             "is each one started, with its robot id, on the same line or bus?")
 
 
 def test_bodies_with_the_others_in_process_give_the_in_process_run():
     """SimBodies(remote=...): robots 2 and 4 behind bridges, the rest simulated here: the same run."""
     sc = scenario("lrsf-rl", robots=5, ticks=200)
     ch = f"bridge-{uuid.uuid4().hex}"
-    store = table(sc.controller)
-    bridges = [Bridge(open_can("virtual", ch), sc, k, store, deadline_s=5.0) for k in (2, 4)]
-    threads = [threading.Thread(target=b.run, kwargs={"ticks": sc.ticks, "wait_s": 30.0, "silence_s": 30.0},
-                                daemon=True) for b in bridges]
-    for th in threads:
-        th.start()
-    bodies = SimBodies(sc, [TransportLink(open_can("virtual", ch))], shared=True, remote=[1, 3], stores=store)
-    try:
-        got = bodies.run(record_every=50)
-    finally:
-        for th in threads:
-            th.join(30)
-        bodies.close()
-        for b in bridges:
-            b.transport.close()
+    bodies, bridges, got = run_with_threads(sc, [open_can("virtual", ch) for _ in range(2)],
+                                            [TransportLink(open_can("virtual", ch))], shared=True, remote=[1, 3])
     assert_same_run(sc, got)
     assert [r["robot"] for r in bodies.body_summary()["per_robot"]] == [2, 4]
     assert all(b.stats.answered == sc.ticks for b in bridges)
