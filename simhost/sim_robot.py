@@ -193,7 +193,7 @@ class SimBodies(Simulation):
         if not remote or not 0 <= remote[0] <= remote[-1] < n:
             raise InitError(f"sim bodies: the remote robots {[k + 1 for k in remote]} are not ids 1..{n} of the swarm")
         self.remote = remote
-        self.local = [k for k in range(n) if k not in set(remote)]
+        self.local = sorted(set(range(n)) - set(remote))
         # Robots with their firmware here boot as in Simulation (every robot gets a HAL and a
         # controller, in robot order; the remote ones' are never stepped).
         super().__init__(scenario, stores=stores, firmware=bool(self.local))

@@ -130,15 +130,14 @@ def main(args: argparse.Namespace) -> int:
             bus = open_bus(args)
             links.append(TransportLink(bus))
             where = bus.name
-        bodies = SimBodies(sc, links, shared=not args.serial_port, remote=remote,
-                           deadline_ms=max(1, round(args.deadline_ms)), hold_ms=args.hold_ms, hold_timeout_s=args.hold_timeout,
-                           stores=stores)
+        bodies = SimBodies(sc, links, shared=not args.serial_port, remote=remote, stores=stores,
+                           deadline_ms=max(1, round(args.deadline_ms)), hold_ms=args.hold_ms,
+                           hold_timeout_s=args.hold_timeout)
     except BaseException:
         for link in links:
             (getattr(link, "stream", None) or link.transport).close()
         raise
-    here = [k for k in range(sc.robots) if k not in remote]
-    others = f"robot(s) {_ids(here)} run here" if here else "none runs here"
+    others = f"robot(s) {_ids(bodies.local)} run here" if bodies.local else "none runs here"
     brains = f"--robot-id {remote[0] + 1}" if len(remote) == 1 else f"--robot-id K for each K of {_ids(remote)}"
     hold = "holding at tick 0 until their brains answer" if args.hold_ms else "streaming from tick 0 (no hold)"
     if not args.quiet:
