@@ -12,7 +12,9 @@ size TR and the arena the controller is tuned for), `--seed` and `--qtable`, and
 complete tick with DRIVE(t). It prints a progress line while it runs (stderr, on a terminal)
 and one summary line at the end: ticks answered, response times, late / incomplete / repeated /
 skipped ticks, malformed frames, link errors. `--dry-run` prints every tick's decoded readings
-and the command it would send, and sends nothing.
+and the command it would send, and sends nothing (its summary counts ticks stepped, none
+answered). Without a robot, `lcn sim-robot` (tools/sim_robot.py) is one: simulated bodies at the
+other end of `lcn serial-pair` or on `lcn can-hub`.
 
 Exit codes: 0 after `--ticks` answers or Ctrl-C; 1 when the robot fell silent (`--wait` before
 its first frame, `--silence` after) or the line was cut: the summary, then one line on stderr;
