@@ -116,11 +116,11 @@ class NodeRunner:
         return self.node.boots - 1 - self.local_resets  # boots = power-on + every reset
 
     def boots_line(self) -> str:
-        """`1 power-on + 1 reset by the plant (one per run, at its start)`: why a node booted more than once."""
+        """`2 boot(s) (power-on + 1 reset by the plant, ...)`: why a node booted more than once."""
         p, k = self.plant_resets, self.local_resets
-        why = " (one per run, at its start; more: it was configured again after a cut or restart)" if p else ""
-        here = f" + {k} reset(s) between runs (--stay)" if k else ""
-        return f"1 power-on + {p} reset(s) by the plant{why}{here}"
+        why = [f"{p} reset(s) by the plant, which resets every node as a run starts and when one rejoins"] if p else []
+        why += [f"{k} reset(s) between runs (--stay)"] if k else []
+        return f"{self.node.boots} boot(s) ({' + '.join(['power-on', *why])})"
 
     def handle(self, can_id: int, data: bytes) -> None:
         self.node.handle(can_id, data, len(data))

@@ -468,11 +468,13 @@ def test_a_node_says_why_it_booted_more_than_once():
     from simhost.node import NodeRunner
 
     runner = NodeRunner(1, "hrsf-hardcoded", lambda can_id, data: None)
-    assert runner.boots_line() == "1 power-on + 0 reset(s) by the plant"
+    assert runner.boots_line() == "1 boot(s) (power-on)"
     buf = bytearray(8)
     n = wire.encode(wire.M_NMT, [wire.NMT_RESET_NODE, 0], buf)
     runner.handle(wire.can_id(wire.NMT, 0), bytes(buf[:n]))  # what a plant sends first
     assert runner.boots == 2 and runner.plant_resets == 1
-    assert runner.boots_line().startswith("1 power-on + 1 reset(s) by the plant (one per run, at its start")
+    assert runner.boots_line() == ("2 boot(s) (power-on + 1 reset(s) by the plant, which resets every node as a run "
+                                   "starts and when one rejoins)")
     runner.reset()  # lcn node --stay, between two runs
-    assert runner.boots_line().endswith(" + 1 reset(s) between runs (--stay)")
+    assert runner.boots_line().startswith("3 boot(s) (power-on + 1 reset(s) by the plant")
+    assert runner.boots_line().endswith(" + 1 reset(s) between runs (--stay))")
