@@ -7,6 +7,7 @@ robot, a cut line and bad options end in one line."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import threading
@@ -218,8 +219,9 @@ def served_at(p: subprocess.Popen, prefix: str) -> str:
 
 
 def check_walk_through(sim_robot: subprocess.Popen, bridges: list[subprocess.Popen], sc, ticks: int,
-                       ids: list[int]) -> None:
-    """Every bridge answered every tick, every body got every DRIVE, and the run is the in-process one."""
+                       ids: list[int]) -> str:
+    """Every bridge answered every tick, every body got every DRIVE, and the run is the in-process one
+    (its trace_sha256, returned)."""
     for b in bridges:
         out, err = b.communicate(timeout=120)
         assert b.returncode == 0, out + err
@@ -236,20 +238,25 @@ def check_walk_through(sim_robot: subprocess.Popen, bridges: list[subprocess.Pop
     assert lines[-1].endswith(f"trace_sha256 {expected}: the in-process run's (lcn run, same scenario and seed)"), \
         lines[-1]
     assert "Traceback" not in err
+    return expected
 
 
 def test_readme_walk_through_serial_pair_sim_robot_and_bridge_give_the_in_process_run(procs):
     """As the README's bridge section says: a null modem, one simulated robot body at one end (robot 1
     of eight, the other seven simulated in process), lcn bridge at the other."""
-    ticks = 300
+    ticks = 500
     sc = scenario("hrsf-hardcoded", robots=8, ticks=ticks)
-    pair = lcn_proc(procs, "serial-pair", "--port", "0")
+    pair = lcn_proc(procs, "serial-pair", "--port", "0")  # (the README's 29540 may be taken: a free port)
     url = served_at(pair, "lcn serial-pair: null modem on ").split()[5].rstrip(":")
     assert url.startswith("socket://127.0.0.1:"), url
     body = lcn_proc(procs, "sim-robot", "--ticks", str(ticks), "--serial-port", url)
     bridge = lcn_proc(procs, "bridge", "--controller", "hrsf-hardcoded", "--robot-id", "1", "--ticks", str(ticks),
                       "--serial-port", url)
-    check_walk_through(body, [bridge], sc, ticks, [1])
+    trace = check_walk_through(body, [bridge], sc, ticks, [1])
+    # The README prints that run's outcome: its trace_sha256 is this one.
+    readme = (ROOT / "README.md").read_text()
+    shown = re.search(r"lcn sim-robot: 8 robots x 500 ticks .*trace_sha256 ([0-9a-f]{64}): the in-process", readme)
+    assert shown and shown.group(1) == trace
     pair.terminate()
     out, _ = pair.communicate(timeout=30)
     assert pair.returncode == 0 and "2 connection(s)" in out.splitlines()[-1], out
