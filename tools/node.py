@@ -32,7 +32,8 @@ from tools.options import CAN_OPTIONS, SERIAL_OPTIONS, add_controller, add_quiet
 from tools.serialopts import add_serial_arguments, check_baud, open_port_of
 
 
-def parse_ids(text: str) -> list[int]:
+def parse_ids(text: str, option: str = "--node-id") -> list[int]:
+    """Robot ids from `3`, `1,2,5` or `1-8` (InitError naming `option` if they are not ids)."""
     ids: list[int] = []
     for part in text.split(","):
         part = part.strip()
@@ -40,12 +41,12 @@ def parse_ids(text: str) -> list[int]:
         try:
             first, last = (int(lo), int(hi)) if sep else (int(part), int(part))
         except ValueError:
-            raise InitError(f"--node-id {text!r}: write ids 1..{wire.NODE_MAX} as 3, 1,2,5 or 1-8") from None
+            raise InitError(f"{option} {text!r}: write ids 1..{wire.NODE_MAX} as 3, 1,2,5 or 1-8") from None
         if not 1 <= first <= last <= wire.NODE_MAX:
-            raise InitError(f"--node-id {text!r}: ids must be 1..{wire.NODE_MAX}, low to high")
+            raise InitError(f"{option} {text!r}: ids must be 1..{wire.NODE_MAX}, low to high")
         ids.extend(range(first, last + 1))
     if len(set(ids)) != len(ids):
-        raise InitError(f"--node-id {text!r}: an id is given twice")
+        raise InitError(f"{option} {text!r}: an id is given twice")
     return ids
 
 
@@ -88,13 +89,12 @@ def main(args: argparse.Namespace) -> int:
             if not args.stay or not all(n.stopped for n in group.nodes.values()):
                 break
             for n in group.nodes.values():
-                n.stopped = False
-                n.reset()
+                n.reset()  # (clears the stop too; NodeRunner.stopped has no setter)
     finally:
         bus.close()
     for nid, n in sorted(group.nodes.items()):
         how = "stopped by the plant" if n.stopped else "gave up (--timeout)"
         print(f"node {nid}: {n.steps:,} steps, {n.incomplete} SYNC(s) with a reading missing, {n.repeated_syncs} "
-              f"repeated SYNC(s), {n.hal.bad_frames} malformed frame(s), {n.boots} boot(s), "
+              f"repeated SYNC(s), {n.hal.bad_frames} malformed frame(s), {n.boots_line()}, "
               f"{len(n.faults)} fault(s); {how}")
     return 0 if all(n.stopped for n in group.nodes.values()) else 1
