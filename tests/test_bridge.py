@@ -288,7 +288,7 @@ def test_sim_robot_bad_options_are_one_line_and_exit_2(capsys):
         (["--serial-port", "loop://", "--can-bitrate", "5"], "--can-bitrate is a CAN option"),
         (["--can-interface", "virtual", "--baud", "9600"], "--baud is a serial-line option"),
         (["--serial-port", "loop://", "--deadline-ms", "0"], "--deadline-ms"),
-        (["--serial-port", "loop://", "--qtable", "tables/hrsf-rl/hrsf-rl.qt"], "--qtable needs a learning"),
+        (["--serial-port", "loop://", "--qtable", "tables/hrsf-rl/hrsf-rl.qt"], "--qtable is for the learning controllers"),
         (["--serial-port", "/dev/no-such-robot"], "/dev/no-such-robot"),
     ):
         rc = cli.main(["sim-robot", *args])

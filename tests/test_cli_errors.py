@@ -135,6 +135,7 @@ DIFFERENT = {
     "--seed": "lcn train: the first episode's seed, 1000, apart from the evaluation seeds 0-9",
     "--robots": "lcn bench: a list of swarm sizes",
     "--ticks": "lcn bench: a list, one per size",
+    "--robot-id": "lcn sim-robot: the bodies, a list (1, 1,3, 1-8; robot 1 when left out); lcn bridge: its one robot",
 }
 
 

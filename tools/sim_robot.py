@@ -34,7 +34,6 @@ import argparse
 import sys
 import time
 
-from firmware import CONTROLLERS
 from hal.errors import InitError
 from simhost.scenario import Scenario, check_range, load_scenario
 from simhost.serial_link import open_port
@@ -42,15 +41,14 @@ from simhost.sim_robot import SimBodies, TransportLink, serial_link
 from tools.canopts import add_can_arguments, open_bus
 from tools.node import parse_ids
 from tools.progress import ProgressBar
+from tools.options import (CAN_OPTIONS, SERIAL_BAUD, add_controller, add_deadline, add_quiet, given, refuse_given,
+                           refuse_rl_options)
 from tools.run import boot_table, with_table
-from tools.serialopts import DEFAULT_BAUD
-
-_CAN_DEFAULTS = {"can_channel": None, "can_bitrate": 1_000_000, "can_option": []}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the paper's)")
-    p.add_argument("--controller", choices=sorted(CONTROLLERS),
+    add_controller(p, required=False,
                    help="the firmware of the robots that run here (default: the scenario's); give the bridges the same")
     p.add_argument("--qtable", metavar="FILE.qt", help="learning controllers: the table every robot boots from")
     p.add_argument("--robots", type=int, metavar="N", help="robots in the swarm (default: the scenario's, 8)")
@@ -58,42 +56,39 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ticks", type=int, metavar="N", help="ticks to run (default: the scenario's, 10,000)")
     p.add_argument("--robot-id", default="1", metavar="IDS",
                    help="the robots that are bodies for a bridge: 1, 1,3 or 1-8 (default 1); the others run here")
-    p.add_argument("--deadline-ms", type=float, default=1000.0, metavar="MS",
-                   help="how long a tick waits for every DRIVE before a body stops on its watchdog (default 1000)")
+    add_deadline(p)  # a tick waits that long for every DRIVE before a body stops on its watchdog
     p.add_argument("--hold-timeout", type=float, default=60.0, metavar="S",
-                   help="give up when the brains have not all answered S seconds after the start (default 60)")
+                   help="give up when the brains have not all answered S seconds after the start")
     p.add_argument("--hold-ms", type=int, default=250, metavar="MS",
-                   help="until every brain has answered, send tick 0 again every MS (default 250); 0: no hold, "
+                   help="until every brain has answered, send tick 0 again every MS; 0: no hold, "
                         "stream from the start (for lcn bridge --dry-run, which never answers)")
-    p.add_argument("--quiet", action="store_true", help="no progress line, only errors and the summary")
+    add_quiet(p)
     g = p.add_argument_group("serial line (pyserial)")
-    g.add_argument("--serial-port", action="append", default=[], metavar="URL",
+    g.add_argument("--serial-port", action="append", metavar="URL",
                    help="a body's line (socket://127.0.0.1:29540 from lcn serial-pair, a pty, /dev/ttyUSB0): "
                         "once per --robot-id, in order")
-    g.add_argument("--baud", type=int, default=DEFAULT_BAUD, metavar="B", help=f"8N1 (default {DEFAULT_BAUD})")
+    g.add_argument("--baud", type=int, default=SERIAL_BAUD, metavar="B", help="8N1; also the line-load figures' rate")
     add_can_arguments(p)
-    p.set_defaults(can_interface=None)  # given or not: the bodies need exactly one of serial and CAN
 
 
 def resolve(args: argparse.Namespace) -> tuple[Scenario, list[int]]:
     """The scenario and the bodies' robot indexes (0-based) the options describe (InitError in one line)."""
     ids = parse_ids(args.robot_id, "--robot-id")
-    if args.serial_port and args.can_interface:
+    can = given(args, "can_interface", CAN_OPTIONS["can_interface"])  # the bodies need exactly one link
+    if args.serial_port and can:
         raise InitError("give either --serial-port or --can-interface, not both")
-    if not args.serial_port and not args.can_interface:
+    if not args.serial_port and not can:
         raise InitError("give the bodies' link: --serial-port URL (e.g. socket://127.0.0.1:29540 from lcn serial-pair) "
                         "or --can-interface NAME (e.g. socketcand with lcn can-hub)")
     if args.serial_port:
-        for key, default in _CAN_DEFAULTS.items():
-            if getattr(args, key) != default:
-                raise InitError(f"--{key.replace('_', '-')} is a CAN option; the bodies are on --serial-port")
+        refuse_given(args, CAN_OPTIONS, "is a CAN option; the bodies are on --serial-port")
         if len(args.serial_port) != len(ids):
             raise InitError(f"{len(args.serial_port)} --serial-port(s) for {len(ids)} robot id(s) (--robot-id "
                             f"{args.robot_id}): a serial line carries one robot, give one --serial-port per id")
         if args.baud <= 0:
             raise InitError(f"--baud must be a positive bit rate, got {args.baud}")
-    elif args.baud != DEFAULT_BAUD:
-        raise InitError("--baud is a serial-line option; the bodies are on --can-interface")
+    else:
+        refuse_given(args, {"baud": SERIAL_BAUD}, "is a serial-line option; the bodies are on --can-interface")
     if args.ticks is not None and args.ticks < 1:
         raise InitError(f"--ticks must be at least 1, got {args.ticks}")
     check_range("command line", "--deadline-ms", args.deadline_ms, 0.0, 3_600_000.0, ends="(]", unit=" ms",
@@ -104,6 +99,7 @@ def resolve(args: argparse.Namespace) -> tuple[Scenario, list[int]]:
                 what="how long to wait for the brains")
     sc = load_scenario(args.scenario).with_overrides(controller=args.controller, robots=args.robots, seed=args.seed,
                                                      ticks=args.ticks)
+    refuse_rl_options(args, sc.controller)
     if ids[-1] > sc.robots:
         raise InitError(f"--robot-id {args.robot_id}: the swarm has {sc.robots} robot(s) (--robots N); ids 1..{sc.robots}")
     return sc, [k - 1 for k in ids]
@@ -118,7 +114,7 @@ def _ids(indexes: list[int]) -> str:
 def main(args: argparse.Namespace) -> int:
     sc, remote = resolve(args)
     table_path = args.qtable or (str(sc.qtable_path) if sc.qtable else None)
-    stores = boot_table(sc, table_path, strict=True)
+    stores = boot_table(sc, table_path)
     sc = with_table(sc, table_path, stores)
     links = []
     try:
