@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from tools.cli import main as lcn
-from tools.experiment import Row, load_experiment, paper_experiment, trial_dir
+from tools.experiment import Row, load_experiment, paper_experiment
 from tools.stats import mean_ci
 
 EXPERIMENT = """
@@ -100,7 +100,7 @@ def test_small_experiment_writes_trials_aggregates_figures_and_report(tiny):
 
 def test_rerun_skips_complete_trials_and_redoes_a_half_written_one(tiny, capsys):
     spec, out = tiny
-    d = trial_dir(out, Row("lrsf-rl", "lrsf-rl"), 1)
+    d = paper_experiment().trial_dir(out, Row("lrsf-rl", "lrsf-rl"), 1)
     before = json.loads((d / "summary.json").read_text())["trace_sha256"]
     (d / "summary.json").write_text('{"ticks": 300')  # interrupted mid-write
     (d.with_name("trial-0.partial")).mkdir()  # a worker's leftover

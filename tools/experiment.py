@@ -159,6 +159,10 @@ class Experiment:
     def seeds(self) -> range:
         return range(self.first_seed, self.first_seed + self.trials)
 
+    def trial_dir(self, out: Path, row: Row, seed: int) -> Path:
+        """Where the trial of `row` with `seed` lives inside --out (the report reads it there)."""
+        return out / row.slug / f"trial-{seed}"
+
     def differences_from_paper(self) -> list[str]:
         """How this grid differs from the paper's set-up; empty when it is the paper's."""
         out = []
@@ -291,10 +295,6 @@ def trial_key(sc: Scenario, table: bytes | None, record_every: int) -> dict[str,
     }
 
 
-def trial_dir(out: Path, row: Row, seed: int) -> Path:
-    return out / row.slug / f"trial-{seed}"
-
-
 def trial_complete(d: Path, ticks: int) -> bool:
     """A trial's folder holds every output and its summary covers all ticks."""
     try:
@@ -357,7 +357,7 @@ def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
     for row in exp.rows:
         table = tables[row.slug]
         for seed in exp.seeds():
-            d = trial_dir(out, row, seed)
+            d = exp.trial_dir(out, row, seed)
             sc = exp.scenario(row, seed)
             key = trial_key(sc, table, exp.record_every)
             if trial_complete(d, exp.ticks):
@@ -458,13 +458,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"worker processes (default: all cores, {os.cpu_count()})")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/experiment-<name>/); one experiment at a "
                    "time (<out>/.lock)")
-    p.add_argument("--snapshots", default="1,1000,3000,10000", metavar="T,T,...",
-                   help="ticks of the snapshot strips (default 1,1000,3000,10000)")
+    p.add_argument("--snapshots", default="0,1000,3000,10000", metavar="T,T,...",
+                   help="ticks of the snapshot strips, each shown at the recorded frame nearest it "
+                   "(default 0,1000,3000,10000)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def main(args: argparse.Namespace) -> int:
-    from tools.report import write_report
+    from tools.report import write_report  # matplotlib, loaded only when a report is written
 
     if args.experiment == "paper":
         exp = paper_experiment()

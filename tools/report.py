@@ -25,20 +25,34 @@ import csv
 import json
 import math
 from pathlib import Path
+from typing import Any, Protocol
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from simhost.sim import build_field
+from tools.figures import Curve, over_time, row_colour, save, snapshots
+from tools.provenance import markdown_lines, provenance
+from tools.stats import LEVEL, MIN_INTERVAL_N, mean_ci, shown_half, welch, within
 
-from simhost.sim import build_field  # noqa: E402
-from tools.plot import draw_arena  # noqa: E402
-from tools.provenance import markdown_lines, provenance  # noqa: E402
-from tools.stats import LEVEL, MIN_INTERVAL_N, mean_ci, shown_half, welch, within  # noqa: E402
+
+class ExperimentLike(Protocol):
+    """What the report reads of a tools.experiment.Experiment (named here, not imported: the
+    experiment calls the report, never the other way round)."""
+
+    name: str
+    rows: list
+    trials: int
+    ticks: int
+    first_seed: int
+    builtin: bool
+
+    def seeds(self) -> range: ...
+    def scenario(self, row: Any, seed: int) -> Any: ...
+    def trial_dir(self, out: Path, row: Any, seed: int) -> Path: ...
+    def differences_from_paper(self) -> list[str]: ...
+
 
 CURVES = ("clusters", "aabb_largest", "union_largest", "lcn_ratio")
-COLOURS = {"lrsf-hardcoded": "#1f77b4", "lrsf-rl": "#ff7f0e", "hrsf-hardcoded": "#2ca02c", "hrsf-rl": "#d62728"}
 
 #: The paper's claims (Alhafnawi et al., section 3), checked against our rows.
 PAPER = {
@@ -64,14 +78,12 @@ VERDICT_RULE = (
 )
 
 
-def load_row(out: Path, row, exp) -> dict:
+def load_row(out: Path, row, exp: ExperimentLike) -> dict:
     """Every trial of a row: metric arrays [trials, T] over the recorded ticks, and summaries."""
-    from tools.experiment import trial_dir
-
     series: dict[str, list[np.ndarray]] = {c: [] for c in CURVES}
     summaries, ticks = [], None
     for seed in exp.seeds():
-        d = trial_dir(out, row, seed)
+        d = exp.trial_dir(out, row, seed)
         with (d / "metrics.csv").open() as fh:
             rows = list(csv.DictReader(fh))
         t = np.array([int(r["tick"]) for r in rows])
@@ -130,58 +142,49 @@ def aggregate(out: Path, row, data: dict, trials: int) -> dict:
 # -- figures ---------------------------------------------------------------------------
 
 
-def _colour(row) -> str:
-    base = COLOURS.get(row.controller, "#444444")
-    return base
+def _bounds(sc) -> dict[str, tuple[float, float]]:
+    """The values each plotted metric can take in scenario `sc` (a band never leaves them)."""
+    arena = sc.arena_width_mm * sc.arena_height_mm
+    return {"clusters": (1.0, float(sc.robots)), "aabb_largest": (0.0, arena),
+            "union_largest": (0.0, sc.robots * math.pi * sc.coverage_radius_mm ** 2), "lcn_ratio": (0.0, 1.0)}
 
 
-def figure_over_time(path: Path, title: str, rows: list, data: dict[str, dict]) -> Path:
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), dpi=100)
-    for ax, metric, ylabel in ((axes[0], "clusters", "number of clusters"),
-                               (axes[1], "aabb_largest", "AABB coverage of the largest cluster (mm²)")):
-        for k, row in enumerate(rows):
-            d = data[row.slug]
-            mean, half, n = mean_ci(d["series"][metric])
-            t = d["tick"]
-            colour = _colour(row)
-            style = "--" if "trained" in row.label else "-"
-            ax.plot(t, mean, style, color=colour, linewidth=2.6, label=row.label)
-            band = shown_half(half, n)  # NaN: no band where fewer than MIN_INTERVAL_N trials count
-            ax.fill_between(t, mean - band, mean + band, color=colour, alpha=0.18, linewidth=0)
-            ax.annotate(row.label, (t[-1], mean[-1]), xytext=(4, 6 * (k - len(rows) / 2)), textcoords="offset points",
-                        color=colour, fontsize=8, va="center")
-        ax.set_xlabel("tick")
-        ax.set_ylabel(ylabel)
-        ax.grid(alpha=0.3)
-        ax.set_xlim(0, data[rows[0].slug]["tick"][-1] * 1.22)
-    axes[0].legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"{title}: mean over trials, shaded {int(LEVEL * 100)}% confidence band (Student t; none below "
-                 f"{MIN_INTERVAL_N} trials)", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+def _curves(exp: ExperimentLike, rows: list, data: dict[str, dict]) -> list[Curve]:
+    """One Curve per row, coloured by the row's place in the experiment (the same in every figure)."""
+    out = []
+    for row in rows:
+        colour, style = row_colour(exp.rows.index(row), bool(row.qtable))
+        d = data[row.slug]
+        out.append(Curve(row.label, colour, style, d["tick"], d["series"],
+                         _bounds(exp.scenario(row, exp.first_seed))))
+    return out
 
 
-def snapshot_strip(path: Path, exp, row, out: Path, ticks: list[int]) -> Path:
-    from tools.experiment import trial_dir
+def figure_groups(exp: ExperimentLike) -> list[tuple[str, str, list]]:
+    """(file name, title, rows) of each over-time figure. The built-in paper grid: the analogues of
+    the paper's Figs. 6, 9 and 10; any other grid: its LRSF rows, its HRSF rows and all its rows,
+    titled with its name (a group equal to another, or empty, is left out)."""
+    lrsf = [r for r in exp.rows if r.controller.startswith("lrsf")]
+    hrsf = [r for r in exp.rows if r.controller.startswith("hrsf")]
+    if exp.builtin:
+        groups = [("fig6_lrsf.png", f"{exp.name}: LRSF, RL vs hard-coded (analogue of the paper's Fig. 6)", lrsf),
+                  ("fig9_hrsf.png", f"{exp.name}: HRSF, RL vs hard-coded (analogue of the paper's Fig. 9)", hrsf),
+                  ("fig10_all.png", f"{exp.name}: all controllers (analogue of the paper's Fig. 10)", list(exp.rows))]
+        return [g for g in groups if g[2]]
+    out, seen = [], []
+    for name, title, rows in (("lrsf.png", f"{exp.name}: LRSF rows", lrsf), ("hrsf.png", f"{exp.name}: HRSF rows", hrsf),
+                              ("all.png", f"{exp.name}: all rows", list(exp.rows))):
+        if rows and rows not in seen:
+            out.append((name, title, rows))
+            seen.append(rows)
+    return out
 
+
+def snapshot_strip(path: Path, exp: ExperimentLike, row, out: Path, ticks: list[int]) -> Path:
     seed = exp.first_seed
-    trace = np.load(trial_dir(out, row, seed) / "trace.npz")
+    trace = np.load(exp.trial_dir(out, row, seed) / "trace.npz")
     sc = exp.scenario(row, seed)
-    field = build_field(sc)
-    rec = trace["tick"]
-    # The last recorded frame at or before each asked-for tick.
-    picks = sorted({max(0, int(np.searchsorted(rec, t, side="right")) - 1) for t in ticks})
-    fig, axes = plt.subplots(1, len(picks), figsize=(4.2 * len(picks), 4.4), dpi=90, squeeze=False)
-    for ax, i in zip(axes[0], picks):
-        draw_arena(ax, field, trace["x"][i], trace["y"][i], trace["heading"][i], trace["led"][i],
-                   sc.coverage_radius_mm, sc.robot_radius_mm, sc.obstacles, f"t = {int(rec[i])}")
-    fig.suptitle(f"{row.label}, trial seed {seed}: robots coloured by LED", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save(snapshots(trace, sc, build_field(sc), row.label, seed, ticks), path)
 
 
 # -- the report ------------------------------------------------------------------------
@@ -275,13 +278,8 @@ def write_report(exp, out: Path, snapshot_ticks: list[int], wall_s: float, jobs:
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
     paths: list[Path] = []
-    groups = (("fig6_lrsf.png", "LRSF: RL vs hard-coded (paper Fig. 6)", lambda r: r.controller.startswith("lrsf")),
-              ("fig9_hrsf.png", "HRSF: RL vs hard-coded (paper Fig. 9)", lambda r: r.controller.startswith("hrsf")),
-              ("fig10_all.png", "All controllers (paper Fig. 10)", lambda r: True))
-    for name, title, pick in groups:
-        rows = [r for r in exp.rows if pick(r)]
-        if rows:
-            paths.append(figure_over_time(figs / name, title, rows, data))
+    for name, title, rows in figure_groups(exp):
+        paths.append(save(over_time(title, _curves(exp, rows, data), exp.trials), figs / name))
     for row in exp.rows:
         paths.append(snapshot_strip(figs / f"snapshots-{row.slug}.png", exp, row, out, snapshot_ticks))
     paths.append(_write_markdown(exp, out, summaries, paths, wall_s, jobs, ran, total, redone))
