@@ -73,8 +73,9 @@ def test_small_experiment_writes_trials_aggregates_figures_and_report(tiny):
         agg = (out / row / "aggregate.csv").read_text().splitlines()
         assert agg[0].startswith("tick,clusters_mean,clusters_ci90,aabb_largest_mean")
         assert len(agg) == 1 + 31  # ticks 0, 10, ..., 300
-    assert not (out / "figures" / "fig9_hrsf.png").exists()  # no HRSF row
-    for name in ("fig6_lrsf.png", "fig10_all.png", "snapshots-lrsf-hardcoded.png", "snapshots-lrsf-rl.png"):
+    # A custom grid of LRSF rows: one over-time figure (not the paper's names), no HRSF one, no "all" repeating it.
+    assert sorted(p.name for p in (out / "figures").glob("*.png") if not p.name.startswith("snapshots-")) == ["lrsf.png"]
+    for name in ("lrsf.png", "snapshots-lrsf-hardcoded.png", "snapshots-lrsf-rl.png"):
         with Image.open(out / "figures" / name) as im:
             assert im.size[0] > 600 and im.size[1] > 300
     report = (out / "report.md").read_text()
@@ -94,8 +95,8 @@ def test_small_experiment_writes_trials_aggregates_figures_and_report(tiny):
     assert "(n<3)" in line and "±" not in line  # two trials: the means only, no interval
     assert "fastest to a stable cluster" not in claims or "| RL-LRSF" in claims
     assert "Welch's t-test" in claims and "## Environment" in report and "- pymunk " in report
-    assert "![fig10_all](figures/fig10_all.png)" in report
-    assert 'controller = "lrsf-hardcoded"' in report and "wait_ticks = 600" in report  # every parameter
+    assert "![lrsf](figures/lrsf.png)" in report
+    assert "| lrsf-hardcoded | lrsf-hardcoded | quadrants, nearest |" in report and "wait_ticks = 600" in report
 
 
 def test_rerun_skips_complete_trials_and_redoes_a_half_written_one(tiny, capsys):

@@ -144,6 +144,8 @@ def over_time(title: str, curves: list[Curve], trials: int) -> Figure:
     t1 = max(int(c.tick[-1]) for c in curves)
     half = smoothing(curves[0].tick)
     banded = False
+    # Many rows: lighter bands and thinner lines, so that six overlapping bands do not hide the means.
+    alpha, width = min(0.15, 0.5 / len(curves)), 2.2 if len(curves) <= 4 else 1.8
     for ax, (metric, ylabel) in zip(axes, PANELS):
         ends: list[tuple[float, float, Curve]] = []
         lows, highs = [], []
@@ -152,12 +154,12 @@ def over_time(title: str, curves: list[Curve], trials: int) -> Figure:
             mean, h, n = mean_ci(series)
             band = shown_half(h, n)
             lo, hi = c.bounds.get(metric, (-np.inf, np.inf))
-            ax.plot(c.tick, mean, linestyle=c.style, color=c.colour, linewidth=2.2, label=c.label)
+            ax.plot(c.tick, mean, linestyle=c.style, color=c.colour, linewidth=width, label=c.label)
             shown = ~np.isnan(band)
             if shown.any():
                 banded = True
                 ax.fill_between(c.tick, np.maximum(mean - band, lo), np.minimum(mean + band, hi), where=shown,
-                                color=c.colour, alpha=0.15, linewidth=0)
+                                color=c.colour, alpha=alpha, linewidth=0)
                 lows.append(np.nanmin(np.maximum(mean - band, lo)))
                 highs.append(np.nanmax(np.minimum(mean + band, hi)))
             lows.append(np.nanmin(mean))
@@ -181,7 +183,7 @@ def over_time(title: str, curves: list[Curve], trials: int) -> Figure:
     fig.text(0.5, 1.0 - 0.45 / h_in, f"mean of {trials} trial(s) per row; shaded: {int(LEVEL * 100)}% confidence "
              f"band (Student t, clipped to possible values; none below {MIN_INTERVAL_N} trials);\n{smooth}",
              ha="center", va="top", fontsize=8.5, color="#333333")
-    handles = [Line2D([], [], color=c.colour, linestyle=c.style, linewidth=2.2,
+    handles = [Line2D([], [], color=c.colour, linestyle=c.style, linewidth=width,
                       label=c.label) for c in curves]
     if banded:
         handles.append(Patch(facecolor="#888888", alpha=0.3, label=f"{int(LEVEL * 100)}% band"))

@@ -286,6 +286,38 @@ def write_report(exp, out: Path, snapshot_ticks: list[int], wall_s: float, jobs:
     return paths
 
 
+def _shared_toml(sc, seed: int) -> str:
+    """`sc`'s TOML without what differs between rows (controller, [field]) and with its seed as a placeholder."""
+    out, skip = [], False
+    for line in sc.to_toml().rstrip().splitlines():
+        if line.startswith("["):
+            skip = line.strip() == "[field]"
+        if skip or line.startswith("controller = "):
+            continue
+        out.append("seed = <trial seed>" if line == f"seed = {seed}" else line)
+    return "\n".join(out).replace("\n\n\n", "\n\n")
+
+
+def _field_of(sc) -> str:
+    """The field a row's robots read, in words: kind, grid, sampling."""
+    kind, sampling = sc.field_kind, sc.field_sampling
+    if kind == "cone":
+        return f"cone, {sc.field.resolution} x {sc.field.resolution} cells, {sampling}"
+    if kind == "image":
+        return f"image `{Path(sc.field.image).name}`, {sampling}"
+    if kind == "uniform":
+        return f"uniform {sc.field.value:g}"
+    return f"{kind}, {sampling}"
+
+
+def _table_sha(trial: Path) -> str:
+    """The SHA-256 of the table a trial's robots booted from (its trial.json), "" without one."""
+    try:
+        return json.loads((trial / "trial.json").read_text()).get("qtable_sha256") or ""
+    except (OSError, ValueError, AttributeError):
+        return ""
+
+
 def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s: float, jobs: int, ran: int,
                     total: int, redone: int = 0) -> Path:
     sc0 = exp.scenario(exp.rows[0], exp.first_seed)
@@ -300,14 +332,17 @@ def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s
           f"{int(LEVEL * 100)}% confidence interval (Student t, n - 1 degrees of freedom); fewer than "
           f"{MIN_INTERVAL_N} values show the mean only (n<{MIN_INTERVAL_N}).", ""]
     L += ["## Set-up", "", f"Every row runs this scenario (the resolved `scenario.toml` of row `{exp.rows[0].label}`, "
-          "first trial) with its own controller, that controller's field (cone for HRSF, quadrants for LRSF) and "
-          "the options below; each trial's own `scenario.toml` has every value:", "", "```toml", sc0.to_toml().rstrip().replace(f"seed = {exp.first_seed}\n", "seed = <trial seed>\n", 1), "```", ""]
-    L += ["| row | controller | starts from | options |", "|---|---|---|---|"]
+          "first trial, without its controller and field) with the controller, field, starting table and options "
+          "of the table below; each trial's own `scenario.toml` has every value:", "", "```toml",
+          _shared_toml(sc0, exp.first_seed), "```", ""]
+    L += ["| row | controller | field | starts from | table SHA-256 | options |", "|---|---|---|---|---|---|"]
     for row in exp.rows:
         start = f"`{Path(row.qtable).name}` (trained by lcn train)" if row.qtable else (
             "default (zero) table, learning online" if row.learns else "-")
         opts = ", ".join(f"{k} = {v}" for k, v in row.overrides) or "-"
-        L.append(f"| {row.label} | {row.controller} | {start} | {opts} |")
+        sha = _table_sha(exp.trial_dir(out, row, exp.first_seed))
+        L.append(f"| {row.label} | {row.controller} | {_field_of(exp.scenario(row, exp.first_seed))} | {start} | "
+                 f"{f'`{sha}`' if sha else '-'} | {opts} |")
     L += ["", "## Results", "",
           f"Physical bound on the union area: N pi r_c^2 = {best:,.0f} mm² (discs that touch nobody).", "",
           "| row | final clusters | ended as one cluster | final AABB (mm²) | final union, largest (mm²) | "
