@@ -30,7 +30,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from simhost.sim import build_field
-from tools.figures import Curve, over_time, row_colour, save, snapshots
+from tools.figures import SMOOTH_FRACTION, Curve, over_time, row_colour, save, snapshots
 from tools.provenance import markdown_lines, provenance
 from tools.stats import LEVEL, MIN_INTERVAL_N, mean_ci, shown_half, welch, within
 
@@ -368,7 +368,13 @@ def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s
         L.append(f"| {claim} | {nums} | **{verdict}** |")
     if not claims:
         L.append("| (none of the paper's claims can be tested with these rows) | | |")
-    L += ["", "## Figures", ""]
+    L += ["", "## Figures", "", "Over time: clusters (top) and the AABB coverage of the largest cluster (bottom), seconds on "
+          f"the top axis (30 ticks = 1 s). Thick lines: the mean over trials of each trial's series smoothed by a "
+          f"centred moving average over {100 * SMOOTH_FRACTION:g}% of the run (final values in the tables above are "
+          f"not smoothed); shaded: the {int(LEVEL * 100)}% confidence band (Student t), clipped to the values a metric "
+          f"can take, none below {MIN_INTERVAL_N} trials. Each row has its own colour; rows that boot from a table "
+          "are dashed. Snapshots: each row's first trial at the recorded frames nearest the `--snapshots` ticks, "
+          "robots in their LED colours (legend below each strip), coverage discs of radius r_c.", ""]
     for p in figures:
         L.append(f"![{p.stem}](figures/{p.name})")
     L += ["", "Per row: `<row>/aggregate.csv` (per tick mean and CI) and `<row>/summary.json`; per trial: "
