@@ -92,7 +92,6 @@ def test_x_axis_is_the_data_range_with_seconds_on_top():
     _drawn(fig)
     for ax in fig.axes[:2]:
         assert ax.get_xlim() == (0.0, 7_000.0)
-    assert fig.axes[0].child_axes or any("30 ticks = 1 s" in a.get_xlabel() for a in fig.axes)
     sec = [a for a in fig.axes[0].child_axes if "ticks = 1 s" in a.get_xlabel()]
     assert sec and sec[0].get_xlim() == pytest.approx((0.0, 7_000.0 / 30.0))
 

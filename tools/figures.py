@@ -76,8 +76,7 @@ def smoothing(ticks: np.ndarray) -> int:
     """Half-width, in recorded points, of the moving average over SMOOTH_FRACTION of the run."""
     if len(ticks) < 3:
         return 0
-    step = float(np.median(np.diff(ticks)))
-    return int(round(SMOOTH_FRACTION * float(ticks[-1] - ticks[0]) / step / 2.0))
+    return int(round(SMOOTH_FRACTION * float(ticks[-1] - ticks[0]) / _step(ticks) / 2.0))
 
 
 def moving_average(values: np.ndarray, half: int) -> np.ndarray:
@@ -178,8 +177,9 @@ def over_time(title: str, curves: list[Curve], trials: int) -> Figure:
     sec = axes[0].secondary_xaxis("top", functions=(lambda t: t / TICK_HZ, lambda s: s * TICK_HZ))
     sec.set_xlabel(f"time (s; {TICK_HZ} ticks = 1 s)")
     fig.suptitle(title, fontsize=12, y=1.0 - 0.12 / h_in, va="top")
-    smooth = (f"curves smoothed by a centred moving average over {2 * half * _step(curves[0].tick):,} ticks "
-              f"({2 * half * _step(curves[0].tick) / TICK_HZ:.1f} s)" if half else "curves not smoothed")
+    window = 2 * half * _step(curves[0].tick)
+    smooth = (f"curves smoothed by a centred moving average over {window:,} ticks ({window / TICK_HZ:.1f} s)"
+              if half else "curves not smoothed")
     fig.text(0.5, 1.0 - 0.45 / h_in, f"mean of {trials} trial(s) per row; shaded: {int(LEVEL * 100)}% confidence "
              f"band (Student t, clipped to possible values; none below {MIN_INTERVAL_N} trials);\n{smooth}",
              ha="center", va="top", fontsize=8.5, color="#333333")
@@ -193,6 +193,7 @@ def over_time(title: str, curves: list[Curve], trials: int) -> Figure:
 
 
 def _step(ticks: np.ndarray) -> int:
+    """Ticks between two recorded points (record_every)."""
     return int(np.median(np.diff(ticks))) if len(ticks) > 1 else 1
 
 

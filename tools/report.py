@@ -2,13 +2,17 @@
 
 Per row: aggregate.csv (per recorded tick: mean and 90% CI half-width, Student t over trials, of
 clusters, aabb_largest, union_largest, lcn_ratio) and summary.json (final values, time to one
-cluster and to a stable cluster: mean, CI, how many trials got there). Figures (PNG): the
-analogues of the paper's Fig. 6 (LRSF: RL vs hard-coded), Fig. 9 (HRSF) and Fig. 10 (all), each
-with clusters and AABB coverage over time, thick mean lines, shaded 90% bands and every line
-labelled at its end; snapshot strips (field, coverage discs, robots coloured by LED) of each row's
-first trial. report.md: every parameter, a table per row, the paper's claims beside our numbers
-with a verdict each, and the environment (tools.provenance). Every number comes from the trial
-files; none is typed in.
+cluster and to a stable cluster: mean, CI, how many trials got there). Figures (PNG, drawn by
+tools.figures): for the built-in paper grid the analogues of the paper's Fig. 6 (LRSF: RL vs
+hard-coded), Fig. 9 (HRSF) and Fig. 10 (all); for any other grid its LRSF, HRSF and all rows,
+titled with its name (`figure_groups`); each row in its own colour with bands clipped to what
+its metric can be (`_bounds`); snapshot strips of each row's first trial. report.md: every
+parameter, each row's controller, field and starting table (with the SHA-256 its trials
+recorded), a table per row, the paper's claims beside our numbers with a verdict each, and the
+environment (tools.provenance). Every number comes from the trial files; none is typed in.
+
+The experiment is read through `ExperimentLike` (what tools.experiment.Experiment offers, the
+trial folders' layout included): this module does not import tools.experiment, which calls it.
 
 Verdicts (VERDICT_RULE, printed in report.md): a claim is "reproduced" or "not reproduced" only
 when 90% statistics decide it: two rows by Welch's t-test, a row against a range the paper states
@@ -16,7 +20,7 @@ by its one-sample Student-t interval (tools.stats). Otherwise it is "inconclusiv
 that is not the paper's set-up (fewer than 10 trials, other ticks or robots, a custom grid) judges
 nothing: "not judged: not the paper's set-up". Fewer than 3 values show a mean only, marked "n<3".
 
-Host code; must not be imported by simhost, firmware or hal.
+Host code; must not import tools.experiment; must not be imported by simhost, firmware or hal.
 """
 
 from __future__ import annotations
