@@ -221,6 +221,9 @@ def test_changing_the_q_table_redoes_the_trained_row(tmp_path, capsys):
     assert lcn(args) == 0
     key = json.loads((out / "trained" / "trial-0" / TRIAL_KEY).read_text())
     assert key["qtable_sha256"] == hashlib.sha256(qt.read_bytes()).hexdigest()
+    # report.md's set-up names the row's field and table, with the SHA-256 its trials booted from
+    setup = (out / "report.md").read_text().split("## Set-up", 1)[1].split("## Results")[0]
+    assert f"| trained | lrsf-rl | quadrants, nearest | `t.qt` (trained by lcn train) | `{key['qtable_sha256']}` |" in setup
     from simhost.qtfile import QTableFile, read_qt, write_qt
 
     t = read_qt(qt)

@@ -26,6 +26,7 @@ firmware or hal.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +39,8 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import StrMethodFormatter
 
 from hal.contract import TICK_HZ
+from simhost.field import Field
+from simhost.scenario import Scenario
 from tools.plot import draw_arena, field_colorbar, led_handles
 from tools.stats import LEVEL, MIN_INTERVAL_N, mean_ci, shown_half
 
@@ -228,8 +231,9 @@ def nearest_frames(recorded: np.ndarray, asked: list[int]) -> list[tuple[int, in
     return sorted(picks.items())
 
 
-def snapshots(trace, sc, fld, label: str, seed: int, ticks: list[int]) -> Figure:
-    """A strip of one trial (a trace.npz mapping) at the recorded frames nearest `ticks`."""
+def snapshots(trace: Mapping[str, np.ndarray], sc: Scenario, fld: Field, label: str, seed: int,
+              ticks: list[int]) -> Figure:
+    """A strip of one trial (trace.npz's arrays) of scenario `sc` at the recorded frames nearest `ticks`."""
     rec = np.asarray(trace["tick"])
     picks = nearest_frames(rec, ticks)
     fig = Figure(figsize=(3.9 * len(picks) + 1.3, 5.3), dpi=100, layout="constrained")
