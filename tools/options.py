@@ -63,7 +63,7 @@ RECORD_EVERY = 10
 TRAIN_EPISODES = 20
 TRAIN_SEED = 1000
 #: lcn experiment: the ticks of the snapshot strips.
-SNAPSHOTS = "1,1000,3000,10000"
+SNAPSHOTS = "0,1000,3000,10000"
 
 #: The options of each link, by destination, with their defaults (what `given` falls back to
 #: when a namespace was not made by a `Parser`).

@@ -2,13 +2,17 @@
 
 Per row: aggregate.csv (per recorded tick: mean and 90% CI half-width, Student t over trials, of
 clusters, aabb_largest, union_largest, lcn_ratio) and summary.json (final values, time to one
-cluster and to a stable cluster: mean, CI, how many trials got there). Figures (PNG): the
-analogues of the paper's Fig. 6 (LRSF: RL vs hard-coded), Fig. 9 (HRSF) and Fig. 10 (all), each
-with clusters and AABB coverage over time, thick mean lines, shaded 90% bands and every line
-labelled at its end; snapshot strips (field, coverage discs, robots coloured by LED) of each row's
-first trial. report.md: every parameter, a table per row, the paper's claims beside our numbers
-with a verdict each, and the environment (tools.provenance). Every number comes from the trial
-files; none is typed in.
+cluster and to a stable cluster: mean, CI, how many trials got there). Figures (PNG, drawn by
+tools.figures): for the built-in paper grid the analogues of the paper's Fig. 6 (LRSF: RL vs
+hard-coded), Fig. 9 (HRSF) and Fig. 10 (all); for any other grid its LRSF, HRSF and all rows,
+titled with its name (`figure_groups`); each row in its own colour with bands clipped to what
+its metric can be (`_bounds`); snapshot strips of each row's first trial. report.md: every
+parameter, each row's controller, field and starting table (with the SHA-256 its trials
+recorded), a table per row, the paper's claims beside our numbers with a verdict each, and the
+environment (tools.provenance). Every number comes from the trial files; none is typed in.
+
+The experiment is read through `ExperimentLike` (what tools.experiment.Experiment offers, the
+trial folders' layout included): this module does not import tools.experiment, which calls it.
 
 Verdicts (VERDICT_RULE, printed in report.md): a claim is "reproduced" or "not reproduced" only
 when 90% statistics decide it: two rows by Welch's t-test, a row against a range the paper states
@@ -16,7 +20,7 @@ by its one-sample Student-t interval (tools.stats). Otherwise it is "inconclusiv
 that is not the paper's set-up (fewer than 10 trials, other ticks or robots, a custom grid) judges
 nothing: "not judged: not the paper's set-up". Fewer than 3 values show a mean only, marked "n<3".
 
-Host code; must not be imported by simhost, firmware or hal.
+Host code; must not import tools.experiment; must not be imported by simhost, firmware or hal.
 """
 
 from __future__ import annotations
@@ -25,20 +29,34 @@ import csv
 import json
 import math
 from pathlib import Path
+from typing import Any, Protocol
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from simhost.sim import build_field
+from tools.figures import SMOOTH_FRACTION, Curve, over_time, row_colour, save, snapshots
+from tools.provenance import markdown_lines, provenance
+from tools.stats import LEVEL, MIN_INTERVAL_N, mean_ci, shown_half, welch, within
 
-from simhost.sim import build_field  # noqa: E402
-from tools.plot import draw_arena  # noqa: E402
-from tools.provenance import markdown_lines, provenance  # noqa: E402
-from tools.stats import LEVEL, MIN_INTERVAL_N, mean_ci, shown_half, welch, within  # noqa: E402
+
+class ExperimentLike(Protocol):
+    """What the report reads of a tools.experiment.Experiment (named here, not imported: the
+    experiment calls the report, never the other way round)."""
+
+    name: str
+    rows: list
+    trials: int
+    ticks: int
+    first_seed: int
+    builtin: bool
+
+    def seeds(self) -> range: ...
+    def scenario(self, row: Any, seed: int) -> Any: ...
+    def trial_dir(self, out: Path, row: Any, seed: int) -> Path: ...
+    def differences_from_paper(self) -> list[str]: ...
+
 
 CURVES = ("clusters", "aabb_largest", "union_largest", "lcn_ratio")
-COLOURS = {"lrsf-hardcoded": "#1f77b4", "lrsf-rl": "#ff7f0e", "hrsf-hardcoded": "#2ca02c", "hrsf-rl": "#d62728"}
 
 #: The paper's claims (Alhafnawi et al., section 3), checked against our rows.
 PAPER = {
@@ -64,14 +82,12 @@ VERDICT_RULE = (
 )
 
 
-def load_row(out: Path, row, exp) -> dict:
+def load_row(out: Path, row, exp: ExperimentLike) -> dict:
     """Every trial of a row: metric arrays [trials, T] over the recorded ticks, and summaries."""
-    from tools.experiment import trial_dir
-
     series: dict[str, list[np.ndarray]] = {c: [] for c in CURVES}
     summaries, ticks = [], None
     for seed in exp.seeds():
-        d = trial_dir(out, row, seed)
+        d = exp.trial_dir(out, row, seed)
         with (d / "metrics.csv").open() as fh:
             rows = list(csv.DictReader(fh))
         t = np.array([int(r["tick"]) for r in rows])
@@ -130,58 +146,49 @@ def aggregate(out: Path, row, data: dict, trials: int) -> dict:
 # -- figures ---------------------------------------------------------------------------
 
 
-def _colour(row) -> str:
-    base = COLOURS.get(row.controller, "#444444")
-    return base
+def _bounds(sc) -> dict[str, tuple[float, float]]:
+    """The values each plotted metric can take in scenario `sc` (a band never leaves them)."""
+    arena = sc.arena_width_mm * sc.arena_height_mm
+    return {"clusters": (1.0, float(sc.robots)), "aabb_largest": (0.0, arena),
+            "union_largest": (0.0, sc.robots * math.pi * sc.coverage_radius_mm ** 2), "lcn_ratio": (0.0, 1.0)}
 
 
-def figure_over_time(path: Path, title: str, rows: list, data: dict[str, dict]) -> Path:
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), dpi=100)
-    for ax, metric, ylabel in ((axes[0], "clusters", "number of clusters"),
-                               (axes[1], "aabb_largest", "AABB coverage of the largest cluster (mm²)")):
-        for k, row in enumerate(rows):
-            d = data[row.slug]
-            mean, half, n = mean_ci(d["series"][metric])
-            t = d["tick"]
-            colour = _colour(row)
-            style = "--" if "trained" in row.label else "-"
-            ax.plot(t, mean, style, color=colour, linewidth=2.6, label=row.label)
-            band = shown_half(half, n)  # NaN: no band where fewer than MIN_INTERVAL_N trials count
-            ax.fill_between(t, mean - band, mean + band, color=colour, alpha=0.18, linewidth=0)
-            ax.annotate(row.label, (t[-1], mean[-1]), xytext=(4, 6 * (k - len(rows) / 2)), textcoords="offset points",
-                        color=colour, fontsize=8, va="center")
-        ax.set_xlabel("tick")
-        ax.set_ylabel(ylabel)
-        ax.grid(alpha=0.3)
-        ax.set_xlim(0, data[rows[0].slug]["tick"][-1] * 1.22)
-    axes[0].legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"{title}: mean over trials, shaded {int(LEVEL * 100)}% confidence band (Student t; none below "
-                 f"{MIN_INTERVAL_N} trials)", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+def _curves(exp: ExperimentLike, rows: list, data: dict[str, dict]) -> list[Curve]:
+    """One Curve per row, coloured by the row's place in the experiment (the same in every figure)."""
+    out = []
+    for row in rows:
+        colour, style = row_colour(exp.rows.index(row), bool(row.qtable))
+        d = data[row.slug]
+        out.append(Curve(row.label, colour, style, d["tick"], d["series"],
+                         _bounds(exp.scenario(row, exp.first_seed))))
+    return out
 
 
-def snapshot_strip(path: Path, exp, row, out: Path, ticks: list[int]) -> Path:
-    from tools.experiment import trial_dir
+def figure_groups(exp: ExperimentLike) -> list[tuple[str, str, list]]:
+    """(file name, title, rows) of each over-time figure. The built-in paper grid: the analogues of
+    the paper's Figs. 6, 9 and 10; any other grid: its LRSF rows, its HRSF rows and all its rows,
+    titled with its name (a group equal to another, or empty, is left out)."""
+    lrsf = [r for r in exp.rows if r.controller.startswith("lrsf")]
+    hrsf = [r for r in exp.rows if r.controller.startswith("hrsf")]
+    if exp.builtin:
+        groups = [("fig6_lrsf.png", f"{exp.name}: LRSF, RL vs hard-coded (analogue of the paper's Fig. 6)", lrsf),
+                  ("fig9_hrsf.png", f"{exp.name}: HRSF, RL vs hard-coded (analogue of the paper's Fig. 9)", hrsf),
+                  ("fig10_all.png", f"{exp.name}: all controllers (analogue of the paper's Fig. 10)", list(exp.rows))]
+        return [g for g in groups if g[2]]
+    out, seen = [], []
+    for name, title, rows in (("lrsf.png", f"{exp.name}: LRSF rows", lrsf), ("hrsf.png", f"{exp.name}: HRSF rows", hrsf),
+                              ("all.png", f"{exp.name}: all rows", list(exp.rows))):
+        if rows and rows not in seen:
+            out.append((name, title, rows))
+            seen.append(rows)
+    return out
 
+
+def snapshot_strip(path: Path, exp: ExperimentLike, row, out: Path, ticks: list[int]) -> Path:
     seed = exp.first_seed
-    trace = np.load(trial_dir(out, row, seed) / "trace.npz")
+    trace = np.load(exp.trial_dir(out, row, seed) / "trace.npz")
     sc = exp.scenario(row, seed)
-    field = build_field(sc)
-    rec = trace["tick"]
-    # The last recorded frame at or before each asked-for tick.
-    picks = sorted({max(0, int(np.searchsorted(rec, t, side="right")) - 1) for t in ticks})
-    fig, axes = plt.subplots(1, len(picks), figsize=(4.2 * len(picks), 4.4), dpi=90, squeeze=False)
-    for ax, i in zip(axes[0], picks):
-        draw_arena(ax, field, trace["x"][i], trace["y"][i], trace["heading"][i], trace["led"][i],
-                   sc.coverage_radius_mm, sc.robot_radius_mm, sc.obstacles, f"t = {int(rec[i])}")
-    fig.suptitle(f"{row.label}, trial seed {seed}: robots coloured by LED", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save(snapshots(trace, sc, build_field(sc), row.label, seed, ticks), path)
 
 
 # -- the report ------------------------------------------------------------------------
@@ -275,17 +282,44 @@ def write_report(exp, out: Path, snapshot_ticks: list[int], wall_s: float, jobs:
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
     paths: list[Path] = []
-    groups = (("fig6_lrsf.png", "LRSF: RL vs hard-coded (paper Fig. 6)", lambda r: r.controller.startswith("lrsf")),
-              ("fig9_hrsf.png", "HRSF: RL vs hard-coded (paper Fig. 9)", lambda r: r.controller.startswith("hrsf")),
-              ("fig10_all.png", "All controllers (paper Fig. 10)", lambda r: True))
-    for name, title, pick in groups:
-        rows = [r for r in exp.rows if pick(r)]
-        if rows:
-            paths.append(figure_over_time(figs / name, title, rows, data))
+    for name, title, rows in figure_groups(exp):
+        paths.append(save(over_time(title, _curves(exp, rows, data), exp.trials), figs / name))
     for row in exp.rows:
         paths.append(snapshot_strip(figs / f"snapshots-{row.slug}.png", exp, row, out, snapshot_ticks))
     paths.append(_write_markdown(exp, out, summaries, paths, wall_s, jobs, ran, total, redone))
     return paths
+
+
+def _shared_toml(sc, seed: int) -> str:
+    """`sc`'s TOML without what differs between rows (controller, [field]) and with its seed as a placeholder."""
+    out, skip = [], False
+    for line in sc.to_toml().rstrip().splitlines():
+        if line.startswith("["):
+            skip = line.strip() == "[field]"
+        if skip or line.startswith("controller = "):
+            continue
+        out.append("seed = <trial seed>" if line == f"seed = {seed}" else line)
+    return "\n".join(out).replace("\n\n\n", "\n\n")
+
+
+def _field_of(sc) -> str:
+    """The field a row's robots read, in words: kind, grid, sampling."""
+    kind, sampling = sc.field_kind, sc.field_sampling
+    if kind == "cone":
+        return f"cone, {sc.field.resolution} x {sc.field.resolution} cells, {sampling}"
+    if kind == "image":
+        return f"image `{Path(sc.field.image).name}`, {sampling}"
+    if kind == "uniform":
+        return f"uniform {sc.field.value:g}"
+    return f"{kind}, {sampling}"
+
+
+def _table_sha(trial: Path) -> str:
+    """The SHA-256 of the table a trial's robots booted from (its trial.json), "" without one."""
+    try:
+        return json.loads((trial / "trial.json").read_text()).get("qtable_sha256") or ""
+    except (OSError, ValueError, AttributeError):
+        return ""
 
 
 def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s: float, jobs: int, ran: int,
@@ -302,14 +336,17 @@ def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s
           f"{int(LEVEL * 100)}% confidence interval (Student t, n - 1 degrees of freedom); fewer than "
           f"{MIN_INTERVAL_N} values show the mean only (n<{MIN_INTERVAL_N}).", ""]
     L += ["## Set-up", "", f"Every row runs this scenario (the resolved `scenario.toml` of row `{exp.rows[0].label}`, "
-          "first trial) with its own controller, that controller's field (cone for HRSF, quadrants for LRSF) and "
-          "the options below; each trial's own `scenario.toml` has every value:", "", "```toml", sc0.to_toml().rstrip().replace(f"seed = {exp.first_seed}\n", "seed = <trial seed>\n", 1), "```", ""]
-    L += ["| row | controller | starts from | options |", "|---|---|---|---|"]
+          "first trial, without its controller and field) with the controller, field, starting table and options "
+          "of the table below; each trial's own `scenario.toml` has every value:", "", "```toml",
+          _shared_toml(sc0, exp.first_seed), "```", ""]
+    L += ["| row | controller | field | starts from | table SHA-256 | options |", "|---|---|---|---|---|---|"]
     for row in exp.rows:
         start = f"`{Path(row.qtable).name}` (trained by lcn train)" if row.qtable else (
             "default (zero) table, learning online" if row.learns else "-")
         opts = ", ".join(f"{k} = {v}" for k, v in row.overrides) or "-"
-        L.append(f"| {row.label} | {row.controller} | {start} | {opts} |")
+        sha = _table_sha(exp.trial_dir(out, row, exp.first_seed))
+        L.append(f"| {row.label} | {row.controller} | {_field_of(exp.scenario(row, exp.first_seed))} | {start} | "
+                 f"{f'`{sha}`' if sha else '-'} | {opts} |")
     L += ["", "## Results", "",
           f"Physical bound on the union area: N pi r_c^2 = {best:,.0f} mm² (discs that touch nobody).", "",
           "| row | final clusters | ended as one cluster | final AABB (mm²) | final union, largest (mm²) | "
@@ -335,7 +372,13 @@ def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s
         L.append(f"| {claim} | {nums} | **{verdict}** |")
     if not claims:
         L.append("| (none of the paper's claims can be tested with these rows) | | |")
-    L += ["", "## Figures", ""]
+    L += ["", "## Figures", "", "Over time: clusters (top) and the AABB coverage of the largest cluster (bottom), seconds on "
+          f"the top axis (30 ticks = 1 s). Thick lines: the mean over trials of each trial's series smoothed by a "
+          f"centred moving average over {100 * SMOOTH_FRACTION:g}% of the run (final values in the tables above are "
+          f"not smoothed); shaded: the {int(LEVEL * 100)}% confidence band (Student t), clipped to the values a metric "
+          f"can take, none below {MIN_INTERVAL_N} trials. Each row has its own colour; rows that boot from a table "
+          "are dashed. Snapshots: each row's first trial at the recorded frames nearest the `--snapshots` ticks, "
+          "robots in their LED colours (legend below each strip), coverage discs of radius r_c.", ""]
     for p in figures:
         L.append(f"![{p.stem}](figures/{p.name})")
     L += ["", "Per row: `<row>/aggregate.csv` (per tick mean and CI) and `<row>/summary.json`; per trial: "
