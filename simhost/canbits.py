@@ -228,10 +228,18 @@ class BusStats:
             raise ValueError(f"sim_seconds must be positive, not {sim_seconds}")
         return bus_time_s(self.bits, bitrate) / sim_seconds
 
-    def summary(self, sim_seconds: float | None = None, bitrate: int = 1_000_000) -> dict:
+    def summary(self, sim_seconds: float | None = None, bitrate: int | None = 1_000_000) -> dict:
         """A JSON-ready dict: totals, mean bits per frame, per-message frames and bits, the per-tick
-        peak, and (given `sim_seconds`) frames/s and load at `bitrate`."""
-        out: dict = {
+        peak, and (given `sim_seconds`) frames/s and load at `bitrate`. `bitrate=None`: the
+        frames did not cross a CAN bus (a serial line), so only the frame counts are given."""
+        if bitrate is None:
+            out: dict = {"frames": self.frames, "estimated_frames": self.estimated,
+                         "messages": {name: {"frames": f} for name, (f, _) in sorted(self._per.items())}}
+            if sim_seconds is not None:
+                out["sim_seconds"] = sim_seconds
+                out["frames_per_s"] = self.frames_per_s(sim_seconds)
+            return out
+        out = {
             "frames": self.frames,
             "bits": self.bits,
             "mean_bits_per_frame": (self.bits / self.frames) if self.frames else 0.0,

@@ -37,6 +37,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from hal import wire
 from hal.contract import TICK_HZ
@@ -53,6 +54,8 @@ from simhost.transport import FOREIGN_ID, FaultyTransport, FrameTransport
 log = logging.getLogger("lcn.plant")
 
 _LOG_FIRST = 20
+#: With `settled`: how long one wait for a tick's frames lasts before asking it again (s).
+_SETTLE_POLL_S = 0.002
 
 
 class ReadingRangeError(LcnError):
@@ -160,7 +163,11 @@ class BusPlant(Simulation):
         deterministic and fast); otherwise they are other processes (`lcn node`).
     :param deadline_s: wall-clock wait for the DRIVEs of a tick (external nodes).
     :param watchdog_ticks: how long a robot may keep its last command without a new DRIVE.
-    :param host: "can" or "serial", for the link summary (the frames are the same catalog's).
+    :param nodes_here: nodes of this process the plant does not step (a thread at the other end
+        of a serial line, simhost.node_thread): the summary counts their side too.
+    :param settled: called while a tick waits: True when no more frames can come for it (the
+        other end handled all the plant sent and the plant read all it answered; see
+        simhost.node_thread), so a lost frame costs the line's round trip, not `deadline_s`.
     """
 
     def __init__(
@@ -177,14 +184,14 @@ class BusPlant(Simulation):
         bitrate: int = 1_000_000,
         can_log: str | Path | None = None,
         faults=None,
-        host: str = "can",
+        nodes_here: NodeGroup | None = None,
+        settled: Callable[[], bool] | None = None,
     ) -> None:
         check_range("hardware in the loop", "deadline_s", deadline_s, 0.0, 3600.0, ends="(]", unit=" s",
                     what="the wall-clock wait for a tick's DRIVEs; lcn run --deadline-ms gives it in ms")
         check_range("hardware in the loop", "boot_timeout_s", boot_timeout_s, 0.0, 86400.0, ends="(]", unit=" s",
                     what="the wait for every node to boot; lcn run --boot-timeout")
         super().__init__(scenario, stores=stores, firmware=False)
-        self.host = host  # "can" or "serial": what the link summary says the frames crossed
         n = scenario.robots
         if n > wire.NODE_MAX:
             raise InitError(f"hardware in the loop: {n} robots, but the message catalog addresses nodes 1..{wire.NODE_MAX} "
@@ -194,6 +201,8 @@ class BusPlant(Simulation):
         self.link: FrameTransport = FaultyTransport(transport, faults) if faults is not None and faults.any else transport
         self.faulty = isinstance(self.link, FaultyTransport)
         self.local = NodeGroup(local_transport, list(range(1, n + 1)), scenario.controller) if local_transport else None
+        self.nodes_here = self.local or nodes_here
+        self.settled = settled
         self.deadline_s = 0.0 if self.local else float(deadline_s)
         self.watchdog_ticks = watchdog_ticks
         self.lost_after = lost_after
@@ -438,13 +447,16 @@ class BusPlant(Simulation):
             self._pump(0)
         else:
             end = time.monotonic() + self.deadline_s
+            settled = self.settled
             while not all(fresh[k] for k in waiting):
                 left = end - time.monotonic()
                 if left <= 0:
                     break
-                frame = self.link.recv(left)
+                frame = self.link.recv(left if settled is None else min(left, _SETTLE_POLL_S))
                 if frame is not None:
                     self._received(frame)
+                elif settled is not None and settled():
+                    break  # nothing more can come this tick: the rest were lost on the line
             while True:  # whatever else is already there (heartbeats, late frames)
                 frame = self.link.recv(0)
                 if frame is None:
@@ -526,14 +538,21 @@ class BusPlant(Simulation):
             self.local.transport.close()
 
     def link_summary(self, wall_s: float | None = None) -> dict:
+        """The run's link section: what crossed the line the plant used (a CAN bus: frames, bits and
+        load at `bitrate`; a serial line: frames, and its own bytes and load as `serial`), per node
+        what the plant saw, and (nodes of this process) what the nodes saw (`node_side`)."""
         ticks = max(1, self.clock.tick)
         seconds = ticks / TICK_HZ
-        out = {
-            "host": self.host,
-            "nodes": "local" if self.local else "external",
+        line = self.link.line_summary(seconds, wall_s)  # None: a CAN bus, whose bits the plant counted
+        out: dict = {
+            "host": self.link.host,
+            "nodes": "local" if self.nodes_here else "external",
             "transport": self.link.name,
-            "bitrate": self.bitrate,
-            "bus": self.bus.summary(seconds, self.bitrate),
+        }
+        if line is None:
+            out["bitrate"] = self.bitrate
+        out.update({
+            "bus": self.bus.summary(seconds, self.bitrate if line is None else None),
             "frames_per_wall_s": round(self.bus.frames / wall_s, 1) if wall_s else None,
             "deadline_s": self.deadline_s,
             "watchdog_ticks": self.watchdog_ticks,
@@ -546,17 +565,31 @@ class BusPlant(Simulation):
             "restarts": sum(s.restarts for s in self.nodes),
             "boot_wall_s": round(self.boot_wall_s, 3),
             "per_node": [s.as_dict() for s in self.nodes],
-        }
+        })
+        if line is not None:
+            out[self.link.host] = line
         if self.faulty:
             out["faults"] = self.link.summary()  # type: ignore[union-attr]
-        if self.local:
-            local = self.local.nodes
-            out["node_side"] = {
-                "incomplete_syncs": sum(r.incomplete for r in local.values()),
-                "repeated_syncs": sum(r.repeated_syncs for r in local.values()),
-                "malformed_frames": sum(r.hal.bad_frames for r in local.values()),
-            }
+        if self.nodes_here:
+            out["node_side"] = node_side(self.nodes_here)
         return out
+
+
+def node_side(group: NodeGroup) -> dict:
+    """What the nodes of this process counted: SYNCs they could not step (a frame of the tick
+    missing) or saw twice, frames they refused, and (on a serial line) what their end's framing
+    refused and skipped."""
+    nodes = group.nodes.values()
+    out = {
+        "incomplete_syncs": sum(r.incomplete for r in nodes),
+        "repeated_syncs": sum(r.repeated_syncs for r in nodes),
+        "malformed_frames": sum(r.hal.bad_frames for r in nodes),
+    }
+    decoder = getattr(group.transport, "decoder", None)  # a serial end's framing (hal.framing)
+    if decoder is not None:
+        out["refused_frames"] = decoder.refused()
+        out["skipped_bytes"] = decoder.skipped
+    return out
 
 
 def _ranges(ids: list[int]) -> str:

@@ -22,34 +22,30 @@ CRC-16/CCITT-FALSE (2 bytes), COBS-stuffed, one 0x00 after it.
   raises `LinkError` (one line) from the call that found it. `reopen()` tries once by hand.
 - `silence_s`: a line that has carried bytes and then stays silent that long is reported once
   ("nothing received for N s"), and again when bytes come back.
-- `ByteFlipper`: seeded fault injection on the line: each byte is corrupted (one bit flipped)
-  with probability p, in each direction, decided by its ordinal in that direction's stream (so
-  the same run flips the same bytes however the reads happen to be chunked).
+- `flip`: seeded fault injection on the line (simhost.byte_flip.ByteFlipper), one stream per
+  direction, applied only while `flipping` is True (the plant's run, not its boot or upload).
 
-`pty_pair()` makes a pseudo-terminal pair in this process: the slave's path for pyserial and
-the master as a pyserial-like `PtyPort`. `NodeThread` runs a NodeGroup on one end in a thread
-(`lcn run --host serial` with local nodes). `NullModem` joins two socket:// clients on
-127.0.0.1 (bytes from one go to the other), for nodes in another process and for the tests.
+`open_serial(url)` opens a pyserial port (simhost.serial_ports.open_port) as a SerialTransport.
+The other pieces of a serial line have their own modules: simhost.pty_port (a pty pair in this
+process), simhost.node_thread (local nodes in a thread), simhost.null_modem (two socket://
+clients joined on 127.0.0.1).
 
 Must not import tools.
 """
 
 from __future__ import annotations
 
-import errno
 import logging
-import os
 import queue
 import select
 import socket
-import threading
 import time
 from collections import deque
 
-import numpy as np
-
 from hal import framing
 from hal.errors import InitError, LinkError, LinkTimeout
+from simhost.byte_flip import ByteFlipper
+from simhost.serial_ports import open_port
 from simhost.transport import FrameTransport
 
 log = logging.getLogger("lcn.serial")
@@ -68,105 +64,6 @@ def _line_error(exc: BaseException) -> bool:
 
 class SerialLinkTimeout(LinkTimeout, TimeoutError):
     """A write blocked past its timeout: the other end stopped reading."""
-
-
-def _pyserial():
-    import serial
-
-    return serial
-
-
-class ByteFlipper:
-    """Flips one bit of each byte with probability `p`, seeded; `count` bytes flipped so far.
-
-    The gaps between flipped bytes are geometric draws from a PCG64 stream of (seed, direction),
-    so which bytes are hit depends only on their ordinal in the stream, not on the chunking.
-    """
-
-    def __init__(self, p: float, seed: int, direction: int) -> None:
-        if not (isinstance(p, (int, float)) and 0.0 <= p <= 1.0):
-            raise InitError(f"fault flip: a probability 0..1, got {p!r}")
-        self.p = float(p)
-        self._rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed & (2**63 - 1), direction, 0xF11B])))
-        self.count = 0
-        self._gap = self._draw() if p > 0 else -1  # bytes to pass before the next flip
-
-    def _draw(self) -> int:
-        return int(self._rng.geometric(self.p)) - 1
-
-    def apply(self, buf: bytearray) -> int:
-        """Corrupt buf in place; return how many of its bytes were flipped."""
-        if self._gap < 0:
-            return 0
-        n = len(buf)
-        i = self._gap
-        hit = 0
-        while i < n:
-            buf[i] ^= 1 << int(self._rng.integers(8))
-            hit += 1
-            i += 1 + self._draw()
-        self._gap = i - n
-        self.count += hit
-        return hit
-
-
-class PtyPort:
-    """The master side of a pty as the little of pyserial's API SerialTransport uses.
-
-    `slave_fd`, if given, is closed with it: a pty pair keeps one slave descriptor open so that
-    the master does not read EIO while nobody (yet) holds the slave's path open.
-    """
-
-    def __init__(self, fd: int, name: str, slave_fd: int | None = None, write_timeout_s: float = 2.0) -> None:
-        os.set_blocking(fd, False)
-        self.fd = fd
-        self.slave_fd = slave_fd
-        self.port = name
-        self.is_open = True
-        self.timeout = 0.0
-        self.write_timeout_s = write_timeout_s
-
-    def fileno(self) -> int:
-        return self.fd
-
-    def read(self, size: int = 1) -> bytes:
-        try:
-            return os.read(self.fd, size)
-        except BlockingIOError:
-            return b""
-
-    def write(self, data) -> int:
-        view = memoryview(data)
-        done = 0
-        end = time.monotonic() + self.write_timeout_s
-        while done < len(view):
-            try:
-                done += os.write(self.fd, view[done:])
-            except BlockingIOError:
-                if time.monotonic() > end:
-                    raise SerialLinkTimeout("write timed out: the other end does not read") from None
-                select.select([], [self.fd], [], 0.05)
-        return done
-
-    def close(self) -> None:
-        if self.is_open:
-            self.is_open = False
-            os.close(self.fd)
-            if self.slave_fd is not None:
-                os.close(self.slave_fd)
-
-
-def pty_pair() -> tuple[str, PtyPort]:
-    """A pseudo-terminal in raw mode: (the slave's path, for pyserial; the master, as a PtyPort)."""
-    if not hasattr(os, "openpty"):
-        raise InitError("this system has no pseudo-terminals: join two socket:// ends with `lcn serial-pair` "
-                        "(--nodes external) instead")
-    import tty
-
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    path = os.ttyname(slave)
-    return path, PtyPort(master, f"pty master of {path}", slave_fd=slave)
 
 
 class SerialTransport(FrameTransport):
@@ -429,6 +326,11 @@ class SerialTransport(FrameTransport):
 
     # -- accounting -------------------------------------------------------------------------
 
+    host = "serial"
+
+    def line_summary(self, sim_seconds: float | None = None, wall_s: float | None = None) -> dict | None:
+        return self.summary(sim_seconds, wall_s)
+
     def summary(self, sim_seconds: float | None = None, wall_s: float | None = None) -> dict:
         """A JSON-ready dict: bytes and frames each way, refusals by reason, cuts and reopens,
         flips, and (given the simulated or wall seconds) line load at `baudrate` (8N1)."""
@@ -484,36 +386,6 @@ def _why(exc: BaseException) -> str:
     return text
 
 
-def _hint(url: str, exc: BaseException) -> str:
-    text = str(exc)
-    low = text.lower()
-    if "://" in url and ("invalid url" in low or "not supported" in low or "expected" in low):
-        return ("pyserial takes a device path (/dev/ttyUSB0, COM3), loop://, socket://HOST:PORT, "
-                "rfc2217://HOST:PORT, spy://PORT, ...")
-    code = getattr(exc, "errno", None)
-    if code == errno.ENOENT or "no such file" in low:
-        return "no such port: is the robot plugged in? `python -m serial.tools.list_ports` lists the ports"
-    if code == errno.EACCES or "permission denied" in low:
-        return "no permission: add yourself to the dialout group (`sudo usermod -aG dialout $USER`, log in again)"
-    if code == errno.EBUSY or "busy" in low:
-        return "another program has the port open (a serial monitor? ModemManager?)"
-    if url.startswith(("socket://", "rfc2217://")):
-        return "is the other end listening there (lcn serial-pair, a robot's TCP bridge, ser2net)?"
-    return "check the port's name and that it is a serial port"
-
-
-def open_port(url: str, baudrate: int = 1_000_000, **kw):
-    """pyserial's port for `url`, non-blocking; InitError in one line with a hint if it cannot open."""
-    serial = _pyserial()
-    if not isinstance(baudrate, int) or baudrate <= 0:
-        raise InitError(f"serial {url}: the baud rate must be a positive integer, got {baudrate!r}")
-    options = {"write_timeout": 2.0, **kw}
-    try:
-        return serial.serial_for_url(url, baudrate=baudrate, timeout=0, **options)
-    except (serial.SerialException, OSError, ValueError) as exc:
-        raise InitError(f"serial {url}: cannot open: {str(exc).strip()}; {_hint(url, exc)}") from exc
-
-
 def open_serial(url: str, baudrate: int = 1_000_000, *, reopen_s: float | None = 1.0, silence_s: float | None = None,
                 flip: float = 0.0, flip_seed: int = 0, **kw) -> SerialTransport:
     """Open `url` (anything pyserial's serial_for_url takes) as a SerialTransport.
@@ -526,194 +398,3 @@ def open_serial(url: str, baudrate: int = 1_000_000, *, reopen_s: float | None =
     port = open_port(url, baudrate, **kw)
     return SerialTransport(port, url, baudrate, opener=lambda: open_port(url, baudrate, **kw), reopen_s=reopen_s,
                            silence_s=silence_s, flip=flip, flip_seed=flip_seed)
-
-
-class NodeThread:
-    """A `simhost.node.NodeGroup` serving on `transport` in a daemon thread: the nodes at the other
-    end of an in-process line (`lcn run --host serial` with local nodes).
-
-    It runs until every node got the plant's NMT stop, or `stop()`; `error` holds what ended it
-    otherwise (a LinkError when its line was cut and not reopened).
-    """
-
-    def __init__(self, transport: FrameTransport, node_ids: list[int], controller: str) -> None:
-        from simhost.node import NodeGroup
-
-        self.transport = transport
-        self.group = NodeGroup(transport, node_ids, controller)
-        self.error: BaseException | None = None
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._serve, name="lcn-serial-nodes", daemon=True)
-
-    def start(self) -> NodeThread:
-        self.thread.start()
-        return self
-
-    def _serve(self) -> None:
-        recv = self.transport.recv
-        dispatch = self.group.dispatch
-        nodes = list(self.group.nodes.values())
-        stop = self._stop
-        quiet = 0
-        try:
-            while not stop.is_set():
-                frame = recv(0.05)
-                if frame is not None:
-                    dispatch(*frame)
-                    quiet += 1
-                    if quiet < 64:
-                        continue
-                quiet = 0
-                for node in nodes:
-                    node.idle()
-                if all(n.stopped for n in nodes):
-                    break
-        except BaseException as exc:  # reported by whoever joins the thread
-            self.error = exc
-        finally:
-            flush = getattr(self.transport, "flush", None)
-            if flush is not None:
-                try:
-                    flush()
-                except LinkError:
-                    pass
-
-    def stop(self, timeout_s: float = 5.0) -> None:
-        """Ask the thread to end and wait for it (up to timeout_s)."""
-        self._stop.set()
-        self.join(timeout_s)
-
-    def join(self, timeout_s: float = 5.0) -> bool:
-        """Wait for the thread (the plant's NMT stop ends it); True if it ended."""
-        if self.thread.is_alive():
-            self.thread.join(timeout_s)
-        return not self.thread.is_alive()
-
-    @property
-    def nodes(self) -> dict:
-        return self.group.nodes
-
-
-class NullModem:
-    """A null-modem cable between two socket:// clients: a TCP server on `host` (127.0.0.1) that
-    passes every byte one client sends to the other, in order.
-
-    A third client is turned away; bytes sent while the other end is not connected are dropped
-    (counted in `dropped`), as on a cable with one end unplugged. Either end may leave and come
-    back. `port=0` picks a free port (`self.port`). `cut()` disconnects both ends (a pulled
-    cable; they may reconnect). Runs in a daemon thread until `close()`.
-    """
-
-    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
-        import selectors
-
-        self._selectors = selectors
-        try:
-            self.server = socket.create_server((host, port))
-        except OSError as exc:
-            raise InitError(f"null modem on {host}:{port}: cannot listen: {exc.strerror or exc}") from exc
-        self.server.setblocking(False)
-        self.host, self.port = self.server.getsockname()[:2]
-        self.url = f"socket://{self.host}:{self.port}"
-        self.clients: list[socket.socket] = []
-        self.passed = 0
-        self.dropped = 0
-        self.refused = 0
-        self.connections = 0
-        self._lock = threading.Lock()
-        self._wake_r, self._wake_w = socket.socketpair()
-        self._cut = False
-        self._closing = False
-        self.thread = threading.Thread(target=self._serve, name="lcn-null-modem", daemon=True)
-        self.thread.start()
-
-    def _serve(self) -> None:
-        sel = self._selectors.DefaultSelector()
-        sel.register(self.server, self._selectors.EVENT_READ)
-        sel.register(self._wake_r, self._selectors.EVENT_READ)
-        try:
-            while not self._closing:
-                for key, _ in sel.select(0.5):
-                    s = key.fileobj
-                    if s is self._wake_r:
-                        self._wake_r.recv(64)
-                        if self._cut:
-                            self._cut = False
-                            for c in list(self.clients):
-                                self._drop(sel, c)
-                    elif s is self.server:
-                        self._accept(sel)
-                    else:
-                        self._pass(sel, s)  # type: ignore[arg-type]
-        finally:
-            for c in list(self.clients):
-                self._drop(sel, c)
-            sel.close()
-            self.server.close()
-
-    def _accept(self, sel) -> None:
-        try:
-            conn, _ = self.server.accept()
-        except OSError:
-            return
-        if len(self.clients) >= 2:
-            self.refused += 1
-            conn.close()
-            return
-        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        conn.settimeout(2.0)  # a client that stops reading is dropped, not waited for
-        with self._lock:
-            self.clients.append(conn)
-            self.connections += 1
-        sel.register(conn, self._selectors.EVENT_READ)
-
-    def _drop(self, sel, conn: socket.socket) -> None:
-        try:
-            sel.unregister(conn)
-        except (KeyError, ValueError):
-            pass
-        with self._lock:
-            if conn in self.clients:
-                self.clients.remove(conn)
-        try:
-            conn.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass
-        conn.close()
-
-    def _pass(self, sel, conn: socket.socket) -> None:
-        try:
-            data = conn.recv(65536)
-        except OSError:
-            data = b""
-        if not data:
-            self._drop(sel, conn)
-            return
-        others = [c for c in self.clients if c is not conn]
-        if not others:
-            self.dropped += len(data)
-            return
-        for other in others:
-            try:
-                other.sendall(data)
-                self.passed += len(data)
-            except OSError:
-                self._drop(sel, other)
-
-    def cut(self) -> None:
-        """Disconnect both ends now (they see their socket closed; they may connect again)."""
-        self._cut = True
-        self._wake_w.send(b"x")
-
-    def close(self) -> None:
-        self._closing = True
-        self._wake_w.send(b"x")
-        self.thread.join(5.0)
-        self._wake_r.close()
-        self._wake_w.close()
-
-    def __enter__(self) -> NullModem:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

@@ -13,7 +13,7 @@ brains may start after the bodies. With every DRIVE in time, `run()` gives the i
 
 Links, each a hal.ports.remote link (`send(can_id, buf, n)`, `poll(sink)`):
 - serial: `serial_link(port)`: `hal.ports.remote.SerialLink` (the robot's own COBS framing) over a
-  `PortStream` of a pyserial-like port: the master of `simhost.serial_link.pty_pair()` (the
+  `PortStream` of a pyserial-like port: the master of `simhost.pty_port.pty_pair()` (the
   bridge opens the slave's path), or one end of a `NullModem` (socket://; the bridge opens the
   other), or a real port; one per robot;
 - CAN: `TransportLink` over a `FrameTransport` (python-can's virtual bus, the socketcand hub),
@@ -89,8 +89,8 @@ class SimBoard(Board):
 
 
 class PortStream:
-    """A pyserial port (any URL `simhost.serial_link.open_port` takes, or the master `PtyPort` of
-    `simhost.serial_link.pty_pair()`) as the robot loop's byte stream: `write(buf, n)`,
+    """A pyserial port (any URL `simhost.serial_ports.open_port` takes, or the master `PtyPort` of
+    `simhost.pty_port.pty_pair()`) as the robot loop's byte stream: `write(buf, n)`,
     `readinto(buf)`, as a MicroPython UART has them.
 
     Reads never block (the host waits on `fileno()`); once the line is cut (the port raises, a

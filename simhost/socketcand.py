@@ -5,8 +5,6 @@ Holds `SocketcandHub`, a TCP server speaking enough of the socketcand protocol (
 
     can.Bus(interface="socketcand", host="127.0.0.1", port=P, channel="can0")
 
-and `measure_throughput`, which times one python-can sender against N python-can receivers.
-
 Protocol, as python-can's client (can/interfaces/socketcand/socketcand.py) uses it:
 
     hub -> client   < hi >                         on connect
@@ -56,29 +54,27 @@ back-off (0.05 s doubling to 1 s) and logs once per episode (at most once a minu
 a busy loop. The hub has no authentication: any process that reaches its port can send frames
 to every client.
 
-Standard library only (python-can is imported by `measure_throughput`'s worker processes
-alone); it must not import `tools`.
+The hub is one class of about 600 lines because its loop, its per-client queues and its flow
+control (pausing a sender, dropping a stalled reader) share the clients' state on the hot path;
+the protocol's grammar is the part above, the local-only addresses are simhost.loopback.
+
+Standard library only; it must not import `tools`.
 """
 
 from __future__ import annotations
 
 import errno
 import logging
-import multiprocessing
-import queue
 import selectors
 import socket
 import threading
 import time
 
-from hal.errors import InitError, LinkError, LinkTimeout
+from hal.errors import InitError
 
-__all__ = ["SocketcandHub", "measure_throughput", "LOCAL_HOSTS", "MIN_BUFFER"]
+__all__ = ["SocketcandHub", "MIN_BUFFER"]
 
 log = logging.getLogger(__name__)
-
-#: Hosts that only this machine can reach.
-LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 _HI = b"< hi >"
 _OK = b"< ok >"
@@ -704,92 +700,3 @@ def _roll(c: _Client, window: int) -> None:
         c.fed_prev = c.fed_cur if c.window == window - 1 else 0
         c.fed_cur = 0
         c.window = window
-
-
-# -- throughput measurement ------------------------------------------------------------------
-
-def _quiet_client() -> None:
-    # python-can's client logs a WARNING for every recv(1024) that ends inside a frame, which on
-    # a busy bus is nearly every read; that is TCP being a stream, not an error.
-    logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
-
-
-def _rx_worker(port: int, channel: str, frames: int, ready, results, timeout_s: float) -> None:
-    import can
-
-    _quiet_client()
-    with can.Bus(interface="socketcand", host="127.0.0.1", port=port, channel=channel) as bus:
-        ready.put(1)
-        got = 0
-        in_order = True
-        deadline = time.monotonic() + timeout_s
-        last = 0.0
-        while got < frames and time.monotonic() < deadline:
-            msg = bus.recv(0.5)
-            if msg is None:
-                continue
-            if int.from_bytes(msg.data[:4], "big") != got:
-                in_order = False
-            got += 1
-            last = time.monotonic()
-        results.put((got, in_order, last))
-
-
-def _tx_worker(port: int, channel: str, frames: int, go, results) -> None:
-    import can
-
-    _quiet_client()
-    with can.Bus(interface="socketcand", host="127.0.0.1", port=port, channel=channel) as bus:
-        msgs = [can.Message(arbitration_id=0x100 + (k & 0x7F), is_extended_id=False,
-                            data=k.to_bytes(4, "big") + b"\xa5\x5a\x00\xff") for k in range(frames)]
-        go.wait()
-        t0 = time.monotonic()
-        for m in msgs:
-            bus.send(m)
-        results.put(("tx", t0, time.monotonic()))
-        time.sleep(0.5)  # let the hub read the tail before the connection closes
-
-
-def measure_throughput(frames: int = 20000, receivers: int = 8, channel: str = "can0",
-                       timeout_s: float = 120.0) -> float:
-    """Frames per second one python-can socketcand sender pushes through a fresh hub to
-    `receivers` python-can receivers, each in its own process: `frames` divided by the time from
-    the first send to the last frame's arrival at the slowest receiver.
-
-    :raises LinkError: a receiver lost frames or got them out of order.
-    :raises LinkTimeout: the processes did not finish within `timeout_s`.
-    """
-    ctx = multiprocessing.get_context("spawn")
-    ready, results, go = ctx.Queue(), ctx.Queue(), ctx.Event()
-    with SocketcandHub() as hub:
-        procs = [ctx.Process(target=_rx_worker, args=(hub.port, channel, frames, ready, results, timeout_s))
-                 for _ in range(receivers)]
-        procs.append(ctx.Process(target=_tx_worker, args=(hub.port, channel, frames, go, results)))
-        for p in procs:
-            p.start()
-        try:
-            for _ in range(receivers):
-                ready.get(timeout=timeout_s)
-            while hub.clients < receivers + 1:
-                time.sleep(0.01)
-            time.sleep(hub.join_quiet_s + 0.2)  # every receiver out of its join hold
-            go.set()
-            t0 = 0.0
-            lasts = []
-            for _ in range(receivers + 1):
-                item = results.get(timeout=timeout_s)
-                if item[0] == "tx":
-                    t0 = item[1]
-                else:
-                    got, in_order, last = item
-                    if got != frames or not in_order:
-                        raise LinkError(f"a receiver got {got} of {frames} frames (in order: {in_order})")
-                    lasts.append(last)
-        except queue.Empty as exc:
-            raise LinkTimeout(f"throughput run did not finish within {timeout_s} s") from exc
-        finally:
-            for p in procs:
-                p.join(5)
-                if p.is_alive():
-                    p.terminate()
-    return frames / (max(lasts) - t0)

@@ -42,6 +42,14 @@ class FrameTransport:
     """Moves (can_id, data) frames. Subclasses implement send, recv and close."""
 
     name = "transport"
+    #: What the frames cross, for the plant's link summary: "can" (a bus: the plant's bit counts
+    #: and the load at the bit rate describe it) or "serial" (a byte line: see line_summary).
+    host = "can"
+
+    def line_summary(self, sim_seconds: float | None = None, wall_s: float | None = None) -> dict | None:
+        """The line's own counts for the plant's link summary (a serial line: bytes, refusals and
+        load at its baud rate); None for a CAN bus, whose frames and bits the plant counts."""
+        return None
 
     def send(self, can_id: int, data: bytes) -> None:
         raise NotImplementedError
@@ -239,6 +247,7 @@ class FaultyTransport(FrameTransport):
         self.inner = inner
         self.spec = spec
         self.name = inner.name + " (faults)"
+        self.host = inner.host
         self.tick = 0
         self._ordinal: dict[tuple[int, int], int] = {}
         self._held_out: list[tuple[int, int, bytes]] = []  # (release tick, id, data)
@@ -315,6 +324,9 @@ class FaultyTransport(FrameTransport):
 
     def close(self) -> None:
         self.inner.close()
+
+    def line_summary(self, sim_seconds: float | None = None, wall_s: float | None = None) -> dict | None:
+        return self.inner.line_summary(sim_seconds, wall_s)
 
     def summary(self) -> dict:
         return {

@@ -15,7 +15,10 @@ import pytest
 
 from simhost.bridge import Bridge
 from simhost.scenario import load_scenario
-from simhost.serial_link import NullModem, open_port, open_serial, pty_pair
+from simhost.null_modem import NullModem
+from simhost.pty_port import pty_pair
+from simhost.serial_link import open_serial
+from simhost.serial_ports import open_port
 from simhost.sim import Simulation
 from simhost.sim_robot import SimBodies, TransportLink, serial_link
 from simhost.socketcand import SocketcandHub

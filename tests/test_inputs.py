@@ -184,10 +184,10 @@ def test_a_recording_header_with_a_huge_robot_count_is_refused(tmp_path, capsys)
 
 def test_a_swarm_that_does_not_fit_in_memory_is_refused_with_the_estimate_before_it_is_built(
         tmp_path, capsys, monkeypatch):
-    import tools.run
+    import simhost.links
 
     built = []
-    monkeypatch.setattr(tools.run, "Simulation", lambda *a, **k: built.append(a) or pytest.fail("built"))
+    monkeypatch.setattr(simhost.links, "Simulation", lambda *a, **k: built.append(a) or pytest.fail("built"))
     monkeypatch.setattr(footprint, "available_bytes", lambda: 24 * 10**9)  # the machine that was OOM-killed
     scen = tmp_path / "big.toml"
     scen.write_text("robots = 100000\n[arena]\nwidth_mm = 16000\nheight_mm = 16000\n", encoding="utf-8")
@@ -312,9 +312,9 @@ def test_a_resolved_scenario_whose_table_changed_is_refused(tmp_path, capsys):
 
 
 def test_out_below_a_file_is_refused_before_the_simulation(tmp_path, capsys, monkeypatch):
-    import tools.run
+    import simhost.links
 
-    monkeypatch.setattr(tools.run, "Simulation", lambda *a, **k: pytest.fail("simulated"))
+    monkeypatch.setattr(simhost.links, "Simulation", lambda *a, **k: pytest.fail("simulated"))
     (tmp_path / "file").write_text("x")
     line = one_line_error(capsys, ["run", "--out", str(tmp_path / "file" / "sub")] + QUICK)
     assert "is a file" in line and "file" in line

@@ -16,8 +16,11 @@ import pytest
 from hal import wire
 from hal.errors import InitError, LinkError
 from simhost.plant import BusPlant
-from simhost.serial_link import (ByteFlipper, NodeThread, NullModem, SerialLinkTimeout, SerialTransport, open_serial,
-                                 pty_pair)
+from simhost.byte_flip import ByteFlipper
+from simhost.node_thread import NodeThread
+from simhost.null_modem import NullModem
+from simhost.pty_port import pty_pair
+from simhost.serial_link import SerialLinkTimeout, SerialTransport, open_serial
 from simhost.sim import Simulation
 from tools.cli import main as lcn
 

@@ -23,7 +23,8 @@ import time
 
 from hal.errors import InitError
 from simhost.scenario import check_range
-from simhost.socketcand import LOCAL_HOSTS, MIN_BUFFER, SocketcandHub
+from simhost.loopback import LOCAL_HOSTS
+from simhost.socketcand import MIN_BUFFER, SocketcandHub
 
 MIN_MIB = MIN_BUFFER / (1 << 20)
 MAX_MIB = 4096.0

@@ -65,13 +65,13 @@ from simhost.footprint import check_memory
 from simhost.qtfile import QTableError, QTableFile, decode_blob, read_qt_bytes, sha256_hex, write_qt
 from simhost.scenario import Scenario, ScenarioError, check_range, load_scenario
 from hal.errors import InitError, LcnError
+from simhost.links import HOSTS, LinkOptions, open_host
 from simhost.plant import BusPlant
 from simhost.sim import RunResult, Simulation
-from simhost.serial_link import NodeThread, SerialTransport, pty_pair
-from simhost.transport import FaultSpec, FrameTransport
+from simhost.transport import FaultSpec
 from tools.provenance import provenance
-from tools.canopts import add_can_arguments, channel_of, open_bus
-from tools.serialopts import DEFAULT_BAUD, add_serial_arguments, check_baud, open_port_of, used_can_option
+from tools.canopts import add_can_arguments, can_options, channel_of
+from tools.serialopts import DEFAULT_BAUD, add_serial_arguments, check_baud, used_can_option
 from tools.progress import ProgressBar
 
 
@@ -97,7 +97,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-png", action="store_true", help="skip final.png (faster for batch runs)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     h = p.add_argument_group("hardware in the loop (--host can, --host serial)")
-    h.add_argument("--host", choices=("sim", "can", "serial"), default="sim",
+    h.add_argument("--host", choices=tuple(HOSTS), default="sim",
                    help="sim: firmware in this process (default); can: every robot's firmware on a node over a CAN bus; "
                         "serial: the same over a serial line")
     h.add_argument("--nodes", choices=("local", "external"), default="local",
@@ -284,15 +284,15 @@ def summary_line(result: RunResult, out: Path) -> str:
     s = result.summary()
     f = s["final"]
     one, stable = s["time_to_one_cluster"], s["time_to_stable_cluster"]
-    when = "never one cluster" if one is None else f"one cluster at t={one}"
+    when = "never one cluster" if one is None else f"one cluster at t={one:,}"
     if one is not None:
-        when += f", stable from t={stable}" if stable is not None else ", not stable at the end"
+        when += f", stable from t={stable:,}" if stable is not None else ", not stable at the end"
     return (
-        f"{s['controller']} seed {s['seed']}: {s['robots']} robots x {s['ticks']} ticks in {s['wall_s']:.1f} s "
-        f"({s['robot_steps_per_s']:,.0f} robot-steps/s); final: {f['clusters']} cluster(s), "
-        f"max overlap {100 * f['max_overlap']:.2f}%, {f['pairs_over_2pct']} pair(s) over 2%, "
+        f"{s['controller']} seed {s['seed']}: {s['robots']:,} robots x {s['ticks']:,} ticks in {s['wall_s']:.1f} s "
+        f"({s['robot_steps_per_s']:,.0f} robot-steps/s); final: {f['clusters']:,} cluster(s), "
+        f"max overlap {100 * f['max_overlap']:.2f}%, {f['pairs_over_2pct']:,} pair(s) over 2%, "
         f"AABB {f['aabb_largest']:,.0f} mm2, LCN ratio {f['lcn_ratio']:.3f}; {when}; "
-        f"{len(s['faults'])} fault(s) -> {out}/"
+        f"{len(s['faults']):,} fault(s) -> {out}/"
     )
 
 
@@ -344,102 +344,22 @@ def check_hil_options(args: argparse.Namespace) -> None:
                         "socket://HOST:PORT, ...)")
 
 
-class Line:
-    """The plant's end of the link, and the local nodes': a bus handle the plant steps (CAN) or a
-    NodeThread at the other end of a pty pair (serial)."""
-
-    def __init__(self, transport: FrameTransport, local: FrameTransport | None = None,
-                 thread: NodeThread | None = None) -> None:
-        self.transport = transport
-        self.local = local
-        self.thread = thread
-        self.serial = transport if isinstance(transport, SerialTransport) else None
-
-    def finish(self) -> None:
-        """Send what is buffered and let the local nodes' thread end (after the plant's NMT stop)."""
-        if self.serial is not None:
-            self.serial.flush()
-        if self.thread is not None and not self.thread.join(5.0):
-            print("lcn run: warning: the local nodes did not stop within 5 s", file=sys.stderr)
-
-    def close(self) -> None:
-        self.transport.close()
-        if self.local is not None:
-            self.local.close()
-        if self.thread is not None:
-            self.thread.stop()
-            self.thread.transport.close()
-
-
-def open_line(args: argparse.Namespace, sc: Scenario) -> Line:
-    """Open the link the options describe; with local nodes, their end too."""
-    if args.host == "can":
-        channel = channel_of(args)
-        plant_bus = open_bus(args, channel)
-        try:
-            return Line(plant_bus, open_bus(args, channel) if args.nodes == "local" else None)
-        except BaseException:
-            plant_bus.close()
-            raise
-    kw = {"flip": args.fault_flip, "flip_seed": sc.seed}
-    if args.nodes == "external":
-        plant_end = open_port_of(args, silence_s=max(2.0, 2 * args.deadline_ms / 1000.0), **kw)
-        plant_end.flipping = False  # until the run starts: the boot and the configuration get through
-        return Line(plant_end)
-    path, master = pty_pair()
-    try:
-        plant_end = open_port_of(args, path, **kw)
-    except BaseException:
-        master.close()
-        raise
-    plant_end.flipping = False
-    nodes_end = SerialTransport(master, f"pty master of {path}", args.baud, reopen_s=None)
-    return Line(plant_end, thread=NodeThread(nodes_end, list(range(1, sc.robots + 1)), sc.controller).start())
-
-
-def build_plant(args: argparse.Namespace, sc: Scenario, stores: bytes | None, line: Line) -> BusPlant:
-    """The HIL plant the options describe over `line`, its nodes booted and configured."""
+def link_options(args: argparse.Namespace) -> LinkOptions:
+    """The link the options describe, as simhost.links takes it (the CAN bus's channel resolved)."""
+    can = args.host == "can"
     faults = FaultSpec(drop=args.fault_drop, delay_ticks=args.fault_delay, delay_p=args.fault_delay_p,
-                       duplicate=args.fault_duplicate, seed=sc.seed)
-    faults.validate()
-    return BusPlant(sc, line.transport, local_transport=line.local, stores=stores, deadline_s=args.deadline_ms / 1000.0,
-                    watchdog_ticks=args.watchdog_ticks, boot_timeout_s=args.boot_timeout,
-                    bitrate=args.can_bitrate, can_log=args.can_log, faults=faults, host=args.host)
-
-
-def _node_side(nodes: dict) -> dict:
-    """What the nodes of this process counted (NodeRunner by id)."""
-    return {
-        "incomplete_syncs": sum(r.incomplete for r in nodes.values()),
-        "repeated_syncs": sum(r.repeated_syncs for r in nodes.values()),
-        "malformed_frames": sum(r.hal.bad_frames for r in nodes.values()),
-    }
-
-
-def serial_link(link: dict, line: Line, wall_s: float | None) -> dict:
-    """The plant's link summary for a serial line: the line's counts and load instead of CAN's bits."""
-    assert line.serial is not None
-    bus = link["bus"]
-    for key in ("bits", "mean_bits_per_frame", "peak_tick_bits", "peak_tick", "bitrate", "load"):
-        bus.pop(key, None)
-    for m in bus["messages"].values():
-        m.pop("bits", None)
-    link.pop("bitrate", None)
-    link.update(host="serial", nodes="local" if line.thread else "external", transport=line.serial.name)
-    link["serial"] = line.serial.summary(bus.get("sim_seconds"), wall_s)
-    if line.thread is not None:
-        side = _node_side(line.thread.nodes)
-        decoder = line.thread.transport.decoder  # type: ignore[attr-defined]
-        side["refused_frames"] = decoder.refused()
-        side["skipped_bytes"] = decoder.skipped
-        link["node_side"] = side
-    return link
+                       duplicate=args.fault_duplicate)
+    return LinkOptions(nodes=args.nodes, deadline_s=args.deadline_ms / 1000.0, watchdog_ticks=args.watchdog_ticks,
+                       boot_timeout_s=args.boot_timeout, can_log=args.can_log, faults=faults,
+                       can_interface=args.can_interface, can_channel=channel_of(args) if can else None,
+                       can_bitrate=args.can_bitrate, can_options=can_options(args) if can else {},
+                       serial_port=args.serial_port, baud=args.baud, fault_flip=args.fault_flip)
 
 
 def _hil_tail(link: dict) -> str:
-    line = (f"{link['missed_deadlines']} deadline(s) missed, {link['watchdog_stops']} watchdog stop(s), "
-            f"{link['late_frames']} late, {link['repeated_frames']} repeated, {link['malformed_frames']} malformed "
-            f"frame(s), {link['restarts']} node restart(s)")
+    line = (f"{link['missed_deadlines']:,} deadline(s) missed, {link['watchdog_stops']:,} watchdog stop(s), "
+            f"{link['late_frames']:,} late, {link['repeated_frames']:,} repeated, {link['malformed_frames']:,} malformed "
+            f"frame(s), {link['restarts']:,} node restart(s)")
     f = link.get("faults")
     if f:
         line += (f"; faults injected: {f['dropped_to_nodes'] + f['dropped_from_nodes']:,} dropped, "
@@ -460,7 +380,7 @@ def link_line(link: dict) -> str:
         side = link.get("node_side")
         if side:
             line += f" (at the nodes {side['refused_frames']:,} and {side['skipped_bytes']:,})"
-        line += f", {s['cuts']} cut(s), {s['reopens']} reopen(s); "
+        line += f", {s['cuts']:,} cut(s), {s['reopens']:,} reopen(s); "
         if "flip_p" in s:
             line += f"{s['flipped_out'] + s['flipped_in']:,} byte(s) flipped; "
         return line + _hil_tail(link)
@@ -501,7 +421,7 @@ def main(args: argparse.Namespace) -> int:
     check_memory(sc, args.record_every, bool(args.record_io))
     if args.host != "sim":
         return main_hil(args, sc, out, stores)
-    sim = Simulation(sc, stores=stores, record_io=bool(args.record_io))
+    sim = open_host(args.host, sc).simulation(stores, record_io=bool(args.record_io))
     if args.verbose:
         size = sim.state_bytes()
         learners = sim.learners()
@@ -556,37 +476,24 @@ def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | 
                       else (args.can_interface, "..."))
         print(f"lcn run: waiting for {sc.robots} node(s) on {where} (start them with `lcn node --node-id "
               f"1-{sc.robots} --controller {sc.controller} {how}`)", file=sys.stderr, flush=True)
-    line = open_line(args, sc)
+    host = open_host(args.host, sc, link_options(args))
     try:
-        plant = build_plant(args, sc, stores, line)
-    except BaseException:
-        line.close()
-        raise
-    try:
+        plant = host.simulation(stores)
         bar = ProgressBar(sc.ticks, f"{sc.controller} seed {sc.seed} over {args.host}", unit="ticks",
                           enabled=None if not args.quiet else False)
-        if line.serial is not None:
-            line.serial.flipping = args.fault_flip > 0  # the run's bytes, not the boot's nor the upload's
         try:
-            result = plant.run(record_every=args.record_every, progress=lambda done, total: bar.update(done))
+            result = host.run(plant, args.record_every, progress=lambda done, total: bar.update(done))
         except LcnError as exc:
             bar.close()
             write_partial(out, exc, plant, stores)
             raise
         bar.close()
-        if line.serial is not None:
-            line.serial.flipping = False
-        blobs = plant.upload_stores() if hasattr(CONTROLLERS[sc.controller], "RL_ACTIONS") else []
-        plant.finish()
-        line.finish()
+        blobs = host.finish(plant)
     finally:
-        plant.close()
-        line.close()
+        host.close()
     link = plant.link_summary(result.wall_s)
-    if line.serial is not None:
-        link = serial_link(link, line, result.wall_s)
-    if line.thread is not None and line.thread.error is not None:
-        print(f"lcn run: warning: the local nodes ended early: {line.thread.error}", file=sys.stderr)
+    for warning in host.warnings:
+        print(f"lcn run: warning: {warning}", file=sys.stderr)
     for fault in result.faults:
         print(fault.line(), file=sys.stderr)
     clear_previous(out)

@@ -5,7 +5,7 @@
     lcn run --host serial --nodes external --serial-port socket://127.0.0.1:29540
 
 pyserial's socket:// is a client, so two programs that each open a serial URL need something in
-between: every byte one client sends goes to the other, in order (simhost.serial_link.NullModem).
+between: every byte one client sends goes to the other, in order (simhost.null_modem.NullModem).
 A third client is turned away; bytes sent while the other end is away are dropped, as on a
 cable with one end unplugged, and either end may come back. Serves until Ctrl-C (or SIGTERM),
 then prints one line of counts. Listens on this machine only.
@@ -21,8 +21,8 @@ import threading
 import time
 
 from hal.errors import InitError
-from simhost.serial_link import NullModem
-from simhost.socketcand import LOCAL_HOSTS
+from simhost.loopback import LOCAL_HOSTS
+from simhost.null_modem import NullModem
 
 DEFAULT_PORT = 29540
 
