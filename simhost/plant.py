@@ -12,7 +12,9 @@ an `InitError` naming the node and what to do.
 Tick t, after `sense()`:
 1. for every robot k (node k + 1): FLOOR, POSE, TRACK and its NEIGHBORS frames, then SYNC(t);
 2. nodes in this process (`local`) handle their frames at once (`NodeGroup.poll`); otherwise the
-   plant waits for DRIVE(t) from every live node up to `deadline_s` (wall clock);
+   plant waits for DRIVE(t) from every live node up to `deadline_s` (wall clock), or, on a line
+   that can say so (`settled`: local nodes in a thread across a pty, simhost.serial_host), until
+   no more frames can come: a tick whose frames were lost on the line ends after its round trip;
 3. each robot gets its node's DRIVE(t); a robot whose DRIVE did not come keeps its last command
    for at most `watchdog_ticks` ticks (0: it stops at once), then is stopped: the watchdog.
    A node that misses `lost_after` deadlines in a row is lost: the plant stops waiting for it
@@ -21,9 +23,12 @@ Tick t, after `sense()`:
 Then `act()` steps physics as in-process. With no faults and every node answering, each
 robot's commands are exactly the in-process ones: the same `trace_sha256`.
 
-Accounting: every frame on the bus (`simhost.canbits.BusStats`: frames, bits with stuffing,
-load at `bitrate`), per node: deadlines missed, watchdog stops, late, repeated and malformed
-frames, restarts; the age of every command applied (never above `watchdog_ticks`).
+Accounting (`link_summary`, summary.json's ``link``, for the line the plant used): every frame
+(`simhost.canbits.BusStats`; on a CAN bus also the bits with stuffing and the load at `bitrate`;
+on a serial line its own bytes, refusals and load, `FrameTransport.line_summary`), per node:
+deadlines missed, watchdog stops, late, repeated and malformed frames, restarts; ticks that waited
+out the deadline or ended early; the age of every command applied (never above `watchdog_ticks`);
+and for nodes of this process what they counted (`node_side`).
 `can_log`: every frame sent or received, stamped in simulated bus time (tick / TICK_HZ plus the
 frames' transmission times at `bitrate`), written by python-can in the format of the file's
 suffix (.log candump, .asc, .blf).
@@ -55,7 +60,7 @@ log = logging.getLogger("lcn.plant")
 
 _LOG_FIRST = 20
 #: With `settled`: how long one wait for a tick's frames lasts before asking it again (s).
-_SETTLE_POLL_S = 0.002
+_SETTLE_POLL_S = 0.0005
 
 
 class ReadingRangeError(LcnError):
@@ -220,6 +225,8 @@ class BusPlant(Simulation):
         self._pending_w = [0] * n
         self.max_command_age = 0
         self.malformed = 0
+        self.waited_out = 0  # ticks that waited the whole deadline for a DRIVE
+        self.settled_short = 0  # ticks ended before the deadline because the line settled (`settled`)
         self._buf = bytearray(8)
         self._v = [0] * 8
         self._sync_frame = bytearray(8)
@@ -448,15 +455,20 @@ class BusPlant(Simulation):
         else:
             end = time.monotonic() + self.deadline_s
             settled = self.settled
-            while not all(fresh[k] for k in waiting):
+            # A lost node is not waited for; on a line that says when it settled, its answer is still
+            # taken in the tick it was meant for, so which ticks it answers does not depend on timing.
+            linger = settled is not None and len(waiting) < n
+            while not all(fresh[k] for k in waiting) or (linger and not settled()):  # type: ignore[misc]
                 left = end - time.monotonic()
                 if left <= 0:
+                    self.waited_out += 1
                     break
                 frame = self.link.recv(left if settled is None else min(left, _SETTLE_POLL_S))
                 if frame is not None:
                     self._received(frame)
                 elif settled is not None and settled():
-                    break  # nothing more can come this tick: the rest were lost on the line
+                    self.settled_short += 1  # nothing more can come this tick: the rest were lost on the line
+                    break
             while True:  # whatever else is already there (heartbeats, late frames)
                 frame = self.link.recv(0)
                 if frame is None:
@@ -555,6 +567,8 @@ class BusPlant(Simulation):
             "bus": self.bus.summary(seconds, self.bitrate if line is None else None),
             "frames_per_wall_s": round(self.bus.frames / wall_s, 1) if wall_s else None,
             "deadline_s": self.deadline_s,
+            "ticks_waited_out": self.waited_out,
+            "ticks_settled_early": self.settled_short,
             "watchdog_ticks": self.watchdog_ticks,
             "max_command_age_ticks": self.max_command_age,
             "missed_deadlines": sum(s.missed for s in self.nodes),

@@ -60,11 +60,11 @@ class SerialHost(LinkHost):
         return {"nodes_here": self.thread.group, "settled": self._settled}
 
     def _settled(self) -> bool:
-        """No more frames can come this tick: the nodes' end read all the plant wrote, and the
-        plant's end read all the nodes wrote after handling it."""
+        """No more frames can come this tick: the plant's end wrote all it has, the nodes' end read
+        all of it, and the plant's end read all the nodes wrote after handling it."""
         s = self.thread.settled  # type: ignore[union-attr]
         end = self.serial
-        return s is not None and s[0] >= end.bytes_out and end.bytes_in >= s[1]
+        return s is not None and not end.buffered() and s[0] >= end.bytes_out and end.bytes_in >= s[1]
 
     def run(self, sim: Simulation, record_every: int, progress: Callable[[int, int], None] | None = None) -> RunResult:
         self.serial.flipping = self.options.fault_flip > 0  # the run's bytes, not the boot's nor the upload's

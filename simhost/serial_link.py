@@ -214,6 +214,10 @@ class SerialTransport(FrameTransport):
         if len(self._out) >= _FLUSH_AT:
             self.flush()
 
+    def buffered(self) -> int:
+        """Bytes send() has buffered and not yet written."""
+        return len(self._out)
+
     def flush(self) -> None:
         """Write what send() has buffered."""
         out = self._out

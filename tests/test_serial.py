@@ -15,6 +15,7 @@ import pytest
 
 from hal import wire
 from hal.errors import InitError, LinkError
+from simhost.links import LinkOptions, open_host
 from simhost.plant import BusPlant
 from simhost.byte_flip import ByteFlipper
 from simhost.node_thread import NodeThread
@@ -161,6 +162,31 @@ def test_one_percent_of_bytes_flipped_completes_and_counts(tmp_path, capsys):
     assert link["watchdog_stops"] > 0 and link["missed_deadlines"] >= link["watchdog_stops"]
     assert link["node_side"]["incomplete_syncs"] > 0  # a flipped sensor frame: that SYNC goes unanswered
     assert link["max_command_age_ticks"] <= 1
+
+
+def run_serial_host(sc, **options):
+    """A run through simhost.links' serial host with local nodes (what `lcn run --host serial` does)."""
+    with open_host("serial", sc, LinkOptions(**options)) as host:
+        plant = host.simulation(None)
+        result = host.run(plant, 50)
+        host.finish(plant)
+    assert host.warnings == []
+    return plant.link_summary(result.wall_s), result
+
+
+def test_a_flipped_frame_costs_the_lines_round_trip_not_the_deadline():
+    """With local nodes the plant knows when the line has settled: a tick whose frames were lost
+    ends then, not after the deadline, so a flipped run reproduces (no tick ran out of time)."""
+    sc = scenario(ticks=40, seed=3)
+    first, a = run_serial_host(sc, fault_flip=0.01, deadline_s=3.0)
+    again, b = run_serial_host(sc, fault_flip=0.01, deadline_s=3.0)
+    assert first["missed_deadlines"] > 0 and first["ticks_settled_early"] > 0
+    assert first["ticks_waited_out"] == 0 and again["ticks_waited_out"] == 0
+    assert a.trace_sha256 == b.trace_sha256 and first["missed_deadlines"] == again["missed_deadlines"]
+    assert first["late_frames"] == 0  # every answer that came was taken in its own tick
+    clean, c = run_serial_host(sc, deadline_s=3.0)
+    assert c.trace_sha256 == Simulation(sc).run(record_every=50).trace_sha256
+    assert clean["ticks_settled_early"] == 0 and clean["missed_deadlines"] == 0
 
 
 def test_byte_flips_depend_on_the_ordinal_not_the_chunking():

@@ -360,6 +360,10 @@ def _hil_tail(link: dict) -> str:
     line = (f"{link['missed_deadlines']:,} deadline(s) missed, {link['watchdog_stops']:,} watchdog stop(s), "
             f"{link['late_frames']:,} late, {link['repeated_frames']:,} repeated, {link['malformed_frames']:,} malformed "
             f"frame(s), {link['restarts']:,} node restart(s)")
+    if link["deadline_s"] > 0:
+        line += f"; {link['ticks_waited_out']:,} tick(s) waited out the {1000 * link['deadline_s']:g} ms deadline"
+        if link["ticks_settled_early"]:
+            line += f", {link['ticks_settled_early']:,} ended early (the line had settled, frames lost)"
     f = link.get("faults")
     if f:
         line += (f"; faults injected: {f['dropped_to_nodes'] + f['dropped_from_nodes']:,} dropped, "
