@@ -111,6 +111,7 @@ class BridgeStats:
     frames_in: int = 0
     frames_out: int = 0
     not_sent: int = 0  # DRIVEs a dry run did not send
+    deadline_ms: float = 100.0  # an answer later than this after its SYNC counted as late (the Bridge's)
     first_tick: int = -1
     last_tick: int = -1
     response_ms_sum: float = 0.0
@@ -125,15 +126,15 @@ class BridgeStats:
     def ok(self) -> bool:
         return self.end in ("ticks", "interrupted")
 
-    def line(self, deadline_ms: float) -> str:
+    def line(self) -> str:
         mean = self.response_ms_sum / self.answered if self.answered else 0.0
         rate = f" ({self.answered / self.wall_s:,.0f} ticks/s)" if self.wall_s > 0 and self.answered else ""
-        ticks = f", ticks {self.first_tick}..{self.last_tick}" if self.first_tick >= 0 else ""
+        ticks = f", ticks {self.first_tick:,}..{self.last_tick:,}" if self.first_tick >= 0 else ""
         sent = f"{self.frames_out:,} out" if not self.not_sent else f"0 out (dry run: {self.not_sent:,} DRIVE(s) not sent)"
         return (f"{self.answered:,} tick(s) answered in {self.wall_s:.1f} s{rate}{ticks}; response mean {mean:.2f} ms, "
-                f"max {self.response_ms_max:.2f} ms; {self.late} late (> {deadline_ms:g} ms), {self.incomplete} "
-                f"incomplete, {self.repeated} repeated SYNC(s), {self.skipped} skipped, {self.restarts} restart(s), "
-                f"{self.malformed} malformed frame(s), {self.link_errors} link error(s), {self.faults} fault(s); "
+                f"max {self.response_ms_max:.2f} ms; {self.late:,} late (> {self.deadline_ms:g} ms), {self.incomplete:,} "
+                f"incomplete, {self.repeated:,} repeated SYNC(s), {self.skipped:,} skipped, {self.restarts:,} restart(s), "
+                f"{self.malformed:,} malformed frame(s), {self.link_errors:,} link error(s), {self.faults:,} fault(s); "
                 f"frames {self.frames_in:,} in, {sent}" + (
                     f"; readings for other node id(s) {', '.join(str(k) for k in sorted(self.other_nodes))} came "
                     "(is --robot-id the robot's node id?)" if self.other_nodes else ""))
@@ -159,12 +160,16 @@ class Bridge:
         self.deadline_s = float(deadline_s)
         self.dry_run = dry_run
         self.on_tick = on_tick
-        self.stats = BridgeStats()
+        self.stats = BridgeStats(deadline_ms=self.deadline_s * 1000.0)
         self._fail_since: float | None = None
         self._id_drive = wire.can_id(wire.DRIVE, robot_id)
         self.runner = NodeRunner(robot_id, sc.controller, self._transmit)
         configure_node(self.runner, sc, store)
         self._last_sync = -1
+
+    def _since(self) -> str:
+        """When, for a message about the link: after the last SYNC's tick, or before any SYNC came."""
+        return f"after tick {self._last_sync:,}" if self._last_sync >= 0 else "before its first SYNC"
 
     def _transmit(self, can_id: int, data: bytes) -> None:
         st = self.stats
@@ -254,8 +259,8 @@ class Bridge:
                 if now - last >= limit:
                     st.end = "silent"
                     where = self.transport.name
-                    st.message = (f"robot {self.robot_id} silent: no frame for {silence_s:g} s after tick "
-                                  f"{self._last_sync} on {where}; stopped (its watchdog stops its motors)" if heard else
+                    st.message = (f"robot {self.robot_id} silent: no frame for {silence_s:g} s {self._since()} on "
+                                  f"{where}; stopped (its watchdog stops its motors)" if heard else
                                   f"robot {self.robot_id} silent: nothing received in {wait_s:g} s on {where}: is it "
                                   "powered, streaming, with the same id, baud rate or bus?")
                     break
@@ -268,7 +273,7 @@ class Bridge:
                     frame = recv(min(_POLL_S, limit - (now - last)))
                 except LinkError as exc:
                     st.end = "cut"
-                    st.message = f"robot {self.robot_id}: link lost after tick {self._last_sync}: {exc}"
+                    st.message = f"robot {self.robot_id}: link lost {self._since()}: {exc}"
                     break
                 if frame is None:
                     continue

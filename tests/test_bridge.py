@@ -141,7 +141,7 @@ def test_a_robot_streaming_as_another_node_is_named_in_the_summary():
         bridge.transport.close()
     st = bridge.stats
     assert st.end == "silent" and st.answered == 0 and st.incomplete == 10 and st.other_nodes == {1}
-    assert "readings for other node id(s) 1 came (is --robot-id the robot's node id?)" in st.line(100)
+    assert "readings for other node id(s) 1 came (is --robot-id the robot's node id?)" in st.line()
 
 
 # -- lcn bridge processes ---------------------------------------------------------------------
@@ -310,6 +310,21 @@ def test_a_cut_line_is_one_line_and_exit_1(procs):
     line = one_line(err)
     assert line.startswith("lcn bridge: robot 1: link lost after tick 24: serial "), line
     assert "line cut" in line and "25 tick(s) answered" in out and "the line was cut" in out
+    assert "0 late (> 5000 ms)" in out  # the deadline it was given (--deadline-ms 5000)
+
+
+def test_a_line_cut_before_any_sync_says_so_not_tick_minus_one(procs):
+    sc = scenario(robots=1)
+    path, master = pty_pair()
+    p = lcn_bridge(procs, sc, 1, "--serial-port", path, quiet=False)
+    started = p.stdout.readline()  # printed once its port is open
+    assert "waiting for the robot's frames" in started, started
+    master.close()  # the line goes away before the robot sent anything
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 1
+    line = one_line(err)
+    assert line.startswith("lcn bridge: robot 1: link lost before its first SYNC: serial "), line
+    assert "tick -1" not in out + err
 
 
 @pytest.mark.parametrize("args, words", [

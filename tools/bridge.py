@@ -139,7 +139,7 @@ def main(args: argparse.Namespace) -> int:
     how = {"ticks": f"--ticks {args.ticks} reached", "interrupted": "stopped by Ctrl-C",
            "silent": "the robot fell silent", "cut": "the line was cut"}.get(stats.end, stats.end)
     print(f"lcn bridge: robot {args.robot_id} ({sc.controller}) on {transport.name}: "
-          f"{stats.line(args.deadline_ms)}; {how}", flush=True)
+          f"{stats.line()}; {how}", flush=True)
     for fault in bridge.runner.faults:
         print(f"lcn bridge: {fault}", file=sys.stderr)
     if not stats.ok:

@@ -65,8 +65,8 @@ def main(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     c = hub.counters()
-    print(f"lcn can-hub: stopped after {time.monotonic() - t0:.1f} s: {c['accepted']} clients, "
-          f"{c['frames_in']} frames in, {c['frames_out']} frames out, {c['errors']} errors, "
-          f"{c['dropped']} dropped ({c['flooders']} for flooding), {c['accept_errors']} failed accepts, "
-          f"peak queue {c['peak_queue']} bytes", flush=True)
+    print(f"lcn can-hub: stopped after {time.monotonic() - t0:.1f} s: {c['accepted']:,} clients, "
+          f"{c['frames_in']:,} frames in, {c['frames_out']:,} frames out, {c['errors']:,} errors, "
+          f"{c['dropped']:,} dropped ({c['flooders']:,} for flooding), {c['accept_errors']:,} failed accepts, "
+          f"peak queue {c['peak_queue']:,} bytes", flush=True)
     return 0

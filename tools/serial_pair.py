@@ -51,7 +51,7 @@ def main(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
         modem.close()
-    print(f"lcn serial-pair: stopped after {time.monotonic() - t0:.1f} s: {modem.connections} connection(s), "
-          f"{modem.passed:,} bytes passed, {modem.dropped:,} dropped (no other end), {modem.refused} turned away",
+    print(f"lcn serial-pair: stopped after {time.monotonic() - t0:.1f} s: {modem.connections:,} connection(s), "
+          f"{modem.passed:,} bytes passed, {modem.dropped:,} dropped (no other end), {modem.refused:,} turned away",
           flush=True)
     return 0

@@ -67,8 +67,9 @@ def main(args: argparse.Namespace) -> int:
         def episode_done(row: tuple, bar: ProgressBar = bar) -> None:
             bar.postfix = f"episode {row[1] + 1}: mean reward {row[3]:+.3f}"
             if not bar.enabled:
+                one = "never one cluster" if row[4] is None else f"one cluster at t={row[4]:,}"
                 print(f"{sc.controller} lr={row[0]:g} episode {row[1] + 1}/{args.episodes} (seed {row[2]}): "
-                      f"mean reward {row[3]:+.3f}, one cluster at {row[4]}, final LCN ratio {row[5]:.3f}")
+                      f"mean reward {row[3]:+.3f}, {one}, final LCN ratio {row[5]:.3f}")
 
         outcomes.append(train(sc, args.episodes, lr, shared=not args.per_robot,
                               on_tick=bar.update, on_episode=episode_done))
