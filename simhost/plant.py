@@ -33,6 +33,10 @@ and for nodes of this process what they counted (`node_side`).
 frames' transmission times at `bitrate`), written by python-can in the format of the file's
 suffix (.log candump, .asc, .blf).
 
+The plant is one class of about 450 lines: its boot, its lockstep tick and its accounting share
+the per-node state (configured, lost, fresh, the pending commands) on the hot path; what stands
+apart has its own module (simhost.can_log, simhost.reading_range, simhost.canbits).
+
 Must not import tools.
 """
 
@@ -46,11 +50,12 @@ from typing import Callable
 
 from hal import wire
 from hal.contract import TICK_HZ
-from hal.errors import InitError, LcnError, LinkTimeout
-from hal.link import HB_BOOT, HB_FAULT, HB_READY, HB_RUNNING, HB_STOPPED
-from hal.palette import LED_FAULT
+from hal.errors import InitError
+from hal.link import HB_BOOT, HB_FAULT, HB_READY
 from hal.xfer import KIND_CONFIG, KIND_STORE, XFER_OK, XFER_STATUS_NAMES, XferReceiver, XferSender
+from simhost.can_log import CanLog
 from simhost.canbits import BusStats
+from simhost.reading_range import unfit_reading
 from simhost.node import NMT_RESET, NMT_STOP, NodeGroup, config_blob, worth_logging
 from simhost.scenario import Scenario, check_range
 from simhost.sim import FAULT_STATE, Fault, Simulation
@@ -61,43 +66,6 @@ log = logging.getLogger("lcn.plant")
 _LOG_FIRST = 20
 #: With `settled`: how long one wait for a tick's frames lasts before asking it again (s).
 _SETTLE_POLL_S = 0.0005
-
-
-class ReadingRangeError(LcnError):
-    """A value the plant must send does not fit its frame's field (hal.wire's ranges): the world
-    produced a reading no robot could receive, so the run stops. `exit_code` 3, as a broken
-    physics invariant (simhost.invariants): the input was fine, the numbers are not. The results
-    recorded before it stay sound (Simulation.run hands them over as the error's `partial`)."""
-
-    exit_code = 3
-
-
-#: What most likely produced an unfit value, by message (and field).
-_UNFIT_CAUSE = {
-    (wire.M_POSE, "heading"): "the heading was not wrapped to 0..2 pi (a bug in simhost.sensors)",
-    wire.M_POSE: "the robot left the arena or the physics is wrong",
-    wire.M_NEIGHBORS: "a robot left the arena or the physics is wrong",
-    wire.M_FLOOR: "the floor model read outside the 10-bit ADC's range (a bug in simhost.sensors or the field)",
-    wire.M_TRACK: "the arena tracker's cluster figures are wrong (a bug in simhost.metrics)",
-}
-
-
-def unfit_reading(msg: int, values: list, node: int, tick: int) -> LcnError:
-    """The one-line error for `values` that wire.encode refused for message `msg` to `node`:
-    the robot, the message, the first field that does not fit, its value and its range."""
-    name = wire.MESSAGE_NAMES[msg] if 0 <= msg < len(wire.MESSAGE_NAMES) else str(msg)
-    signals = wire.LAYOUT[msg][5] if 0 <= msg < len(wire.LAYOUT) else ()
-    to = "every node" if node == 0 else f"robot {node - 1} (node {node})"
-    for i, sig in enumerate(signals):
-        v = values[i]
-        lo, hi, field_name, unit = sig[3], sig[4], sig[5], sig[6]
-        if type(v) is int and lo <= v <= hi:
-            continue
-        shown = f"{v!r}" if type(v) is int else f"{v!r} ({type(v).__name__}, not an int)"
-        cause = _UNFIT_CAUSE.get((msg, field_name)) or _UNFIT_CAUSE.get(msg) or "a bug in lcn's plant"
-        return ReadingRangeError(f"tick {tick}: the {name} frame for {to}: field {field_name} = {shown} does not fit "
-                                 f"its range ({lo}..{hi}{' ' + unit if unit else ''}); {cause}")
-    return InitError(f"internal: encoding {name} for node {node} failed: values {list(values[:len(signals)])}")
 
 
 @dataclass
@@ -118,37 +86,6 @@ class NodeStats:
 
     def as_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k != "last_status"}
-
-
-class CanLog:
-    """Frames stamped in simulated bus time, written through python-can's writers."""
-
-    def __init__(self, path: Path, bitrate: int) -> None:
-        import can
-
-        self.path = Path(path)
-        if self.path.suffix.lower() not in (".log", ".asc", ".blf"):
-            raise InitError(f"--can-log {str(self.path)!r}: the suffix picks the format: .log (candump), .asc or .blf")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._can = can
-        self.writer = can.Logger(str(self.path))
-        self.bitrate = bitrate
-        self.tick = 0
-        self.offset_s = 0.0
-
-    def start_tick(self, tick: int) -> None:
-        self.tick = tick
-        self.offset_s = 0.0
-
-    def write(self, can_id: int, data: bytes, rx: bool, bits: int) -> None:
-        stamp = self.tick / TICK_HZ + self.offset_s
-        self.offset_s += bits / self.bitrate
-        msg = self._can.Message(timestamp=stamp, arbitration_id=can_id & 0x1FFFFFFF, data=data,
-                                is_extended_id=bool(can_id & FOREIGN_ID), is_rx=rx, channel="can0", check=False)
-        self.writer.on_message_received(msg)
-
-    def close(self) -> None:
-        self.writer.stop()
 
 
 def _namer(can_id: int) -> str:

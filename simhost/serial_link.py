@@ -45,7 +45,7 @@ from collections import deque
 from hal import framing
 from hal.errors import InitError, LinkError, LinkTimeout
 from simhost.byte_flip import ByteFlipper
-from simhost.serial_ports import open_port
+from simhost.serial_ports import open_port, why_cut
 from simhost.transport import FrameTransport
 
 log = logging.getLogger("lcn.serial")
@@ -142,7 +142,7 @@ class SerialTransport(FrameTransport):
         log.log(level, "%s", line)
 
     def _cut(self, exc: BaseException, doing: str) -> None:
-        why = _why(exc)
+        why = why_cut(exc)
         timed_out = isinstance(exc, (TimeoutError, queue.Full)) or type(exc).__name__ == "SerialTimeoutException"
         if timed_out:
             what, hint = "stopped answering", "is the other end still running and reading?"
@@ -373,21 +373,6 @@ class SerialTransport(FrameTransport):
             out["frames_per_wall_s"] = round((self.frames_out + d.frames) / wall_s, 1)
             out["bytes_per_wall_s"] = round((self.bytes_out + self.bytes_in) / wall_s, 1)
         return out
-
-
-#: pyserial's words for a port that went away, and ours.
-_GONE = (("readiness to read but returned no data", "the device is gone (no data where data was announced)"),
-         ("socket disconnected", "the peer closed the connection"),
-         ("input/output error", "I/O error"))
-
-
-def _why(exc: BaseException) -> str:
-    text = (str(exc) or type(exc).__name__).strip()
-    low = text.lower()
-    for words, ours in _GONE:
-        if words in low:
-            return ours
-    return text
 
 
 def open_serial(url: str, baudrate: int = 1_000_000, *, reopen_s: float | None = 1.0, silence_s: float | None = None,

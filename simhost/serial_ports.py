@@ -3,7 +3,7 @@
 Anything `serial.serial_for_url` takes (/dev/ttyUSB0, COM3, a pty path, loop://,
 socket://HOST:PORT, rfc2217://HOST:PORT, ...), opened non-blocking with a 2 s write timeout. A
 port that cannot open says why and what to try (no such port, no permission, busy, nobody
-listening). pyserial is imported when a port is opened.
+listening); `why_cut(exc)` words a failed read or write. pyserial is imported when a port opens.
 
 Must not import tools.
 """
@@ -19,6 +19,22 @@ def _pyserial():
     import serial
 
     return serial
+
+
+#: pyserial's words for a port that went away, and ours.
+_GONE = (("readiness to read but returned no data", "the device is gone (no data where data was announced)"),
+         ("socket disconnected", "the peer closed the connection"),
+         ("input/output error", "I/O error"))
+
+
+def why_cut(exc: BaseException) -> str:
+    """What a failed read or write on a port says, in our words where pyserial's are obscure."""
+    text = (str(exc) or type(exc).__name__).strip()
+    low = text.lower()
+    for words, ours in _GONE:
+        if words in low:
+            return ours
+    return text
 
 
 def _hint(url: str, exc: BaseException) -> str:

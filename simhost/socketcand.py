@@ -54,7 +54,7 @@ back-off (0.05 s doubling to 1 s) and logs once per episode (at most once a minu
 a busy loop. The hub has no authentication: any process that reaches its port can send frames
 to every client.
 
-The hub is one class of about 600 lines because its loop, its per-client queues and its flow
+The hub is one class of about 550 lines because its loop, its per-client queues and its flow
 control (pausing a sender, dropping a stalled reader) share the clients' state on the hot path;
 the protocol's grammar is the part above, the local-only addresses are simhost.loopback.
 

@@ -295,7 +295,7 @@ def test_a_reading_that_does_not_fit_its_frame_is_one_line_naming_the_robot_fiel
 def test_unfit_reading_names_the_first_field_out_of_range_and_a_value_of_the_wrong_type():
     import numpy as np
 
-    from simhost.plant import ReadingRangeError, unfit_reading
+    from simhost.reading_range import ReadingRangeError, unfit_reading
 
     e = unfit_reading(wire.M_FLOOR, [3, 512, 2000, -4, 0, 0, 0, 0], 2, 9)
     assert isinstance(e, ReadingRangeError) and e.exit_code == 3

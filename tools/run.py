@@ -35,12 +35,16 @@ processes (``--nodes external``). summary.json then has a ``link`` section (fram
 load, deadlines missed, watchdog stops, malformed frames, faults injected, per node), and
 ``--can-log FILE`` writes every frame (.log candump, .asc, .blf) stamped in simulated time.
 
-``--host serial`` runs the same lockstep over a serial line (simhost.serial_link, COBS frames):
+``--host serial`` runs the same lockstep over a serial line (simhost.serial_host, COBS frames):
 with ``--nodes local`` the nodes run in a thread of this process at the other end of a pty pair
 (no ``--serial-port``); with ``--nodes external`` the plant opens ``--serial-port URL`` and waits
 for `lcn node --serial-port` (or robots) at the other end. The ``link`` section then says the
 port, bytes, frames, refused frames and line load at ``--baud``; ``--fault-flip P`` corrupts
 each byte on the line with probability P.
+
+The hosts come from simhost.links' registry (`HOSTS`, name -> ("module", "Class")): this module
+turns the options into `LinkOptions` (`link_options`), and the host opens the link, builds the
+plant and closes it; the plant writes the ``link`` section for the line it used.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
