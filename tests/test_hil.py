@@ -214,6 +214,25 @@ def test_can_log_other_formats_read_back(tmp_path, suffix):
     assert {m.arbitration_id for m in frames} >= {wire.SYNC, wire.can_id(wire.DRIVE, 8)}
 
 
+def test_hosts_come_from_the_registry_by_name():
+    """simhost.links.HOSTS names every host lcn run --host offers; each imports as its class."""
+    import argparse
+
+    from hal.errors import InitError
+    from simhost.links import HOSTS, Host, host_class
+    from tools.run import add_arguments
+
+    assert set(HOSTS) == {"sim", "can", "serial"}
+    for name in HOSTS:
+        cls = host_class(name)
+        assert issubclass(cls, Host) and cls.name == name
+    with pytest.raises(InitError, match="no host 'usb': choose one of can, serial, sim"):
+        host_class("usb")
+    run = argparse.ArgumentParser()
+    add_arguments(run)
+    assert next(a for a in run._actions if a.dest == "host").choices == tuple(HOSTS)  # what lcn run offers
+
+
 def test_cli_host_can_writes_the_link_summary(tmp_path, capsys):
     out = tmp_path / "run"
     assert lcn(["run", "--host", "can", "--ticks", "100", "--no-png", "--quiet", "--out", str(out),
