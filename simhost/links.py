@@ -128,7 +128,7 @@ class LinkHost(Host):
 
     def simulation(self, stores: bytes | None, record_io: bool = False) -> BusPlant:
         if record_io:
-            raise InitError(f"--record-io records the in-process HAL; run it without --host {self.name}")
+            raise InitError(f"{self.name} host: record_io records the in-process HAL, which a plant has not")
         o = self.options
         faults = replace(o.faults, seed=self.scenario.seed)
         faults.validate()
