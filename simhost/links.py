@@ -41,7 +41,7 @@ HOSTS: dict[str, tuple[str, str]] = {
 
 @dataclass(frozen=True)
 class LinkOptions:
-    """What the command line says about the link; the defaults are `lcn run`'s.
+    """What the command line says about the link (`lcn run` fills every field from its options).
 
     :param nodes: "local": the nodes run in this process; "external": other processes or robots.
     :param deadline_s: how long a tick waits for every DRIVE (wall clock).
@@ -149,7 +149,8 @@ class LinkHost(Host):
         if self.plant is not None:
             self.plant.close()  # its log and both transports
             self.plant = None
-        for t in (self.transport, self.local):
+            return
+        for t in (self.transport, self.local):  # the plant was never built (its boot failed)
             if t is not None:
                 t.close()
 
