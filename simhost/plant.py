@@ -12,7 +12,9 @@ an `InitError` naming the node and what to do.
 Tick t, after `sense()`:
 1. for every robot k (node k + 1): FLOOR, POSE, TRACK and its NEIGHBORS frames, then SYNC(t);
 2. nodes in this process (`local`) handle their frames at once (`NodeGroup.poll`); otherwise the
-   plant waits for DRIVE(t) from every live node up to `deadline_s` (wall clock);
+   plant waits for DRIVE(t) from every live node up to `deadline_s` (wall clock), or, on a line
+   that can say so (`settled`: local nodes in a thread across a pty, simhost.serial_host), until
+   no more frames can come: a tick whose frames were lost on the line ends after its round trip;
 3. each robot gets its node's DRIVE(t); a robot whose DRIVE did not come keeps its last command
    for at most `watchdog_ticks` ticks (0: it stops at once), then is stopped: the watchdog.
    A node that misses `lost_after` deadlines in a row is lost: the plant stops waiting for it
@@ -21,12 +23,19 @@ Tick t, after `sense()`:
 Then `act()` steps physics as in-process. With no faults and every node answering, each
 robot's commands are exactly the in-process ones: the same `trace_sha256`.
 
-Accounting: every frame on the bus (`simhost.canbits.BusStats`: frames, bits with stuffing,
-load at `bitrate`), per node: deadlines missed, watchdog stops, late, repeated and malformed
-frames, restarts; the age of every command applied (never above `watchdog_ticks`).
+Accounting (`link_summary`, summary.json's ``link``, for the line the plant used): every frame
+(`simhost.canbits.BusStats`; on a CAN bus also the bits with stuffing and the load at `bitrate`;
+on a serial line its own bytes, refusals and load, `FrameTransport.line_summary`), per node:
+deadlines missed, watchdog stops, late, repeated and malformed frames, restarts; ticks that waited
+out the deadline or ended early; the age of every command applied (never above `watchdog_ticks`);
+and for nodes of this process what they counted (`node_side`).
 `can_log`: every frame sent or received, stamped in simulated bus time (tick / TICK_HZ plus the
 frames' transmission times at `bitrate`), written by python-can in the format of the file's
 suffix (.log candump, .asc, .blf).
+
+The plant is one class of about 450 lines: its boot, its lockstep tick and its accounting share
+the per-node state (configured, lost, fresh, the pending commands) on the hot path; what stands
+apart has its own module (simhost.can_log, simhost.reading_range, simhost.canbits).
 
 Must not import tools.
 """
@@ -37,14 +46,16 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from hal import wire
 from hal.contract import TICK_HZ
-from hal.errors import InitError, LcnError, LinkTimeout
-from hal.link import HB_BOOT, HB_FAULT, HB_READY, HB_RUNNING, HB_STOPPED
-from hal.palette import LED_FAULT
+from hal.errors import InitError
+from hal.link import HB_BOOT, HB_FAULT, HB_READY
 from hal.xfer import KIND_CONFIG, KIND_STORE, XFER_OK, XFER_STATUS_NAMES, XferReceiver, XferSender
+from simhost.can_log import CanLog
 from simhost.canbits import BusStats
+from simhost.reading_range import unfit_reading
 from simhost.node import NMT_RESET, NMT_STOP, NodeGroup, config_blob, worth_logging
 from simhost.scenario import Scenario, check_range
 from simhost.sim import FAULT_STATE, Fault, Simulation
@@ -53,43 +64,8 @@ from simhost.transport import FOREIGN_ID, FaultyTransport, FrameTransport
 log = logging.getLogger("lcn.plant")
 
 _LOG_FIRST = 20
-
-
-class ReadingRangeError(LcnError):
-    """A value the plant must send does not fit its frame's field (hal.wire's ranges): the world
-    produced a reading no robot could receive, so the run stops. `exit_code` 3, as a broken
-    physics invariant (simhost.invariants): the input was fine, the numbers are not. The results
-    recorded before it stay sound (Simulation.run hands them over as the error's `partial`)."""
-
-    exit_code = 3
-
-
-#: What most likely produced an unfit value, by message (and field).
-_UNFIT_CAUSE = {
-    (wire.M_POSE, "heading"): "the heading was not wrapped to 0..2 pi (a bug in simhost.sensors)",
-    wire.M_POSE: "the robot left the arena or the physics is wrong",
-    wire.M_NEIGHBORS: "a robot left the arena or the physics is wrong",
-    wire.M_FLOOR: "the floor model read outside the 10-bit ADC's range (a bug in simhost.sensors or the field)",
-    wire.M_TRACK: "the arena tracker's cluster figures are wrong (a bug in simhost.metrics)",
-}
-
-
-def unfit_reading(msg: int, values: list, node: int, tick: int) -> LcnError:
-    """The one-line error for `values` that wire.encode refused for message `msg` to `node`:
-    the robot, the message, the first field that does not fit, its value and its range."""
-    name = wire.MESSAGE_NAMES[msg] if 0 <= msg < len(wire.MESSAGE_NAMES) else str(msg)
-    signals = wire.LAYOUT[msg][5] if 0 <= msg < len(wire.LAYOUT) else ()
-    to = "every node" if node == 0 else f"robot {node - 1} (node {node})"
-    for i, sig in enumerate(signals):
-        v = values[i]
-        lo, hi, field_name, unit = sig[3], sig[4], sig[5], sig[6]
-        if type(v) is int and lo <= v <= hi:
-            continue
-        shown = f"{v!r}" if type(v) is int else f"{v!r} ({type(v).__name__}, not an int)"
-        cause = _UNFIT_CAUSE.get((msg, field_name)) or _UNFIT_CAUSE.get(msg) or "a bug in lcn's plant"
-        return ReadingRangeError(f"tick {tick}: the {name} frame for {to}: field {field_name} = {shown} does not fit "
-                                 f"its range ({lo}..{hi}{' ' + unit if unit else ''}); {cause}")
-    return InitError(f"internal: encoding {name} for node {node} failed: values {list(values[:len(signals)])}")
+#: With `settled`: how long one wait for a tick's frames lasts before asking it again (s).
+_SETTLE_POLL_S = 0.0005
 
 
 @dataclass
@@ -112,37 +88,6 @@ class NodeStats:
         return {k: v for k, v in self.__dict__.items() if k != "last_status"}
 
 
-class CanLog:
-    """Frames stamped in simulated bus time, written through python-can's writers."""
-
-    def __init__(self, path: Path, bitrate: int) -> None:
-        import can
-
-        self.path = Path(path)
-        if self.path.suffix.lower() not in (".log", ".asc", ".blf"):
-            raise InitError(f"--can-log {str(self.path)!r}: the suffix picks the format: .log (candump), .asc or .blf")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._can = can
-        self.writer = can.Logger(str(self.path))
-        self.bitrate = bitrate
-        self.tick = 0
-        self.offset_s = 0.0
-
-    def start_tick(self, tick: int) -> None:
-        self.tick = tick
-        self.offset_s = 0.0
-
-    def write(self, can_id: int, data: bytes, rx: bool, bits: int) -> None:
-        stamp = self.tick / TICK_HZ + self.offset_s
-        self.offset_s += bits / self.bitrate
-        msg = self._can.Message(timestamp=stamp, arbitration_id=can_id & 0x1FFFFFFF, data=data,
-                                is_extended_id=bool(can_id & FOREIGN_ID), is_rx=rx, channel="can0", check=False)
-        self.writer.on_message_received(msg)
-
-    def close(self) -> None:
-        self.writer.stop()
-
-
 def _namer(can_id: int) -> str:
     if can_id > 0x7FF:
         return "FOREIGN"
@@ -160,7 +105,11 @@ class BusPlant(Simulation):
         deterministic and fast); otherwise they are other processes (`lcn node`).
     :param deadline_s: wall-clock wait for the DRIVEs of a tick (external nodes).
     :param watchdog_ticks: how long a robot may keep its last command without a new DRIVE.
-    :param host: "can" or "serial", for the link summary (the frames are the same catalog's).
+    :param nodes_here: nodes of this process the plant does not step (a thread at the other end
+        of a serial line, simhost.node_thread): the summary counts their side too.
+    :param settled: called while a tick waits: True when no more frames can come for it (the
+        other end handled all the plant sent and the plant read all it answered; see
+        simhost.node_thread), so a lost frame costs the line's round trip, not `deadline_s`.
     """
 
     def __init__(
@@ -177,14 +126,14 @@ class BusPlant(Simulation):
         bitrate: int = 1_000_000,
         can_log: str | Path | None = None,
         faults=None,
-        host: str = "can",
+        nodes_here: NodeGroup | None = None,
+        settled: Callable[[], bool] | None = None,
     ) -> None:
         check_range("hardware in the loop", "deadline_s", deadline_s, 0.0, 3600.0, ends="(]", unit=" s",
                     what="the wall-clock wait for a tick's DRIVEs; lcn run --deadline-ms gives it in ms")
         check_range("hardware in the loop", "boot_timeout_s", boot_timeout_s, 0.0, 86400.0, ends="(]", unit=" s",
                     what="the wait for every node to boot; lcn run --boot-timeout")
         super().__init__(scenario, stores=stores, firmware=False)
-        self.host = host  # "can" or "serial": what the link summary says the frames crossed
         n = scenario.robots
         if n > wire.NODE_MAX:
             raise InitError(f"hardware in the loop: {n} robots, but the message catalog addresses nodes 1..{wire.NODE_MAX} "
@@ -194,6 +143,8 @@ class BusPlant(Simulation):
         self.link: FrameTransport = FaultyTransport(transport, faults) if faults is not None and faults.any else transport
         self.faulty = isinstance(self.link, FaultyTransport)
         self.local = NodeGroup(local_transport, list(range(1, n + 1)), scenario.controller) if local_transport else None
+        self.nodes_here = self.local or nodes_here
+        self.settled = settled
         self.deadline_s = 0.0 if self.local else float(deadline_s)
         self.watchdog_ticks = watchdog_ticks
         self.lost_after = lost_after
@@ -211,6 +162,8 @@ class BusPlant(Simulation):
         self._pending_w = [0] * n
         self.max_command_age = 0
         self.malformed = 0
+        self.waited_out = 0  # ticks that waited the whole deadline for a DRIVE
+        self.settled_short = 0  # ticks ended before the deadline because the line settled (`settled`)
         self._buf = bytearray(8)
         self._v = [0] * 8
         self._sync_frame = bytearray(8)
@@ -438,13 +391,21 @@ class BusPlant(Simulation):
             self._pump(0)
         else:
             end = time.monotonic() + self.deadline_s
-            while not all(fresh[k] for k in waiting):
+            settled = self.settled
+            # A lost node is not waited for; on a line that says when it settled, its answer is still
+            # taken in the tick it was meant for, so which ticks it answers does not depend on timing.
+            linger = settled is not None and len(waiting) < n
+            while not all(fresh[k] for k in waiting) or (linger and not settled()):  # type: ignore[misc]
                 left = end - time.monotonic()
                 if left <= 0:
+                    self.waited_out += 1
                     break
-                frame = self.link.recv(left)
+                frame = self.link.recv(left if settled is None else min(left, _SETTLE_POLL_S))
                 if frame is not None:
                     self._received(frame)
+                elif settled is not None and settled():
+                    self.settled_short += 1  # nothing more can come this tick: the rest were lost on the line
+                    break
             while True:  # whatever else is already there (heartbeats, late frames)
                 frame = self.link.recv(0)
                 if frame is None:
@@ -526,16 +487,25 @@ class BusPlant(Simulation):
             self.local.transport.close()
 
     def link_summary(self, wall_s: float | None = None) -> dict:
+        """The run's link section: what crossed the line the plant used (a CAN bus: frames, bits and
+        load at `bitrate`; a serial line: frames, and its own bytes and load as `serial`), per node
+        what the plant saw, and (nodes of this process) what the nodes saw (`node_side`)."""
         ticks = max(1, self.clock.tick)
         seconds = ticks / TICK_HZ
-        out = {
-            "host": self.host,
-            "nodes": "local" if self.local else "external",
+        line = self.link.line_summary(seconds, wall_s)  # None: a CAN bus, whose bits the plant counted
+        out: dict = {
+            "host": self.link.host,
+            "nodes": "local" if self.nodes_here else "external",
             "transport": self.link.name,
-            "bitrate": self.bitrate,
-            "bus": self.bus.summary(seconds, self.bitrate),
+        }
+        if line is None:
+            out["bitrate"] = self.bitrate
+        out.update({
+            "bus": self.bus.summary(seconds, self.bitrate if line is None else None),
             "frames_per_wall_s": round(self.bus.frames / wall_s, 1) if wall_s else None,
             "deadline_s": self.deadline_s,
+            "ticks_waited_out": self.waited_out,
+            "ticks_settled_early": self.settled_short,
             "watchdog_ticks": self.watchdog_ticks,
             "max_command_age_ticks": self.max_command_age,
             "missed_deadlines": sum(s.missed for s in self.nodes),
@@ -546,17 +516,31 @@ class BusPlant(Simulation):
             "restarts": sum(s.restarts for s in self.nodes),
             "boot_wall_s": round(self.boot_wall_s, 3),
             "per_node": [s.as_dict() for s in self.nodes],
-        }
+        })
+        if line is not None:
+            out[self.link.host] = line
         if self.faulty:
             out["faults"] = self.link.summary()  # type: ignore[union-attr]
-        if self.local:
-            local = self.local.nodes
-            out["node_side"] = {
-                "incomplete_syncs": sum(r.incomplete for r in local.values()),
-                "repeated_syncs": sum(r.repeated_syncs for r in local.values()),
-                "malformed_frames": sum(r.hal.bad_frames for r in local.values()),
-            }
+        if self.nodes_here:
+            out["node_side"] = node_side(self.nodes_here)
         return out
+
+
+def node_side(group: NodeGroup) -> dict:
+    """What the nodes of this process counted: SYNCs they could not step (a frame of the tick
+    missing) or saw twice, frames they refused, and (on a serial line) what their end's framing
+    refused and skipped."""
+    nodes = group.nodes.values()
+    out = {
+        "incomplete_syncs": sum(r.incomplete for r in nodes),
+        "repeated_syncs": sum(r.repeated_syncs for r in nodes),
+        "malformed_frames": sum(r.hal.bad_frames for r in nodes),
+    }
+    decoder = getattr(group.transport, "decoder", None)  # a serial end's framing (hal.framing)
+    if decoder is not None:
+        out["refused_frames"] = decoder.refused()
+        out["skipped_bytes"] = decoder.skipped
+    return out
 
 
 def _ranges(ids: list[int]) -> str:

@@ -23,7 +23,8 @@ import time
 
 from hal.errors import InitError
 from simhost.scenario import check_range
-from simhost.socketcand import LOCAL_HOSTS, MIN_BUFFER, SocketcandHub
+from simhost.loopback import LOCAL_HOSTS
+from simhost.socketcand import MIN_BUFFER, SocketcandHub
 from tools.options import HUB_BUFFER_MIB, LOCAL_HOST, SOCKETCAND_PORT
 
 MIN_MIB = MIN_BUFFER / (1 << 20)
@@ -65,8 +66,8 @@ def main(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     c = hub.counters()
-    print(f"lcn can-hub: stopped after {time.monotonic() - t0:.1f} s: {c['accepted']} clients, "
-          f"{c['frames_in']} frames in, {c['frames_out']} frames out, {c['errors']} errors, "
-          f"{c['dropped']} dropped ({c['flooders']} for flooding), {c['accept_errors']} failed accepts, "
-          f"peak queue {c['peak_queue']} bytes", flush=True)
+    print(f"lcn can-hub: stopped after {time.monotonic() - t0:.1f} s: {c['accepted']:,} clients, "
+          f"{c['frames_in']:,} frames in, {c['frames_out']:,} frames out, {c['errors']:,} errors, "
+          f"{c['dropped']:,} dropped ({c['flooders']:,} for flooding), {c['accept_errors']:,} failed accepts, "
+          f"peak queue {c['peak_queue']:,} bytes", flush=True)
     return 0
