@@ -434,7 +434,7 @@ def test_a_cut_line_is_one_line_and_exit_1(procs):
     line = one_line(err)
     assert line.startswith("lcn bridge: robot 1: link lost after tick 24: serial "), line
     assert "line cut" in line and "25 tick(s) answered" in out and "the line was cut" in out
-    assert "0 late (> 5000 ms)" in out  # the deadline it was given (--deadline-ms 5000)
+    assert "0 late (> 5,000 ms)" in out  # the deadline it was given (--deadline-ms 5000)
 
 
 def test_a_line_cut_before_any_sync_says_so_not_tick_minus_one(procs):
