@@ -71,6 +71,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+import tomli_w
+
 from firmware import CONTROLLERS
 from firmware.params import Params
 from hal.contract import TICK_HZ
@@ -545,40 +547,15 @@ def _obstacle_area(ob: Obstacle) -> float:
 # -- writing ---------------------------------------------------------------------------
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
 def dump_toml(data: dict[str, Any]) -> str:
-    """Write the scenario's shape of TOML: scalars, then tables, then arrays of tables."""
-    lines: list[str] = []
-    tables: list[tuple[str, dict]] = []
-    arrays: list[tuple[str, list]] = []
-    for key, value in data.items():
-        if isinstance(value, dict):
-            tables.append((key, value))
-        elif isinstance(value, list):
-            arrays.append((key, value))
-        else:
-            lines.append(f"{key} = {_toml_value(value)}")
-    for key, table in tables:
-        lines.append("")
-        lines.append(f"[{key}]")
-        for k, v in table.items():
-            lines.append(f"{k} = {_toml_value(v)}")
-    for key, items in arrays:
-        for item in items:
-            lines.append("")
-            lines.append(f"[[{key}]]")
-            for k, v in item.items():
-                lines.append(f"{k} = {_toml_value(v)}")
-    return "\n".join(lines) + "\n"
+    """TOML text of scenario-shaped data, written by tomli-w (every string escaped as TOML
+    requires, floats as repr, inf and nan by name).
+
+    The keys are put in the order scenario files have always had: scalars, then tables, then
+    arrays of tables, and an empty array is left out (the loader's default is none), so the same
+    scenario keeps the same text and the same SHA-256 as before."""
+    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
+    arrays = {k: v for k, v in data.items() if isinstance(v, list)}
+    scalars = {k: v for k, v in data.items() if k not in tables and k not in arrays}
+    return tomli_w.dumps({**scalars, **tables, **{k: v for k, v in arrays.items() if v}})
 

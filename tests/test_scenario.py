@@ -3,11 +3,13 @@
 
 from __future__ import annotations
 
+import json
 import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from firmware import CONTROLLERS
 from firmware.params import Params
@@ -179,6 +181,22 @@ def test_round_trip_default(tmp_path):
     assert back.to_dict() == sc.to_dict()
     # a second trip is a fixed point, byte for byte
     assert roundtrip(back, tmp_path).to_toml() == back.to_toml()
+
+
+def test_strings_with_any_character_round_trip(tmp_path):
+    # A field image in a folder whose name holds a tab, a newline, a control character, quotes,
+    # a backslash and non-ASCII letters: written as valid TOML, read back as the same path.
+    import tomllib
+
+    from simhost.scenario import dump_toml
+
+    odd = 'a\tb\nc\x01 "q" \\ é'
+    assert tomllib.loads(dump_toml({"name": odd, "field": {"image": odd}})) == {"name": odd, "field": {"image": odd}}
+    folder = tmp_path / "fl\toor \"x\" é"
+    folder.mkdir()
+    Image.new("L", (4, 4), 128).save(folder / "f.png")
+    sc = load_scenario(write(tmp_path, f'[field]\nkind = "image"\nimage = {json.dumps(str(folder / "f.png"))}\n'))
+    assert roundtrip(sc, tmp_path).image_path == sc.image_path
 
 
 def test_round_trip_customised(tmp_path):
