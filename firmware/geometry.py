@@ -1,4 +1,4 @@
-"""Integer geometry for the controllers: square root, disc overlap, e^x, atan2, angle wrap.
+"""Integer geometry for the controllers: disc overlap, e^x, atan2, angle wrap.
 
 Every function takes and returns small ints, allocates nothing and keeps each intermediate
 within -2**30..2**30-1 for the input ranges its docstring states (MicroPython's small ints on a
@@ -25,7 +25,6 @@ __all__ = (
     "HEADING_MRAD",
     "atan2_mrad",
     "exp_q10",
-    "isqrt",
     "lens_frac",
     "wrap_mrad",
 )
@@ -34,38 +33,12 @@ __all__ = (
 #: For equal discs f = 2% at d = 1.8687 r (float); lens_frac(d, 75) <= GOOD_FRAC from d = 141 mm.
 GOOD_FRAC = const(327)
 
-# isqrt: largest n accepted, and the highest power of 4 not above it.
-_ISQRT_MAX = const(0x3FFFFFFF)  # 2**30 - 1
-_ISQRT_TOP_BIT = const(0x10000000)  # 4**14 = 2**28
-
 # Angles of the axes in mrad, each rounded from its true value (pi/2, pi, 3pi/2).
 _QUARTER = const(1571)
 _HALF = const(3142)
 _THREE_QUARTERS = const(4712)
 # wrap_mrad's bound: 6283 steps per turn = -3141..3141.
 _WRAP_MAX = const(3141)
-
-
-def isqrt(n):
-    """Floor square root of 0 <= n <= 2**30 - 1: the largest s with s * s <= n.
-
-    Digit-by-digit (bitwise) method: two bits of n per step, no multiplication, 15 steps at most.
-    Raises ValueError outside the range (a caller's bug, never a sensor value).
-    """
-    if n < 0 or n > _ISQRT_MAX:
-        raise ValueError("isqrt: n outside 0..2**30-1")
-    res = 0
-    bit = _ISQRT_TOP_BIT
-    while bit > n:
-        bit >>= 2
-    while bit:
-        if n >= res + bit:  # res < 2**15, bit <= 2**28: the sum stays small
-            n -= res + bit
-            res = (res >> 1) + bit
-        else:
-            res >>= 1
-        bit >>= 2
-    return res
 
 
 def lens_frac(d_mm, r_mm):

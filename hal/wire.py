@@ -263,11 +263,6 @@ def can_id(base, node):
     return base + node
 
 
-def node_of(can_id):
-    """The node id (0..127) in an 11-bit id."""
-    return can_id & _NODE_MASK
-
-
 def function_of(can_id):
     """The function code's base id (NMT, SYNC, FLOOR...) of an 11-bit id."""
     return can_id & _FUNCTION_MASK

@@ -144,7 +144,6 @@ class SensorFrame:
 #: Up to this many robots, `SensorModel.frame` works in plain Python (see the module docstring).
 PYTHON_MAX = 20
 _FLOOR_ANGLES = np.array(FLOOR_SENSOR_ANGLES)[None, :]
-_CONTACT_ANGLES = np.array(CONTACT_ANGLES)[None, :]
 _TWO_PI = 2.0 * math.pi
 
 
@@ -420,11 +419,6 @@ class SensorModel:
         px = xy[:, 0:1] + FLOOR_SENSOR_DISTANCE_MM * cos
         py = xy[:, 1:2] + FLOOR_SENSOR_DISTANCE_MM * sin
         return self.field.reading(px, py)
-
-    def contact_points(self, xy: np.ndarray, heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """[n, 2] x and y of the two contact points (left, right) on each robot's rim."""
-        angles = heading[:, None] + _CONTACT_ANGLES
-        return self._rim(xy, np.cos(angles), np.sin(angles))
 
     def _rim(self, xy: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r = self.robot_radius_mm

@@ -25,7 +25,6 @@ from firmware.geometry import (
     HEADING_MRAD,
     atan2_mrad,
     exp_q10,
-    isqrt,
     lens_frac,
     wrap_mrad,
 )
@@ -57,30 +56,6 @@ def test_table_lengths_and_endpoints() -> None:
     assert _tables.ATAN[0] == 0 and _tables.ATAN[-1] == round(250 * math.pi) == 785
     for table in (_tables.LENS, _tables.EXP, _tables.ATAN):
         assert table.typecode == "H"
-
-
-# -- isqrt ------------------------------------------------------------------------------------
-
-
-def test_isqrt_edges() -> None:
-    edges = {0, 1, 2, 3, 4, 5, 8, 9, 15, 16, 17, 2**28 - 1, 2**28, 2**29, 2**30 - 1}
-    for s in (1, 2, 3, 181, 1000, 4095, 4096, 32767):
-        edges.update((s * s - 1, s * s, s * s + 1))
-    for n in sorted(edges):
-        assert isqrt(n) == math.isqrt(n), n
-
-
-def test_isqrt_random() -> None:
-    rng = random.Random(1234)
-    for _ in range(10_000):
-        n = rng.randrange(2**30)
-        assert isqrt(n) == math.isqrt(n), n
-
-
-def test_isqrt_rejects_out_of_range() -> None:
-    for n in (-1, 2**30):
-        with pytest.raises(ValueError):
-            isqrt(n)
 
 
 # -- lens_frac --------------------------------------------------------------------------------
@@ -241,7 +216,7 @@ def _instrumented() -> tuple[dict[str, Any], _Recorder]:
 def test_intermediates_fit_in_31_bit_small_ints() -> None:
     # Worst cases by hand: lens_frac shifts d < 2r <= 32768 by 15 (< 2**30); its product is
     # (LENS[k] - LENS[k+1]) * t <= 82 * 255. _atan_ratio shifts |v| <= 32768 by 14 (2**29).
-    # exp_q10 multiplies <= 11 by <= 63. isqrt adds res < 2**15 and bit <= 2**28.
+    # exp_q10 multiplies <= 11 by <= 63.
     # wrap_mrad only reduces. The tracer below confirms it on the extreme inputs.
     ns, rec = _instrumented()
     rng = random.Random(7)
@@ -249,8 +224,6 @@ def test_intermediates_fit_in_31_bit_small_ints() -> None:
     def same(name: str, *args: int) -> None:
         assert ns[name](*args) == getattr(geometry, name)(*args), (name, args)
 
-    for n in [0, 1, 2, 3, 2**28 - 1, 2**28, 2**30 - 1] + [rng.randrange(2**30) for _ in range(500)]:
-        same("isqrt", n)
     for r in (1, 2, 3, 8000, 16383, 16384):
         for d in {0, 1, r - 1, r, 2 * r - 2, 2 * r - 1, 2 * r, 2 * r + 1, 32767, 65535}:
             if d >= 0:

@@ -129,7 +129,7 @@ def test_layout_table_is_consistent():
 
 def test_ids_and_helpers():
     assert wire.can_id(wire.FLOOR, 37) == 0x1A5
-    assert wire.node_of(0x1A5) == 37 and wire.function_of(0x1A5) == wire.FLOOR
+    assert wire.function_of(0x1A5) == wire.FLOOR
     assert wire.function_of(wire.can_id(wire.HEARTBEAT, wire.NODE_MAX)) == wire.HEARTBEAT
     assert [wire.base_of(m) for m in MESSAGES] == [0x000, 0x080, 0x180, 0x200, 0x280, 0x300, 0x380, 0x700,
                                                     0x600, 0x600, 0x600, 0x600]

@@ -153,7 +153,7 @@ import micropython
 from array import array
 from firmware.qtable import QTable, crc32_write
 from firmware.reward import reward_q10, estimate_coverage_q10
-from firmware.geometry import lens_frac, exp_q10, atan2_mrad, isqrt, wrap_mrad
+from firmware.geometry import lens_frac, exp_q10, atan2_mrad, wrap_mrad
 
 class H:
     def rand(self):
@@ -179,7 +179,6 @@ def extremes():
         exp_q10(16384)
         atan2_mrad(-32768, -32767)
         atan2_mrad(32767, 1)
-        isqrt(2 ** 30 - 1)
         wrap_mrad(6282 * 2)
         crc32_write(buf, 60, buf, 60)
     except MemoryError:

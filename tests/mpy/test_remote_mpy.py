@@ -122,7 +122,7 @@ class Brain:
         if m == wire.M_SYNC:
             self.answer(v[0])
             return
-        if wire.node_of(can_id) != NODE:
+        if can_id - wire.function_of(can_id) != NODE:
             self.wrong += 1
             return
         t = self.syncs_tick()
