@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import json
 import random
-import time
 
 import pytest
 
-from simhost.canbits import BusStats, bus_time_s, crc15, frame_bits, max_frame_bits
+from simhost.canbits import BusStats, _frame_bits, bus_time_s, crc15, frame_bits, max_frame_bits
 
 
 def _bits(value: int, width: int) -> list[int]:
@@ -107,31 +106,23 @@ def test_accepts_any_bytes_like_and_rejects_bad_frames():
         max_frame_bits(9)
 
 
-def test_frame_bits_is_fast_enough():
-    """Best of five, so that another process on the machine cannot fail it."""
+def test_a_repeated_frame_is_computed_once():
+    """A run's traffic repeats poses and commands: frame_bits works a frame out once and then
+    answers from its cache, counted here with the cache's own statistics (how fast either
+    path is belongs to `lcn bench`, not to a unit test)."""
     rng = random.Random(1)
-    # a run's traffic: 500 distinct frames repeated, as a plant repeats poses and commands
-    frames = [(rng.getrandbits(11), bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 8)))) for _ in range(500)]
-    cached, fresh, bitwise = [], [], []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for _ in range(40):
-            for can_id, data in frames:
-                frame_bits(can_id, data)
-        cached.append((time.perf_counter() - t0) / 20000)
-        new = [(rng.getrandbits(11), rng.getrandbits(64).to_bytes(8, "big")) for _ in range(2000)]
-        t0 = time.perf_counter()
-        for can_id, data in new:
+    frames = list({(rng.getrandbits(11), bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 8)))): None
+                   for _ in range(500)})
+    _frame_bits.cache_clear()
+    for _ in range(40):
+        for can_id, data in frames:
             frame_bits(can_id, data)
-        fresh.append((time.perf_counter() - t0) / 2000)
-        t0 = time.perf_counter()
-        for can_id, data in new[:500]:
-            reference_bits(can_id, data)
-        bitwise.append((time.perf_counter() - t0) / 500)
-    assert min(cached) < 5e-6, cached
-    # uncached frames (table-driven CRC and stuffing) beat the bit-by-bit way at least twice
-    # over (about 6-14 us against 70 on an idle machine); a ratio that load does not change
-    assert min(fresh) < min(bitwise) / 2, (fresh, bitwise)
+    info = _frame_bits.cache_info()
+    assert info.misses == len(frames) and info.hits == 39 * len(frames)
+    # The same frame given as a bytearray or a list of ints is the same cache entry.
+    can_id, data = frames[0]
+    assert frame_bits(can_id, bytearray(data)) == frame_bits(can_id, list(data)) == frame_bits(can_id, data)
+    assert _frame_bits.cache_info().misses == len(frames)
 
 
 def test_bus_stats_arithmetic():

@@ -195,7 +195,11 @@ def test_cut_line_mid_run_is_one_line_and_the_watchdog_stops_the_robots(caplog):
         rig.node_end.close()  # the other end closes its port: the pty is gone
         for _ in range(60):
             rig.plant.step()
-        time.sleep(0.4)
+        # Step on until the transport has tried to reopen the port twice (once every reopen_s)
+        # and failed both times: a count, not a sleep; the bound only stops a broken build.
+        end = time.monotonic() + 30
+        while rig.plant_end.reopen_failures < 2 and time.monotonic() < end:
+            rig.plant.step()
         for _ in range(10):
             rig.plant.step()
     finally:

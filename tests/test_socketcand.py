@@ -197,15 +197,20 @@ def test_client_leaving_mid_stream_does_not_stop_the_hub(hub):
         assert leaver.ask(b"< open can0 >") == b"< ok >"
         assert leaver.ask(b"< rawmode >") == b"< ok >"
         stop = threading.Event()
+        midway = threading.Event()
 
         def stream() -> None:
             for k in range(3000):
                 a.send(can.Message(arbitration_id=0x200, is_extended_id=False, data=k.to_bytes(2, "big")))
+                if k == 300:
+                    midway.set()
             stop.set()
 
         t = threading.Thread(target=stream)
         t.start()
-        time.sleep(0.05)
+        # Leave once the stream is under way (an event, not a sleep): the hub then holds
+        # frames for the leaver, which never reads them.
+        assert midway.wait(30)
         leaver.send(b"< send 123 4 1 2")  # half a command, then gone with frames still queued for it
         leaver.close()
         t.join(30)
