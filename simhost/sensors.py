@@ -15,13 +15,24 @@ several times faster per call). Geometry, as ARCHITECTURE.md gives it:
 - position F: x, y rounded to mm, heading in mrad in [0, 6283).
 
 Two ways to build a frame, chosen by the swarm's size, give the same frame bit for bit: up to
-`SensorModel.python_max` robots (PYTHON_MAX, 32) in plain Python, where numpy's cost per call
+`SensorModel.python_max` robots (PYTHON_MAX, 20) in plain Python, where numpy's cost per call
 (about a microsecond, some sixty calls a frame) would outweigh the work; beyond, in numpy, with
 the neighbour search of `simhost.spatial.close_pairs` (a k-d tree beyond a few dozen robots) and
 labels from `simhost.spatial.components`, so no step is O(n^2) at scale. Both take sines and
 cosines (and every `hypot`) from numpy, so the floats they compare and floor are the same; the
 rest is +, -, *, / and comparisons, which IEEE 754 makes the same in Python and numpy.
 `tests/test_sensors.py` checks the two paths against each other.
+
+The plain-Python twin is kept because it pays at the paper's size, 8 robots (CPU time, best of
+5 interleaved runs of 2,000 ticks of the default scenario, metrics every 10 ticks, 2-core Xeon,
+numpy 2.4; the same trace and metrics in every variant): a frame takes 31.1 us against 60.7 us
+in numpy (best of 9 over 1,204 frames of real runs), and the closed loop runs 1.36-1.45x slower
+with the numpy frame (hrsf-hardcoded 85.6 against 116.2 us a tick, lrsf-hardcoded 90.3 against
+130.3, hrsf-rl 92.1 against 133.4, lrsf-rl 98.5 against 141.7). Its plain-Python neighbour
+search (`_py_close_pairs`, the twin of `close_pairs`) alone is worth 1.05-1.10x.
+
+Module above 400 lines: the two frame builders share the SensorFrame and the coverage, and the
+measurement above is about the pair of them.
 
 Must not import tools or firmware.
 """

@@ -2,9 +2,9 @@
 
 Holds `close_pairs` (every unordered pair closer than a radius: all pairs checked directly for
 a small swarm, a k-d tree beyond BRUTE_FORCE_MAX points) and `components` (canonical
-connected-component labels of the graph those pairs make, by vectorized hooking and pointer
-jumping: O(log n) rounds of numpy work, no per-node Python loop and no sparse-matrix set-up,
-which cost more than the search itself at eight robots). The world,
+connected-component labels of the graph those pairs make: a plain-Python union-find for a few
+hundred edges, where scipy's sparse-matrix set-up costs a hundred times more, and
+`scipy.sparse.csgraph.connected_components` beyond). The world,
 the sensors and the metrics all take their pair distances from `close_pairs`, so every caller
 sees bit-identical values for the same positions.
 
@@ -145,15 +145,21 @@ class NeighbourList:
         return ci[cand], cj[cand], d[keep]
 
 
-#: Up to this many edges `components` runs a plain-Python union-find (each round of the numpy
-#: one costs a dozen calls, more than the edges themselves below this).
-PYTHON_EDGES_MAX = 128
+#: Up to this many edges `components` runs the plain-Python union-find (`components_lists`);
+#: beyond, scipy's connected_components. Measured (CPU time, best of 5-7, 2-core Xeon, numpy 2.4,
+#: scipy 1.17): at 8 robots (about 5 edges) the union-find takes 1.2 us a call against 130 us
+#: for scipy (its sparse-matrix set-up) and 17.6 us for the numpy hooking this replaced, and the
+#: whole closed loop at 8 robots ran 1.21-1.31x slower with that hooking in its place (85.6 against 105-111 us a
+#: tick, hrsf/lrsf, hard-coded and RL). At 182 edges 0.04 ms against 0.14; at 1,047 edges 0.14
+#: against 0.17; at 15,640 edges 2.5 ms against 0.55.
+PYTHON_EDGES_MAX = 512
 
 
 def components_lists(n: int, i: list[int], j: list[int]) -> list[int]:
     """`components` for edges held as Python lists, by union-find: every root is hooked under
     the smaller root, so each root is its component's smallest node, and labels come out
-    numbered in order of it, as `components` numbers them."""
+    numbered in order of it, as `components` numbers them. The plain-Python twin of scipy's
+    connected_components: it pays for small swarms (see PYTHON_EDGES_MAX)."""
     parent = list(range(n))
     for a, b in zip(i, j):
         while parent[a] != a:
@@ -182,7 +188,9 @@ def components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     """Connected-component label per node, int64 [n], for the undirected edges (i, j).
 
     Labels are canonical: 0, 1, 2, ... in order of each component's smallest node index, so the
-    same graph always gets the same labels whatever order its edges came in.
+    same graph always gets the same labels whatever order its edges came in. Up to
+    PYTHON_EDGES_MAX edges by `components_lists`, beyond by
+    `scipy.sparse.csgraph.connected_components`, renumbered canonically.
     """
     n = int(n)
     if n <= 0:
@@ -193,25 +201,16 @@ def components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         return np.arange(n, dtype=np.int64)
     if i.shape[0] <= PYTHON_EDGES_MAX:
         return np.array(components_lists(n, i.tolist(), j.tolist()), dtype=np.int64)
-    root = np.arange(n, dtype=np.int64)
-    # Hook the larger root of every edge under the smaller one, then jump pointers until every
-    # node points at its root; repeat until no edge joins two roots. Roots only ever decrease,
-    # so each component ends at its smallest node index.
-    # An edge whose ends share a root keeps them together from then on (both follow that root
-    # wherever it is hooked), so each round looks only at the edges still split.
-    while True:
-        ri, rj = root[i], root[j]
-        split = ri != rj
-        if not split.any():
-            break
-        i, j, ri, rj = i[split], j[split], ri[split], rj[split]
-        np.minimum.at(root, np.maximum(ri, rj), np.minimum(ri, rj))
-        while True:
-            up = root[root]
-            if not (up != root).any():
-                break
-            root = up
-    # Canonical labels: components numbered in order of their smallest node (= their root).
-    is_root = root == np.arange(n, dtype=np.int64)
-    rank = np.cumsum(is_root) - 1
-    return rank[root]
+    # here, not at import: small swarms never need scipy.sparse
+    from scipy.sparse import coo_array
+    from scipy.sparse.csgraph import connected_components
+
+    graph = coo_array((np.ones(i.shape[0], dtype=np.int8), (i, j)), shape=(n, n))
+    count, labels = connected_components(graph, directed=False)
+    # scipy numbers components as its search meets them, which its documentation does not
+    # promise to be by smallest node: renumber by each component's smallest node.
+    low = np.full(count, n, dtype=np.int64)
+    np.minimum.at(low, labels, np.arange(n, dtype=np.int64))
+    rank = np.empty(count, dtype=np.int64)
+    rank[np.argsort(low)] = np.arange(count, dtype=np.int64)
+    return rank[labels]
