@@ -22,6 +22,7 @@ def quick(tmp_path_factory) -> dict:
     return json.loads(out.read_text())
 
 
+@pytest.mark.slow
 def test_quick_json_on_stdout_has_the_schema(capsys):
     assert cli.main(["bench", "--quick", "--no-experiment", "--json", "-"]) == 0
     out, err = capsys.readouterr()
@@ -37,6 +38,7 @@ def test_quick_json_on_stdout_has_the_schema(capsys):
     assert set(data["machine"]) >= {"cpu", "cores", "python", "numpy", "pymunk"}
 
 
+@pytest.mark.slow
 def test_numbers_are_positive_and_the_split_fits_in_the_wall_time(quick):
     assert quick["peak_rss_mb"] > 0
     for row in quick["closed_loop"]:
@@ -50,6 +52,7 @@ def test_numbers_are_positive_and_the_split_fits_in_the_wall_time(quick):
         assert row["arena_mm"] == pytest.approx(900.0 * math.sqrt(n / 8), abs=0.1)
 
 
+@pytest.mark.slow
 def test_hil_rates_come_from_lockstep_runs(quick):
     hil = quick["hil"]
     assert hil["robots"] == 8 and hil["ticks"] == bench.QUICK_HIL_TICKS
@@ -59,6 +62,7 @@ def test_hil_rates_come_from_lockstep_runs(quick):
         assert hil[key] > 0
 
 
+@pytest.mark.slow
 def test_experiment_timing_runs_the_four_controllers_at_one_and_two_jobs(quick):
     exp = quick["experiment"]
     assert exp["rows"] == ["lrsf-hardcoded", "lrsf-rl", "hrsf-hardcoded", "hrsf-rl"]
@@ -68,6 +72,7 @@ def test_experiment_timing_runs_the_four_controllers_at_one_and_two_jobs(quick):
     assert exp["speedup"]["2"] == pytest.approx(exp["wall_s"]["1"] / exp["wall_s"]["2"], rel=1e-2)
 
 
+@pytest.mark.slow
 def test_options_sizes_ticks_and_repeat(capsys):
     assert cli.main(["bench", "--robots", "3,5", "--ticks", "7,9", "--repeat", "2", "--no-experiment", "--json", "-"]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -100,6 +105,7 @@ def test_scaled_scenario_keeps_the_papers_density():
         assert n / (sc.arena_width_mm * sc.arena_height_mm) == pytest.approx(8 / 900.0**2)
 
 
+@pytest.mark.slow
 def test_the_json_records_the_versions_it_was_measured_with(quick):
     p = quick["provenance"]
     import pymunk

@@ -22,6 +22,8 @@ from simhost.socketcand import SocketcandHub
 from simhost.transport import open_can
 from tools import cli
 
+pytestmark = pytest.mark.hil
+
 ROOT = Path(__file__).resolve().parents[1]
 TABLES = {"hrsf-rl": ROOT / "tables/hrsf-rl/hrsf-rl.qt", "lrsf-rl": ROOT / "tables/lrsf-rl/lrsf-rl.qt"}
 TICKS = 500
@@ -144,6 +146,7 @@ def test_a_robot_streaming_as_another_node_is_named_in_the_summary():
 # -- lcn bridge processes ---------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller, robots", [("hrsf-hardcoded", 3), ("hrsf-rl", 2)])
 def test_lcn_bridge_processes_over_ptys_give_the_in_process_trace(procs, controller, robots):
     sc = scenario(controller, robots=robots)
@@ -160,6 +163,7 @@ def test_lcn_bridge_processes_over_ptys_give_the_in_process_trace(procs, control
     assert "robot 2 (%s) on serial:%s" % (controller, pairs[1][0]) in outs[1][0]
 
 
+@pytest.mark.slow
 def test_lcn_bridge_processes_over_socket_urls_give_the_in_process_trace(procs):
     sc = scenario("lrsf-rl", robots=2)
     modems = [NullModem() for _ in range(sc.robots)]
@@ -262,6 +266,7 @@ def one_line(err: str) -> str:
     return lines[0]
 
 
+@pytest.mark.slow
 def test_a_robot_that_never_streams_is_one_line_and_exit_1(procs):
     sc = scenario(robots=1)
     path, master = pty_pair()
@@ -287,6 +292,7 @@ def drive_for(procs: list, ticks: int, *extra: str) -> tuple[subprocess.Popen, S
     return p, bodies
 
 
+@pytest.mark.slow
 def test_a_robot_that_falls_silent_mid_run_is_one_line_and_exit_1(procs):
     p, bodies = drive_for(procs, 40, "--silence", "1")
     try:

@@ -166,6 +166,7 @@ def test_rerun_of_resolved_scenario_reproduces_the_trace(run200, tmp_path, capsy
             assert np.array_equal(a[key], b[key]), key
 
 
+@pytest.mark.slow
 def test_same_seed_two_processes_same_trace_other_seed_differs(run200, tmp_path):
     out, _ = run200
     same = lcn(["run", "--ticks", "200", "--seed", "3", "--out", str(tmp_path / "same"), "--no-png"],

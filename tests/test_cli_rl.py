@@ -68,6 +68,7 @@ def test_run_learning_online_changes_each_robots_own_table(trained, tmp_path):
     assert len(set(tables)) > 1  # one table per robot: they learned apart
 
 
+@pytest.mark.slow
 def test_a_broken_table_is_refused_in_one_line_and_the_run_goes_on(trained, tmp_path):
     bad = tmp_path / "bad.qt"
     data = bytearray((trained / "hrsf-rl.qt").read_bytes())
@@ -84,6 +85,7 @@ def test_a_broken_table_is_refused_in_one_line_and_the_run_goes_on(trained, tmp_
     assert res.returncode == 0 and "another controller" in res.stderr
 
 
+@pytest.mark.slow
 def test_qtable_errors_are_one_line(tmp_path):
     res = run_lcn("run", "--controller", "hrsf-hardcoded", "--qtable", str(tmp_path / "x.qt"))
     assert res.returncode == 2 and "needs a learning controller" in res.stderr and "Traceback" not in res.stderr

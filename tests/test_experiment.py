@@ -65,6 +65,7 @@ def tiny(tmp_path_factory):
     return spec, out
 
 
+@pytest.mark.slow
 def test_small_experiment_writes_trials_aggregates_figures_and_report(tiny):
     spec, out = tiny
     for row in ("lrsf-hardcoded", "lrsf-rl"):
@@ -98,6 +99,7 @@ def test_small_experiment_writes_trials_aggregates_figures_and_report(tiny):
     assert 'controller = "lrsf-hardcoded"' in report and "wait_ticks = 600" in report  # every parameter
 
 
+@pytest.mark.slow
 def test_rerun_skips_complete_trials_and_redoes_a_half_written_one(tiny, capsys):
     spec, out = tiny
     d = trial_dir(out, Row("lrsf-rl", "lrsf-rl"), 1)
@@ -110,6 +112,7 @@ def test_rerun_skips_complete_trials_and_redoes_a_half_written_one(tiny, capsys)
     assert json.loads((d / "summary.json").read_text())["trace_sha256"] == before  # same seed, same result
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_jobs(tiny, tmp_path):
     spec, out = tiny
     other = tmp_path / "one-job"
@@ -121,6 +124,7 @@ def test_results_do_not_depend_on_jobs(tiny, tmp_path):
             assert a == b
 
 
+@pytest.mark.slow
 def test_run_gif_is_an_animation(tmp_path):
     out = tmp_path / "g"
     assert lcn(["run", "--ticks", "60", "--gif", "--no-png", "--quiet", "--out", str(out)]) == 0

@@ -146,6 +146,7 @@ def snapshot(out: Path) -> dict[str, bytes]:
     return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
 
 
+@pytest.mark.slow
 def test_a_second_experiment_into_a_busy_out_is_refused(tiny, capsys):
     spec, out = tiny
     assert run_tiny(spec, out) == 0
@@ -160,6 +161,7 @@ def test_a_second_experiment_into_a_busy_out_is_refused(tiny, capsys):
     assert snapshot(out) == before  # the first experiment's files, its lock included, untouched
 
 
+@pytest.mark.slow
 def test_a_stale_lock_is_taken_over_with_a_warning(tiny, capsys):
     spec, out = tiny
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
@@ -186,6 +188,7 @@ def test_the_lock_is_removed_when_the_experiment_fails(tiny, capsys, monkeypatch
 # -- resuming -----------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_trial_is_reused_only_for_the_same_scenario(tiny, capsys):
     spec, out = tiny
     assert run_tiny(spec, out) == 0
@@ -211,6 +214,7 @@ def test_a_trial_is_reused_only_for_the_same_scenario(tiny, capsys):
     assert summary["provenance"]["pymunk"] and "git_commit" in summary["provenance"]
 
 
+@pytest.mark.slow
 def test_changing_the_q_table_redoes_the_trained_row(tmp_path, capsys):
     qt = tmp_path / "t.qt"
     qt.write_bytes((ROOT / "tables" / "lrsf-rl" / "lrsf-rl.qt").read_bytes())

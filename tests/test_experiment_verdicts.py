@@ -127,6 +127,7 @@ def test_only_the_papers_set_up_is_judged(tmp_path):
     assert load_experiment(p).differences_from_paper()[0].startswith("a custom grid")
 
 
+@pytest.mark.slow
 def test_paper_with_two_trials_judges_no_claim(tmp_path, capsys):
     out = tmp_path / "paper"
     assert lcn(["experiment", "paper", "--trials", "2", "--ticks", "30", "--jobs", "1", "--quiet", "--out", str(out),

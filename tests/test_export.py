@@ -65,6 +65,7 @@ def c_bundle(tmp_path_factory) -> tuple[Path, str]:
 # -- MicroPython bundle ----------------------------------------------------------------------
 
 
+@pytest.mark.mpy
 def test_manifest_sizes_and_sha256_match_the_files(mp_bundle):
     out, _ = mp_bundle
     manifest = json.loads((out / "manifest.json").read_text())
@@ -93,6 +94,7 @@ def test_mpy_cross_is_the_npm_micropythons_release():
     assert f"MicroPython v{version} " in mpy_cross_version() + " "
 
 
+@pytest.mark.mpy
 def test_main_py_compiles_and_keeps_the_firmware_rules(mp_bundle, tmp_path):
     out, _ = mp_bundle
     main_py = out / "main.py"
@@ -108,6 +110,7 @@ def test_main_py_compiles_and_keeps_the_firmware_rules(mp_bundle, tmp_path):
         assert checker.check_file(main_py) == []
 
 
+@pytest.mark.mpy
 def test_size_report_is_printed_and_written(mp_bundle):
     out, printed = mp_bundle
     report = (out / "size-report.txt").read_text()
@@ -121,6 +124,8 @@ def test_size_report_is_printed_and_written(mp_bundle):
         assert re.search(rf"^  {re.escape(listed)}\s", printed, re.M), listed
 
 
+@pytest.mark.mpy
+@pytest.mark.slow
 def test_export_again_into_a_bundle_replaces_it(mp_bundle, tmp_path, capsys):
     out = tmp_path / "b"
     assert export(capsys, "--controller", "hrsf-rl", "--target", "micropython", "--out", str(out))[0] == 0
@@ -130,6 +135,8 @@ def test_export_again_into_a_bundle_replaces_it(mp_bundle, tmp_path, capsys):
     assert (out / "firmware" / "lrsf_hardcoded.mpy").is_file()
 
 
+@pytest.mark.mpy
+@pytest.mark.slow
 def test_a_learner_without_a_table_boots_from_zeros(tmp_path, capsys):
     rc, printed, _ = export(capsys, "--controller", "lrsf-rl", "--target", "micropython", "--out", str(tmp_path / "z"))
     assert rc == 0 and "all-zero table" in printed

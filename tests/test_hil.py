@@ -18,6 +18,8 @@ from simhost.sim import Simulation
 from simhost.transport import FaultSpec, FrameTransport, open_can
 from tools.cli import main as lcn
 
+pytestmark = pytest.mark.hil
+
 ROOT = Path(__file__).resolve().parents[1]
 TABLES = {"hrsf-rl": ROOT / "tables/hrsf-rl/hrsf-rl.qt", "lrsf-rl": ROOT / "tables/lrsf-rl/lrsf-rl.qt"}
 
@@ -48,7 +50,7 @@ def run_plant(sc, stores=None, **kwargs):
 
 
 @pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-hardcoded", "hrsf-rl", "lrsf-rl"])
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow), pytest.param(2, marks=pytest.mark.slow)])
 def test_virtual_bus_gives_the_in_process_trace(controller, seed):
     sc = scenario(controller, seed, ticks=400)
     stores = stores_for(controller)
@@ -61,6 +63,7 @@ def test_virtual_bus_gives_the_in_process_trace(controller, seed):
     assert link["bus"]["messages"]["DRIVE"]["frames"] == sc.robots * sc.ticks
 
 
+@pytest.mark.slow
 def test_learning_nodes_send_their_tables_back():
     sc = scenario("lrsf-rl", 0, ticks=400)
     stores = stores_for("lrsf-rl")
@@ -78,6 +81,7 @@ def test_learning_nodes_send_their_tables_back():
         assert blob == bytes(learner.blob)
 
 
+@pytest.mark.slow
 def test_five_percent_drop_completes_counts_and_obeys_the_watchdog():
     sc = scenario(ticks=300)
     for watchdog in (0, 2):
@@ -95,6 +99,7 @@ def test_five_percent_drop_completes_counts_and_obeys_the_watchdog():
         assert result.tick[-1] == sc.ticks
 
 
+@pytest.mark.slow
 def test_delay_and_duplicates_are_seeded_counted_and_survived():
     sc = scenario(ticks=200)
     spec = FaultSpec(delay_ticks=2, delay_p=0.05, duplicate=0.05, seed=3)
@@ -214,6 +219,7 @@ def test_can_log_other_formats_read_back(tmp_path, suffix):
     assert {m.arbitration_id for m in frames} >= {wire.SYNC, wire.can_id(wire.DRIVE, 8)}
 
 
+@pytest.mark.slow
 def test_cli_host_can_writes_the_link_summary(tmp_path, capsys):
     out = tmp_path / "run"
     assert lcn(["run", "--host", "can", "--ticks", "100", "--no-png", "--quiet", "--out", str(out),

@@ -6,8 +6,12 @@ from __future__ import annotations
 import csv
 import json
 
+import pytest
+
 from simhost.plant import BusPlant
 from tools.cli import main as lcn
+
+pytestmark = pytest.mark.hil
 
 
 def test_a_reading_out_of_its_frame_writes_the_ticks_before_it_marked_incomplete(tmp_path, capsys, monkeypatch):

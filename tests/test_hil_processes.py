@@ -18,7 +18,7 @@ from simhost.socketcand import SocketcandHub
 from simhost.transport import open_can
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.hil]
 
 
 def start_nodes(port: int, ids: str, controller: str = "hrsf-hardcoded") -> subprocess.Popen:

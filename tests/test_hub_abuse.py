@@ -17,6 +17,8 @@ import pytest
 from simhost.socketcand import MIN_BUFFER, SocketcandHub
 from tests.test_socketcand import Raw as HubClient, bus, recv_n
 
+pytestmark = pytest.mark.hil
+
 LIMIT = MIN_BUFFER  # 64 KiB: small enough to overflow in a fraction of a second
 
 
@@ -66,6 +68,7 @@ def drops(caplog) -> list[str]:
     return [r.getMessage() for r in caplog.records if "dropping client" in r.getMessage()]
 
 
+@pytest.mark.slow
 def test_a_client_that_never_reads_is_dropped_alone_and_its_queue_never_passes_max_buffer(caplog):
     caplog.set_level(logging.WARNING, logger="simhost.socketcand")
     with SocketcandHub(max_buffer=LIMIT) as hub:
@@ -152,6 +155,7 @@ class SlowReader(threading.Thread):
         return [int(line.split()[2], 16) for line in bytes(self.data).split(b">")[:-1] if line.strip().startswith(b"< frame")]
 
 
+@pytest.mark.slow
 def test_a_flooder_is_dropped_not_the_receivers_it_swamped(caplog):
     caplog.set_level(logging.WARNING, logger="simhost.socketcand")
     with SocketcandHub(max_buffer=LIMIT) as hub:
@@ -211,6 +215,7 @@ class _FailingListener:
         self.sock.close()
 
 
+@pytest.mark.slow
 def test_out_of_file_descriptors_backs_off_logs_once_and_keeps_serving(caplog):
     caplog.set_level(logging.WARNING, logger="simhost.socketcand")
     hub = SocketcandHub()

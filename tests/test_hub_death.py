@@ -21,6 +21,8 @@ from simhost.socketcand import MIN_BUFFER, SocketcandHub
 from simhost.transport import open_can
 from tests.test_hub_abuse import wait_for
 
+pytestmark = pytest.mark.hil
+
 ROOT = Path(__file__).resolve().parents[1]
 LCN = [sys.executable, "-m", "tools.cli"]
 
@@ -98,6 +100,7 @@ def test_a_node_whose_hub_dies_exits_with_one_line():
         hub.stop()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("nodes", ["local", "external"])
 def test_lcn_run_whose_hub_dies_mid_run_exits_2_with_one_line(tmp_path, nodes):
     hub = SocketcandHub()
@@ -127,6 +130,7 @@ def test_lcn_run_whose_hub_dies_mid_run_exits_2_with_one_line(tmp_path, nodes):
         hub.stop()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the hub's CPU time from /proc")
 def test_lcn_can_hub_out_of_file_descriptors_keeps_serving_and_logs_once():
     """A real EMFILE: the hub's process may open 40 files; 60 clients try to join."""
@@ -172,6 +176,7 @@ def test_lcn_can_hub_out_of_file_descriptors_keeps_serving_and_logs_once():
     assert "failed accepts" in out.strip().splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_a_flood_does_not_get_the_plant_or_a_node_dropped(tmp_path, caplog):
     """Before, the hub dropped the plant (the slowest reader of the flood) and the plant exited 0.
     Now the flooder is held back (and dropped if it keeps on): the run ends as in process."""

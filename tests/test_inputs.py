@@ -206,6 +206,7 @@ def test_the_memory_estimate_grows_with_record_io_and_passes_small_swarms():
     assert avail is None or avail > 0
 
 
+@pytest.mark.slow
 def test_the_memory_estimate_covers_a_measured_build(tmp_path):
     """The model against a real process: build 4,000 robots and step twice, peak RSS growth.
     The estimate must cover it and not exceed it by more than 3x (then it would refuse swarms

@@ -23,6 +23,8 @@ from tools.cli import main as lcn
 
 from tests.test_hil import ROOT, TABLES, scenario, stores_for
 
+pytestmark = pytest.mark.hil
+
 CONTROLLERS = ["hrsf-hardcoded", "lrsf-hardcoded", "hrsf-rl", "lrsf-rl"]
 
 
@@ -70,7 +72,7 @@ def run_over_pty(sc, stores=None, **kwargs):
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS)
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow), pytest.param(2, marks=pytest.mark.slow)])
 def test_pty_pair_gives_the_in_process_trace(controller, seed):
     sc = scenario(controller, seed, ticks=300)
     stores = stores_for(controller)
@@ -95,6 +97,7 @@ def start_node_process(url: str, controller: str, ids: str = "1-8") -> subproces
     )
 
 
+@pytest.mark.slow
 def test_socket_between_processes_gives_the_in_process_trace(tmp_path):
     """`lcn node --serial-port socket://...` in another process, `lcn run --host serial --nodes
     external` here, joined by a null modem; the Q-table travels there and back."""
@@ -143,6 +146,7 @@ def test_cli_local_nodes_write_the_serial_link_summary(tmp_path, capsys):
 # -- faults ---------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_one_percent_of_bytes_flipped_completes_and_counts(tmp_path, capsys):
     out = tmp_path / "run"
     rc = lcn(["run", "--host", "serial", "--ticks", "150", "--fault-flip", "0.01", "--deadline-ms", "20",
@@ -216,6 +220,7 @@ def test_cut_line_mid_run_is_one_line_and_the_watchdog_stops_the_robots(caplog):
     assert rig.plant.cmd_v == [0] * 8 and rig.plant.cmd_w == [0] * 8
 
 
+@pytest.mark.slow
 def test_pulled_cable_reopens_and_the_robots_rejoin(caplog):
     sc = scenario(ticks=100_000)
     caplog.set_level(logging.WARNING, logger="lcn")
@@ -313,6 +318,7 @@ def test_a_port_that_stops_reading_is_one_line_timeout():
     assert "\n" not in text and "stopped answering while writing" in text and isinstance(info.value, TimeoutError)
 
 
+@pytest.mark.slow
 def test_silence_and_its_end_are_reported_once_each():
     with NullModem() as modem:
         a = open_serial(modem.url, silence_s=0.2)

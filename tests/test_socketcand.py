@@ -17,6 +17,8 @@ import pytest
 
 from simhost.socketcand import SocketcandHub
 
+pytestmark = pytest.mark.hil
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -280,6 +282,7 @@ def test_joining_while_traffic_flows(hub):
             x.shutdown()
 
 
+@pytest.mark.slow
 def test_a_reader_that_stalls_is_dropped():
     with SocketcandHub(max_buffer=64 << 10) as hub:
         b = bus(hub)

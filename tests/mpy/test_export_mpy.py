@@ -19,6 +19,8 @@ from tests.mpy import export_drive
 from tools.cli import main as lcn
 from tools.mprun import ROOT, run_script
 
+pytestmark = pytest.mark.mpy
+
 HERE = Path(__file__).parent
 TICKS = 400
 SEED = 7
@@ -55,6 +57,7 @@ def run_bundle(bundle: Path, name: str, blob: Path | None, tmp_path: Path) -> tu
     return load, [tuple(int(x) for x in ln.split()[1:]) for ln in res.lines("ACT")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
 def test_bundle_runs_under_micropython_with_cpythons_actions(name, bundles, tmp_path):
     bundle = bundles[name]

@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import random
 
+import pytest
+
 from tests.mpy.test_wire_mpy import run_in_cpython
 from tests.test_framing import catalog_frames
 from tools.mprun import run_script
+
+pytestmark = pytest.mark.mpy
 
 SCRIPT = r'''
 import micropython

@@ -22,6 +22,8 @@ from simhost.sim import Simulation
 from tools.alloc_scan import allocating_constructs
 from tools.mprun import REPLAY_MAIN, ROOT, compile_mpy, module_closure, run_script
 
+pytestmark = pytest.mark.mpy
+
 TICKS = 2000
 ROBOTS = 8
 HERE = Path(__file__).parent
@@ -90,6 +92,7 @@ def test_every_hal_and_firmware_module_compiles_with_mpy_cross(mpy_build):
             assert sizes.get(f"{pkg}.{src.stem}", 0) > 0, src
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
 def test_replay_under_micropython_equals_cpython_without_allocating(name, recordings, mpy_build, mp_report):
     path, tables = recordings[name]
@@ -194,6 +197,7 @@ print("WIDTHS", extremes())
     assert res.lines("WIDTHS") == ["WIDTHS ok"]
 
 
+@pytest.mark.slow
 def test_lcn_replay_runs_a_recording_under_micropython(recordings, capsys):
     from tools.cli import main as lcn
 

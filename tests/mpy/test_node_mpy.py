@@ -15,6 +15,8 @@ from simhost.scenario import load_scenario
 from simhost.transport import FrameTransport, open_can
 from tools.mprun import ROOT, run_script
 
+pytestmark = pytest.mark.mpy
+
 TICKS = 300
 NODE = 1
 
@@ -112,6 +114,7 @@ class Tap(FrameTransport):
         self.inner.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-rl"])
 def test_a_node_under_micropython_answers_as_the_cpython_node(controller, tmp_path, monkeypatch):
     draws: list[int] = []

@@ -9,8 +9,12 @@ garbage on the line is refused; all inside micropython.heap_lock(), the same as 
 
 from __future__ import annotations
 
+import pytest
+
 from tests.mpy.test_wire_mpy import run_in_cpython
 from tools.mprun import ROOT, run_script
+
+pytestmark = pytest.mark.mpy
 
 TICKS = 8
 SKIP = 3  # the brain does not answer this tick

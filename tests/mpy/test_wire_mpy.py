@@ -17,8 +17,12 @@ import random
 import sys
 import types
 
+import pytest
+
 from hal import wire
 from tools.mprun import run_script
+
+pytestmark = pytest.mark.mpy
 
 SCRIPT = r'''
 import micropython
