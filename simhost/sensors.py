@@ -17,7 +17,7 @@ several times faster per call). Geometry, as ARCHITECTURE.md gives it:
 Two ways to build a frame, chosen by the swarm's size, give the same frame bit for bit: up to
 `SensorModel.python_max` robots (PYTHON_MAX, 20) in plain Python, where numpy's cost per call
 (about a microsecond, some sixty calls a frame) would outweigh the work; beyond, in numpy, with
-the neighbour search of `simhost.spatial.close_pairs` (a k-d tree beyond a few dozen robots) and
+the neighbour search of `simhost.spatial.close_pairs` (a k-d tree beyond 96 robots) and
 labels from `simhost.spatial.components`, so no step is O(n^2) at scale. Both take sines and
 cosines (and every `hypot`) from numpy, so the floats they compare and floor are the same; the
 rest is +, -, *, / and comparisons, which IEEE 754 makes the same in Python and numpy.

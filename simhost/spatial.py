@@ -146,12 +146,12 @@ class NeighbourList:
 
 
 #: Up to this many edges `components` runs the plain-Python union-find (`components_lists`);
-#: beyond, scipy's connected_components. Measured (CPU time, best of 5-7, 2-core Xeon, numpy 2.4,
-#: scipy 1.17): at 8 robots (about 5 edges) the union-find takes 1.2 us a call against 130 us
-#: for scipy (its sparse-matrix set-up) and 17.6 us for the numpy hooking this replaced, and the
-#: whole closed loop at 8 robots ran 1.21-1.31x slower with that hooking in its place (85.6 against 105-111 us a
-#: tick, hrsf/lrsf, hard-coded and RL). At 182 edges 0.04 ms against 0.14; at 1,047 edges 0.14
-#: against 0.17; at 15,640 edges 2.5 ms against 0.55.
+#: beyond, scipy's connected_components. Measured (CPU time, best of 5-7, 2-core Xeon, numpy
+#: 2.4, scipy 1.17): at 8 robots (about 5 edges) the union-find takes 1.2 us a call, scipy
+#: 130 us (its sparse-matrix set-up) and the numpy hooking this replaced 17.6 us; with that
+#: hooking in its place the closed loop at 8 robots ran 1.21-1.31x slower (hrsf-hardcoded 85.6
+#: against 105.1 us a tick). At 182 edges 0.04 ms against scipy's 0.14, at 1,047 edges 0.14
+#: against 0.17, at 15,640 edges 2.5 ms against 0.55.
 PYTHON_EDGES_MAX = 512
 
 
