@@ -69,6 +69,7 @@ def test_run_learning_online_changes_each_robots_own_table(trained, tmp_path):
     assert len(set(tables)) > 1  # one table per robot: they learned apart
 
 
+@pytest.mark.slow
 def test_a_table_that_does_not_fit_is_refused_in_one_line_and_nothing_runs(trained, tmp_path):
     """One rule for a table that does not fit its controller (corrupt, another controller's):
     refused, exit 2, as lcn bridge and lcn export do; the run does not go on from a default table."""
@@ -96,6 +97,7 @@ def test_train_writes_under_runs_by_default_and_two_tables_keep_their_logs(tmp_p
     assert names == ["hrsf-rl.qt", "hrsf-rl.training.csv", "lrsf-rl.qt", "lrsf-rl.training.csv"]
 
 
+@pytest.mark.slow
 def test_qtable_errors_are_one_line(tmp_path):
     res = run_lcn("run", "--controller", "hrsf-hardcoded", "--qtable", str(tmp_path / "x.qt"))
     assert res.returncode == 2 and "is for the learning controllers" in res.stderr and "Traceback" not in res.stderr

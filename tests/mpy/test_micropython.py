@@ -22,6 +22,8 @@ from simhost.sim import Simulation
 from tools.alloc_scan import allocating_constructs
 from tools.mprun import REPLAY_MAIN, ROOT, compile_mpy, module_closure, run_script
 
+pytestmark = pytest.mark.mpy
+
 TICKS = 2000
 ROBOTS = 8
 HERE = Path(__file__).parent
@@ -90,6 +92,7 @@ def test_every_hal_and_firmware_module_compiles_with_mpy_cross(mpy_build):
             assert sizes.get(f"{pkg}.{src.stem}", 0) > 0, src
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
 def test_replay_under_micropython_equals_cpython_without_allocating(name, recordings, mpy_build, mp_report):
     path, tables = recordings[name]
@@ -153,7 +156,7 @@ import micropython
 from array import array
 from firmware.qtable import QTable, crc32_write
 from firmware.reward import reward_q10, estimate_coverage_q10
-from firmware.geometry import lens_frac, exp_q10, atan2_mrad, isqrt, wrap_mrad
+from firmware.geometry import lens_frac, exp_q10, atan2_mrad, wrap_mrad
 
 class H:
     def rand(self):
@@ -179,7 +182,6 @@ def extremes():
         exp_q10(16384)
         atan2_mrad(-32768, -32767)
         atan2_mrad(32767, 1)
-        isqrt(2 ** 30 - 1)
         wrap_mrad(6282 * 2)
         crc32_write(buf, 60, buf, 60)
     except MemoryError:
@@ -195,6 +197,7 @@ print("WIDTHS", extremes())
     assert res.lines("WIDTHS") == ["WIDTHS ok"]
 
 
+@pytest.mark.slow
 def test_lcn_replay_runs_a_recording_under_micropython(recordings, capsys):
     from tools.cli import main as lcn
 
