@@ -55,6 +55,9 @@ A wrong key, a wrong type or an impossible value raises `ScenarioError` with one
 the key and what is allowed. `Scenario.to_toml()` writes the fully resolved scenario, which
 `load_scenario` reads back to the same scenario.
 
+Why one module of about 560 lines: most of it is the keys, their ranges and the one-line
+refusal of each, kept next to the fields they check.
+
 Must not import tools.
 """
 

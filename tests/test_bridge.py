@@ -3,7 +3,11 @@ body loop hal.ports.remote) over a pty, a socket:// line, python-can's virtual b
 socketcand hub, and their trajectories are the in-process run's bit for bit; the README's laptop
 walk-through (lcn serial-pair or lcn can-hub, lcn sim-robot, lcn bridge as processes) gives the
 in-process trace_sha256; --dry-run prints the simulator's readings and sends nothing; a silent
-robot, a cut line and bad options end in one line."""
+robot, a cut line and bad options end in one line.
+
+Above 400 lines: every link the bridge drives (virtual bus, ptys, socket://, the hub, the README's
+walk-through) is tested against the same in-process run, with its fixtures here.
+"""
 
 from __future__ import annotations
 

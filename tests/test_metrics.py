@@ -3,6 +3,8 @@
 The references never use the boundary-arc method under test: they are closed forms
 (inclusion-exclusion, the Reuleaux triangle), a vertical-strip integration (exact union of
 y-intervals per column, midpoint rule in x) or a plain pixel grid.
+
+Above 400 lines: the hand-computed and integrated references sit beside the cases that use them.
 """
 
 from __future__ import annotations

@@ -1,5 +1,8 @@
 """Scenarios: the paper's defaults, reading every section of a TOML file, the round trip through
-`to_toml()`, and one clear line naming the key for every refusal."""
+`to_toml()`, and one clear line naming the key for every refusal.
+
+Above 400 lines: one refusal test per kind of key, as many as the scenario has sections.
+"""
 
 from __future__ import annotations
 

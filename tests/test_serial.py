@@ -1,6 +1,10 @@
 """Hardware in the loop over a serial line (simhost.serial_link): the same trace as in-process over a
 pty pair and over socket:// between processes, flipped bytes counted and survived, a cut line in
-one line with the watchdog stopping the robots, a pulled cable reopened, bad options in one line."""
+one line with the watchdog stopping the robots, a pulled cable reopened, bad options in one line.
+
+Above 400 lines: each fault of a serial line (flips, a cut, a pulled cable, a killed node, a stalled
+port) gets its own test on the same rig.
+"""
 
 from __future__ import annotations
 

@@ -46,6 +46,9 @@ The hosts come from simhost.links' registry (`HOSTS`, name -> ("module", "Class"
 turns the options into `LinkOptions` (`link_options`), and the host opens the link, builds the
 plant and closes it; the plant writes the ``link`` section for the line it used.
 
+Why one module of about 500 lines: the options of one command, the checks of its output folder
+and the files of one run belong together; the links themselves are simhost.links.
+
 Host code; must not be imported by simhost, firmware or hal.
 """
 
