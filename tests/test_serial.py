@@ -85,11 +85,13 @@ def test_pty_pair_gives_the_in_process_trace(controller, seed):
     sc = scenario(controller, seed, ticks=300)
     stores = stores_for(controller)
     expected = Simulation(sc, stores=stores).run(record_every=50)
-    rig, got = run_over_pty(sc, stores)
+    # A deadline no loaded CI machine reaches: a tick past it would be the watchdog's (another,
+    # correct, trajectory), and this test is about the line carrying the in-process one.
+    rig, got = run_over_pty(sc, stores, deadline_s=10.0)
+    link = rig.plant.link_summary(got.wall_s)
+    assert link["missed_deadlines"] == 0 and link["watchdog_stops"] == 0 and link["malformed_frames"] == 0, link
     assert got.trace_sha256 == expected.trace_sha256
     assert (got.led == expected.led).all() and (got.state == expected.state).all()
-    link = rig.plant.link_summary(got.wall_s)
-    assert link["missed_deadlines"] == 0 and link["watchdog_stops"] == 0 and link["malformed_frames"] == 0
     s = rig.plant_end.summary()
     assert s["refused_frames"] == 0 and s["skipped_bytes"] == 0 and s["cuts"] == 0
     assert s["frames_in"] == link["bus"]["frames"] - s["frames_out"]
