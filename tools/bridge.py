@@ -36,8 +36,8 @@ from simhost.scenario import Scenario, check_range, load_scenario
 from simhost.transport import FrameTransport
 from tools.canopts import add_can_arguments, open_bus
 from tools.progress import ProgressBar
-from tools.options import (BRIDGE_SILENCE_S, BRIDGE_WAIT_S, CAN_OPTIONS, SERIAL_OPTIONS, add_controller, add_deadline,
-                           add_quiet, given, refuse_given, refuse_rl_options)
+from tools.options import (BRIDGE_SILENCE_S, BRIDGE_WAIT_S, add_controller, add_deadline, add_quiet, pick_link,
+                           refuse_rl_options)
 from tools.run import boot_table
 from tools.serialopts import add_serial_arguments, check_baud, open_port_of
 
@@ -69,17 +69,9 @@ def resolve(args: argparse.Namespace) -> Scenario:
     """The scenario the options describe, every option checked (InitError in one line)."""
     if not 1 <= args.robot_id <= wire.NODE_MAX:
         raise InitError(f"--robot-id {args.robot_id}: ids are 1..{wire.NODE_MAX} (robot index + 1)")
-    can = given(args, "can_interface", CAN_OPTIONS["can_interface"])
-    if args.serial_port and can:
-        raise InitError("give either --serial-port or --can-interface, not both: one robot, one link")
-    if not args.serial_port and not can:
-        raise InitError("give the robot's link: --serial-port URL (e.g. /dev/ttyUSB0) or --can-interface NAME "
-                        "--can-channel CH")
-    if args.serial_port:
-        refuse_given(args, CAN_OPTIONS, "is a CAN option; the robot is on --serial-port")
+    if pick_link(args, "the robot is", "give the robot's link: --serial-port URL (e.g. /dev/ttyUSB0) or "
+                 "--can-interface NAME --can-channel CH") == "serial":
         check_baud(args)
-    else:
-        refuse_given(args, SERIAL_OPTIONS, "is a serial-line option; the robot is on --can-interface")
     if args.ticks is not None and args.ticks < 1:
         raise InitError(f"--ticks must be at least 1, got {args.ticks}")
     # Finite and bounded (an hour), not just positive: inf or nan would wait for ever or never.

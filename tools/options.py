@@ -170,6 +170,22 @@ def refuse_rl_options(args: argparse.Namespace, controller: str, options: Iterab
                             f"{controller} does not learn: drop {_flag(dest)} or pick a learning controller")
 
 
+def pick_link(args: argparse.Namespace, subject: str, missing: str) -> str:
+    """"serial" or "can": the one link the options name, exactly one of --serial-port and
+    --can-interface, an option of the other link refused. `subject` says who is on it ("the robot
+    is", "the bodies are"); `missing` is the error when neither link is given."""
+    can = given(args, "can_interface", CAN_OPTIONS["can_interface"])
+    if args.serial_port and can:
+        raise InitError("give either --serial-port or --can-interface, not both: one link")
+    if not args.serial_port and not can:
+        raise InitError(missing)
+    if args.serial_port:
+        refuse_given(args, CAN_OPTIONS, f"is a CAN option; {subject} on --serial-port")
+        return "serial"
+    refuse_given(args, SERIAL_OPTIONS, f"is a serial-line option; {subject} on --can-interface")
+    return "can"
+
+
 # -- shared options --------------------------------------------------------------------------
 
 QUIET_HELP = "no progress bar or status lines on stderr; errors, warnings and the results are still printed"

@@ -41,9 +41,9 @@ from simhost.sim_robot import SimBodies, TransportLink, serial_link
 from tools.canopts import add_can_arguments, open_bus
 from tools.node import parse_ids
 from tools.progress import ProgressBar
-from tools.options import (CAN_OPTIONS, SERIAL_BAUD, add_controller, add_deadline, add_quiet, given, refuse_given,
-                           refuse_rl_options)
+from tools.options import SERIAL_BAUD, add_controller, add_deadline, add_quiet, pick_link, refuse_rl_options
 from tools.run import boot_table, with_table
+from tools.serialopts import check_baud
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -74,21 +74,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def resolve(args: argparse.Namespace) -> tuple[Scenario, list[int]]:
     """The scenario and the bodies' robot indexes (0-based) the options describe (InitError in one line)."""
     ids = parse_ids(args.robot_id, "--robot-id")
-    can = given(args, "can_interface", CAN_OPTIONS["can_interface"])  # the bodies need exactly one link
-    if args.serial_port and can:
-        raise InitError("give either --serial-port or --can-interface, not both")
-    if not args.serial_port and not can:
-        raise InitError("give the bodies' link: --serial-port URL (e.g. socket://127.0.0.1:29540 from lcn serial-pair) "
-                        "or --can-interface NAME (e.g. socketcand with lcn can-hub)")
-    if args.serial_port:
-        refuse_given(args, CAN_OPTIONS, "is a CAN option; the bodies are on --serial-port")
+    if pick_link(args, "the bodies are", "give the bodies' link: --serial-port URL (e.g. socket://127.0.0.1:29540 from "
+                 "lcn serial-pair) or --can-interface NAME (e.g. socketcand with lcn can-hub)") == "serial":
         if len(args.serial_port) != len(ids):
             raise InitError(f"{len(args.serial_port)} --serial-port(s) for {len(ids)} robot id(s) (--robot-id "
                             f"{args.robot_id}): a serial line carries one robot, give one --serial-port per id")
-        if args.baud <= 0:
-            raise InitError(f"--baud must be a positive bit rate, got {args.baud}")
-    else:
-        refuse_given(args, {"baud": SERIAL_BAUD}, "is a serial-line option; the bodies are on --can-interface")
+        check_baud(args)
     if args.ticks is not None and args.ticks < 1:
         raise InitError(f"--ticks must be at least 1, got {args.ticks}")
     check_range("command line", "--deadline-ms", args.deadline_ms, 0.0, 3_600_000.0, ends="(]", unit=" ms",
