@@ -277,3 +277,24 @@ def test_generators_print_help_and_refuse_bad_options_without_writing(module, ou
     proc = run("--check")
     assert proc.returncode == 0 and "is current" in proc.stdout, proc.stderr
     assert (output.read_bytes(), output.stat().st_mtime_ns) == before  # none of these wrote the file
+
+
+def test_the_librarys_defaults_are_the_commands():
+    """simhost's own keyword defaults (for Python users: LinkOptions, FaultSpec, BusPlant) are the
+    values tools/options.py gives the commands: a default changed in one place only fails here."""
+    import inspect
+
+    from simhost.links import LinkOptions
+    from simhost.plant import BusPlant
+    from simhost.transport import FaultSpec
+
+    lo = LinkOptions()
+    assert (lo.deadline_s * 1000.0, lo.watchdog_ticks, lo.boot_timeout_s) == \
+        (options.DEADLINE_MS, options.WATCHDOG_TICKS, options.BOOT_TIMEOUT_S)
+    assert (lo.can_interface, lo.can_bitrate, lo.baud, lo.nodes) == \
+        (options.CAN_INTERFACE, options.CAN_BITRATE, options.SERIAL_BAUD, options.HIL_OPTIONS["nodes"])
+    assert FaultSpec().delay_p == options.FAULT_DELAY_P
+    plant = inspect.signature(BusPlant).parameters
+    assert plant["deadline_s"].default * 1000.0 == options.DEADLINE_MS
+    assert plant["boot_timeout_s"].default == options.BOOT_TIMEOUT_S
+    assert plant["bitrate"].default == options.CAN_BITRATE
