@@ -100,8 +100,8 @@ class HelpFormatter(argparse.HelpFormatter):
         if (not action.option_strings or "default" in text or default is None or default is False
                 or default == [] or default is argparse.SUPPRESS):
             return text
-        shown = f"{default:,}" if isinstance(default, int) and not isinstance(default, bool) else f"{default:g}" \
-            if isinstance(default, float) else str(default)
+        count = isinstance(default, int) and not isinstance(default, bool) and "port" not in action.dest
+        shown = f"{default:,}" if count else f"{default:g}" if isinstance(default, float) else str(default)  # a port is a name
         return f"{text} (default {shown.replace('%', '%%')})"
 
 
