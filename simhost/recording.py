@@ -65,12 +65,12 @@ def check_stream(words, robot: int, ticks: int) -> None:
             raise ValueError(f"damaged recording: robot {robot}'s stream ends inside its last event (truncated?)")
         if code == EV_TICK:
             if words[p + 1] != seen:
-                raise ValueError(f"damaged recording: robot {robot}'s stream: tick {words[p + 1]} where tick {seen} "
+                raise ValueError(f"damaged recording: robot {robot}'s stream: tick {words[p + 1]:,} where tick {seen:,} "
                                  "was due")
             seen += 1
         p += 1 + k
     if seen > ticks:  # (fewer is a robot whose firmware faulted: the simulator stopped stepping it)
-        raise ValueError(f"damaged recording: robot {robot}'s stream holds {seen} ticks, the header says {ticks}")
+        raise ValueError(f"damaged recording: robot {robot}'s stream holds {seen:,} ticks, the header says {ticks:,}")
 
 
 class RecordingSimHal(SimHal):

@@ -337,13 +337,14 @@ def table(result: dict[str, Any]) -> str:
         wall = r["wall_s"] or 1.0
         shares = " ".join(f"{100 * r['split_s'][k] / wall:7.1f}%" for k in STAGES)
         lines.append(
-            f"{r['robots']:>7} {r['arena_mm'] / 1000:>8.2f} {r['ticks']:>6} {r['ticks_per_s']:>9,.1f} "
+            f"{r['robots']:>7,} {r['arena_mm'] / 1000:>8.2f} {r['ticks']:>6,} {r['ticks_per_s']:>9,.1f} "
             f"{r['robot_steps_per_s']:>14,.0f} {r['bare_pymunk_ticks_per_s']:>9,.1f} {100 * r['fraction_of_bare']:>7.1f}%"
             f" | {shares} {100 * r['other_s'] / wall:6.1f}%"
         )
     hil = result["hil"]
     fmt = lambda v: "not measured" if v is None else f"{v:,.0f} frames/s"  # noqa: E731
-    lines += ["", f"HIL ({hil.get('robots', PAPER_ROBOTS)} robots, {hil.get('ticks', '?')} ticks, lockstep): virtual bus "
+    ticks = hil.get("ticks")
+    lines += ["", f"HIL ({hil.get('robots', PAPER_ROBOTS)} robots, {'?' if ticks is None else f'{ticks:,}'} ticks, lockstep): virtual bus "
               f"{fmt(hil['virtual_frames_per_s'])}; socketcand hub + one node process {fmt(hil['socketcand_frames_per_s'])}",
               f"peak RSS: {result['peak_rss_mb']:,.1f} MB; total {result['total_s']:.1f} s"]
     exp = result.get("experiment")
@@ -352,7 +353,7 @@ def table(result: dict[str, Any]) -> str:
         runs = "; ".join(f"{j} job(s) {w:.1f} s" + (f" (x{speedup[j]:.2f})" if j in speedup else "")
                          for j, w in exp["wall_s"].items())
         note = f"; {exp['speedup_note']}" if exp.get("speedup_note") else ""
-        lines.insert(-1, f"experiment paper, {len(exp['rows'])} controllers x {exp['trials']} trials x {exp['ticks']} ticks "
+        lines.insert(-1, f"experiment paper, {len(exp['rows'])} controllers x {exp['trials']:,} trials x {exp['ticks']:,} ticks "
                          f"x {exp['robots']} robots: {runs}{note}")
     return "\n".join(lines)
 

@@ -492,7 +492,7 @@ def main(args: argparse.Namespace) -> int:
         g = run_trials(exp, out, args.jobs, args.quiet, tables)
         total = len(exp.rows) * exp.trials
         redone = f" ({g.redone} redone: made for another scenario, Q-table or record_every)" if g.redone else ""
-        print(f"experiment {exp.name}: {len(exp.rows)} rows x {exp.trials} trials x {exp.ticks} ticks: ran {g.ran}"
+        print(f"experiment {exp.name}: {len(exp.rows)} rows x {exp.trials:,} trials x {exp.ticks:,} ticks: ran {g.ran:,}"
               f"{redone}, skipped {g.skipped} complete, in {g.wall_s:.1f} s with {args.jobs} job(s)")
         paths = write_report(exp, out, snaps, wall_s=g.wall_s, jobs=args.jobs, ran=g.ran, total=total,
                              redone=g.redone)

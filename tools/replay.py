@@ -103,18 +103,18 @@ def main(args: argparse.Namespace) -> int:
                             ("allocated (MemoryError under heap_lock)" if ln.startswith("MEMERR") else ln.split(" ", 3)[-1]))
     calls = sum(int(r["calls"]) for r in results)
     if calls == 0 and not failures:
-        raise ReplayError(f"{path}: the recording holds no actuator call ({robots} robot(s) x {ticks} ticks): "
+        raise ReplayError(f"{path}: the recording holds no actuator call ({robots} robot(s) x {ticks:,} ticks): "
                           "nothing was compared")
     for r in results:
         if r["mismatch"] != "0" or r["done"] != "1":
             what = EVENT_NAMES[int(r["code"])] if r["mismatch"] != "0" else "the end of the recording"
-            when = "at boot (constructing the controller)" if int(r["tick"]) < 0 else f"at tick {r['tick']}"
-            failures.append(f"robot {r['robot']}: diverged {when}, after {r['call']} actuator calls "
+            when = "at boot (constructing the controller)" if int(r["tick"]) < 0 else f"at tick {int(r['tick']):,}"
+            failures.append(f"robot {r['robot']}: diverged {when}, after {int(r['call']):,} actuator calls "
                             f"(expected {what})")
         else:
-            print(f"robot {r['robot']}: {r['ticks']} ticks, {r['calls']} calls equal")
+            print(f"robot {r['robot']}: {int(r['ticks']):,} ticks, {int(r['calls']):,} calls equal")
     for f in failures:
         print(f)
     verdict = "all equal" if not failures and len(results) == robots else f"{len(failures)} robot(s) failed"
-    print(f"{controller}: {robots} robots x {ticks} ticks replayed under {where}: {calls:,} calls compared, {verdict}")
+    print(f"{controller}: {robots} robots x {ticks:,} ticks replayed under {where}: {calls:,} calls compared, {verdict}")
     return 0 if verdict == "all equal" else 1

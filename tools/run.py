@@ -354,7 +354,7 @@ def _hil_tail(link: dict) -> str:
             f"{link['late_frames']:,} late, {link['repeated_frames']:,} repeated, {link['malformed_frames']:,} malformed "
             f"frame(s), {link['restarts']:,} node restart(s)")
     if link["deadline_s"] > 0:
-        line += f"; {link['ticks_waited_out']:,} tick(s) waited out the {1000 * link['deadline_s']:g} ms deadline"
+        line += f"; {link['ticks_waited_out']:,} tick(s) waited out the {1000 * link['deadline_s']:,g} ms deadline"
         if link["ticks_settled_early"]:
             line += f", {link['ticks_settled_early']:,} ended early (the line had settled, frames lost)"
     f = link.get("faults")
@@ -442,7 +442,7 @@ def main(args: argparse.Namespace) -> int:
         paths.append(out / "qtables")
     if args.record_io:
         rec = sim.save_recording(args.record_io)
-        print(f"recorded the HAL traffic of {sc.robots} robots x {sc.ticks} ticks: {rec} ({rec.stat().st_size:,} bytes)")
+        print(f"recorded the HAL traffic of {sc.robots:,} robots x {sc.ticks:,} ticks: {rec} ({rec.stat().st_size:,} bytes)")
     print(summary_line(result, out))
     print("wrote " + ", ".join(p.name for p in paths) + f" in {out}/")
     return 0

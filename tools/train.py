@@ -94,7 +94,7 @@ def main(args: argparse.Namespace) -> int:
     for o in outcomes:
         mark = "  <- best" if o is best else ""
         print(f"learning rate {o.learning_rate:g}: mean reward over the last quarter {o.score():+.3f}{mark}")
-    print(f"{sc.controller}: {args.episodes} episodes x {sc.ticks} ticks per rate, {mode}, seeds {sc.seed}.."
+    print(f"{sc.controller}: {args.episodes} episodes x {sc.ticks:,} ticks per rate, {mode}, seeds {sc.seed}.."
           f"{sc.seed + args.episodes - 1}; best learning rate {best.learning_rate:g}")
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
