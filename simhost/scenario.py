@@ -447,7 +447,12 @@ def _bound(limit: _Limit, sc: Scenario) -> float:
 def _interval(lo: float, hi: float, integer: bool, ends: str) -> str:
     if integer:
         return f"{lo}..{hi}" if hi < 2**62 else f"{lo}..2**63-1"
-    return f"{ends[0]}{lo:g}, {hi:g}{ends[1]}"
+    return f"{ends[0]}{_end(lo)}, {_end(hi)}{ends[1]}"
+
+
+def _end(x: float) -> str:
+    """A range's end as typed: 3600000, not :g's 3.6e+06; 0.0625 as it is."""
+    return str(int(x)) if x == int(x) and abs(x) < 1e15 else f"{x:g}"
 
 
 def check_range(where: str, key: str, value: Any, lo: float, hi: float, integer: bool = False,

@@ -29,7 +29,7 @@ def test_a_reading_out_of_its_frame_writes_the_ticks_before_it_marked_incomplete
     rc = lcn(["run", "--host", "can", "--ticks", "60", "--no-png", "--quiet", "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc != 0 and err[-1].startswith("lcn run: error: tick 25: the POSE frame for robot 3")
-    assert any(line.startswith("lcn run: wrote the 3 ticks recorded before the error") for line in err)
+    assert any(line.startswith("lcn run: wrote the 3 frame(s) recorded before the error (ticks 0..20; ") for line in err)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["incomplete"].startswith("stopped at tick 20: tick 25: the POSE frame for robot 3")
     assert "provenance" in summary
