@@ -133,12 +133,14 @@ class BridgeStats:
         rate = f" ({self.answered / self.wall_s:,.0f} ticks/s)" if self.wall_s > 0 and self.answered else ""
         ticks = f", ticks {self.first_tick:,}..{self.last_tick:,}" if self.first_tick >= 0 else ""
         sent = f"{self.frames_out:,} out" if not self.dry_run else f"0 out (dry run: {self.not_sent:,} DRIVE(s) not sent)"
+        # No tick, no time: a mean of nothing is not "0.00 ms".
+        timed = f"mean {mean:.2f} ms, max {self.response_ms_max:.2f} ms" if self.answered else "none timed"
         if self.dry_run:  # nothing went back: "answered" would be a claim the robot cannot confirm
             head = (f"{self.answered:,} tick(s) stepped, none answered (dry run) in {self.wall_s:.1f} s{rate}{ticks}; "
-                    f"step mean {mean:.2f} ms, max {self.response_ms_max:.2f} ms; ")
+                    f"step {timed}; ")
         else:
-            head = (f"{self.answered:,} tick(s) answered in {self.wall_s:.1f} s{rate}{ticks}; response mean {mean:.2f} "
-                    f"ms, max {self.response_ms_max:.2f} ms; {self.late:,} late (> {self.deadline_ms:,g} ms), ")
+            head = (f"{self.answered:,} tick(s) answered in {self.wall_s:.1f} s{rate}{ticks}; response {timed}; "
+                    f"{self.late:,} late (> {self.deadline_ms:,g} ms), ")
         return (f"{head}{self.incomplete:,} "
                 f"incomplete, {self.repeated:,} repeated SYNC(s), {self.skipped:,} skipped, {self.restarts:,} restart(s), "
                 f"{self.malformed:,} malformed frame(s), {self.link_errors:,} link error(s), {self.faults:,} fault(s); "

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from simhost.bridge import Bridge
+from simhost.bridge import Bridge, BridgeStats
 from simhost.scenario import load_scenario
 from simhost.null_modem import NullModem
 from simhost.pty_port import pty_pair
@@ -513,3 +513,13 @@ def test_a_node_says_why_it_booted_more_than_once():
     runner.reset()  # lcn node --stay, between two runs
     assert runner.boots_line().startswith("3 boot(s) (power-on + 1 reset(s) by the plant")
     assert runner.boots_line().endswith(" + 1 reset(s) between runs (--stay))")
+
+
+def test_a_bridge_that_answered_nothing_times_nothing():
+    """No SYNC answered: the summary says none was timed, not "response mean 0.00 ms"."""
+    idle = BridgeStats(deadline_ms=1000.0, wall_s=0.3, end="cut").line()
+    assert idle.startswith("0 tick(s) answered in 0.3 s; response none timed; 0 late (> 1,000 ms), ") and "0.00" not in idle
+    one = BridgeStats(answered=1, response_ms_sum=0.5, response_ms_max=0.5, first_tick=0, last_tick=0, wall_s=1.0).line()
+    assert "response mean 0.50 ms, max 0.50 ms; " in one
+    dry = BridgeStats(dry_run=True).line()
+    assert "none answered (dry run) in 0.0 s; step none timed; " in dry
