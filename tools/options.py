@@ -34,8 +34,6 @@ from hal.errors import InitError
 #: and `lcn bridge`; a bridged robot's own deadline (hal.ports.remote.RemoteLoop deadline_ms)
 #: is its firmware's: give the bridge the same number.
 DEADLINE_MS = 1000.0
-#: ... and its largest value, the same in every command (ten minutes: anything longer is a mistake).
-DEADLINE_MS_MAX = 600_000.0
 #: lcn run --host: ticks a robot keeps its last command without a new DRIVE.
 WATCHDOG_TICKS = 0
 #: lcn run --host: seconds to wait for every node to boot and take its configuration.
@@ -102,13 +100,8 @@ class HelpFormatter(argparse.HelpFormatter):
         if (not action.option_strings or "default" in text or default is None or default is False
                 or default == [] or default is argparse.SUPPRESS):
             return text
-        # Quantities in the number style of the summaries (10,000; 1,000 ms); a port is a name, not a count.
-        if action.dest == "port":
-            shown = str(default)
-        elif isinstance(default, int) and not isinstance(default, bool):
-            shown = f"{default:,}"
-        else:
-            shown = f"{default:,g}" if isinstance(default, float) else str(default)
+        shown = f"{default:,}" if isinstance(default, int) and not isinstance(default, bool) else f"{default:g}" \
+            if isinstance(default, float) else str(default)
         return f"{text} (default {shown.replace('%', '%%')})"
 
 

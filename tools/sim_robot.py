@@ -41,8 +41,8 @@ from simhost.sim_robot import SimBodies, TransportLink, serial_link
 from tools.canopts import add_can_arguments, open_bus
 from tools.node import parse_ids
 from tools.progress import ProgressBar
-from tools.options import (CAN_OPTIONS, DEADLINE_MS_MAX, SERIAL_BAUD, add_controller, add_deadline, add_quiet, given,
-                           refuse_given, refuse_rl_options)
+from tools.options import (CAN_OPTIONS, SERIAL_BAUD, add_controller, add_deadline, add_quiet, given, refuse_given,
+                           refuse_rl_options)
 from tools.run import boot_table, with_table
 
 
@@ -91,7 +91,7 @@ def resolve(args: argparse.Namespace) -> tuple[Scenario, list[int]]:
         refuse_given(args, {"baud": SERIAL_BAUD}, "is a serial-line option; the bodies are on --can-interface")
     if args.ticks is not None and args.ticks < 1:
         raise InitError(f"--ticks must be at least 1, got {args.ticks}")
-    check_range("command line", "--deadline-ms", args.deadline_ms, 0.0, DEADLINE_MS_MAX, ends="(]", unit=" ms",
+    check_range("command line", "--deadline-ms", args.deadline_ms, 0.0, 3_600_000.0, ends="(]", unit=" ms",
                 what="how long a tick waits")
     if not 0 <= args.hold_ms <= 60_000:
         raise InitError(f"--hold-ms must be 0..60000 (0: no hold), got {args.hold_ms}")
