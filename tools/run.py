@@ -354,7 +354,7 @@ def _hil_tail(link: dict) -> str:
             f"{link['late_frames']:,} late, {link['repeated_frames']:,} repeated, {link['malformed_frames']:,} malformed "
             f"frame(s), {link['restarts']:,} node restart(s)")
     if link["deadline_s"] > 0:
-        line += f"; {link['ticks_waited_out']:,} tick(s) waited out the {1000 * link['deadline_s']:g} ms deadline"
+        line += f"; {link['ticks_waited_out']:,} tick(s) waited out the {1000 * link['deadline_s']:,g} ms deadline"
         if link["ticks_settled_early"]:
             line += f", {link['ticks_settled_early']:,} ended early (the line had settled, frames lost)"
     f = link.get("faults")
@@ -442,7 +442,7 @@ def main(args: argparse.Namespace) -> int:
         paths.append(out / "qtables")
     if args.record_io:
         rec = sim.save_recording(args.record_io)
-        print(f"recorded the HAL traffic of {sc.robots} robots x {sc.ticks} ticks: {rec} ({rec.stat().st_size:,} bytes)")
+        print(f"recorded the HAL traffic of {sc.robots:,} robots x {sc.ticks:,} ticks: {rec} ({rec.stat().st_size:,} bytes)")
     print(summary_line(result, out))
     print("wrote " + ", ".join(p.name for p in paths) + f" in {out}/")
     return 0
@@ -462,8 +462,9 @@ def write_partial(out: Path, exc: LcnError, plant: BusPlant, stores: bytes | Non
     clear_previous(out)
     extra = {"incomplete": f"stopped at tick {int(partial.tick[-1])}: {exc}", "link": link}
     paths = write_outputs(out, partial, plant, png=False, extra=extra, table=stores)
-    print(f"lcn run: wrote the {len(partial.tick)} ticks recorded before the error "
-          f"({', '.join(p.name for p in paths)}, summary marked incomplete) in {out}/", file=sys.stderr)
+    # Frames, not ticks: one every --record-every ticks (137 frames are ticks 0..1,360 at 10).
+    print(f"lcn run: wrote the {len(partial.tick):,} frame(s) recorded before the error (ticks 0..{int(partial.tick[-1]):,}; "
+          f"{', '.join(p.name for p in paths)}, summary marked incomplete) in {out}/", file=sys.stderr)
 
 
 def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | None) -> int:
