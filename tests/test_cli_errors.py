@@ -298,3 +298,14 @@ def test_the_librarys_defaults_are_the_commands():
     assert plant["deadline_s"].default * 1000.0 == options.DEADLINE_MS
     assert plant["boot_timeout_s"].default == options.BOOT_TIMEOUT_S
     assert plant["bitrate"].default == options.CAN_BITRATE
+
+
+@pytest.mark.parametrize("args", [["run", "--host", "can"], ["bridge", "--controller", "hrsf-hardcoded", "--robot-id", "1",
+                                                             "--serial-port", "loop://"],
+                                  ["sim-robot", "--serial-port", "loop://"]])
+def test_one_deadline_range_everywhere(args, capsys):
+    """--deadline-ms takes the same range in every command: more than 0, at most DEADLINE_MS_MAX."""
+    for bad in ("0", "nan", str(int(options.DEADLINE_MS_MAX) + 1)):
+        assert cli.main([*args, "--deadline-ms", bad]) == 2
+        line = capsys.readouterr().err
+        assert line.count("\n") == 1 and "--deadline-ms" in line and "600000" in line, line

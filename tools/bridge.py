@@ -36,8 +36,8 @@ from simhost.scenario import Scenario, check_range, load_scenario
 from simhost.transport import FrameTransport
 from tools.canopts import add_can_arguments, open_bus
 from tools.progress import ProgressBar
-from tools.options import (BRIDGE_SILENCE_S, BRIDGE_WAIT_S, add_controller, add_deadline, add_quiet, pick_link,
-                           refuse_rl_options)
+from tools.options import (BRIDGE_SILENCE_S, BRIDGE_WAIT_S, add_controller, add_deadline, add_quiet, check_deadline,
+                           pick_link, refuse_rl_options)
 from tools.run import boot_table
 from tools.serialopts import add_serial_arguments, check_baud, open_port_of
 
@@ -75,7 +75,8 @@ def resolve(args: argparse.Namespace) -> Scenario:
     if args.ticks is not None and args.ticks < 1:
         raise InitError(f"--ticks must be at least 1, got {args.ticks}")
     # Finite and bounded (an hour), not just positive: inf or nan would wait for ever or never.
-    for name, unit, hi in (("deadline_ms", " ms", 3_600_000.0), ("wait", " s", 3600.0), ("silence", " s", 3600.0)):
+    check_deadline(args, "when an answer counts as late")
+    for name, unit, hi in (("wait", " s", 3600.0), ("silence", " s", 3600.0)):
         check_range("command line", "--" + name.replace("_", "-"), getattr(args, name), 0.0, hi, ends="(]", unit=unit,
                     what="how long to wait")
     sc = load_scenario(args.scenario).with_overrides(controller=args.controller, robots=args.robots, seed=args.seed)

@@ -14,8 +14,8 @@ an option that means nothing for the host, link or controller chosen.
 - the refusals: `refuse_given` (an option of another host or link), `refuse_rl_options`
   (``--qtable``, ``--frozen``, ``--greedy`` for a controller that does not learn).
 
-Host code; must not be imported by simhost, firmware or hal. Imports nothing of tools but the
-firmware's controller table, so every command module may import it.
+Host code; must not be imported by simhost, firmware or hal. Imports nothing of tools (the
+firmware's controller table and simhost.scenario's range check only), so every command module may import it.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from typing import Iterable, Sequence
 
 from firmware import CONTROLLERS
 from hal.errors import InitError
+from simhost.scenario import check_range
 
 # -- the defaults: one table ---------------------------------------------------------------
 
@@ -34,6 +35,8 @@ from hal.errors import InitError
 #: and `lcn bridge`; a bridged robot's own deadline (hal.ports.remote.RemoteLoop deadline_ms)
 #: is its firmware's: give the bridge the same number.
 DEADLINE_MS = 1000.0
+#: ... and the most it may be (ten minutes): finite and bounded, as inf or nan would wait for ever or never.
+DEADLINE_MS_MAX = 600_000.0
 #: lcn run --host: ticks a robot keeps its last command without a new DRIVE.
 WATCHDOG_TICKS = 0
 #: lcn run --host: seconds to wait for every node to boot and take its configuration.
@@ -200,6 +203,11 @@ def add_controller(p: argparse.ArgumentParser, required: bool = True, learners_o
     names = LEARNERS if learners_only else tuple(sorted(CONTROLLERS))
     p.add_argument("--controller", required=required, choices=names, metavar="NAME",
                    help=f"{help}: {', '.join(names)}")
+
+
+def check_deadline(args: argparse.Namespace, what: str = "how long a tick waits for the DRIVEs") -> None:
+    """--deadline-ms in the units typed: more than 0, at most DEADLINE_MS_MAX (one range everywhere)."""
+    check_range("command line", "--deadline-ms", args.deadline_ms, 0.0, DEADLINE_MS_MAX, ends="(]", unit=" ms", what=what)
 
 
 def add_deadline(p) -> None:

@@ -80,7 +80,8 @@ from tools.provenance import provenance
 from tools.canopts import add_can_arguments, can_options, channel_of
 from tools.serialopts import add_serial_arguments, check_baud
 from tools.options import (BOOT_TIMEOUT_S, CAN_ONLY, FAULT_DELAY_P, HIL_OPTIONS, RECORD_EVERY, SERIAL_ONLY, WATCHDOG_TICKS,
-                           LEARNERS, add_controller, add_deadline, add_quiet, refuse_given, refuse_rl_options)
+                           LEARNERS, add_controller, add_deadline, add_quiet, check_deadline, refuse_given,
+                           refuse_rl_options)
 from tools.progress import ProgressBar
 
 
@@ -314,8 +315,7 @@ def check_hil_options(args: argparse.Namespace) -> None:
     if args.record_io:
         raise InitError(f"--record-io records the in-process HAL; run it without --host {args.host}")
     # In the units the user typed (the plant checks its own seconds again).
-    check_range("command line", "--deadline-ms", args.deadline_ms, 0.0, 600_000.0, ends="(]", unit=" ms",
-                what="how long a tick waits for the nodes' DRIVEs")
+    check_deadline(args, "how long a tick waits for the nodes' DRIVEs")
     check_range("command line", "--boot-timeout", args.boot_timeout, 0.0, 3600.0, ends="(]", unit=" s",
                 what="how long the plant waits for the nodes to boot")
     if args.host == "can":

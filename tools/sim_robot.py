@@ -41,7 +41,8 @@ from simhost.sim_robot import SimBodies, TransportLink, serial_link
 from tools.canopts import add_can_arguments, open_bus
 from tools.node import parse_ids
 from tools.progress import ProgressBar
-from tools.options import SERIAL_BAUD, add_controller, add_deadline, add_quiet, pick_link, refuse_rl_options
+from tools.options import (SERIAL_BAUD, add_controller, add_deadline, add_quiet, check_deadline, pick_link,
+                           refuse_rl_options)
 from tools.run import boot_table, with_table
 from tools.serialopts import check_baud
 
@@ -82,8 +83,7 @@ def resolve(args: argparse.Namespace) -> tuple[Scenario, list[int]]:
         check_baud(args)
     if args.ticks is not None and args.ticks < 1:
         raise InitError(f"--ticks must be at least 1, got {args.ticks}")
-    check_range("command line", "--deadline-ms", args.deadline_ms, 0.0, 3_600_000.0, ends="(]", unit=" ms",
-                what="how long a tick waits")
+    check_deadline(args)
     if not 0 <= args.hold_ms <= 60_000:
         raise InitError(f"--hold-ms must be 0..60000 (0: no hold), got {args.hold_ms}")
     check_range("command line", "--hold-timeout", args.hold_timeout, 0.0, 3600.0, ends="(]", unit=" s",
