@@ -503,6 +503,10 @@ def validate(sc: Scenario, where: str = "scenario") -> None:
     for name in ("frozen", "greedy"):
         value = getattr(sc, name)
         _need(type(value) is bool, where, f"'learning.{name}' must be true or false, got {value!r}")
+        # As the commands refuse --frozen and --greedy: a hard-coded controller would ignore it silently.
+        _need(not value or sc.controller not in CONTROLLERS or hasattr(CONTROLLERS[sc.controller], "RL_ACTIONS"),
+              where, f"'learning.{name} = true' is for the learning controllers; {sc.controller} does not learn: "
+              f"drop it or pick a learning controller")
     f = sc.field
     _need(f.kind in ("",) + FIELD_KINDS, where, f"'field.kind' must be one of {', '.join(FIELD_KINDS)}; got {f.kind!r}")
     _need(f.sampling in ("",) + SAMPLINGS, where,

@@ -485,3 +485,12 @@ def test_image_field_relative_to_the_scenario_folder(tmp_path, monkeypatch):
     # the resolved scenario names the image absolutely, so it loads from any folder
     back = roundtrip(sc, tmp_path / "elsewhere")
     assert back.to_dict() == sc.to_dict()
+
+
+@pytest.mark.parametrize("key", ["frozen", "greedy"])
+def test_learning_switches_are_refused_for_a_controller_that_does_not_learn(tmp_path, key):
+    """As --frozen and --greedy are: a hard-coded controller would ignore them without a word."""
+    msg = refusal(tmp_path, f'controller = "hrsf-hardcoded"\n[learning]\n{key} = true\n')
+    assert f"'learning.{key} = true' is for the learning controllers" in msg and "hrsf-hardcoded does not learn" in msg
+    assert getattr(load_scenario(write(tmp_path, f'controller = "hrsf-rl"\n[learning]\n{key} = true\n')), key)
+    assert not getattr(load_scenario(write(tmp_path, f'controller = "lrsf-hardcoded"\n[learning]\n{key} = false\n')), key)

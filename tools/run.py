@@ -137,6 +137,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def resolve_scenario(args: argparse.Namespace) -> Scenario:
     sc = load_scenario(args.scenario)
+    # The options' own refusal first: it names --frozen, not the scenario key it would set.
+    refuse_rl_options(args, args.controller or sc.controller)
     return sc.with_overrides(
         controller=args.controller, robots=args.robots, ticks=args.ticks, seed=args.seed,
         coverage_radius_mm=args.coverage_radius, frozen=True if args.frozen else None, greedy=True if args.greedy else None,
@@ -405,7 +407,6 @@ def write_uploaded_tables(out: Path, sc: Scenario, blobs: list[bytes | None]) ->
 
 def main(args: argparse.Namespace) -> int:
     sc = resolve_scenario(args)
-    refuse_rl_options(args, sc.controller)
     if args.record_every < 1:
         raise ScenarioError(f"--record-every must be >= 1, got {args.record_every}")
     check_hil_options(args)
