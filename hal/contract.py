@@ -8,7 +8,19 @@ heap without loss. Multi-value reads fill a buffer the caller allocated once (`a
 Hosts subclass `Hal` and override what their hardware has. Optional capabilities (the arena
 tracker: `cluster_size`, `cluster_coverage`, `pose`) raise NotImplementedError with a sentence
 when missing, and are announced by the flags `has_pose` and `has_tracker` so that a controller
-can check them once, at boot (`require_pose`, `require_tracker`), never inside `step()`.
+can check them once, at boot (`require_pose`, `require_tracker`), never inside `step()`. The
+radio (`send`, `recv`, `recv_from`, `recv_distance`, `recv_overflow`, `radio_id`) is announced
+by `has_radio` and checked with `require_radio`, the same way.
+
+Messages (the radio): a robot broadcasts up to MSG_MAX bytes (one classic CAN payload) to the
+robots whose centre is closer than 2 r_c to its own, the range of sensor E, judged when it
+sends. A message sent during the step of tick t is in the receivers' inboxes before their step
+of tick t + 1 (a host may add latency or lose messages: the simulator's `[radio]` scenario
+table). Each tick's arrivals enter an inbox in the order of their senders' ids, then of sending
+(as a CAN bus's arbitration would order them). An inbox holds INBOX_SIZE messages; a message
+that arrives at a full inbox is dropped and counted (`recv_overflow()`): the oldest are kept,
+as a CAN controller's receive FIFO keeps what it holds on overrun, so what a robot reads is
+never reordered. A step may send at most OUTBOX_SIZE messages.
 
 Frame of reference: the arena's origin is its top-left corner, x to the right, y DOWN (screen
 coordinates, as in the paper's figures). Headings are measured from +x towards +y, so a positive
@@ -31,6 +43,18 @@ COVERAGE_ONE = 1024
 #: One full turn in milliradians, rounded: headings are 0..HEADING_MRAD-1.
 HEADING_MRAD = 6283
 
+#: Most bytes in one message (`send`, `recv`): one classic CAN payload.
+MSG_MAX = 8
+
+#: Messages one robot's inbox holds; later arrivals are dropped and counted (`recv_overflow`).
+#: Eight: a robot at the paper's density has at most about six neighbours within 2 r_c, each
+#: sending a message a tick, with room to spare for one tick unread.
+INBOX_SIZE = 8
+
+#: Messages one step may send; `send` returns 0 beyond (the message is not sent). Two a tick
+#: at 8 robots is 480 frames a second, the bus-load budget of a CAN host.
+OUTBOX_SIZE = 2
+
 #: `obstacle()` bits.
 OBSTACLE_LEFT = 1   # contact sensor at -45 degrees (left of the nose)
 OBSTACLE_RIGHT = 2  # contact sensor at +45 degrees (right of the nose)
@@ -43,10 +67,13 @@ class Hal:
 
     - ``has_pose``: `pose()` works (position sensor F, from an arena tracker).
     - ``has_tracker``: `cluster_size()` and `cluster_coverage()` work (arena tracker).
+    - ``has_radio``: the message calls work (`send`, `recv`, `recv_from`, `recv_distance`,
+      `recv_overflow`, `radio_id`).
     """
 
     has_pose = False
     has_tracker = False
+    has_radio = False
 
     # -- sensors -----------------------------------------------------------------------------
 
@@ -128,6 +155,67 @@ class Hal:
         """Set the indicator LED to palette index `color`, 0..7 (see hal.palette)."""
         raise NotImplementedError("this HAL has no LED")
 
+    # -- radio (``has_radio``) ---------------------------------------------------------------
+
+    def send(self, buf, n):
+        """Broadcast buf[0:n] to the robots within 2 r_c (centre distance, as sensor E sees them).
+
+        It arrives at the next tick (after any latency the host adds), or never (lost, or the
+        receiver's inbox was full); nothing says which, as on a real radio.
+
+        :param buf: caller-owned bytes-like (a `bytearray(MSG_MAX)` made at boot), at least n bytes.
+        :param n: bytes to send, 1..MSG_MAX.
+        :return: 1 when sent; 0 when this step already sent OUTBOX_SIZE messages (not sent).
+            An n outside 1..MSG_MAX is a firmware bug: the simulator raises ValueError.
+        """
+        raise CapabilityError("no radio: send() needs a radio (has_radio)")
+
+    def recv(self, buf):
+        """Take the oldest message out of my inbox into the caller's buffer.
+
+        :param buf: caller-owned `bytearray(MSG_MAX)` (made once, at boot); at most len(buf)
+            bytes are written (the simulator refuses a buffer shorter than MSG_MAX).
+        :return: the message's length, 1..MSG_MAX; 0 when the inbox is empty.
+        """
+        raise CapabilityError("no radio: recv() needs a radio (has_radio)")
+
+    def recv_from(self):
+        """Sender of the message the last `recv()` returned: its `radio_id()`, 0..N-1.
+
+        Two scalar calls (this one and `recv_distance`) rather than a second buffer: each returns
+        one small int, which allocates nothing on any port, a firmware that needs neither pays
+        nothing, and each host serves them from the message it already holds (a recording keeps
+        them with the message, so a replay has no extra event per call).
+
+        :return: 0..N-1; -1 before the first message or after a `recv()` that returned 0.
+        """
+        raise CapabilityError("no radio: recv_from() needs a radio (has_radio)")
+
+    def recv_distance(self):
+        """Centre distance to the sender of the last `recv()`'s message when it was sent, mm.
+
+        The same floored whole mm as `neighbors()` reports (uint16, below 2 r_c).
+
+        :return: 0..2 r_c - 1; -1 before the first message or after a `recv()` that returned 0.
+        """
+        raise CapabilityError("no radio: recv_distance() needs a radio (has_radio)")
+
+    def recv_overflow(self):
+        """Messages dropped since boot because they arrived at a full inbox (INBOX_SIZE).
+
+        Lost messages (radio loss) are not counted: a receiver cannot know of them.
+
+        :return: 0..2**30 - 1 (saturates there: a small int on a 32-bit port).
+        """
+        raise CapabilityError("no radio: recv_overflow() needs a radio (has_radio)")
+
+    def radio_id(self):
+        """My own id on the radio, as other robots' `recv_from()` reports it: 0..N-1.
+
+        :return: 0..N-1 (the host's robot index; on a CAN bus, node id - 1).
+        """
+        raise CapabilityError("no radio: radio_id() needs a radio (has_radio)")
+
     # -- non-volatile storage ----------------------------------------------------------------
 
     def store_read(self, buf):
@@ -149,6 +237,12 @@ def require_pose(hal, who):
     """Raise CapabilityError at boot when `hal` has no position sensor; `who` names the caller."""
     if not hal.has_pose:
         raise CapabilityError(who + " needs pose() (position sensor F / arena tracker)")
+
+
+def require_radio(hal, who):
+    """Raise CapabilityError at boot when `hal` has no radio; `who` names the caller."""
+    if not hal.has_radio:
+        raise CapabilityError(who + " needs send()/recv() (a radio)")
 
 
 def require_tracker(hal, who):

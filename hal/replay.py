@@ -4,7 +4,7 @@ A recording (written by `lcn run --record-io FILE`, see simhost/recording.py) ho
 robot, every HAL reading the simulator served and every actuator call the firmware made, tick by
 tick, as little-endian int32 words (`array('i')`), which MicroPython reads with `readinto`:
 
-    header   magic 0x524E434C ("LCNR"), version 1, robots N, ticks T,
+    header   magic 0x524E434C ("LCNR"), version 2, robots N, ticks T,
              name length L, then L words (one ASCII byte each: the controller's name),
              P, then P words: the Params values in firmware.params.Params.FIELDS order,
              N words: each robot's stream offset (in words from the file's start),
@@ -12,9 +12,20 @@ tick, as little-endian int32 words (`array('i')`), which MicroPython reads with 
     stream   events, each a code and its values:
              TICK t | FLOOR a b c | OBSTACLE bits | NEIGHBORS n d1..dn | CLUSTER_SIZE n |
              COVERAGE c | POSE x y h | TICKS t | RAND r | STORE_READ n b1..bn |
-             DRIVE v w | LED c | STORE_WRITE n b1..bn
+             DRIVE v w | LED c | STORE_WRITE n b1..bn |
+             SEND n b1..bn | RECV 0 | RECV n sender distance b1..bn | RECV_OVERFLOW c | RADIO_ID k
              (bytes one per word, so no word leaves 31 bits). Events before the first TICK are
              the controller's construction (its boot-time store_read, say).
+
+Messages (hal.contract's radio) are traffic like the rest: what `recv()` returned, with its
+sender and distance, and `recv_overflow()`, `radio_id()` are readings, served back; each
+`send()` is an actuator call, compared byte for byte. `recv_from()` and `recv_distance()` are
+served from the last RECV event, so they add no event. `send()`'s 1 or 0 is the contract's
+(OUTBOX_SIZE a step), counted again here, so it is not recorded either.
+
+Versions: 2 added the message events and nothing else, so this reader also reads version 1 (a
+recording of firmware that never used the radio, as before); a version-1 reader refuses a
+version-2 file ("unsupported recording version").
 
 `ReplayHal` serves the readings back in order and compares each actuator call with the recorded
 one. It never raises and never allocates inside a call (it runs under `heap_lock()`): on the
@@ -27,10 +38,12 @@ MicroPython-compatible: imports only array and hal.
 
 
 from hal.compat import const, zeros
-from hal.contract import Hal
+from hal.contract import OUTBOX_SIZE, Hal
 
 MAGIC = const(0x524E434C)
-VERSION = const(1)
+VERSION = const(2)
+#: The oldest version this reader reads (version 2 only added events).
+VERSION_MIN = const(1)
 #: Bounds a header is checked against (with the file's length) before anything is allocated.
 NAME_WORDS_MAX = const(64)
 PARAMS_MAX = const(1024)
@@ -48,9 +61,14 @@ EV_STORE_READ = const(10)
 EV_DRIVE = const(11)
 EV_LED = const(12)
 EV_STORE_WRITE = const(13)
+EV_SEND = const(14)
+EV_RECV = const(15)
+EV_RECV_OVERFLOW = const(16)
+EV_RADIO_ID = const(17)
 #: Names of the event codes, for messages (index = code).
 EVENT_NAMES = ("?", "tick", "floor", "obstacle", "neighbors", "cluster_size", "cluster_coverage", "pose",
-               "ticks", "rand", "store_read", "drive", "led", "store_write")
+               "ticks", "rand", "store_read", "drive", "led", "store_write", "send", "recv", "recv_overflow",
+               "radio_id")
 
 
 class ReplayHal(Hal):
@@ -58,6 +76,7 @@ class ReplayHal(Hal):
 
     has_pose = True
     has_tracker = True
+    has_radio = True
 
     def __init__(self, words, start=0, length=-1):
         self.w = words
@@ -69,6 +88,9 @@ class ReplayHal(Hal):
         self.mismatch_code = 0
         self.mismatch_tick = 0
         self.mismatch_call = 0
+        self.sent = 0  # send() calls in this step (OUTBOX_SIZE are sent)
+        self.rx_from = -1
+        self.rx_dist = -1
 
     def _take(self, code):
         """Consume the next event if it is `code`; else record the divergence. 1 when taken."""
@@ -95,6 +117,7 @@ class ReplayHal(Hal):
             return -1
         self.tick = self.w[self.p + 1]
         self.p += 2
+        self.sent = 0
         return self.tick
 
     def done(self):
@@ -171,6 +194,38 @@ class ReplayHal(Hal):
         self.p += n
         return m
 
+    def recv(self, buf):
+        self.rx_from = -1
+        self.rx_dist = -1
+        if not self._take(EV_RECV):
+            return 0
+        w = self.w
+        p = self.p
+        n = w[p]
+        if n == 0:
+            self.p = p + 1
+            return 0
+        self.rx_from = w[p + 1]
+        self.rx_dist = w[p + 2]
+        p += 3
+        m = n if n < len(buf) else len(buf)
+        for k in range(m):
+            buf[k] = w[p + k]
+        self.p = p + n
+        return n
+
+    def recv_from(self):
+        return self.rx_from
+
+    def recv_distance(self):
+        return self.rx_dist
+
+    def recv_overflow(self):
+        return self._one(EV_RECV_OVERFLOW)
+
+    def radio_id(self):
+        return self._one(EV_RADIO_ID)
+
     # -- actuator calls, compared ------------------------------------------------------
 
     def drive(self, v, w):
@@ -186,6 +241,22 @@ class ReplayHal(Hal):
                 self._diverged(EV_LED)
             self.p += 1
         self.calls += 1
+
+    def send(self, buf, n):
+        if self._take(EV_SEND):
+            w = self.w
+            p = self.p
+            if w[p] != n:
+                self._diverged(EV_SEND)
+            else:
+                for k in range(n):
+                    if w[p + 1 + k] != buf[k]:
+                        self._diverged(EV_SEND)
+                        break
+            self.p = p + 1 + w[p]
+        self.calls += 1
+        self.sent += 1
+        return 1 if self.sent <= OUTBOX_SIZE else 0
 
     def store_write(self, buf):
         if self._take(EV_STORE_WRITE):
@@ -225,8 +296,10 @@ class Recording:
         f.readinto(head)
         if head[0] != MAGIC:
             raise ValueError("not an lcn-swarm recording (bad magic)")
-        if head[1] != VERSION:
-            raise ValueError("unsupported recording version")
+        if head[1] < VERSION_MIN or head[1] > VERSION:
+            raise ValueError("unsupported recording version %d (this reader reads %d..%d)"
+                             % (head[1], VERSION_MIN, VERSION))
+        self.version = head[1]
         self.robots = head[2]
         self.ticks = head[3]
         n_name = head[4]

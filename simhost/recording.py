@@ -16,16 +16,25 @@ from pathlib import Path
 from typing import Iterator
 
 from firmware.params import Params
+from hal.contract import MSG_MAX
 from hal.replay import (
-    EV_CLUSTER_SIZE, EV_COVERAGE, EV_DRIVE, EV_FLOOR, EV_LED, EV_NEIGHBORS, EV_OBSTACLE, EV_POSE, EV_RAND,
-    EV_STORE_READ, EV_STORE_WRITE, EV_TICK, EV_TICKS, MAGIC, VERSION,
+    EV_CLUSTER_SIZE, EV_COVERAGE, EV_DRIVE, EV_FLOOR, EV_LED, EV_NEIGHBORS, EV_OBSTACLE, EV_POSE, EV_RADIO_ID,
+    EV_RAND, EV_RECV, EV_RECV_OVERFLOW, EV_SEND, EV_STORE_READ, EV_STORE_WRITE, EV_TICK, EV_TICKS, MAGIC, VERSION,
 )
 from simhost.simhal import SimHal
 
 
 _FIXED = {EV_TICK: 1, EV_FLOOR: 3, EV_OBSTACLE: 1, EV_CLUSTER_SIZE: 1, EV_COVERAGE: 1, EV_POSE: 3,
-          EV_TICKS: 1, EV_RAND: 1, EV_DRIVE: 2, EV_LED: 1}
-_COUNTED = (EV_NEIGHBORS, EV_STORE_READ, EV_STORE_WRITE)
+          EV_TICKS: 1, EV_RAND: 1, EV_DRIVE: 2, EV_LED: 1, EV_RECV_OVERFLOW: 1, EV_RADIO_ID: 1}
+_COUNTED = (EV_NEIGHBORS, EV_STORE_READ, EV_STORE_WRITE, EV_SEND)
+
+
+def _length(code: int, count: int) -> int:
+    """Words after the code of a counted event whose count word is `count` (RECV n > 0 also
+    holds the sender and the distance)."""
+    if code == EV_RECV:
+        return 1 + (count + 2 if count else 0)
+    return 1 + count
 
 
 def iter_events(words) -> "Iterator[tuple[int, int, list[int]]]":
@@ -35,8 +44,8 @@ def iter_events(words) -> "Iterator[tuple[int, int, list[int]]]":
         code = words[p]
         if code in _FIXED:
             k = _FIXED[code]
-        elif code in _COUNTED:
-            k = 1 + words[p + 1]
+        elif code in _COUNTED or code == EV_RECV:
+            k = _length(code, words[p + 1])
         else:
             raise ValueError(f"recording: unknown event code {code} at word {p}")
         yield p, code, list(words[p + 1:p + 1 + k])
@@ -54,8 +63,8 @@ def check_stream(words, robot: int, ticks: int) -> None:
         code = words[p]
         if code in _FIXED:
             k = _FIXED[code]
-        elif code in _COUNTED:
-            k = 1 + (words[p + 1] if p + 1 < n else 0)
+        elif code in _COUNTED or code == EV_RECV:
+            k = _length(code, words[p + 1] if p + 1 < n else 0)
             if p + 1 < n and not 0 <= words[p + 1] <= 0xFFFF:
                 raise ValueError(f"damaged recording: robot {robot}'s stream: event at word {p} counts "
                                  f"{words[p + 1]} values")
@@ -129,6 +138,31 @@ class RecordingSimHal(SimHal):
         self.events += (EV_STORE_READ, n)
         self.events += bytes(buf[:n])
         return n
+
+    def recv(self, buf) -> int:
+        n = super().recv(buf)
+        if n:
+            self.events += (EV_RECV, n, self._from, self._dist)
+            self.events += buf[:n]
+        else:
+            self.events += (EV_RECV, 0)
+        return n
+
+    def recv_overflow(self) -> int:
+        v = super().recv_overflow()
+        self.events += (EV_RECV_OVERFLOW, v)
+        return v
+
+    def radio_id(self) -> int:
+        v = super().radio_id()
+        self.events += (EV_RADIO_ID, v)
+        return v
+
+    def send(self, buf, n) -> int:
+        if type(n) is int and 1 <= n <= min(MSG_MAX, len(buf)):  # (else SimHal refuses it: a fault, no call)
+            self.events += (EV_SEND, n)
+            self.events += bytes(buf[:n])
+        return super().send(buf, n)
 
     def drive(self, v, w) -> None:
         self.events += (EV_DRIVE, v, w)  # what the firmware asked for, before saturation

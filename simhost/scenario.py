@@ -36,6 +36,10 @@ of each number is given after the comment's "in" (integers a..b, numbers in inte
     kind = "box"                  # box: x_mm, y_mm (centre), width_mm, height_mm (each in (0, the
     ...                           # arena's diagonal]), angle_deg in [-360, 360]
 
+    [radio]                       # the messages of hal.contract's send()/recv() (simhost.radio)
+    loss = 0.0                    # probability that a message misses one receiver, seeded, in [0, 1]
+    latency_ticks = 0             # extra ticks before delivery (0: the next tick), in 0..3000
+
     [params]                      # controller parameters, integers (firmware.params.Params.TUNABLE)
     wait_ticks = 600
 
@@ -53,7 +57,8 @@ of each number is given after the comment's "in" (integers a..b, numbers in inte
 Every number must be finite (TOML's nan and inf are refused) and every flag a TOML boolean.
 A wrong key, a wrong type or an impossible value raises `ScenarioError` with one line that names
 the key and what is allowed. `Scenario.to_toml()` writes the fully resolved scenario, which
-`load_scenario` reads back to the same scenario.
+`load_scenario` reads back to the same scenario ([radio] only when it differs from the perfect
+radio, so that a scenario without one keeps its text and SHA-256).
 
 Why one module of about 560 lines: most of it is the keys, their ranges and the one-line
 refusal of each, kept next to the fields they check.
@@ -137,6 +142,10 @@ class Scenario:
     #: its SHA-256 ("" = not checked). `lcn run` boots from it when --qtable is not given.
     qtable: str = ""
     qtable_sha256: str = ""
+    #: [radio]: each (message, receiver) is lost with this probability; delivery this many
+    #: ticks after the next one.
+    radio_loss: float = 0.0
+    radio_latency_ticks: int = 0
     #: Folder that relative paths (the field image) are resolved against.
     base_dir: str = "."
 
@@ -225,6 +234,7 @@ class Scenario:
         defaults = Params()
         params = {name: getattr(defaults, name) for name in Params.TUNABLE}
         params.update(dict(self.params))
+        radio = {"loss": self.radio_loss, "latency_ticks": self.radio_latency_ticks}
         return {
             "seed": self.seed,
             "ticks": self.ticks,
@@ -240,6 +250,8 @@ class Scenario:
             },
             "field": fd,
             "obstacles": obstacles,
+            # only when set: scenarios without a radio table keep their text and SHA-256
+            **({"radio": radio} if (self.radio_loss, self.radio_latency_ticks) != (0.0, 0) else {}),
             "params": params,
             "learning": {
                 "learning_rate": self.learning_rate,
@@ -275,7 +287,11 @@ _TOP = {
     "seed": int, "ticks": int, "robots": int, "controller": str,
     "coverage_radius_mm": float, "robot_radius_mm": float,
     "arena": dict, "speeds": dict, "field": dict, "obstacles": list, "params": dict, "learning": dict,
+    "radio": dict,
 }
+_RADIO = {"loss": float, "latency_ticks": int}
+#: The most extra radio latency a scenario may ask for, ticks (100 s).
+MAX_RADIO_LATENCY_TICKS = 3000
 _ARENA = {"width_mm": float, "height_mm": float}
 _SPEEDS = {"forward_mm_per_tick": float, "max_turn_rad_per_tick": float, "limit_mm_per_tick": float}
 _FIELD = {"kind": str, "resolution": int, "image": str, "value": float, "sampling": str}
@@ -350,6 +366,12 @@ def scenario_from_dict(data: dict[str, Any], where: str = "scenario", base_dir: 
         else:
             raise ScenarioError(f"{where}: '{prefix}kind' must be \"circle\" or \"box\", got {kind!r}")
     kw["obstacles"] = tuple(obstacles)
+    radio = data.get("radio", {})
+    _check_keys(radio, _RADIO, "radio.", where)
+    if "loss" in radio:
+        kw["radio_loss"] = float(radio["loss"])
+    if "latency_ticks" in radio:
+        kw["radio_latency_ticks"] = radio["latency_ticks"]
     params = data.get("params", {})
     _check_keys(params, {name: int for name in Params.TUNABLE}, "params.", where)
     kw["params"] = tuple(sorted(params.items()))
@@ -437,6 +459,9 @@ _RANGES: tuple[tuple[str, str, bool, _Limit, _Limit, str, str, str], ...] = (
     ("learning.epsilon", "epsilon", False, 0.0, 1.0, "[]", "", "the exploration probability"),
     ("learning.decision_ticks", "decision_ticks", True, 1, 10**6, "[]", "", "a decision epoch at least this often"),
     ("learning.save_ticks", "save_ticks", True, 0, 10**9, "[]", "", "0 = never save"),
+    ("radio.loss", "radio_loss", False, 0.0, 1.0, "[]", "", "the probability that a message misses one receiver"),
+    ("radio.latency_ticks", "radio_latency_ticks", True, 0, MAX_RADIO_LATENCY_TICKS, "[]", " ticks",
+     "extra ticks before a message is delivered"),
 )
 
 

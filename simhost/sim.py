@@ -3,7 +3,9 @@
 Tick t, in this fixed order:
 1. the sensor model reads every robot's state (positions at tick t) into one `SensorFrame`;
 2. every robot's controller `step()`s, in robot order, through its own `SimHal`;
-3. the world applies all commands at once and steps physics by 1 / TICK_HZ; t += 1.
+3. the radio routes the messages sent in step 2 with step 1's neighbour pairs (simhost.radio),
+   due at t + 1 (+ the scenario's radio latency); the world applies all commands at once and
+   steps physics by 1 / TICK_HZ; t += 1. The next tick's step 1 puts due messages in the inboxes.
 Metrics are taken at ticks 0, K, 2K, ... (K = record_every) from the frame of step 1, and at
 the last tick. A command takes effect in the physics step after it (Chipmunk integrates
 positions before it solves velocities): one tick of actuation latency, as on a real robot.
@@ -42,6 +44,7 @@ from simhost.field import Field
 from simhost.invariants import InvariantChecker, InvariantError
 from simhost.metrics import METRIC_COLUMNS, time_to_one_cluster, time_to_stable_cluster
 from simhost.placement import place_robots
+from simhost.radio import Radio
 from simhost.recording import RecordingSimHal, write_recording
 from simhost.scenario import Scenario
 from simhost.sensors import SensorModel
@@ -77,6 +80,8 @@ class RunResult:
     trace_sha256: str
     wall_s: float
     faults: list[Fault] = field(default_factory=list)
+    #: The radio's totals (`simhost.radio.Radio.summary`), when the firmware sent a message.
+    radio: dict | None = None
 
     def column(self, name: str) -> np.ndarray:
         k = METRIC_COLUMNS.index(name)
@@ -101,6 +106,7 @@ class RunResult:
             "wall_s": round(self.wall_s, 3),
             "robot_steps_per_s": round(steps / self.wall_s, 1) if self.wall_s > 0 else None,
             "trace_sha256": self.trace_sha256,
+            **({"radio": self.radio} if self.radio else {}),
         }
 
 
@@ -156,6 +162,7 @@ class Simulation:
         self.cmd_v = [0] * n
         self.cmd_w = [0] * n
         self.cmd_led = [0] * n
+        self.radio = Radio(n, sc.seed, sc.radio_loss, sc.radio_latency_ticks)
         if stores is None or isinstance(stores, (bytes, bytearray)):
             stores = [bytes(stores or b"")] * n
         if len(stores) != n:
@@ -180,7 +187,7 @@ class Simulation:
         hal_cls = RecordingSimHal if self.record_io else SimHal
         self.hals = [
             hal_cls(k, self.clock, self.cmd_v, self.cmd_w, self.cmd_led, sc.v_limit_mm_s, sc.w_limit_mrad_s, sc.seed,
-                   store=bytearray(stores[k]))
+                   store=bytearray(stores[k]), radio=self.radio)
             for k in range(n)
         ]
         cls = controller_cls if controller_cls is not None else CONTROLLERS[sc.controller]
@@ -224,6 +231,8 @@ class Simulation:
         for hal in self.hals:
             hal.frame = frame
         self.frame = frame
+        if self.radio.pending:
+            self.radio.deliver(self.clock.tick)
         return frame
 
     def think(self) -> None:
@@ -254,7 +263,9 @@ class Simulation:
             self._active = [k for k in self._active if self.state[k] != FAULT_STATE]
 
     def act(self) -> None:
-        """Step 3: apply every command and step physics one tick."""
+        """Step 3: route this tick's messages, apply every command and step physics one tick."""
+        if self.radio.out_src:
+            self.radio.collect(self.frame, self.clock.tick)
         # Through an int64 array: half the cost of np.array(list) at hundreds of robots, same values.
         v = np.frombuffer(array("q", self.cmd_v), dtype=np.int64).astype(np.float64)
         w = np.frombuffer(array("q", self.cmd_w), dtype=np.int64).astype(np.float64) * 1e-3
@@ -337,6 +348,7 @@ class Simulation:
                 trace_sha256=self._hash.hexdigest(),
                 wall_s=time.perf_counter() - t0,
                 faults=list(self.faults),
+                radio=self.radio.summary() if self.radio.sent else None,
             )
 
         try:

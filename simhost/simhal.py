@@ -2,11 +2,14 @@
 
 Readings come from the tick's `SensorFrame` (computed for all robots at once); commands go into
 the simulator's command lists, which the world applies after every robot has stepped. The
-simulator has an arena tracker, so `has_pose` and `has_tracker` are true.
+simulator has an arena tracker, so `has_pose` and `has_tracker` are true, and a radio
+(`simhost.radio.Radio`, shared by every robot of one simulation), so `has_radio` is true.
 
 Checks a real board would not make, so that firmware bugs surface in simulation: `drive` and
 `led` refuse non-integers (a float in firmware is a bug on a board without an FPU), `led`
-refuses the host-reserved fault colour, `store_write` refuses more than the store's capacity.
+refuses the host-reserved fault colour, `store_write` refuses more than the store's capacity,
+`send` refuses a length outside 1..MSG_MAX (or beyond the buffer), `recv` a buffer shorter than
+MSG_MAX.
 
 `rand()`: each robot owns a PCG64 stream seeded from SeedSequence(trial seed, spawn key
 (1, robot id)); 16-bit values are drawn in blocks of 1,024 (the block size does not change the
@@ -21,8 +24,9 @@ from array import array
 
 import numpy as np
 
-from hal.contract import Hal
+from hal.contract import MSG_MAX, Hal
 from hal.palette import LED_COUNT, LED_FAULT
+from simhost.radio import Radio
 from simhost.sensors import SensorFrame
 
 _RAND_BLOCK = 1024
@@ -80,10 +84,13 @@ class SimHal(Hal):
     :param cmd_v, cmd_w, cmd_led: the simulator's command lists (mm/s, mrad/s, palette index).
     :param v_limit, w_limit: the motors' saturation, mm/s and mrad/s.
     :param seed: trial seed for rand().
+    :param radio: the simulation's radio (every robot's inbox); None gives this robot a radio
+        of its own, which delivers nothing (a HAL tested alone).
     """
 
     has_pose = True
     has_tracker = True
+    has_radio = True
 
     def __init__(
         self,
@@ -96,6 +103,7 @@ class SimHal(Hal):
         w_limit: int,
         seed: int,
         store: bytearray | None = None,
+        radio: Radio | None = None,
     ) -> None:
         self.index = index
         self._clock = clock
@@ -108,6 +116,10 @@ class SimHal(Hal):
         self.frame: SensorFrame = SensorFrame()
         self.store = store if store is not None else bytearray()
         self.store_capacity = STORE_CAPACITY
+        self.radio = radio if radio is not None else Radio(index + 1, seed)
+        self._inbox = self.radio.inbox[index]
+        self._from = -1
+        self._dist = -1
 
     # -- sensors -----------------------------------------------------------------------
 
@@ -167,6 +179,41 @@ class SimHal(Hal):
         if type(color) is not int or color not in _LED_OK:
             raise ValueError(f"led({color!r}): palette index 0..{LED_COUNT - 1} except {LED_FAULT} (fault, host only)")
         self._cmd_led[self.index] = color
+
+    # -- radio -------------------------------------------------------------------------
+
+    def send(self, buf, n) -> int:
+        if type(n) is not int or not 1 <= n <= MSG_MAX:
+            raise ValueError(f"send(buf, {n!r}): n is the message's length, 1..{MSG_MAX} bytes")
+        if len(buf) < n:
+            raise ValueError(f"send(buf, {n}): the buffer holds only {len(buf)} bytes")
+        return self.radio.send(self.index, bytes(buf[:n]))
+
+    def recv(self, buf) -> int:
+        if len(buf) < MSG_MAX:
+            raise ValueError(f"recv(buf): the buffer holds {len(buf)} bytes; make it bytearray({MSG_MAX}) at boot")
+        box = self._inbox
+        if not box:
+            self._from = -1
+            self._dist = -1
+            return 0
+        self._from, self._dist, data = box.popleft()
+        n = len(data)
+        for m in range(n):
+            buf[m] = data[m]
+        return n
+
+    def recv_from(self) -> int:
+        return self._from
+
+    def recv_distance(self) -> int:
+        return self._dist
+
+    def recv_overflow(self) -> int:
+        return self.radio.overflow[self.index]
+
+    def radio_id(self) -> int:
+        return self.index
 
     # -- storage -----------------------------------------------------------------------
 

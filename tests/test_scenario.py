@@ -224,6 +224,15 @@ def test_round_trip_uniform_field_and_overrides(tmp_path):
     assert (back.robots, back.seed, back.coverage_radius_mm, back.controller) == (20, 99, 50, "lrsf-hardcoded")
 
 
+def test_radio_round_trips_and_is_written_only_when_set(tmp_path):
+    assert "[radio]" not in Scenario().to_toml()  # a scenario without one keeps its text and SHA-256
+    sc = load_scenario(write(tmp_path, "[radio]\nloss = 0.1\nlatency_ticks = 2\n"))
+    assert (sc.radio_loss, sc.radio_latency_ticks) == (0.1, 2)
+    back = roundtrip(sc, tmp_path)
+    assert (back.radio_loss, back.radio_latency_ticks) == (0.1, 2)
+    assert "[radio]" in back.to_toml()
+
+
 # -- refusals --------------------------------------------------------------------------------
 
 
@@ -244,6 +253,7 @@ def test_unknown_top_level_key_lists_allowed(tmp_path):
         ("[[obstacles]]\nkind = \"circle\"\nx_mm = 1\ny_mm = 1\nradius_mm = 5\nr = 5\n", "obstacles[0].r"),
         ("[[obstacles]]\nkind = \"box\"\nx_mm = 1\ny_mm = 1\nwidth_mm = 5\nheight_mm = 5\nradius_mm = 5\n",
          "obstacles[0].radius_mm"),
+        ("[radio]\nlatency = 1\n", "radio.latency"),
     ],
 )
 def test_unknown_key_in_a_table(tmp_path, text, key):
@@ -271,6 +281,8 @@ def test_unknown_param_lists_the_tunables(tmp_path):
         ("[params]\nwait_ticks = false\n", "params.wait_ticks"),
         ("obstacles = 5\n", "obstacles"),
         ('controller = 3\n', "controller"),
+        ('[radio]\nloss = "some"\n', "radio.loss"),
+        ("[radio]\nlatency_ticks = 1.5\n", "radio.latency_ticks"),
     ],
 )
 def test_wrong_type(tmp_path, text, key):
@@ -310,6 +322,11 @@ def test_wrong_type(tmp_path, text, key):
         ("[[obstacles]]\nkind = \"circle\"\nx_mm = nan\ny_mm = 100\nradius_mm = 4\n", "obstacles[0].x_mm"),
         ("[[obstacles]]\nkind = \"box\"\nx_mm = 100\ny_mm = 100\nwidth_mm = 4\nheight_mm = 4\nangle_deg = nan\n",
          "obstacles[0].angle_deg"),
+        ("[radio]\nloss = 1.5\n", "radio.loss"),
+        ("[radio]\nloss = -0.1\n", "radio.loss"),
+        ("[radio]\nloss = nan\n", "radio.loss"),
+        ("[radio]\nlatency_ticks = -1\n", "radio.latency_ticks"),
+        ("[radio]\nlatency_ticks = 3001\n", "radio.latency_ticks"),
     ],
 )
 def test_impossible_value(tmp_path, text, key):
