@@ -14,7 +14,7 @@ from hal.errors import CapabilityError
 from hal.replay import EV_DRIVE, EV_RECV, EV_SEND, EV_TICK, VERSION, Recording, ReplayHal
 from simhost.field import Field
 from simhost.radio import Radio
-from simhost.recording import iter_events
+from simhost.recording import check_stream, iter_events
 from simhost.scenario import Scenario
 from simhost.sensors import SensorModel
 from simhost.sim import Simulation
@@ -223,6 +223,7 @@ def test_a_talking_swarm_replays_call_for_call(tmp_path):
         rec = Recording(f)
         assert rec.version == VERSION == 2
         for k in range(rec.robots):
+            check_stream(rec.stream(k), k, rec.ticks)  # lcn replay's check knows the message events
             hal, ctrl = replay(rec.stream(k))
             assert hal.done() and not hal.mismatch, (k, hal.mismatch_code, hal.mismatch_tick)
             live = sim.controllers[k]
