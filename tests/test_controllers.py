@@ -243,11 +243,51 @@ def test_lrsf_draws_a_new_target_when_reached_or_bumped():
     hal.rand_values = [0, 0]
     ctrl.step()
     assert (ctrl.nav.tx, ctrl.nav.ty) == (37, 37)
-    hal.pose_values = [300, 300, 0]
+    hal.pose_values = [20, 300, 0]  # bumped within r_c / 2 of the left wall: a wall, a new target
     hal.obstacle_bits = OBSTACLE_RIGHT
     hal.rand_values = [65535, 65535]
     ctrl.step()
-    assert (ctrl.nav.tx, ctrl.nav.ty) != (37, 37)
+    assert (ctrl.nav.tx, ctrl.nav.ty) == (37 + (65535 * 376 >> 16), 37 + (65535 * 376 >> 16))
+    assert ctrl.detour == 0 and ctrl.sidesteps == 0
+
+
+@pytest.mark.parametrize("bits,rand,side", [(OBSTACLE_LEFT, None, 80), (OBSTACLE_RIGHT, None, -80),
+                                            (OBSTACLE_LEFT | OBSTACLE_RIGHT, 1, 80),
+                                            (OBSTACLE_LEFT | OBSTACLE_RIGHT, 0, -80)])
+def test_lrsf_sidesteps_an_obstacle_then_resumes_its_target(bits, rand, side):
+    ctrl, hal = lrsf()
+    hal.floor_values = [Q_READING[3]] * 3
+    hal.pose_values = [300, 300, 0]
+    ctrl.step()
+    ctrl.nav.tx, ctrl.nav.ty = 600, 300  # straight ahead (+x)
+    hal.obstacle_bits = bits  # away from the walls: an obstacle
+    if rand is not None:
+        hal.rand_values = [rand]
+    ctrl.step()
+    # Left contact: the waypoint is to my right, +y on screen (y down); right contact: -y.
+    assert (ctrl.nav.tx, ctrl.nav.ty) == (300, 300 + side)
+    assert ctrl.sidesteps == 1 and ctrl.detour == 90 and (ctrl.gx, ctrl.gy) == (600, 300)
+    hal.obstacle_bits = 0
+    for _ in range(89):
+        ctrl.step()
+    assert ctrl.detour == 1 and (ctrl.nav.tx, ctrl.nav.ty) == (300, 300 + side)
+    ctrl.step()  # 90 ticks without reaching the waypoint: back to the target
+    assert ctrl.detour == 0 and (ctrl.nav.tx, ctrl.nav.ty) == (600, 300)
+
+
+def test_lrsf_reaching_the_sidestep_waypoint_resumes_the_target():
+    ctrl, hal = lrsf()
+    hal.floor_values = [Q_READING[3]] * 3
+    hal.pose_values = [300, 300, 0]
+    ctrl.step()
+    ctrl.nav.tx, ctrl.nav.ty = 300, 600  # straight down: a left contact steps to -x
+    hal.obstacle_bits = OBSTACLE_LEFT
+    ctrl.step()
+    assert (ctrl.nav.tx, ctrl.nav.ty) == (220, 300)
+    hal.obstacle_bits = 0
+    hal.pose_values = [222, 301, 0]  # within target_tol_mm of the waypoint
+    ctrl.step()
+    assert ctrl.detour == 0 and (ctrl.nav.tx, ctrl.nav.ty) == (300, 600) and ctrl.sidesteps == 1
 
 
 def test_lrsf_waits_in_q1_then_moves_on():

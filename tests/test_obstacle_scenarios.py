@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from simhost.metrics import GOOD_OVERLAP
 from simhost.placement import place_robots
 from simhost.scenario import Scenario, load_scenario
 from simhost.sim import Simulation, build_field
@@ -114,3 +115,14 @@ def test_obstacle_table_refuses_a_missing_folder(tmp_path: Path, capsys: pytest.
     assert obstacle_table.main([str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "is not a folder" in err
+
+
+@pytest.mark.slow
+def test_lrsf_gets_round_the_walls_between_quadrants() -> None:
+    """Seed 3 of walls-off-orbit ended in 5 clusters before the sidestep rule (robots pressed
+    against the walls between quadrants); now it ends as one cluster with good overlaps."""
+    sc = load_scenario(FOLDER / "walls-off-orbit.toml").with_overrides(controller="lrsf-hardcoded", seed=3)
+    sim = Simulation(sc)
+    final = sim.run(record_every=100).summary()["final"]
+    assert sum(c.sidesteps for c in sim.controllers) > 0  # the rule fired
+    assert final["clusters"] == 1 and final["max_overlap"] <= GOOD_OVERLAP, final
