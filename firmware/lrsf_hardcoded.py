@@ -37,7 +37,7 @@ from firmware.geometry import GOOD_FRAC
 from firmware.navigate import QUADRANT_LEDS, Navigator, quadrant_of
 from firmware.overlap import Overlap
 from hal.compat import const, zeros
-from hal.contract import require_pose, require_tracker
+from hal.contract import OBSTACLE_LEFT, OBSTACLE_RIGHT, require_pose, require_tracker
 from hal.palette import LED_CYAN, LED_YELLOW
 
 _NAVIGATE = const(0)
@@ -71,7 +71,6 @@ class LrsfHardcoded:
         self.wait_start = 0
         self.leave = 0
         self.state = _NAVIGATE
-        self.margin = params.r_c_mm // 2
         self.arena_w = params.arena_w_mm
         self.arena_h = params.arena_h_mm
         self.detour = 0  # ticks left on a waypoint beside an obstacle; 0 = heading for the target
@@ -81,7 +80,7 @@ class LrsfHardcoded:
 
     def nbytes(self):
         """Bytes of state this controller keeps between ticks (buffers and counters)."""
-        return 6 + self.overlap.nbytes() + self.backoff.nbytes() + self.nav.nbytes() + 12 * 4
+        return 6 + self.overlap.nbytes() + self.backoff.nbytes() + self.nav.nbytes() + 11 * 4
 
     def step(self):
         hal = self.hal
@@ -150,7 +149,7 @@ class LrsfHardcoded:
         and the back-off would run instead), so a contact is a wall or an obstacle; walls keep
         the paper's rule (a new target), which leaves the obstacle-free runs as they were."""
         pose = self.nav.pose
-        m = self.margin
+        m = self.nav.margin  # r_c / 2: the navigator's targets keep it from the walls too
         return 1 if m <= pose[0] <= self.arena_w - m and m <= pose[1] <= self.arena_h - m else 0
 
     def _sidestep(self, contact):
@@ -164,9 +163,9 @@ class LrsfHardcoded:
             self.gy = nav.ty
         dx = self.gx - nav.pose[0]
         dy = self.gy - nav.pose[1]
-        if contact == 3:
-            contact = 1 if self.hal.rand() & 1 else 2
-        if contact == 1:  # obstacle on my left: go right (clockwise on screen, y down)
+        if contact == OBSTACLE_LEFT | OBSTACLE_RIGHT:
+            contact = OBSTACLE_LEFT if self.hal.rand() & 1 else OBSTACLE_RIGHT
+        if contact == OBSTACLE_LEFT:  # obstacle on my left: go right (clockwise on screen, y down)
             px = -dy
             py = dx
         else:
@@ -179,7 +178,7 @@ class LrsfHardcoded:
             norm = 1
         x = nav.pose[0] + px * _SIDESTEP_MM // norm
         y = nav.pose[1] + py * _SIDESTEP_MM // norm
-        m = self.margin
+        m = nav.margin
         nav.tx = m if x < m else (self.arena_w - m if x > self.arena_w - m else x)
         nav.ty = m if y < m else (self.arena_h - m if y > self.arena_h - m else y)
         self.detour = _DETOUR_TICKS
