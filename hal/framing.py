@@ -17,7 +17,8 @@ frame, delimiter included, and returns its length. `FrameDecoder` is the streami
 `push(byte)` takes the line a byte at a time, whatever the chunking, unstuffing as it goes into a
 fixed 12-byte buffer; `feed(buf, n, sink)` pushes a chunk and calls `sink(can_id, data, length)`
 for every good frame. A frame with a bad CRC, a bad COBS code, too many bytes, an unknown id
-(`hal.wire.classify`) or a payload length that is not its message's DLC is refused and counted in
+(`hal.wire.classify`) or a payload length its message cannot have (`hal.wire.length_fits`: the
+DLC; 1..8 for the radio's MSG_TX and MSG_RX) is refused and counted in
 `errors[-code]` (names in `ERROR_NAMES`); nothing is raised, and the decoder is back in step at
 the next 0x00. It never holds more than one maximum frame.
 
@@ -210,7 +211,7 @@ class FrameDecoder:
             m = wire.classify(can_id, data, length)
             if m < 0:
                 bad = m
-            elif length != wire.dlc_of(m):
+            elif not wire.length_fits(m, length):
                 bad = wire.ERR_LENGTH
             else:
                 self.can_id = can_id

@@ -14,6 +14,14 @@ a malformed one (wrong length, unknown id, out-of-range value, wrong multiplexer
 `bad_frames` / `bad_by_error[-code]`, kept in `last_error` and `last_error_id` for the node's
 log line, and dropped: it never reaches the firmware and never raises.
 
+The radio (hal.contract's message calls, `has_radio`): `send` copies the message into a fixed
+outbox (OUTBOX_SIZE messages) that the node's loop sends as MSG_TX frames after the step, before
+its DRIVE (`outbox_frame`); the plant routes them (simhost.radio, the same as in process) and
+delivers each message as the pair MSG_FROM (sender, distance) and MSG_RX (payload) before the
+SYNC of its delivery tick. `feed` puts it in a fixed ring inbox of INBOX_SIZE messages; a full
+inbox keeps what it holds and counts the arrival (`recv_overflow`), as simhost.radio does. A
+MSG_RX without its MSG_FROM just before it is a malformed frame (ERR_MUX): dropped, counted.
+
 Checks a real board would not make, the same as SimHal's, so that a controller behaves the same
 on every host: `drive` refuses non-integers, `led` refuses the host-reserved fault colour,
 `store_write` refuses more than the store's capacity. `drive` saturates at the limits the
@@ -25,7 +33,7 @@ encoders (buffers are sized at construction).
 
 from hal import wire
 from hal.compat import const, zeros
-from hal.contract import Hal
+from hal.contract import INBOX_SIZE, MSG_MAX, OUTBOX_SIZE, Hal
 from hal.palette import LED_COUNT, LED_FAULT
 
 EV_NONE = const(0)  # nothing for this node (another node's frame, or a reading stored)
@@ -70,6 +78,7 @@ class LinkHal(Hal):
 
     has_pose = True
     has_tracker = True
+    has_radio = True
 
     def __init__(self, node_id, neighbor_capacity=32, store_capacity=4096, rand=None):
         self.node_id = node_id
@@ -106,6 +115,22 @@ class LinkHal(Hal):
         # rand
         self._rand = rand
         self._xs = (node_id * 40503) & 0xFFFF or 1
+        # radio: a ring inbox and the step's outbox, MSG_MAX bytes a slot
+        self.in_data = bytearray(INBOX_SIZE * MSG_MAX)
+        self.in_len = zeros("B", INBOX_SIZE)
+        self.in_from = zeros("B", INBOX_SIZE)
+        self.in_dist = zeros("H", INBOX_SIZE)
+        self.in_head = 0
+        self.in_count = 0
+        self.overflow = 0
+        self.hdr_from = -1  # the MSG_FROM waiting for its MSG_RX (-1: none)
+        self.hdr_dist = 0
+        self.rx_from = -1
+        self.rx_dist = -1
+        self.out_data = bytearray(OUTBOX_SIZE * MSG_MAX)
+        self.out_len = zeros("B", OUTBOX_SIZE)
+        self.out_count = 0
+        self.radio_frames = 0  # MSG_FROM and MSG_RX frames taken
         # malformed-frame accounting
         self.bad_frames = 0
         self.bad_by_error = [0] * 5
@@ -136,7 +161,7 @@ class LinkHal(Hal):
             return EV_NMT
         if node != self.node_id:
             return EV_NONE
-        if m == wire.M_DRIVE or m == wire.M_HEARTBEAT or wire.function_of(can_id) == wire.XFER_TX:
+        if m == wire.M_DRIVE or m == wire.M_HEARTBEAT or m == wire.M_MSG_TX or wire.function_of(can_id) == wire.XFER_TX:
             return EV_NONE  # our own kind of traffic echoed back, or another host's
         r = wire.decode(m, data, n, self.v)
         if r < 0:
@@ -159,6 +184,15 @@ class LinkHal(Hal):
             self.seq_track = v[0]
         elif m == wire.M_NEIGHBORS:
             self._neighbors_frame(v)
+        elif m == wire.M_MSG_FROM:
+            self.radio_frames += 1
+            self.hdr_from = v[0]
+            self.hdr_dist = v[1]
+        elif m == wire.M_MSG_RX:
+            if self.hdr_from < 0:
+                return self._bad(wire.ERR_MUX, can_id)  # a message without its sender
+            self.radio_frames += 1
+            self._arrive(data, n)
         elif m == wire.M_XFER_BEGIN:
             return EV_XFER_BEGIN
         elif m == wire.M_XFER_DATA:
@@ -187,6 +221,44 @@ class LinkHal(Hal):
         if self.nb_frames == wire.neighbor_frames(count):
             self.seq_nb = seq
 
+    def _arrive(self, data, n):
+        sender = self.hdr_from
+        self.hdr_from = -1
+        if self.in_count >= INBOX_SIZE:
+            if self.overflow < 0x3FFFFFFF:
+                self.overflow += 1
+            return
+        slot = self.in_head + self.in_count
+        if slot >= INBOX_SIZE:
+            slot -= INBOX_SIZE
+        self.in_count += 1
+        self.in_len[slot] = n
+        self.in_from[slot] = sender
+        self.in_dist[slot] = self.hdr_dist
+        d = self.in_data
+        o = slot * MSG_MAX
+        for k in range(n):
+            d[o + k] = data[k]
+
+    def reset_radio(self):
+        """Power-on state of the radio: inbox and outbox empty, no overflow counted."""
+        self.in_head = 0
+        self.in_count = 0
+        self.overflow = 0
+        self.hdr_from = -1
+        self.rx_from = -1
+        self.rx_dist = -1
+        self.out_count = 0
+
+    def outbox_frame(self, k, buf):
+        """Message k of the step's outbox into buf; its length (MSG_TX's DLC)."""
+        n = self.out_len[k]
+        d = self.out_data
+        o = k * MSG_MAX
+        for m in range(n):
+            buf[m] = d[o + m]
+        return n
+
     def _bad(self, code, can_id):
         self.bad_frames += 1
         self.bad_by_error[-code] += 1
@@ -202,8 +274,9 @@ class LinkHal(Hal):
         return 0
 
     def begin_step(self):
-        """Make the SYNC's tick the one firmware sees in ticks()."""
+        """Make the SYNC's tick the one firmware sees in ticks(); empty the outbox."""
         self.tick = self.sync_tick
+        self.out_count = 0
 
     # -- frames out --------------------------------------------------------------------
 
@@ -291,6 +364,53 @@ class LinkHal(Hal):
         if type(color) is not int or color < 0 or color >= LED_COUNT or color == LED_FAULT:
             raise ValueError("led(): palette index 0..6 (7 is the host's fault colour)")
         self.cmd_led = color
+
+    def send(self, buf, n):
+        if type(n) is not int or n < 1 or n > MSG_MAX:
+            raise ValueError("send(buf, n): n is the message's length, 1..8 bytes")
+        if len(buf) < n:
+            raise ValueError("send(buf, n): the buffer holds fewer than n bytes")
+        k = self.out_count
+        if k >= OUTBOX_SIZE:
+            return 0
+        self.out_count = k + 1
+        self.out_len[k] = n
+        d = self.out_data
+        o = k * MSG_MAX
+        for m in range(n):
+            d[o + m] = buf[m]
+        return 1
+
+    def recv(self, buf):
+        if len(buf) < MSG_MAX:
+            raise ValueError("recv(buf): the buffer holds fewer than 8 bytes; make it bytearray(8) at boot")
+        if self.in_count == 0:
+            self.rx_from = -1
+            self.rx_dist = -1
+            return 0
+        slot = self.in_head
+        self.in_head = slot + 1 if slot + 1 < INBOX_SIZE else 0
+        self.in_count -= 1
+        n = self.in_len[slot]
+        self.rx_from = self.in_from[slot]
+        self.rx_dist = self.in_dist[slot]
+        d = self.in_data
+        o = slot * MSG_MAX
+        for m in range(n):
+            buf[m] = d[o + m]
+        return n
+
+    def recv_from(self):
+        return self.rx_from
+
+    def recv_distance(self):
+        return self.rx_dist
+
+    def recv_overflow(self):
+        return self.overflow
+
+    def radio_id(self):
+        return self.node_id - 1
 
     def store_read(self, buf):
         n = len(buf)

@@ -9,7 +9,8 @@ host (simhost.node adds logging, the simulator's rand() and the controller regis
    with XFER_ACK(status); then `boot_controller(node)` (the owner's function: it builds the
    controller from `node.config` and `node.hal`, and returns it) and HEARTBEAT(ready);
    `configure(blob, n, store, store_n)` does the same from a blob the owner holds (lcn bridge);
-3. running: on SYNC(t) with every reading of tick t in, one `step()` and DRIVE(t); a SYNC with
+3. running: on SYNC(t) with every reading of tick t in, one `step()`, the radio messages it sent
+   (MSG_TX, in send order) and DRIVE(t); a SYNC with
    a reading missing is left unanswered (`incomplete`), a repeated SYNC(t) is not stepped twice;
    HEARTBEAT(running) every `heartbeat_steps` steps;
 4. a firmware exception stops the controller: `on_fault(exc, tick)`, HEARTBEAT(fault), and from
@@ -58,6 +59,7 @@ class Node:
         self.on_fault = on_fault
         self.heartbeat_steps = heartbeat_steps
         self.buf = bytearray(8)
+        self.mbuf = bytearray(8)  # a MSG_TX being sent (buf holds the DRIVE meanwhile)
         self.hal = LinkHal(node_id, neighbor_capacity, store_capacity, rand)
         self.rx = XferReceiver(store_capacity + 512)
         self.config = Config(max_params)
@@ -65,6 +67,7 @@ class Node:
         self.id_drive = wire.can_id(wire.DRIVE, node_id)
         self.id_heartbeat = wire.can_id(wire.HEARTBEAT, node_id)
         self.id_xfer = wire.can_id(wire.XFER_TX, node_id)
+        self.id_msg = wire.can_id(wire.MSG_TX, node_id)
         self.boots = 0
         self.steps = 0
         self.incomplete = 0
@@ -91,6 +94,7 @@ class Node:
         hal.cmd_v = 0
         hal.cmd_w = 0
         hal.cmd_led = 0
+        hal.reset_radio()
         self.boots += 1
         self.heartbeat()
 
@@ -149,6 +153,12 @@ class Node:
             except Exception as exc:  # firmware bug: stop this robot, keep the node answering
                 self._fault(exc, t)
                 n = hal.encode_fault_drive(buf)
+        # What the step sent before DRIVE: the plant takes a node's messages with its DRIVE(t)
+        # (a step that raised keeps what it sent before, as in process).
+        for k in range(hal.out_count):
+            m = hal.outbox_frame(k, self.mbuf)
+            self.send(self.id_msg, self.mbuf, m)
+        hal.out_count = 0
         self.send(self.id_drive, buf, n)
         self.steps += 1
         if self.status == HB_READY:

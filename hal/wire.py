@@ -21,6 +21,11 @@ indices into `LAYOUT`) and their signals, in value order (offset and size in byt
                                                    state u8 @5; tick16 u16 @6 (tick & 0xFFFF)
     M_HEARTBEAT  HEARTBEAT 0x700, dlc 6, node      status u8 @0 0..4 (0 boot, 1 ready, 2 running,
                                                    3 fault, 4 stopped); code u8 @1; tick u32 @2
+    M_MSG_TX     MSG_TX 0x400, dlc 1..8, node      a radio message the node's step sent (hal.contract
+                                                   send): d0..d(n-1) u8, the payload as is
+    M_MSG_FROM   MSG_FROM 0x480, dlc 3, plant      header of the next MSG_RX for this node: sender u8
+                                                   @0 0..126 (its radio_id, node id - 1); dist u16 @1 mm
+    M_MSG_RX     MSG_RX 0x500, dlc 1..8, plant     a radio message delivered to this node: the payload
     XFER_TX 0x580 (node -> host) and XFER_RX 0x600 (host -> node), dlc 8, multiplexed on byte 0
     `cmd`, which encode writes and decode checks (it is not among the values):
     M_XFER_BEGIN   cmd 1   kind u8 @1 1..2 (1 config, 2 store); length u16 @2 bytes;
@@ -29,6 +34,10 @@ indices into `LAYOUT`) and their signals, in value order (offset and size in byt
     M_XFER_UPLOAD  cmd 3   kind u8 @1 1..2; bytes 2..7 zero ("send me your store")
     M_XFER_ACK     cmd 4   kind u8 @1 1..2; status u8 @2 (0 ok, else a refusal code);
                            length u16 @3 bytes received; bytes 5..7 zero
+
+MSG_TX and MSG_RX have a variable length (1..8, the message's): decode takes any n in 1..8 and
+returns n values (the bytes); encode writes all 8 (send the first n). A delivered message is the
+pair MSG_FROM, MSG_RX, back to back, before the SYNC of the tick it is delivered at.
 
 A tick's NEIGHBORS set of `count` distances, nearest first, travels in `neighbor_frames(count)`
 = max(1, (count + 1) // 2) frames with first = 0, 2, 4...; unused slots are 0.
@@ -69,6 +78,9 @@ DRIVE = const(0x380)
 XFER_TX = const(0x580)  # node -> host
 XFER_RX = const(0x600)  # host -> node
 HEARTBEAT = const(0x700)
+MSG_TX = const(0x400)  # node -> plant: a radio message sent
+MSG_FROM = const(0x480)  # plant -> node: sender and distance of the MSG_RX that follows
+MSG_RX = const(0x500)  # plant -> node: a radio message delivered
 NODE_MAX = const(127)
 _NODE_MASK = const(0x7F)
 _FUNCTION_MASK = const(0x780)
@@ -88,7 +100,10 @@ M_XFER_BEGIN = const(8)
 M_XFER_DATA = const(9)
 M_XFER_UPLOAD = const(10)
 M_XFER_ACK = const(11)
-MESSAGE_COUNT = const(12)
+M_MSG_TX = const(12)
+M_MSG_FROM = const(13)
+M_MSG_RX = const(14)
+MESSAGE_COUNT = const(15)
 
 # -- codes ---------------------------------------------------------------------------------------
 
@@ -121,6 +136,7 @@ CMD_BEGIN = const(1)
 CMD_DATA = const(2)
 CMD_UPLOAD = const(3)
 CMD_ACK = const(4)
+_VARLEN = const(-2)  # LAYOUT's cmd for a message of variable length 1..dlc (MSG_TX, MSG_RX)
 
 # -- the layout table --------------------------------------------------------------------------
 
@@ -146,10 +162,14 @@ def _d(k):
     return _u8(2 + k, "d" + str(k), "payload byte " + str(k) + " of this segment (0 past the end)")
 
 
+def _m(k):
+    return _u8(k, "d" + str(k), "message byte " + str(k) + " (present when the frame's length > " + str(k) + ")")
+
+
 #: The catalog, one entry per logical message (index = M_*):
 #:   (base, dlc, cmd, sender, comment, signals)
 #: base: the function code's id (node 0); XFER messages give XFER_RX (XFER_TX shares the layout).
-#: cmd: the multiplexer value at byte 0 (-1: not multiplexed). sender: "PLANT" or "NODE" ("" for
+#: cmd: the multiplexer value at byte 0 (-1: not multiplexed; -2: not multiplexed, length 1..dlc). sender: "PLANT" or "NODE" ("" for
 #: XFER: both ways). Each signal, in value order:
 #:   (offset, size, signed, lo, hi, name, unit, comment, choices)
 #: bytes, little-endian; lo..hi the valid range; choices () or ((value, "name"), ...).
@@ -219,15 +239,25 @@ LAYOUT = (
         _u8(2, "status", "0 ok, else a refusal code"),
         _u16(3, "length", "payload bytes received", unit="bytes"),
     )),
+    (MSG_TX, 8, _VARLEN, "NODE", "A radio message sent by the node's step (1..8 bytes, the payload as is).", (
+        _m(0), _m(1), _m(2), _m(3), _m(4), _m(5), _m(6), _m(7),
+    )),
+    (MSG_FROM, 3, -1, "PLANT", "Sender and distance of the MSG_RX that follows (same node).", (
+        _u8(0, "sender", "the sender's radio id (its node id - 1)", hi=NODE_MAX - 1),
+        _u16(1, "dist", "centre distance to the sender at the send tick", unit="mm"),
+    )),
+    (MSG_RX, 8, _VARLEN, "PLANT", "A radio message delivered to the node (1..8 bytes, as sent).", (
+        _m(0), _m(1), _m(2), _m(3), _m(4), _m(5), _m(6), _m(7),
+    )),
 )
 
 #: Names of the logical messages (index = M_*).
 MESSAGE_NAMES = ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "HEARTBEAT",
-                 "XFER_BEGIN", "XFER_DATA", "XFER_UPLOAD", "XFER_ACK")
+                 "XFER_BEGIN", "XFER_DATA", "XFER_UPLOAD", "XFER_ACK", "MSG_TX", "MSG_FROM", "MSG_RX")
 #: Each logical message's signal names, in value order.
 SIGNAL_NAMES = tuple(tuple(s[5] for s in m[5]) for m in LAYOUT)
 
-_XFER = const(12)  # _BY_FUNCTION marker (MESSAGE_COUNT): multiplexed on byte 0, see _BY_CMD
+_XFER = const(15)  # _BY_FUNCTION marker (MESSAGE_COUNT): multiplexed on byte 0, see _BY_CMD
 
 
 def _function_table():
@@ -282,6 +312,17 @@ def dlc_of(msg):
     return LAYOUT[msg][1]
 
 
+def length_fits(msg, n):
+    """1 when a frame of logical message `msg` may have n data bytes: its DLC, or 1..8 for the
+    variable-length MSG_TX and MSG_RX; 0 otherwise (and for a bad `msg`)."""
+    if not _known(msg):
+        return 0
+    m = LAYOUT[msg]
+    if m[2] == _VARLEN:
+        return 1 if 1 <= n <= m[1] else 0
+    return 1 if n == m[1] else 0
+
+
 def neighbor_frames(count):
     """NEIGHBORS frames that carry a set of `count` distances: max(1, (count + 1) // 2)."""
     n = (count + 1) // 2
@@ -331,7 +372,8 @@ def decode(msg, data, n, values):
 
     :param data: bytes, bytearray or memoryview holding the frame's data.
     :param values: caller-owned list of >= 8 entries.
-    :return: the number of values written (>= 0); ERR_LENGTH when n is not the dlc, ERR_MUX when
+    :return: the number of values written (>= 0; MSG_TX, MSG_RX: n); ERR_LENGTH when n is not the
+        dlc (MSG_TX, MSG_RX: not 1..8), ERR_MUX when
         byte 0 is not the message's XFER cmd, ERR_RANGE when a field lies outside its range or a
         padding byte is not zero, ERR_UNKNOWN for a bad `msg`. After an error `values` is garbage.
     """
@@ -339,7 +381,9 @@ def decode(msg, data, n, values):
         return ERR_UNKNOWN
     m = LAYOUT[msg]
     dlc = m[1]
-    if n != dlc:
+    if m[2] == _VARLEN and 1 <= n <= dlc:
+        dlc = n  # the message's own length: its first n signals, one byte each
+    elif n != dlc:
         return ERR_LENGTH
     if m[2] >= 0 and data[0] != m[2]:
         return ERR_MUX
@@ -350,6 +394,8 @@ def decode(msg, data, n, values):
         s = sigs[i]
         off = s[0]
         size = s[1]
+        if off + size > dlc:
+            return i  # a variable-length message ends here
         v = 0
         for k in range(size):
             v |= data[off + k] << (k << 3)

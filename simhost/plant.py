@@ -20,6 +20,12 @@ Tick t, after `sense()`:
    A node that misses `lost_after` deadlines in a row is lost: the plant stops waiting for it
    (its robot stays stopped) until it answers again; a HEARTBEAT(boot) from a node already
    configured (it restarted) gets its configuration again, and it rejoins at the next SYNC.
+Radio messages (hal.contract's send/recv): a node sends its step's messages as MSG_TX frames
+before its DRIVE(t); the plant takes them with that DRIVE (a late or repeated DRIVE's are
+dropped with it) into the simulation's `simhost.radio.Radio`, which routes them in `act()` as in
+process (the same receivers, loss draws, latency); at the delivery tick each receiver's node gets
+its messages, in its inbox's order, as MSG_FROM (sender, distance) + MSG_RX (payload) pairs
+after its readings, before SYNC. The nodes keep (and overflow) their inboxes themselves.
 Then `act()` steps physics as in-process. With no faults and every node answering, each
 robot's commands are exactly the in-process ones: the same `trace_sha256`.
 
@@ -88,11 +94,15 @@ class NodeStats:
         return {k: v for k, v in self.__dict__.items() if k != "last_status"}
 
 
+#: The frames that carry radio messages (the link summary's "radio" share).
+RADIO_FRAMES = ("MSG_TX", "MSG_FROM", "MSG_RX")
+
+
 def _namer(can_id: int) -> str:
     if can_id > 0x7FF:
         return "FOREIGN"
     fn = can_id & 0x780
-    for name in ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "XFER_TX", "XFER_RX", "HEARTBEAT"):
+    for name in ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "XFER_TX", "XFER_RX", "HEARTBEAT") + RADIO_FRAMES:
         if getattr(wire, name) == fn:
             return name
     return "UNKNOWN"
@@ -173,6 +183,8 @@ class BusPlant(Simulation):
         self._upload_rx: list | None = None
         self._uploaded: list = []
         self._config_sent = [0.0] * n
+        self._msgs: list[list[bytes]] = [[] for _ in range(n)]  # each node's MSG_TX of this tick, till its DRIVE
+        self._due: list = []  # this tick's radio deliveries (simhost.radio.Radio.take)
         if self.faulty:
             self.link.active = False  # type: ignore[union-attr]  # faults hit the run, not the set-up
         self._boot()
@@ -209,15 +221,17 @@ class BusPlant(Simulation):
         if m < 0:
             self._bad(can_id, data, wire.ERROR_NAMES[-m], k if 0 <= k < len(self.nodes) and can_id <= 0x7FF else None)
             return
-        if m in (wire.M_NMT, wire.M_SYNC, wire.M_FLOOR, wire.M_POSE, wire.M_TRACK, wire.M_NEIGHBORS) or (
-                can_id & 0x780) == wire.XFER_RX:
+        if m in (wire.M_NMT, wire.M_SYNC, wire.M_FLOOR, wire.M_POSE, wire.M_TRACK, wire.M_NEIGHBORS,
+                 wire.M_MSG_FROM, wire.M_MSG_RX) or (can_id & 0x780) == wire.XFER_RX:
             return  # plant-to-node traffic (another plant's, or echoed): not for us
         r = wire.decode(m, data, len(data), self._v)
         if r < 0:
             self._bad(can_id, data, wire.ERROR_NAMES[-r], k)
             return
         v = self._v
-        if m == wire.M_DRIVE:
+        if m == wire.M_MSG_TX:
+            self._msgs[k].append(data)
+        elif m == wire.M_DRIVE:
             self._drive(k, v)
         elif m == wire.M_HEARTBEAT:
             self._heartbeat(k, v[0], v[1])
@@ -237,6 +251,9 @@ class BusPlant(Simulation):
     def _drive(self, k: int, v: list[int]) -> None:
         t = self.clock.tick
         st = self.nodes[k]
+        msgs = self._msgs[k]
+        if msgs:
+            self._msgs[k] = []
         if v[4] != t & 0xFFFF:
             st.late += 1
             return
@@ -244,6 +261,8 @@ class BusPlant(Simulation):
             st.repeated += 1
             return
         self._fresh[k] = True
+        for data in msgs:  # in the order the node's step sent them
+            self.radio.send(k, data)
         st.answered += 1
         lim_v, lim_w = self.scenario.v_limit_mm_s, self.scenario.w_limit_mrad_s
         self._pending_v[k] = max(-lim_v, min(lim_v, v[0]))  # the motors saturate, whatever a node asks
@@ -347,6 +366,23 @@ class BusPlant(Simulation):
 
     # -- the lockstep tick --------------------------------------------------------------
 
+    def sense(self):
+        # The deliveries due now go to the nodes' inboxes (think), not to the radio's.
+        # (Counted here, as in process: a run's last sense takes a batch no node gets.)
+        self._due = self.radio.take(self.clock.tick) if self.radio.pending else []
+        for batch in self._due:
+            self.radio.delivered += len(batch[0])
+        return super().sense()
+
+    def _deliveries(self) -> list[list[tuple[int, int, bytes]]]:
+        """This tick's deliveries per receiver: (sender, distance, payload), in inbox order."""
+        per: list[list[tuple[int, int, bytes]]] = [[] for _ in range(self.scenario.robots)]
+        for dst, src, dist, data in self._due:
+            for r, s, d, payload in zip(dst, src, dist, data):
+                per[r].append((s, d, payload))
+        self._due = []
+        return per
+
     def think(self) -> None:
         t = self.clock.tick
         if self.can_log:
@@ -356,6 +392,7 @@ class BusPlant(Simulation):
         n = self.scenario.robots
         v = self._v
         seq = t & 255
+        inbound = self._deliveries() if self._due else None
         for k in range(n):
             node = k + 1
             a, b, c = frame.floor[k]
@@ -375,6 +412,12 @@ class BusPlant(Simulation):
                 v[3] = d[s + first] if first < count else 0
                 v[4] = d[s + first + 1] if first + 1 < count else 0
                 self._encode_send(wire.M_NEIGHBORS, node)
+            if inbound is not None and inbound[k]:
+                rx = wire.can_id(wire.MSG_RX, node)
+                for sender, dist, payload in inbound[k]:
+                    v[0], v[1] = sender, dist
+                    self._encode_send(wire.M_MSG_FROM, node)
+                    self._send(rx, payload)
         v[0] = t
         self._encode_send(wire.M_SYNC, 0)
         self._collect(t)
@@ -486,6 +529,17 @@ class BusPlant(Simulation):
         if self.local:
             self.local.transport.close()
 
+    def radio_share(self) -> dict:
+        """The radio's frames (MSG_TX, MSG_FROM, MSG_RX) against the rest: frames, bits, and how much
+        they add to the bus load of the other traffic (`added_load`: radio bits / other bits)."""
+        per = self.bus.summary(None)["messages"]
+        frames = sum(per[m]["frames"] for m in RADIO_FRAMES if m in per)
+        bits = sum(per[m]["bits"] for m in RADIO_FRAMES if m in per)
+        other = self.bus.bits - bits
+        return {"frames": frames, "bits": bits, "other_frames": self.bus.frames - frames, "other_bits": other,
+                "added_load": round(bits / other, 4) if other else 0.0,
+                "messages_sent": self.radio.sent, "deliveries": self.radio.delivered}
+
     def link_summary(self, wall_s: float | None = None) -> dict:
         """The run's link section: what crossed the line the plant used (a CAN bus: frames, bits and
         load at `bitrate`; a serial line: frames, and its own bytes and load as `serial`), per node
@@ -517,6 +571,7 @@ class BusPlant(Simulation):
             "boot_wall_s": round(self.boot_wall_s, 3),
             "per_node": [s.as_dict() for s in self.nodes],
         })
+        out["radio"] = self.radio_share()
         if line is not None:
             out[self.link.host] = line
         if self.faulty:
@@ -535,6 +590,8 @@ def node_side(group: NodeGroup) -> dict:
         "incomplete_syncs": sum(r.incomplete for r in nodes),
         "repeated_syncs": sum(r.repeated_syncs for r in nodes),
         "malformed_frames": sum(r.hal.bad_frames for r in nodes),
+        "radio_frames": sum(r.hal.radio_frames for r in nodes),
+        "inbox_overflow": sum(r.hal.overflow for r in nodes),
     }
     decoder = getattr(group.transport, "decoder", None)  # a serial end's framing (hal.framing)
     if decoder is not None:

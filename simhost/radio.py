@@ -14,6 +14,11 @@ HAL's message calls (hal.contract: `send`, `recv`, ...) from it. Tick t:
    receiver's arrivals in sender order then send order; a full inbox (INBOX_SIZE) keeps what it
    holds and counts the arrival as overflow.
 
+Over a link (simhost.plant) the inboxes are the nodes' own (hal.link): the plant routes with
+`collect` as here and takes each due batch with `take` to send it to the receivers' nodes, which
+keep and overflow their inboxes exactly as `deliver` does; `delivered` then counts the
+deliveries relayed (the nodes count their overflow).
+
 With no message sent nothing is computed and nothing is drawn: a trial whose firmware never
 sends keeps its trajectory bit for bit (the golden traces). The distance a receiver reads is
 the one its sensor E read at the send tick (floored mm).
@@ -123,13 +128,20 @@ class Radio:
         self._pending.append((tick + 1 + self.latency_ticks, dst.tolist(), src[msg].tolist(), dist.tolist(),
                               [data[m] for m in msg.tolist()]))
 
+    def take(self, tick: int) -> list[tuple[list, list, list, list]]:
+        """Every batch due by `tick`, oldest first, out of the radio: (receivers, senders, distances,
+        payloads), each receiver's arrivals in the order its inbox takes them."""
+        pending = self._pending
+        out = []
+        while pending and pending[0][0] <= tick:
+            out.append(pending.popleft()[1:])
+        return out
+
     def deliver(self, tick: int) -> None:
         """Put every batch due by `tick` into its receivers' inboxes."""
-        pending = self._pending
         inbox = self.inbox
         overflow = self.overflow
-        while pending and pending[0][0] <= tick:
-            _, dst, src, dist, data = pending.popleft()
+        for dst, src, dist, data in self.take(tick):
             for r, s, dd, payload in zip(dst, src, dist, data):
                 box = inbox[r]
                 if len(box) < INBOX_SIZE:

@@ -143,7 +143,8 @@ def test_malformed_frames_are_counted_and_dropped_by_nodes_and_plant():
     sc = scenario(ticks=120)
     bad_for_nodes = [
         (wire.can_id(wire.FLOOR, 1), bytes(5)),  # wrong length
-        (0x401, bytes(8)),  # unknown function code
+        (0x681, bytes(8)),  # unknown function code
+        (wire.can_id(wire.MSG_RX, 3), b"\x01"),  # a radio message without its MSG_FROM
         (wire.can_id(wire.FLOOR, 0), bytes(8)),  # a per-node message for node 0
         (wire.can_id(wire.FLOOR, 2), bytes([60, 0xD0, 0x07, 0, 0, 0, 0, 0])),  # floor 2000 > 1023
         (wire.can_id(wire.XFER_RX, 3), bytes([9, 0, 0, 0, 0, 0, 0, 0])),  # an XFER command that does not exist
@@ -154,6 +155,7 @@ def test_malformed_frames_are_counted_and_dropped_by_nodes_and_plant():
         (wire.can_id(wire.DRIVE, 1), bytes(3)),  # wrong length
         (wire.can_id(wire.DRIVE, 2), bytes([0, 0, 0, 0, 9, 0, 60, 0])),  # led 9
         (wire.can_id(wire.HEARTBEAT, 4), bytes([7, 0, 0, 0, 0, 0])),  # status 7
+        (wire.can_id(wire.MSG_TX, 2), b""),  # a radio message of no bytes
     ]
     expected = Simulation(sc).run(record_every=50)
     a, b = virtual_pair()
@@ -175,6 +177,7 @@ def test_malformed_frames_are_counted_and_dropped_by_nodes_and_plant():
     assert sum(n.hal.bad_frames for n in nodes.values()) == len(bad_for_nodes)
     assert nodes[1].hal.bad_by_error[1] == 1  # wrong length
     assert nodes[2].hal.bad_by_error[2] == 1  # out of range
+    assert nodes[3].hal.bad_by_error[-wire.ERR_MUX] == 1  # MSG_RX without its sender
     # Dropped, never acted on: the trajectory is the in-process one (that tick's good frames came too).
     assert result.trace_sha256 == expected.trace_sha256
 

@@ -1,6 +1,7 @@
 """A hardware-in-the-loop node under real MicroPython: `hal.node.Node` fed the very frames a CPython
 node got in a plant run (configuration and Q-table transfers included), every frame after boot
-handled inside micropython.heap_lock(), answers the same DRIVE frames byte for byte."""
+handled inside micropython.heap_lock(), answers the same DRIVE frames byte for byte; a talking
+controller (tests/mpy/radio_chat.py) sends the same MSG_TX frames too, its inbox fed by MSG_RX."""
 
 from __future__ import annotations
 
@@ -8,8 +9,11 @@ import uuid
 
 import pytest
 
+import firmware
 import simhost.node as host_node
 from hal import wire
+from simhost.scenario import Scenario
+from tests.mpy.radio_chat import RadioChat
 from simhost.plant import BusPlant
 from simhost.scenario import load_scenario
 from simhost.transport import FrameTransport, open_can
@@ -25,6 +29,9 @@ import micropython
 from array import array
 from firmware import CONTROLLERS
 from firmware.params import Params
+if NAME == 'radio-chat':
+    from firmware.radio_chat import RadioChat
+    CONTROLLERS[NAME] = RadioChat
 from hal.link import HB_READY
 from hal.node import Node
 
@@ -56,8 +63,9 @@ sent = array('i', [0])
 
 def send(can_id, buf, n):
     p = sent[0]
-    if can_id & 0x780 == 0x380:
-        out[p] = n
+    fn = can_id & 0x780
+    if fn == 0x380 or fn == 0x400:
+        out[p] = n | (0x80 if fn == 0x400 else 0)
         for k in range(n):
             out[p + 1 + k] = buf[k]
         sent[0] = p + 9
@@ -86,8 +94,8 @@ except MemoryError:
 print('STEPS', node.steps, 'LOCKED', locked, 'BAD', node.hal.bad_frames)
 digits = '0123456789abcdef'
 for p in range(0, sent[0], 9):
-    n = out[p]
-    print('DRIVE', ''.join([digits[b >> 4] + digits[b & 15] for b in out[p + 1:p + 1 + n]]))
+    n = out[p] & 15
+    print('MSG' if out[p] & 0x80 else 'DRIVE', ''.join([digits[b >> 4] + digits[b & 15] for b in out[p + 1:p + 1 + n]]))
 """
 
 
@@ -98,10 +106,13 @@ class Tap(FrameTransport):
         self.inner, self.name = inner, inner.name
         self.received: list[tuple[int, bytes]] = []
         self.drives: list[bytes] = []
+        self.sent: list[tuple[int, bytes]] = []  # DRIVE and MSG_TX, in order
 
     def send(self, can_id, data):
         if can_id == wire.can_id(wire.DRIVE, NODE):
             self.drives.append(data)
+        if can_id in (wire.can_id(wire.DRIVE, NODE), wire.can_id(wire.MSG_TX, NODE)):
+            self.sent.append((can_id & 0x780, data))
         self.inner.send(can_id, data)
 
     def recv(self, timeout):
@@ -114,8 +125,13 @@ class Tap(FrameTransport):
         self.inner.close()
 
 
+class Chat(RadioChat):
+    FIELD = "cone"
+    STATE_NAMES = ()
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-rl"])
+@pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-rl", "radio-chat"])
 def test_a_node_under_micropython_answers_as_the_cpython_node(controller, tmp_path, monkeypatch):
     draws: list[int] = []
 
@@ -131,7 +147,14 @@ def test_a_node_under_micropython_answers_as_the_cpython_node(controller, tmp_pa
             return v
 
     monkeypatch.setattr(host_node, "RandStream", RecordingRand)
-    sc = load_scenario(None).with_overrides(controller=controller, ticks=TICKS)
+    files = {}
+    if controller == "radio-chat":  # a crowd, so that the node hears a lot, with loss and latency
+        monkeypatch.setitem(firmware.CONTROLLERS, Chat.NAME, Chat)
+        files["/firmware/radio_chat.py"] = ROOT / "tests/mpy/radio_chat.py"
+        sc = Scenario(controller=Chat.NAME, robots=8, ticks=TICKS, seed=4, arena_width_mm=260,
+                      arena_height_mm=260, radio_loss=0.1, radio_latency_ticks=1)
+    else:
+        sc = load_scenario(None).with_overrides(controller=controller, ticks=TICKS)
     store = (ROOT / "tables/lrsf-rl/lrsf-rl.qt").read_bytes() if controller == "lrsf-rl" else None
     ch = f"mpy-{uuid.uuid4().hex}"
     tap = Tap(open_can("virtual", ch))
@@ -144,9 +167,16 @@ def test_a_node_under_micropython_answers_as_the_cpython_node(controller, tmp_pa
     (tmp_path / "frames.txt").write_text("".join(f"{cid:x} {d.hex() or '-'}\n" for cid, d in tap.received))
     (tmp_path / "rand.txt").write_text(" ".join(map(str, draws)) + " 0")
     res = run_script(f"NAME = {controller!r}\n" + SCRIPT,
-                     files={"/frames.txt": tmp_path / "frames.txt", "/rand.txt": tmp_path / "rand.txt"})
+                     files={"/frames.txt": tmp_path / "frames.txt", "/rand.txt": tmp_path / "rand.txt", **files})
     assert res.returncode == 0, res.stderr[-2000:]
     assert not res.lines("MEMERR"), res.lines("MEMERR")
     assert res.lines("STEPS") == [f"STEPS {TICKS} LOCKED 1 BAD 0"]
     got = [ln.split()[1] for ln in res.lines("DRIVE")]
     assert got == [d.hex() for d in tap.drives]
+    sent = [ln.split() for ln in res.lines("MSG") + res.lines("DRIVE")]
+    assert len(sent) == len(tap.sent)
+    assert [ln for ln in res.stdout.splitlines() if ln.startswith(("MSG ", "DRIVE "))] == [
+        ("MSG " if fn == wire.MSG_TX else "DRIVE ") + d.hex() for fn, d in tap.sent]
+    if controller == "radio-chat":
+        assert sum(fn == wire.MSG_TX for fn, _ in tap.sent) > TICKS
+        assert any(cid & 0x780 == wire.MSG_RX for cid, _ in tap.received)
