@@ -138,3 +138,51 @@ def test_plant_drops_a_malformed_radio_frame_in_one_line(caplog):
         assert plant._msgs[0] == []  # nothing queued for the radio
     finally:
         plant.close()
+
+
+def test_the_link_line_says_the_radio_share(chat):
+    from tools.run import link_line
+    plant, got = run_plant(crowd(ticks=10))
+    line = link_line(plant.link_summary(got.wall_s))
+    r = plant.link_summary(got.wall_s)["radio"]
+    assert f"radio frames {r['frames']:,} ({r['messages_sent']:,} messages sent) = +" in line
+    silent, res = run_plant(Scenario(robots=2, ticks=5))
+    assert "radio" not in link_line(silent.link_summary(res.wall_s))
+
+
+class TalkingHrsf(firmware.CONTROLLERS["hrsf-hardcoded"]):
+    """hrsf-hardcoded that also sends one 8-byte message a tick and empties its inbox: the bus budget."""
+
+    NAME = "talking-hrsf"
+
+    def __init__(self, hal, params):
+        super().__init__(hal, params)
+        self.tx = bytearray(MSG_MAX)
+        self.rx = bytearray(MSG_MAX)
+
+    def step(self):
+        super().step()
+        hal = self.hal
+        while hal.recv(self.rx):
+            pass
+        self.tx[0] = hal.ticks() & 255
+        hal.send(self.tx, MSG_MAX)
+
+
+@pytest.mark.slow
+def test_bus_budget_of_one_message_a_robot_a_tick(monkeypatch, capsys):
+    """The README's bus budget: `pytest tests/test_hil_radio.py -k budget -s` prints it."""
+    from tests.test_hil import scenario
+    monkeypatch.setitem(firmware.CONTROLLERS, TalkingHrsf.NAME, TalkingHrsf)
+    sc = scenario(TalkingHrsf.NAME, 0, ticks=400)
+    plant, got = run_plant(sc)
+    assert got.trace_sha256 == Simulation(sc).run(record_every=50).trace_sha256
+    link = plant.link_summary(got.wall_s)
+    r, per = link["radio"], link["bus"]["messages"]
+    tx = per["MSG_TX"]["bits"] / r["other_bits"]
+    with capsys.disabled():
+        print(f"\n{sc.robots} robots, {sc.ticks} ticks: other traffic {r['other_bits'] / sc.robots / sc.ticks:.0f} bits a "
+              f"robot a tick; MSG_TX +{100 * tx:.1f}%, all radio frames +{100 * r['added_load']:.1f}% "
+              f"({r['deliveries'] / r['messages_sent']:.2f} receivers a message); bus load {100 * link['bus']['load']:.1f}%")
+    assert per["MSG_TX"]["frames"] == r["messages_sent"] == sc.robots * sc.ticks
+    assert 0.2 < tx < 0.25 and r["added_load"] > tx  # the relayed deliveries come on top

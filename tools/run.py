@@ -382,10 +382,19 @@ def link_line(link: dict) -> str:
         line += f", {s['cuts']:,} cut(s), {s['reopens']:,} reopen(s); "
         if "flip_p" in s:
             line += f"{s['flipped_out'] + s['flipped_in']:,} byte(s) flipped; "
-        return line + _hil_tail(link)
+        return line + _radio_part(link, False) + _hil_tail(link)
     return (f"bus {link['transport']} ({link['nodes']} nodes): {b['frames']:,} frames, {link['frames_per_wall_s']:,.0f}"
             f" frames/s wall; in simulated time {b['frames_per_s']:,.0f} frames/s = {100 * b['load']:.1f}% of "
-            f"{link['bitrate'] / 1e6:g} Mbit/s; " + _hil_tail(link))
+            f"{link['bitrate'] / 1e6:g} Mbit/s; " + _radio_part(link, True) + _hil_tail(link))
+
+
+def _radio_part(link: dict, bits: bool) -> str:
+    """The radio messages' share of the link (MSG_TX, MSG_FROM, MSG_RX frames); "" when none crossed it."""
+    r = link.get("radio")
+    if not r or not r["frames"]:
+        return ""
+    tail = f" = +{100 * r['added_load']:.1f}% on the other frames' bits" if bits else ""
+    return f"radio frames {r['frames']:,} ({r['messages_sent']:,} messages sent){tail}; "
 
 
 def write_uploaded_tables(out: Path, sc: Scenario, blobs: list[bytes | None]) -> list[Path]:
