@@ -174,6 +174,9 @@ class Bridge:
         self._fail_since: float | None = None
         self._id_drive = wire.can_id(wire.DRIVE, robot_id)
         self.runner = NodeRunner(robot_id, sc.controller, self._transmit)
+        # One robot and no plant to route messages: no radio here yet (a talking controller's
+        # require_radio refuses at boot rather than talking to nobody).
+        self.runner.hal.has_radio = False
         configure_node(self.runner, sc, store)
         self._last_sync = -1
 

@@ -392,6 +392,10 @@ class BusPlant(Simulation):
         n = self.scenario.robots
         v = self._v
         seq = t & 255
+        msgs = self._msgs
+        for k in range(n):
+            if msgs[k]:
+                msgs[k] = []  # messages of an earlier tick whose DRIVE never came: lost with it
         inbound = self._deliveries() if self._due else None
         for k in range(n):
             node = k + 1

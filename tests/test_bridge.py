@@ -523,3 +523,17 @@ def test_a_bridge_that_answered_nothing_times_nothing():
     assert "response mean 0.50 ms, max 0.50 ms; " in one
     dry = BridgeStats(dry_run=True).line()
     assert "none answered (dry run) in 0.0 s; step none timed; " in dry
+
+
+def test_a_bridge_has_no_radio_yet():
+    """lcn bridge routes no messages (one robot, no plant): its HAL says so, and a talking
+    controller's require_radio refuses at boot."""
+    from hal.contract import require_radio
+    from hal.errors import CapabilityError
+    bridge = Bridge(open_can("virtual", f"bridge-{uuid.uuid4().hex}"), scenario(robots=2), 1)
+    try:
+        assert not bridge.runner.hal.has_radio
+        with pytest.raises(CapabilityError):
+            require_radio(bridge.runner.hal, "radio-chat")
+    finally:
+        bridge.transport.close()

@@ -186,3 +186,13 @@ def test_bus_budget_of_one_message_a_robot_a_tick(monkeypatch, capsys):
               f"({r['deliveries'] / r['messages_sent']:.2f} receivers a message); bus load {100 * link['bus']['load']:.1f}%")
     assert per["MSG_TX"]["frames"] == r["messages_sent"] == sc.robots * sc.ticks
     assert 0.2 < tx < 0.25 and r["added_load"] > tx  # the relayed deliveries come on top
+
+
+def test_a_short_radio_frame_decodes_with_the_dbc():
+    import cantools
+    from tools.gen_dbc import OUTPUT
+    db = cantools.database.load_file(str(OUTPUT), frame_id_mask=0x780)
+    got = db.get_message_by_frame_id(wire.can_id(wire.MSG_TX, 3)).decode(b"\x01\x02\x03", allow_truncated=True)
+    assert got == {"d0": 1, "d1": 2, "d2": 3}
+    frm = db.get_message_by_frame_id(wire.can_id(wire.MSG_FROM, 3)).decode(bytes([5, 0x2C, 0x01]))
+    assert frm == {"sender": 5, "dist": 300}
