@@ -19,6 +19,7 @@ allocation in step(). Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
+from firmware.cluster_estimate import ClusterEstimate
 from firmware.geometry import GOOD_FRAC
 from firmware.orbit import Contour
 from firmware.overlap import Overlap
@@ -39,7 +40,10 @@ class HrsfHardcoded:
     STATE_NAMES = ("orbit", "backoff", "stopped")
 
     def __init__(self, hal, params):
-        require_tracker(hal, self.NAME)
+        # params.tracker = 0: the cluster's size from messages only (no arena tracker).
+        self.est = None if params.tracker else ClusterEstimate(hal, params)
+        if self.est is None:
+            require_tracker(hal, self.NAME)
         self.hal = hal
         self.tr = params.tr
         self.v_max = params.v_max_mm_s
@@ -58,7 +62,7 @@ class HrsfHardcoded:
         contour.read()
         ov = self.overlap
         ov.read()
-        n = hal.cluster_size()
+        n = hal.cluster_size() if self.est is None else self.est.step()
         if ov.f_max > GOOD_FRAC:  # ov.too_much() without a call: step() runs every tick
             v = self.backoff.speed(ov.f_max)
             hal.drive(v, contour.turn(v < 0))

@@ -33,6 +33,7 @@ Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
+from firmware.cluster_estimate import ClusterEstimate
 from firmware.geometry import GOOD_FRAC
 from firmware.navigate import QUADRANT_LEDS, Navigator, quadrant_of
 from firmware.overlap import Overlap
@@ -58,7 +59,10 @@ class LrsfHardcoded:
 
     def __init__(self, hal, params):
         require_pose(hal, self.NAME)
-        require_tracker(hal, self.NAME)
+        # params.tracker = 0: the cluster's size from messages only (no arena tracker).
+        self.est = None if params.tracker else ClusterEstimate(hal, params)
+        if self.est is None:
+            require_tracker(hal, self.NAME)
         self.hal = hal
         self.tr = params.tr
         self.v_max = params.v_max_mm_s
@@ -88,7 +92,7 @@ class LrsfHardcoded:
         q = quadrant_of(self.floor[0])
         ov = self.overlap
         ov.read()
-        n = hal.cluster_size()
+        n = hal.cluster_size() if self.est is None else self.est.step()
         if self.leave > 0:
             self.leave -= 1
 

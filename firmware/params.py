@@ -26,13 +26,14 @@ class Params:
         "target_tol_mm": (1, 10000),
         "speed_up_mm_s": (0, 1000),
         "coverage_estimate": (0, 1),
+        "tracker": (0, 1),
     }
 
     #: Every field, in a fixed order: a recording (hal.replay) stores the values in this order.
     FIELDS = ("tr", "r_c_mm", "v_max_mm_s", "w_max_mrad_s", "v_unit_mm_s", "gentle_turn_permille",
               "backoff_window_ticks", "wait_ticks", "leave_ticks", "target_tol_mm", "speed_up_mm_s",
               "coverage_estimate", "alpha_256", "gamma_256", "eps16", "decision_ticks", "save_ticks",
-              "learn", "greedy", "arena_w_mm", "arena_h_mm", "tau_floor")
+              "learn", "greedy", "arena_w_mm", "arena_h_mm", "tau_floor", "tracker")
 
     def __init__(self):
         #: TR, robots in the swarm.
@@ -79,3 +80,6 @@ class Params:
         #: HRSF: the lowest contour a robot may follow (0..1023); the host sets it to the
         #: highest field reading within r_c of a wall, so that orbits keep r_c from walls.
         self.tau_floor = 0
+        #: Hard-coded controllers: 1 = cluster_size() from the arena tracker; 0 = estimate it
+        #: from messages only (firmware.cluster_estimate; needs a radio, never asks the tracker).
+        self.tracker = 1

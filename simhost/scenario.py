@@ -232,7 +232,8 @@ class Scenario:
                      "height_mm": ob.height_mm, "angle_deg": ob.angle_deg}
                 )
         defaults = Params()
-        params = {name: getattr(defaults, name) for name in Params.TUNABLE}
+        # tracker only when set (as [radio]): scenarios that do not set it keep their text and SHA-256
+        params = {name: getattr(defaults, name) for name in Params.TUNABLE if name != "tracker"}
         params.update(dict(self.params))
         radio = {"loss": self.radio_loss, "latency_ticks": self.radio_latency_ticks}
         return {

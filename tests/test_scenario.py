@@ -95,7 +95,8 @@ def test_defaults_are_the_papers_setup():
     assert sc.field_sampling == "bilinear"
     d = sc.to_dict()
     assert d["field"]["kind"] == "cone"
-    assert d["params"] == {name: getattr(Params(), name) for name in Params.TUNABLE}
+    # tracker only when set (so that older scenarios keep their text and SHA-256)
+    assert d["params"] == {name: getattr(Params(), name) for name in Params.TUNABLE if name != "tracker"}
 
 
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))

@@ -68,6 +68,10 @@ TRAIN_SEED = 1000
 #: lcn experiment: the ticks of the snapshot strips.
 SNAPSHOTS = "0,1000,3000,10000"
 
+#: python -m tools.estimate_table: seeds 0..N-1 and ticks per trial (the paper's set-up).
+ESTIMATE_SEEDS = 10
+ESTIMATE_TICKS = 10_000
+
 #: The options of each link, by destination, with their defaults (what `given` falls back to
 #: when a namespace was not made by a `Parser`).
 CAN_OPTIONS = {"can_interface": CAN_INTERFACE, "can_channel": None, "can_bitrate": CAN_BITRATE, "can_option": []}

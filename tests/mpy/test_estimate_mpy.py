@@ -1,0 +1,36 @@
+"""The tracker-free hard-coded controllers (params tracker = 0, firmware.cluster_estimate) under
+real MicroPython: a recording with lossy messages replays robot by robot with every step()
+heap-locked, and every send(), drive() and led() equals CPython's."""
+
+from __future__ import annotations
+
+import pytest
+
+from simhost.scenario import Scenario
+from simhost.sim import Simulation
+from tools.mprun import REPLAY_MAIN, run_script
+
+pytestmark = pytest.mark.mpy
+
+
+def parse(line: str) -> dict[str, str]:
+    return dict(kv.split("=", 1) for kv in line.split()[1:] if "=" in kv)
+
+
+@pytest.mark.parametrize("name", ["hrsf-hardcoded", "lrsf-hardcoded"])
+def test_the_tracker_free_variant_replays_under_micropython_without_allocating(name, tmp_path):
+    sc = Scenario(controller=name, ticks=400, seed=3, radio_loss=0.1, params=(("tracker", 0),))
+    sim = Simulation(sc, record_io=True)
+    radio = sim.run(record_every=100).summary()["radio"]
+    assert radio["delivered"] > 1000 and radio["lost"] > 0
+    assert sum(c.est.turnovers for c in sim.controllers) > sc.robots * (sc.ticks // sim.controllers[0].est.w - 1)
+    path = sim.save_recording(tmp_path / "est.lcnr")
+    code = REPLAY_MAIN.read_text() + "\nmain('/rec.lcnr', None)\n"
+    res = run_script(code, files={"/rec.lcnr": path})
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert not res.lines("MEMERR") and not res.lines("ERROR"), (res.lines("MEMERR") + res.lines("ERROR"))[:3]
+    results = [parse(ln) for ln in res.lines("RESULT")]
+    assert len(results) == sc.robots
+    for r in results:
+        assert r["mismatch"] == "0" and r["done"] == "1" and int(r["ticks"]) == sc.ticks, r
+        assert int(r["calls"]) >= 3 * sc.ticks  # drive(), led() and send() every tick
