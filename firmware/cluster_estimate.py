@@ -38,10 +38,19 @@ Integers only, no allocation in step(): the buffers are made at boot. Imports on
 
 from hal.compat import const
 from hal.contract import MSG_MAX, require_radio
+from hal.errors import CapabilityError
 
 #: Robots a membership bitset holds: 7 bytes of one 8-byte message (the first is the epoch).
 MAX_ROBOTS = const(56)
 _SET_BYTES = const(7)
+
+
+def refuse_tracker_free(params, who):
+    """At boot: raise CapabilityError when params ask a controller with no tracker-free variant
+    (the learners, whose reward needs the tracker's coverage too) to do without the tracker."""
+    if not params.tracker:
+        raise CapabilityError(who + " has no tracker-free variant yet: drop [params] tracker = 0 "
+                              "(only hrsf-hardcoded and lrsf-hardcoded have one)")
 
 
 def popcount8(b):

@@ -18,6 +18,7 @@ and tolerates small ones; ARCHITECTURE.md's prototype ended bunched, overlaps 0.
 Integers only, no allocation in step(). Imports only array, hal and firmware.
 """
 
+from firmware.cluster_estimate import refuse_tracker_free
 from firmware.learner import Learner
 from firmware.orbit import Contour
 from firmware.overlap import Overlap
@@ -54,6 +55,7 @@ class HrsfRl:
     LEDS = (LED_RED, LED_PURPLE, LED_YELLOW)
 
     def __init__(self, hal, params):
+        refuse_tracker_free(params, self.NAME)
         require_tracker(hal, self.NAME)
         self.hal = hal
         self.tr = params.tr

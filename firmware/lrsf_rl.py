@@ -17,6 +17,7 @@ Integers only, no allocation in step(). Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
+from firmware.cluster_estimate import refuse_tracker_free
 from firmware.geometry import GOOD_FRAC
 from firmware.learner import Learner
 from firmware.navigate import QUADRANT_LEDS, Navigator, quadrant_of
@@ -58,6 +59,7 @@ class LrsfRl:
 
     def __init__(self, hal, params):
         require_pose(hal, self.NAME)
+        refuse_tracker_free(params, self.NAME)
         require_tracker(hal, self.NAME)
         self.hal = hal
         self.tr = params.tr
