@@ -186,6 +186,65 @@ def test_hrsf_stops_in_yellow_when_whole_and_good():
 Q_READING = {1: 128, 2: 384, 3: 639, 4: 895}  # the quadrant field's ADC readings
 
 
+def test_hrsf_no_detour_before_the_orbit_or_out_by_a_wall():
+    ctrl, hal = hrsf()
+    hal.floor_values = [450, 400, 500]  # still descending: lowest 450 > tau_floor 400
+    hal.obstacle_bits = OBSTACLE_RIGHT
+    ctrl.step()
+    assert ctrl.state == 0 and ctrl.detours == 0
+    hal.floor_values = [380, 300, 400]  # on the orbit's floor, but 20 below it: a wall's reading
+    ctrl.step()
+    assert ctrl.state == 0 and ctrl.detours == 0
+    hal.floor_values = [390, 300, 400]
+    hal.neighbor_dists = [100]  # a contact while overlapping: a robot, the back-off runs
+    ctrl.step()
+    assert ctrl.state == 1 and ctrl.detours == 0
+
+
+@pytest.mark.parametrize("bits,away,back", [(OBSTACLE_LEFT, W_MAX, -GENTLE), (OBSTACLE_RIGHT, -W_MAX, GENTLE),
+                                            (OBSTACLE_LEFT | OBSTACLE_RIGHT, W_MAX, -GENTLE)])
+def test_hrsf_detours_round_an_obstacle_then_resumes_the_orbit(bits, away, back):
+    ctrl, hal = hrsf()
+    hal.floor_values = [400, 300, 450]  # on my orbit, C >= A >= B
+    hal.cluster = 2
+    ctrl.step()
+    assert ctrl.state == 0
+    hal.obstacle_bits = bits  # no overlap: an obstacle
+    ctrl.step()
+    assert ctrl.state == 3 and ctrl.detours == 1 and hal.last_drive == (45, away) and hal.last_led == LED_RED
+    hal.obstacle_bits = 0
+    hal.floor_values = [500, 300, 550]  # went round it on the light's side: A well above tau
+    for _ in range(40):  # clear: gently back towards the obstacle's side, past the quiet ticks
+        ctrl.step()
+        assert ctrl.state == 3 and hal.last_drive == (45, back)
+    hal.obstacle_bits = OBSTACLE_RIGHT if bits == OBSTACLE_LEFT else OBSTACLE_LEFT
+    ctrl.step()  # a contact on the other side: hard away from it, same detour
+    assert ctrl.detours == 1 and abs(hal.last_drive[1]) == W_MAX
+    hal.obstacle_bits = 0
+    hal.floor_values = [410, 300, 450]  # back near tau: the detour ends after the quiet ticks
+    for _ in range(29):
+        ctrl.step()
+        assert ctrl.state == 3
+    ctrl.step()
+    assert ctrl.side == 0 and hal.last_drive == (45, -GENTLE)  # the orbit's turn again (A >= tau)
+    ctrl.step()
+    assert ctrl.state == 0 and ctrl.detours == 1
+
+
+def test_hrsf_detour_gives_up_after_its_longest():
+    ctrl, hal = hrsf()
+    hal.floor_values = [400, 300, 450]
+    hal.obstacle_bits = OBSTACLE_LEFT
+    ctrl.step()
+    hal.obstacle_bits = 0
+    hal.floor_values = [600, 300, 650]  # never back near tau
+    for _ in range(298):
+        ctrl.step()
+    assert ctrl.side == OBSTACLE_LEFT
+    ctrl.step()
+    assert ctrl.side == 0 and ctrl.detours == 1
+
+
 def lrsf(**kw) -> tuple[LrsfHardcoded, ScriptedHal]:
     hal = ScriptedHal()
     return LrsfHardcoded(hal, params(**kw)), hal

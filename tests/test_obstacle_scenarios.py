@@ -126,3 +126,15 @@ def test_lrsf_gets_round_the_walls_between_quadrants() -> None:
     final = sim.run(record_every=100).summary()["final"]
     assert sum(c.sidesteps for c in sim.controllers) > 0  # the rule fired
     assert final["clusters"] == 1 and final["max_overlap"] <= GOOD_OVERLAP, final
+
+
+@pytest.mark.slow
+def test_hrsf_detours_round_the_obstacles_on_its_orbit() -> None:
+    """Seed 0 of measured-on-orbit (issue 15's layout) ended in 5 clusters before the detour rule
+    (robots pushing against the obstacles on the orbit); now it ends as one cluster with good
+    overlaps."""
+    sc = load_scenario(FOLDER / "measured-on-orbit.toml").with_overrides(controller="hrsf-hardcoded", seed=0)
+    sim = Simulation(sc)
+    final = sim.run(record_every=100).summary()["final"]
+    assert sum(c.detours for c in sim.controllers) > 0  # the rule fired
+    assert final["clusters"] == 1 and final["max_overlap"] <= GOOD_OVERLAP, final

@@ -228,3 +228,26 @@ def test_lrsf_sidestepping_obstacles_replays_under_micropython_without_allocatin
     for r in results:
         assert r["mismatch"] == "0", f"robot {r['robot']} diverged at tick {r['tick']}, call {r['call']}"
         assert r["done"] == "1" and int(r["ticks"]) == TICKS
+
+
+@pytest.mark.slow
+def test_hrsf_detouring_round_obstacles_replays_under_micropython_without_allocating(tmp_path, mpy_build):
+    """The obstacle detour of hrsf-hardcoded (it never fires in the obstacle-free recordings
+    above) on issue 15's measured layout: same calls as CPython, heap locked."""
+    from simhost.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "obstacles" / "measured-on-orbit.toml").with_overrides(
+        controller="hrsf-hardcoded", ticks=TICKS, robots=ROBOTS, seed=0)
+    sim = Simulation(sc, record_io=True)
+    sim.run(record_every=100)
+    assert sum(c.detours for c in sim.controllers) > 0  # the path under test ran
+    path = sim.save_recording(tmp_path / "detour.lcnr")
+    modules, _ = mpy_build
+    res = run_script(REPLAY + "\nmain('/rec.lcnr', None)\n", files={"/rec.lcnr": path}, modules=modules)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert not res.lines("ERROR"), res.lines("ERROR")[:3]
+    results = [parse(ln) for ln in res.lines("RESULT")]
+    assert len(results) == ROBOTS
+    for r in results:
+        assert r["mismatch"] == "0", f"robot {r['robot']} diverged at tick {r['tick']}, call {r['call']}"
+        assert r["done"] == "1" and int(r["ticks"]) == TICKS
