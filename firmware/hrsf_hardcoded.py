@@ -80,7 +80,8 @@ class HrsfHardcoded:
 
     def nbytes(self):
         """Bytes of state this controller keeps between ticks (buffers and counters)."""
-        return self.contour.nbytes() + self.overlap.nbytes() + self.backoff.nbytes() + 8 * 4
+        return self.contour.nbytes() + self.overlap.nbytes() + self.backoff.nbytes() + 8 * 4 + (
+            0 if self.est is None else self.est.nbytes())
 
     def step(self):
         hal = self.hal

@@ -84,7 +84,8 @@ class LrsfHardcoded:
 
     def nbytes(self):
         """Bytes of state this controller keeps between ticks (buffers and counters)."""
-        return 6 + self.overlap.nbytes() + self.backoff.nbytes() + self.nav.nbytes() + 11 * 4
+        return 6 + self.overlap.nbytes() + self.backoff.nbytes() + self.nav.nbytes() + 11 * 4 + (
+            0 if self.est is None else self.est.nbytes())
 
     def step(self):
         hal = self.hal

@@ -195,3 +195,12 @@ def test_a_learner_refuses_tracker_0_in_one_line(name):
     sc = Scenario(controller=name, ticks=10, seed=0, params=(("tracker", 0),))
     with pytest.raises(CapabilityError, match="no tracker-free variant yet: drop \\[params\\] tracker = 0"):
         Simulation(sc)
+
+
+@pytest.mark.parametrize("name", ["hrsf-hardcoded", "lrsf-hardcoded"])
+def test_the_tracker_free_variant_counts_the_estimators_state(name):
+    """nbytes() (lcn run --verbose, lcn export's RAM figure) includes the estimator's buffers."""
+    with_tracker = Simulation(Scenario(controller=name, ticks=1, seed=1)).controllers[0]
+    without = Simulation(Scenario(controller=name, ticks=1, seed=1, params=(("tracker", 0),))).controllers[0]
+    assert without.est is not None and with_tracker.est is None
+    assert without.nbytes() == with_tracker.nbytes() + without.est.nbytes()
