@@ -208,40 +208,22 @@ def test_lcn_replay_runs_a_recording_under_micropython(recordings, capsys):
 
 
 @pytest.mark.slow
-def test_lrsf_sidestepping_obstacles_replays_under_micropython_without_allocating(tmp_path, mpy_build):
-    """The obstacle sidestep of lrsf-hardcoded (it never fires in the obstacle-free recordings
-    above) on the walls-between-quadrants layout: same calls as CPython, heap locked."""
+@pytest.mark.parametrize("layout, controller, seed, counter", [
+    ("walls-off-orbit", "lrsf-hardcoded", 3, "sidesteps"),  # LRSF's sidestep round an obstacle
+    ("measured-on-orbit", "hrsf-hardcoded", 0, "detours"),  # HRSF's detour (issue 15's measured layout)
+])
+def test_obstacle_paths_replay_under_micropython_without_allocating(tmp_path, mpy_build, layout, controller, seed,
+                                                                    counter):
+    """The obstacle paths of the hard-coded controllers (they never fire in the obstacle-free
+    recordings above), on a layout where they do: same calls as CPython, heap locked."""
     from simhost.scenario import load_scenario
 
-    sc = load_scenario(ROOT / "scenarios" / "obstacles" / "walls-off-orbit.toml").with_overrides(
-        controller="lrsf-hardcoded", ticks=TICKS, robots=ROBOTS, seed=3)
+    sc = load_scenario(ROOT / "scenarios" / "obstacles" / f"{layout}.toml").with_overrides(
+        controller=controller, ticks=TICKS, robots=ROBOTS, seed=seed)
     sim = Simulation(sc, record_io=True)
     sim.run(record_every=100)
-    assert sum(c.sidesteps for c in sim.controllers) > 0  # the path under test ran
-    path = sim.save_recording(tmp_path / "walls.lcnr")
-    modules, _ = mpy_build
-    res = run_script(REPLAY + "\nmain('/rec.lcnr', None)\n", files={"/rec.lcnr": path}, modules=modules)
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert not res.lines("ERROR"), res.lines("ERROR")[:3]
-    results = [parse(ln) for ln in res.lines("RESULT")]
-    assert len(results) == ROBOTS
-    for r in results:
-        assert r["mismatch"] == "0", f"robot {r['robot']} diverged at tick {r['tick']}, call {r['call']}"
-        assert r["done"] == "1" and int(r["ticks"]) == TICKS
-
-
-@pytest.mark.slow
-def test_hrsf_detouring_round_obstacles_replays_under_micropython_without_allocating(tmp_path, mpy_build):
-    """The obstacle detour of hrsf-hardcoded (it never fires in the obstacle-free recordings
-    above) on issue 15's measured layout: same calls as CPython, heap locked."""
-    from simhost.scenario import load_scenario
-
-    sc = load_scenario(ROOT / "scenarios" / "obstacles" / "measured-on-orbit.toml").with_overrides(
-        controller="hrsf-hardcoded", ticks=TICKS, robots=ROBOTS, seed=0)
-    sim = Simulation(sc, record_io=True)
-    sim.run(record_every=100)
-    assert sum(c.detours for c in sim.controllers) > 0  # the path under test ran
-    path = sim.save_recording(tmp_path / "detour.lcnr")
+    assert sum(getattr(c, counter) for c in sim.controllers) > 0  # the path under test ran
+    path = sim.save_recording(tmp_path / f"{layout}.lcnr")
     modules, _ = mpy_build
     res = run_script(REPLAY + "\nmain('/rec.lcnr', None)\n", files={"/rec.lcnr": path}, modules=modules)
     assert res.returncode == 0, res.stderr[-2000:]
