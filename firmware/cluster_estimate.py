@@ -5,11 +5,12 @@ is exactly the radio's range (hal.contract: `send`), so a flood over the radio r
 tracker's cluster and nothing else.
 
 Algorithm (epoch-reset membership flood, one 8-byte message per tick):
-- Each robot keeps two membership bitsets of MAX_ROBOTS bits (7 bytes each, made at boot):
-  `cur`, the robots heard (directly or transitively) in the current epoch, and `prev`, those of
-  the last completed epoch. Its estimate is popcount(prev | cur).
-- Every tick it reads its inbox, then broadcasts [epoch, cur] (1 + 7 bytes) and ORs its own
-  bit into cur. A message of my epoch: cur |= its set. Of the epoch before mine: prev |= its
+- Each robot keeps two membership bitsets of TR bits (ceil(TR / 8) bytes each, at most 7 for
+  MAX_ROBOTS = 56; made at boot): `cur`, the robots heard (directly or transitively) in the
+  current epoch, and `prev`, those of the last completed epoch. Its estimate is popcount(prev | cur).
+- Every tick it reads its inbox, then broadcasts [epoch, cur] (1 + ceil(TR / 8) bytes: 2 for
+  TR = 8, so the message costs a CAN frame of 2 data bytes, not 8) and ORs its own bit into cur.
+  A message of another length is not a membership message of this swarm and is skipped. A message of my epoch: cur |= its set. Of the epoch before mine: prev |= its
   set (a neighbour that has not turned over yet). Of a newer epoch (mod-256 difference 1..127,
   or 128 and a lower sender id, so that two robots can never both call the other older): I
   turn over to it (prev = cur when it is my next epoch, else empty; cur = me | its set).
@@ -42,7 +43,6 @@ from hal.errors import CapabilityError
 
 #: Robots a membership bitset holds: 7 bytes of one 8-byte message (the first is the epoch).
 MAX_ROBOTS = const(56)
-_SET_BYTES = const(7)
 
 
 def refuse_tracker_free(params, who):
@@ -76,8 +76,11 @@ class ClusterEstimate:
         self.me_bit = 1 << (me & 7)
         self.me = me
         self.w = epoch_ticks if epoch_ticks > 0 else max(16, 4 * (params.tr - 1))
-        self.cur = bytearray(_SET_BYTES)
-        self.prev = bytearray(_SET_BYTES)
+        #: Bytes of a bitset (TR bits); a message is the epoch and one bitset.
+        self.set_bytes = (params.tr + 7) >> 3
+        self.msg_len = 1 + self.set_bytes
+        self.cur = bytearray(self.set_bytes)
+        self.prev = bytearray(self.set_bytes)
         self.tx = bytearray(MSG_MAX)
         self.rx = bytearray(MSG_MAX)
         self.epoch = 0
@@ -88,13 +91,13 @@ class ClusterEstimate:
 
     def nbytes(self):
         """Bytes of state kept between ticks (buffers and counters)."""
-        return 2 * _SET_BYTES + 2 * MSG_MAX + 7 * 4
+        return 2 * self.set_bytes + 2 * MSG_MAX + 9 * 4
 
     def _turn_over(self, epoch, keep):
         """Begin `epoch`: prev = cur when `keep` (it follows mine), else empty; cur = me."""
         cur = self.cur
         prev = self.prev
-        for i in range(_SET_BYTES):
+        for i in range(self.set_bytes):
             prev[i] = cur[i] if keep else 0
             cur[i] = 0
         cur[self.me_byte] = self.me_bit
@@ -113,8 +116,8 @@ class ClusterEstimate:
             k = hal.recv(rx)
             if k == 0:
                 break
-            if k != MSG_MAX:
-                continue  # not a membership message (another firmware's): skip it
+            if k != self.msg_len:
+                continue  # not a membership message of this swarm (another firmware's, another TR)
             d = (rx[0] - self.epoch) & 255
             if d == 0:
                 dst = self.cur
@@ -125,16 +128,16 @@ class ClusterEstimate:
                 dst = self.cur
             else:
                 continue  # older than my last epoch: nothing it says is still known
-            for i in range(_SET_BYTES):
+            for i in range(self.set_bytes):
                 dst[i] |= rx[1 + i]
         cur = self.cur
         prev = self.prev
         tx = self.tx
         tx[0] = self.epoch
         n = 0
-        for i in range(_SET_BYTES):
+        for i in range(self.set_bytes):
             tx[1 + i] = cur[i]
             n += popcount8(cur[i] | prev[i])
-        hal.send(tx, MSG_MAX)
+        hal.send(tx, self.msg_len)
         self.n = n
         return n

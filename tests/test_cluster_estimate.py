@@ -55,7 +55,7 @@ class NetHal:
         return self.me
 
     def send(self, buf, n):
-        assert n == MSG_MAX
+        assert n == 1 + (self.net.n + 7) // 8  # the epoch and a bitset of TR bits, no more
         self.net.outbox.append((self.me, bytes(buf[:n])))
         return 1
 
@@ -146,6 +146,26 @@ def test_far_apart_epochs_still_merge():
     for _ in range(4):
         net.tick(robots)
     assert robots[0].epoch == robots[1].epoch and [r.n for r in robots] == [2, 2]
+
+
+@pytest.mark.parametrize("tr, length", [(1, 2), (8, 2), (9, 3), (40, 6), (MAX_ROBOTS, MSG_MAX)])
+def test_a_message_is_the_epoch_and_tr_bits(tr, length):
+    net = Net(tr, [])
+    params = Params()
+    params.tr = tr
+    est = ClusterEstimate(NetHal(net, tr - 1), params)
+    est.step()
+    (sender, msg), = net.outbox
+    assert (sender, len(msg)) == (tr - 1, length)
+    assert msg[-1] == 1 << ((tr - 1) & 7)  # my own bit, in the last byte
+
+
+def test_a_message_of_another_length_is_not_counted():
+    net, robots = chain(2)
+    net.tick(robots)
+    net.inbox[0].append((1, bytes([robots[0].epoch, 0xFF, 0xFF])))  # 3 bytes: not this swarm's (TR = 2)
+    net.tick(robots)
+    assert [r.n for r in robots] == [2, 2]
 
 
 def test_boot_refuses_a_swarm_too_big_for_one_message():
