@@ -61,6 +61,14 @@ def refused(tmp_path: Path, capsys, text: str) -> str:
      ["row 'hrsf-rl learning_rate=5.0'", "'learning.learning_rate' must be", "5.0"]),
     ('[[rows]]\ncontroller = "hrsf-hardcoded"\nqtable = "x.qt"\n', ["'rows[0].qtable' needs a learning controller"]),
     ("trials = 2\n", ["no [[rows]]"]),
+    (ROW + "[rows.params]\ntrackr = 0\n", ["unknown key 'rows[0].params.trackr'", "allowed here:", "tracker"]),
+    (ROW + "[rows.params]\ntracker = true\n", ["'rows[0].params.tracker' must be an integer", "True"]),
+    (ROW + "[rows.params]\ntracker = 2\n", ["row 'lrsf-hardcoded'", "'params.tracker' must be 0..1", "got 2"]),
+    (ROW + "[rows.radio]\nloss = 1.5\n", ["row 'lrsf-hardcoded'", "'radio.loss' must be", "1.5"]),
+    (ROW + '[rows.radio]\nloss = "a"\n', ["'rows[0].radio.loss' must be a number", "'a'"]),
+    (ROW + "[rows.radio]\nlatency = 1\n", ["unknown key 'rows[0].radio.latency'", "latency_ticks"]),
+    (ROW + "[rows.vary]\ntracker = [0, 0.5]\n", ["'rows[0].vary.tracker' must hold integers", "0.5"]),
+    (ROW + "[rows.vary]\nradio_loss = [0.1, -0.1]\n", ["row 'lrsf-hardcoded radio_loss=-0.1'", "'radio.loss'"]),
 ])
 def test_bad_experiment_files_are_one_line_errors(tmp_path, capsys, text, words):
     line = refused(tmp_path, capsys, text)
@@ -123,6 +131,26 @@ def test_a_refused_q_table_fails_the_row_and_nothing_runs(tmp_path, capsys, cont
     assert "row 'lrsf-rl trained': " in line and "nothing was run" in line
     for w in words:
         assert w in line
+
+
+def test_a_rows_params_and_radio_go_over_the_base_scenarios(tmp_path):
+    (tmp_path / "base.toml").write_text("[params]\nwait_ticks = 600\ntracker = 1\n[radio]\nlatency_ticks = 2\n")
+    spec = tmp_path / "e.toml"
+    spec.write_text('scenario = "base.toml"\n' + ROW
+                    + '[[rows]]\nlabel = "messages"\ncontroller = "lrsf-hardcoded"\n[rows.params]\ntracker = 0\n'
+                    '[rows.radio]\nlatency_ticks = 0\n[rows.vary]\nradio_loss = [0.0, 0.3]\n')
+    exp = experiment.load_experiment(spec)
+    assert [r.label for r in exp.rows] == ["lrsf-hardcoded", "messages radio_loss=0.0", "messages radio_loss=0.3"]
+    plain, *talk = (exp.scenario(r, 0) for r in exp.rows)
+    assert dict(plain.params) == {"wait_ticks": 600, "tracker": 1} and plain.radio_latency_ticks == 2
+    for sc, loss in zip(talk, (0.0, 0.3)):
+        # the row's tracker replaces the base's; the base's other params stay
+        assert dict(sc.params) == {"wait_ticks": 600, "tracker": 0}
+        assert (sc.radio_loss, sc.radio_latency_ticks) == (loss, 0)
+        assert sc.firmware_params(0).tracker == 0
+    # a trial's key covers them: the three rows' trials can never be mistaken for each other
+    keys = {experiment.trial_key(exp.scenario(r, 0), None, 10)["scenario_sha256"] for r in exp.rows}
+    assert len(keys) == 3
 
 
 # -- one experiment per --out ------------------------------------------------------------------

@@ -55,6 +55,15 @@ def test_at_least_five_layouts_each_with_an_experiment() -> None:
         assert {r.controller for r in exp.rows} == {"hrsf-hardcoded", "lrsf-hardcoded"}
         assert exp.trials == 10 and exp.ticks == 10_000
         assert exp.base.obstacles == load_scenario(p).obstacles, f"{p.name}: its experiment runs another layout"
+    for p in [*LAYOUTS, FOLDER / "no-obstacles.toml"]:
+        exp = load_experiment(FOLDER / "experiments" / p.name)
+        got = set()
+        for r in exp.rows:
+            sc = exp.scenario(r, 0)
+            got.add((r.controller, dict(sc.params).get("tracker", 1), sc.radio_loss))
+        # issue 15's grid: each controller with the tracker, and from messages only at 0, 10% and 30% loss
+        assert got == {(c, t, loss) for c in ("hrsf-hardcoded", "lrsf-hardcoded")
+                       for t, loss in ((1, 0.0), (0, 0.0), (0, 0.1), (0, 0.3))}, p.name
 
 
 @pytest.mark.parametrize("path", LAYOUTS, ids=IDS)
@@ -107,14 +116,37 @@ def test_obstacle_table_needs_both_one_cluster_and_good_overlaps(tmp_path: Path)
     _trial(row / "trial-2", 2, 0.0, None)
     (row / "trial-3").mkdir()  # half-written: no summary.json
     (tmp_path / "layout-a" / "figures").mkdir()
+    other = tmp_path / "layout-b" / "lrsf-hardcoded"
+    _trial(other / "trial-0", 1, 0.0, 100)
     lines = obstacle_table.table(tmp_path)
-    assert lines[2:] == ["| layout-a | hrsf-hardcoded | 1/3 | 2/3 | 4,000 (3,000..5,000) |"]
+    assert lines[0] == "| layout | hrsf-hardcoded | lrsf-hardcoded |"
+    # 1 of 3 is good (one cluster AND overlaps <= 2%); the two stable ones' mean; a row a layout lacks is "-"
+    assert lines[2:] == ["| layout-a | 1/3 · 4,000 | - |", "| layout-b | - | 1/1 · 100 |"]
+    png = obstacle_table.figure(tmp_path, tmp_path / "bars.png")
+    assert png.stat().st_size > 1000
+
+
+def test_outcome_bars_are_the_fractions_of_good_trials() -> None:
+    from tools.figures import outcome_bars
+
+    good = np.array([[9.0, 0.0], [3.0, 2.0]])
+    trials = np.array([[10.0, 0.0], [10.0, 4.0]])
+    fig = outcome_bars("t", ["a", "b"], ["r1", "r2"], good, trials, {"target": 0.9})
+    ax = fig.axes[0]
+    heights = sorted(round(p.get_height(), 3) for p in ax.patches)
+    assert heights == [0.3, 0.5, 0.9]  # no bar where a row has no trial
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["a", "b"]
+    assert [ln.get_ydata()[0] for ln in ax.get_lines()] == [0.9]
 
 
 def test_obstacle_table_refuses_a_missing_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert obstacle_table.main([str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "is not a folder" in err
+    (tmp_path / "layout-a" / "row" / "trial-0").mkdir(parents=True)  # half-written only
+    assert obstacle_table.main([str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds no complete trial" in err
 
 
 @pytest.mark.slow

@@ -69,6 +69,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware import CONTROLLERS
+from firmware.params import Params
 from hal.errors import LcnError
 from simhost.qtfile import QTableError, read_qt
 from simhost.scenario import Scenario, ScenarioError, _check_keys, load_scenario, tomllib
@@ -78,12 +79,16 @@ from tools.progress import ProgressBar
 from tools.run import write_outputs
 
 ROOT = Path(__file__).resolve().parents[1]
-#: The keys a row may vary, with the type each value must have.
+#: A row's [rows.radio] keys and the scenario fields they set (as the scenario's own [radio] table).
+RADIO_FIELDS: dict[str, str] = {"loss": "radio_loss", "latency_ticks": "radio_latency_ticks"}
+#: The keys a row may vary, with the type each value must have: scenario fields, the radio's, and
+#: the controllers' integer [params] (firmware.params.Params.TUNABLE, e.g. tracker = [1, 0]).
 VARY_TYPES: dict[str, type] = {"learning_rate": float, "discount": float, "epsilon": float, "decision_ticks": int,
-                               "coverage_radius_mm": int, "robots": int}
+                               "coverage_radius_mm": int, "robots": int, "radio_loss": float,
+                               "radio_latency_ticks": int, **{name: int for name in Params.TUNABLE}}
 VARYING = tuple(VARY_TYPES)
 _ROW_KEYS: dict[str, type] = {"label": str, "controller": str, "qtable": str, "frozen": bool, "greedy": bool,
-                              "vary": dict}
+                              "params": dict, "radio": dict, "vary": dict}
 _TOP_KEYS: dict[str, type] = {"name": str, "trials": int, "ticks": int, "scenario": str, "record_every": int,
                               "first_seed": int, "rows": list}
 #: Bounds that keep a grid's job list in memory (every job is planned before the first runs).
@@ -159,7 +164,14 @@ class Experiment:
         check_rows(self.rows)
 
     def scenario(self, row: Row, seed: int) -> Scenario:
-        return self.base.with_overrides(controller=row.controller, ticks=self.ticks, seed=seed, **dict(row.overrides))
+        # A row's [params] values (fixed or varied) go over the base scenario's [params], name by name.
+        over = dict(row.overrides)
+        params = dict(self.base.params)
+        for name in Params.TUNABLE:
+            if name in over:
+                params[name] = over.pop(name)
+        return self.base.with_overrides(controller=row.controller, ticks=self.ticks, seed=seed,
+                                        params=tuple(sorted(params.items())), **over)
 
     def seeds(self) -> range:
         return range(self.first_seed, self.first_seed + self.trials)
@@ -209,6 +221,22 @@ def _vary_value(value: Any, want: type, where: str) -> Any:
     return value
 
 
+def _table_overrides(r: dict[str, Any], k: int, where: str) -> list[tuple[str, Any]]:
+    """A row's [rows.params] and [rows.radio] tables as (key, value) overrides, type-checked here
+    (their ranges are the scenario's, checked when the row's scenario is built)."""
+    out: list[tuple[str, Any]] = []
+    params = r.get("params", {})
+    _check_keys(params, {name: int for name in Params.TUNABLE}, f"rows[{k}].params.", where)
+    for name, value in params.items():
+        out.append((name, _vary_value(value, int, f"{where}: 'rows[{k}].params.{name}'")))
+    radio = r.get("radio", {})
+    _check_keys(radio, {key: VARY_TYPES[f] for key, f in RADIO_FIELDS.items()}, f"rows[{k}].radio.", where)
+    for key, value in radio.items():
+        f = RADIO_FIELDS[key]
+        out.append((f, _vary_value(value, VARY_TYPES[f], f"{where}: 'rows[{k}].radio.{key}'")))
+    return out
+
+
 def load_experiment(path: Path) -> Experiment:
     where = str(path)
     if not path.is_file():
@@ -239,6 +267,7 @@ def load_experiment(path: Path) -> Experiment:
         if qt and not Path(qt).is_absolute():
             qt = str((path.parent / qt).resolve())
         fixed: list[tuple[str, Any]] = [(key, r[key]) for key in ("frozen", "greedy") if key in r]
+        fixed += _table_overrides(r, k, where)
         vary = r.get("vary", {})
         grid: list[tuple[str, list[Any]]] = []
         size = 1

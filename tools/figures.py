@@ -12,6 +12,9 @@ the end they name. Every trial's series is first smoothed by a centred moving av
 SMOOTH_FRACTION of the run (`smoothing`), so that an RL row's mean, which jumps by a cluster every
 few ticks, stays readable; the figure's subtitle says so. The report's final values are not smoothed.
 
+`outcome_bars` builds a grouped bar chart of how many trials met a goal, per group (an obstacle
+layout) and row (a controller and its options), with target lines: the obstacle table's figure.
+
 `snapshots` builds a strip of one trial at the asked ticks: each panel shows the recorded frame
 nearest the tick asked and says which tick it is (and the tick asked, when no frame was recorded
 there), with the field's colour bar and the LED legend of the row's controller.
@@ -252,6 +255,34 @@ def snapshots(trace: Mapping[str, np.ndarray], sc: Scenario, fld: Field, label: 
                title=f"LED ({sc.controller})", title_fontsize=8, frameon=False)
     fig.suptitle(f"{label}, trial seed {seed}: robots coloured by LED, discs of radius r_c = "
                  f"{sc.coverage_radius_mm} mm", fontsize=11)
+    return fig
+
+
+def outcome_bars(title: str, groups: list[str], rows: list[str], good: np.ndarray, trials: np.ndarray,
+                 targets: Mapping[str, float] = {}) -> Figure:
+    """Bars of good[g, r] / trials[g, r] (a fraction of trials; -1 where a row has no trial in a group),
+    one cluster of bars per group, one colour per row, with each target (label -> fraction) as a line."""
+    fig = Figure(figsize=(max(6.0, 0.16 * len(groups) * (len(rows) + 1) + 2.5), 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    width = 0.8 / max(1, len(rows))
+    x = np.arange(len(groups), dtype=float)
+    for r, label in enumerate(rows):
+        have = trials[:, r] > 0
+        frac = np.where(have, good[:, r] / np.maximum(trials[:, r], 1), 0.0)
+        colour = PALETTE[r % len(PALETTE)]
+        hatch = "//" if r >= len(PALETTE) else None
+        ax.bar(x[have] + (r - (len(rows) - 1) / 2) * width, frac[have], width, label=label, color=colour,
+               hatch=hatch, edgecolor="white", linewidth=0.5)
+    for k, (label, value) in enumerate(targets.items()):
+        ax.axhline(value, color="#555555", linestyle=(":", "--")[k % 2], linewidth=1.0)
+        ax.annotate(label, (1.0, value), xycoords=("axes fraction", "data"), xytext=(3, 0),
+                    textcoords="offset points", va="center", fontsize=LABEL_FONT)
+    ax.set_xticks(x, groups, rotation=20, ha="right", fontsize=LABEL_FONT)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("fraction of trials")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=LABEL_FONT - 1, ncols=2, loc="upper left", bbox_to_anchor=(1.08, 1.0), frameon=False)
     return fig
 
 

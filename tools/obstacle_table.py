@@ -1,13 +1,16 @@
-"""The obstacle layouts' table: per layout and row, trials that ended as one cluster with every
-overlap <= 2%, and the time to a stable cluster, from the trials `lcn experiment` wrote.
+"""The obstacle layouts' table and figure: per layout (down) and row (across), trials that ended as
+one cluster with every overlap <= 2%, and the mean time to a stable cluster, from the trials
+`lcn experiment` wrote.
 
     for f in scenarios/obstacles/experiments/*.toml; do
         lcn experiment "$f" --out runs/obstacles/$(basename "$f" .toml); done
-    python -m tools.obstacle_table runs/obstacles
+    python -m tools.obstacle_table runs/obstacles --png runs/obstacles/outcomes.png
 
-Reads only <dir>/<layout>/<row>/trial-<seed>/summary.json (the per-trial finals, which the
-experiment's report.md gives as separate means: here both conditions must hold in the same
-trial). Host code; must not be imported by simhost, firmware or hal.
+Each layout's experiment has the same rows (hrsf-hardcoded and lrsf-hardcoded, each with the arena
+tracker and from messages only at radio loss 0, 10% and 30%), so one table puts them side by side;
+a row a layout lacks is "-". Reads only <dir>/<layout>/<row>/trial-<seed>/summary.json (the
+per-trial finals: both conditions must hold in the same trial, which the experiment's report.md,
+giving separate means, cannot show). Host code; must not be imported by simhost, firmware or hal.
 """
 
 from __future__ import annotations
@@ -15,9 +18,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from simhost.metrics import GOOD_OVERLAP
+
+#: The issue's targets, as fractions of trials: drawn on the figure.
+TARGETS = {"target 9/10": 0.9, "10% loss: 8/10": 0.8}
 
 
 def trial_summaries(row_dir: Path) -> list[dict]:
@@ -31,30 +40,73 @@ def trial_summaries(row_dir: Path) -> list[dict]:
     return out
 
 
-def table(root: Path) -> list[str]:
-    lines = ["| layout | row | one cluster, overlaps <= 2% | stable | time to stable (mean, min..max) |",
-             "|---|---|---|---|---|"]
-    for layout in sorted(p for p in root.iterdir() if p.is_dir()):
-        for row in sorted(p for p in layout.iterdir() if p.is_dir() and p.name != "figures"):
+@dataclass(frozen=True)
+class Cell:
+    """One (layout, row): trials, those ended as one cluster with good overlaps, times to stable."""
+
+    trials: int
+    good: int
+    stable: tuple[int, ...]
+
+    def text(self) -> str:
+        if not self.trials:
+            return "-"
+        when = f"{sum(self.stable) / len(self.stable):,.0f}" if self.stable else "-"
+        return f"{self.good}/{self.trials} · {when}"
+
+
+def cells(root: Path) -> tuple[list[str], list[str], dict[tuple[str, str], Cell]]:
+    """Layouts (folders of root), rows (their sub-folders, in name order) and each pair's cell."""
+    layouts = sorted(p.name for p in root.iterdir() if p.is_dir())
+    out: dict[tuple[str, str], Cell] = {}
+    for layout in layouts:
+        for row in sorted(p for p in (root / layout).iterdir() if p.is_dir() and p.name != "figures"):
             s = trial_summaries(row)
-            if not s:
-                continue
-            good = sum(1 for x in s if x["final"]["clusters"] == 1 and x["final"]["max_overlap"] <= GOOD_OVERLAP)
-            t = [x["time_to_stable_cluster"] for x in s if x["time_to_stable_cluster"] is not None]
-            when = f"{sum(t) / len(t):,.0f} ({min(t):,}..{max(t):,})" if t else "-"
-            lines.append(f"| {layout.name} | {row.name} | {good}/{len(s)} | {len(t)}/{len(s)} | {when} |")
+            if s:
+                good = sum(1 for x in s if x["final"]["clusters"] == 1 and x["final"]["max_overlap"] <= GOOD_OVERLAP)
+                t = tuple(x["time_to_stable_cluster"] for x in s if x["time_to_stable_cluster"] is not None)
+                out[layout, row.name] = Cell(len(s), good, t)
+    rows = sorted({r for _, r in out})
+    layouts = [g for g in layouts if any((g, r) in out for r in rows)]
+    return layouts, rows, out
+
+
+def table(root: Path) -> list[str]:
+    """The markdown table: a cell is "good/trials · mean time to stable" ("-": none got there)."""
+    layouts, rows, got = cells(root)
+    lines = ["| layout | " + " | ".join(rows) + " |", "|---" * (len(rows) + 1) + "|"]
+    for g in layouts:
+        lines.append(f"| {g} | " + " | ".join(got.get((g, r), Cell(0, 0, ())).text() for r in rows) + " |")
     return lines
+
+
+def figure(root: Path, path: Path) -> Path:
+    from tools.figures import outcome_bars, save
+
+    layouts, rows, got = cells(root)
+    good = np.array([[got[g, r].good if (g, r) in got else 0 for r in rows] for g in layouts], dtype=float)
+    trials = np.array([[got[g, r].trials if (g, r) in got else 0 for r in rows] for g in layouts], dtype=float)
+    fig = outcome_bars("ended as one cluster with every overlap <= 2%", layouts, rows, good, trials, TARGETS)
+    return save(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.obstacle_table", description=__doc__.splitlines()[0])
     p.add_argument("root", type=Path, help="the folder holding one lcn experiment --out per layout")
+    p.add_argument("--png", type=Path, default=None, help="also draw the table as bars into this PNG")
     args = p.parse_args(argv)
     if not args.root.is_dir():
         print(f"obstacle_table: error: {str(args.root)!r} is not a folder; run the experiments first "
               "(see the module docstring)", file=sys.stderr)
         return 2
-    print("\n".join(table(args.root)))
+    lines = table(args.root)
+    if len(lines) == 2:
+        print(f"obstacle_table: error: {str(args.root)!r} holds no complete trial; run the experiments first "
+              "(see the module docstring)", file=sys.stderr)
+        return 2
+    print("\n".join(lines))
+    if args.png:
+        print(f"wrote {figure(args.root, args.png)}")
     return 0
 
 
