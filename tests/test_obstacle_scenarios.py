@@ -119,9 +119,9 @@ def test_obstacle_table_needs_both_one_cluster_and_good_overlaps(tmp_path: Path)
     other = tmp_path / "layout-b" / "lrsf-hardcoded"
     _trial(other / "trial-0", 1, 0.0, 100)
     lines = obstacle_table.table(tmp_path)
-    assert lines[0] == "| layout | hrsf-hardcoded | lrsf-hardcoded |"
+    assert lines[0] == "| row | layout-a | layout-b |"
     # 1 of 3 is good (one cluster AND overlaps <= 2%); the two stable ones' mean; a row a layout lacks is "-"
-    assert lines[2:] == ["| layout-a | 1/3 · 4,000 | - |", "| layout-b | - | 1/1 · 100 |"]
+    assert lines[2:] == ["| hrsf-hardcoded | 1/3 · 4,000 | - |", "| lrsf-hardcoded | - | 1/1 · 100 |"]
     png = obstacle_table.figure(tmp_path, tmp_path / "bars.png")
     assert png.stat().st_size > 1000
 

@@ -1,4 +1,4 @@
-"""The obstacle layouts' table and figure: per layout (down) and row (across), trials that ended as
+"""The obstacle layouts' table and figure: per row (down) and layout (across), trials that ended as
 one cluster with every overlap <= 2%, and the mean time to a stable cluster, from the trials
 `lcn experiment` wrote.
 
@@ -72,11 +72,12 @@ def cells(root: Path) -> tuple[list[str], list[str], dict[tuple[str, str], Cell]
 
 
 def table(root: Path) -> list[str]:
-    """The markdown table: a cell is "good/trials · mean time to stable" ("-": none got there)."""
+    """The markdown table, a row per experiment row and a column per layout (the shorter names);
+    a cell is "good/trials · mean time to stable" ("-": no trial, or none got there)."""
     layouts, rows, got = cells(root)
-    lines = ["| layout | " + " | ".join(rows) + " |", "|---" * (len(rows) + 1) + "|"]
-    for g in layouts:
-        lines.append(f"| {g} | " + " | ".join(got.get((g, r), Cell(0, 0, ())).text() for r in rows) + " |")
+    lines = ["| row | " + " | ".join(layouts) + " |", "|---" * (len(layouts) + 1) + "|"]
+    for r in rows:
+        lines.append(f"| {r} | " + " | ".join(got.get((g, r), Cell(0, 0, ())).text() for g in layouts) + " |")
     return lines
 
 
