@@ -34,23 +34,19 @@ messages miss a whole epoch's chain (long chain, heavy loss) it drops out for a 
 2 W + D ticks (a stopped HRSF robot may stop one epoch early); a full inbox (more than
 INBOX_SIZE senders in range) drops messages as loss does; ids must be below MAX_ROBOTS.
 
-Integers only, no allocation in step(): the buffers are made at boot. Imports only hal.
+A payload (the learners' coverage estimate, `firmware.coverage_estimate`) may ride in the
+bytes after the bits: it sees every message of my swarm's length and fills its bytes before I
+send. Without one (the hard-coded controllers) the message is the epoch and the bits alone.
+
+Integers only, no allocation in step(): the buffers are made at boot. Imports only hal (a
+payload is handed in, never imported).
 """
 
 from hal.compat import const
 from hal.contract import MSG_MAX, require_radio
-from hal.errors import CapabilityError
 
 #: Robots a membership bitset holds: 7 bytes of one 8-byte message (the first is the epoch).
 MAX_ROBOTS = const(56)
-
-
-def refuse_tracker_free(params, who):
-    """At boot: raise CapabilityError when params ask a controller with no tracker-free variant
-    (the learners, whose reward needs the tracker's coverage too) to do without the tracker."""
-    if not params.tracker:
-        raise CapabilityError(who + " has no tracker-free variant yet: drop [params] tracker = 0 "
-                              "(only hrsf-hardcoded and lrsf-hardcoded have one)")
 
 
 def popcount8(b):
@@ -65,7 +61,7 @@ def popcount8(b):
 class ClusterEstimate:
     """Estimate my cluster's size from a flooded membership bitset; call `step()` once a tick."""
 
-    def __init__(self, hal, params, epoch_ticks=0):
+    def __init__(self, hal, params, epoch_ticks=0, payload=None):
         require_radio(hal, "the cluster estimate (params tracker = 0)")
         if params.tr > MAX_ROBOTS:
             raise ValueError("the cluster estimate holds at most %d robots (TR is %d): use the tracker"
@@ -78,7 +74,10 @@ class ClusterEstimate:
         self.w = epoch_ticks if epoch_ticks > 0 else max(16, 4 * (params.tr - 1))
         #: Bytes of a bitset (TR bits); a message is the epoch and one bitset.
         self.set_bytes = (params.tr + 7) >> 3
-        self.msg_len = 1 + self.set_bytes
+        #: What rides in the message after the bits (the learners' `firmware.coverage_estimate`),
+        #: or None (the hard-coded controllers: the message is the epoch and the bits alone).
+        self.payload = payload
+        self.msg_len = 1 + self.set_bytes + (0 if payload is None else payload.size)
         self.cur = bytearray(self.set_bytes)
         self.prev = bytearray(self.set_bytes)
         self.tx = bytearray(MSG_MAX)
@@ -91,7 +90,8 @@ class ClusterEstimate:
 
     def nbytes(self):
         """Bytes of state kept between ticks (buffers and counters)."""
-        return 2 * self.set_bytes + 2 * MSG_MAX + 9 * 4
+        return 2 * self.set_bytes + 2 * MSG_MAX + 10 * 4 + (
+            0 if self.payload is None else self.payload.nbytes())
 
     def _turn_over(self, epoch, keep):
         """Begin `epoch`: prev = cur when `keep` (it follows mine), else empty; cur = me."""
@@ -109,6 +109,9 @@ class ClusterEstimate:
         """Read the inbox, update the sets, send mine; return the estimated cluster size (>= 1)."""
         hal = self.hal
         rx = self.rx
+        payload = self.payload
+        if payload is not None:
+            payload.tick()
         self.timer += 1
         if self.timer >= self.w:
             self._turn_over((self.epoch + 1) & 255, 1)
@@ -118,6 +121,8 @@ class ClusterEstimate:
                 break
             if k != self.msg_len:
                 continue  # not a membership message of this swarm (another firmware's, another TR)
+            if payload is not None:
+                payload.heard(rx, hal.recv_from())
             d = (rx[0] - self.epoch) & 255
             if d == 0:
                 dst = self.cur
@@ -138,6 +143,8 @@ class ClusterEstimate:
         for i in range(self.set_bytes):
             tx[1 + i] = cur[i]
             n += popcount8(cur[i] | prev[i])
+        if payload is not None:
+            payload.fill(tx, cur, prev)
         hal.send(tx, self.msg_len)
         self.n = n
         return n

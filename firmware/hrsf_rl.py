@@ -8,7 +8,10 @@ speed v = V_MAX (1 - n/TR)), but what it does with that speed is learned:
 - actions: 0 keep Eq. 3's speed (red), 1 that speed + 0.3 mm per tick (purple), 2 stop (yellow),
   the paper's Fig. 8 colours;
 - decision epochs: when the state changes, and at least every `decision_ticks` (60) ticks;
-- reward: Eq. 2 (`firmware.reward`), from cluster_size() and the tracker's cluster_coverage().
+- reward: Eq. 2 (`firmware.reward`), from cluster_size() and the tracker's cluster_coverage(),
+  or with params.tracker = 0 from messages only (`firmware.cluster_estimate` for n,
+  `firmware.coverage_estimate` for the coverage; the table's shape and name are the same, so a
+  table trained with the tracker boots the tracker-free variant).
 
 There is no hard-coded back-off here: the paper's HRSF RL has none, and overlaps are what the
 learner must fix (the states see overlaps only in thirds, so a learned policy fixes big overlaps
@@ -18,7 +21,8 @@ and tolerates small ones; ARCHITECTURE.md's prototype ended bunched, overlaps 0.
 Integers only, no allocation in step(). Imports only array, hal and firmware.
 """
 
-from firmware.cluster_estimate import refuse_tracker_free
+from firmware.cluster_estimate import ClusterEstimate
+from firmware.coverage_estimate import CoverageEstimate
 from firmware.learner import Learner
 from firmware.orbit import Contour
 from firmware.overlap import Overlap
@@ -55,27 +59,31 @@ class HrsfRl:
     LEDS = (LED_RED, LED_PURPLE, LED_YELLOW)
 
     def __init__(self, hal, params):
-        refuse_tracker_free(params, self.NAME)
-        require_tracker(hal, self.NAME)
         self.hal = hal
         self.tr = params.tr
         self.v_max = params.v_max_mm_s
         self.speed_up = params.speed_up_mm_s
         self.contour = Contour(hal, params)
         self.overlap = Overlap(hal, params)
-        self.learner = Learner(hal, params, self.NAME, 4, 3)
+        # params.tracker = 0: n and the coverage from messages only (no arena tracker).
+        self.est = None if params.tracker else ClusterEstimate(
+            hal, params, payload=CoverageEstimate(hal, params, self.overlap))
+        if self.est is None:
+            require_tracker(hal, self.NAME)
+        self.learner = Learner(hal, params, self.NAME, 4, 3, self.est)
         self.state = _KEEP
 
     def nbytes(self):
         """Bytes of state this controller keeps between ticks (buffers, table, counters)."""
-        return self.contour.nbytes() + self.overlap.nbytes() + self.learner.nbytes() + 5 * 4
+        return self.contour.nbytes() + self.overlap.nbytes() + self.learner.nbytes() + 6 * 4 + (
+            0 if self.est is None else self.est.nbytes())
 
     def step(self):
         hal = self.hal
         self.contour.read()
         ov = self.overlap
         ov.read()
-        n = hal.cluster_size()
+        n = hal.cluster_size() if self.est is None else self.est.step()
         s = overlap_state(ov.n, ov.f_max)
         learner = self.learner
         if s != learner.s or learner.due():

@@ -1,6 +1,7 @@
 """The Q-learning loop shared by the RL controllers: decision epochs, the update, persistence.
 
-At a decision epoch the learner takes the reward of the state it reached (Eq. 2, `reward.py`),
+At a decision epoch the learner takes the reward of the state it reached (Eq. 2, `reward.py`;
+its coverage term from the tracker, or with tracker = 0 from `coverage_estimate.py`),
 updates Q(previous state, previous action) towards it, and chooses the next action
 epsilon-greedily (`qtable.py`). The controller says when an epoch is due (a state change, a
 target reached, or `decision_ticks` since the last one).
@@ -24,7 +25,7 @@ LOAD_EMPTY = -1
 class Learner:
     """One robot's Q-table and its learning state."""
 
-    def __init__(self, hal, params, name, states, actions):
+    def __init__(self, hal, params, name, states, actions, est=None):
         self.hal = hal
         self.tr = params.tr
         self.r_c = params.r_c_mm
@@ -35,6 +36,8 @@ class Learner:
         self.decision_ticks = params.decision_ticks
         self.save_ticks = params.save_ticks
         self.estimate = params.coverage_estimate
+        #: tracker = 0: the controller's ClusterEstimate, whose payload is a CoverageEstimate.
+        self.est = est
         self.s = -1
         self.a = -1
         self.next_decision = 0
@@ -61,9 +64,13 @@ class Learner:
         return 1 if self.hal.ticks() >= self.next_decision else 0
 
     def coverage(self, n, overlap):
-        """My cluster's coverage term: the tracker's exact union, or the estimate."""
+        """My cluster's coverage term: the local estimate (coverage_estimate = 1), the shares
+        heard over the radio (tracker = 0), or the tracker's exact union."""
         if self.estimate:
             return estimate_coverage_q10(n, overlap.dist, overlap.n, self.r_c, self.tr)
+        est = self.est
+        if est is not None:
+            return est.payload.coverage_q10(est.cur, est.prev)
         return self.hal.cluster_coverage()
 
     def decide(self, s, n, overlap):

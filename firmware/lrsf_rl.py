@@ -6,7 +6,8 @@
   per tick, between 0.3 mm per tick and 1.5 V_MAX; the target is kept), 7 stop;
 - decision epochs: a target reached, a state change, the end of a back-off, and at least every
   `decision_ticks` (60) ticks;
-- reward: Eq. 2 (`firmware.reward`);
+- reward: Eq. 2 (`firmware.reward`); with params.tracker = 0, n and the coverage come from
+  messages only (`firmware.cluster_estimate`, `firmware.coverage_estimate`; the table is the same);
 - the back-off reflex of Eq. 1 stays (as in `lrsf_hardcoded`, with the slight turn): while some
   overlap exceeds 2% the robot backs off and takes no decision; a new one follows.
 
@@ -17,7 +18,8 @@ Integers only, no allocation in step(). Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
-from firmware.cluster_estimate import refuse_tracker_free
+from firmware.cluster_estimate import ClusterEstimate
+from firmware.coverage_estimate import CoverageEstimate
 from firmware.geometry import GOOD_FRAC
 from firmware.learner import Learner
 from firmware.navigate import QUADRANT_LEDS, Navigator, quadrant_of
@@ -59,8 +61,6 @@ class LrsfRl:
 
     def __init__(self, hal, params):
         require_pose(hal, self.NAME)
-        refuse_tracker_free(params, self.NAME)
-        require_tracker(hal, self.NAME)
         self.hal = hal
         self.tr = params.tr
         self.step_mm_s = params.speed_up_mm_s
@@ -71,14 +71,19 @@ class LrsfRl:
         self.overlap = Overlap(hal, params)
         self.backoff = Backoff(hal, params, wiggle=1)
         self.nav = Navigator(hal, params)
-        self.learner = Learner(hal, params, self.NAME, 4, 8)
+        # params.tracker = 0: n and the coverage from messages only (no arena tracker).
+        self.est = None if params.tracker else ClusterEstimate(
+            hal, params, payload=CoverageEstimate(hal, params, self.overlap))
+        if self.est is None:
+            require_tracker(hal, self.NAME)
+        self.learner = Learner(hal, params, self.NAME, 4, 8, self.est)
         self.action = _NORMAL
         self.state = _MOVING
 
     def nbytes(self):
         """Bytes of state this controller keeps between ticks (buffers, table, counters)."""
         return (6 + self.overlap.nbytes() + self.backoff.nbytes() + self.nav.nbytes()
-                + self.learner.nbytes() + 7 * 4)
+                + self.learner.nbytes() + 8 * 4 + (0 if self.est is None else self.est.nbytes()))
 
     def act(self, a, q):
         """Carry out action a, chosen in quadrant q."""
@@ -101,7 +106,7 @@ class LrsfRl:
         q = quadrant_of(self.floor[0])
         ov = self.overlap
         ov.read()
-        n = hal.cluster_size()
+        n = hal.cluster_size() if self.est is None else self.est.step()
         if ov.f_max > GOOD_FRAC:  # ov.too_much() without a call: step() runs every tick
             hal.drive(self.backoff.speed(ov.f_max), self.backoff.w)
             hal.led(LED_CYAN)

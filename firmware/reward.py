@@ -11,7 +11,8 @@ mine, and no three discs share a point, inclusion-exclusion gives
     U_n ~= n pi r_c^2 (1 - S / 2),   S = sum of my overlap fractions (each lens is shared by two),
 so the coverage term is n (1 - S/2) / TR. It is exact for a ring of equally spaced robots, and
 close for chains (the two ends overlap half as much as the middle); tests compare it with the
-exact union. `Params.coverage_estimate = 1` makes the RL controllers use it.
+exact union. `Params.coverage_estimate = 1` makes the RL controllers use it. My disc's share,
+`disc_share_q14`, is also what `firmware.coverage_estimate` sends to the cluster (tracker = 0).
 
 Integers only, no allocation. Imports only hal and firmware.
 """
@@ -30,11 +31,20 @@ def estimate_coverage_q10(n, dist, count, r_c, tr):
 
     :param dist: my neighbours' distances (mm), `count` of them (sensor E's buffer).
     """
+    per = disc_share_q14(dist, count, r_c)
+    q = n * (per >> 4) // tr  # Q14 -> Q10; n <= TR keeps this <= 1024
+    return q if q < COVERAGE_ONE else COVERAGE_ONE
+
+
+def disc_share_q14(dist, count, r_c):
+    """My disc's share of the union (Q14, 0..FRAC_ONE): a whole disc less half of each lens I
+    share with a neighbour (each lens is counted by both discs), never below 0.
+
+    Summed over a cluster whose discs never overlap three at a point this is the exact union
+    (inclusion-exclusion); where three overlap it is low (the estimate's bias when bunched).
+    """
     s = 0
     for k in range(count):
         s += lens_frac(dist[k], r_c)
-    per = FRAC_ONE - (s >> 1)  # my share of a disc, Q14
-    if per < 0:
-        per = 0
-    q = n * (per >> 4) // tr  # Q14 -> Q10; n <= TR keeps this <= 1024
-    return q if q < COVERAGE_ONE else COVERAGE_ONE
+    per = FRAC_ONE - (s >> 1)
+    return per if per > 0 else 0

@@ -1,0 +1,157 @@
+"""Cluster coverage from messages only: what the arena tracker's cluster_coverage() gives, without it.
+
+The learners' reward (Eq. 2, `firmware.reward`) needs my cluster's union U_n of coverage discs
+over TR pi r_c^2. With tracker = 0 (no overhead camera) it is estimated from what the robots say.
+
+What each robot knows: the distances to its neighbours (sensor E), so its own disc's share of the
+union, `reward.disc_share_q14` = a whole disc less half of each lens it shares (each lens is shared
+by two discs). Summed over a cluster that is inclusion-exclusion to the pairs: exact where no three
+discs share a point (always so in a good cluster: discs 1.869 r_c apart or more cannot overlap
+three at a point), low where robots bunch (triple overlaps counted twice).
+
+Why sum shares over messages instead of the local estimate (`reward.estimate_coverage_q10`,
+n times MY share): the local estimate assumes every member overlaps as I do, so the two ends of a
+chain and its middle disagree by a lens each, a lone robot touching a bunch believes the bunch is
+as sparse as it is, and robots of one cluster reward themselves differently for one union. The sum
+of everybody's share is the same number at every member once it has spread.
+
+How it spreads (one message a tick, shared with `firmware.cluster_estimate`): a learner's
+membership message [epoch, TR bits] carries after the bits my share (a byte, 255 = a whole disc)
+and one relayed entry [id, share, age] from my table, rotating over the members I know. Each robot
+keeps a table of TR (share, age) pairs: age = ticks since that robot measured it (255 = unknown);
+every tick all ages grow by one, my own entry is re-measured (age 0), a neighbour's own byte
+arrives with age 1, and a relayed entry is taken when it is fresher (a + 1 < mine). Ages only grow
+along relays, so a stale value never wins over a fresh one and nothing counts to infinity; who is in
+the cluster is the membership estimate's, so robots that left drop out with it.
+coverage = (sum of my members' known shares, scaled by members / known for those not heard yet)
+           / (255 TR), in Q10: with nothing heard it is n times my share, the local estimate.
+
+Size: 1 + ceil(TR / 8) membership bytes + 1 + 3 = 6 bytes at TR = 8 (<= MSG_MAX, one CAN payload).
+For TR of 25..48 only my own share fits (neighbours' shares; members further away take their
+mean); above 48 nothing fits and it is the local estimate. The hard-coded controllers send no
+payload: their messages, and so their trajectories, are the membership estimate's alone.
+
+Lag: a neighbour's share arrives the next tick; a share h hops away after about 1 + (h - 1) (n - 1) / 2
+ticks (each robot relays one of its n - 1 known members a tick); loss slows every hop.
+
+Integers only, no allocation in step(): the buffers are made at boot. Imports only hal and firmware.
+"""
+
+from firmware.reward import disc_share_q14
+from hal.compat import const
+from hal.contract import COVERAGE_ONE, MSG_MAX
+
+#: A table age that means "never heard" (ages saturate below it).
+UNKNOWN = const(255)
+#: Bytes of one relayed entry: id, share, age.
+_ENTRY = const(3)
+#: A whole disc, as a share byte.
+_WHOLE = const(255)
+
+
+class CoverageEstimate:
+    """My cluster's coverage (Q10) from shares flooded in the membership messages' spare bytes.
+
+    `firmware.cluster_estimate.ClusterEstimate(..., payload=this)` calls `tick()`, `heard()` and
+    `fill()`; the learner asks `coverage_q10(cur, prev)` with that estimator's membership sets.
+    """
+
+    def __init__(self, hal, params, overlap):
+        self.overlap = overlap
+        self.r_c = params.r_c_mm
+        tr = params.tr
+        self.tr = tr
+        self.me = hal.radio_id()
+        if self.me >= tr:
+            raise ValueError("the coverage estimate needs radio ids below TR (%d): this robot is %d"
+                             % (tr, self.me))
+        #: Where my bytes start in the message: after the epoch and the membership bits.
+        self.off = 1 + ((tr + 7) >> 3)
+        room = MSG_MAX - self.off
+        #: Relayed entries per message (1 when they fit, TR <= 24), and the payload's bytes.
+        self.relays = 1 if room >= 1 + _ENTRY else 0
+        self.size = (1 + _ENTRY * self.relays) if room >= 1 else 0
+        self.val = bytearray(tr)
+        self.age = bytearray(tr)
+        for k in range(tr):
+            self.age[k] = UNKNOWN
+        self.next = 0  # the next table slot to try relaying
+        self.share = 0  # my last measured share byte
+
+    def nbytes(self):
+        """Bytes of state kept between ticks (the table and counters)."""
+        return 2 * self.tr + 8 * 4
+
+    def tick(self):
+        """Start of a tick, before the inbox: every entry one tick older; mine measured afresh."""
+        age = self.age
+        for k in range(self.tr):
+            a = age[k]
+            if a < UNKNOWN - 1:
+                age[k] = a + 1
+        ov = self.overlap
+        self.share = (disc_share_q14(ov.dist, ov.n, self.r_c) * _WHOLE + 8192) >> 14
+        me = self.me
+        self.val[me] = self.share
+        age[me] = 0
+
+    def heard(self, rx, sender):
+        """One membership message of my swarm's length, from robot `sender`."""
+        if self.size == 0:
+            return
+        tr = self.tr
+        me = self.me
+        age = self.age
+        o = self.off
+        if 0 <= sender < tr and sender != me:
+            self.val[sender] = rx[o]
+            age[sender] = 1
+        if self.relays:
+            k = rx[o + 1]
+            a = rx[o + 3] + 1
+            if k < tr and k != me and a < age[k]:
+                self.val[k] = rx[o + 2]
+                age[k] = a
+
+    def fill(self, tx, cur, prev):
+        """Write my payload into tx after the membership bytes (cur, prev: this tick's sets)."""
+        if self.size == 0:
+            return
+        o = self.off
+        tx[o] = self.share
+        if not self.relays:
+            return
+        tr = self.tr
+        age = self.age
+        me = self.me
+        k = self.next
+        for _ in range(tr):
+            k = k + 1 if k + 1 < tr else 0
+            if k != me and age[k] < UNKNOWN and (cur[k >> 3] | prev[k >> 3]) >> (k & 7) & 1:
+                tx[o + 1] = k
+                tx[o + 2] = self.val[k]
+                tx[o + 3] = age[k]
+                self.next = k
+                return
+        tx[o + 1] = UNKNOWN  # nobody to relay: an id no robot has
+        tx[o + 2] = 0
+        tx[o + 3] = UNKNOWN
+
+    def coverage_q10(self, cur, prev):
+        """My cluster's coverage, 0..1024, over the members in the sets cur | prev."""
+        val = self.val
+        age = self.age
+        s = 0
+        known = 0
+        members = 0
+        for k in range(self.tr):
+            if (cur[k >> 3] | prev[k >> 3]) >> (k & 7) & 1:
+                members += 1
+                if age[k] < UNKNOWN:
+                    known += 1
+                    s += val[k]
+        if known == 0:  # cannot happen while my own bit is set; no division by zero regardless
+            return 0
+        # s <= 56 * 255 and members <= 56: products stay far below 2**30 (a small int on a board).
+        q = s * members // known * COVERAGE_ONE // (_WHOLE * self.tr)
+        return q if q < COVERAGE_ONE else COVERAGE_ONE
