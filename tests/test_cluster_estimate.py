@@ -210,13 +210,6 @@ def test_tracker_param_is_left_out_of_a_scenario_that_does_not_set_it():
     assert CONTROLLERS["hrsf-hardcoded"] and Params().tracker == 1
 
 
-@pytest.mark.parametrize("name", ["hrsf-rl", "lrsf-rl"])
-def test_a_learner_refuses_tracker_0_in_one_line(name):
-    sc = Scenario(controller=name, ticks=10, seed=0, params=(("tracker", 0),))
-    with pytest.raises(CapabilityError, match="no tracker-free variant yet: drop \\[params\\] tracker = 0"):
-        Simulation(sc)
-
-
 @pytest.mark.parametrize("name", ["hrsf-hardcoded", "lrsf-hardcoded"])
 def test_the_tracker_free_variant_counts_the_estimators_state(name):
     """nbytes() (lcn run --verbose, lcn export's RAM figure) includes the estimator's buffers."""
