@@ -34,6 +34,18 @@ payload: their messages, and so their trajectories, are the membership estimate'
 Lag: a neighbour's share arrives the next tick; a share h hops away after about 1 + (h - 1) (n - 1) / 2
 ticks (each robot relays one of its n - 1 known members a tick); loss slows every hop.
 
+Measured (python -m tools.coverage_table; README "Without the arena tracker"): where the robot's
+n is right the error is about 1 Q10 (LRSF RL) and -6 Q10 (HRSF RL, bunched: triple overlaps); the
+rest is the membership's overcount of robots that just left, which the coverage shares (both
+count the same members, so the reward's two terms agree). Tried and not kept (3 seeds x 3,000
+ticks, frozen greedy, loss 0 / 0.1 / 0.3): dropping members
+whose share is older than 28 ticks (LRSF RL's error 82 -> 62 Q10, but HRSF RL's at 30% loss
+12.5 -> 22.4: far members' shares are that old too), and a share that models overlaps as
+independent, E[1 / (1 + X)] with X the number of neighbours covering a point (HRSF RL 5.9 -> 1.5 Q10
+where n is right, random bunched clusters -235 -> -22, but +12..16 Q10 on evenly spaced 100 mm
+chains and rings, where the pairwise share is exact; and a second share model beside the local
+estimate's).
+
 Integers only, no allocation in step(): the buffers are made at boot. Imports only hal and firmware.
 """
 

@@ -80,6 +80,7 @@ class Params:
         #: HRSF: the lowest contour a robot may follow (0..1023); the host sets it to the
         #: highest field reading within r_c of a wall, so that orbits keep r_c from walls.
         self.tau_floor = 0
-        #: Hard-coded controllers: 1 = cluster_size() from the arena tracker; 0 = estimate it
-        #: from messages only (firmware.cluster_estimate; needs a radio, never asks the tracker).
+        #: 1 = cluster_size() (and the learners' cluster_coverage()) from the arena tracker; 0 =
+        #: estimate them from messages only (firmware.cluster_estimate, and for the learners
+        #: firmware.coverage_estimate; needs a radio, never asks the tracker).
         self.tracker = 1

@@ -284,3 +284,13 @@ def test_the_tracker_free_learner_counts_the_estimators_state(name):
 def test_the_hard_coded_messages_carry_no_payload(name):
     c = Simulation(Scenario(controller=name, ticks=1, seed=1, params=(("tracker", 0),))).controllers[0]
     assert c.est.payload is None and c.est.msg_len == 2  # the epoch and 8 bits, as before
+
+
+def test_the_coverage_table_runs_and_refuses_bad_options(capsys):
+    from tools import coverage_table
+
+    assert coverage_table.main(["--seeds", "0"]) == 2
+    assert "at least 1" in capsys.readouterr().err
+    assert coverage_table.main(["--seeds", "1", "--ticks", "20", "--part", "errors"]) == 0
+    rows = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("| ") and "rl |" in ln]
+    assert len(rows) == 6 and all("| 160 |" in r for r in rows)  # 8 robots x 20 ticks each

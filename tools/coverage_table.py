@@ -2,7 +2,7 @@
 exact union, and what the learners reach with the tracker and without it (params tracker = 0:
 firmware.cluster_estimate for n, firmware.coverage_estimate for the coverage, messages only).
 
-    python -m tools.coverage_table --jobs 2               # seeds 0-9, 10,000 ticks (about 15 min)
+    python -m tools.coverage_table --jobs 2               # seeds 0-9, 10,000 ticks (about 8 min)
     python -m tools.coverage_table --seeds 2 --ticks 2000 --part errors
 
 Both parts boot every robot from the committed table (tables/<c>/<c>.qt).
@@ -28,7 +28,7 @@ from simhost.metrics import GOOD_OVERLAP
 from simhost.qtfile import read_qt_bytes
 from simhost.scenario import Scenario
 from simhost.sim import Simulation
-from tools.options import ESTIMATE_SEEDS, ESTIMATE_TICKS
+from tools.options import COVERAGE_JOBS, COVERAGE_PART, ESTIMATE_SEEDS, ESTIMATE_TICKS
 
 CONTROLLERS = ("hrsf-rl", "lrsf-rl")
 LOSSES = (0.0, 0.1, 0.3)
@@ -122,8 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.coverage_table", description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=ESTIMATE_SEEDS, help="seeds 0..N-1 (default %(default)s)")
     p.add_argument("--ticks", type=int, default=ESTIMATE_TICKS, help="ticks per trial (default %(default)s)")
-    p.add_argument("--jobs", type=int, default=1, help="trials at once (default %(default)s)")
-    p.add_argument("--part", choices=("errors", "outcome", "both"), default="both",
+    p.add_argument("--jobs", type=int, default=COVERAGE_JOBS, help="trials at once (default %(default)s)")
+    p.add_argument("--part", choices=("errors", "outcome", "both"), default=COVERAGE_PART,
                    help="which table (default %(default)s)")
     args = p.parse_args(argv)
     if args.seeds < 1 or args.ticks < 1 or args.jobs < 1:

@@ -71,6 +71,10 @@ SNAPSHOTS = "0,1000,3000,10000"
 #: python -m tools.estimate_table: seeds 0..N-1 and ticks per trial (the paper's set-up).
 ESTIMATE_SEEDS = 10
 ESTIMATE_TICKS = 10_000
+#: python -m tools.coverage_table (same seeds and ticks): trials at once (the machines it was
+#: measured on were shared: 2 at most there), and which of its two tables.
+COVERAGE_JOBS = 1
+COVERAGE_PART = "both"
 
 #: The options of each link, by destination, with their defaults (what `given` falls back to
 #: when a namespace was not made by a `Parser`).
