@@ -196,3 +196,21 @@ def test_a_short_radio_frame_decodes_with_the_dbc():
     assert got == {"d0": 1, "d1": 2, "d2": 3}
     frm = db.get_message_by_frame_id(wire.can_id(wire.MSG_FROM, 3)).decode(bytes([5, 0x2C, 0x01]))
     assert frm == {"sender": 5, "dist": 300}
+
+
+@pytest.mark.parametrize("name", ["hrsf-rl", "lrsf-rl"])
+def test_the_tracker_free_learners_messages_give_the_in_process_trace_over_the_bus(name):
+    """The learners' 6-byte messages (membership and coverage shares) over MSG_TX/MSG_RX."""
+    from tools.coverage_table import table_blob
+
+    sc = Scenario(controller=name, ticks=120, seed=1, radio_loss=0.1, params=(("tracker", 0),))
+    sim = Simulation(sc, stores=table_blob(name))
+    expected = sim.run(record_every=50)
+    plant, got = run_plant(sc, stores=table_blob(name))
+    assert got.trace_sha256 == expected.trace_sha256
+    link = plant.link_summary(got.wall_s)
+    assert link["malformed_frames"] == 0 and link["radio"]["messages_sent"] == sc.robots * sc.ticks
+    nodes = plant.local.nodes
+    for k, live in enumerate(sim.controllers):
+        node = nodes[k + 1].controller
+        assert node.est.msg_len == 6 and bytes(node.est.payload.val) == bytes(live.est.payload.val), k
