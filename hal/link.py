@@ -17,10 +17,27 @@ log line, and dropped: it never reaches the firmware and never raises.
 The radio (hal.contract's message calls, `has_radio`): `send` copies the message into a fixed
 outbox (OUTBOX_SIZE messages) that the node's loop sends as MSG_TX frames after the step, before
 its DRIVE (`outbox_frame`); the plant routes them (simhost.radio, the same as in process) and
-delivers each message as the pair MSG_FROM (sender, distance) and MSG_RX (payload) before the
-SYNC of its delivery tick. `feed` puts it in a fixed ring inbox of INBOX_SIZE messages; a full
-inbox keeps what it holds and counts the arrival (`recv_overflow`), as simhost.radio does. A
-MSG_RX without its MSG_FROM just before it is a malformed frame (ERR_MUX): dropped, counted.
+tells each receiver which messages reach it, before the SYNC of the delivery tick, in one of two
+ways. `feed` puts each in a fixed ring inbox of INBOX_SIZE messages; a full inbox keeps what it
+holds and counts the arrival (`recv_overflow`), as simhost.radio does.
+
+- Relayed (any line; the plant's choice with radio latency or a point-to-point line): the pair
+  MSG_FROM (sender, distance) and MSG_RX (the payload again). A MSG_RX without its MSG_FROM just
+  before it is a malformed frame (ERR_MUX): dropped, counted.
+- Read off the bus (CAN, latency 0: each node hears every frame, so the payload need not cross
+  the bus twice): `feed` keeps the MSG_TX frames of every peer (radio id = node id - 1 below
+  `radio_peers`), up to OUTBOX_SIZE a peer, in fixed buffers made here (radio_peers x OUTBOX_SIZE
+  x MSG_MAX bytes: 2 KB for 127 peers), and closes a peer's set with its DRIVE (whose tick16 says
+  the tick; a DRIVE with no MSG_TX before it empties the set; a MSG_TX after a SYNC the set did
+  not begin under starts a new one: a step whose DRIVE never came is forgotten, as the plant
+  forgets it). Then one MSG_DELIVER (hal.wire) names the messages that reach this node: a rank
+  mask over this node's NEIGHBORS set of the send tick (the distance: the radio's distance is
+  sensor E's at the send tick, the same floored mm) and one who byte per message (sender | index
+  << 7) in rank order. A MSG_DELIVER that names a message this node did not hear, or a rank its
+  set does not have (or a set already overwritten by the next tick's), is a malformed frame
+  (ERR_MUX, ERR_RANGE): dropped whole, counted, nothing half-delivered. Its messages enter the
+  inbox in (sender, index) order, the simulator's. A board with acceptance filters must pass
+  MSG_TX (0x400-0x47F) and DRIVE (0x380-0x3FF) of every node for this.
 
 Checks a real board would not make, the same as SimHal's, so that a controller behaves the same
 on every host: `drive` refuses non-integers, `led` refuses the host-reserved fault colour,
@@ -74,13 +91,15 @@ class LinkHal(Hal):
     :param neighbor_capacity: most neighbour distances kept per tick (more are counted, not kept).
     :param store_capacity: bytes of non-volatile store.
     :param rand: a function returning 16 random bits; None: a seeded xorshift16.
+    :param radio_peers: peers (radio ids 0..radio_peers-1) whose MSG_TX frames are kept off the bus
+        for MSG_DELIVER; OUTBOX_SIZE x MSG_MAX + 4 bytes each.
     """
 
     has_pose = True
     has_tracker = True
     has_radio = True
 
-    def __init__(self, node_id, neighbor_capacity=32, store_capacity=4096, rand=None):
+    def __init__(self, node_id, neighbor_capacity=32, store_capacity=4096, rand=None, radio_peers=wire.NODE_MAX):
         self.node_id = node_id
         self.v = [0] * 8  # decoded values of the frame being fed
         self.xv = self.v
@@ -130,7 +149,17 @@ class LinkHal(Hal):
         self.out_data = bytearray(OUTBOX_SIZE * MSG_MAX)
         self.out_len = zeros("B", OUTBOX_SIZE)
         self.out_count = 0
-        self.radio_frames = 0  # MSG_FROM and MSG_RX frames taken
+        self.radio_frames = 0  # MSG_FROM, MSG_RX and MSG_DELIVER frames taken
+        # radio off the bus: each peer's MSG_TX frames of its last step, closed by its DRIVE
+        self.radio_peers = radio_peers
+        self.peer_data = bytearray(radio_peers * OUTBOX_SIZE * MSG_MAX)
+        self.peer_len = zeros("B", radio_peers * OUTBOX_SIZE)
+        self.peer_count = zeros("B", radio_peers)
+        self.peer_closed = zeros("B", radio_peers)  # 1: its DRIVE came; peer_tick is the step's tick16
+        self.peer_tick = zeros("H", radio_peers)
+        self.peer_open = zeros("H", radio_peers)  # tick16 of the SYNC a peer's open set began under
+        self.dl_key = zeros("H", wire.DELIVER_MAX)  # a MSG_DELIVER's messages: sender << 1 | index
+        self.dl_rank = zeros("B", wire.DELIVER_MAX)
         # malformed-frame accounting
         self.bad_frames = 0
         self.bad_by_error = [0] * 5
@@ -160,6 +189,8 @@ class LinkHal(Hal):
             self.nmt_command = self.v[0]
             return EV_NMT
         if node != self.node_id:
+            if m == wire.M_MSG_TX or m == wire.M_DRIVE:
+                self._peer_frame(m, node - 1, data, n)
             return EV_NONE
         if m == wire.M_DRIVE or m == wire.M_HEARTBEAT or m == wire.M_MSG_TX or wire.function_of(can_id) == wire.XFER_TX:
             return EV_NONE  # our own kind of traffic echoed back, or another host's
@@ -192,7 +223,14 @@ class LinkHal(Hal):
             if self.hdr_from < 0:
                 return self._bad(wire.ERR_MUX, can_id)  # a message without its sender
             self.radio_frames += 1
-            self._arrive(data, n)
+            sender = self.hdr_from
+            self.hdr_from = -1
+            self._arrive(sender, self.hdr_dist, data, 0, n)
+        elif m == wire.M_MSG_DELIVER:
+            r = self._deliver(data, n)
+            if r < 0:
+                return self._bad(r, can_id)
+            self.radio_frames += 1
         elif m == wire.M_XFER_BEGIN:
             return EV_XFER_BEGIN
         elif m == wire.M_XFER_DATA:
@@ -221,9 +259,90 @@ class LinkHal(Hal):
         if self.nb_frames == wire.neighbor_frames(count):
             self.seq_nb = seq
 
-    def _arrive(self, data, n):
-        sender = self.hdr_from
-        self.hdr_from = -1
+    def _peer_frame(self, m, k, data, n):
+        """A peer's MSG_TX or DRIVE heard on the bus (radio id k): keep its step's messages."""
+        if k >= self.radio_peers:
+            return
+        if m == wire.M_DRIVE:
+            if n != 8:
+                return  # the plant counts a malformed DRIVE; here it closes nothing
+            if self.peer_closed[k]:
+                self.peer_count[k] = 0  # a step that sent nothing
+            self.peer_closed[k] = 1
+            self.peer_tick[k] = data[6] | (data[7] << 8)
+            return
+        if n < 1 or n > MSG_MAX:
+            return
+        t16 = self.sync_tick & 0xFFFF
+        if self.peer_closed[k] or self.peer_open[k] != t16:
+            self.peer_closed[k] = 0  # a new step's first message (or an old one's whose DRIVE never came)
+            self.peer_count[k] = 0
+            self.peer_open[k] = t16
+        c = self.peer_count[k]
+        if c >= OUTBOX_SIZE:
+            return  # past its outbox: the plant's radio refuses it too
+        self.peer_count[k] = c + 1
+        slot = k * OUTBOX_SIZE + c
+        self.peer_len[slot] = n
+        d = self.peer_data
+        o = slot * MSG_MAX
+        for i in range(n):
+            d[o + i] = data[i]
+
+    def _deliver(self, data, n):
+        """A MSG_DELIVER: check every message it names, then put them in the inbox; its count or
+        an error code (nothing delivered then)."""
+        if n < 2:
+            return wire.ERR_LENGTH
+        s = self.sync_tick & 255
+        if self.seq_nb != s or self.nb_seq != s:
+            return wire.ERR_RANGE  # the send tick's neighbour set is not here (or no longer whole)
+        cap = self.nb_count if self.nb_count < len(self.nb) else len(self.nb)
+        t16 = self.sync_tick & 0xFFFF
+        mask = data[0]
+        rank = -1
+        prev = -1
+        count = 0
+        for i in range(1, n):
+            b = data[i]
+            k = b & 0x7F
+            if k != prev:
+                rank += 1
+                while rank < wire.DELIVER_RANKS and not (mask >> rank) & 1:
+                    rank += 1
+                if rank >= wire.DELIVER_RANKS or rank >= cap:
+                    return wire.ERR_RANGE  # more senders than the mask names, or a rank past my set
+                prev = k
+            elif b <= data[i - 1]:
+                return wire.ERR_RANGE  # one sender's two messages: index 0, then 1
+            idx = b >> 7
+            if (k >= self.radio_peers or not self.peer_closed[k] or self.peer_tick[k] != t16
+                    or idx >= self.peer_count[k]):
+                return wire.ERR_MUX  # a message this node did not hear
+            self.dl_key[count] = (k << 1) | idx
+            self.dl_rank[count] = rank
+            count += 1
+        if mask >> (rank + 1):
+            return wire.ERR_RANGE  # the mask names more senders than the frame has
+        key = self.dl_key
+        rk = self.dl_rank
+        for i in range(1, count):  # the inbox's order: (sender, index); insertion sort, in place
+            a = key[i]
+            r = rk[i]
+            j = i - 1
+            while j >= 0 and key[j] > a:
+                key[j + 1] = key[j]
+                rk[j + 1] = rk[j]
+                j -= 1
+            key[j + 1] = a
+            rk[j + 1] = r
+        for i in range(count):
+            a = key[i]
+            slot = (a >> 1) * OUTBOX_SIZE + (a & 1)
+            self._arrive(a >> 1, self.nb[rk[i]], self.peer_data, slot * MSG_MAX, self.peer_len[slot])
+        return count
+
+    def _arrive(self, sender, dist, data, off, n):
         if self.in_count >= INBOX_SIZE:
             if self.overflow < 0x3FFFFFFF:
                 self.overflow += 1
@@ -234,11 +353,11 @@ class LinkHal(Hal):
         self.in_count += 1
         self.in_len[slot] = n
         self.in_from[slot] = sender
-        self.in_dist[slot] = self.hdr_dist
+        self.in_dist[slot] = dist
         d = self.in_data
         o = slot * MSG_MAX
         for k in range(n):
-            d[o + k] = data[k]
+            d[o + k] = data[off + k]
 
     def reset_radio(self):
         """Power-on state of the radio: inbox and outbox empty, no overflow counted."""
@@ -249,6 +368,9 @@ class LinkHal(Hal):
         self.rx_from = -1
         self.rx_dist = -1
         self.out_count = 0
+        for k in range(self.radio_peers):
+            self.peer_count[k] = 0
+            self.peer_closed[k] = 0
 
     def outbox_frame(self, k, buf):
         """Message k of the step's outbox into buf; its length (MSG_TX's DLC)."""

@@ -19,6 +19,8 @@ host (simhost.node adds logging, the simulator's rand() and the controller regis
 6. XFER_UPLOAD: the store goes back as a KIND_STORE transfer (a learner saves first).
 
 `send(can_id, buf, n)` is the owner's transmit function; `buf` is reused, copy it if you queue.
+Hand `handle` every frame on the bus, the peers' MSG_TX and DRIVE too: the radio's MSG_DELIVER
+names messages the node read off the bus itself (hal.link; `radio_peers` sizes what it keeps).
 `on_event(code, a, b)` (optional) hears about malformed frames (EVT_BAD_FRAME, error code, id)
 and refused transfers (EVT_REFUSED, kind, status).
 
@@ -50,7 +52,8 @@ class Node:
     """
 
     def __init__(self, node_id, name, send, boot_controller, neighbor_capacity=32, store_capacity=4096,
-                 max_params=64, rand=None, heartbeat_steps=30, on_event=None, on_fault=None):
+                 max_params=64, rand=None, heartbeat_steps=30, on_event=None, on_fault=None,
+                 radio_peers=wire.NODE_MAX):
         self.node_id = node_id
         self.name = name
         self.send = send
@@ -60,7 +63,7 @@ class Node:
         self.heartbeat_steps = heartbeat_steps
         self.buf = bytearray(8)
         self.mbuf = bytearray(8)  # a MSG_TX being sent (buf holds the DRIVE meanwhile)
-        self.hal = LinkHal(node_id, neighbor_capacity, store_capacity, rand)
+        self.hal = LinkHal(node_id, neighbor_capacity, store_capacity, rand, radio_peers)
         self.rx = XferReceiver(store_capacity + 512)
         self.config = Config(max_params)
         self.sender = XferSender()

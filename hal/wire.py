@@ -26,6 +26,12 @@ indices into `LAYOUT`) and their signals, in value order (offset and size in byt
     M_MSG_FROM   MSG_FROM 0x480, dlc 3, plant      header of the next MSG_RX for this node: sender u8
                                                    @0 0..126 (its radio_id, node id - 1); dist u16 @1 mm
     M_MSG_RX     MSG_RX 0x500, dlc 1..8, plant     a radio message delivered to this node: the payload
+    M_MSG_DELIVER MSG_DELIVER 0x100, dlc 2..8,      which of the tick's MSG_TX frames (read off the bus
+                 plant                             by the node itself) reach this node: mask u8 @0,
+                                                   bit r = rank r of this node's NEIGHBORS set of the
+                                                   send tick (the distance); who0..who6 u8 @1..@7, one
+                                                   per message in rank order: sender radio id | index
+                                                   of the message in its sender's step << 7
     XFER_TX 0x580 (node -> host) and XFER_RX 0x600 (host -> node), dlc 8, multiplexed on byte 0
     `cmd`, which encode writes and decode checks (it is not among the values):
     M_XFER_BEGIN   cmd 1   kind u8 @1 1..2 (1 config, 2 store); length u16 @2 bytes;
@@ -37,7 +43,11 @@ indices into `LAYOUT`) and their signals, in value order (offset and size in byt
 
 MSG_TX and MSG_RX have a variable length (1..8, the message's): decode takes any n in 1..8 and
 returns n values (the bytes); encode writes all 8 (send the first n). A delivered message is the
-pair MSG_FROM, MSG_RX, back to back, before the SYNC of the tick it is delivered at.
+pair MSG_FROM, MSG_RX, back to back, before the SYNC of the tick it is delivered at, or (on a CAN
+bus, where every node hears its peers' MSG_TX: hal.link) one `who` entry of a MSG_DELIVER; that
+one is variable-length too (2..8: the mask and one who byte per message), decoded as its n bytes.
+Its id is below FLOOR's so that a controller that reorders by priority cannot put the next tick's
+NEIGHBORS before it (its ranks refer to the set of the send tick).
 
 A tick's NEIGHBORS set of `count` distances, nearest first, travels in `neighbor_frames(count)`
 = max(1, (count + 1) // 2) frames with first = 0, 2, 4...; unused slots are 0.
@@ -81,6 +91,7 @@ HEARTBEAT = const(0x700)
 MSG_TX = const(0x400)  # node -> plant: a radio message sent
 MSG_FROM = const(0x480)  # plant -> node: sender and distance of the MSG_RX that follows
 MSG_RX = const(0x500)  # plant -> node: a radio message delivered
+MSG_DELIVER = const(0x100)  # plant -> node: which peers' MSG_TX of the last tick reach the node
 NODE_MAX = const(127)
 _NODE_MASK = const(0x7F)
 _FUNCTION_MASK = const(0x780)
@@ -103,7 +114,8 @@ M_XFER_ACK = const(11)
 M_MSG_TX = const(12)
 M_MSG_FROM = const(13)
 M_MSG_RX = const(14)
-MESSAGE_COUNT = const(15)
+M_MSG_DELIVER = const(15)
+MESSAGE_COUNT = const(16)
 
 # -- codes ---------------------------------------------------------------------------------------
 
@@ -136,7 +148,13 @@ CMD_BEGIN = const(1)
 CMD_DATA = const(2)
 CMD_UPLOAD = const(3)
 CMD_ACK = const(4)
-_VARLEN = const(-2)  # LAYOUT's cmd for a message of variable length 1..dlc (MSG_TX, MSG_RX)
+_VARLEN = const(-2)  # LAYOUT's cmd for a message of variable length 1..dlc (MSG_TX, MSG_RX, MSG_DELIVER)
+#: MSG_DELIVER: the who byte's message-index bit (the rest is the sender's radio id, 0..126); one
+#: bit, since a step sends at most hal.contract.OUTBOX_SIZE = 2 messages.
+WHO_INDEX = const(0x80)
+#: MSG_DELIVER: who bytes in one frame, and ranks its mask can name.
+DELIVER_MAX = const(7)
+DELIVER_RANKS = const(8)
 
 # -- the layout table --------------------------------------------------------------------------
 
@@ -164,6 +182,11 @@ def _d(k):
 
 def _m(k):
     return _u8(k, "d" + str(k), "message byte " + str(k) + " (present when the frame's length > " + str(k) + ")")
+
+
+def _who(k):
+    return _u8(1 + k, "who" + str(k), "message " + str(k) + " in rank order: sender radio id (bits 0..6) | its "
+               "index in the sender's step (bit 7); present when the frame's length > " + str(1 + k))
 
 
 #: The catalog, one entry per logical message (index = M_*):
@@ -249,15 +272,22 @@ LAYOUT = (
     (MSG_RX, 8, _VARLEN, "PLANT", "A radio message delivered to the node (1..8 bytes, as sent).", (
         _m(0), _m(1), _m(2), _m(3), _m(4), _m(5), _m(6), _m(7),
     )),
+    (MSG_DELIVER, 8, _VARLEN, "PLANT",
+     "Which MSG_TX frames of the last tick (heard off the bus) reach this node: 2..8 bytes.", (
+         _u8(0, "mask", "bit r: a message from the sender at rank r of my NEIGHBORS set of the send tick",
+             unit="bits"),
+         _who(0), _who(1), _who(2), _who(3), _who(4), _who(5), _who(6),
+     )),
 )
 
 #: Names of the logical messages (index = M_*).
 MESSAGE_NAMES = ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "HEARTBEAT",
-                 "XFER_BEGIN", "XFER_DATA", "XFER_UPLOAD", "XFER_ACK", "MSG_TX", "MSG_FROM", "MSG_RX")
+                 "XFER_BEGIN", "XFER_DATA", "XFER_UPLOAD", "XFER_ACK", "MSG_TX", "MSG_FROM", "MSG_RX",
+                 "MSG_DELIVER")
 #: Each logical message's signal names, in value order.
 SIGNAL_NAMES = tuple(tuple(s[5] for s in m[5]) for m in LAYOUT)
 
-_XFER = const(15)  # _BY_FUNCTION marker (MESSAGE_COUNT): multiplexed on byte 0, see _BY_CMD
+_XFER = const(16)  # _BY_FUNCTION marker (MESSAGE_COUNT): multiplexed on byte 0, see _BY_CMD
 
 
 def _function_table():
@@ -314,7 +344,7 @@ def dlc_of(msg):
 
 def length_fits(msg, n):
     """1 when a frame of logical message `msg` may have n data bytes: its DLC, or 1..8 for the
-    variable-length MSG_TX and MSG_RX; 0 otherwise (and for a bad `msg`)."""
+    variable-length MSG_TX, MSG_RX and MSG_DELIVER; 0 otherwise (and for a bad `msg`)."""
     if not _known(msg):
         return 0
     m = LAYOUT[msg]
@@ -372,8 +402,8 @@ def decode(msg, data, n, values):
 
     :param data: bytes, bytearray or memoryview holding the frame's data.
     :param values: caller-owned list of >= 8 entries.
-    :return: the number of values written (>= 0; MSG_TX, MSG_RX: n); ERR_LENGTH when n is not the
-        dlc (MSG_TX, MSG_RX: not 1..8), ERR_MUX when
+    :return: the number of values written (>= 0; MSG_TX, MSG_RX, MSG_DELIVER: n); ERR_LENGTH when n
+        is not the dlc (MSG_TX, MSG_RX, MSG_DELIVER: not 1..8), ERR_MUX when
         byte 0 is not the message's XFER cmd, ERR_RANGE when a field lies outside its range or a
         padding byte is not zero, ERR_UNKNOWN for a bad `msg`. After an error `values` is garbage.
     """

@@ -8,7 +8,12 @@ frames, refused transfers and firmware faults are logged (the first ones one by 
 
 `NodeGroup` runs several runners on one transport, handing each frame to the node it is for
 (the nodes of one process share a bus, as if each had its own controller with an acceptance
-filter). `serve()` is the loop of a node process (`lcn node`).
+filter). Radio frames are the exception, as on a bus: every node hears its peers' MSG_TX and the
+DRIVE that closes them (hal.link reads messages off the bus), those from other processes and
+those of its neighbours in this process, which the transport never brings back to the process
+that sent them. The group hands a frame one of its nodes sent to the others once the frame being
+handled has reached every node (a SYNC reaches all nodes before any answers, as on a bus).
+`serve()` is the loop of a node process (`lcn node`).
 
 Must not import tools.
 """
@@ -163,20 +168,46 @@ class NodeGroup:
 
     def __init__(self, transport: FrameTransport, node_ids: list[int], controller: str, **kwargs) -> None:
         self.transport = transport
-        send = transport.send
-        self.nodes = {nid: NodeRunner(nid, controller, send, **kwargs) for nid in node_ids}
+        self._echo: list[tuple[int, bytes]] = []  # radio frames sent here, for the other nodes here
+        self._talking = 0  # the node whose MSG_TX was the last frame sent here (0: none)
+        self._peers = len(node_ids) > 1
+        self.nodes = {nid: NodeRunner(nid, controller, self._send, **kwargs) for nid in node_ids}
         self._order = [self.nodes[nid] for nid in sorted(self.nodes)]
 
+    def _send(self, can_id: int, data: bytes) -> None:
+        self.transport.send(can_id, data)
+        if not self._peers:
+            return
+        fn = can_id & 0x780
+        # A DRIVE matters to peers only after MSG_TX frames (it closes them): a silent run echoes nothing.
+        if fn == wire.MSG_TX or (fn == wire.DRIVE and self._talking == can_id & 0x7F):
+            self._echo.append((can_id, data))
+        self._talking = can_id & 0x7F if fn == wire.MSG_TX else 0
+
     def dispatch(self, can_id: int, data: bytes) -> None:
-        """Hand one frame to the node it is for (broadcasts to every node, in id order)."""
-        if can_id <= 0x7FF and (can_id & 0x780) in (wire.NMT, wire.SYNC):
+        """Hand one frame to the node it is for (broadcasts to every node, in id order; a radio
+        frame to every node but its sender), then the radio frames the nodes here sent meanwhile."""
+        self._dispatch(can_id, data)
+        echo = self._echo
+        while echo:
+            self._dispatch(*echo.pop(0))
+
+    def _dispatch(self, can_id: int, data: bytes) -> None:
+        fn = can_id & 0x780
+        if can_id <= 0x7FF and (fn == wire.NMT or fn == wire.SYNC):
             for node in self._order:
                 node.handle(can_id, data)
             return
-        node = self.nodes.get(can_id & 0x7F)
+        sender = can_id & 0x7F
+        if can_id <= 0x7FF and sender and (fn == wire.MSG_TX or fn == wire.DRIVE):
+            for node in self._order:
+                if node.node_id != sender:
+                    node.handle(can_id, data)
+            return
+        node = self.nodes.get(sender)
         if node is not None:
             node.handle(can_id, data)
-        elif can_id > 0x7FF or (can_id & 0x7F) == 0:
+        elif can_id > 0x7FF or sender == 0:
             self._order[0].handle(can_id, data)  # no node's to take (a foreign or node-0 id): counted once
 
     def poll(self) -> int:

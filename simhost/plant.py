@@ -23,9 +23,17 @@ Tick t, after `sense()`:
 Radio messages (hal.contract's send/recv): a node sends its step's messages as MSG_TX frames
 before its DRIVE(t); the plant takes them with that DRIVE (a late or repeated DRIVE's are
 dropped with it) into the simulation's `simhost.radio.Radio`, which routes them in `act()` as in
-process (the same receivers, loss draws, latency); at the delivery tick each receiver's node gets
-its messages, in its inbox's order, as MSG_FROM (sender, distance) + MSG_RX (payload) pairs
-after its readings, before SYNC. The nodes keep (and overflow) their inboxes themselves.
+process (the same receivers, loss draws, latency); at the delivery tick each receiver's node is
+told which messages reach it, before SYNC, in one of two ways (`radio_direct`; hal.link):
+- read off the bus (a CAN bus without injected faults, radio latency 0: every node heard the
+  MSG_TX frames itself): one MSG_DELIVER before its readings, a rank mask over its NEIGHBORS set
+  of the send tick (the distances; `deliver_frame`) and a who byte per message, 2..8 bytes
+  where MSG_FROM + MSG_RX cost two frames a message; a receiver with more than 7 messages, or
+  a sender past rank 7 of its set, gets that tick's messages relayed instead;
+- relayed (a serial line, which is point to point; latency > 0, where the payload would have to
+  wait at every node; injected faults, where a node may hear what the plant lost): per message
+  MSG_FROM (sender, distance) + MSG_RX (payload) after its readings, in its inbox's order.
+The nodes keep (and overflow) their inboxes themselves.
 Then `act()` steps physics as in-process. With no faults and every node answering, each
 robot's commands are exactly the in-process ones: the same `trace_sha256`.
 
@@ -95,7 +103,41 @@ class NodeStats:
 
 
 #: The frames that carry radio messages (the link summary's "radio" share).
-RADIO_FRAMES = ("MSG_TX", "MSG_FROM", "MSG_RX")
+RADIO_FRAMES = ("MSG_TX", "MSG_FROM", "MSG_RX", "MSG_DELIVER")
+#: The issue's budget: radio frames may add this much to the other frames' bits (8 robots).
+RADIO_LOAD_BUDGET = 0.25
+
+
+def deliver_frame(near: list[int], got: list[tuple[int, int, bytes, int]]) -> bytes | None:
+    """The MSG_DELIVER payload telling a receiver which messages reach it, or None when they do not
+    fit one (more than DELIVER_MAX, a sender past rank DELIVER_RANKS - 1, a distance not in its set).
+
+    :param near: the receiver's NEIGHBORS distances of the send tick, nearest first (sensor E).
+    :param got: its deliveries in inbox order: (sender, distance, payload, index in the sender's step).
+    Senders at the same distance take the ranks of that distance in sender order: any of them gives
+    the receiver the same distance.
+    """
+    if len(got) > wire.DELIVER_MAX:
+        return None
+    limit = min(len(near), wire.DELIVER_RANKS)
+    used: dict[int, int] = {}
+    entries = []
+    prev, rank = -1, -1
+    for sender, dist, _, nth in got:
+        if sender != prev:
+            if dist not in near[:limit]:
+                return None
+            rank = near.index(dist) + used.get(dist, 0)
+            used[dist] = used.get(dist, 0) + 1
+            if rank >= limit or near[rank] != dist:
+                return None
+            prev = sender
+        entries.append((rank, sender | nth * wire.WHO_INDEX))
+    entries.sort()
+    mask = 0
+    for rank, _ in entries:
+        mask |= 1 << rank
+    return bytes([mask] + [who for _, who in entries])
 
 
 def _namer(can_id: int) -> str:
@@ -120,6 +162,9 @@ class BusPlant(Simulation):
     :param settled: called while a tick waits: True when no more frames can come for it (the
         other end handled all the plant sent and the plant read all it answered; see
         simhost.node_thread), so a lost frame costs the line's round trip, not `deadline_s`.
+    :param radio_direct: deliver radio messages as MSG_DELIVER (the nodes read the payloads off the
+        bus) rather than relay them; None: where that is sound (a CAN bus, no injected faults, radio
+        latency 0). True elsewhere is refused: a serial line or latency cannot carry it.
     """
 
     def __init__(
@@ -138,6 +183,7 @@ class BusPlant(Simulation):
         faults=None,
         nodes_here: NodeGroup | None = None,
         settled: Callable[[], bool] | None = None,
+        radio_direct: bool | None = None,
     ) -> None:
         check_range("hardware in the loop", "deadline_s", deadline_s, 0.0, 3600.0, ends="(]", unit=" s",
                     what="the wall-clock wait for a tick's DRIVEs; lcn run --deadline-ms gives it in ms")
@@ -185,6 +231,14 @@ class BusPlant(Simulation):
         self._config_sent = [0.0] * n
         self._msgs: list[list[bytes]] = [[] for _ in range(n)]  # each node's MSG_TX of this tick, till its DRIVE
         self._due: list = []  # this tick's radio deliveries (simhost.radio.Radio.take)
+        sound = self.link.host == "can" and not self.faulty and self.radio.latency_ticks == 0
+        if radio_direct and not sound:
+            raise InitError("hardware in the loop: radio_direct needs a CAN bus without injected faults and radio "
+                            "latency 0 (the nodes read the messages off the bus); leave it unset to relay them")
+        self.radio_direct = sound if radio_direct is None else bool(radio_direct)
+        self._nb_prev: tuple | None = None  # the last tick's NEIGHBORS sets (the ranks MSG_DELIVER names)
+        self.deliveries_direct = 0  # (message, receiver) deliveries named in MSG_DELIVER frames
+        self.deliveries_relayed = 0  # ... and relayed as MSG_FROM + MSG_RX
         if self.faulty:
             self.link.active = False  # type: ignore[union-attr]  # faults hit the run, not the set-up
         self._boot()
@@ -222,7 +276,7 @@ class BusPlant(Simulation):
             self._bad(can_id, data, wire.ERROR_NAMES[-m], k if 0 <= k < len(self.nodes) and can_id <= 0x7FF else None)
             return
         if m in (wire.M_NMT, wire.M_SYNC, wire.M_FLOOR, wire.M_POSE, wire.M_TRACK, wire.M_NEIGHBORS,
-                 wire.M_MSG_FROM, wire.M_MSG_RX) or (can_id & 0x780) == wire.XFER_RX:
+                 wire.M_MSG_FROM, wire.M_MSG_RX, wire.M_MSG_DELIVER) or (can_id & 0x780) == wire.XFER_RX:
             return  # plant-to-node traffic (another plant's, or echoed): not for us
         r = wire.decode(m, data, len(data), self._v)
         if r < 0:
@@ -374,12 +428,13 @@ class BusPlant(Simulation):
             self.radio.delivered += len(batch[0])
         return super().sense()
 
-    def _deliveries(self) -> list[list[tuple[int, int, bytes]]]:
-        """This tick's deliveries per receiver: (sender, distance, payload), in inbox order."""
-        per: list[list[tuple[int, int, bytes]]] = [[] for _ in range(self.scenario.robots)]
-        for dst, src, dist, data in self._due:
-            for r, s, d, payload in zip(dst, src, dist, data):
-                per[r].append((s, d, payload))
+    def _deliveries(self) -> list[list[tuple[int, int, bytes, int]]]:
+        """This tick's deliveries per receiver: (sender, distance, payload, index in the sender's
+        step), in inbox order."""
+        per: list[list[tuple[int, int, bytes, int]]] = [[] for _ in range(self.scenario.robots)]
+        for dst, src, dist, data, nth in self._due:
+            for r, s, d, payload, i in zip(dst, src, dist, data, nth):
+                per[r].append((s, d, payload, i))
         self._due = []
         return per
 
@@ -397,8 +452,22 @@ class BusPlant(Simulation):
             if msgs[k]:
                 msgs[k] = []  # messages of an earlier tick whose DRIVE never came: lost with it
         inbound = self._deliveries() if self._due else None
+        near = self._nb_prev if self.radio_direct else None
         for k in range(n):
             node = k + 1
+            relay = None
+            if inbound is not None and inbound[k]:
+                got = inbound[k]
+                payload = None
+                if near is not None:  # before the readings: its ranks name the send tick's NEIGHBORS
+                    s0 = near[0][k]
+                    payload = deliver_frame(near[2][s0:s0 + near[1][k]], got)
+                if payload is not None:
+                    self._send(wire.can_id(wire.MSG_DELIVER, node), payload)
+                    self.deliveries_direct += len(got)
+                else:
+                    relay = got
+                    self.deliveries_relayed += len(got)
             a, b, c = frame.floor[k]
             v[0], v[1], v[2], v[3], v[4] = seq, a, b, c, frame.obstacle[k]
             self._encode_send(wire.M_FLOOR, node)
@@ -416,12 +485,14 @@ class BusPlant(Simulation):
                 v[3] = d[s + first] if first < count else 0
                 v[4] = d[s + first + 1] if first + 1 < count else 0
                 self._encode_send(wire.M_NEIGHBORS, node)
-            if inbound is not None and inbound[k]:
+            if relay:
                 rx = wire.can_id(wire.MSG_RX, node)
-                for sender, dist, payload in inbound[k]:
+                for sender, dist, payload, _ in relay:
                     v[0], v[1] = sender, dist
                     self._encode_send(wire.M_MSG_FROM, node)
                     self._send(rx, payload)
+        if self.radio_direct:
+            self._nb_prev = (frame.nb_start, frame.nb_count, frame.nb_dist)
         v[0] = t
         self._encode_send(wire.M_SYNC, 0)
         self._collect(t)
@@ -534,15 +605,18 @@ class BusPlant(Simulation):
             self.local.transport.close()
 
     def radio_share(self) -> dict:
-        """The radio's frames (MSG_TX, MSG_FROM, MSG_RX) against the rest: frames, bits, and how much
-        they add to the bus load of the other traffic (`added_load`: radio bits / other bits)."""
+        """The radio's frames (MSG_TX, MSG_FROM, MSG_RX, MSG_DELIVER) against the rest: frames, bits,
+        and how much they add to the bus load of the other traffic (`added_load`: radio bits / other
+        bits, against `budget`, the issue's RADIO_LOAD_BUDGET); deliveries by path."""
         per = self.bus.summary(None)["messages"]
         frames = sum(per[m]["frames"] for m in RADIO_FRAMES if m in per)
         bits = sum(per[m]["bits"] for m in RADIO_FRAMES if m in per)
         other = self.bus.bits - bits
         return {"frames": frames, "bits": bits, "other_frames": self.bus.frames - frames, "other_bits": other,
-                "added_load": round(bits / other, 4) if other else 0.0,
-                "messages_sent": self.radio.sent, "deliveries": self.radio.delivered}
+                "added_load": round(bits / other, 4) if other else 0.0, "budget": RADIO_LOAD_BUDGET,
+                "messages_sent": self.radio.sent, "deliveries": self.radio.delivered,
+                "path": "off the bus (MSG_DELIVER)" if self.radio_direct else "relayed (MSG_FROM + MSG_RX)",
+                "deliveries_direct": self.deliveries_direct, "deliveries_relayed": self.deliveries_relayed}
 
     def link_summary(self, wall_s: float | None = None) -> dict:
         """The run's link section: what crossed the line the plant used (a CAN bus: frames, bits and

@@ -125,12 +125,17 @@ class Radio:
             msg, dst, dist = msg[keep], dst[keep], dist[keep]
         by_dst = np.argsort(dst, kind="stable")  # each receiver's arrivals in (sender, send) order
         msg, dst, dist = msg[by_dst], dst[by_dst], dist[by_dst]
+        # Each message's place among its sender's messages of the tick (0..OUTBOX_SIZE-1): what a
+        # node that read the sender's MSG_TX frames off the bus needs to find it (simhost.plant).
+        first = np.searchsorted(src, src, side="left")
+        nth = (np.arange(len(src)) - first)[msg]
         self._pending.append((tick + 1 + self.latency_ticks, dst.tolist(), src[msg].tolist(), dist.tolist(),
-                              [data[m] for m in msg.tolist()]))
+                              [data[m] for m in msg.tolist()], nth.tolist()))
 
-    def take(self, tick: int) -> list[tuple[list, list, list, list]]:
+    def take(self, tick: int) -> list[tuple[list, list, list, list, list]]:
         """Every batch due by `tick`, oldest first, out of the radio: (receivers, senders, distances,
-        payloads), each receiver's arrivals in the order its inbox takes them."""
+        payloads, each message's index among its sender's messages of the send tick), each
+        receiver's arrivals in the order its inbox takes them."""
         pending = self._pending
         out = []
         while pending and pending[0][0] <= tick:
@@ -141,7 +146,7 @@ class Radio:
         """Put every batch due by `tick` into its receivers' inboxes."""
         inbox = self.inbox
         overflow = self.overflow
-        for dst, src, dist, data in self.take(tick):
+        for dst, src, dist, data, _nth in self.take(tick):
             for r, s, dd, payload in zip(dst, src, dist, data):
                 box = inbox[r]
                 if len(box) < INBOX_SIZE:

@@ -1,6 +1,8 @@
 """Radio messages over the links: a talking swarm (tests/mpy/radio_chat.py) gives the in-process
-trajectory over the virtual CAN bus and over a pty pair, with loss and latency too; the radio's
-frames are counted apart in the link summary; a malformed radio frame is dropped and counted."""
+trajectory over the virtual CAN bus (messages read off the bus and named by MSG_DELIVER, or relayed
+as MSG_FROM + MSG_RX where they do not fit one) and over a pty pair (relayed), with loss and
+latency too; the radio's frames are counted apart in the link summary against the bus budget; a
+malformed radio frame is dropped and counted; the tracker-free controllers meet the budget."""
 
 from __future__ import annotations
 
@@ -42,8 +44,8 @@ def in_process(sc):
     return sim, sim.run(record_every=50)  # as tests.test_hil.run_plant records
 
 
-@pytest.mark.parametrize("radio", [{}, pytest.param({"radio_loss": 0.1, "radio_latency_ticks": 1},
-                                                    id="loss0.1-latency1")])
+@pytest.mark.parametrize("radio", [{}, pytest.param({"radio_loss": 0.1}, id="loss0.1"),
+                                   pytest.param({"radio_loss": 0.1, "radio_latency_ticks": 1}, id="loss0.1-latency1")])
 def test_virtual_bus_carries_the_messages_with_the_in_process_trace(chat, radio):
     sc = crowd(**radio)
     sim, expected = in_process(sc)
@@ -57,10 +59,19 @@ def test_virtual_bus_carries_the_messages_with_the_in_process_trace(chat, radio)
     assert r["messages_sent"] == sent and r["deliveries"] == delivered
     msgs = link["bus"]["messages"]
     assert msgs["MSG_TX"]["frames"] == sent
-    # every delivery a MSG_FROM + MSG_RX pair, but those of the run's last sense (no tick follows)
+    # every delivery named in a MSG_DELIVER or relayed as a MSG_FROM + MSG_RX pair, but those of the
+    # run's last sense (no tick follows); with latency they are all relayed; the crowd's receivers
+    # hear more than a MSG_DELIVER holds (7) in some ticks, fewer in others: both paths
     last = sum(len(b[0]) for b in plant._due)
-    assert msgs["MSG_FROM"]["frames"] == msgs["MSG_RX"]["frames"] == delivered - last > 0
-    assert r["frames"] == sent + 2 * (delivered - last) and 0 < r["added_load"]
+    direct, relayed = r["deliveries_direct"], r["deliveries_relayed"]
+    assert direct + relayed == delivered - last
+    assert msgs["MSG_FROM"]["frames"] == msgs["MSG_RX"]["frames"] == relayed > 0
+    delivers = msgs.get("MSG_DELIVER", {"frames": 0})["frames"]
+    if sc.radio_latency_ticks:
+        assert direct == delivers == 0 and r["path"].startswith("relayed")
+    else:
+        assert direct > delivers > 0 and r["path"].startswith("off the bus")
+    assert r["frames"] == sent + 2 * relayed + delivers and 0 < r["added_load"] and r["budget"] == 0.25
     assert r["bits"] + r["other_bits"] == link["bus"]["bits"]
     # each node's controller heard, folded and was refused what the in-process one was; their
     # inboxes overflowed (the simulator's count also has the last batch, which no step reads)
@@ -69,7 +80,7 @@ def test_virtual_bus_carries_the_messages_with_the_in_process_trace(chat, radio)
         ctrl = nodes[k + 1].controller
         assert (ctrl.heard, ctrl.mix, ctrl.refused) == (live.heard, live.mix, live.refused), k
     assert 0 < link["node_side"]["inbox_overflow"] <= sum(sim.radio.overflow)
-    assert link["node_side"]["radio_frames"] == 2 * (delivered - last)
+    assert link["node_side"]["radio_frames"] == 2 * relayed + delivers
     if radio:
         assert sim.radio.lost > 0
 
@@ -83,6 +94,16 @@ def test_pty_pair_carries_the_messages_with_the_in_process_trace(chat):
     assert link["malformed_frames"] == 0 and link["radio"]["frames"] > 0
     last = sum(len(b[0]) for b in rig.plant._due)
     assert link["bus"]["messages"]["MSG_RX"]["frames"] == link["radio"]["deliveries"] - last
+    assert "MSG_DELIVER" not in link["bus"]["messages"]  # a serial line is point to point: relayed
+
+
+def test_pty_pair_relays_at_latency_0_too(chat):
+    sc = crowd(ticks=20)
+    _, expected = in_process(sc)
+    rig, got = run_over_pty(sc, deadline_s=10.0)
+    assert got.trace_sha256 == expected.trace_sha256
+    r = rig.plant.link_summary(got.wall_s)["radio"]
+    assert r["deliveries_relayed"] > 0 and r["deliveries_direct"] == 0
 
 
 def test_a_silent_swarm_sends_no_radio_frame():
@@ -145,7 +166,10 @@ def test_the_link_line_says_the_radio_share(chat):
     plant, got = run_plant(crowd(ticks=10))
     line = link_line(plant.link_summary(got.wall_s))
     r = plant.link_summary(got.wall_s)["radio"]
-    assert f"radio frames {r['frames']:,} ({r['messages_sent']:,} messages sent) = +" in line
+    assert (f"radio frames {r['frames']:,} ({r['messages_sent']:,} messages sent, read off the bus) = "
+            f"+{100 * r['added_load']:.1f}% on the other frames' bits (") in line
+    verdict = "within" if r["added_load"] <= 0.25 else "OVER"
+    assert f"({verdict} the 25% budget)" in line
     silent, res = run_plant(Scenario(robots=2, ticks=5))
     assert "radio" not in link_line(silent.link_summary(res.wall_s))
 
@@ -196,3 +220,140 @@ def test_a_short_radio_frame_decodes_with_the_dbc():
     assert got == {"d0": 1, "d1": 2, "d2": 3}
     frm = db.get_message_by_frame_id(wire.can_id(wire.MSG_FROM, 3)).decode(bytes([5, 0x2C, 0x01]))
     assert frm == {"sender": 5, "dist": 300}
+
+
+# -- messages read off the bus: MSG_DELIVER ------------------------------------------------------
+
+def _frame(msg, values, node):
+    buf = bytearray(8)
+    n = wire.encode(msg, values, buf)
+    return wire.can_id(wire.base_of(msg), node), bytes(buf[:n]), n
+
+
+def _feed(hal, frame):
+    cid, data, n = frame
+    return hal.feed(cid, data, n)
+
+
+def _tick(hal, t, near):
+    """SYNC(t) and hal's NEIGHBORS set of tick t (the send tick's, which MSG_DELIVER ranks name)."""
+    assert _feed(hal, _frame(wire.M_SYNC, [t], 0)) != EV_BAD
+    count = len(near)
+    for f in range(wire.neighbor_frames(count)):
+        d0 = near[2 * f] if 2 * f < count else 0
+        d1 = near[2 * f + 1] if 2 * f + 1 < count else 0
+        assert _feed(hal, _frame(wire.M_NEIGHBORS, [t & 255, count, 2 * f, d0, d1], hal.node_id)) == EV_NONE
+
+
+def _peer_step(hal, radio_id, t, *payloads):
+    for p in payloads:
+        assert hal.feed(wire.can_id(wire.MSG_TX, radio_id + 1), p, len(p)) == EV_NONE
+    assert _feed(hal, _frame(wire.M_DRIVE, [0, 0, 0, 0, t & 0xFFFF], radio_id + 1)) == EV_NONE
+
+
+def test_deliver_frame_names_each_message_by_its_senders_rank():
+    from simhost.plant import deliver_frame
+    near = [40, 55, 55, 70]
+    got = [(0, 55, b"a", 0), (0, 55, b"b", 1), (2, 55, b"c", 0), (4, 40, b"d", 0)]
+    # ranks: sender 4 at 40 mm is 0; senders 0 and 2 share 55 mm: ranks 1 and 2, in sender order
+    assert deliver_frame(near, got) == bytes([0b111, 4, 0, 0 | wire.WHO_INDEX, 2])
+    assert deliver_frame(near, [(3, 70, b"", 0)]) == bytes([0b1000, 3])
+    assert deliver_frame(near, [(3, 71, b"", 0)]) is None  # not a distance of the set: relay it
+    assert deliver_frame(near, [(k, 40, b"", 0) for k in range(8)]) is None  # more than 7 messages
+    assert deliver_frame(list(range(10, 100, 10)), [(5, 90, b"", 0)]) is None  # rank 8: past the mask
+
+
+def test_link_hal_takes_the_payloads_off_the_bus_in_inbox_order():
+    from simhost.plant import deliver_frame
+    hal = LinkHal(3)
+    near = [40, 55, 55]
+    _tick(hal, 5, near)
+    _peer_step(hal, 0, 5, b"ab", b"cd")  # radio id 0: two messages
+    _peer_step(hal, 4, 5, b"xyz")
+    _peer_step(hal, 1, 5)  # a step that sent nothing
+    got = [(0, 55, b"ab", 0), (0, 55, b"cd", 1), (4, 40, b"xyz", 0)]
+    data = deliver_frame(near, got)
+    assert data == bytes([0b011, 4, 0, 0x80])
+    cid = wire.can_id(wire.MSG_DELIVER, 3)
+    assert hal.feed(cid, data, len(data)) == EV_NONE and hal.radio_frames == 1
+    buf = bytearray(MSG_MAX)
+    out = []
+    while (n := hal.recv(buf)):
+        out.append((hal.recv_from(), hal.recv_distance(), bytes(buf[:n])))
+    assert out == [(0, 55, b"ab"), (0, 55, b"cd"), (4, 40, b"xyz")]
+    # another node's MSG_DELIVER is not ours; our own MSG_TX echoed is not a peer's
+    assert hal.feed(wire.can_id(wire.MSG_DELIVER, 4), data, len(data)) == EV_NONE and hal.recv(buf) == 0
+    assert hal.feed(wire.can_id(wire.MSG_TX, 3), b"me", 2) == EV_NONE
+
+
+@pytest.mark.parametrize("why, data, code", [
+    ("a message its sender never sent (a step that sent nothing)", bytes([0b001, 1]), wire.ERR_MUX),
+    ("a second message the sender never sent", bytes([0b010, 4, 4 | 0x80]), wire.ERR_MUX),
+    ("a sender this node never heard", bytes([0b001, 6]), wire.ERR_MUX),
+    ("a rank past the node's set", bytes([0b1000, 4]), wire.ERR_RANGE),
+    ("a mask with more senders than who bytes", bytes([0b011, 4]), wire.ERR_RANGE),
+    ("more senders than the mask names", bytes([0b001, 4, 0]), wire.ERR_RANGE),
+    ("one sender's messages out of order", bytes([0b010, 0 | 0x80, 0]), wire.ERR_RANGE),
+    ("the mask alone", bytes([0b001]), wire.ERR_LENGTH),
+])
+def test_a_msg_deliver_that_does_not_fit_what_the_node_heard_is_dropped_whole(why, data, code):
+    hal = LinkHal(3)
+    _tick(hal, 5, [40, 55, 55])
+    _peer_step(hal, 0, 5, b"ab", b"cd")
+    _peer_step(hal, 4, 5, b"xyz")
+    _peer_step(hal, 1, 5)
+    assert hal.feed(wire.can_id(wire.MSG_DELIVER, 3), data, len(data)) == EV_BAD, why
+    assert hal.last_error == code and hal.bad_frames == 1 and hal.radio_frames == 0, why
+    assert hal.recv(bytearray(MSG_MAX)) == 0, why  # nothing half-delivered
+
+
+def test_msg_deliver_refers_to_the_send_tick_only():
+    hal = LinkHal(3)
+    _tick(hal, 5, [40])
+    _peer_step(hal, 0, 5, b"ab")
+    ok = bytes([0b1, 0])
+    # the next tick's NEIGHBORS began: the ranks would name the wrong distances
+    assert _feed(hal, _frame(wire.M_NEIGHBORS, [6, 2, 0, 41, 42], 3)) == EV_NONE
+    assert hal.feed(wire.can_id(wire.MSG_DELIVER, 3), ok, 2) == EV_BAD and hal.last_error == wire.ERR_RANGE
+    # a peer's step whose DRIVE never came is forgotten when its next step's messages come
+    _tick(hal, 6, [41])
+    assert hal.feed(wire.can_id(wire.MSG_TX, 1), b"old", 3) == EV_NONE  # tick 6, its DRIVE lost
+    _tick(hal, 7, [42])
+    _peer_step(hal, 0, 7, b"new")
+    _tick(hal, 7, [42])  # (the same SYNC again: the set stays)
+    assert hal.feed(wire.can_id(wire.MSG_DELIVER, 3), ok, 2) == EV_NONE
+    buf = bytearray(MSG_MAX)
+    n = hal.recv(buf)
+    assert bytes(buf[:n]) == b"new" and hal.recv_distance() == 42
+
+
+def test_radio_direct_is_refused_where_the_nodes_cannot_read_the_messages(chat):
+    from hal.errors import InitError
+    from simhost.plant import BusPlant
+    from tests.test_hil import virtual_pair
+    a, b = virtual_pair()
+    try:
+        with pytest.raises(InitError, match="radio_direct needs a CAN bus without injected faults and radio latency 0"):
+            BusPlant(crowd(radio_latency_ticks=1), a, local_transport=b, radio_direct=True)
+    finally:
+        a.close()
+        b.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-hardcoded"])
+def test_tracker_free_controllers_stay_within_the_bus_budget(controller, capsys):
+    """The issue's target at 8 robots: `pytest tests/test_hil_radio.py -k budget -s` prints it."""
+    from tests.test_hil import scenario
+    sc = scenario(controller, 0, ticks=3000).with_overrides(params=(("tracker", 0),))
+    plant, got = run_plant(sc)
+    assert got.trace_sha256 == Simulation(sc).run(record_every=50).trace_sha256
+    link = plant.link_summary(got.wall_s)
+    r, per = link["radio"], link["bus"]["messages"]
+    with capsys.disabled():
+        print(f"\n{controller} tracker = 0, {sc.robots} robots, {sc.ticks} ticks: other traffic "
+              f"{r['other_bits'] / sc.robots / sc.ticks:.0f} bits a robot a tick; MSG_TX "
+              f"+{100 * per['MSG_TX']['bits'] / r['other_bits']:.1f}%, all radio frames +{100 * r['added_load']:.1f}% "
+              f"({r['deliveries'] / r['messages_sent']:.2f} receivers a message; budget {100 * r['budget']:.0f}%)")
+    assert r["deliveries_relayed"] == 0 and "MSG_RX" not in per
+    assert r["added_load"] <= r["budget"]

@@ -84,10 +84,12 @@ def test_dbc_has_the_catalog_names_senders_and_choices(db):
     assert "frame_id_mask=0x780" in db.buses[0].comment
     want = {"NMT": (0x000, 2), "SYNC": (0x080, 4), "FLOOR": (0x180, 8), "POSE": (0x200, 7), "TRACK": (0x280, 5),
             "NEIGHBORS": (0x300, 7), "DRIVE": (0x380, 8), "XFER_TX": (0x580, 8), "XFER_RX": (0x600, 8),
-            "HEARTBEAT": (0x700, 6), "MSG_TX": (0x400, 8), "MSG_FROM": (0x480, 3), "MSG_RX": (0x500, 8)}
+            "HEARTBEAT": (0x700, 6), "MSG_TX": (0x400, 8), "MSG_FROM": (0x480, 3), "MSG_RX": (0x500, 8),
+            "MSG_DELIVER": (0x100, 8)}
     assert {m.name: (m.frame_id, m.length) for m in db.messages} == want
     assert db.get_message_by_name("MSG_TX").senders == ["NODE"]
     assert db.get_message_by_name("MSG_RX").senders == ["PLANT"]
+    assert db.get_message_by_name("MSG_DELIVER").senders == ["PLANT"]
     assert db.get_message_by_name("DRIVE").senders == ["NODE"]
     assert db.get_message_by_name("XFER_TX").senders == ["NODE"]
     assert db.get_message_by_name("XFER_RX").senders == ["PLANT"]
@@ -112,7 +114,8 @@ def test_dbc_has_the_catalog_names_senders_and_choices(db):
 def test_layout_table_is_consistent():
     assert len(wire.LAYOUT) == len(wire.MESSAGE_NAMES) == len(wire.SIGNAL_NAMES) == wire.MESSAGE_COUNT
     assert wire.MESSAGE_NAMES == ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "HEARTBEAT",
-                                  "XFER_BEGIN", "XFER_DATA", "XFER_UPLOAD", "XFER_ACK", "MSG_TX", "MSG_FROM", "MSG_RX")
+                                  "XFER_BEGIN", "XFER_DATA", "XFER_UPLOAD", "XFER_ACK", "MSG_TX", "MSG_FROM", "MSG_RX",
+                                  "MSG_DELIVER")
     for msg, (base, dlc, cmd, _sender, comment, sigs) in enumerate(wire.LAYOUT):
         assert 0 <= base <= 0x7FF and base & 0x7F == 0 and 1 <= dlc <= 8 and comment
         pos = 1 if cmd >= 0 else 0  # cmd occupies byte 0
@@ -134,8 +137,8 @@ def test_ids_and_helpers():
     assert wire.function_of(0x1A5) == wire.FLOOR
     assert wire.function_of(wire.can_id(wire.HEARTBEAT, wire.NODE_MAX)) == wire.HEARTBEAT
     assert [wire.base_of(m) for m in MESSAGES] == [0x000, 0x080, 0x180, 0x200, 0x280, 0x300, 0x380, 0x700,
-                                                    0x600, 0x600, 0x600, 0x600, 0x400, 0x480, 0x500]
-    assert [wire.dlc_of(m) for m in MESSAGES] == [2, 4, 8, 7, 5, 7, 8, 6, 8, 8, 8, 8, 8, 3, 8]
+                                                    0x600, 0x600, 0x600, 0x600, 0x400, 0x480, 0x500, 0x100]
+    assert [wire.dlc_of(m) for m in MESSAGES] == [2, 4, 8, 7, 5, 7, 8, 6, 8, 8, 8, 8, 8, 3, 8, 8]
     assert wire.base_of(wire.MESSAGE_COUNT) == wire.dlc_of(-1) == wire.base_of("FLOOR") == ERR_UNKNOWN
     assert [wire.neighbor_frames(c) for c in (0, 1, 2, 3, 4, 5, 255)] == [1, 1, 1, 2, 2, 3, 128]
     assert wire.ERROR_NAMES[-ERR_LENGTH] == "wrong length" and wire.ERROR_NAMES[-ERR_RANGE] == "value out of range"
@@ -219,7 +222,7 @@ def encoded(msg, values):
 def test_decode_refuses_a_wrong_length(msg):
     buf, n = encoded(msg, [s[3] for s in signals(msg)])
     out = [0] * 8
-    variable = msg in (wire.M_MSG_TX, wire.M_MSG_RX)  # any length 1..8: only 0 and 9 are wrong
+    variable = msg in (wire.M_MSG_TX, wire.M_MSG_RX, wire.M_MSG_DELIVER)  # any length 1..8: only 0 and 9 are wrong
     for bad in (0, 9) if variable else (0, n - 1, n + 1, 9):
         if bad != n:
             assert wire.decode(msg, bytes(buf) + b"\0", bad, out) == ERR_LENGTH
@@ -227,7 +230,7 @@ def test_decode_refuses_a_wrong_length(msg):
 
 def test_a_radio_message_frame_decodes_at_its_own_length():
     data = bytes([9, 8, 7, 6, 5, 4, 3, 2])
-    for msg in (wire.M_MSG_TX, wire.M_MSG_RX):
+    for msg in (wire.M_MSG_TX, wire.M_MSG_RX, wire.M_MSG_DELIVER):  # (hal.link wants 2..8 of MSG_DELIVER)
         for n in range(1, 9):
             out = [-1] * 8
             assert wire.decode(msg, data, n, out) == n
@@ -283,11 +286,11 @@ def test_classify_names_every_valid_frame(msg):
 
 def test_classify_refuses_ids_outside_the_catalog():
     data = bytes([1, 1, 0, 0, 0, 0, 0, 0])
-    for fc in (0x100, 0x680, 0x780):
+    for fc in (0x680, 0x780):
         for node in (0, 1, 127):
             assert wire.classify(fc + node, data, 8) == ERR_UNKNOWN, hex(fc + node)
     for base in (wire.FLOOR, wire.POSE, wire.TRACK, wire.NEIGHBORS, wire.DRIVE, wire.HEARTBEAT, wire.XFER_TX,
-                 wire.XFER_RX, wire.MSG_TX, wire.MSG_FROM, wire.MSG_RX):
+                 wire.XFER_RX, wire.MSG_TX, wire.MSG_FROM, wire.MSG_RX, wire.MSG_DELIVER):
         assert wire.classify(base, data, 8) == ERR_UNKNOWN, f"node 0 at {base:#x}"
     assert wire.classify(wire.can_id(wire.SYNC, 5), data, 4) == ERR_UNKNOWN
     assert wire.classify(wire.can_id(wire.NMT, 1), data, 2) == ERR_UNKNOWN
@@ -351,7 +354,7 @@ def test_expanded_dbc_decodes_node_3_without_a_mask(tmp_path):
     assert gen_dbc.main(["--nodes", "5", "--out", str(path)]) == 0
     db5 = cantools.database.load_file(str(path))
     names = {m.name for m in db5.messages}
-    assert len(db5.messages) == 2 + 11 * 5 and {"NMT", "SYNC", "FLOOR_1", "FLOOR_5", "XFER_RX_5"} <= names
+    assert len(db5.messages) == 2 + 12 * 5 and {"NMT", "SYNC", "FLOOR_1", "FLOOR_5", "XFER_RX_5"} <= names
     assert db5.get_message_by_name("FLOOR_3").frame_id == 0x183
     values = [200, 1, 2, 1023, 1]
     buf, n = encoded(M_FLOOR, values)

@@ -389,12 +389,19 @@ def link_line(link: dict) -> str:
 
 
 def _radio_part(link: dict, bits: bool) -> str:
-    """The radio messages' share of the link (MSG_TX, MSG_FROM, MSG_RX frames); "" when none crossed it."""
+    """The radio messages' share of the link (MSG_TX, MSG_FROM, MSG_RX, MSG_DELIVER frames) and, on a
+    CAN bus, what it adds against the budget; "" when none crossed it."""
     r = link.get("radio")
     if not r or not r["frames"]:
         return ""
-    tail = f" = +{100 * r['added_load']:.1f}% on the other frames' bits" if bits else ""
-    return f"radio frames {r['frames']:,} ({r['messages_sent']:,} messages sent){tail}; "
+    how = "read off the bus" if r.get("deliveries_direct") else "relayed"
+    tail = ""
+    if bits:
+        budget = r.get("budget", 0.25)
+        verdict = "within" if r["added_load"] <= budget else "OVER"
+        tail = (f" = +{100 * r['added_load']:.1f}% on the other frames' bits ({verdict} the "
+                f"{100 * budget:.0f}% budget)")
+    return f"radio frames {r['frames']:,} ({r['messages_sent']:,} messages sent, {how}){tail}; "
 
 
 def write_uploaded_tables(out: Path, sc: Scenario, blobs: list[bytes | None]) -> list[Path]:

@@ -1,7 +1,8 @@
 """A hardware-in-the-loop node under real MicroPython: `hal.node.Node` fed the very frames a CPython
 node got in a plant run (configuration and Q-table transfers included), every frame after boot
 handled inside micropython.heap_lock(), answers the same DRIVE frames byte for byte; a talking
-controller (tests/mpy/radio_chat.py) sends the same MSG_TX frames too, its inbox fed by MSG_RX."""
+controller (tests/mpy/radio_chat.py) sends the same MSG_TX frames too, its inbox fed by MSG_RX
+(relayed) or by its peers' MSG_TX read off the bus and named by MSG_DELIVER."""
 
 from __future__ import annotations
 
@@ -131,9 +132,19 @@ class Chat(RadioChat):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-rl", "radio-chat"])
+@pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-rl", "radio-chat", "radio-chat-direct"])
 def test_a_node_under_micropython_answers_as_the_cpython_node(controller, tmp_path, monkeypatch):
     draws: list[int] = []
+    handled: list[tuple[int, bytes]] = []  # every frame node NODE handled, its peers' radio frames too
+
+    real_handle = host_node.NodeRunner.handle
+
+    def recording_handle(self, can_id, data):
+        if self.node_id == NODE:
+            handled.append((can_id, data))
+        real_handle(self, can_id, data)
+
+    monkeypatch.setattr(host_node.NodeRunner, "handle", recording_handle)
 
     class RecordingRand(host_node.RandStream):
         def __init__(self, seed, index):
@@ -148,11 +159,12 @@ def test_a_node_under_micropython_answers_as_the_cpython_node(controller, tmp_pa
 
     monkeypatch.setattr(host_node, "RandStream", RecordingRand)
     files = {}
-    if controller == "radio-chat":  # a crowd, so that the node hears a lot, with loss and latency
+    talking = controller.startswith("radio-chat")
+    if talking:  # a crowd, so that the node hears a lot, with loss (and latency: relayed)
         monkeypatch.setitem(firmware.CONTROLLERS, Chat.NAME, Chat)
         files["/firmware/radio_chat.py"] = ROOT / "tests/mpy/radio_chat.py"
         sc = Scenario(controller=Chat.NAME, robots=8, ticks=TICKS, seed=4, arena_width_mm=260,
-                      arena_height_mm=260, radio_loss=0.1, radio_latency_ticks=1)
+                      arena_height_mm=260, radio_loss=0.1, radio_latency_ticks=0 if controller.endswith("direct") else 1)
     else:
         sc = load_scenario(None).with_overrides(controller=controller, ticks=TICKS)
     store = (ROOT / "tables/lrsf-rl/lrsf-rl.qt").read_bytes() if controller == "lrsf-rl" else None
@@ -164,9 +176,10 @@ def test_a_node_under_micropython_answers_as_the_cpython_node(controller, tmp_pa
     finally:
         plant.close()
     assert len(tap.drives) == TICKS
-    (tmp_path / "frames.txt").write_text("".join(f"{cid:x} {d.hex() or '-'}\n" for cid, d in tap.received))
+    assert [f for f in handled if (f[0] & 0x780) not in (wire.MSG_TX, wire.DRIVE)] == tap.received
+    (tmp_path / "frames.txt").write_text("".join(f"{cid:x} {d.hex() or '-'}\n" for cid, d in handled))
     (tmp_path / "rand.txt").write_text(" ".join(map(str, draws)) + " 0")
-    res = run_script(f"NAME = {controller!r}\n" + SCRIPT,
+    res = run_script(f"NAME = {'radio-chat' if talking else controller!r}\n" + SCRIPT,
                      files={"/frames.txt": tmp_path / "frames.txt", "/rand.txt": tmp_path / "rand.txt", **files})
     assert res.returncode == 0, res.stderr[-2000:]
     assert not res.lines("MEMERR"), res.lines("MEMERR")
@@ -177,6 +190,8 @@ def test_a_node_under_micropython_answers_as_the_cpython_node(controller, tmp_pa
     assert len(sent) == len(tap.sent)
     assert [ln for ln in res.stdout.splitlines() if ln.startswith(("MSG ", "DRIVE "))] == [
         ("MSG " if fn == wire.MSG_TX else "DRIVE ") + d.hex() for fn, d in tap.sent]
-    if controller == "radio-chat":
+    if talking:
         assert sum(fn == wire.MSG_TX for fn, _ in tap.sent) > TICKS
         assert any(cid & 0x780 == wire.MSG_RX for cid, _ in tap.received)
+        delivers = sum(cid & 0x780 == wire.MSG_DELIVER for cid, _ in tap.received)
+        assert (delivers > 0) == controller.endswith("direct")

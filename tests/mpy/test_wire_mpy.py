@@ -157,7 +157,7 @@ def ids() -> tuple:
     """(can_id, data, n) for classify: unknown function codes, node 0, broadcasts with a node, bad cmd."""
     data = bytes([9, 1, 0, 0, 0, 0, 0, 0])
     return (
-        (0x681, data, 8), (0x781, data, 8), (0x101, data, 8), (0x180, data, 8), (0x085, data, 4),
+        (0x681, data, 8), (0x781, data, 8), (0x100, data, 8), (0x180, data, 8), (0x085, data, 4),
         (0x001, data, 2), (0x583, data, 8), (0x603, bytes([0, 1, 0, 0, 0, 0, 0, 0]), 8), (0x603, data, 0),
         (0x800, data, 8), (0x7FF, data, 8),
     )
