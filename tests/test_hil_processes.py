@@ -102,3 +102,34 @@ def test_a_node_killed_and_restarted_mid_run_is_stopped_then_rejoins(hub):
     assert not plant.lost[2]
     # The other robots never missed a tick.
     assert all(plant.nodes[k].missed == 0 for k in range(8) if k != 2)
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.1])
+def test_tracker_free_node_processes_read_the_messages_off_the_hub_with_the_in_process_trace(hub, loss):
+    """Messages through the socketcand hub: two node processes of four nodes each, so that a node
+    hears its peers' MSG_TX both from its own process (simhost.node.NodeGroup) and from the other
+    (the hub), and the plant names them in MSG_DELIVER frames (hal.link)."""
+    sc = load_scenario(None).with_overrides(ticks=400, params=(("tracker", 0),), radio_loss=loss)
+    procs = [start_nodes(hub.port, "1-4"), start_nodes(hub.port, "5-8")]
+    try:
+        plant = BusPlant(sc, plant_bus(hub.port), deadline_s=5.0, boot_timeout_s=60.0)
+        try:
+            result = plant.run(record_every=100)
+            plant.finish()
+        finally:
+            plant.close()
+        outs = [p.communicate(timeout=60) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    assert all(p.returncode == 0 for p in procs), [o[1][-500:] for o in outs]
+    sim = Simulation(sc)
+    assert result.trace_sha256 == sim.run(record_every=100).trace_sha256
+    link = plant.link_summary(result.wall_s)
+    assert link["missed_deadlines"] == 0 and link["malformed_frames"] == 0 and link["nodes"] == "external"
+    r = link["radio"]
+    assert r["messages_sent"] == sim.radio.sent == 8 * sc.ticks
+    assert r["deliveries_direct"] > 0 and r["deliveries_relayed"] == 0 and "MSG_RX" not in link["bus"]["messages"]
+    assert "malformed" not in outs[0][1] + outs[1][1]
+    if loss:
+        assert sim.radio.lost > 0
