@@ -4,7 +4,8 @@
 hal.link.LinkHal: the node code of a HIL node, unchanged) on a `FrameTransport` (CAN or serial).
 The robot (hal.ports.remote.RemoteLoop, or simhost.sim_robot in the tests) streams FLOOR, POSE,
 TRACK and NEIGHBORS then SYNC(t) each tick; on SYNC(t) with every reading in, the controller
-steps once and DRIVE(t) goes back. Nothing is transferred at boot: the bridge configures the
+steps once and DRIVE(t) goes back (`radio`: with the messages its step sent, as MSG_TX before it;
+the body forwards what its radio heard as MSG_FROM + MSG_RX before SYNC). Nothing is transferred at boot: the bridge configures the
 node itself (`configure_node`: the configuration blob a plant would send, from the scenario, the
 robot index and seed, and the Q-table blob), so rand() and the parameters are the in-process
 robot's and the trajectory is the simulator's when the body is.
@@ -157,11 +158,14 @@ class Bridge:
     :param deadline_s: an answer later than this after its SYNC counts as late.
     :param dry_run: step and show, send nothing.
     :param on_tick: called with a `TickView` for every SYNC.
+    :param radio: the body has a radio and carries the messages (hal.ports.remote: MSG_TX before
+        DRIVE to it, MSG_FROM + MSG_RX before SYNC from it); without, `has_radio` is false and a
+        talking controller refuses at boot rather than talk to nobody.
     """
 
     def __init__(self, transport: FrameTransport, sc: Scenario, robot_id: int, store: bytes = b"", *,
                  deadline_s: float = 0.1, dry_run: bool = False,
-                 on_tick: Callable[[TickView], None] | None = None) -> None:
+                 on_tick: Callable[[TickView], None] | None = None, radio: bool = False) -> None:
         if not 1 <= robot_id <= min(sc.robots, wire.NODE_MAX):
             raise InitError(f"robot id {robot_id}: the scenario has {sc.robots} robot(s), ids 1..{sc.robots}")
         self.transport = transport
@@ -174,9 +178,7 @@ class Bridge:
         self._fail_since: float | None = None
         self._id_drive = wire.can_id(wire.DRIVE, robot_id)
         self.runner = NodeRunner(robot_id, sc.controller, self._transmit)
-        # One robot and no plant to route messages: no radio here yet (a talking controller's
-        # require_radio refuses at boot rather than talking to nobody).
-        self.runner.hal.has_radio = False
+        self.runner.hal.has_radio = bool(radio)
         configure_node(self.runner, sc, store)
         self._last_sync = -1
 

@@ -19,6 +19,10 @@ Over a link (simhost.plant) the inboxes are the nodes' own (hal.link): the plant
 keep and overflow their inboxes exactly as `deliver` does; `delivered` then counts the
 deliveries relayed (the nodes count their overflow).
 
+Robots whose firmware is elsewhere and whose body forwards what it hears (simhost.sim_robot, `lcn
+bridge`: `hold(robots)`) get their deliveries in `held[r]` instead of an inbox, all of them: the
+brain's own inbox (hal.link) keeps and overflows them, as `deliver` would have.
+
 With no message sent nothing is computed and nothing is drawn: a trial whose firmware never
 sends keeps its trajectory bit for bit (the golden traces). The distance a receiver reads is
 the one its sensor E read at the send tick (floored mm).
@@ -68,6 +72,9 @@ class Radio:
         self.overflow = [0] * self.robots
         #: Batches on their way: (due tick, receivers, senders, distances, payloads), oldest first.
         self._pending: deque = deque()
+        #: Deliveries of the robots in `hold`, oldest first, for the host that forwards them.
+        self.held: list[deque] = [deque() for _ in range(self.robots)]
+        self._hold = [False] * self.robots
         #: Totals for the run's summary: messages sent, and (message, receiver) deliveries
         #: delivered into an inbox, lost on the air, dropped at a full inbox.
         self.sent = 0
@@ -142,12 +149,22 @@ class Radio:
             out.append(pending.popleft()[1:])
         return out
 
+    def hold(self, robots: list[int]) -> None:
+        """Deliver to these robots into `held` (unbounded: their brains' inboxes bound them)."""
+        for r in robots:
+            self._hold[r] = True
+
     def deliver(self, tick: int) -> None:
-        """Put every batch due by `tick` into its receivers' inboxes."""
+        """Put every batch due by `tick` into its receivers' inboxes (`held` for those in `hold`)."""
         inbox = self.inbox
         overflow = self.overflow
+        hold = self._hold
         for dst, src, dist, data, _nth in self.take(tick):
             for r, s, dd, payload in zip(dst, src, dist, data):
+                if hold[r]:
+                    self.held[r].append((s, dd, payload))
+                    self.delivered += 1
+                    continue
                 box = inbox[r]
                 if len(box) < INBOX_SIZE:
                     box.append((s, dd, payload))

@@ -44,7 +44,11 @@ from simhost.transport import FrameTransport
 
 
 class SimBoard(Board):
-    """Robot `index` of `body` as a `Board`: readings from its SensorFrame, motors into its commands."""
+    """Robot `index` of `body` as a `Board`: readings from its SensorFrame, motors into its commands,
+    its radio the simulator's (`simhost.radio.Radio`: what it sends is routed as in process, what
+    reaches it waits in `held` for the loop to forward)."""
+
+    has_radio = True
 
     def __init__(self, body: "SimBodies", index: int) -> None:
         self.body = body
@@ -76,6 +80,19 @@ class SimBoard(Board):
         s = f.nb_start[k]
         for m in range(n):
             buf[m] = f.nb_dist[s + m]
+        return n
+
+    def radio_send(self, buf: bytes | bytearray, n: int) -> int:
+        return self.body.radio.send(self.index, bytes(buf[:n]))
+
+    def radio_recv(self, buf: bytearray, meta2: MutableSequence[int]) -> int:
+        held = self.body.radio.held[self.index]
+        if not held:
+            return 0
+        sender, dist, payload = held.popleft()
+        n = len(payload)
+        buf[:n] = payload
+        meta2[0], meta2[1] = sender, dist
         return n
 
     def set_motors(self, v: int, w: int) -> None:
@@ -205,6 +222,7 @@ class SimBodies(Simulation):
         self.deadline_ms = deadline_ms
         self.hold_ms = hold_ms
         self.hold_timeout_s = hold_timeout_s
+        self.radio.hold(remote)  # their bodies forward what they hear to their brains
         self.boards = [SimBoard(self, k) for k in remote]
         self.loops = [RemoteLoop(self.boards[i], links[0 if shared else i], k + 1, deadline_ms, hold_ms,
                                  neighbor_capacity=255) for i, k in enumerate(remote)]

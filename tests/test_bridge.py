@@ -91,11 +91,12 @@ def finish(procs: list, bodies: SimBodies) -> list[tuple[str, str]]:
 # -- in process: Bridge objects in threads ------------------------------------------------------
 
 
-def run_with_threads(sc, bridge_transports, links, shared: bool, remote: list[int] | None = None):
+def run_with_threads(sc, bridge_transports, links, shared: bool, remote: list[int] | None = None,
+                     radio: bool = False):
     """Bridges (robot ids: `remote` + 1, default every robot) in threads, the bodies here."""
     store = table(sc.controller)
     ids = [k + 1 for k in (remote if remote is not None else range(len(bridge_transports)))]
-    bridges = [Bridge(t, sc, k, store, deadline_s=5.0) for k, t in zip(ids, bridge_transports)]
+    bridges = [Bridge(t, sc, k, store, deadline_s=5.0, radio=radio) for k, t in zip(ids, bridge_transports)]
     threads = [threading.Thread(target=b.run, kwargs={"ticks": sc.ticks, "wait_s": 30.0, "silence_s": 30.0},
                                 daemon=True) for b in bridges]
     for th in threads:
@@ -525,15 +526,56 @@ def test_a_bridge_that_answered_nothing_times_nothing():
     assert "none answered (dry run) in 0.0 s; step none timed; " in dry
 
 
-def test_a_bridge_has_no_radio_yet():
-    """lcn bridge routes no messages (one robot, no plant): its HAL says so, and a talking
-    controller's require_radio refuses at boot."""
+def test_a_bridge_has_a_radio_only_when_its_body_has_one():
+    """Without --radio a talking controller's require_radio refuses at boot (nobody would carry its
+    messages); with it the HAL has the radio."""
     from hal.contract import require_radio
     from hal.errors import CapabilityError
-    bridge = Bridge(open_can("virtual", f"bridge-{uuid.uuid4().hex}"), scenario(robots=2), 1)
+    bus = open_can("virtual", f"bridge-{uuid.uuid4().hex}")
     try:
+        bridge = Bridge(bus, scenario(robots=2), 1)
         assert not bridge.runner.hal.has_radio
         with pytest.raises(CapabilityError):
             require_radio(bridge.runner.hal, "radio-chat")
+        assert Bridge(bus, scenario(robots=2), 2, radio=True).runner.hal.has_radio
     finally:
-        bridge.transport.close()
+        bus.close()
+
+
+@pytest.fixture
+def chat(monkeypatch):
+    from tests.test_hil_radio import Chat
+    import firmware
+    monkeypatch.setitem(firmware.CONTROLLERS, Chat.NAME, Chat)
+
+
+@pytest.mark.parametrize("radio", [{}, pytest.param({"radio_loss": 0.1, "radio_latency_ticks": 1}, id="loss0.1-latency1")])
+def test_talking_bridges_on_a_virtual_can_bus_carry_the_messages_bit_for_bit(chat, radio):
+    """A crowd that talks (tests/mpy/radio_chat.py): the bodies' radio is the simulator's, the
+    brains send and hear through hal.ports.remote's MSG_TX / MSG_FROM + MSG_RX; robots 2 and 4 are
+    behind bridges, the others talk to them from in process."""
+    from tests.test_hil_radio import crowd
+    sc = crowd(robots=5, ticks=60, **radio)
+    ch = f"bridge-{uuid.uuid4().hex}"
+    bodies, bridges, got = run_with_threads(sc, [open_can("virtual", ch) for _ in range(2)],
+                                            [TransportLink(open_can("virtual", ch))], shared=True, remote=[1, 3],
+                                            radio=True)
+    expected = Simulation(sc)
+    assert got.trace_sha256 == expected.run(record_every=50).trace_sha256
+    for b, k in zip(bridges, (1, 3)):
+        live = expected.controllers[k]
+        ctrl = b.runner.controller
+        assert (ctrl.heard, ctrl.mix, ctrl.refused) == (live.heard, live.mix, live.refused) and ctrl.heard > 0
+        assert b.stats.malformed == 0
+    assert all(loop.radio_sent > 0 and loop.radio_forwarded > 0 for loop in bodies.loops)
+
+
+def test_talking_bridges_over_pty_pairs_carry_the_messages_bit_for_bit(chat):
+    from tests.test_hil_radio import crowd
+    sc = crowd(robots=3, ticks=40, radio_loss=0.1)
+    pairs = [pty_pair() for _ in range(sc.robots)]
+    bodies, bridges, got = run_with_threads(sc, [open_serial(path, reopen_s=None) for path, _ in pairs],
+                                            [serial_link(master) for _, master in pairs], shared=False, radio=True)
+    assert got.trace_sha256 == Simulation(sc).run(record_every=50).trace_sha256
+    assert all(b.stats.answered == sc.ticks and b.stats.malformed == 0 for b in bridges)
+    assert all(loop.radio_forwarded > 0 for loop in bodies.loops)

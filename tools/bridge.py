@@ -13,7 +13,9 @@ complete tick with DRIVE(t). It prints a progress line while it runs (stderr, on
 and one summary line at the end: ticks answered, response times, late / incomplete / repeated /
 skipped ticks, malformed frames, link errors. `--dry-run` prints every tick's decoded readings
 and the command it would send, and sends nothing (its summary counts ticks stepped, none
-answered). Without a robot, `lcn sim-robot` (tools/sim_robot.py) is one: simulated bodies at the
+answered). `--radio`: the body has a radio (a Board with has_radio) and carries the
+controller's messages, so a talking controller (`[params] tracker = 0`) may run; without it such a
+controller refuses at boot. Without a robot, `lcn sim-robot` (tools/sim_robot.py) is one: simulated bodies at the
 other end of `lcn serial-pair` or on `lcn can-hub`.
 
 Exit codes: 0 after `--ticks` answers or Ctrl-C; 1 when the robot fell silent (`--wait` before
@@ -60,6 +62,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="give up when the robot falls silent for S seconds once it has streamed")
     p.add_argument("--dry-run", action="store_true",
                    help="print every tick's decoded readings and the DRIVE it would send; send nothing")
+    p.add_argument("--radio", action="store_true",
+                   help="the robot's body has a radio and carries the controller's messages (MSG_TX to it, "
+                        "MSG_FROM + MSG_RX from it); without, a controller that talks refuses at boot")
     add_quiet(p)
     add_serial_arguments(p)
     add_can_arguments(p)
@@ -117,7 +122,7 @@ def main(args: argparse.Namespace) -> int:
 
     try:
         bridge = Bridge(transport, sc, args.robot_id, store, deadline_s=args.deadline_ms / 1000.0,
-                        dry_run=args.dry_run, on_tick=on_tick)
+                        dry_run=args.dry_run, on_tick=on_tick, radio=args.radio)
         if not args.quiet:
             mode = "dry run, sending nothing" if args.dry_run else "answering DRIVE"
             print(f"lcn bridge: {sc.controller} for robot {args.robot_id} on {transport.name} ({mode}); waiting for "

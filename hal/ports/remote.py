@@ -11,6 +11,13 @@ the Webots remote-control pattern. Each control tick t the robot
 4. applies it (`set_motors`, `set_led`); without one by the deadline it stops its motors (the
    watchdog) and counts the miss; then `wait_tick()` and t + 1.
 
+Radio (a board with `has_radio`): the brain's step sends its messages as MSG_TX frames before its
+DRIVE(t); the loop keeps them (OUTBOX_SIZE, the rest dropped as the HAL's outbox would) and, with
+DRIVE(t), hands each to `radio_send`; a late DRIVE's messages are dropped with it. What the radio
+received since the last tick goes to the brain before SYNC(t), each message as MSG_FROM (sender,
+distance) + MSG_RX (payload), in `radio_recv` order: a serial line is point to point, so the
+payload crosses it (hal.link, relayed). The brain's inbox keeps and overflows them.
+
 A DRIVE for another tick (the brain answering late) is counted in `late` and dropped. Until the
 brain's first DRIVE the robot *holds* (`hold_ms` > 0): motors off, it sends tick 0 again every
 `hold_ms` without advancing, so a brain that starts after the robot misses nothing and the run is
@@ -32,6 +39,7 @@ loop is constructed (buffers and the bound sink are made in __init__).
 
 from hal import wire
 from hal.compat import const, zeros
+from hal.contract import MSG_MAX, OUTBOX_SIZE
 from hal.framing import MAX_WIRE, FrameDecoder, encode_frame
 
 #: Board.ms() counts milliseconds modulo 2**30, as MicroPython's time.ticks_ms() does on a
@@ -44,6 +52,10 @@ class Board:
     """What a robot's board port implements for `RemoteLoop`; ints in and out, buffers owned by
     the caller, nothing allocated. The simulator's board is simhost.sim_robot.SimBoard.
     """
+
+    #: A board with a radio (robots within 2 r_c hear it) sets this and implements radio_send
+    #: and radio_recv; the loop then carries its brain's messages (`lcn bridge --radio`).
+    has_radio = False
 
     def read_floor(self, buf3):
         """Floor light under sensors A (centre), B (left, -45 deg), C (right, +45 deg), each
@@ -70,6 +82,16 @@ class Board:
         """Comm/range sensor E: centre distances in mm of robots within 2 r_c, nearest first,
         at most len(buf) of them, into buf. Return how many."""
         raise NotImplementedError("this board has no range sensor")
+
+    def radio_send(self, buf, n):
+        """Broadcast buf[0:n] (1..8 bytes) to the robots within 2 r_c; 1 sent, 0 refused."""
+        raise NotImplementedError("this board has no radio")
+
+    def radio_recv(self, buf, meta2):
+        """The next message the radio received (oldest first) into buf (8 bytes), its sender's radio
+        id (robot index) and centre distance in mm at the send tick into meta2[0], meta2[1];
+        return its length, 0 when none is left."""
+        raise NotImplementedError("this board has no radio")
 
     def set_motors(self, v, w):
         """Drive: v forward mm/s, w turn mrad/s (positive = right); the board saturates at its limits."""
@@ -153,6 +175,18 @@ class RemoteLoop:
         self.id_track = wire.can_id(wire.TRACK, node_id)
         self.id_neighbors = wire.can_id(wire.NEIGHBORS, node_id)
         self.id_drive = wire.can_id(wire.DRIVE, node_id)
+        # radio: the brain's messages of this tick, until its DRIVE; one received message
+        self.radio = 1 if getattr(board, "has_radio", False) else 0
+        self.id_msg_tx = wire.can_id(wire.MSG_TX, node_id)
+        self.id_msg_from = wire.can_id(wire.MSG_FROM, node_id)
+        self.id_msg_rx = wire.can_id(wire.MSG_RX, node_id)
+        self.tx_data = bytearray(OUTBOX_SIZE * MSG_MAX)
+        self.tx_len = zeros("B", OUTBOX_SIZE)
+        self.tx_count = 0
+        self.mbuf = bytearray(MSG_MAX)
+        self.meta = zeros("H", 2)
+        self.radio_sent = 0  # messages handed to radio_send
+        self.radio_forwarded = 0  # messages sent to the brain
         self.tick = 0
         self.got = 0  # DRIVE(tick) has come
         self.cmd_v = 0
@@ -214,6 +248,28 @@ class RemoteLoop:
             v[3] = nb[first] if first < count else 0
             v[4] = nb[first + 1] if first + 1 < count else 0
             self._send(wire.M_NEIGHBORS, self.id_neighbors)
+        if self.radio:
+            self._forward_radio()
+
+    def _forward_radio(self):
+        """What the radio received since the last tick, to the brain: MSG_FROM + MSG_RX each."""
+        board = self.board
+        v = self.v
+        meta = self.meta
+        mbuf = self.mbuf
+        while True:
+            n = board.radio_recv(mbuf, meta)
+            if n <= 0:
+                return
+            v[0] = meta[0]
+            v[1] = meta[1]
+            m = wire.encode(wire.M_MSG_FROM, v, self.buf)
+            if m < 0 or n > MSG_MAX:
+                self.bad_readings += 1
+                continue
+            self.link.send(self.id_msg_from, self.buf, m)
+            self.link.send(self.id_msg_rx, mbuf, n)
+            self.radio_forwarded += 1
 
     def send_sync(self):
         """SYNC(tick): this tick's readings are complete."""
@@ -223,7 +279,18 @@ class RemoteLoop:
     # -- frames in -------------------------------------------------------------------------
 
     def on_frame(self, can_id, data, n):
-        """Take one received frame: DRIVE(tick) for this robot sets the command; the rest is ignored."""
+        """Take one received frame: DRIVE(tick) for this robot sets the command, its MSG_TX frames
+        before it are its messages; the rest is ignored."""
+        if can_id == self.id_msg_tx:
+            k = self.tx_count
+            if self.radio and 1 <= n <= MSG_MAX and k < OUTBOX_SIZE and not self.got:
+                self.tx_count = k + 1
+                self.tx_len[k] = n
+                d = self.tx_data
+                o = k * MSG_MAX
+                for i in range(n):
+                    d[o + i] = data[i]
+            return
         if can_id != self.id_drive:
             return
         v = self.v
@@ -231,6 +298,7 @@ class RemoteLoop:
             return
         if v[4] != self.tick & 0xFFFF:
             self.late += 1
+            self.tx_count = 0  # a late answer's messages go with it
             return
         if self.got:
             return  # the same answer twice
@@ -262,12 +330,28 @@ class RemoteLoop:
         if self.got:
             self.board.set_motors(self.cmd_v, self.cmd_w)
             self.board.set_led(self.cmd_led)
+            if self.tx_count:
+                self._transmit()
             return 1
         self.board.set_motors(0, 0)
         return 0
 
+    def _transmit(self):
+        """The answered step's messages, in send order, to the radio."""
+        board = self.board
+        mbuf = self.mbuf
+        d = self.tx_data
+        for k in range(self.tx_count):
+            n = self.tx_len[k]
+            o = k * MSG_MAX
+            for i in range(n):
+                mbuf[i] = d[o + i]
+            self.radio_sent += board.radio_send(mbuf, n)
+        self.tx_count = 0
+
     def advance(self):
         """Count the tick (answered or missed) and move to the next one."""
+        self.tx_count = 0  # messages of a step whose DRIVE never came
         if self.got:
             self.answered += 1
         else:
