@@ -5,7 +5,9 @@ What it shows: every tick's readings reach the brain as catalog frames (the brai
 value against the board's script), DRIVE(t) reaches the motors, the loop holds at tick 0 until
 the brain's first answer, a DRIVE for an old tick is counted late and dropped, a tick without
 an answer (the brain skips it, or a reading out of range kept a frame back) stops the motors,
-garbage on the line is refused; all inside micropython.heap_lock(), the same as in CPython."""
+garbage on the line is refused; the board's radio: what it heard reaches the brain as MSG_FROM +
+MSG_RX before each SYNC, the brain's MSG_TX reaches radio_send with its DRIVE (not with a late
+one); all inside micropython.heap_lock(), the same as in CPython."""
 
 from __future__ import annotations
 
@@ -34,9 +36,15 @@ NODE = 5
 
 
 class ScriptedBoard(Board):
-    """Readings are functions of the tick; motors and LED are logged per tick."""
+    """Readings are functions of the tick; motors and LED are logged per tick; from tick 1 the
+    radio hears one message a tick (from radio id 3, 100 + t mm away)."""
+
+    has_radio = True
 
     def __init__(self):
+        self.heard = 0  # the tick whose message radio_recv has served
+        self.sent = 0
+        self.sent_wrong = 0
         self.t = 0
         self.clock = 0
         self.v = zeros("h", TICKS)
@@ -71,6 +79,24 @@ class ScriptedBoard(Board):
         for i in range(n):
             b[i] = 100 + 10 * i + self.t
         return n
+
+    def radio_recv(self, buf, meta):
+        t = self.t
+        if t == 0 or self.heard == t:
+            return 0
+        self.heard = t
+        buf[0] = t
+        buf[1] = 0xA0
+        buf[2] = 0xA1
+        meta[0] = 3
+        meta[1] = 100 + t
+        return 3
+
+    def radio_send(self, buf, n):
+        if n != 2 or buf[0] != self.t or buf[1] != 0x5A:
+            self.sent_wrong += 1
+        self.sent += 1
+        return 1
 
     def set_motors(self, v, w):
         t = self.t
@@ -110,6 +136,9 @@ class Brain:
         self.wrong = 0
         self.have = 0
         self.nb_seen = 0
+        self.radio_in = 0
+        self.from_ok = 0
+        self.mb = bytearray(8)
         self.sink = self.frame
 
     def expect(self, k, want):
@@ -130,6 +159,15 @@ class Brain:
             self.wrong += 1
             return
         t = self.syncs_tick()
+        if m == wire.M_MSG_FROM:
+            self.from_ok = 1 if v[0] == 3 and v[1] == 100 + t else 0
+            return
+        if m == wire.M_MSG_RX:
+            if not self.from_ok or n != 3 or data[0] != t or data[1] != 0xA0 or data[2] != 0xA1:
+                self.wrong += 1
+            self.from_ok = 0
+            self.radio_in += 1
+            return
         self.expect(0, t & 255)
         if m == wire.M_FLOOR:
             self.expect(1, 100 + t)
@@ -168,12 +206,22 @@ class Brain:
             self.next_tick = t + 1
             return
         if t == 2:
+            self.message(0xEE, 0xEE)  # a message of the late answer below: never sent by the radio
             self.drive(1, 1, 0, 1)  # late: DRIVE for tick 1 again
             self.put(0x55)  # garbage, then a delimiter: one refused frame
             self.put(0x13)
             self.put(0)
+        self.message(t & 255, 0x5A)
         self.drive(10 * t - 20, -7 * t, t %% 7, t)
         self.next_tick = t + 1
+
+    def message(self, a, b):
+        mb = self.mb
+        mb[0] = a
+        mb[1] = b
+        m = encode_frame(wire.can_id(wire.MSG_TX, NODE), mb, 2, self.out)
+        for i in range(m):
+            self.put(self.out[i])
 
     def drive(self, v, w, led, t):
         x = self.v
@@ -230,6 +278,7 @@ def main():
     print("TICKS", loop.tick, loop.answered, loop.missed, loop.late, loop.repeats, loop.bad_readings)
     print("BRAIN", brain.syncs, brain.checked, brain.wrong, brain.nb_seen, brain.dec.frames)
     print("REFUSED", link.refused(), link.decoder.frames)
+    print("RADIO", board.sent, board.sent_wrong, loop.radio_sent, loop.radio_forwarded, brain.radio_in)
     for t in range(TICKS):
         print("T", t, board.v[t], board.w[t], board.led[t])
 
@@ -256,8 +305,11 @@ def check(lines: list[str]) -> None:
     assert syncs == TICKS + 1  # tick 0 twice (the hold)
     assert nb_seen == sum(max(1, (t % 4 + 1) // 2) for t in range(TICKS)) + 1  # (tick 0 twice)
     refused, got = (int(x) for x in lines[3].split()[1:])
-    assert refused == 1 and got == answered + late
-    for line in lines[4:4 + TICKS]:
+    assert refused == 1 and got == 2 * (answered + late)  # each answer (the late one too): a MSG_TX and the DRIVE
+    sent, sent_wrong, loop_sent, forwarded, brain_in = (int(x) for x in lines[4].split()[1:])
+    assert sent == loop_sent == answered and sent_wrong == 0  # the late DRIVE's message not among them
+    assert forwarded == brain_in == TICKS - 1  # one a tick from tick 1, answered or not
+    for line in lines[5:5 + TICKS]:
         t, v, w, led = (int(x) for x in line.split()[1:])
         if t in (SKIP, BAD):
             assert (v, w) == (0, 0)  # the watchdog
