@@ -125,9 +125,9 @@ def deliver_frame(near: list[int], got: list[tuple[int, int, bytes, int]]) -> by
     prev, rank = -1, -1
     for sender, dist, _, nth in got:
         if sender != prev:
-            if dist not in near[:limit]:
+            if dist not in near:
                 return None
-            rank = near.index(dist) + used.get(dist, 0)
+            rank = near.index(dist) + used.get(dist, 0)  # the next of that distance's ranks
             used[dist] = used.get(dist, 0) + 1
             if rank >= limit or near[rank] != dist:
                 return None

@@ -220,6 +220,9 @@ def test_a_short_radio_frame_decodes_with_the_dbc():
     assert got == {"d0": 1, "d1": 2, "d2": 3}
     frm = db.get_message_by_frame_id(wire.can_id(wire.MSG_FROM, 3)).decode(bytes([5, 0x2C, 0x01]))
     assert frm == {"sender": 5, "dist": 300}
+    dl = db.get_message_by_frame_id(wire.can_id(wire.MSG_DELIVER, 3)).decode(bytes([0b101, 4, 1, 0x81]),
+                                                                              allow_truncated=True)
+    assert dl == {"mask": 5, "who0": 4, "who1": 1, "who2": 0x81}
 
 
 # -- messages read off the bus: MSG_DELIVER ------------------------------------------------------
