@@ -19,6 +19,10 @@ Over a link (simhost.plant) the inboxes are the nodes' own (hal.link): the plant
 keep and overflow their inboxes exactly as `deliver` does; `delivered` then counts the
 deliveries relayed (the nodes count their overflow).
 
+Robots whose firmware is elsewhere and whose body forwards what it hears (simhost.sim_robot, `lcn
+bridge`: `hold(robots)`) get their deliveries in `held[r]` instead of an inbox, all of them: the
+brain's own inbox (hal.link) keeps and overflows them, as `deliver` would have.
+
 With no message sent nothing is computed and nothing is drawn: a trial whose firmware never
 sends keeps its trajectory bit for bit (the golden traces). The distance a receiver reads is
 the one its sensor E read at the send tick (floored mm).
@@ -68,6 +72,9 @@ class Radio:
         self.overflow = [0] * self.robots
         #: Batches on their way: (due tick, receivers, senders, distances, payloads), oldest first.
         self._pending: deque = deque()
+        #: Deliveries of the robots in `hold`, oldest first, for the host that forwards them.
+        self.held: list[deque] = [deque() for _ in range(self.robots)]
+        self._hold = [False] * self.robots
         #: Totals for the run's summary: messages sent, and (message, receiver) deliveries
         #: delivered into an inbox, lost on the air, dropped at a full inbox.
         self.sent = 0
@@ -125,24 +132,39 @@ class Radio:
             msg, dst, dist = msg[keep], dst[keep], dist[keep]
         by_dst = np.argsort(dst, kind="stable")  # each receiver's arrivals in (sender, send) order
         msg, dst, dist = msg[by_dst], dst[by_dst], dist[by_dst]
+        # Each message's place among its sender's messages of the tick (0..OUTBOX_SIZE-1): what a
+        # node that read the sender's MSG_TX frames off the bus needs to find it (simhost.plant).
+        first = np.searchsorted(src, src, side="left")
+        nth = (np.arange(len(src)) - first)[msg]
         self._pending.append((tick + 1 + self.latency_ticks, dst.tolist(), src[msg].tolist(), dist.tolist(),
-                              [data[m] for m in msg.tolist()]))
+                              [data[m] for m in msg.tolist()], nth.tolist()))
 
-    def take(self, tick: int) -> list[tuple[list, list, list, list]]:
+    def take(self, tick: int) -> list[tuple[list, list, list, list, list]]:
         """Every batch due by `tick`, oldest first, out of the radio: (receivers, senders, distances,
-        payloads), each receiver's arrivals in the order its inbox takes them."""
+        payloads, each message's index among its sender's messages of the send tick), each
+        receiver's arrivals in the order its inbox takes them."""
         pending = self._pending
         out = []
         while pending and pending[0][0] <= tick:
             out.append(pending.popleft()[1:])
         return out
 
+    def hold(self, robots: list[int]) -> None:
+        """Deliver to these robots into `held` (unbounded: their brains' inboxes bound them)."""
+        for r in robots:
+            self._hold[r] = True
+
     def deliver(self, tick: int) -> None:
-        """Put every batch due by `tick` into its receivers' inboxes."""
+        """Put every batch due by `tick` into its receivers' inboxes (`held` for those in `hold`)."""
         inbox = self.inbox
         overflow = self.overflow
-        for dst, src, dist, data in self.take(tick):
+        hold = self._hold
+        for dst, src, dist, data, _nth in self.take(tick):
             for r, s, dd, payload in zip(dst, src, dist, data):
+                if hold[r]:
+                    self.held[r].append((s, dd, payload))
+                    self.delivered += 1
+                    continue
                 box = inbox[r]
                 if len(box) < INBOX_SIZE:
                     box.append((s, dd, payload))
