@@ -13,14 +13,27 @@ Every tick:
 5. detour round an obstacle: in the orbit branch (every overlap <= 2%, so no neighbour is
    nearer than 141 mm and a contact is an obstacle, not a robot) once I have descended to my
    orbit (contour.lowest <= tau_floor) and am on it (A within DETOUR_ENTER of tau_floor: a wall
-   is r_c further out), a contact sensor that trips starts a detour: follow the
-   obstacle's edge, turning hard away from a contact and gently back towards the obstacle's side
-   while clear, at Eq. 3's speed, LED red as on the orbit (the paper has no colour for it);
-   leave when no contact came for DETOUR_QUIET ticks and A is at most DETOUR_BAND above tau
-   (back on my contour or outside it, where the orbit rules bring me back), or after DETOUR_MAX
-   ticks. The orbit rules alone turn away only from a left contact and leave a robot pushing against an obstacle on its right. With no
-   obstacle in the arena the rule never fires (a contact there is a robot, which overlaps more than 2%, or a wall, which
-   the orbit at tau_floor keeps r_c from), so the paper's set-up runs as before.
+   is r_c further out), a contact sensor that trips starts a detour, at Eq. 3's speed, LED red as
+   on the orbit (the paper has no colour for it): a contact turns me hard away from it (right
+   for both), and while clear the orbit rules steer me back to my contour, so I bounce along the
+   obstacle's edge round whichever side I touched it on, and back onto the contour beyond it.
+   Squeezed between the obstacle and a wall (A more than DETOUR_WALL below tau), every contact
+   turns me right: round the inside. The detour ends when no contact came for DETOUR_QUIET ticks
+   and A is no more than DETOUR_ENTER below tau (where a new contact starts one again), or after
+   DETOUR_MAX ticks. (The orbit rules alone turn away only from a left contact and leave a robot
+   pushing against an obstacle on its right.)
+6. once I have met an obstacle (`detours` > 0), two of the paper's rules change, both to undo
+   what obstacles do to the swarm: (a) facing the light or with it on my left-front (A >= C and
+   A or B the highest), turn left, the short way to the orbit's heading: the orbit rules turn
+   right when B reads most, and with the motors' one-tick lag the two hard turns then alternate
+   and march a robot that a contact turned towards the light straight at it, forwards or, on a
+   back-off, pinned across the orbit between its neighbours; (b) a back-off while I am well off
+   my contour (A more than BACKOFF_OFF from tau, about 30 mm) holds still and lets the neighbour
+   on the contour back away: a pair side by side across the orbit (one pushed off it by an
+   obstacle) otherwise reverses in step and never parts.
+   With no obstacle in the arena no detour ever starts (a contact there is a robot, which
+   overlaps more than 2%, or a wall, which the orbit at tau_floor keeps r_c from), so the
+   paper's set-up runs bit for bit as before (tests/test_golden_traces.py).
 
 LEDs as in the paper's Fig. 7: red forward (orbit and detour), green backward, yellow stopped.
 
@@ -36,22 +49,31 @@ from firmware.geometry import GOOD_FRAC
 from firmware.orbit import Contour
 from firmware.overlap import Overlap
 from hal.compat import const
-from hal.contract import OBSTACLE_LEFT, OBSTACLE_RIGHT, require_tracker
+from hal.contract import OBSTACLE_LEFT, require_tracker
 from hal.palette import LED_GREEN, LED_RED, LED_YELLOW
 
 _ORBIT = const(0)
 _BACKOFF = const(1)
 _STOPPED = const(2)
 _DETOUR = const(3)
+#: `side` while on a detour: round the obstacle on either side, or (squeezed by a wall) inside.
+_EITHER = const(1)
+_INSIDE = const(2)
 
-#: A detour ends once DETOUR_QUIET ticks passed with no contact and A is at most DETOUR_BAND
-#: above tau, or after DETOUR_MAX ticks whatever the readings.
-DETOUR_BAND = const(24)
+#: A detour ends once DETOUR_QUIET ticks passed with no contact and A is no more than
+#: DETOUR_ENTER below tau (where a new contact would start one again), or after DETOUR_MAX ticks.
+DETOUR_QUIET = const(30)
+DETOUR_MAX = const(3000)
 #: A contact starts a detour only within DETOUR_ENTER of tau_floor: a wall is r_c beyond it, so a
 #: robot touching a wall reads less (60 mm of the cone: 96 in the paper's arena, 24 at 130 robots).
 DETOUR_ENTER = const(16)
-DETOUR_QUIET = const(30)
-DETOUR_MAX = const(300)
+#: A detour DETOUR_WALL below tau (half-way to the wall in the paper's arena) is squeezed between
+#: the obstacle and a wall: from then on it turns right at every contact (goes round inside).
+DETOUR_WALL = const(48)
+#: Once I have met an obstacle, a back-off more than BACKOFF_OFF off my contour holds still.
+#: (Seeds 10-39, with the tracker, one cluster with overlaps <= 2% of 30: boxes-on-orbit 11 -> 13,
+#: large-circle 27 -> 26, measured 28 -> 29, small-circles 11 -> 16 against no such rule.)
+BACKOFF_OFF = const(48)
 
 
 class HrsfHardcoded:
@@ -73,7 +95,7 @@ class HrsfHardcoded:
         self.overlap = Overlap(hal, params)
         self.backoff = Backoff(hal, params)
         self.state = _ORBIT
-        self.side = 0  # the obstacle's side while on a detour (OBSTACLE_LEFT/RIGHT); 0 = none
+        self.side = 0  # on a detour: _EITHER or _INSIDE (the way round); 0 = none
         self.quiet = 0  # ticks since the last contact on this detour
         self.age = 0  # ticks on this detour
         self.detours = 0  # how many detours I started (for tests and traces)
@@ -90,9 +112,14 @@ class HrsfHardcoded:
         ov = self.overlap
         ov.read()
         n = hal.cluster_size() if self.est is None else self.est.step()
-        if ov.f_max > GOOD_FRAC:  # ov.too_much() without a call: step() runs every tick
-            v = self.backoff.speed(ov.f_max)
-            hal.drive(v, contour.turn(v < 0))
+        f_max = ov.f_max
+        if f_max > GOOD_FRAC:  # ov.too_much() without a call: step() runs every tick
+            v = self.backoff.speed(f_max)
+            if self.detours:
+                off = contour.floor[0] - contour.tau
+                if off > BACKOFF_OFF or off < -BACKOFF_OFF:
+                    v = 0  # off my contour: the neighbour on it backs away (6b)
+            hal.drive(v, self._turn(v < 0))
             hal.led(LED_GREEN)
             self.state = _BACKOFF
             return
@@ -113,34 +140,52 @@ class HrsfHardcoded:
             hal.led(LED_RED)
             self.state = _DETOUR
             return
-        hal.drive(v, contour.turn(0))
+        hal.drive(v, self._turn(0))
         hal.led(LED_RED)
         self.state = _ORBIT
 
     def _start(self, contact):
-        """A contact that is no robot: follow the obstacle on that side (both: the inner side,
-        the left, so that I pass it on the light's side as the orbit does)."""
-        self.side = OBSTACLE_LEFT if contact & OBSTACLE_LEFT else OBSTACLE_RIGHT
+        """A contact that is no robot: a detour starts, passing the obstacle on either side."""
+        self.side = _EITHER
         self.quiet = 0
         self.age = 0
         self.detours += 1
 
     def _edge(self, contact):
-        """The detour's turn rate: hard away from a contact, gently back towards the obstacle's
-        side while clear; ends the detour (and returns the orbit's turn) when it is over."""
+        """The detour's turn rate: hard away from a contact (right for both, or for any once the
+        outside is a wall's), else the orbit rules, which steer back to my contour and so along the
+        obstacle's edge; ends the detour when no contact came for DETOUR_QUIET ticks on or inside
+        the band where a new contact starts one again."""
         contour = self.contour
         self.age += 1
+        a = contour.floor[0]
+        tau = contour.tau
+        if a + DETOUR_WALL < tau:  # between the obstacle and a wall: the way round is inside
+            self.side = _INSIDE
         if contact:
             self.quiet = 0
-            if contact & OBSTACLE_LEFT:
+            if self.side == _INSIDE or contact & OBSTACLE_LEFT:
                 return contour.w_max
             return -contour.w_max
         self.quiet += 1
-        a = contour.floor[0]
-        d = a - contour.tau
-        if (self.quiet >= DETOUR_QUIET and d <= DETOUR_BAND) or self.age >= DETOUR_MAX:
+        if (self.quiet >= DETOUR_QUIET and a + DETOUR_ENTER >= tau) or self.age >= DETOUR_MAX:
             self.side = 0
-            return contour.turn(0)
-        if self.side == OBSTACLE_LEFT:
-            return -contour.w_gentle
-        return contour.w_gentle
+        return self._turn(0)
+
+    def _turn(self, reversing):
+        """The orbit rules' turn rate; once I have met an obstacle with rule 6a: facing the light
+        or with it on my left-front (A >= C, B <= A fails or A reads most), turn left."""
+        contour = self.contour
+        if not self.detours:  # never met an obstacle: the paper's rules, bit for bit
+            return contour.turn(reversing)
+        f = contour.floor
+        a = f[0]
+        c = f[2]
+        if self.hal.obstacle() & OBSTACLE_LEFT:
+            return contour.w_max
+        if c >= a and a >= f[1]:  # the orbit's heading: keep the contour
+            w = contour.w_gentle if a < contour.tau else -contour.w_gentle
+            return -w if reversing else w
+        if a >= c:
+            return -contour.w_max
+        return contour.w_max

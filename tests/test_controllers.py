@@ -201,9 +201,8 @@ def test_hrsf_no_detour_before_the_orbit_or_out_by_a_wall():
     assert ctrl.state == 1 and ctrl.detours == 0
 
 
-@pytest.mark.parametrize("bits,away,back", [(OBSTACLE_LEFT, W_MAX, -GENTLE), (OBSTACLE_RIGHT, -W_MAX, GENTLE),
-                                            (OBSTACLE_LEFT | OBSTACLE_RIGHT, W_MAX, -GENTLE)])
-def test_hrsf_detours_round_an_obstacle_then_resumes_the_orbit(bits, away, back):
+def detouring(bits=OBSTACLE_LEFT) -> tuple[HrsfHardcoded, ScriptedHal]:
+    """An HRSF robot on its orbit (tau = tau_floor = 400) whose contact has just started a detour."""
     ctrl, hal = hrsf()
     hal.floor_values = [400, 300, 450]  # on my orbit, C >= A >= B
     hal.cluster = 2
@@ -211,38 +210,96 @@ def test_hrsf_detours_round_an_obstacle_then_resumes_the_orbit(bits, away, back)
     assert ctrl.state == 0
     hal.obstacle_bits = bits  # no overlap: an obstacle
     ctrl.step()
+    return ctrl, hal
+
+
+@pytest.mark.parametrize("bits,away", [(OBSTACLE_LEFT, W_MAX), (OBSTACLE_RIGHT, -W_MAX),
+                                       (OBSTACLE_LEFT | OBSTACLE_RIGHT, W_MAX)])
+def test_hrsf_detours_round_an_obstacle_then_resumes_the_orbit(bits, away):
+    ctrl, hal = detouring(bits)
     assert ctrl.state == 3 and ctrl.detours == 1 and hal.last_drive == (45, away) and hal.last_led == LED_RED
     hal.obstacle_bits = 0
-    hal.floor_values = [500, 300, 550]  # went round it on the light's side: A well above tau
-    for _ in range(40):  # clear: gently back towards the obstacle's side, past the quiet ticks
+    hal.floor_values = [500, 300, 550]  # going round it on the light's side: A above tau
+    for _ in range(29):  # clear: the orbit rules steer back towards my contour (and the obstacle)
         ctrl.step()
-        assert ctrl.state == 3 and hal.last_drive == (45, back)
+        assert ctrl.state == 3 and hal.last_drive == (45, -GENTLE)
     hal.obstacle_bits = OBSTACLE_RIGHT if bits == OBSTACLE_LEFT else OBSTACLE_LEFT
-    ctrl.step()  # a contact on the other side: hard away from it, same detour
-    assert ctrl.detours == 1 and abs(hal.last_drive[1]) == W_MAX
+    ctrl.step()  # another contact: hard away from it, same detour, quiet ticks start again
+    assert ctrl.detours == 1 and hal.last_drive[1] == (-W_MAX if bits == OBSTACLE_LEFT else W_MAX)
     hal.obstacle_bits = 0
-    hal.floor_values = [410, 300, 450]  # back near tau: the detour ends after the quiet ticks
     for _ in range(29):
         ctrl.step()
         assert ctrl.state == 3
-    ctrl.step()
-    assert ctrl.side == 0 and hal.last_drive == (45, -GENTLE)  # the orbit's turn again (A >= tau)
+    ctrl.step()  # the 30th quiet tick on or inside the band: the detour is over
+    assert ctrl.side == 0 and hal.last_drive == (45, -GENTLE)
     ctrl.step()
     assert ctrl.state == 0 and ctrl.detours == 1
 
 
-def test_hrsf_detour_gives_up_after_its_longest():
-    ctrl, hal = hrsf()
-    hal.floor_values = [400, 300, 450]
-    hal.obstacle_bits = OBSTACLE_LEFT
-    ctrl.step()
+def test_hrsf_detour_goes_on_while_outside_the_band_where_a_contact_starts_one():
+    ctrl, hal = detouring(OBSTACLE_RIGHT)
     hal.obstacle_bits = 0
-    hal.floor_values = [600, 300, 650]  # never back near tau
-    for _ in range(298):
+    hal.floor_values = [380, 300, 400]  # round it on the outside: 20 below tau, out of the band
+    for _ in range(100):
         ctrl.step()
-    assert ctrl.side == OBSTACLE_LEFT
+        assert ctrl.state == 3 and hal.last_drive == (45, GENTLE)  # the orbit rules: back in
+    hal.floor_values = [390, 300, 400]  # back within DETOUR_ENTER of tau, long quiet: over
+    ctrl.step()
+    assert ctrl.side == 0
+
+
+def test_hrsf_detour_squeezed_by_a_wall_goes_round_inside():
+    ctrl, hal = detouring(OBSTACLE_RIGHT)
+    assert hal.last_drive[1] == -W_MAX  # outside, away from the obstacle on my right
+    hal.floor_values = [350, 300, 400]  # more than DETOUR_WALL (48) below tau: near the wall
+    ctrl.step()
+    assert ctrl.side == 2  # from now on every contact turns right, towards the light
+    hal.floor_values = [390, 300, 400]
+    ctrl.step()
+    assert hal.last_drive[1] == W_MAX  # the same right contact, now turned away from the wall
+
+
+def test_hrsf_detour_gives_up_after_its_longest():
+    ctrl, hal = detouring()
+    hal.obstacle_bits = 0
+    hal.floor_values = [300, 250, 350]  # never back in the band
+    for _ in range(2998):  # DETOUR_MAX = 3000 ticks, the first one when it started
+        ctrl.step()
+    assert ctrl.side != 0
     ctrl.step()
     assert ctrl.side == 0 and ctrl.detours == 1
+
+
+def test_hrsf_facing_the_light_turns_left_the_short_way_once_it_met_an_obstacle():
+    ctrl, hal = hrsf()
+    hal.floor_values = [480, 500, 470]  # B highest, A >= C: the light ahead, a little to my left
+    ctrl.step()
+    assert hal.last_drive[1] == W_MAX  # the paper's orbit rules, bit for bit, before any obstacle
+    ctrl, hal = detouring()
+    hal.obstacle_bits = 0
+    hal.floor_values = [480, 500, 470]
+    ctrl.step()
+    assert hal.last_drive[1] == -W_MAX  # rule 6a: left, towards the orbit's heading
+    hal.floor_values = [470, 500, 480]  # C above A: the light behind my left, the orbit rules' right turn
+    ctrl.step()
+    assert hal.last_drive[1] == W_MAX
+
+
+def test_hrsf_backoff_off_the_contour_holds_still_once_it_met_an_obstacle():
+    ctrl, hal = hrsf()
+    hal.floor_values = [340, 300, 400]  # 60 below tau_floor 400
+    hal.neighbor_dists = [100]
+    ctrl.step()
+    assert ctrl.state == 1 and hal.last_drive[0] < 0  # the paper's back-off before any obstacle
+    ctrl, hal = detouring()
+    hal.obstacle_bits = 0
+    hal.neighbor_dists = [100]
+    hal.floor_values = [340, 300, 400]
+    ctrl.step()
+    assert ctrl.state == 1 and hal.last_drive[0] == 0 and hal.last_led == LED_GREEN  # rule 6b
+    hal.floor_values = [420, 300, 450]  # on my contour: the back-off reverses as before
+    ctrl.step()
+    assert hal.last_drive[0] < 0
 
 
 def lrsf(**kw) -> tuple[LrsfHardcoded, ScriptedHal]:
