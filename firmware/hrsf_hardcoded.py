@@ -28,9 +28,9 @@ Every tick:
    right when B reads most, and with the motors' one-tick lag the two hard turns then alternate
    and march a robot that a contact turned towards the light straight at it, forwards or, on a
    back-off, pinned across the orbit between its neighbours; (b) a back-off while I am well off
-   my contour (A more than BACKOFF_OFF from tau, about 30 mm) holds still and lets the neighbour
-   on the contour back away: a pair side by side across the orbit (one pushed off it by an
-   obstacle) otherwise reverses in step and never parts.
+   my contour (A more than BACKOFF_OFF from tau, about 30 mm) holds still for its first
+   BACKOFF_HOLD ticks and lets the neighbour on the contour back away: a pair side by side
+   across the orbit (one pushed off it by an obstacle) otherwise reverses in step and never parts.
    With no obstacle in the arena no detour ever starts (a contact there is a robot, which
    overlaps more than 2%, or a wall, which the orbit at tau_floor keeps r_c from), so the
    paper's set-up runs bit for bit as before (tests/test_golden_traces.py).
@@ -70,10 +70,14 @@ DETOUR_ENTER = const(16)
 #: A detour DETOUR_WALL below tau (half-way to the wall in the paper's arena) is squeezed between
 #: the obstacle and a wall: from then on it turns right at every contact (goes round inside).
 DETOUR_WALL = const(48)
-#: Once I have met an obstacle, a back-off more than BACKOFF_OFF off my contour holds still.
-#: (Seeds 10-39, with the tracker, one cluster with overlaps <= 2% of 30: boxes-on-orbit 11 -> 13,
-#: large-circle 27 -> 26, measured 28 -> 29, small-circles 11 -> 16 against no such rule.)
+#: Once I have met an obstacle, a back-off more than BACKOFF_OFF off my contour holds still for
+#: its first BACKOFF_HOLD ticks, then reverses as the paper's does (two robots both off their
+#: contour would otherwise hold still for good). Seeds 10-39 with the tracker, trials of 30 that
+#: ended as one cluster with every overlap <= 2%, boxes / large-circle / measured / small-circles
+#: on orbit: no hold 11/27/28/11, hold 60 ticks 18/28/28/14, 200 20/29/30/14, 400 17/29/29/14,
+#: for good 13/26/29/16; the code before this session's obstacle rules: 5/21/19/8.
 BACKOFF_OFF = const(48)
+BACKOFF_HOLD = const(200)
 
 
 class HrsfHardcoded:
@@ -98,6 +102,7 @@ class HrsfHardcoded:
         self.side = 0  # on a detour: _EITHER or _INSIDE (the way round); 0 = none
         self.quiet = 0  # ticks since the last contact on this detour
         self.age = 0  # ticks on this detour
+        self.bo_start = 0  # the tick my back-off began
         self.detours = 0  # how many detours I started (for tests and traces)
 
     def nbytes(self):
@@ -114,8 +119,11 @@ class HrsfHardcoded:
         n = hal.cluster_size() if self.est is None else self.est.step()
         f_max = ov.f_max
         if f_max > GOOD_FRAC:  # ov.too_much() without a call: step() runs every tick
-            v = self.backoff.speed(f_max)
-            if self.detours:
+            bo = self.backoff
+            if not bo.active:
+                self.bo_start = hal.ticks()
+            v = bo.speed(f_max)
+            if self.detours and hal.ticks() - self.bo_start < BACKOFF_HOLD:
                 off = contour.floor[0] - contour.tau
                 if off > BACKOFF_OFF or off < -BACKOFF_OFF:
                     v = 0  # off my contour: the neighbour on it backs away (6b)

@@ -300,6 +300,13 @@ def test_hrsf_backoff_off_the_contour_holds_still_once_it_met_an_obstacle():
     hal.floor_values = [420, 300, 450]  # on my contour: the back-off reverses as before
     ctrl.step()
     assert hal.last_drive[0] < 0
+    hal.floor_values = [340, 300, 400]
+    hal.tick = 199  # still within the first BACKOFF_HOLD (200) ticks of this back-off
+    ctrl.step()
+    assert hal.last_drive[0] == 0
+    hal.tick = 200  # then it reverses: two robots both off their contour must not wait for good
+    ctrl.step()
+    assert hal.last_drive[0] != 0 and ctrl.state == 1
 
 
 def lrsf(**kw) -> tuple[LrsfHardcoded, ScriptedHal]:
