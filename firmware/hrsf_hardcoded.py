@@ -74,8 +74,9 @@ DETOUR_WALL = const(48)
 #: its first BACKOFF_HOLD ticks, then reverses as the paper's does (two robots both off their
 #: contour would otherwise hold still for good). Seeds 10-39 with the tracker, trials of 30 that
 #: ended as one cluster with every overlap <= 2%, boxes / large-circle / measured / small-circles
-#: on orbit: no hold 11/27/28/11, hold 60 ticks 18/28/28/14, 200 20/29/30/14, 400 17/29/29/14,
-#: for good 13/26/29/16; the code before this session's obstacle rules: 5/21/19/8.
+#: on orbit: the first detour (commit 65daee2) 5/21/19/8; the bounce detour and rule 6a without
+#: 6b 11/27/28/11; with 6b holding 60 ticks 18/28/28/14, 200 20/29/30/14, 400 17/29/29/14, for
+#: good 13/26/29/16.
 BACKOFF_OFF = const(48)
 BACKOFF_HOLD = const(200)
 
