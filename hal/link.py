@@ -37,7 +37,9 @@ holds and counts the arrival (`recv_overflow`), as simhost.radio does.
   set does not have (or a set already overwritten by the next tick's), is a malformed frame
   (ERR_MUX, ERR_RANGE): dropped whole, counted, nothing half-delivered. Its messages enter the
   inbox in (sender, index) order, the simulator's. A board with acceptance filters must pass
-  MSG_TX (0x400-0x47F) and DRIVE (0x380-0x3FF) of every node for this.
+  MSG_TX (0x400-0x47F) and DRIVE (0x380-0x3FF) of every node for this. A receiver of one or two
+  messages gets TRACK_DELIVER in TRACK's place instead: TRACK's values and the same mask and who
+  bytes after them, checked alike (a bad one drops the frame whole, its TRACK with it).
 
 Checks a real board would not make, the same as SimHal's, so that a controller behaves the same
 on every host: `drive` refuses non-integers, `led` refuses the host-reserved fault colour,
@@ -149,7 +151,7 @@ class LinkHal(Hal):
         self.out_data = bytearray(OUTBOX_SIZE * MSG_MAX)
         self.out_len = zeros("B", OUTBOX_SIZE)
         self.out_count = 0
-        self.radio_frames = 0  # MSG_FROM, MSG_RX and MSG_DELIVER frames taken
+        self.radio_frames = 0  # MSG_FROM, MSG_RX, MSG_DELIVER and TRACK_DELIVER frames taken
         # radio off the bus: each peer's MSG_TX frames of its last step, closed by its DRIVE
         self.radio_peers = radio_peers
         self.peer_data = bytearray(radio_peers * OUTBOX_SIZE * MSG_MAX)
@@ -227,10 +229,18 @@ class LinkHal(Hal):
             self.hdr_from = -1
             self._arrive(sender, self.hdr_dist, data, 0, n)
         elif m == wire.M_MSG_DELIVER:
-            r = self._deliver(data, n)
+            r = self._deliver(data, 0, n)
             if r < 0:
                 return self._bad(r, can_id)
             self.radio_frames += 1
+        elif m == wire.M_TRACK_DELIVER:
+            r = self._deliver(data, 5, n)  # after TRACK's 5 bytes
+            if r < 0:
+                return self._bad(r, can_id)  # dropped whole: its TRACK too (the tick is incomplete)
+            self.radio_frames += 1
+            self.cluster_size_v = v[1]
+            self.coverage_v = v[2]
+            self.seq_track = v[0]
         elif m == wire.M_XFER_BEGIN:
             return EV_XFER_BEGIN
         elif m == wire.M_XFER_DATA:
@@ -289,21 +299,22 @@ class LinkHal(Hal):
         for i in range(n):
             d[o + i] = data[i]
 
-    def _deliver(self, data, n):
-        """A MSG_DELIVER: check every message it names, then put them in the inbox; its count or
-        an error code (nothing delivered then)."""
-        if n < 2:
+    def _deliver(self, data, off, n):
+        """A MSG_DELIVER's mask and who bytes (data[off:n]; off 5 in a TRACK_DELIVER): check every
+        message they name, then put them in the inbox; its count or an error code (nothing
+        delivered then)."""
+        if n < off + 2:
             return wire.ERR_LENGTH
         s = self.sync_tick & 255
         if self.seq_nb != s or self.nb_seq != s:
             return wire.ERR_RANGE  # the send tick's neighbour set is not here (or no longer whole)
         cap = self.nb_count if self.nb_count < len(self.nb) else len(self.nb)
         t16 = self.sync_tick & 0xFFFF
-        mask = data[0]
+        mask = data[off]
         rank = -1
         prev = -1
         count = 0
-        for i in range(1, n):
+        for i in range(off + 1, n):
             b = data[i]
             k = b & 0x7F
             if k != prev:

@@ -32,6 +32,10 @@ indices into `LAYOUT`) and their signals, in value order (offset and size in byt
                                                    send tick (the distance); who0..who6 u8 @1..@7, one
                                                    per message in rank order: sender radio id | index
                                                    of the message in its sender's step << 7
+    M_TRACK_DELIVER TRACK_DELIVER 0x680, dlc 7..8,  TRACK and a MSG_DELIVER of 1..2 messages in one frame,
+                 plant                             sent in TRACK's place: seq u8 @0; cluster_size u16 @1;
+                                                   coverage u16 @3 (TRACK's); mask u8 @5; who0, who1 u8
+                                                   @6, @7 (MSG_DELIVER's mask and who bytes)
     XFER_TX 0x580 (node -> host) and XFER_RX 0x600 (host -> node), dlc 8, multiplexed on byte 0
     `cmd`, which encode writes and decode checks (it is not among the values):
     M_XFER_BEGIN   cmd 1   kind u8 @1 1..2 (1 config, 2 store); length u16 @2 bytes;
@@ -47,7 +51,13 @@ pair MSG_FROM, MSG_RX, back to back, before the SYNC of the tick it is delivered
 bus, where every node hears its peers' MSG_TX: hal.link) one `who` entry of a MSG_DELIVER; that
 one is variable-length too (2..8: the mask and one who byte per message), decoded as its n bytes.
 Its id is below FLOOR's so that a controller that reorders by priority cannot put the next tick's
-NEIGHBORS before it (its ranks refer to the set of the send tick).
+NEIGHBORS before it (its ranks refer to the set of the send tick). A receiver of one or two
+messages gets them named in TRACK_DELIVER instead (7..8 bytes: TRACK's 5, the mask and the who
+bytes), in TRACK's place among the readings: one frame where TRACK + MSG_DELIVER were two, which
+saves a frame's overhead (about 47 bits) per receiver and tick. TRACK itself stays fixed at 5
+bytes, so ordinary runs' logs and the C codec (tools.export) never see a short frame. Its id sorts
+after NEIGHBORS' (the only function code left): the plant sends it before NEIGHBORS(t) (a FIFO,
+as it sends SYNC after the readings), and a node refuses it once NEIGHBORS(t) has begun.
 
 A tick's NEIGHBORS set of `count` distances, nearest first, travels in `neighbor_frames(count)`
 = max(1, (count + 1) // 2) frames with first = 0, 2, 4...; unused slots are 0.
@@ -92,6 +102,7 @@ MSG_TX = const(0x400)  # node -> plant: a radio message sent
 MSG_FROM = const(0x480)  # plant -> node: sender and distance of the MSG_RX that follows
 MSG_RX = const(0x500)  # plant -> node: a radio message delivered
 MSG_DELIVER = const(0x100)  # plant -> node: which peers' MSG_TX of the last tick reach the node
+TRACK_DELIVER = const(0x680)  # plant -> node: TRACK and a MSG_DELIVER of 1..2 messages in one frame
 NODE_MAX = const(127)
 _NODE_MASK = const(0x7F)
 _FUNCTION_MASK = const(0x780)
@@ -115,7 +126,8 @@ M_MSG_TX = const(12)
 M_MSG_FROM = const(13)
 M_MSG_RX = const(14)
 M_MSG_DELIVER = const(15)
-MESSAGE_COUNT = const(16)
+M_TRACK_DELIVER = const(16)
+MESSAGE_COUNT = const(17)
 
 # -- codes ---------------------------------------------------------------------------------------
 
@@ -155,6 +167,9 @@ WHO_INDEX = const(0x80)
 #: MSG_DELIVER: who bytes in one frame, and ranks its mask can name.
 DELIVER_MAX = const(7)
 DELIVER_RANKS = const(8)
+#: TRACK_DELIVER: who bytes in one frame (after TRACK's 5 bytes and the mask), and its shortest length.
+TRACK_WHO = const(2)
+TRACK_DELIVER_MIN = const(7)
 
 # -- the layout table --------------------------------------------------------------------------
 
@@ -278,16 +293,28 @@ LAYOUT = (
              unit="bits"),
          _who(0), _who(1), _who(2), _who(3), _who(4), _who(5), _who(6),
      )),
+    (TRACK_DELIVER, 8, _VARLEN, "PLANT",
+     "TRACK and a MSG_DELIVER of 1..2 messages in one frame, in TRACK's place: 7..8 bytes.", (
+         _SEQ,
+         _u16(1, "cluster_size", "robots in my cluster, me included (TRACK's)", lo=1, unit="robots"),
+         _u16(3, "coverage", "cluster coverage union / best possible, 1024 = 1.0 (TRACK's)", hi=1024,
+              unit="1/1024"),
+         _u8(5, "mask", "bit r: a message from the sender at rank r of my NEIGHBORS set of the send tick",
+             unit="bits"),
+         _u8(6, "who0", "message 0 in rank order: sender radio id (bits 0..6) | its index in the sender's "
+             "step (bit 7)"),
+         _u8(7, "who1", "message 1 in rank order, as who0; present when the frame's length is 8"),
+     )),
 )
 
 #: Names of the logical messages (index = M_*).
 MESSAGE_NAMES = ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "HEARTBEAT",
                  "XFER_BEGIN", "XFER_DATA", "XFER_UPLOAD", "XFER_ACK", "MSG_TX", "MSG_FROM", "MSG_RX",
-                 "MSG_DELIVER")
+                 "MSG_DELIVER", "TRACK_DELIVER")
 #: Each logical message's signal names, in value order.
 SIGNAL_NAMES = tuple(tuple(s[5] for s in m[5]) for m in LAYOUT)
 
-_XFER = const(16)  # _BY_FUNCTION marker (MESSAGE_COUNT): multiplexed on byte 0, see _BY_CMD
+_XFER = const(17)  # _BY_FUNCTION marker (MESSAGE_COUNT): multiplexed on byte 0, see _BY_CMD
 
 
 def _function_table():
@@ -342,14 +369,25 @@ def dlc_of(msg):
     return LAYOUT[msg][1]
 
 
+def min_length(msg):
+    """Shortest frame of logical message `msg`: its DLC, 1 for MSG_TX, MSG_RX and MSG_DELIVER,
+    TRACK_DELIVER_MIN for TRACK_DELIVER (TRACK's 5 bytes, the mask, one who byte); ERR_UNKNOWN."""
+    if not _known(msg):
+        return ERR_UNKNOWN
+    m = LAYOUT[msg]
+    if m[2] != _VARLEN:
+        return m[1]
+    return TRACK_DELIVER_MIN if msg == M_TRACK_DELIVER else 1
+
+
 def length_fits(msg, n):
-    """1 when a frame of logical message `msg` may have n data bytes: its DLC, or 1..8 for the
-    variable-length MSG_TX, MSG_RX and MSG_DELIVER; 0 otherwise (and for a bad `msg`)."""
+    """1 when a frame of logical message `msg` may have n data bytes: its DLC, or min_length..8 for
+    the variable-length MSG_TX, MSG_RX, MSG_DELIVER and TRACK_DELIVER; 0 otherwise (and for a bad `msg`)."""
     if not _known(msg):
         return 0
     m = LAYOUT[msg]
     if m[2] == _VARLEN:
-        return 1 if 1 <= n <= m[1] else 0
+        return 1 if min_length(msg) <= n <= m[1] else 0
     return 1 if n == m[1] else 0
 
 
@@ -402,8 +440,9 @@ def decode(msg, data, n, values):
 
     :param data: bytes, bytearray or memoryview holding the frame's data.
     :param values: caller-owned list of >= 8 entries.
-    :return: the number of values written (>= 0; MSG_TX, MSG_RX, MSG_DELIVER: n); ERR_LENGTH when n
-        is not the dlc (MSG_TX, MSG_RX, MSG_DELIVER: not 1..8), ERR_MUX when
+    :return: the number of values written (>= 0; MSG_TX, MSG_RX, MSG_DELIVER: n; TRACK_DELIVER: n - 2);
+        ERR_LENGTH when n is not the dlc (MSG_TX, MSG_RX, MSG_DELIVER: not 1..8; TRACK_DELIVER: not
+        7..8), ERR_MUX when
         byte 0 is not the message's XFER cmd, ERR_RANGE when a field lies outside its range or a
         padding byte is not zero, ERR_UNKNOWN for a bad `msg`. After an error `values` is garbage.
     """
@@ -411,8 +450,8 @@ def decode(msg, data, n, values):
         return ERR_UNKNOWN
     m = LAYOUT[msg]
     dlc = m[1]
-    if m[2] == _VARLEN and 1 <= n <= dlc:
-        dlc = n  # the message's own length: its first n signals, one byte each
+    if m[2] == _VARLEN and (TRACK_DELIVER_MIN if msg == M_TRACK_DELIVER else 1) <= n <= dlc:
+        dlc = n  # the message's own length: the signals that fit in n bytes
     elif n != dlc:
         return ERR_LENGTH
     if m[2] >= 0 and data[0] != m[2]:

@@ -26,10 +26,13 @@ dropped with it) into the simulation's `simhost.radio.Radio`, which routes them 
 process (the same receivers, loss draws, latency); at the delivery tick each receiver's node is
 told which messages reach it, before SYNC, in one of two ways (`radio_direct`; hal.link):
 - read off the bus (a CAN bus without injected faults, radio latency 0: every node heard the
-  MSG_TX frames itself): one MSG_DELIVER before its readings, a rank mask over its NEIGHBORS set
-  of the send tick (the distances; `deliver_frame`) and a who byte per message, 2..8 bytes
-  where MSG_FROM + MSG_RX cost two frames a message; a receiver with more than 7 messages, or
-  a sender past rank 7 of its set, gets that tick's messages relayed instead;
+  MSG_TX frames itself): a rank mask over its NEIGHBORS set of the send tick (the distances;
+  `deliver_frame`) and a who byte per message, where MSG_FROM + MSG_RX cost two frames a
+  message: for 1..2 messages (most receivers, most ticks) in TRACK_DELIVER, in its TRACK's place
+  (TRACK's 5 bytes and these 2..3: no frame of its own; the TRACK it replaces is counted as the
+  other traffic's, `track_bits`), for 3..7 in one MSG_DELIVER (2..8 bytes) before its readings;
+  a receiver with more than 7 messages, or a sender past rank 7 of its set, gets that tick's
+  messages relayed instead;
 - relayed (a serial line, which is point to point; latency > 0, where the payload would have to
   wait at every node; injected faults, where a node may hear what the plant lost): per message
   MSG_FROM (sender, distance) + MSG_RX (payload) after its readings, in its inbox's order.
@@ -68,7 +71,7 @@ from hal.errors import InitError
 from hal.link import HB_BOOT, HB_FAULT, HB_READY
 from hal.xfer import KIND_CONFIG, KIND_STORE, XFER_OK, XFER_STATUS_NAMES, XferReceiver, XferSender
 from simhost.can_log import CanLog
-from simhost.canbits import BusStats
+from simhost.canbits import BusStats, frame_bits
 from simhost.reading_range import unfit_reading
 from simhost.node import NMT_RESET, NMT_STOP, NodeGroup, config_blob, worth_logging
 from simhost.scenario import Scenario, check_range
@@ -104,6 +107,8 @@ class NodeStats:
 
 #: The frames that carry radio messages (the link summary's "radio" share).
 RADIO_FRAMES = ("MSG_TX", "MSG_FROM", "MSG_RX", "MSG_DELIVER")
+#: A TRACK and a MSG_DELIVER in one frame: its bits beyond the TRACK it replaced are the radio's.
+JOINT_FRAME = "TRACK_DELIVER"
 #: The issue's budget: radio frames may add this much to the other frames' bits (8 robots).
 RADIO_LOAD_BUDGET = 0.25
 
@@ -111,6 +116,7 @@ RADIO_LOAD_BUDGET = 0.25
 def deliver_frame(near: list[int], got: list[tuple[int, int, bytes, int]]) -> bytes | None:
     """The MSG_DELIVER payload telling a receiver which messages reach it, or None when they do not
     fit one (more than DELIVER_MAX, a sender past rank DELIVER_RANKS - 1, a distance not in its set).
+    Of 1..TRACK_WHO messages it rides after TRACK's bytes in a TRACK_DELIVER instead.
 
     :param near: the receiver's NEIGHBORS distances of the send tick, nearest first (sensor E).
     :param got: its deliveries in inbox order: (sender, distance, payload, index in the sender's step).
@@ -144,7 +150,8 @@ def _namer(can_id: int) -> str:
     if can_id > 0x7FF:
         return "FOREIGN"
     fn = can_id & 0x780
-    for name in ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "XFER_TX", "XFER_RX", "HEARTBEAT") + RADIO_FRAMES:
+    for name in ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "XFER_TX", "XFER_RX", "HEARTBEAT",
+                 JOINT_FRAME) + RADIO_FRAMES:
         if getattr(wire, name) == fn:
             return name
     return "UNKNOWN"
@@ -237,7 +244,9 @@ class BusPlant(Simulation):
                             "latency 0 (the nodes read the messages off the bus); leave it unset to relay them")
         self.radio_direct = sound if radio_direct is None else bool(radio_direct)
         self._nb_prev: tuple | None = None  # the last tick's NEIGHBORS sets (the ranks MSG_DELIVER names)
-        self.deliveries_direct = 0  # (message, receiver) deliveries named in MSG_DELIVER frames
+        self.deliveries_direct = 0  # (message, receiver) deliveries named in MSG_DELIVER or TRACK_DELIVER frames
+        self.track_delivers = 0  # TRACK_DELIVER frames sent (each in place of a TRACK)
+        self.track_bits = 0  # the bits the TRACK frames they replaced would have taken (the other traffic's)
         self.deliveries_relayed = 0  # ... and relayed as MSG_FROM + MSG_RX
         if self.faulty:
             self.link.active = False  # type: ignore[union-attr]  # faults hit the run, not the set-up
@@ -259,6 +268,17 @@ class BusPlant(Simulation):
             raise unfit_reading(msg, self._v, node, self.clock.tick)
         self._send(wire.can_id(wire.base_of(msg) if base is None else base, node), bytes(self._buf[:n]))
 
+    def _track_deliver(self, node: int, joint: bytes) -> None:
+        """TRACK (its values in self._v[0:3]) and a MSG_DELIVER payload of 1..2 messages as one
+        TRACK_DELIVER; the TRACK it replaces is counted as the other traffic's (`track_bits`)."""
+        n = wire.encode(wire.M_TRACK, self._v, self._buf)
+        if n < 0:
+            raise unfit_reading(wire.M_TRACK, self._v, node, self.clock.tick)
+        self.track_bits += frame_bits(wire.can_id(wire.TRACK, node), bytes(self._buf[:n]))
+        self.track_delivers += 1
+        buf = self._buf
+        self._send(wire.can_id(wire.TRACK_DELIVER, node), bytes(buf[:n]) + joint)
+
     def _received(self, frame: tuple[int, bytes]) -> None:
         can_id, data = frame
         bits = self.bus.add(can_id & 0x1FFFFFFF, data, self.clock.tick, bool(can_id & FOREIGN_ID))
@@ -276,7 +296,7 @@ class BusPlant(Simulation):
             self._bad(can_id, data, wire.ERROR_NAMES[-m], k if 0 <= k < len(self.nodes) and can_id <= 0x7FF else None)
             return
         if m in (wire.M_NMT, wire.M_SYNC, wire.M_FLOOR, wire.M_POSE, wire.M_TRACK, wire.M_NEIGHBORS,
-                 wire.M_MSG_FROM, wire.M_MSG_RX, wire.M_MSG_DELIVER) or (can_id & 0x780) == wire.XFER_RX:
+                 wire.M_MSG_FROM, wire.M_MSG_RX, wire.M_MSG_DELIVER, wire.M_TRACK_DELIVER) or (can_id & 0x780) == wire.XFER_RX:
             return  # plant-to-node traffic (another plant's, or echoed): not for us
         r = wire.decode(m, data, len(data), self._v)
         if r < 0:
@@ -456,6 +476,7 @@ class BusPlant(Simulation):
         for k in range(n):
             node = k + 1
             relay = None
+            joint = None
             if inbound is not None and inbound[k]:
                 got = inbound[k]
                 payload = None
@@ -463,8 +484,12 @@ class BusPlant(Simulation):
                     s0 = near[0][k]
                     payload = deliver_frame(near[2][s0:s0 + near[1][k]], got)
                 if payload is not None:
-                    self._send(wire.can_id(wire.MSG_DELIVER, node), payload)
                     self.deliveries_direct += len(got)
+                    if len(got) <= wire.TRACK_WHO:
+                        joint = payload  # named in TRACK_DELIVER, in TRACK's place below
+                        payload = None
+                    else:
+                        self._send(wire.can_id(wire.MSG_DELIVER, node), payload)
                 else:
                     relay = got
                     self.deliveries_relayed += len(got)
@@ -475,7 +500,10 @@ class BusPlant(Simulation):
             v[0], v[1], v[2], v[3] = seq, x, y, h
             self._encode_send(wire.M_POSE, node)
             v[0], v[1], v[2] = seq, frame.cluster_size[k], frame.coverage(k)
-            self._encode_send(wire.M_TRACK, node)
+            if joint is None:
+                self._encode_send(wire.M_TRACK, node)
+            else:
+                self._track_deliver(node, joint)
             count = min(frame.nb_count[k], 255)
             s = frame.nb_start[k]
             d = frame.nb_dist
@@ -607,16 +635,21 @@ class BusPlant(Simulation):
     def radio_share(self) -> dict:
         """The radio's frames (MSG_TX, MSG_FROM, MSG_RX, MSG_DELIVER) against the rest: frames, bits,
         and how much they add to the bus load of the other traffic (`added_load`: radio bits / other
-        bits, against `budget`, the issue's RADIO_LOAD_BUDGET); deliveries by path."""
+        bits, against `budget`, the issue's RADIO_LOAD_BUDGET); deliveries by path. A TRACK_DELIVER
+        is a TRACK (frames and bits of the other traffic: the TRACK it replaced, exactly) and the
+        radio's bits beyond it (`track_delivers` counts them; `frames` does not: they add none)."""
         per = self.bus.summary(None)["messages"]
         frames = sum(per[m]["frames"] for m in RADIO_FRAMES if m in per)
         bits = sum(per[m]["bits"] for m in RADIO_FRAMES if m in per)
+        if JOINT_FRAME in per:  # each stands for a TRACK (the other traffic's) and the radio's bytes after it
+            bits += per[JOINT_FRAME]["bits"] - self.track_bits
         other = self.bus.bits - bits
         return {"frames": frames, "bits": bits, "other_frames": self.bus.frames - frames, "other_bits": other,
                 "added_load": round(bits / other, 4) if other else 0.0, "budget": RADIO_LOAD_BUDGET,
                 "messages_sent": self.radio.sent, "deliveries": self.radio.delivered,
-                "path": "off the bus (MSG_DELIVER)" if self.radio_direct else "relayed (MSG_FROM + MSG_RX)",
-                "deliveries_direct": self.deliveries_direct, "deliveries_relayed": self.deliveries_relayed}
+                "path": "off the bus (TRACK_DELIVER, MSG_DELIVER)" if self.radio_direct else "relayed (MSG_FROM + MSG_RX)",
+                "deliveries_direct": self.deliveries_direct, "deliveries_relayed": self.deliveries_relayed,
+                "track_delivers": self.track_delivers}
 
     def link_summary(self, wall_s: float | None = None) -> dict:
         """The run's link section: what crossed the line the plant used (a CAN bus: frames, bits and

@@ -80,7 +80,14 @@ def test_virtual_bus_carries_the_messages_with_the_in_process_trace(chat, radio)
         ctrl = nodes[k + 1].controller
         assert (ctrl.heard, ctrl.mix, ctrl.refused) == (live.heard, live.mix, live.refused), k
     assert 0 < link["node_side"]["inbox_overflow"] <= sum(sim.radio.overflow)
-    assert link["node_side"]["radio_frames"] == 2 * relayed + delivers
+    # a TRACK_DELIVER (a receiver of 1..2 messages) is counted as a radio frame by the node, not by
+    # the plant: it stands in for a TRACK, which the other traffic keeps
+    assert link["node_side"]["radio_frames"] == 2 * relayed + delivers + r["track_delivers"]
+    if sc.radio_latency_ticks:
+        assert r["track_delivers"] == 0
+    elif sc.radio_loss:
+        assert r["track_delivers"] > 0  # (without loss the crowd's receivers all hear 3 or more)
+    assert msgs.get("TRACK_DELIVER", {"frames": 0})["frames"] == r["track_delivers"]
     if radio:
         assert sim.radio.lost > 0
 
@@ -310,6 +317,55 @@ def test_a_msg_deliver_that_does_not_fit_what_the_node_heard_is_dropped_whole(wh
     assert hal.recv(bytearray(MSG_MAX)) == 0, why  # nothing half-delivered
 
 
+def _joint(t, cluster, coverage, tail):
+    """A TRACK_DELIVER for node 3 at tick t: TRACK's values, then a MSG_DELIVER's mask and who bytes."""
+    cid, track, _ = _frame(wire.M_TRACK, [t & 255, cluster, coverage], 3)
+    data = track + tail
+    return wire.can_id(wire.TRACK_DELIVER, 3), data, len(data)
+
+
+def test_track_deliver_is_a_track_and_a_deliver_in_one_frame():
+    from simhost.plant import deliver_frame
+    hal = LinkHal(3)
+    near = [40, 55, 55]
+    _tick(hal, 5, near)
+    _peer_step(hal, 0, 5, b"ab")
+    _peer_step(hal, 4, 5, b"xyz")
+    tail = deliver_frame(near, [(0, 55, b"ab", 0), (4, 40, b"xyz", 0)])
+    assert _feed(hal, _joint(6, 3, 700, tail)) == EV_NONE and hal.radio_frames == 1 and hal.bad_frames == 0
+    assert (hal.cluster_size(), hal.cluster_coverage(), hal.seq_track) == (3, 700, 6)
+    buf = bytearray(MSG_MAX)
+    out = []
+    while (n := hal.recv(buf)):
+        out.append((hal.recv_from(), hal.recv_distance(), bytes(buf[:n])))
+    assert out == [(0, 55, b"ab"), (4, 40, b"xyz")]
+
+
+@pytest.mark.parametrize("why, tail, code", [
+    ("a message its sender never sent", bytes([0b001, 1]), wire.ERR_MUX),
+    ("a rank past the node's set", bytes([0b1000, 4]), wire.ERR_RANGE),
+    ("a mask with more senders than who bytes", bytes([0b011, 4]), wire.ERR_RANGE),
+    ("TRACK and the mask alone", bytes([0b001]), wire.ERR_LENGTH),
+    ("TRACK alone at TRACK_DELIVER's id", b"", wire.ERR_LENGTH),
+])
+def test_a_bad_track_deliver_is_dropped_whole_its_track_too(why, tail, code):
+    hal = LinkHal(3)
+    _tick(hal, 5, [40, 55, 55])
+    _peer_step(hal, 4, 5, b"xyz")
+    _peer_step(hal, 1, 5)
+    assert _feed(hal, _joint(6, 3, 700, tail)) == EV_BAD, why
+    assert hal.last_error == code and hal.bad_frames == 1 and hal.radio_frames == 0, why
+    assert hal.recv(bytearray(MSG_MAX)) == 0 and hal.seq_track != 6 and hal.cluster_size() == 1, why
+
+
+def test_track_deliver_after_the_next_neighbors_began_is_refused():
+    hal = LinkHal(3)
+    _tick(hal, 5, [40])
+    _peer_step(hal, 0, 5, b"ab")
+    assert _feed(hal, _frame(wire.M_NEIGHBORS, [6, 2, 0, 41, 42], 3)) == EV_NONE
+    assert _feed(hal, _joint(6, 2, 10, bytes([0b1, 0]))) == EV_BAD and hal.last_error == wire.ERR_RANGE
+
+
 def test_msg_deliver_refers_to_the_send_tick_only():
     hal = LinkHal(3)
     _tick(hal, 5, [40])
@@ -344,15 +400,22 @@ def test_radio_direct_is_refused_where_the_nodes_cannot_read_the_messages(chat):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-hardcoded"])
+@pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-hardcoded", "hrsf-rl", "lrsf-rl"])
 def test_tracker_free_controllers_stay_within_the_bus_budget(controller, capsys):
-    """The issue's target at 8 robots: `pytest tests/test_hil_radio.py -k budget -s` prints it."""
-    from tests.test_hil import scenario
+    """The issue's target at 8 robots: `pytest tests/test_hil_radio.py -k budget -s` prints it.
+    The learners boot from their committed tables (6-byte messages: membership and coverage)."""
+    from tests.test_hil import scenario, stores_for
     sc = scenario(controller, 0, ticks=3000).with_overrides(params=(("tracker", 0),))
-    plant, got = run_plant(sc)
-    assert got.trace_sha256 == Simulation(sc).run(record_every=50).trace_sha256
+    stores = stores_for(controller)
+    plant, got = run_plant(sc, stores)
+    assert got.trace_sha256 == Simulation(sc, stores=stores).run(record_every=50).trace_sha256
     link = plant.link_summary(got.wall_s)
     r, per = link["radio"], link["bus"]["messages"]
+    # every robot has one TRACK a tick, on its own or in a TRACK_DELIVER (whose TRACK part is the
+    # other traffic's, so the budget's denominator is a silent run's)
+    assert per["TRACK"]["frames"] + per["TRACK_DELIVER"]["frames"] == sc.robots * sc.ticks
+    assert r["track_delivers"] == per["TRACK_DELIVER"]["frames"] > 0
+    assert r["bits"] + r["other_bits"] == link["bus"]["bits"]
     with capsys.disabled():
         print(f"\n{controller} tracker = 0, {sc.robots} robots, {sc.ticks} ticks: other traffic "
               f"{r['other_bits'] / sc.robots / sc.ticks:.0f} bits a robot a tick; MSG_TX "

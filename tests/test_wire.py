@@ -85,11 +85,12 @@ def test_dbc_has_the_catalog_names_senders_and_choices(db):
     want = {"NMT": (0x000, 2), "SYNC": (0x080, 4), "FLOOR": (0x180, 8), "POSE": (0x200, 7), "TRACK": (0x280, 5),
             "NEIGHBORS": (0x300, 7), "DRIVE": (0x380, 8), "XFER_TX": (0x580, 8), "XFER_RX": (0x600, 8),
             "HEARTBEAT": (0x700, 6), "MSG_TX": (0x400, 8), "MSG_FROM": (0x480, 3), "MSG_RX": (0x500, 8),
-            "MSG_DELIVER": (0x100, 8)}
+            "MSG_DELIVER": (0x100, 8), "TRACK_DELIVER": (0x680, 8)}
     assert {m.name: (m.frame_id, m.length) for m in db.messages} == want
     assert db.get_message_by_name("MSG_TX").senders == ["NODE"]
     assert db.get_message_by_name("MSG_RX").senders == ["PLANT"]
     assert db.get_message_by_name("MSG_DELIVER").senders == ["PLANT"]
+    assert db.get_message_by_name("TRACK_DELIVER").senders == ["PLANT"]
     assert db.get_message_by_name("DRIVE").senders == ["NODE"]
     assert db.get_message_by_name("XFER_TX").senders == ["NODE"]
     assert db.get_message_by_name("XFER_RX").senders == ["PLANT"]
@@ -115,7 +116,7 @@ def test_layout_table_is_consistent():
     assert len(wire.LAYOUT) == len(wire.MESSAGE_NAMES) == len(wire.SIGNAL_NAMES) == wire.MESSAGE_COUNT
     assert wire.MESSAGE_NAMES == ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "HEARTBEAT",
                                   "XFER_BEGIN", "XFER_DATA", "XFER_UPLOAD", "XFER_ACK", "MSG_TX", "MSG_FROM", "MSG_RX",
-                                  "MSG_DELIVER")
+                                  "MSG_DELIVER", "TRACK_DELIVER")
     for msg, (base, dlc, cmd, _sender, comment, sigs) in enumerate(wire.LAYOUT):
         assert 0 <= base <= 0x7FF and base & 0x7F == 0 and 1 <= dlc <= 8 and comment
         pos = 1 if cmd >= 0 else 0  # cmd occupies byte 0
@@ -137,8 +138,8 @@ def test_ids_and_helpers():
     assert wire.function_of(0x1A5) == wire.FLOOR
     assert wire.function_of(wire.can_id(wire.HEARTBEAT, wire.NODE_MAX)) == wire.HEARTBEAT
     assert [wire.base_of(m) for m in MESSAGES] == [0x000, 0x080, 0x180, 0x200, 0x280, 0x300, 0x380, 0x700,
-                                                    0x600, 0x600, 0x600, 0x600, 0x400, 0x480, 0x500, 0x100]
-    assert [wire.dlc_of(m) for m in MESSAGES] == [2, 4, 8, 7, 5, 7, 8, 6, 8, 8, 8, 8, 8, 3, 8, 8]
+                                                    0x600, 0x600, 0x600, 0x600, 0x400, 0x480, 0x500, 0x100, 0x680]
+    assert [wire.dlc_of(m) for m in MESSAGES] == [2, 4, 8, 7, 5, 7, 8, 6, 8, 8, 8, 8, 8, 3, 8, 8, 8]
     assert wire.base_of(wire.MESSAGE_COUNT) == wire.dlc_of(-1) == wire.base_of("FLOOR") == ERR_UNKNOWN
     assert [wire.neighbor_frames(c) for c in (0, 1, 2, 3, 4, 5, 255)] == [1, 1, 1, 2, 2, 3, 128]
     assert wire.ERROR_NAMES[-ERR_LENGTH] == "wrong length" and wire.ERROR_NAMES[-ERR_RANGE] == "value out of range"
@@ -223,7 +224,9 @@ def test_decode_refuses_a_wrong_length(msg):
     buf, n = encoded(msg, [s[3] for s in signals(msg)])
     out = [0] * 8
     variable = msg in (wire.M_MSG_TX, wire.M_MSG_RX, wire.M_MSG_DELIVER)  # any length 1..8: only 0 and 9 are wrong
-    for bad in (0, 9) if variable else (0, n - 1, n + 1, 9):
+    # TRACK_DELIVER: 7..8 (TRACK's 5 bytes, the mask, one or two who bytes); TRACK's own 5 is wrong
+    joint = (0, 5, 6, 9) if msg == wire.M_TRACK_DELIVER else None
+    for bad in joint or ((0, 9) if variable else (0, n - 1, n + 1, 9)):
         if bad != n:
             assert wire.decode(msg, bytes(buf) + b"\0", bad, out) == ERR_LENGTH
 
@@ -239,6 +242,24 @@ def test_a_radio_message_frame_decodes_at_its_own_length():
     assert wire.decode(wire.M_MSG_FROM, bytes([126, 0x2C, 0x01]), 3, out) == 2 and out[:2] == [126, 300]
     assert wire.decode(wire.M_MSG_FROM, bytes([127, 0, 0]), 3, out) == ERR_RANGE  # no radio id 127
     assert wire.classify(wire.can_id(wire.MSG_TX, 0), data, 8) == ERR_UNKNOWN  # a node's message, node 0
+
+
+def test_track_deliver_is_track_then_a_short_deliver(db):
+    # TRACK's 5 bytes as TRACK encodes them, then MSG_DELIVER's mask and one or two who bytes.
+    track, n = encoded(M_TRACK, [200, 3, 1024])
+    out = [-1] * 8
+    for tail in (bytes([0b10, 0x85]), bytes([0b101, 4, 0x81])):
+        data = bytes(track[:n]) + tail
+        assert wire.decode(wire.M_TRACK_DELIVER, data, len(data), out) == len(data) - 2
+        assert out[:len(data) - 2] == [200, 3, 1024, *tail]
+        m = db.get_message_by_name("TRACK_DELIVER")
+        got = m.decode(data, decode_choices=False, allow_truncated=True)
+        assert [got[k] for k in ("seq", "cluster_size", "coverage", "mask", "who0")] == [200, 3, 1024, *tail[:2]]
+        assert wire.length_fits(wire.M_TRACK_DELIVER, len(data)) == 1
+    assert [wire.length_fits(wire.M_TRACK_DELIVER, k) for k in (5, 6, 9)] == [0, 0, 0]
+    assert wire.min_length(wire.M_TRACK_DELIVER) == 7 and wire.min_length(M_TRACK) == 5
+    assert wire.min_length(wire.M_MSG_TX) == 1 and wire.min_length(-1) == ERR_UNKNOWN
+    assert wire.decode(wire.M_TRACK_DELIVER, bytes([1, 0, 0, 0, 0, 1, 3]), 7, out) == ERR_RANGE  # no cluster of 0
 
 
 @pytest.mark.parametrize("msg,index,raw", [
@@ -286,11 +307,11 @@ def test_classify_names_every_valid_frame(msg):
 
 def test_classify_refuses_ids_outside_the_catalog():
     data = bytes([1, 1, 0, 0, 0, 0, 0, 0])
-    for fc in (0x680, 0x780):
+    for fc in (0x780,):
         for node in (0, 1, 127):
             assert wire.classify(fc + node, data, 8) == ERR_UNKNOWN, hex(fc + node)
     for base in (wire.FLOOR, wire.POSE, wire.TRACK, wire.NEIGHBORS, wire.DRIVE, wire.HEARTBEAT, wire.XFER_TX,
-                 wire.XFER_RX, wire.MSG_TX, wire.MSG_FROM, wire.MSG_RX, wire.MSG_DELIVER):
+                 wire.XFER_RX, wire.MSG_TX, wire.MSG_FROM, wire.MSG_RX, wire.MSG_DELIVER, wire.TRACK_DELIVER):
         assert wire.classify(base, data, 8) == ERR_UNKNOWN, f"node 0 at {base:#x}"
     assert wire.classify(wire.can_id(wire.SYNC, 5), data, 4) == ERR_UNKNOWN
     assert wire.classify(wire.can_id(wire.NMT, 1), data, 2) == ERR_UNKNOWN
@@ -347,6 +368,14 @@ def test_masked_dbc_decodes_any_nodes_frame():
                          input=line, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert ":: FLOOR(seq: 17, floor_a: 1023 adc, floor_b: 0 adc, floor_c: 512 adc, obstacle: 3 bits)" in out.stdout
+    # a short frame (TRACK_DELIVER of one message, 7 of its 8 bytes) with --no-strict, as the README says
+    track, n = encoded(M_TRACK, [9, 2, 512])
+    data = bytes(track[:n]) + bytes([0b1, 3])
+    line = f"  vcan0  {wire.can_id(wire.TRACK_DELIVER, 4):03X}   [7]  " + " ".join(f"{b:02X}" for b in data) + "\n"
+    out = subprocess.run([sys.executable, "-m", "cantools", "decode", "--no-strict", "-s", "-m", hex(FRAME_ID_MASK),
+                          str(OUTPUT)], input=line, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert ":: TRACK_DELIVER(seq: 9, cluster_size: 2 robots, coverage: 512 1/1024, mask: 1 bits, who0: 3)" in out.stdout
 
 
 def test_expanded_dbc_decodes_node_3_without_a_mask(tmp_path):
@@ -354,7 +383,7 @@ def test_expanded_dbc_decodes_node_3_without_a_mask(tmp_path):
     assert gen_dbc.main(["--nodes", "5", "--out", str(path)]) == 0
     db5 = cantools.database.load_file(str(path))
     names = {m.name for m in db5.messages}
-    assert len(db5.messages) == 2 + 12 * 5 and {"NMT", "SYNC", "FLOOR_1", "FLOOR_5", "XFER_RX_5"} <= names
+    assert len(db5.messages) == 2 + 13 * 5 and {"NMT", "SYNC", "FLOOR_1", "FLOOR_5", "XFER_RX_5"} <= names
     assert db5.get_message_by_name("FLOOR_3").frame_id == 0x183
     values = [200, 1, 2, 1023, 1]
     buf, n = encoded(M_FLOOR, values)

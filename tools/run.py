@@ -389,12 +389,15 @@ def link_line(link: dict) -> str:
 
 
 def _radio_part(link: dict, bits: bool) -> str:
-    """The radio messages' share of the link (MSG_TX, MSG_FROM, MSG_RX, MSG_DELIVER frames) and, on a
-    CAN bus, what it adds against the budget; "" when none crossed it."""
+    """The radio messages' share of the link (MSG_TX, MSG_FROM, MSG_RX, MSG_DELIVER frames, and the
+    TRACK_DELIVER frames that name deliveries in a TRACK's place) and, on a CAN bus, what it adds
+    against the budget; "" when none crossed it."""
     r = link.get("radio")
     if not r or not r["frames"]:
         return ""
     how = "read off the bus" if r.get("deliveries_direct") else "relayed"
+    if r.get("track_delivers"):
+        how += f", {r['track_delivers']:,} TRACK_DELIVER"
     tail = ""
     if bits:
         budget = r.get("budget", 0.25)

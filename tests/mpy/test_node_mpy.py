@@ -2,7 +2,7 @@
 node got in a plant run (configuration and Q-table transfers included), every frame after boot
 handled inside micropython.heap_lock(), answers the same DRIVE frames byte for byte; a talking
 controller (tests/mpy/radio_chat.py) sends the same MSG_TX frames too, its inbox fed by MSG_RX
-(relayed) or by its peers' MSG_TX read off the bus and named by MSG_DELIVER."""
+(relayed) or by its peers' MSG_TX read off the bus and named by MSG_DELIVER or TRACK_DELIVER."""
 
 from __future__ import annotations
 
@@ -195,3 +195,5 @@ def test_a_node_under_micropython_answers_as_the_cpython_node(controller, tmp_pa
         assert any(cid & 0x780 == wire.MSG_RX for cid, _ in tap.received)
         delivers = sum(cid & 0x780 == wire.MSG_DELIVER for cid, _ in tap.received)
         assert (delivers > 0) == controller.endswith("direct")
+        joint = sum(cid & 0x780 == wire.TRACK_DELIVER for cid, _ in tap.received)  # 1..2 messages: with TRACK
+        assert (joint > 0) == controller.endswith("direct")

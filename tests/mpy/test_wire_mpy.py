@@ -149,15 +149,16 @@ def frames() -> tuple:
         (wire.M_XFER_UPLOAD, bytes([3, 1, 0, 0, 0, 0, 0, 1]), 8),    # padding
         (wire.M_XFER_ACK, bytes([4, 2, 0, 0, 0, 9, 0, 0]), 8),       # padding
         (wire.M_HEARTBEAT, bytes([5, 0, 0, 0, 0, 0]), 6),            # status 5
+        (wire.M_TRACK_DELIVER, bytes([0, 1, 0, 0, 0, 1, 0, 0]), 6),  # TRACK and a mask: no who byte
         (99, bytes(8), 8),                                          # unknown msg
     )
 
 
 def ids() -> tuple:
-    """(can_id, data, n) for classify: unknown function codes, node 0, broadcasts with a node, bad cmd."""
+    """(can_id, data, n) for classify: an unknown function code, node 0, broadcasts with a node, bad cmd."""
     data = bytes([9, 1, 0, 0, 0, 0, 0, 0])
     return (
-        (0x681, data, 8), (0x781, data, 8), (0x100, data, 8), (0x180, data, 8), (0x085, data, 4),
+        (0x680, data, 8), (0x781, data, 8), (0x100, data, 8), (0x180, data, 8), (0x085, data, 4),
         (0x001, data, 2), (0x583, data, 8), (0x603, bytes([0, 1, 0, 0, 0, 0, 0, 0]), 8), (0x603, data, 0),
         (0x800, data, 8), (0x7FF, data, 8),
     )
@@ -212,7 +213,7 @@ def test_wire_under_micropython_equals_cpython_without_allocating():
     assert cls[n_cases:] == [wire.ERR_UNKNOWN] * 8 + [wire.ERR_LENGTH, wire.ERR_UNKNOWN, wire.ERR_UNKNOWN]
     dec = [int(ln.split()[2]) for ln in cp if ln.startswith("DEC")][n_cases:]
     R, L, M, U = wire.ERR_RANGE, wire.ERR_LENGTH, wire.ERR_MUX, wire.ERR_UNKNOWN
-    assert dec == [R, L, R, 5, R, R, R, M, R, R, R, U]
+    assert dec == [R, L, R, 5, R, R, R, M, R, R, R, L, U]
     big = [ln for ln in mp if ln.startswith("BIG ")]
     assert len(big) == 2 * len(BIG) and all(ln.endswith(" 3 True") or ln.endswith(" 1 True") for ln in big)
     # Documented limit: a u32 >= 2**30 is a big int on the 32-bit port, so decoding it allocates.
