@@ -18,7 +18,7 @@ frame, delimiter included, and returns its length. `FrameDecoder` is the streami
 fixed 12-byte buffer; `feed(buf, n, sink)` pushes a chunk and calls `sink(can_id, data, length)`
 for every good frame. A frame with a bad CRC, a bad COBS code, too many bytes, an unknown id
 (`hal.wire.classify`) or a payload length its message cannot have (`hal.wire.length_fits`: the
-DLC; 1..8 for the radio's MSG_TX, MSG_RX and MSG_DELIVER) is refused and counted in
+DLC; 1..8 for the radio's MSG_TX, MSG_RX and MSG_DELIVER, 7..8 for TRACK_DELIVER) is refused and counted in
 `errors[-code]` (names in `ERROR_NAMES`); nothing is raised, and the decoder is back in step at
 the next 0x00. It never holds more than one maximum frame.
 

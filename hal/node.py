@@ -19,7 +19,7 @@ host (simhost.node adds logging, the simulator's rand() and the controller regis
 6. XFER_UPLOAD: the store goes back as a KIND_STORE transfer (a learner saves first).
 
 `send(can_id, buf, n)` is the owner's transmit function; `buf` is reused, copy it if you queue.
-Hand `handle` every frame on the bus, the peers' MSG_TX and DRIVE too: the radio's MSG_DELIVER
+Hand `handle` every frame on the bus, the peers' MSG_TX and DRIVE too: the radio's MSG_DELIVER (or TRACK_DELIVER)
 names messages the node read off the bus itself (hal.link; `radio_peers` sizes what it keeps).
 `on_event(code, a, b)` (optional) hears about malformed frames (EVT_BAD_FRAME, error code, id)
 and refused transfers (EVT_REFUSED, kind, status).
