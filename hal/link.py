@@ -234,7 +234,7 @@ class LinkHal(Hal):
                 return self._bad(r, can_id)
             self.radio_frames += 1
         elif m == wire.M_TRACK_DELIVER:
-            r = self._deliver(data, 5, n)  # after TRACK's 5 bytes
+            r = self._deliver(data, wire.TRACK_DELIVER_MASK, n)  # after TRACK's 5 bytes
             if r < 0:
                 return self._bad(r, can_id)  # dropped whole: its TRACK too (the tick is incomplete)
             self.radio_frames += 1

@@ -170,6 +170,8 @@ DELIVER_RANKS = const(8)
 #: TRACK_DELIVER: who bytes in one frame (after TRACK's 5 bytes and the mask), and its shortest length.
 TRACK_WHO = const(2)
 TRACK_DELIVER_MIN = const(7)
+#: TRACK_DELIVER: the mask's byte, after TRACK's 5 (the who bytes follow it).
+TRACK_DELIVER_MASK = const(5)
 
 # -- the layout table --------------------------------------------------------------------------
 

@@ -276,8 +276,7 @@ class BusPlant(Simulation):
             raise unfit_reading(wire.M_TRACK, self._v, node, self.clock.tick)
         self.track_bits += frame_bits(wire.can_id(wire.TRACK, node), bytes(self._buf[:n]))
         self.track_delivers += 1
-        buf = self._buf
-        self._send(wire.can_id(wire.TRACK_DELIVER, node), bytes(buf[:n]) + joint)
+        self._send(wire.can_id(wire.TRACK_DELIVER, node), bytes(self._buf[:n]) + joint)
 
     def _received(self, frame: tuple[int, bytes]) -> None:
         can_id, data = frame

@@ -166,7 +166,7 @@ REFUSED = [
     ("FLOOR with 7 bytes", mk(0x180 + 3, bytes(7)), wire.ERR_LENGTH),
     ("DRIVE with 9 bytes", mk(0x380 + 3, bytes(9)), framing.ERR_OVERFLOW),
     ("only 3 raw bytes", cobs_pkg.encode(b"\x01\x83\x00") + b"\x00", wire.ERR_LENGTH),
-    ("unknown function code 0x680", mk(0x680 + 3, bytes(8)), wire.ERR_UNKNOWN),
+    ("unknown function code 0x780", mk(0x780 + 3, bytes(8)), wire.ERR_UNKNOWN),
     ("radio message of no bytes", mk(0x400 + 3, b""), wire.ERR_LENGTH),
     ("MSG_FROM with 8 bytes", mk(0x480 + 3, bytes(8)), wire.ERR_LENGTH),
     ("per-node message from node 0", mk(0x180, bytes(8)), wire.ERR_UNKNOWN),

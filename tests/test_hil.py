@@ -143,7 +143,7 @@ def test_malformed_frames_are_counted_and_dropped_by_nodes_and_plant():
     sc = scenario(ticks=120)
     bad_for_nodes = [
         (wire.can_id(wire.FLOOR, 1), bytes(5)),  # wrong length
-        (0x681, bytes(8)),  # unknown function code
+        (0x781, bytes(8)),  # unknown function code
         (wire.can_id(wire.MSG_RX, 3), b"\x01"),  # a radio message without its MSG_FROM
         (wire.can_id(wire.FLOOR, 0), bytes(8)),  # a per-node message for node 0
         (wire.can_id(wire.FLOOR, 2), bytes([60, 0xD0, 0x07, 0, 0, 0, 0, 0])),  # floor 2000 > 1023

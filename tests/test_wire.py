@@ -258,6 +258,9 @@ def test_track_deliver_is_track_then_a_short_deliver(db):
         assert wire.length_fits(wire.M_TRACK_DELIVER, len(data)) == 1
     assert [wire.length_fits(wire.M_TRACK_DELIVER, k) for k in (5, 6, 9)] == [0, 0, 0]
     assert wire.min_length(wire.M_TRACK_DELIVER) == 7 and wire.min_length(M_TRACK) == 5
+    # the mask's offset (hal.link reads it there) is the layout's, right after TRACK's bytes
+    assert wire.TRACK_DELIVER_MASK == signals(wire.M_TRACK_DELIVER)[3][0] == wire.dlc_of(M_TRACK)
+    assert wire.TRACK_DELIVER_MIN == wire.TRACK_DELIVER_MASK + 2 and wire.TRACK_WHO == 8 - wire.TRACK_DELIVER_MASK - 1
     assert wire.min_length(wire.M_MSG_TX) == 1 and wire.min_length(-1) == ERR_UNKNOWN
     assert wire.decode(wire.M_TRACK_DELIVER, bytes([1, 0, 0, 0, 0, 1, 3]), 7, out) == ERR_RANGE  # no cluster of 0
 
