@@ -56,7 +56,7 @@ messages gets them named in TRACK_DELIVER instead (7..8 bytes: TRACK's 5, the ma
 bytes), in TRACK's place among the readings: one frame where TRACK + MSG_DELIVER were two, which
 saves a frame's overhead (about 47 bits) per receiver and tick. TRACK itself stays fixed at 5
 bytes, so ordinary runs' logs and the C codec (tools.export) never see a short frame. Its id sorts
-after NEIGHBORS' (the only function code left): the plant sends it before NEIGHBORS(t) (a FIFO,
+after NEIGHBORS' (every code below it is taken; 0x780 is the one left): the plant sends it before NEIGHBORS(t) (a FIFO,
 as it sends SYNC after the readings), and a node refuses it once NEIGHBORS(t) has begun.
 
 A tick's NEIGHBORS set of `count` distances, nearest first, travels in `neighbor_frames(count)`

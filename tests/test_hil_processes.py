@@ -108,7 +108,8 @@ def test_a_node_killed_and_restarted_mid_run_is_stopped_then_rejoins(hub):
 def test_tracker_free_node_processes_read_the_messages_off_the_hub_with_the_in_process_trace(hub, loss):
     """Messages through the socketcand hub: two node processes of four nodes each, so that a node
     hears its peers' MSG_TX both from its own process (simhost.node.NodeGroup) and from the other
-    (the hub), and the plant names them in MSG_DELIVER frames (hal.link)."""
+    (the hub), and the plant names them in TRACK_DELIVER (one or two messages) and MSG_DELIVER
+    frames (hal.link)."""
     sc = load_scenario(None).with_overrides(ticks=400, params=(("tracker", 0),), radio_loss=loss)
     procs = [start_nodes(hub.port, "1-4"), start_nodes(hub.port, "5-8")]
     try:
@@ -130,6 +131,7 @@ def test_tracker_free_node_processes_read_the_messages_off_the_hub_with_the_in_p
     r = link["radio"]
     assert r["messages_sent"] == sim.radio.sent == 8 * sc.ticks
     assert r["deliveries_direct"] > 0 and r["deliveries_relayed"] == 0 and "MSG_RX" not in link["bus"]["messages"]
+    assert r["track_delivers"] == link["bus"]["messages"]["TRACK_DELIVER"]["frames"] > 0
     assert "malformed" not in outs[0][1] + outs[1][1]
     if loss:
         assert sim.radio.lost > 0
