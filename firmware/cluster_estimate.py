@@ -10,7 +10,8 @@ Algorithm (epoch-reset membership flood, one 8-byte message per tick):
   current epoch, and `prev`, those of the last completed epoch. Its estimate is popcount(prev | cur).
 - Every tick it reads its inbox, then broadcasts [epoch, cur] (1 + ceil(TR / 8) bytes: 2 for
   TR = 8, so the message costs a CAN frame of 2 data bytes, not 8) and ORs its own bit into cur.
-  A message of another length is not a membership message of this swarm and is skipped. A message of my epoch: cur |= its set. Of the epoch before mine: prev |= its
+  A message of another length (neither the bits alone nor the bits and my payload's
+  bytes) is not a membership message of this swarm and is skipped. A message of my epoch: cur |= its set. Of the epoch before mine: prev |= its
   set (a neighbour that has not turned over yet). Of a newer epoch (mod-256 difference 1..127,
   or 128 and a lower sender id, so that two robots can never both call the other older): I
   turn over to it (prev = cur when it is my next epoch, else empty; cur = me | its set).
@@ -35,8 +36,9 @@ messages miss a whole epoch's chain (long chain, heavy loss) it drops out for a 
 INBOX_SIZE senders in range) drops messages as loss does; ids must be below MAX_ROBOTS.
 
 A payload (the learners' coverage estimate, `firmware.coverage_estimate`) may ride in the
-bytes after the bits: it sees every message of my swarm's length and fills its bytes before I
-send. Without one (the hard-coded controllers) the message is the epoch and the bits alone.
+bytes after the bits: it sees every message of my swarm that carries one and fills its bytes
+before I send when it is due (`fill` returns 1; the message is then `msg_len` bytes, else
+`base_len`). Without one (the hard-coded controllers) the message is the epoch and the bits alone.
 
 Integers only, no allocation in step(): the buffers are made at boot. Imports only hal (a
 payload is handed in, never imported).
@@ -77,7 +79,10 @@ class ClusterEstimate:
         #: What rides in the message after the bits (the learners' `firmware.coverage_estimate`),
         #: or None (the hard-coded controllers: the message is the epoch and the bits alone).
         self.payload = payload
-        self.msg_len = 1 + self.set_bytes + (0 if payload is None else payload.size)
+        #: The membership message (the epoch and the bits) and, with a payload, the message that
+        #: carries it too (the payload decides which each tick: `fill`).
+        self.base_len = 1 + self.set_bytes
+        self.msg_len = self.base_len + (0 if payload is None else payload.size)
         self.cur = bytearray(self.set_bytes)
         self.prev = bytearray(self.set_bytes)
         self.tx = bytearray(MSG_MAX)
@@ -119,10 +124,11 @@ class ClusterEstimate:
             k = hal.recv(rx)
             if k == 0:
                 break
-            if k != self.msg_len:
+            if k == self.msg_len:
+                if payload is not None:
+                    payload.heard(rx, hal.recv_from())
+            elif k != self.base_len:
                 continue  # not a membership message of this swarm (another firmware's, another TR)
-            if payload is not None:
-                payload.heard(rx, hal.recv_from())
             d = (rx[0] - self.epoch) & 255
             if d == 0:
                 dst = self.cur
@@ -143,8 +149,9 @@ class ClusterEstimate:
         for i in range(self.set_bytes):
             tx[1 + i] = cur[i]
             n += popcount8(cur[i] | prev[i])
-        if payload is not None:
-            payload.fill(tx, cur, prev)
-        hal.send(tx, self.msg_len)
+        n_tx = self.base_len
+        if payload is not None and payload.fill(tx, cur, prev):
+            n_tx = self.msg_len
+        hal.send(tx, n_tx)
         self.n = n
         return n

@@ -15,9 +15,14 @@ chain and its middle disagree by a lens each, a lone robot touching a bunch beli
 as sparse as it is, and robots of one cluster reward themselves differently for one union. The sum
 of everybody's share is the same number at every member once it has spread.
 
-How it spreads (one message a tick, shared with `firmware.cluster_estimate`): a learner's
-membership message [epoch, TR bits] carries after the bits my share (a byte, 255 = a whole disc)
-and one relayed entry [id, share, age] from my table, rotating over the members I know. Each robot
+How it spreads (one message a tick, shared with `firmware.cluster_estimate`): every EVERY-th
+(2nd) membership message [epoch, TR bits] of a learner carries after the bits my share (a byte,
+255 = a whole disc) and one relayed entry [id, share, age] from my table, rotating over the
+members I know; the others are the membership alone. Why not every message: on a CAN bus the
+payload's 4 bytes are about a third of the radio's bits (a 6-byte MSG_TX is about 100 bits, a
+2-byte one 66), and the learners were close to the issue's 25% bus budget (hrsf-rl +24.7% at
+10,000 ticks, seeds 0-7, with the payload in every message; every second one takes it to
+about +22%); shares change slowly, so the estimate loses little (measured below). Each robot
 keeps a table of TR (share, age) pairs: age = ticks since that robot measured it (255 = unknown);
 every tick all ages grow by one, my own entry is re-measured (age 0), a neighbour's own byte
 arrives with age 1, and a relayed entry is taken when it is fresher (a + 1 < mine). Ages only grow
@@ -26,18 +31,24 @@ the cluster is the membership estimate's, so robots that left drop out with it.
 coverage = (sum of my members' known shares, scaled by members / known for those not heard yet)
            / (255 TR), in Q10: with nothing heard it is n times my share, the local estimate.
 
-Size: 1 + ceil(TR / 8) membership bytes + 1 + 3 = 6 bytes at TR = 8 (<= MSG_MAX, one CAN payload).
+Size: 1 + ceil(TR / 8) membership bytes + 1 + 3 = 6 bytes at TR = 8 (<= MSG_MAX, one CAN payload),
+every EVERY-th tick; 2 bytes between.
 For TR of 25..48 only my own share fits (neighbours' shares; members further away take their
 mean); above 48 nothing fits and it is the local estimate. The hard-coded controllers send no
 payload: their messages, and so their trajectories, are the membership estimate's alone.
 
-Lag: a neighbour's share arrives the next tick; a share h hops away after about 1 + (h - 1) (n - 1) / 2
-ticks (each robot relays one of its n - 1 known members a tick); loss slows every hop.
+Lag: a neighbour's share arrives within EVERY ticks; a share h hops away after about
+EVERY (1 + (h - 1) (n - 1) / 2) ticks (each robot relays one of its n - 1 known members a payload);
+loss slows every hop.
 
 Measured (python -m tools.coverage_table; README "Without the arena tracker"): where the robot's
 n is right the error is about 1 Q10 (LRSF RL) and -6 Q10 (HRSF RL, bunched: triple overlaps); the
 rest is the membership's overcount of robots that just left, which the coverage shares (both
-count the same members, so the reward's two terms agree). Tried and not kept (3 seeds x 3,000
+count the same members, so the reward's two terms agree). What EVERY costs (python -m
+tools.coverage_table --seeds 3 --ticks 3000 --part errors; frozen greedy, so the same trajectories;
+mean abs error in Q10 at loss 0 / 0.1 / 0.3): HRSF RL 8.3 / 8.7 / 12.5 with a payload in every
+message, 8.4 / 8.9 / 12.7 at EVERY = 2, 8.5 / 9.2 / 13.0 at 4; LRSF RL where n is right 1.5 / 1.1 /
+1.7, 1.8 / 1.2 / 2.0, 2.0 / 1.3 / 2.2 (the rest of its error, n's overcount, does not move). Tried and not kept (3 seeds x 3,000
 ticks, frozen greedy, loss 0 / 0.1 / 0.3): dropping members
 whose share is older than 28 ticks (LRSF RL's error 82 -> 62 Q10, but HRSF RL's at 30% loss
 12.5 -> 22.4: far members' shares are that old too), and a share that models overlaps as
@@ -59,6 +70,9 @@ UNKNOWN = const(255)
 _ENTRY = const(3)
 #: A whole disc, as a share byte.
 _WHOLE = const(255)
+#: My payload rides in every EVERY-th membership message (the others are the membership alone):
+#: the bus budget (see the module's docstring). Robots need not agree on the phase.
+EVERY = const(2)
 
 
 class CoverageEstimate:
@@ -89,6 +103,7 @@ class CoverageEstimate:
             self.age[k] = UNKNOWN
         self.next = 0  # the next table slot to try relaying
         self.share = 0  # my last measured share byte
+        self.phase = EVERY - 1  # ticks since my last payload (the first message carries one)
 
     def nbytes(self):
         """Bytes of state kept between ticks (the table and counters)."""
@@ -108,7 +123,7 @@ class CoverageEstimate:
         age[me] = 0
 
     def heard(self, rx, sender):
-        """One membership message of my swarm's length, from robot `sender`."""
+        """One membership message of my swarm that carries a payload, from robot `sender`."""
         if self.size == 0:
             return
         tr = self.tr
@@ -126,13 +141,18 @@ class CoverageEstimate:
                 age[k] = a
 
     def fill(self, tx, cur, prev):
-        """Write my payload into tx after the membership bytes (cur, prev: this tick's sets)."""
+        """Write my payload into tx after the membership bytes (cur, prev: this tick's sets) when it
+        is due (every EVERY-th message); 1 when written, 0 when this message is the membership alone."""
         if self.size == 0:
-            return
+            return 0
+        self.phase += 1
+        if self.phase < EVERY:
+            return 0
+        self.phase = 0
         o = self.off
         tx[o] = self.share
         if not self.relays:
-            return
+            return 1
         tr = self.tr
         age = self.age
         me = self.me
@@ -144,10 +164,11 @@ class CoverageEstimate:
                 tx[o + 2] = self.val[k]
                 tx[o + 3] = age[k]
                 self.next = k
-                return
+                return 1
         tx[o + 1] = UNKNOWN  # nobody to relay: an id no robot has
         tx[o + 2] = 0
         tx[o + 3] = UNKNOWN
+        return 1
 
     def coverage_q10(self, cur, prev):
         """My cluster's coverage, 0..1024, over the members in the sets cur | prev."""

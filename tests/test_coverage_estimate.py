@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from firmware.cluster_estimate import MAX_ROBOTS, ClusterEstimate
-from firmware.coverage_estimate import UNKNOWN, CoverageEstimate
+from firmware.coverage_estimate import EVERY, UNKNOWN, CoverageEstimate
 from firmware.overlap import Overlap
 from firmware.params import Params
 from firmware.qtable import BLOB_OK
@@ -169,10 +169,33 @@ def test_shares_spread_one_hop_a_tick_then_one_relay_per_hop():
         net.tick()
         known = sum(a < UNKNOWN for a in end.age)
         assert known <= t  # the far end is 7 hops away: never faster than one hop a tick
-    # each robot relays one of its n - 1 members a tick: 1 + 6 * 7 ticks at the worst
-    for _ in range(1 + 6 * 7 - 7):
+    # each robot relays one of its n - 1 members a payload (every EVERY ticks): EVERY (1 + 6 * 7)
+    # ticks at the worst
+    for _ in range(EVERY * (1 + 6 * 7) - 7):
         net.tick()
     assert all(a < UNKNOWN for a in end.age), list(end.age)
+
+
+def test_every_other_message_carries_the_payload_and_both_lengths_count_as_members():
+    net = Discs(chain(3, 140.0))
+    ov, est = net.robots[1]
+    lengths = []
+    for _ in range(4 * EVERY):
+        net.tick()
+        lengths += [len(m) for src, m in net.inbox[0]]  # robot 0 hears robot 1 only
+    assert EVERY > 1 and est.msg_len == 6 and est.base_len == 2
+    assert lengths == ([6] + [2] * (EVERY - 1)) * 4  # the first message carries one
+    # membership comes from both lengths: the ends count each other through the middle at once
+    assert [e.n for _, e in net.robots] == [3, 3, 3]
+
+@pytest.mark.parametrize("length, counted", [(2, True), (6, True), (4, False), (3, False)])
+def test_a_learner_counts_members_from_both_its_lengths_only(length, counted):
+    net = Discs(chain(3, 140.0))  # robot 0 hears robot 1 only
+    ov, est = net.robots[0]
+    msg = bytes([est.epoch, 0b111, 128, 2, 128, 1])[:length]  # robot 1 says: all three of us
+    net.inbox[0] = [(1, msg)]
+    ov.read()
+    assert est.step() == (3 if counted else 1), msg
 
 
 def test_thirty_percent_loss_slows_it_but_it_gets_there():
