@@ -403,7 +403,8 @@ def test_radio_direct_is_refused_where_the_nodes_cannot_read_the_messages(chat):
 @pytest.mark.parametrize("controller", ["hrsf-hardcoded", "lrsf-hardcoded", "hrsf-rl", "lrsf-rl"])
 def test_tracker_free_controllers_stay_within_the_bus_budget(controller, capsys):
     """The issue's target at 8 robots: `pytest tests/test_hil_radio.py -k budget -s` prints it.
-    The learners boot from their committed tables (6-byte messages: membership and coverage)."""
+    The learners boot from their committed tables (every second message 6 bytes: membership and
+    coverage)."""
     from tests.test_hil import scenario, stores_for
     sc = scenario(controller, 0, ticks=3000).with_overrides(params=(("tracker", 0),))
     stores = stores_for(controller)
@@ -427,7 +428,8 @@ def test_tracker_free_controllers_stay_within_the_bus_budget(controller, capsys)
 
 @pytest.mark.parametrize("name", ["hrsf-rl", "lrsf-rl"])
 def test_the_tracker_free_learners_messages_give_the_in_process_trace_over_the_bus(name):
-    """The learners' 6-byte messages (membership and coverage shares) over MSG_TX/MSG_RX."""
+    """The learners' messages (membership; every second one with coverage shares too: 2 and 6 bytes)
+    over MSG_TX/MSG_RX."""
     from tools.coverage_table import table_blob
 
     sc = Scenario(controller=name, ticks=120, seed=1, radio_loss=0.1, params=(("tracker", 0),))
