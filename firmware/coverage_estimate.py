@@ -21,8 +21,7 @@ How it spreads (one message a tick, shared with `firmware.cluster_estimate`): ev
 members I know; the others are the membership alone. Why not every message: on a CAN bus the
 payload's 4 bytes are about a third of the radio's bits (a 6-byte MSG_TX is about 100 bits, a
 2-byte one 66), and the learners were close to the issue's 25% bus budget (hrsf-rl +24.7% at
-10,000 ticks, seeds 0-7, with the payload in every message; every second one takes it to
-about +22%); shares change slowly, so the estimate loses little (measured below). Each robot
+10,000 ticks, seeds 0-7, with the payload in every message; every second one: at most +21.9%); shares change slowly, so the estimate loses little (measured below). Each robot
 keeps a table of TR (share, age) pairs: age = ticks since that robot measured it (255 = unknown);
 every tick all ages grow by one, my own entry is re-measured (age 0), a neighbour's own byte
 arrives with age 1, and a relayed entry is taken when it is fresher (a + 1 < mine). Ages only grow
@@ -42,7 +41,7 @@ EVERY (1 + (h - 1) (n - 1) / 2) ticks (each robot relays one of its n - 1 known 
 loss slows every hop.
 
 Measured (python -m tools.coverage_table; README "Without the arena tracker"): where the robot's
-n is right the error is about 1 Q10 (LRSF RL) and -6 Q10 (HRSF RL, bunched: triple overlaps); the
+n is right the error is about 2 Q10 (LRSF RL) and -6 Q10 (HRSF RL, bunched: triple overlaps); the
 rest is the membership's overcount of robots that just left, which the coverage shares (both
 count the same members, so the reward's two terms agree). What EVERY costs (python -m
 tools.coverage_table --seeds 3 --ticks 3000 --part errors; frozen greedy, so the same trajectories;

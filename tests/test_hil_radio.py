@@ -39,8 +39,8 @@ def crowd(**kw):
     return Scenario(**base)
 
 
-def in_process(sc):
-    sim = Simulation(sc)
+def in_process(sc, stores=None):
+    sim = Simulation(sc, stores=stores)
     return sim, sim.run(record_every=50)  # as tests.test_hil.run_plant records
 
 
@@ -443,3 +443,17 @@ def test_the_tracker_free_learners_messages_give_the_in_process_trace_over_the_b
     for k, live in enumerate(sim.controllers):
         node = nodes[k + 1].controller
         assert node.est.msg_len == 6 and bytes(node.est.payload.val) == bytes(live.est.payload.val), k
+        assert bytes(node.est.payload.age) == bytes(live.est.payload.age), k
+
+
+@pytest.mark.slow
+def test_the_tracker_free_learners_messages_give_the_in_process_trace_over_a_pty():
+    """Both lengths of a learner's message relayed over a serial line (MSG_FROM + MSG_RX)."""
+    from tools.coverage_table import table_blob
+
+    sc = Scenario(controller="lrsf-rl", ticks=40, seed=2, params=(("tracker", 0),))
+    _, expected = in_process(sc, table_blob("lrsf-rl"))
+    rig, got = run_over_pty(sc, stores=table_blob("lrsf-rl"), deadline_s=10.0)
+    assert got.trace_sha256 == expected.trace_sha256
+    link = rig.plant.link_summary(got.wall_s)
+    assert link["malformed_frames"] == 0 and link["radio"]["deliveries_relayed"] > 0
