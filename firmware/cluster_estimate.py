@@ -11,9 +11,9 @@ Algorithm (epoch-reset membership flood, one 8-byte message per tick):
 - Every tick it reads its inbox, then broadcasts [epoch, cur] (1 + ceil(TR / 8) bytes: 2 for
   TR = 8, so the message costs a CAN frame of 2 data bytes, not 8) and ORs its own bit into cur.
   A message of another length (neither the bits alone nor the bits and my payload's
-  bytes) is not a membership message of this swarm and is skipped. A message of my epoch: cur |= its set. Of the epoch before mine: prev |= its
-  set (a neighbour that has not turned over yet). Of a newer epoch (mod-256 difference 1..127,
-  or 128 and a lower sender id, so that two robots can never both call the other older): I
+  bytes) is not a membership message of this swarm and is skipped. A message of my epoch:
+  cur |= its set. Of the epoch before mine: prev |= its set (a neighbour that has not turned
+  over yet). Of a newer epoch (mod-256 difference 1..127, or 128 and a lower sender id, so that two robots can never both call the other older): I
   turn over to it (prev = cur when it is my next epoch, else empty; cur = me | its set).
 - An epoch lasts W = epoch_ticks ticks of my own timer; the first robot to turn over pulls
   its neighbours over (they adopt the newer epoch), so a cluster's epochs stay within a few

@@ -21,9 +21,9 @@ How it spreads (one message a tick, shared with `firmware.cluster_estimate`): ev
 members I know; the others are the membership alone. Why not every message: on a CAN bus the
 payload's 4 bytes are about a third of the radio's bits (a 6-byte MSG_TX is about 100 bits, a
 2-byte one 66), and the learners were close to the issue's 25% bus budget (hrsf-rl +24.7% at
-10,000 ticks, seeds 0-7, with the payload in every message; every second one: at most +21.9%); shares change slowly, so the estimate loses little (measured below). Each robot
-keeps a table of TR (share, age) pairs: age = ticks since that robot measured it (255 = unknown);
-every tick all ages grow by one, my own entry is re-measured (age 0), a neighbour's own byte
+10,000 ticks, seeds 0-7, with the payload in every message; every second one: at most +21.9%);
+shares change slowly, so the estimate loses little (measured below). Each robot keeps a table
+of TR (share, age) pairs: age = ticks since that robot measured it (255 = unknown); every tick all ages grow by one, my own entry is re-measured (age 0), a neighbour's own byte
 arrives with age 1, and a relayed entry is taken when it is fresher (a + 1 < mine). Ages only grow
 along relays, so a stale value never wins over a fresh one and nothing counts to infinity; who is in
 the cluster is the membership estimate's, so robots that left drop out with it.
@@ -47,8 +47,8 @@ count the same members, so the reward's two terms agree). What EVERY costs (pyth
 tools.coverage_table --seeds 3 --ticks 3000 --part errors; frozen greedy, so the same trajectories;
 mean abs error in Q10 at loss 0 / 0.1 / 0.3): HRSF RL 8.3 / 8.7 / 12.5 with a payload in every
 message, 8.4 / 8.9 / 12.7 at EVERY = 2, 8.5 / 9.2 / 13.0 at 4; LRSF RL where n is right 1.5 / 1.1 /
-1.7, 1.8 / 1.2 / 2.0, 2.0 / 1.3 / 2.2 (the rest of its error, n's overcount, does not move). Tried and not kept (3 seeds x 3,000
-ticks, frozen greedy, loss 0 / 0.1 / 0.3): dropping members
+1.7, 1.8 / 1.2 / 2.0, 2.0 / 1.3 / 2.2 (the rest of its error, n's overcount, does not move).
+Tried and not kept (3 seeds x 3,000 ticks, frozen greedy, loss 0 / 0.1 / 0.3): dropping members
 whose share is older than 28 ticks (LRSF RL's error 82 -> 62 Q10, but HRSF RL's at 30% loss
 12.5 -> 22.4: far members' shares are that old too), and a share that models overlaps as
 independent, E[1 / (1 + X)] with X the number of neighbours covering a point (HRSF RL 5.9 -> 1.5 Q10
