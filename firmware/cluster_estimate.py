@@ -13,8 +13,8 @@ Algorithm (epoch-reset membership flood, one 8-byte message per tick):
   A message of another length (neither the bits alone nor the bits and my payload's
   bytes) is not a membership message of this swarm and is skipped. A message of my epoch:
   cur |= its set. Of the epoch before mine: prev |= its set (a neighbour that has not turned
-  over yet). Of a newer epoch (mod-256 difference 1..127, or 128 and a lower sender id, so that two robots can never both call the other older): I
-  turn over to it (prev = cur when it is my next epoch, else empty; cur = me | its set).
+  over yet). Of a newer epoch (mod-256 difference 1..127, or 128 and a lower sender id, so
+  that two robots can never both call the other older): I turn over to it (prev = cur when it is my next epoch, else empty; cur = me | its set).
 - An epoch lasts W = epoch_ticks ticks of my own timer; the first robot to turn over pulls
   its neighbours over (they adopt the newer epoch), so a cluster's epochs stay within a few
   ticks of each other without a shared clock.
