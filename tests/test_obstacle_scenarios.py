@@ -121,7 +121,8 @@ def test_obstacle_table_needs_both_one_cluster_and_good_overlaps(tmp_path: Path)
     lines = obstacle_table.table(tmp_path)
     assert lines[0] == "| row | layout-a | layout-b |"
     # 1 of 3 is good (one cluster AND overlaps <= 2%); the two stable ones' mean; a row a layout lacks is "-"
-    assert lines[2:] == ["| hrsf-hardcoded | 1/3 · 4,000 | - |", "| lrsf-hardcoded | - | 1/1 · 100 |"]
+    assert lines[2:] == ["| hrsf-hardcoded, tracker | 1/3 · 4,000 | - |", "| lrsf-hardcoded, tracker | - | 1/1 · 100 |"]
+    assert obstacle_table.row_name("hrsf-hardcoded_messages_radio_loss_0.1") == "hrsf-hardcoded, messages, loss 0.1"
     png = obstacle_table.figure(tmp_path, tmp_path / "bars.png")
     assert png.stat().st_size > 1000
 

@@ -258,11 +258,22 @@ def snapshots(trace: Mapping[str, np.ndarray], sc: Scenario, fld: Field, label: 
     return fig
 
 
+def shades(base: str, n: int) -> list[str]:
+    """n colours from `base` (hex) towards white, darkest first: one family of rows."""
+    rgb = np.array([int(base[i:i + 2], 16) for i in (1, 3, 5)], dtype=float)
+    out = []
+    for k in range(n):
+        c = rgb + (255 - rgb) * (0.62 * k / max(1, n - 1))
+        out.append("#" + "".join(f"{int(round(v)):02x}" for v in c))
+    return out
+
+
 def outcome_bars(title: str, groups: list[str], rows: list[str], good: np.ndarray, trials: np.ndarray,
-                 targets: Mapping[str, float] = {}) -> Figure:
-    """Bars of good[g, r] / trials[g, r] (a fraction of trials; -1 where a row has no trial in a group),
-    one cluster of bars per group, one colour per row, with each target (label -> fraction) as a line."""
-    fig = Figure(figsize=(max(6.0, 0.16 * len(groups) * (len(rows) + 1) + 2.5), 4.2), layout="constrained")
+                 targets: Mapping[str, float] = {}, colours: list[str] | None = None) -> Figure:
+    """Bars of good[g, r] / trials[g, r] (a fraction of trials; no bar where a row has no trial in a
+    group), one cluster of bars per group, one colour per row (`colours`, default PALETTE), with each
+    target (label -> fraction) as a line; the legend goes under the axes."""
+    fig = Figure(figsize=(max(6.0, 0.16 * len(groups) * (len(rows) + 1) + 1.5), 5.0), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     width = 0.8 / max(1, len(rows))
@@ -270,8 +281,8 @@ def outcome_bars(title: str, groups: list[str], rows: list[str], good: np.ndarra
     for r, label in enumerate(rows):
         have = trials[:, r] > 0
         frac = np.where(have, good[:, r] / np.maximum(trials[:, r], 1), 0.0)
-        colour = PALETTE[r % len(PALETTE)]
-        hatch = "//" if r >= len(PALETTE) else None
+        colour = colours[r] if colours else PALETTE[r % len(PALETTE)]
+        hatch = "//" if colours is None and r >= len(PALETTE) else None
         ax.bar(x[have] + (r - (len(rows) - 1) / 2) * width, frac[have], width, label=label, color=colour,
                hatch=hatch, edgecolor="white", linewidth=0.5)
     for k, (label, value) in enumerate(targets.items()):
@@ -282,7 +293,8 @@ def outcome_bars(title: str, groups: list[str], rows: list[str], good: np.ndarra
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("fraction of trials")
     ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=LABEL_FONT - 1, ncols=2, loc="upper left", bbox_to_anchor=(1.08, 1.0), frameon=False)
+    fig.legend(*ax.get_legend_handles_labels(), fontsize=LABEL_FONT, ncols=min(4, max(1, len(rows))),
+               loc="outside lower center", frameon=False)
     return fig
 
 

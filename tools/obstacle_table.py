@@ -27,6 +27,18 @@ from simhost.metrics import GOOD_OVERLAP
 
 #: The issue's targets, as fractions of trials: drawn on the figure.
 TARGETS = {"target 9/10": 0.9, "10% loss: 8/10": 0.8}
+#: A colour family per controller (tools.figures.PALETTE's blue and orange), shaded by condition.
+FAMILIES = {"hrsf": "#0072B2", "lrsf": "#D55E00"}
+
+
+def row_name(slug: str) -> str:
+    """A row folder's name as the table shows it: "hrsf-hardcoded_messages_radio_loss_0.1" ->
+    "hrsf-hardcoded, messages, loss 0.1"; a row without messages uses the tracker."""
+    if "_messages" in slug:
+        head, _, tail = slug.partition("_messages")
+        loss = tail.removeprefix("_radio_loss_")
+        return f"{head}, messages" + (f", loss {loss}" if loss and loss != tail else "")
+    return f"{slug}, tracker"
 
 
 def trial_summaries(row_dir: Path) -> list[dict]:
@@ -77,17 +89,23 @@ def table(root: Path) -> list[str]:
     layouts, rows, got = cells(root)
     lines = ["| row | " + " | ".join(layouts) + " |", "|---" * (len(layouts) + 1) + "|"]
     for r in rows:
-        lines.append(f"| {r} | " + " | ".join(got.get((g, r), Cell(0, 0, ())).text() for g in layouts) + " |")
+        lines.append(f"| {row_name(r)} | " + " | ".join(got.get((g, r), Cell(0, 0, ())).text() for g in layouts) + " |")
     return lines
 
 
 def figure(root: Path, path: Path) -> Path:
-    from tools.figures import outcome_bars, save
+    from tools.figures import PALETTE, outcome_bars, save, shades
 
     layouts, rows, got = cells(root)
     good = np.array([[got[g, r].good if (g, r) in got else 0 for r in rows] for g in layouts], dtype=float)
     trials = np.array([[got[g, r].trials if (g, r) in got else 0 for r in rows] for g in layouts], dtype=float)
-    fig = outcome_bars("ended as one cluster with every overlap <= 2%", layouts, rows, good, trials, TARGETS)
+    colours: list[str] = []
+    for r in rows:  # each family's rows in table order, darkest first; other rows take the palette's
+        family = [x for x in rows if x.startswith(r[:4])]
+        base = FAMILIES.get(r[:4])
+        colours.append(shades(base, len(family))[family.index(r)] if base else PALETTE[len(colours) % len(PALETTE)])
+    fig = outcome_bars(f"ended as one cluster with every overlap <= 2% ({int(trials.max())} trials a bar)",
+                       layouts, [row_name(r) for r in rows], good, trials, TARGETS, colours)
     return save(fig, path)
 
 
