@@ -39,9 +39,10 @@ def plant_bus(port: int):
     return open_can("socketcand", "can0", host="127.0.0.1", port=port, tcp_tune=True)
 
 
-def test_eight_node_processes_give_the_in_process_trace(hub):
-    sc = load_scenario(None).with_overrides(ticks=1000)
-    procs = [start_nodes(hub.port, str(i)) for i in range(1, 9)]
+def run_node_processes(hub, sc, groups: list[str]):
+    """One `lcn node` process per id group on the hub, the plant here for sc.ticks; the plant (its
+    summary), the result and each process's (stdout, stderr), every process having exited 0."""
+    procs = [start_nodes(hub.port, ids) for ids in groups]
     try:
         plant = BusPlant(sc, plant_bus(hub.port), deadline_s=5.0, boot_timeout_s=60.0)
         try:
@@ -54,6 +55,12 @@ def test_eight_node_processes_give_the_in_process_trace(hub):
         for p in procs:
             p.kill()
     assert all(p.returncode == 0 for p in procs), [o[1][-500:] for o in outs]
+    return plant, result, outs
+
+
+def test_eight_node_processes_give_the_in_process_trace(hub):
+    sc = load_scenario(None).with_overrides(ticks=1000)
+    plant, result, outs = run_node_processes(hub, sc, [str(i) for i in range(1, 9)])
     assert result.trace_sha256 == Simulation(sc).run(record_every=100).trace_sha256
     link = plant.link_summary(result.wall_s)
     assert link["missed_deadlines"] == 0 and link["nodes"] == "external"
@@ -111,19 +118,7 @@ def test_tracker_free_node_processes_read_the_messages_off_the_hub_with_the_in_p
     (the hub), and the plant names them in TRACK_DELIVER (one or two messages) and MSG_DELIVER
     frames (hal.link)."""
     sc = load_scenario(None).with_overrides(ticks=400, params=(("tracker", 0),), radio_loss=loss)
-    procs = [start_nodes(hub.port, "1-4"), start_nodes(hub.port, "5-8")]
-    try:
-        plant = BusPlant(sc, plant_bus(hub.port), deadline_s=5.0, boot_timeout_s=60.0)
-        try:
-            result = plant.run(record_every=100)
-            plant.finish()
-        finally:
-            plant.close()
-        outs = [p.communicate(timeout=60) for p in procs]
-    finally:
-        for p in procs:
-            p.kill()
-    assert all(p.returncode == 0 for p in procs), [o[1][-500:] for o in outs]
+    plant, result, outs = run_node_processes(hub, sc, ["1-4", "5-8"])
     sim = Simulation(sc)
     assert result.trace_sha256 == sim.run(record_every=100).trace_sha256
     link = plant.link_summary(result.wall_s)
