@@ -227,11 +227,10 @@ def _table_overrides(r: dict[str, Any], k: int, where: str) -> list[tuple[str, A
     out: list[tuple[str, Any]] = []
     params = r.get("params", {})
     _check_keys(params, {name: int for name in Params.TUNABLE}, f"rows[{k}].params.", where)
-    for name, value in params.items():
-        out.append((name, _vary_value(value, int, f"{where}: 'rows[{k}].params.{name}'")))
+    out += list(params.items())  # integers (checked above); ranges when the row's scenario is built
     radio = r.get("radio", {})
     _check_keys(radio, {key: VARY_TYPES[f] for key, f in RADIO_FIELDS.items()}, f"rows[{k}].radio.", where)
-    for key, value in radio.items():
+    for key, value in radio.items():  # loss as a float (TOML's 0 is an int), finite
         f = RADIO_FIELDS[key]
         out.append((f, _vary_value(value, VARY_TYPES[f], f"{where}: 'rows[{k}].radio.{key}'")))
     return out
