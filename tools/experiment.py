@@ -17,8 +17,13 @@ An experiment is a list of rows, each a controller with its options, run for tri
     controller = "hrsf-rl"
     qtable = "../tables/hrsf-rl/hrsf-rl.qt"   # optional: every robot boots from it
     frozen = false
+    [rows.params]                 # optional: the scenario's [params], over the base scenario's
+    tracker = 0
+    [rows.radio]                  # optional: the scenario's [radio]
+    latency_ticks = 1
     [rows.vary]                   # optional: one row per value (a grid of parameter values)
     learning_rate = [0.05, 0.1, 0.2]
+    radio_loss = [0.0, 0.1]       # also radio_latency_ticks and every [params] key (VARY_TYPES)
 
 `paper` is built in: the four controllers (RL learning online from their default tables, as in
 the paper) plus both RL controllers starting from the tables of `tables/` (trained by `lcn train`,
