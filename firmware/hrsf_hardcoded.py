@@ -30,7 +30,13 @@ Every tick:
    back-off, pinned across the orbit between its neighbours; (b) a back-off while I am well off
    my contour (A more than BACKOFF_OFF from tau, about 30 mm) holds still for its first
    BACKOFF_HOLD ticks and lets the neighbour on the contour back away: a pair side by side
-   across the orbit (one pushed off it by an obstacle) otherwise reverses in step and never parts.
+   across the orbit (one pushed off it by an obstacle) otherwise reverses in step and never parts;
+   (c) a back-off holds still in a random half of its BACKOFF_COIN-tick spells (a coin per spell
+   from hal.rand()): two robots that see the same overlap both reverse at about one speed, the
+   paper's U parts them slowly and the orbit rules' turns, at back-off speed, swing the heading
+   more than they move the robot, so pairs stayed an overlap apart for thousands of ticks (a
+   back-off took 60-76% of the robot-ticks in the failed small-circles trials, 7-23% without
+   obstacles); with one of the two still, the gap changes at the back-off speed.
    With no obstacle in the arena no detour ever starts (a contact there is a robot, which
    overlaps more than 2%, or a wall, which the orbit at tau_floor keeps r_c from), so the
    paper's set-up runs bit for bit as before (tests/test_golden_traces.py).
@@ -79,6 +85,12 @@ DETOUR_WALL = const(48)
 #: good 13/26/29/16.
 BACKOFF_OFF = const(48)
 BACKOFF_HOLD = const(200)
+#: Once I have met an obstacle, a back-off holds still in a random half of its BACKOFF_COIN-tick
+#: spells (6c). Seeds 0-39 with the tracker, trials of 40 that ended as one cluster with every
+#: overlap <= 2%, small-circles / boxes on orbit: without 6c 18/28; spells of 10 ticks (the
+#: back-off window; why they fail was not looked into) 1/2, 40 ticks 30/28 (32/33 with the coin
+#: from the low bit of hal.rand()), 80 ticks 30/29; large-circle 39 without, 35 (40), 37 (80).
+BACKOFF_COIN = const(80)
 
 
 class HrsfHardcoded:
@@ -104,11 +116,13 @@ class HrsfHardcoded:
         self.quiet = 0  # ticks since the last contact on this detour
         self.age = 0  # ticks on this detour
         self.bo_start = 0  # the tick my back-off began
+        self.coin = 0  # 1: this back-off spell holds still (6c)
+        self.coin_t = 0  # the tick the coin was last drawn
         self.detours = 0  # how many detours I started (for tests and traces)
 
     def nbytes(self):
         """Bytes of state this controller keeps between ticks (buffers and counters)."""
-        return self.contour.nbytes() + self.overlap.nbytes() + self.backoff.nbytes() + 8 * 4 + (
+        return self.contour.nbytes() + self.overlap.nbytes() + self.backoff.nbytes() + 10 * 4 + (
             0 if self.est is None else self.est.nbytes())
 
     def step(self):
@@ -128,6 +142,13 @@ class HrsfHardcoded:
                 off = contour.floor[0] - contour.tau
                 if off > BACKOFF_OFF or off < -BACKOFF_OFF:
                     v = 0  # off my contour: the neighbour on it backs away (6b)
+            if self.detours:  # 6c: a coin per spell, so that two robots reversing in step part
+                now = hal.ticks()
+                if now - self.coin_t >= BACKOFF_COIN:
+                    self.coin_t = now
+                    self.coin = hal.rand() >> 15
+                if self.coin:
+                    v = 0
             hal.drive(v, self._turn(v < 0))
             hal.led(LED_GREEN)
             self.state = _BACKOFF

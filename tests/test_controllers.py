@@ -7,7 +7,7 @@ import pytest
 from firmware import CONTROLLERS
 from firmware.backoff import Backoff
 from firmware.geometry import GOOD_FRAC, exp_q10, lens_frac
-from firmware.hrsf_hardcoded import HrsfHardcoded
+from firmware.hrsf_hardcoded import BACKOFF_COIN, HrsfHardcoded
 from firmware.lrsf_hardcoded import LrsfHardcoded
 from firmware.orbit import orbit_turn
 from firmware.params import Params
@@ -292,6 +292,7 @@ def test_hrsf_backoff_off_the_contour_holds_still_once_it_met_an_obstacle():
     ctrl.step()
     assert ctrl.state == 1 and hal.last_drive[0] < 0  # the paper's back-off before any obstacle
     ctrl, hal = detouring()
+    hal.rand_default = 0  # rule 6c's coin: every spell moves
     hal.obstacle_bits = 0
     hal.neighbor_dists = [100]
     hal.floor_values = [340, 300, 400]
@@ -307,6 +308,31 @@ def test_hrsf_backoff_off_the_contour_holds_still_once_it_met_an_obstacle():
     hal.tick = 200  # then it reverses: two robots both off their contour must not wait for good
     ctrl.step()
     assert hal.last_drive[0] != 0 and ctrl.state == 1
+
+
+def test_hrsf_backoff_holds_still_in_a_random_half_of_its_spells_once_it_met_an_obstacle():
+    ctrl, hal = hrsf()
+    hal.floor_values = [420, 300, 450]  # on my contour: rule 6b does not hold
+    hal.neighbor_dists = [100]
+    hal.tick = 1000
+    hal.rand_values = [0, 65535]
+    ctrl.step()
+    assert ctrl.state == 1 and hal.last_drive[0] < 0 and hal.rand_values == [65535]  # no coin before
+    ctrl, hal = detouring()
+    hal.obstacle_bits = 0
+    hal.neighbor_dists = [100]
+    hal.floor_values = [420, 300, 450]
+    hal.tick = 1000
+    hal.rand_values = [0, 65535]  # U, then the coin: this spell holds still
+    ctrl.step()
+    assert ctrl.state == 1 and hal.last_drive[0] == 0 and hal.last_led == LED_GREEN and not hal.rand_values
+    hal.tick = 1000 + BACKOFF_COIN - 1  # the same spell: no new coin
+    hal.rand_values = [0]
+    ctrl.step()
+    assert hal.last_drive[0] == 0 and hal.rand_values == [0]
+    hal.tick = 1000 + BACKOFF_COIN  # the next spell's coin says move: the paper's back-off
+    ctrl.step()
+    assert hal.last_drive[0] < 0 and not hal.rand_values
 
 
 def lrsf(**kw) -> tuple[LrsfHardcoded, ScriptedHal]:
