@@ -71,10 +71,15 @@ def atan_table() -> list[int]:
 
 
 def _render_array(name: str, typecode: str, values: list[int]) -> str:
+    """`NAME = array('H', b'...')`: the values as one little-endian bytes literal (adjacent literals,
+    _PER_LINE values a line), not a tuple of ints. Under MicroPython a tuple literal is built on
+    the heap at import, an int object per entry (about 17 KB for the three tables); a bytes
+    literal is one constant that the array copies (514 B a table)."""
+    assert typecode == "H"
     lines = [f"{name} = array('{typecode}', ("]
     for i in range(0, len(values), _PER_LINE):
-        chunk = values[i : i + _PER_LINE]
-        lines.append("    " + ", ".join(str(v) for v in chunk) + ",")
+        chunk = b"".join(v.to_bytes(2, "little") for v in values[i : i + _PER_LINE])
+        lines.append("    b'" + "".join(f"\\x{c:02x}" for c in chunk) + "'")
     lines.append("))")
     return "\n".join(lines) + "\n"
 
@@ -92,12 +97,19 @@ half up from the float value; the firmware interpolates linearly between neighbo
 - EXP[k], k = 0..256: e^(k / EXP_STEPS) in Q10 (EXP_ONE = 1.0).
 - ATAN[k], k = 0..256: atan(k / ATAN_STEPS) in milliradians.
 
-MicroPython-compatible: imports only `array` and `hal.compat`.
+Each table is an array('H') made from a little-endian bytes literal (far less heap at import
+under MicroPython than a tuple of ints); a big-endian host is refused at import.
+
+MicroPython-compatible: imports only `array`, `sys` and `hal.compat`.
 """
 
+import sys
 from array import array
 
 from hal.compat import const
+
+if sys.byteorder != "little":
+    raise ImportError("firmware._tables holds little-endian uint16 tables; this host is big-endian")
 
 '''
 

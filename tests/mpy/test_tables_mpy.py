@@ -1,0 +1,52 @@
+"""firmware/_tables.py under real MicroPython, from its .mpy: the tables read back exactly as on
+CPython, and importing them costs little heap (bytes literals, not tuples of ints: the tuple form
+took 17,824 B of heap at import; issue 18's board budget)."""
+
+from __future__ import annotations
+
+import pytest
+
+from firmware._tables import ATAN, EXP, LENS
+from tools.mprun import compile_mpy, run_script
+
+pytestmark = pytest.mark.mpy
+
+#: The import's heap may grow to this (bytes; 4,128 measured with MicroPython 1.27).
+TABLES_HEAP_MAX = 6_000
+
+SCRIPT = """
+import gc
+import hal.compat  # what _tables imports, measured apart (hal's package and the import machinery)
+gc.collect()
+before = gc.mem_alloc()
+import firmware._tables as t
+gc.collect()
+print("HEAP", gc.mem_alloc() - before)
+for name in ("LENS", "EXP", "ATAN"):
+    a = getattr(t, name)
+    s = 0
+    for k in range(len(a)):
+        s = (s * 31 + a[k]) & 0xFFFFFF
+    print(name, len(a), a[0], a[len(a) - 1], s)
+"""
+
+
+def digest(a) -> int:
+    s = 0
+    for v in a:
+        s = (s * 31 + v) & 0xFFFFFF
+    return s
+
+
+def test_the_tables_read_back_exactly_and_import_cheaply(tmp_path):
+    compile_mpy(tmp_path)
+    # as in an lcn export bundle: no firmware/__init__ (it imports every controller, and so the tables)
+    (tmp_path / "firmware" / "__init__.mpy").unlink()
+    res = run_script(SCRIPT, modules=tmp_path)
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.split("\n")
+    heap = int(next(ln for ln in lines if ln.startswith("HEAP ")).split()[1])
+    got = {ln.split()[0]: [int(x) for x in ln.split()[1:]] for ln in lines if ln[:4] in ("LENS", "EXP ", "ATAN")}
+    for name, a in (("LENS", LENS), ("EXP", EXP), ("ATAN", ATAN)):
+        assert got[name] == [len(a), a[0], a[-1], digest(a)], name
+    assert 0 < heap <= TABLES_HEAP_MAX, f"importing firmware._tables took {heap} B of heap"
