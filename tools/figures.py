@@ -280,10 +280,10 @@ def outcome_bars(title: str, groups: list[str], rows: list[str], good: np.ndarra
     x = np.arange(len(groups), dtype=float)
     for r, label in enumerate(rows):
         have = trials[:, r] > 0
-        frac = np.where(have, good[:, r] / np.maximum(trials[:, r], 1), 0.0)
+        frac = good[have, r] / trials[have, r]
         colour = colours[r] if colours else PALETTE[r % len(PALETTE)]
         hatch = "//" if colours is None and r >= len(PALETTE) else None
-        ax.bar(x[have] + (r - (len(rows) - 1) / 2) * width, frac[have], width, label=label, color=colour,
+        ax.bar(x[have] + (r - (len(rows) - 1) / 2) * width, frac, width, label=label, color=colour,
                hatch=hatch, edgecolor="white", linewidth=0.5)
     for k, (label, value) in enumerate(targets.items()):
         ax.axhline(value, color="#555555", linestyle=(":", "--")[k % 2], linewidth=1.0)
