@@ -41,6 +41,7 @@ from firmware import CONTROLLERS
 from hal.errors import InitError, LcnError
 from hal.palette import LED_FAULT
 from simhost.field import Field
+from simhost.gc_pause import frozen_gc
 from simhost.invariants import InvariantChecker, InvariantError
 from simhost.metrics import METRIC_COLUMNS, time_to_one_cluster, time_to_stable_cluster
 from simhost.placement import place_robots
@@ -352,16 +353,17 @@ class Simulation:
             )
 
         try:
-            while clock.tick < total:
-                frame = sense()
-                think()
-                if clock.tick % record_every == 0:
-                    record(frame)
-                act()
-                if progress is not None and (clock.tick % every == 0 or clock.tick == total):
-                    progress(clock.tick, total)
-            # The final state: the last tick's metrics, with the LEDs the robots showed last.
-            record(self.sense())
+            with frozen_gc():  # the built world out of every collection's walk (simhost.gc_pause)
+                while clock.tick < total:
+                    frame = sense()
+                    think()
+                    if clock.tick % record_every == 0:
+                        record(frame)
+                    act()
+                    if progress is not None and (clock.tick % every == 0 or clock.tick == total):
+                        progress(clock.tick, total)
+                # The final state: the last tick's metrics, with the LEDs the robots showed last.
+                record(self.sense())
         except LcnError as exc:
             # A lost link or a reading that does not fit its frame (HIL) ends the run, but what was
             # recorded up to it is sound and is kept for the caller (`exc.partial`) to write out.
