@@ -73,6 +73,7 @@ class SensorFrame:
     __slots__ = (
         "floor", "obstacle", "nb_dist", "nb_start", "nb_count", "cluster_size", "_pose", "_pose_src",
         "xy", "_xy_lists", "_labels", "_label_list", "_pairs", "_pair_lists", "_model", "_coverage", "contrib",
+        "_metrics",
     )
 
     def __init__(self) -> None:
@@ -95,6 +96,7 @@ class SensorFrame:
         #: Each robot's share of the union area (`simhost.metrics.union_area_per_disc`), once
         #: the coverage has been computed this tick (a list for a plain-Python frame); None before.
         self.contrib: np.ndarray | list[float] | None = None
+        self._metrics: tuple[float, dict] | None = None  # (r, metrics(r)), the last asked for
 
     @property
     def labels(self) -> np.ndarray:
@@ -143,13 +145,19 @@ class SensorFrame:
         the frame's own pairs and labels (and union shares, when the coverage was computed with
         the same radius)."""
         r = float(r)
+        done = self._metrics
+        if done is not None and done[0] == r:  # a frame reused for a swarm standing still
+            return dict(done[1])
         contrib = self.contrib if self.contrib is not None and r == self._model.r_c else None
         if self._xy_lists is not None and self._pair_lists is not None:
             xs, ys = self._xy_lists
             pi, pj, pd = self._pair_lists
-            return frame_metrics_lists(xs, ys, r, pi, pj, pd, self._label_list, contrib)
-        i, j, d = self.pairs
-        return frame_metrics_from_pairs(self.xy, r, i, j, d, labels=self.labels, contrib=contrib)
+            m = frame_metrics_lists(xs, ys, r, pi, pj, pd, self._label_list, contrib)
+        else:
+            i, j, d = self.pairs
+            m = frame_metrics_from_pairs(self.xy, r, i, j, d, labels=self.labels, contrib=contrib)
+        self._metrics = (r, m)
+        return dict(m)
 
 
 #: Up to this many robots, `SensorModel.frame` works in plain Python (see the module docstring).
@@ -227,6 +235,8 @@ class SensorModel:
         self.best_union = self.total_robots * math.pi * self.r_c**2
         self.python_max = int(python_max)
         self._neighbour_list = NeighbourList(2.0 * self.r_c)
+        #: The last plain-Python frame and the bytes of the x, y and headings it was built from.
+        self._last_py: tuple[bytes, bytes, SensorFrame] | None = None
 
     def pairs(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Close pairs (i < j, d < 2 r_c), the one neighbour search of a tick: close_pairs'
@@ -246,6 +256,15 @@ class SensorModel:
 
     def _frame_py(self, xy: np.ndarray, heading: np.ndarray, pairs) -> SensorFrame:
         n = len(xy)
+        if pairs is None:
+            # A swarm standing still (an HRSF swarm once whole: 60-77% of the ticks of the
+            # paper's 8-robot trials) gets the last frame again: the same bits in, the same
+            # frame out, its lazily computed coverage and metrics included. A frame is read-only.
+            key_xy = xy.tobytes()
+            key_h = heading.tobytes()
+            last = self._last_py
+            if last is not None and last[0] == key_xy and last[1] == key_h:
+                return last[2]
         f = SensorFrame()
         f._model = self
         f.xy = xy
@@ -321,6 +340,8 @@ class SensorModel:
         # Position F, when first asked for.
         f._pose = None
         f._pose_src = (xs, ys, heading.tolist())
+        if pairs is None:
+            self._last_py = (key_xy, key_h, f)
         return f
 
     def _contacts_py(self, n, xs, ys, cs, ss, pi, pj, pd) -> list[int]:

@@ -162,6 +162,7 @@ class Simulation:
         self.clock = SimClock()
         self.cmd_v = [0] * n
         self.cmd_w = [0] * n
+        self._w_rad = np.zeros(n, dtype=np.float64)  # act()'s turn rates, rad/s
         self.cmd_led = [0] * n
         self.radio = Radio(n, sc.seed, sc.radio_loss, sc.radio_latency_ticks)
         if stores is None or isinstance(stores, (bytes, bytearray)):
@@ -267,9 +268,11 @@ class Simulation:
         """Step 3: route this tick's messages, apply every command and step physics one tick."""
         if self.radio.out_src:
             self.radio.collect(self.frame, self.clock.tick)
-        # Through an int64 array: half the cost of np.array(list) at hundreds of robots, same values.
-        v = np.frombuffer(array("q", self.cmd_v), dtype=np.int64).astype(np.float64)
-        w = np.frombuffer(array("q", self.cmd_w), dtype=np.int64).astype(np.float64) * 1e-3
+        # Through an int64 array: half the cost of np.array(list) at hundreds of robots, same
+        # values. v stays int64: the multiply by the heading's cosine converts it exactly as
+        # astype(float64) did; w is scaled into a buffer made once.
+        v = np.frombuffer(array("q", self.cmd_v), dtype=np.int64)
+        w = np.multiply(np.frombuffer(array("q", self.cmd_w), dtype=np.int64), 1e-3, out=self._w_rad)
         world = self.world
         world.step(v, w)
         self._hash.update(world.xy_contiguous())

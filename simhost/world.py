@@ -230,6 +230,10 @@ class World:
         #: state column j comes from read column _state_cols[j]: x, y, angle, vx, vy, w.
         self._state_cols = np.array([pos, pos + 1, ang, vel, vel + 1, angv], dtype=np.intp)
         self._state_cols_identity = self._read_stride == 6 and bool(np.all(self._state_cols == np.arange(6)))
+        #: The same as one flat gather, state.ravel()[m] = records.ravel()[_state_idx[m]]: one
+        #: contiguous take, 1.1 against 1.6 us at 8 robots (24 against 57 us at 4,096) for
+        #: take(axis=1) of the reordered columns (pymunk 7.4 packs the angle first).
+        self._state_idx = (np.arange(self.n, dtype=np.intp)[:, None] * self._read_stride + self._state_cols).reshape(-1)
         # One write buffer, reused every tick: robots' own velocities, then the commands.
         self._vel = np.zeros((n_bodies, write_stride), dtype=np.float64)
         self._vel_buf = pbatch.Buffer()
@@ -244,6 +248,7 @@ class World:
         self._vel_cy = self._vel_vy[n : 2 * n]
         self._vel_cw = self._vel_w[n : 2 * n]
         self.state = np.zeros((self.n, 6), dtype=np.float64)
+        self._state_flat = self.state.reshape(-1)  # (a view: state is contiguous)
         self._state_vel = self.state[:, 3:6]
         self._heading = self.state[:, 2]
         self._xy = self.state[:, 0:2]
@@ -262,6 +267,7 @@ class World:
             self._read_ptr = None
             self._read_view = None
             self._read_robots = None
+            self._read_flat = None
             self._direct = True
         self._verify_batch_io()
         self.refresh()
@@ -306,6 +312,7 @@ class World:
             self._read_ptr = fa.arr
             self._read_view = np.frombuffer(_ffi.buffer(fa.arr, 8 * fa.num), dtype=np.float64).reshape(-1, stride)
             self._read_robots = self._read_view[: self.n]
+            self._read_flat = self._read_view.reshape(-1)[: self.n * stride]
         return self._read_view
 
     def _write_velocities(self) -> None:
@@ -383,11 +390,11 @@ class World:
     def refresh(self) -> None:
         """Copy every robot's x, y, angle, vx, vy, w from pymunk into `self.state` [n, 6]."""
         rec = self._read()
-        robots = self._read_robots if self._direct else rec[: self.n]
         if self._state_cols_identity:
-            self.state[...] = robots
+            self.state[...] = self._read_robots if self._direct else rec[: self.n]
         else:
-            np.take(robots, self._state_cols, axis=1, out=self.state)
+            flat = self._read_flat if self._direct else rec.reshape(-1)[: self.n * self._read_stride]
+            np.take(flat, self._state_idx, out=self._state_flat)
 
     @property
     def xy(self) -> np.ndarray:
