@@ -55,6 +55,19 @@ from simhost.world import World
 FAULT_STATE = 255
 
 
+#: Command lists shorter than this go to numpy by np.array(dtype=int64) (0.4-0.6 against 1.3
+#: us through an int64 array at 8 robots, 1.3 against 1.6 at 64); longer ones through the
+#: array, once measured at half np.array's cost at hundreds of robots (level or better since).
+_ARRAY_ROUTE_MIN = 256
+
+
+def _int64(values: list[int]) -> np.ndarray:
+    """A command list as an int64 array (the same values either way)."""
+    if len(values) < _ARRAY_ROUTE_MIN:
+        return np.array(values, dtype=np.int64)
+    return np.frombuffer(array("q", values), dtype=np.int64)
+
+
 @dataclass
 class Fault:
     robot: int
@@ -230,9 +243,10 @@ class Simulation:
         """Step 1: compute this tick's readings for every robot."""
         w = self.world
         frame = self.sensors.frame(w.xy, w.heading)
-        for hal in self.hals:
-            hal.frame = frame
-        self.frame = frame
+        if frame is not self.frame:  # (the same frame again for a swarm standing still)
+            for hal in self.hals:
+                hal.frame = frame
+            self.frame = frame
         if self.radio.pending:
             self.radio.deliver(self.clock.tick)
         return frame
@@ -268,13 +282,11 @@ class Simulation:
         """Step 3: route this tick's messages, apply every command and step physics one tick."""
         if self.radio.out_src:
             self.radio.collect(self.frame, self.clock.tick)
-        # Through an int64 array: half the cost of np.array(list) at hundreds of robots, same
-        # values. v stays int64: the multiply by the heading's cosine converts it exactly as
-        # astype(float64) did; w is scaled into a buffer made once.
-        v = np.frombuffer(array("q", self.cmd_v), dtype=np.int64)
-        w = np.multiply(np.frombuffer(array("q", self.cmd_w), dtype=np.int64), 1e-3, out=self._w_rad)
+        # As int64 arrays, which numpy converts exactly: v in the world's multiply by the
+        # heading's cosine, w here into a buffer made once (the same floats as astype(float64)
+        # then * 1e-3 gave).
         world = self.world
-        world.step(v, w)
+        world.step(_int64(self.cmd_v), np.multiply(_int64(self.cmd_w), 1e-3, out=self._w_rad))
         self._hash.update(world.xy_contiguous())
         self.clock.tick += 1
 

@@ -157,3 +157,26 @@ def test_plain_python_and_numpy_frames_are_the_same_bit_for_bit(r_c):
         small = SensorModel(*args, python_max=10**9).frame(state[:, 0:2], state[:, 2])
         large = SensorModel(*args, python_max=0).frame(state[:, 0:2], state[:, 2])
         assert repr(_frame_values(small, n)) == repr(_frame_values(large, n))
+
+
+def test_a_swarm_standing_still_gets_the_same_frame_and_one_that_moves_a_fresh_one():
+    """The plain-Python frame is reused only for the very same bits of x, y and heading, and
+    a reused frame reads as one built afresh (its coverage and metrics too)."""
+    rng = np.random.default_rng(5)
+    state = np.zeros((8, 6))
+    state[:, 0:2] = 450.0 + rng.normal(0.0, 60.0, size=(8, 2))
+    state[:, 2] = rng.uniform(-3.0, 3.0, 8)
+    model = SensorModel(Field.cone(900, 900), 900, 900, 10.0, R_C, 8)
+    first = model.frame(state[:, 0:2], state[:, 2])
+    want = repr(_frame_values(first, 8))
+    again = model.frame(state[:, 0:2], state[:, 2])
+    assert again is first and repr(_frame_values(again, 8)) == want
+    fresh = SensorModel(Field.cone(900, 900), 900, 900, 10.0, R_C, 8).frame(state[:, 0:2], state[:, 2])
+    assert repr(_frame_values(fresh, 8)) == want
+    for col in (0, 1, 2):  # one ulp of one robot's x, y or heading: a new frame
+        moved = state.copy()
+        moved[3, col] = np.nextafter(moved[3, col], np.inf)
+        other = model.frame(moved[:, 0:2], moved[:, 2])
+        assert other is not first
+        assert repr(_frame_values(other, 8)) == repr(_frame_values(
+            SensorModel(Field.cone(900, 900), 900, 900, 10.0, R_C, 8).frame(moved[:, 0:2], moved[:, 2]), 8))
