@@ -211,19 +211,19 @@ class Field:
             return out
         umax = cols - 1.0
         vmax = rows_n - 1.0
-        c_hi = max(cols - 2, 0)
-        r_hi = max(rows_n - 2, 0)
         cells = self._cells
         if cells is None:
             # The four corners of every cell's interpolation, (r0, c0), (r0, c1), (r1, c0),
-            # (r1, c1), at index r0 * (c_hi + 1) + c0: one lookup a sample instead of six.
-            dc = 1 if cols > 1 else 0
-            dr = 1 if rows_n > 1 else 0
+            # (r1, c1) with c1 = min(c0 + 1, cols - 1) and r1 likewise, at index r0 * cols + c0:
+            # one lookup a sample instead of six. The last column and row are cells too, so a
+            # sample at u = cols - 1 (or v = rows - 1) needs no clamp of c0 to cols - 2: there
+            # c0 = cols - 1, fu = 0 reads g[c0] * 1 + g[c0] * 0, the very float that c0 = cols - 2,
+            # fu = 1 reads (g * 0 + g[cols - 1] * 1), and so for rows (values are finite, >= 0).
             cells = self._cells = [
-                (g[r][c], g[r][c + dc], g[r + dr][c], g[r + dr][c + dc])
-                for r in range(r_hi + 1) for c in range(c_hi + 1)
+                (g[r][c], g[r][min(c + 1, cols - 1)], g[min(r + 1, rows_n - 1)][c],
+                 g[min(r + 1, rows_n - 1)][min(c + 1, cols - 1)])
+                for r in range(rows_n) for c in range(cols)
             ]
-        stride = c_hi + 1
         full = FLOOR_MAX
         for x0, y0 in zip(xs, ys):
             for _ in steps:
@@ -239,15 +239,11 @@ class Field:
                 elif v > vmax:
                     v = vmax
                 c0 = floor(u)
-                if c0 > c_hi:
-                    c0 = c_hi
                 r0 = floor(v)
-                if r0 > r_hi:
-                    r0 = r_hi
                 fu = u - c0
                 fv = v - r0
                 gu = 1.0 - fu
-                g00, g01, g10, g11 = cells[r0 * stride + c0]
+                g00, g01, g10, g11 = cells[r0 * cols + c0]
                 # float.__round__: round() itself (half to even, an int), without its lookup.
                 append((((g00 * gu + g01 * fu) * (1.0 - fv) + (g10 * gu + g11 * fu) * fv) * full).__round__())
         return out
