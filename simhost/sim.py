@@ -21,6 +21,9 @@ Determinism: one thread, fixed order, fixed dt, seeded placement and rand(): the
 gives the same `trace_sha256` (SHA-256 of the float64 x, y of every robot at every tick) in
 every process.
 
+`run()` keeps the garbage collector off the built world's objects (`simhost.gc_pause`: frozen
+for the run, the caller's gc state given back after it, whatever the way out).
+
 Must not import tools.
 """
 

@@ -48,6 +48,7 @@ def test_numbers_are_positive_and_the_split_fits_in_the_wall_time(quick):
         assert row["ticks_per_s"] == pytest.approx(ticks / row["wall_s"], rel=1e-3)
         assert all(row["split_s"][k] > 0 for k in STAGES)
         assert sum(row["split_s"].values()) <= row["wall_s"] + 1e-6
+        assert 0.0 <= row["gc_s"] <= row["wall_s"]
         assert row["faults"] == 0
         assert row["arena_mm"] == pytest.approx(900.0 * math.sqrt(n / 8), abs=0.1)
 

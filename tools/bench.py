@@ -12,7 +12,8 @@ tick 0 for T ticks by `Simulation.run` (metrics every 10 ticks, as `lcn run`). R
 - ticks/s and robot-steps/s (N x ticks / s), the median of --repeat runs;
 - the split of that run's wall time into sensors (`sense`), firmware (`think`: every robot's
   step() through its HAL), physics (`act`: commands into pymunk, one step, state back) and
-  metrics (`metrics_row`), the rest (loop, trace recording) as other;
+  metrics (`metrics_row`), the rest (loop, trace recording) as other; in the JSON also `gc_s`, the
+  time the cyclic garbage collector took, wherever it interrupted (within the stages' times);
 - a bare pymunk loop over the same bodies (the same world, placed the same way) that only sets
   velocities and steps, and the closed loop's speed as a fraction of it;
 - the peak resident memory of the process (resource.getrusage), in MB;
@@ -36,6 +37,7 @@ Host code; must not be imported by simhost, firmware or hal.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -112,10 +114,23 @@ def closed_loop(sc: Scenario) -> dict[str, Any]:
             return out
 
         setattr(sim, name, timed)
-    t0 = clock()
-    sim.run(record_every=RECORD_EVERY)
-    wall = clock() - t0
-    return {"wall_s": wall, "split_s": spent, "faults": len(sim.faults)}
+    # The cyclic collector's own time, inside whichever stage it interrupted (so not in the split).
+    gc_s = [0.0, 0.0]  # total, start of the collection under way
+
+    def on_gc(phase: str, _info: dict) -> None:
+        if phase == "start":
+            gc_s[1] = clock()
+        else:
+            gc_s[0] += clock() - gc_s[1]
+
+    gc.callbacks.append(on_gc)
+    try:
+        t0 = clock()
+        sim.run(record_every=RECORD_EVERY)
+        wall = clock() - t0
+    finally:
+        gc.callbacks.remove(on_gc)
+    return {"wall_s": wall, "split_s": spent, "gc_s": gc_s[0], "faults": len(sim.faults)}
 
 
 def bare_pymunk(sc: Scenario) -> float:
@@ -295,6 +310,7 @@ def bench_size(robots: int, ticks: int, repeat: int, tick: Callable[[], None] = 
         "fraction_of_bare": round(tps / bare_tps, 4),
         "split_s": split,
         "other_s": round(max(0.0, mid["wall_s"] - sum(mid["split_s"].values())), 6),
+        "gc_s": round(mid["gc_s"], 6),
         "wall_s_all": [round(w, 6) for w in walls],
         "faults": mid["faults"],
     }
