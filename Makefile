@@ -18,7 +18,7 @@ UV_VERSION := 0.13.15
 # The tests that say whether a newer dependency still gives a correct world (make test-latest).
 DRIFT_TESTS := tests/test_world.py tests/test_world_batch.py tests/test_closed_loop.py tests/test_golden_traces.py tests/test_sim.py
 
-.PHONY: run test install install-dev lock test-latest check-python clean
+.PHONY: run test install install-dev compiled lock test-latest check-python clean
 
 # Refused in one line: the locks are resolved for these Pythons only.
 check-python:
@@ -54,8 +54,16 @@ install-dev: $(DEVSTAMP) $(NODESTAMP)
 run: $(STAMP)
 	$(BIN)/lcn run
 
-## make test: install the lock (tests included) and run the whole suite
-test: $(DEVSTAMP) $(NODESTAMP)
+## make compiled: the firmware compiled by mypyc into build/compiled/ (the host's fast path; README)
+# Exit 3 = no C compiler or headers here: a note, and the firmware runs interpreted; in CI
+# (CI set) that is a failure, since the compiled path must be tested there.
+compiled: $(DEVSTAMP)
+	@LCN_FIRMWARE=interpreted $(BIN)/python -m tools.compiled; rc=$$?; \
+	if [ $$rc -eq 3 ] && [ -z "$$CI" ]; then exit 0; fi; exit $$rc
+
+## make test: install the lock (tests included), build the compiled firmware, run the whole suite
+# (tests/test_compiled.py runs the golden traces, closed-loop and replay tests in the other path)
+test: $(DEVSTAMP) $(NODESTAMP) compiled
 	@$(BIN)/python -m pytest; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests: that is a failure" >&2; exit 1; fi; \
 	exit $$rc

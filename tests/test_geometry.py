@@ -12,12 +12,11 @@ from __future__ import annotations
 import ast
 import math
 import random
-from pathlib import Path
 from typing import Any
 
 import pytest
 
-from firmware import _tables, geometry
+from firmware import _tables
 from firmware.geometry import (
     EXP_ONE,
     FRAC_ONE,
@@ -39,7 +38,7 @@ TURN = 2000.0 * math.pi  # one true turn in mrad
 
 
 def test_tables_file_is_current() -> None:
-    committed = Path(_tables.__file__).read_text(encoding="utf-8")
+    committed = gen_tables.OUTPUT.read_text(encoding="utf-8")  # the source (the module may be compiled)
     assert committed == gen_tables.render(), (
         "firmware/_tables.py is stale or hand-edited: regenerate it with `python -m tools.gen_tables`"
     )
@@ -205,11 +204,12 @@ class _Recorder:
 
 
 def _instrumented() -> tuple[dict[str, Any], _Recorder]:
-    source = Path(geometry.__file__).read_text(encoding="utf-8")
+    path = gen_tables.OUTPUT.with_name("geometry.py")  # the source (the module may be compiled)
+    source = path.read_text(encoding="utf-8")
     tree = ast.fix_missing_locations(_Widths().visit(ast.parse(source)))
     rec = _Recorder()
     namespace: dict[str, Any] = {"__name__": "geometry_traced", "__chk__": rec}
-    exec(compile(tree, geometry.__file__, "exec"), namespace)
+    exec(compile(tree, str(path), "exec"), namespace)
     return namespace, rec
 
 

@@ -23,7 +23,8 @@ tick 0 for T ticks by `Simulation.run` (metrics every 10 ticks, as `lcn run`). R
   `--no-experiment` skips it); a one-job run under MIN_SPEEDUP_S (10 s, so any --quick run) gets
   no speed-up figure, and a `speedup_note` saying why.
 
-Machine info (CPU, cores, Python, numpy, pymunk) heads the table. `--json FILE` writes every
+Machine info (CPU, cores, Python, numpy, pymunk) and the firmware path that ran (interpreted,
+or compiled by mypyc: simhost/firmware_path.py; the JSON's "firmware") head the table. `--json FILE` writes every
 number (`--json -`: to stdout, the table then goes to stderr). Progress is drawn on stderr.
 
 Why one module of about 450 lines: the closed loop, the bare pymunk loop and the HIL and
@@ -52,6 +53,7 @@ import pymunk
 import pymunk.batch as pbatch
 
 from hal.errors import LcnError
+from simhost.firmware_path import describe
 from simhost.placement import place_robots
 from simhost.scenario import Scenario
 from simhost.sim import Simulation
@@ -327,6 +329,7 @@ def table(result: dict[str, Any]) -> str:
     m = result["machine"]
     lines = [
         f"lcn bench: {m['cpu']}, {m['cores']} cores; Python {m['python']}, numpy {m['numpy']}, pymunk {m['pymunk']}",
+        f"firmware: {result.get('firmware') or result['provenance'].get('firmware', '?')}",
         f"closed loop: HRSF hard-coded, default scenario, arena scaled to 8 robots per 900 x 900 mm; "
         f"median of {result['repeat']}; metrics every {RECORD_EVERY} ticks",
         "",
@@ -418,6 +421,7 @@ def main(args: argparse.Namespace) -> int:
     result: dict[str, Any] = {
         "machine": machine_info(),
         "provenance": provenance(),
+        "firmware": describe(),
         "repeat": repeat,
         "record_every": RECORD_EVERY,
         "closed_loop": rows,

@@ -1,5 +1,6 @@
 """What a result was made with: lcn's version, the git commit, and the versions of the libraries
-that decide its numbers (Python, numpy, pymunk and its Chipmunk, scipy, python-can, MicroPython).
+that decide its numbers (Python, numpy, pymunk and its Chipmunk, scipy, python-can, MicroPython),
+and which firmware path ran (interpreted, or compiled by mypyc: simhost/firmware_path.py).
 
 `provenance()` is written into every summary.json, report.md and `lcn bench --json`, and
 `lcn --version` prints it, so that a number can always be traced to the environment it came
@@ -19,6 +20,8 @@ import subprocess
 from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
+
+from simhost.firmware_path import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The npm MicroPython that the replay and the firmware tests run under (package-lock.json).
@@ -79,6 +82,7 @@ def _provenance() -> dict:
         out[name] = _dist_version(name)
     out["chipmunk"] = chipmunk
     out["micropython"] = _micropython_version()
+    out["firmware"] = describe()
     return out
 
 
@@ -90,7 +94,7 @@ def version_lines() -> list[str]:
     if commit:
         head += f" (git {commit[:12]}{', modified' if p['git_dirty'] else ''})"
     lines = [head, f"python {p['python']}"]
-    lines += [f"{k} {p[k]}" for k in (*LIBRARIES, "chipmunk", "micropython")]
+    lines += [f"{k} {p[k]}" for k in (*LIBRARIES, "chipmunk", "micropython", "firmware")]
     return lines
 
 

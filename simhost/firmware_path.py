@@ -1,0 +1,128 @@
+"""Which firmware the host runs: the interpreted sources, or the compiled fast path.
+
+The fast path is the same firmware/*.py compiled by mypyc into build/compiled/ (`make compiled`,
+tools/compiled.py). `select()` chooses before anything imports `firmware`; simhost/__init__,
+tools/__init__ and tests/conftest call it, so every host that loads firmware (simhost.sim,
+simhost.node, the HIL nodes in their own processes, training, `--jobs` workers) chooses alike:
+
+- LCN_FIRMWARE unset (or "auto"): compiled when build/compiled/ holds a build whose recorded
+  hash matches today's sources (firmware/ and hal/), else interpreted; a stale build is never
+  used, and `describe()` says why in one line;
+- LCN_FIRMWARE=interpreted or compiled forces one; compiled with no usable build is a one-line
+  error (SystemExit), not a quiet fall-back.
+
+The choice is written back to os.environ["LCN_FIRMWARE"], so that a child process (a node, a
+pool worker) loads the same path even if the build changes under it. `describe()` reports what
+was actually imported ("compiled (mypyc 2.4.1)", "interpreted", "interpreted (the compiled build
+is stale: ...)"): `lcn bench` prints it and tools/provenance.py records it in every summary.
+
+Host code: imports only the standard library (it runs before firmware, numpy or pymunk load).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import sysconfig
+from pathlib import Path
+
+ENV = "LCN_FIRMWARE"
+CHOICES = ("auto", "interpreted", "compiled")
+ROOT = Path(__file__).resolve().parents[1]
+BUILD = ROOT / "build" / "compiled"
+MANIFEST = "BUILD.json"
+#: The packages whose sources a build is checked against: firmware is compiled, hal is what it
+#: was type-checked against. Any change to either makes the build stale.
+SOURCE_PACKAGES = ("firmware", "hal")
+
+_state: dict[str, str] = {}
+
+
+def sources_sha256(root: Path = ROOT) -> str:
+    """sha256 over the names and bytes of every .py file of SOURCE_PACKAGES (sorted)."""
+    h = hashlib.sha256()
+    for pkg in SOURCE_PACKAGES:
+        for p in sorted((root / pkg).rglob("*.py")):
+            h.update(p.relative_to(root).as_posix().encode() + b"\0")
+            h.update(p.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def build_problem(build: Path = BUILD, root: Path = ROOT) -> str | None:
+    """None when `build` holds a usable compiled firmware for today's sources and this Python;
+    else why not, in words that fit after "the compiled build ..."."""
+    try:
+        manifest = json.loads((build / MANIFEST).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return "is not built (run make compiled)"
+    except (OSError, ValueError) as exc:
+        return f"has an unreadable {build / MANIFEST} ({exc}; run make compiled)"
+    if not isinstance(manifest, dict):
+        return f"has a malformed {build / MANIFEST} (run make compiled)"
+    if manifest.get("ext_suffix") != sysconfig.get_config_var("EXT_SUFFIX"):
+        return f"is for another Python ({manifest.get('ext_suffix')}; run make compiled)"
+    if manifest.get("sources_sha256") != sources_sha256(root):
+        return "is stale: firmware/ or hal/ changed since it was built (run make compiled)"
+    if not all((build / "firmware" / (Path(m).stem + sysconfig.get_config_var("EXT_SUFFIX"))).is_file()
+               for m in manifest.get("modules", ["missing"])):
+        return "is incomplete (run make compiled)"
+    return None
+
+
+def resolve(env: str | None, build: Path = BUILD, root: Path = ROOT) -> tuple[str, str]:
+    """(path, note) for an LCN_FIRMWARE value: path "compiled" or "interpreted", note "" or
+    one line on why the build was not used. SystemExit (one line) for a forced compiled path
+    with no usable build, or a value that is none of CHOICES."""
+    want = (env or "auto").strip().lower()
+    if want not in CHOICES:
+        raise SystemExit(f"lcn: {ENV}={env!r} is not one of {', '.join(CHOICES)}: "
+                         f"set it to one of them, or unset it")
+    if want == "interpreted":
+        return "interpreted", ""
+    problem = build_problem(build, root)
+    if problem is None:
+        return "compiled", ""
+    if want == "compiled":
+        raise SystemExit(f"lcn: {ENV}=compiled, but the compiled firmware in {build} {problem}; "
+                         f"or unset {ENV} to run the interpreted firmware")
+    return "interpreted", "" if problem.startswith("is not built") else f"the compiled build {problem}"
+
+
+def select() -> str:
+    """Choose the firmware path once per process (before `firmware` is imported) and return it."""
+    if "path" in _state:
+        return _state["path"]
+    path, note = resolve(os.environ.get(ENV))
+    if path == "compiled" and "firmware" not in sys.modules:
+        # Imported here and now: the package's __path__ is then the build's, and every later
+        # `import firmware.x` follows it, whatever else is put before it on sys.path later
+        # (pytest puts the checkout there).
+        sys.path.insert(0, str(BUILD))
+        import firmware  # noqa: F401
+    _state.update(path=path, note=note)
+    os.environ[ENV] = path  # children (nodes, pool workers) load the same path
+    return path
+
+
+def loaded() -> str:
+    """"compiled" or "interpreted": what `firmware` was imported as (it imports it if need be)."""
+    import firmware.orbit  # noqa: F401  (a plain module: the package's __init__ may be either)
+
+    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    return "compiled" if sys.modules["firmware.orbit"].__file__.endswith(suffix) else "interpreted"
+
+
+def describe() -> str:
+    """One line for headers and provenance: the path that runs, and why the build was not used."""
+    select()
+    path = loaded()
+    if path == "compiled":
+        try:
+            manifest = json.loads((BUILD / MANIFEST).read_text(encoding="utf-8"))
+            return f"compiled (mypyc {manifest.get('mypy', '?')})"
+        except (OSError, ValueError):
+            return "compiled"
+    note = _state.get("note")
+    return f"interpreted ({note})" if note else "interpreted"

@@ -1,0 +1,124 @@
+"""The two firmware paths (simhost/firmware_path.py, tools/compiled.py): which one loads, the
+refusal of a stale build, LCN_FIRMWARE, and the golden traces in the path this run did not load.
+
+The whole suite runs in one path (compiled when `make compiled` has built it, as `make test`
+does); test_other_path_same_traces runs the golden-trace, closed-loop and replay tests again in
+a child process under the other path, so that one pytest run checks both.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import pytest
+
+from simhost import firmware_path as fp
+from tools.compiled import annotate_class_constants
+
+ROOT = Path(__file__).resolve().parents[1]
+BUILT = fp.build_problem() is None
+
+
+def _fake_build(tmp: Path, digest: str) -> Path:
+    """A build folder whose manifest records `digest`, with a (dummy) file per module."""
+    build = tmp / "compiled"
+    (build / "firmware").mkdir(parents=True)
+    suffix = sysconfig.get_config_var("EXT_SUFFIX")
+    (build / "firmware" / f"orbit{suffix}").write_bytes(b"")
+    (build / fp.MANIFEST).write_text(json.dumps({"sources_sha256": digest, "modules": ["firmware/orbit.py"],
+                                                 "ext_suffix": suffix, "mypy": "x"}))
+    return build
+
+
+def test_current_build_is_chosen(tmp_path: Path) -> None:
+    build = _fake_build(tmp_path, fp.sources_sha256())
+    assert fp.resolve(None, build) == ("compiled", "")
+    assert fp.resolve("auto", build) == ("compiled", "")
+    assert fp.resolve("interpreted", build) == ("interpreted", "")
+
+
+def test_stale_build_is_refused(tmp_path: Path) -> None:
+    build = _fake_build(tmp_path, "0" * 64)
+    path, note = fp.resolve(None, build)
+    assert path == "interpreted"
+    assert "stale" in note and "make compiled" in note
+    with pytest.raises(SystemExit, match="LCN_FIRMWARE=compiled.*stale.*make compiled"):
+        fp.resolve("compiled", build)
+
+
+def test_a_source_edit_makes_the_build_stale(tmp_path: Path) -> None:
+    for pkg in fp.SOURCE_PACKAGES:
+        shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    build = _fake_build(tmp_path, fp.sources_sha256(tmp_path))
+    assert fp.resolve(None, build, tmp_path) == ("compiled", "")
+    orbit = tmp_path / "firmware" / "orbit.py"
+    orbit.write_text(orbit.read_text() + "\n# one more line\n")
+    assert fp.resolve(None, build, tmp_path)[0] == "interpreted"
+
+
+def test_other_python_and_incomplete_builds_are_refused(tmp_path: Path) -> None:
+    build = _fake_build(tmp_path, fp.sources_sha256())
+    manifest = json.loads((build / fp.MANIFEST).read_text())
+    (build / fp.MANIFEST).write_text(json.dumps({**manifest, "modules": ["firmware/orbit.py", "firmware/qtable.py"]}))
+    assert "incomplete" in fp.resolve(None, build)[1]
+    (build / fp.MANIFEST).write_text(json.dumps({**manifest, "ext_suffix": ".cpython-99.so"}))
+    assert "another Python" in fp.resolve(None, build)[1]
+
+
+def test_no_build_is_interpreted_without_a_note_unless_forced(tmp_path: Path) -> None:
+    assert fp.resolve(None, tmp_path / "none") == ("interpreted", "")
+    with pytest.raises(SystemExit, match="not built.*make compiled"):
+        fp.resolve("compiled", tmp_path / "none")
+
+
+@pytest.mark.parametrize("value", ["compiled", "bogus"])
+def test_env_var_errors_are_one_line(value: str) -> None:
+    if value == "compiled" and BUILT:
+        pytest.skip("a current build exists: LCN_FIRMWARE=compiled is no error here")
+    res = subprocess.run([sys.executable, "-c", "import simhost.sim"], cwd=ROOT, capture_output=True, text=True,
+                         env={**os.environ, fp.ENV: value})
+    assert res.returncode != 0
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"lcn: {fp.ENV}="), res.stderr
+
+
+def test_env_var_forces_interpreted_and_children_inherit_the_path() -> None:
+    code = ("import os, simhost.sim; from simhost.firmware_path import describe, loaded; "
+            "print(loaded(), os.environ['LCN_FIRMWARE'])")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         env={**os.environ, fp.ENV: "interpreted"}, check=True)
+    assert res.stdout.split() == ["interpreted", "interpreted"]
+
+
+def test_this_run_loaded_what_was_chosen() -> None:
+    assert fp.loaded() == os.environ[fp.ENV]
+    if os.environ.get("CI"):
+        assert fp.loaded() == "compiled", "in CI the compiled firmware must be built (make compiled) and tested"
+
+
+def test_class_constants_are_marked_without_moving_lines() -> None:
+    src = 'class A:\n    NAME = "a"\n    T = (1, 2)\n\n    def f(self):\n        x = 1\n        return x\n'
+    out = annotate_class_constants(src)
+    assert out.splitlines()[:7] == ['class A:', '    NAME: "ClassVar" = "a"', '    T: "ClassVar" = (1, 2)', '',
+                                    '    def f(self):', '        x = 1', '        return x']
+    assert out.splitlines()[-1].startswith("from typing import ClassVar")
+    assert annotate_class_constants("x = 1\n") == "x = 1\n"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not BUILT, reason="no current compiled build (make compiled): one path only")
+def test_other_path_same_traces() -> None:
+    """The golden traces, closed-loop and replay tests under the path this run did not load."""
+    other = "interpreted" if fp.loaded() == "compiled" else "compiled"
+    res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                          "tests/test_golden_traces.py", "tests/test_closed_loop.py", "tests/test_replay.py",
+                          "tests/test_compiled.py::test_this_run_loaded_what_was_chosen"],
+                         cwd=ROOT, capture_output=True, text=True, env={**os.environ, fp.ENV: other})
+    assert res.returncode == 0, f"{other} firmware: {res.stdout[-3000:]}{res.stderr[-1000:]}"
+    assert " passed" in res.stdout and " failed" not in res.stdout

@@ -1,0 +1,153 @@
+"""`make compiled` (python -m tools.compiled): the firmware compiled by mypyc, for the host only.
+
+    python -m tools.compiled            # build build/compiled/ unless it is current
+    python -m tools.compiled --check    # exit 0 when the build is current, 1 (one line) if not
+
+Every firmware/*.py is copied to build/compiled-src/ and compiled there with mypyc into C
+extension modules under build/compiled/firmware/; simhost/firmware_path.py then loads them
+in place of the sources when their recorded hash (BUILD.json) still matches firmware/ and hal/.
+
+The copies differ from the sources in one mechanical way: a class-body constant (`NAME = ...`,
+`STATE_NAMES = (...)`, ...) gets the annotation `: "ClassVar"` (and the module a
+`from typing import ClassVar` at its end, so no line moves). mypyc's native classes otherwise
+make such a name a per-instance default, and `cls.NAME` on the class would stop working; the
+firmware itself may not import typing (MicroPython lacks it). Nothing else changes: the golden
+traces (tests/test_golden_traces.py, tests/test_compiled.py) prove the compiled firmware makes
+the same trajectories, call for call, as the interpreted one.
+
+No C compiler, or no mypy: one line on stderr and exit status 3, so that `make test` can go on
+with the interpreted firmware (in CI, with CI set, it fails instead).
+
+Host code; must not be imported by simhost, firmware or hal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+from pathlib import Path
+
+from simhost.firmware_path import BUILD, MANIFEST, ROOT, build_problem, sources_sha256
+
+SRC = ROOT / "build" / "compiled-src"
+#: mypy's --check-untyped-defs lets mypyc infer local and attribute types (ints, the helper
+#: objects) in the firmware's un-annotated methods instead of treating every value as object.
+MYPY_FLAGS = ("--check-untyped-defs",)
+NO_COMPILER = 3
+
+
+def annotate_class_constants(text: str) -> str:
+    """The source with every class-body `NAME = value` marked `NAME: "ClassVar" = value`."""
+    lines = text.split("\n")
+    for node in ast.walk(ast.parse(text)):
+        if not isinstance(node, ast.ClassDef):
+            continue
+        for st in node.body:
+            if isinstance(st, ast.Assign) and len(st.targets) == 1 and isinstance(st.targets[0], ast.Name):
+                name = st.targets[0].id
+                i = st.lineno - 1
+                lines[i], n = re.subn(rf"^(\s*){re.escape(name)}\s*=", rf'\1{name}: "ClassVar" =', lines[i], count=1)
+                if n != 1:
+                    raise SystemExit(f"make compiled: cannot mark {name} (line {st.lineno}) as ClassVar")
+    out = "\n".join(lines)
+    if out != text:
+        out = out.rstrip("\n") + "\nfrom typing import ClassVar  # noqa: E402  (added by tools/compiled.py)\n"
+    return out
+
+
+def stage_sources() -> list[Path]:
+    """Copy firmware/*.py (marked) into SRC/firmware; the copies' paths, relative to SRC."""
+    shutil.rmtree(SRC, ignore_errors=True)
+    (SRC / "firmware").mkdir(parents=True)
+    out = []
+    for p in sorted((ROOT / "firmware").glob("*.py")):
+        rel = Path("firmware") / p.name
+        (SRC / rel).write_text(annotate_class_constants(p.read_text(encoding="utf-8")), encoding="utf-8")
+        out.append(rel)
+    return out
+
+
+def missing_tools() -> str | None:
+    """Why this machine cannot compile (no mypy, no C compiler, no Python headers), or None."""
+    try:
+        import mypyc  # noqa: F401
+    except ImportError:
+        return "mypy (mypyc) is not installed: run make install-dev"
+    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    if shutil.which(cc) is None:
+        return f"no C compiler ({cc}) on PATH"
+    if not (Path(sysconfig.get_paths()["include"]) / "Python.h").is_file():
+        return f"no Python headers ({sysconfig.get_paths()['include']}/Python.h)"
+    return None
+
+
+def build() -> None:
+    """Compile the staged copies into BUILD and write BUILD/BUILD.json (hash of today's sources)."""
+    from importlib import metadata
+
+    digest = sources_sha256()  # before staging: a source edited during the build makes it stale
+    modules = stage_sources()
+    shutil.rmtree(BUILD, ignore_errors=True)
+    BUILD.mkdir(parents=True)
+    # setup.py in a child process: setuptools' build_ext and mypyc print a lot, and only the
+    # errors matter here. hal/ (not compiled) is on MYPYPATH for the type checks.
+    setup = (
+        "import sys\n"
+        "from setuptools import setup\n"
+        "from mypyc.build import mypycify\n"
+        f"mods = mypycify({list(MYPY_FLAGS)!r} + {[m.as_posix() for m in modules]!r}, opt_level='3', target_dir='c')\n"
+        f"setup(name='lcn-firmware-compiled', ext_modules=mods, script_args=['build_ext', '--build-lib', {str(BUILD)!r},"
+        " '--build-temp', 'obj'])\n"
+    )
+    with tempfile.TemporaryDirectory(prefix="lcn-compiled-") as tmp:
+        (Path(tmp) / "setup.py").write_text(setup, encoding="utf-8")
+        env = {**os.environ, "MYPYPATH": str(ROOT)}
+        res = subprocess.run([sys.executable, str(Path(tmp) / "setup.py")], cwd=SRC, env=env,
+                             capture_output=True, text=True)
+        shutil.rmtree(SRC / "c", ignore_errors=True)
+        shutil.rmtree(SRC / "obj", ignore_errors=True)
+    if res.returncode != 0:
+        errors = [ln for ln in (res.stdout + res.stderr).splitlines() if "error" in ln.lower()]
+        shutil.rmtree(BUILD, ignore_errors=True)
+        raise SystemExit("make compiled: mypyc failed: " + ("; ".join(errors[:5]) or res.stderr.strip()[-400:]))
+    (BUILD / MANIFEST).write_text(json.dumps({
+        "sources_sha256": digest,
+        "modules": [m.as_posix() for m in modules],
+        "ext_suffix": sysconfig.get_config_var("EXT_SUFFIX"),
+        "python": sys.version.split()[0],
+        "mypy": metadata.version("mypy"),
+        "mypy_flags": list(MYPY_FLAGS),
+    }, indent=2) + "\n", encoding="utf-8")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tools.compiled", description=__doc__.split("\n")[0])
+    p.add_argument("--check", action="store_true", help="only say whether build/compiled/ is current")
+    args = p.parse_args(argv)
+    problem = build_problem()
+    if args.check:
+        if problem:
+            print(f"make compiled: the compiled firmware in {BUILD} {problem}", file=sys.stderr)
+        return 1 if problem else 0
+    if problem is None:
+        print(f"make compiled: {BUILD} is current")
+        return 0
+    why = missing_tools()
+    if why is not None:
+        print(f"make compiled: {why}; the firmware runs interpreted (slower, the same results)", file=sys.stderr)
+        return NO_COMPILER
+    build()
+    print(f"make compiled: built {BUILD} (mypyc)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
