@@ -34,19 +34,22 @@ ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build" / "compiled"
 MANIFEST = "BUILD.json"
 #: The packages whose sources a build is checked against: firmware is compiled, hal is what it
-#: was type-checked against. Any change to either makes the build stale.
+#: was type-checked against; and the recipe that marks and compiles them. A change to any makes
+#: the build stale.
 SOURCE_PACKAGES = ("firmware", "hal")
+RECIPE = "tools/compiled.py"
 
 _state: dict[str, str] = {}
 
 
 def sources_sha256(root: Path = ROOT) -> str:
-    """sha256 over the names and bytes of every .py file of SOURCE_PACKAGES (sorted)."""
+    """sha256 over the names and bytes of every .py file of SOURCE_PACKAGES and of RECIPE."""
     h = hashlib.sha256()
-    for pkg in SOURCE_PACKAGES:
-        for p in sorted((root / pkg).rglob("*.py")):
-            h.update(p.relative_to(root).as_posix().encode() + b"\0")
-            h.update(p.read_bytes() + b"\0")
+    files = [p for pkg in SOURCE_PACKAGES for p in sorted((root / pkg).rglob("*.py"))] + [root / RECIPE]
+    for p in files:
+        h.update(p.relative_to(root).as_posix().encode() + b"\0")
+        h.update(p.read_bytes() if p.is_file() else b"(missing)")
+        h.update(b"\0")
     return h.hexdigest()
 
 
@@ -64,7 +67,7 @@ def build_problem(build: Path = BUILD, root: Path = ROOT) -> str | None:
     if manifest.get("ext_suffix") != sysconfig.get_config_var("EXT_SUFFIX"):
         return f"is for another Python ({manifest.get('ext_suffix')}; run make compiled)"
     if manifest.get("sources_sha256") != sources_sha256(root):
-        return "is stale: firmware/ or hal/ changed since it was built (run make compiled)"
+        return f"is stale: firmware/, hal/ or {RECIPE} changed since it was built (run make compiled)"
     if not all((build / "firmware" / (Path(m).stem + sysconfig.get_config_var("EXT_SUFFIX"))).is_file()
                for m in manifest.get("modules", ["missing"])):
         return "is incomplete (run make compiled)"

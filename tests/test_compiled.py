@@ -55,6 +55,8 @@ def test_stale_build_is_refused(tmp_path: Path) -> None:
 def test_a_source_edit_makes_the_build_stale(tmp_path: Path) -> None:
     for pkg in fp.SOURCE_PACKAGES:
         shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / fp.RECIPE).parent.mkdir()
+    shutil.copy(ROOT / fp.RECIPE, tmp_path / fp.RECIPE)
     build = _fake_build(tmp_path, fp.sources_sha256(tmp_path))
     assert fp.resolve(None, build, tmp_path) == ("compiled", "")
     orbit = tmp_path / "firmware" / "orbit.py"
@@ -102,13 +104,35 @@ def test_this_run_loaded_what_was_chosen() -> None:
         assert fp.loaded() == "compiled", "in CI the compiled firmware must be built (make compiled) and tested"
 
 
-def test_class_constants_are_marked_without_moving_lines() -> None:
-    src = 'class A:\n    NAME = "a"\n    T = (1, 2)\n\n    def f(self):\n        x = 1\n        return x\n'
-    out = annotate_class_constants(src)
-    assert out.splitlines()[:7] == ['class A:', '    NAME: "ClassVar" = "a"', '    T: "ClassVar" = (1, 2)', '',
-                                    '    def f(self):', '        x = 1', '        return x']
-    assert out.splitlines()[-1].startswith("from typing import ClassVar")
+def test_the_marked_copy_keeps_every_line_in_place() -> None:
+    src = 'import x\n\n\nclass A:\n    NAME = "a"\n    T = (1, 2)\n\n    def f(self):\n        x = 1\n        return x\n'
+    out = annotate_class_constants(src).splitlines()
+    assert out[:10] == ['import x', '', '@mypyc_attr(allow_interpreted_subclasses=True)', 'class A:',
+                        '    NAME: "ClassVar" = "a"', '    T: "ClassVar" = (1, 2)', '', '    def f(self):',
+                        '        x = 1', '        return x']
+    assert out[10].startswith("from typing import ClassVar") and out[11].startswith("from mypy_extensions import")
     assert annotate_class_constants("x = 1\n") == "x = 1\n"
+    with pytest.raises(SystemExit, match="blank line above"):
+        annotate_class_constants("x = 1\nclass B:\n    pass\n")
+
+
+def test_an_interpreted_subclass_of_a_controller_works() -> None:
+    """Tests and users subclass controllers (tests/test_hil_radio.py's TalkingHrsf); compiled
+    classes allow it, and the subclass may add attributes."""
+    import firmware
+    from firmware.params import Params
+
+    base = firmware.CONTROLLERS["hrsf-hardcoded"]
+
+    class Sub(base):
+        NAME = "sub"
+
+        def __init__(self, hal, params):
+            super().__init__(hal, params)
+            self.extra = 1
+
+    assert Sub.NAME == "sub" and base.NAME == "hrsf-hardcoded" and base.STATE_NAMES[0] == "orbit"
+    assert Params.FIELDS[0] == "tr"
 
 
 @pytest.mark.slow

@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from firmware import _tables
+from firmware import _tables, geometry
 from firmware.geometry import (
     EXP_ONE,
     FRAC_ONE,

@@ -35,7 +35,8 @@ def test_header_holds_the_controller_robots_ticks_and_params(tmp_path):
         rec = Recording(f)
         assert (rec.controller, rec.robots, rec.ticks) == ("lrsf-rl", 8, 150)
         p = rec.apply_params(Params(), Params.FIELDS)
-        assert vars(p) == vars(sim.params)
+        # Every field (not vars(): a compiled Params has no __dict__).
+        assert {f: getattr(p, f) for f in Params.FIELDS} == {f: getattr(sim.params, f) for f in Params.FIELDS}
 
 
 def test_replay_in_cpython_reproduces_every_call_and_the_q_tables(tmp_path):

@@ -45,11 +45,20 @@ NO_COMPILER = 3
 
 
 def annotate_class_constants(text: str) -> str:
-    """The source with every class-body `NAME = value` marked `NAME: "ClassVar" = value`."""
+    """The source marked for mypyc, line for line: every class-body `NAME = value` becomes
+    `NAME: "ClassVar" = value`, and every class gets `@mypyc_attr(allow_interpreted_subclasses=True)`
+    on the (blank) line above it; the imports of both go at the end of the module."""
     lines = text.split("\n")
+    classes = 0
     for node in ast.walk(ast.parse(text)):
         if not isinstance(node, ast.ClassDef):
             continue
+        classes += 1
+        top = min([node.lineno] + [d.lineno for d in node.decorator_list]) - 1
+        indent = re.match(r"\s*", lines[top]).group(0)
+        if top == 0 or lines[top - 1].strip():
+            raise SystemExit(f"make compiled: class {node.name} (line {node.lineno}) needs a blank line above it")
+        lines[top - 1] = f"{indent}@mypyc_attr(allow_interpreted_subclasses=True)"
         for st in node.body:
             if isinstance(st, ast.Assign) and len(st.targets) == 1 and isinstance(st.targets[0], ast.Name):
                 name = st.targets[0].id
@@ -58,8 +67,9 @@ def annotate_class_constants(text: str) -> str:
                 if n != 1:
                     raise SystemExit(f"make compiled: cannot mark {name} (line {st.lineno}) as ClassVar")
     out = "\n".join(lines)
-    if out != text:
-        out = out.rstrip("\n") + "\nfrom typing import ClassVar  # noqa: E402  (added by tools/compiled.py)\n"
+    if classes:
+        out = out.rstrip("\n") + ("\nfrom typing import ClassVar  # noqa: E402  (added by tools/compiled.py)"
+                                  "\nfrom mypy_extensions import mypyc_attr  # noqa: E402\n")
     return out
 
 
