@@ -59,18 +59,18 @@ def build_problem(build: Path = BUILD, root: Path = ROOT) -> str | None:
     try:
         manifest = json.loads((build / MANIFEST).read_text(encoding="utf-8"))
     except FileNotFoundError:
-        return "is not built (run make compiled)"
+        return "is not built: run make compiled"
     except (OSError, ValueError) as exc:
-        return f"has an unreadable {build / MANIFEST} ({exc}; run make compiled)"
+        return f"has an unreadable {build / MANIFEST} ({exc}): run make compiled"
     if not isinstance(manifest, dict):
-        return f"has a malformed {build / MANIFEST} (run make compiled)"
+        return f"has a malformed {build / MANIFEST}: run make compiled"
     if manifest.get("ext_suffix") != sysconfig.get_config_var("EXT_SUFFIX"):
-        return f"is for another Python ({manifest.get('ext_suffix')}; run make compiled)"
+        return f"is for another Python ({manifest.get('ext_suffix')}): run make compiled"
     if manifest.get("sources_sha256") != sources_sha256(root):
-        return f"is stale: firmware/, hal/ or {RECIPE} changed since it was built (run make compiled)"
+        return f"is stale (firmware/, hal/ or {RECIPE} changed since it was built): run make compiled"
     if not all((build / "firmware" / (Path(m).stem + sysconfig.get_config_var("EXT_SUFFIX"))).is_file()
                for m in manifest.get("modules", ["missing"])):
-        return "is incomplete (run make compiled)"
+        return "is incomplete: run make compiled"
     return None
 
 
@@ -88,7 +88,7 @@ def resolve(env: str | None, build: Path = BUILD, root: Path = ROOT) -> tuple[st
     if problem is None:
         return "compiled", ""
     if want == "compiled":
-        raise SystemExit(f"lcn: {ENV}=compiled, but the compiled firmware in {build} {problem}; "
+        raise SystemExit(f"lcn: {ENV}=compiled, but the compiled firmware in {build} {problem}, "
                          f"or unset {ENV} to run the interpreted firmware")
     return "interpreted", "" if problem.startswith("is not built") else f"the compiled build {problem}"
 

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from simhost import firmware_path as fp
+from tools import compiled
 from tools.compiled import annotate_class_constants
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,6 +99,21 @@ def test_env_var_forces_interpreted_and_children_inherit_the_path() -> None:
     assert res.stdout.split() == ["interpreted", "interpreted"]
 
 
+def _child_path(_: int) -> str:
+    from simhost.firmware_path import loaded
+
+    return loaded()
+
+
+@pytest.mark.slow
+def test_spawned_workers_load_the_same_path() -> None:
+    """`--jobs` workers are spawned (tools/experiment.py): they inherit the choice, not redo it."""
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        assert pool.map(_child_path, [0]) == [fp.loaded()]
+
+
 def test_this_run_loaded_what_was_chosen() -> None:
     assert fp.loaded() == os.environ[fp.ENV]
     if os.environ.get("CI"):
@@ -133,6 +149,17 @@ def test_an_interpreted_subclass_of_a_controller_works() -> None:
 
     assert Sub.NAME == "sub" and base.NAME == "hrsf-hardcoded" and base.STATE_NAMES[0] == "orbit"
     assert Params.FIELDS[0] == "tr"
+
+
+def test_no_compiler_is_a_note_and_exit_3(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    """make compiled on a machine without gcc: one line, status 3 (make test goes on interpreted)."""
+    monkeypatch.setattr(compiled, "build_problem", lambda: "is not built: run make compiled")
+    monkeypatch.setattr(compiled, "missing_tools", lambda: "no C compiler (gcc) on PATH")
+    monkeypatch.setattr(compiled, "build", lambda: pytest.fail("must not build"))
+    assert compiled.main([]) == compiled.NO_COMPILER == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no C compiler" in err[0] and "interpreted" in err[0]
+    assert compiled.main(["--check"]) == 1
 
 
 @pytest.mark.slow
