@@ -6,8 +6,8 @@ tools/__init__ and tests/conftest call it, so every host that loads firmware (si
 simhost.node, the HIL nodes in their own processes, training, `--jobs` workers) chooses alike:
 
 - LCN_FIRMWARE unset (or "auto"): compiled when build/compiled/ holds a build whose recorded
-  hash matches today's sources (firmware/ and hal/), else interpreted; a stale build is never
-  used, and `describe()` says why in one line;
+  hash matches today's sources (firmware/, hal/ and the recipe, tools/compiled.py), else
+  interpreted; a stale build is never used, and `describe()` says why in one line;
 - LCN_FIRMWARE=interpreted or compiled forces one; compiled with no usable build is a one-line
   error (SystemExit), not a quiet fall-back.
 

@@ -20,7 +20,7 @@ import pytest
 
 from simhost import firmware_path as fp
 from tools import compiled
-from tools.compiled import annotate_class_constants
+from tools.compiled import mark_for_mypyc
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILT = fp.build_problem() is None
@@ -122,14 +122,14 @@ def test_this_run_loaded_what_was_chosen() -> None:
 
 def test_the_marked_copy_keeps_every_line_in_place() -> None:
     src = 'import x\n\n\nclass A:\n    NAME = "a"\n    T = (1, 2)\n\n    def f(self):\n        x = 1\n        return x\n'
-    out = annotate_class_constants(src).splitlines()
+    out = mark_for_mypyc(src).splitlines()
     assert out[:10] == ['import x', '', '@mypyc_attr(allow_interpreted_subclasses=True)', 'class A:',
                         '    NAME: "ClassVar" = "a"', '    T: "ClassVar" = (1, 2)', '', '    def f(self):',
                         '        x = 1', '        return x']
     assert out[10].startswith("from typing import ClassVar") and out[11].startswith("from mypy_extensions import")
-    assert annotate_class_constants("x = 1\n") == "x = 1\n"
+    assert mark_for_mypyc("x = 1\n") == "x = 1\n"
     with pytest.raises(SystemExit, match="blank line above"):
-        annotate_class_constants("x = 1\nclass B:\n    pass\n")
+        mark_for_mypyc("x = 1\nclass B:\n    pass\n")
 
 
 def test_an_interpreted_subclass_of_a_controller_works() -> None:

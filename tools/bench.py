@@ -329,7 +329,7 @@ def table(result: dict[str, Any]) -> str:
     m = result["machine"]
     lines = [
         f"lcn bench: {m['cpu']}, {m['cores']} cores; Python {m['python']}, numpy {m['numpy']}, pymunk {m['pymunk']}",
-        f"firmware: {result.get('firmware') or result['provenance'].get('firmware', '?')}",
+        f"firmware: {result.get('firmware', '?')}",
         f"closed loop: HRSF hard-coded, default scenario, arena scaled to 8 robots per 900 x 900 mm; "
         f"median of {result['repeat']}; metrics every {RECORD_EVERY} ticks",
         "",

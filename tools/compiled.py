@@ -5,15 +5,19 @@
 
 Every firmware/*.py is copied to build/compiled-src/ and compiled there with mypyc into C
 extension modules under build/compiled/firmware/; simhost/firmware_path.py then loads them
-in place of the sources when their recorded hash (BUILD.json) still matches firmware/ and hal/.
+in place of the sources when their recorded hash (BUILD.json) still matches firmware/, hal/ and
+this recipe.
 
-The copies differ from the sources in one mechanical way: a class-body constant (`NAME = ...`,
-`STATE_NAMES = (...)`, ...) gets the annotation `: "ClassVar"` (and the module a
-`from typing import ClassVar` at its end, so no line moves). mypyc's native classes otherwise
-make such a name a per-instance default, and `cls.NAME` on the class would stop working; the
-firmware itself may not import typing (MicroPython lacks it). Nothing else changes: the golden
-traces (tests/test_golden_traces.py, tests/test_compiled.py) prove the compiled firmware makes
-the same trajectories, call for call, as the interpreted one.
+The copies differ from the sources in two mechanical ways, line for line (`mark_for_mypyc`):
+a class-body constant (`NAME = ...`, `STATE_NAMES = (...)`, ...) gets the annotation `: "ClassVar"`,
+since mypyc's native classes otherwise make such a name a per-instance default and `cls.NAME`
+on the class would stop working; and every class gets `@mypyc_attr(allow_interpreted_subclasses=True)`
+on the blank line above it, since tests and users subclass controllers in interpreted code. The
+two imports go at the end of the module. The firmware itself may not import typing (MicroPython
+lacks it). Nothing else changes: the golden traces (tests/test_golden_traces.py,
+tests/test_compiled.py) prove the compiled firmware makes the same trajectories, call for call,
+as the interpreted one. Measured in the README (Speed: the compiled firmware): the firmware
+stage 15-30% faster; the HAL it calls (simhost/simhal.py) stays interpreted.
 
 No C compiler, or no mypy: one line on stderr and exit status 3, so that `make test` can go on
 with the interpreted firmware (in CI, with CI set, it fails instead).
@@ -44,7 +48,7 @@ MYPY_FLAGS = ("--check-untyped-defs",)
 NO_COMPILER = 3
 
 
-def annotate_class_constants(text: str) -> str:
+def mark_for_mypyc(text: str) -> str:
     """The source marked for mypyc, line for line: every class-body `NAME = value` becomes
     `NAME: "ClassVar" = value`, and every class gets `@mypyc_attr(allow_interpreted_subclasses=True)`
     on the (blank) line above it; the imports of both go at the end of the module."""
@@ -80,7 +84,7 @@ def stage_sources() -> list[Path]:
     out = []
     for p in sorted((ROOT / "firmware").glob("*.py")):
         rel = Path("firmware") / p.name
-        (SRC / rel).write_text(annotate_class_constants(p.read_text(encoding="utf-8")), encoding="utf-8")
+        (SRC / rel).write_text(mark_for_mypyc(p.read_text(encoding="utf-8")), encoding="utf-8")
         out.append(rel)
     return out
 
@@ -110,7 +114,6 @@ def build() -> None:
     # setup.py in a child process: setuptools' build_ext and mypyc print a lot, and only the
     # errors matter here. hal/ (not compiled) is on MYPYPATH for the type checks.
     setup = (
-        "import sys\n"
         "from setuptools import setup\n"
         "from mypyc.build import mypycify\n"
         f"mods = mypycify({list(MYPY_FLAGS)!r} + {[m.as_posix() for m in modules]!r}, opt_level='3', target_dir='c')\n"
