@@ -1,0 +1,175 @@
+"""The two firmware paths (simhost/firmware_path.py, tools/compiled.py): which one loads, the
+refusal of a stale build, LCN_FIRMWARE, and the golden traces in the path this run did not load.
+
+The whole suite runs in one path (compiled when `make compiled` has built it, as `make test`
+does); test_other_path_same_traces runs the golden-trace, closed-loop and replay tests again in
+a child process under the other path, so that one pytest run checks both.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import pytest
+
+from simhost import firmware_path as fp
+from tools import compiled
+from tools.compiled import mark_for_mypyc
+
+ROOT = Path(__file__).resolve().parents[1]
+BUILT = fp.build_problem() is None
+
+
+def _fake_build(tmp: Path, digest: str) -> Path:
+    """A build folder whose manifest records `digest`, with a (dummy) file per module."""
+    build = tmp / "compiled"
+    (build / "firmware").mkdir(parents=True)
+    suffix = sysconfig.get_config_var("EXT_SUFFIX")
+    (build / "firmware" / f"orbit{suffix}").write_bytes(b"")
+    (build / fp.MANIFEST).write_text(json.dumps({"sources_sha256": digest, "modules": ["firmware/orbit.py"],
+                                                 "ext_suffix": suffix, "mypy": "x"}))
+    return build
+
+
+def test_current_build_is_chosen(tmp_path: Path) -> None:
+    build = _fake_build(tmp_path, fp.sources_sha256())
+    assert fp.resolve(None, build) == ("compiled", "")
+    assert fp.resolve("auto", build) == ("compiled", "")
+    assert fp.resolve("interpreted", build) == ("interpreted", "")
+
+
+def test_stale_build_is_refused(tmp_path: Path) -> None:
+    build = _fake_build(tmp_path, "0" * 64)
+    path, note = fp.resolve(None, build)
+    assert path == "interpreted"
+    assert "stale" in note and "make compiled" in note
+    with pytest.raises(SystemExit, match="LCN_FIRMWARE=compiled.*stale.*make compiled"):
+        fp.resolve("compiled", build)
+
+
+def test_a_source_edit_makes_the_build_stale(tmp_path: Path) -> None:
+    for pkg in fp.SOURCE_PACKAGES:
+        shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / fp.RECIPE).parent.mkdir()
+    shutil.copy(ROOT / fp.RECIPE, tmp_path / fp.RECIPE)
+    build = _fake_build(tmp_path, fp.sources_sha256(tmp_path))
+    assert fp.resolve(None, build, tmp_path) == ("compiled", "")
+    orbit = tmp_path / "firmware" / "orbit.py"
+    orbit.write_text(orbit.read_text() + "\n# one more line\n")
+    assert fp.resolve(None, build, tmp_path)[0] == "interpreted"
+
+
+def test_other_python_and_incomplete_builds_are_refused(tmp_path: Path) -> None:
+    build = _fake_build(tmp_path, fp.sources_sha256())
+    manifest = json.loads((build / fp.MANIFEST).read_text())
+    (build / fp.MANIFEST).write_text(json.dumps({**manifest, "modules": ["firmware/orbit.py", "firmware/qtable.py"]}))
+    assert "incomplete" in fp.resolve(None, build)[1]
+    (build / fp.MANIFEST).write_text(json.dumps({**manifest, "ext_suffix": ".cpython-99.so"}))
+    assert "another Python" in fp.resolve(None, build)[1]
+
+
+def test_no_build_is_interpreted_without_a_note_unless_forced(tmp_path: Path) -> None:
+    assert fp.resolve(None, tmp_path / "none") == ("interpreted", "")
+    with pytest.raises(SystemExit, match="not built.*make compiled"):
+        fp.resolve("compiled", tmp_path / "none")
+
+
+@pytest.mark.parametrize("value", ["compiled", "bogus"])
+def test_env_var_errors_are_one_line(value: str) -> None:
+    if value == "compiled" and BUILT:
+        pytest.skip("a current build exists: LCN_FIRMWARE=compiled is no error here")
+    res = subprocess.run([sys.executable, "-c", "import simhost.sim"], cwd=ROOT, capture_output=True, text=True,
+                         env={**os.environ, fp.ENV: value})
+    assert res.returncode != 0
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"lcn: {fp.ENV}="), res.stderr
+
+
+def test_env_var_forces_interpreted_and_children_inherit_the_path() -> None:
+    code = ("import os, simhost.sim; from simhost.firmware_path import describe, loaded; "
+            "print(loaded(), os.environ['LCN_FIRMWARE'])")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         env={**os.environ, fp.ENV: "interpreted"}, check=True)
+    assert res.stdout.split() == ["interpreted", "interpreted"]
+
+
+def _child_path(_: int) -> str:
+    from simhost.firmware_path import loaded
+
+    return loaded()
+
+
+@pytest.mark.slow
+def test_spawned_workers_load_the_same_path() -> None:
+    """`--jobs` workers are spawned (tools/experiment.py): they inherit the choice, not redo it."""
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        assert pool.map(_child_path, [0]) == [fp.loaded()]
+
+
+def test_this_run_loaded_what_was_chosen() -> None:
+    assert fp.loaded() == os.environ[fp.ENV]
+    if os.environ.get("CI"):
+        assert fp.loaded() == "compiled", "in CI the compiled firmware must be built (make compiled) and tested"
+
+
+def test_the_marked_copy_keeps_every_line_in_place() -> None:
+    src = 'import x\n\n\nclass A:\n    NAME = "a"\n    T = (1, 2)\n\n    def f(self):\n        x = 1\n        return x\n'
+    out = mark_for_mypyc(src).splitlines()
+    assert out[:10] == ['import x', '', '@mypyc_attr(allow_interpreted_subclasses=True)', 'class A:',
+                        '    NAME: "ClassVar" = "a"', '    T: "ClassVar" = (1, 2)', '', '    def f(self):',
+                        '        x = 1', '        return x']
+    assert out[10].startswith("from typing import ClassVar") and out[11].startswith("from mypy_extensions import")
+    assert mark_for_mypyc("x = 1\n") == "x = 1\n"
+    with pytest.raises(SystemExit, match="blank line above"):
+        mark_for_mypyc("x = 1\nclass B:\n    pass\n")
+
+
+def test_an_interpreted_subclass_of_a_controller_works() -> None:
+    """Tests and users subclass controllers (tests/test_hil_radio.py's TalkingHrsf); compiled
+    classes allow it, and the subclass may add attributes."""
+    import firmware
+    from firmware.params import Params
+
+    base = firmware.CONTROLLERS["hrsf-hardcoded"]
+
+    class Sub(base):
+        NAME = "sub"
+
+        def __init__(self, hal, params):
+            super().__init__(hal, params)
+            self.extra = 1
+
+    assert Sub.NAME == "sub" and base.NAME == "hrsf-hardcoded" and base.STATE_NAMES[0] == "orbit"
+    assert Params.FIELDS[0] == "tr"
+
+
+def test_no_compiler_is_a_note_and_exit_3(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    """make compiled on a machine without gcc: one line, status 3 (make test goes on interpreted)."""
+    monkeypatch.setattr(compiled, "build_problem", lambda: "is not built: run make compiled")
+    monkeypatch.setattr(compiled, "missing_tools", lambda: "no C compiler (gcc) on PATH")
+    monkeypatch.setattr(compiled, "build", lambda: pytest.fail("must not build"))
+    assert compiled.main([]) == compiled.NO_COMPILER == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no C compiler" in err[0] and "interpreted" in err[0]
+    assert compiled.main(["--check"]) == 1
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not BUILT, reason="no current compiled build (make compiled): one path only")
+def test_other_path_same_traces() -> None:
+    """The golden traces, closed-loop and replay tests under the path this run did not load."""
+    other = "interpreted" if fp.loaded() == "compiled" else "compiled"
+    res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                          "tests/test_golden_traces.py", "tests/test_closed_loop.py", "tests/test_replay.py",
+                          "tests/test_compiled.py::test_this_run_loaded_what_was_chosen"],
+                         cwd=ROOT, capture_output=True, text=True, env={**os.environ, fp.ENV: other})
+    assert res.returncode == 0, f"{other} firmware: {res.stdout[-3000:]}{res.stderr[-1000:]}"
+    assert " passed" in res.stdout and " failed" not in res.stdout
