@@ -50,7 +50,6 @@ allocation in step(). Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
-from firmware.cluster_estimate import ClusterEstimate
 from firmware.geometry import GOOD_FRAC
 from firmware.orbit import Contour
 from firmware.overlap import Overlap
@@ -102,7 +101,13 @@ class HrsfHardcoded:
 
     def __init__(self, hal, params):
         # params.tracker = 0: the cluster's size from messages only (no arena tracker).
-        self.est = None if params.tracker else ClusterEstimate(hal, params)
+        # ClusterEstimate is imported here: a robot with the arena tracker never loads it (2.9 KB of a
+        # MicroPython heap).
+        self.est = None
+        if not params.tracker:
+            from firmware.cluster_estimate import ClusterEstimate
+
+            self.est = ClusterEstimate(hal, params)
         if self.est is None:
             require_tracker(hal, self.NAME)
         self.hal = hal

@@ -21,8 +21,6 @@ and tolerates small ones; ARCHITECTURE.md's prototype ended bunched, overlaps 0.
 Integers only, no allocation in step(). Imports only array, hal and firmware.
 """
 
-from firmware.cluster_estimate import ClusterEstimate
-from firmware.coverage_estimate import CoverageEstimate
 from firmware.learner import Learner
 from firmware.orbit import Contour
 from firmware.overlap import Overlap
@@ -65,9 +63,14 @@ class HrsfRl:
         self.speed_up = params.speed_up_mm_s
         self.contour = Contour(hal, params)
         self.overlap = Overlap(hal, params)
-        # params.tracker = 0: n and the coverage from messages only (no arena tracker).
-        self.est = None if params.tracker else ClusterEstimate(
-            hal, params, payload=CoverageEstimate(hal, params, self.overlap))
+        # params.tracker = 0: n and the coverage from messages only (no arena tracker). The estimators
+        # are imported here: a robot with the tracker never loads them (4.6 KB of a MicroPython heap).
+        self.est = None
+        if not params.tracker:
+            from firmware.cluster_estimate import ClusterEstimate
+            from firmware.coverage_estimate import CoverageEstimate
+
+            self.est = ClusterEstimate(hal, params, payload=CoverageEstimate(hal, params, self.overlap))
         if self.est is None:
             require_tracker(hal, self.NAME)
         self.learner = Learner(hal, params, self.NAME, 4, 3, self.est)

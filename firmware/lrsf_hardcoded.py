@@ -33,7 +33,6 @@ Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
-from firmware.cluster_estimate import ClusterEstimate
 from firmware.geometry import GOOD_FRAC
 from firmware.navigate import QUADRANT_LEDS, Navigator, quadrant_of
 from firmware.overlap import Overlap
@@ -60,7 +59,13 @@ class LrsfHardcoded:
     def __init__(self, hal, params):
         require_pose(hal, self.NAME)
         # params.tracker = 0: the cluster's size from messages only (no arena tracker).
-        self.est = None if params.tracker else ClusterEstimate(hal, params)
+        # ClusterEstimate is imported here: a robot with the arena tracker never loads it (2.9 KB of a
+        # MicroPython heap).
+        self.est = None
+        if not params.tracker:
+            from firmware.cluster_estimate import ClusterEstimate
+
+            self.est = ClusterEstimate(hal, params)
         if self.est is None:
             require_tracker(hal, self.NAME)
         self.hal = hal

@@ -18,8 +18,6 @@ Integers only, no allocation in step(). Imports only array, hal and firmware.
 """
 
 from firmware.backoff import Backoff
-from firmware.cluster_estimate import ClusterEstimate
-from firmware.coverage_estimate import CoverageEstimate
 from firmware.geometry import GOOD_FRAC
 from firmware.learner import Learner
 from firmware.navigate import QUADRANT_LEDS, Navigator, quadrant_of
@@ -71,9 +69,14 @@ class LrsfRl:
         self.overlap = Overlap(hal, params)
         self.backoff = Backoff(hal, params, wiggle=1)
         self.nav = Navigator(hal, params)
-        # params.tracker = 0: n and the coverage from messages only (no arena tracker).
-        self.est = None if params.tracker else ClusterEstimate(
-            hal, params, payload=CoverageEstimate(hal, params, self.overlap))
+        # params.tracker = 0: n and the coverage from messages only (no arena tracker). The estimators
+        # are imported here: a robot with the tracker never loads them (4.6 KB of a MicroPython heap).
+        self.est = None
+        if not params.tracker:
+            from firmware.cluster_estimate import ClusterEstimate
+            from firmware.coverage_estimate import CoverageEstimate
+
+            self.est = ClusterEstimate(hal, params, payload=CoverageEstimate(hal, params, self.overlap))
         if self.est is None:
             require_tracker(hal, self.NAME)
         self.learner = Learner(hal, params, self.NAME, 4, 8, self.est)

@@ -1,9 +1,9 @@
-"""The CAN message catalog: one layout table, and the integer codec that reads and writes it.
+"""The CAN message catalog's ids and codes, and the integer codec that reads and writes its frames.
 
 Ids are 11 bits, CANopen-like: ``can_id = base + node``, base = function code << 7, node 1..127
 (0 for the broadcasts NMT and SYNC). Every signal is byte-aligned, little-endian (Intel), an
 integer with scale 1 and offset 0; every message has a fixed DLC. The logical messages (`M_*`,
-indices into `LAYOUT`) and their signals, in value order (offset and size in bytes):
+indices into hal.catalog.LAYOUT) and their signals, in value order (offset and size in bytes):
 
     M_NMT        NMT 0x000, dlc 2, plant -> all    command u8 @0 (1 start, 2 stop,
                                                    128 pre_operational, 129 reset_node,
@@ -73,13 +73,17 @@ Integer widths: a u32 is assembled as b0 | b1 << 8 | b2 << 16 | b3 << 24. On a 3
 small ints have 31 bits, so a u32 value >= 2**30 (SYNC or HEARTBEAT tick, at 30 Hz after about
 414 days) is a heap-allocated big int there: only such values make encode/decode allocate.
 
-hal/lcn.dbc is generated from `LAYOUT` (``python -m tools.gen_dbc``; ``--check`` in the tests),
+hal/lcn.dbc is generated from hal.catalog.LAYOUT (``python -m tools.gen_dbc``; ``--check`` in the tests),
 with each per-node message at its base id (node 0). Decoders load it with
 ``cantools.database.load_file("hal/lcn.dbc", frame_id_mask=0x780)`` so any node's frame
 decodes through ``db.get_message_by_frame_id(can_id)`` (cantools' ``decode_message(can_id, ...)``
 does not apply the mask: give it ``can_id & 0x780``), and candump output through
 ``python -m cantools decode -m 0x780 hal/lcn.dbc``; ``python -m tools.gen_dbc --nodes N --out FILE``
 writes a DBC with every node's ids spelled out (FLOOR_3 at 0x183...) for tools that cannot mask.
+
+The codec reads bytes tables (`_MSG`, `_SIG`): importing this module on a MicroPython board takes
+about 4 KB of heap (the catalog as tuples of names and comments took 32 KB); hosts read the names
+and comments from hal.catalog.
 
 MicroPython-compatible: imports only hal.compat.
 """
@@ -108,7 +112,7 @@ _NODE_MASK = const(0x7F)
 _FUNCTION_MASK = const(0x780)
 _ID_MAX = const(0x7FF)
 
-# -- logical messages (indices into LAYOUT) ----------------------------------------------------
+# -- logical messages (indices into hal.catalog.LAYOUT) -------------------------------------------------
 
 M_NMT = const(0)
 M_SYNC = const(1)
@@ -160,7 +164,7 @@ CMD_BEGIN = const(1)
 CMD_DATA = const(2)
 CMD_UPLOAD = const(3)
 CMD_ACK = const(4)
-_VARLEN = const(-2)  # LAYOUT's cmd for a message of variable length 1..dlc (MSG_TX, MSG_RX, MSG_DELIVER)
+_VARLEN = const(-2)  # hal.catalog.LAYOUT's cmd for a message of variable length 1..dlc (MSG_TX, MSG_RX, MSG_DELIVER)
 #: MSG_DELIVER: the who byte's message-index bit (the rest is the sender's radio id, 0..126); one
 #: bit, since a step sends at most hal.contract.OUTBOX_SIZE = 2 messages.
 WHO_INDEX = const(0x80)
@@ -173,172 +177,57 @@ TRACK_DELIVER_MIN = const(7)
 #: TRACK_DELIVER: the mask's byte, after TRACK's 5 (the who bytes follow it).
 TRACK_DELIVER_MASK = const(5)
 
-# -- the layout table --------------------------------------------------------------------------
+# -- the codec's tables ------------------------------------------------------------------------
 
-_NMT_CHOICES = ((NMT_START, "start"), (NMT_STOP, "stop"), (NMT_PRE_OPERATIONAL, "pre_operational"),
-                (NMT_RESET_NODE, "reset_node"), (NMT_RESET_COMM, "reset_comm"))
-_STATUS_CHOICES = ((STATUS_BOOT, "boot"), (STATUS_READY, "ready"), (STATUS_RUNNING, "running"),
-                   (STATUS_FAULT, "fault"), (STATUS_STOPPED, "stopped"))
-_KIND_CHOICES = ((KIND_CONFIG, "config"), (KIND_STORE, "store"))
-_SEQ = (0, 1, 0, 0, 255, "seq", "", "tick & 255 of the SYNC this frame belongs to", ())
-_KIND = (1, 1, 0, 1, 2, "kind", "", "what is transferred: 1 config (parameters), 2 store (Q-table)",
-         _KIND_CHOICES)
-
-
-def _u8(off, name, comment, lo=0, hi=255, unit="", choices=()):
-    return (off, 1, 0, lo, hi, name, unit, comment, choices)
-
-
-def _u16(off, name, comment, lo=0, hi=65535, unit=""):
-    return (off, 2, 0, lo, hi, name, unit, comment, ())
-
-
-def _d(k):
-    return _u8(2 + k, "d" + str(k), "payload byte " + str(k) + " of this segment (0 past the end)")
-
-
-def _m(k):
-    return _u8(k, "d" + str(k), "message byte " + str(k) + " (present when the frame's length > " + str(k) + ")")
-
-
-def _who(k):
-    return _u8(1 + k, "who" + str(k), "message " + str(k) + " in rank order: sender radio id (bits 0..6) | its "
-               "index in the sender's step (bit 7); present when the frame's length > " + str(1 + k))
-
-
-#: The catalog, one entry per logical message (index = M_*):
-#:   (base, dlc, cmd, sender, comment, signals)
-#: base: the function code's id (node 0); XFER messages give XFER_RX (XFER_TX shares the layout).
-#: cmd: the multiplexer value at byte 0 (-1: not multiplexed; -2: not multiplexed, length 1..dlc). sender: "PLANT" or "NODE" ("" for
-#: XFER: both ways). Each signal, in value order:
-#:   (offset, size, signed, lo, hi, name, unit, comment, choices)
-#: bytes, little-endian; lo..hi the valid range; choices () or ((value, "name"), ...).
-#: Signals are contiguous and in offset order; bytes after the last one, up to dlc, are zero.
-#: The codec reads fields 0..4 of a signal; the rest is documentation that tools.gen_dbc writes.
-LAYOUT = (
-    (NMT, 2, -1, "PLANT", "Network management: a command for one node (1..127) or all (0).", (
-        _u8(0, "command", "NMT command", choices=_NMT_CHOICES),
-        _u8(1, "node", "target node id, 0 = all nodes", hi=NODE_MAX),
-    )),
-    (SYNC, 4, -1, "PLANT", "Lockstep tick: every node steps once and answers DRIVE(tick).", (
-        (0, 4, 0, 0, 4294967295, "tick", "tick", "plant tick the nodes step to", ()),
-    )),
-    (FLOOR, 8, -1, "PLANT", "Floor light under sensors A (centre), B (left), C (right), and sensor D.", (
-        _SEQ,
-        _u16(1, "floor_a", "sensor A, centre (1023 = field value 1.0)", hi=1023, unit="adc"),
-        _u16(3, "floor_b", "sensor B, left, -45 deg", hi=1023, unit="adc"),
-        _u16(5, "floor_c", "sensor C, right, +45 deg", hi=1023, unit="adc"),
-        _u8(7, "obstacle", "contact bits: 1 left (-45 deg), 2 right (+45 deg)", hi=3, unit="bits"),
-    )),
-    (POSE, 7, -1, "PLANT", "Position sensor F: where the tracker sees the robot.", (
-        _SEQ,
-        _u16(1, "x", "x, origin top-left", unit="mm"),
-        _u16(3, "y", "y, origin top-left, y down", unit="mm"),
-        _u16(5, "heading", "heading, 0..6282", hi=6282, unit="mrad"),
-    )),
-    (TRACK, 5, -1, "PLANT", "Arena tracker: the robot's connected cluster.", (
-        _SEQ,
-        _u16(1, "cluster_size", "robots in my cluster, me included", lo=1, unit="robots"),
-        _u16(3, "coverage", "cluster coverage union / best possible (1024 = 1.0)", hi=1024, unit="1/1024"),
-    )),
-    (NEIGHBORS, 7, -1, "PLANT",
-     "Range sensor E: a tick's count distances, nearest first, two per frame (first = 0, 2, 4...).", (
-         _SEQ,
-         _u8(1, "count", "distances in this tick's set"),
-         _u8(2, "first", "index of dist0 within the set"),
-         _u16(3, "dist0", "distance number first (0 if unused)", unit="mm"),
-         _u16(5, "dist1", "distance number first + 1 (0 if unused)", unit="mm"),
-     )),
-    (DRIVE, 8, -1, "NODE", "The node's answer to SYNC(tick): wheels, LED, controller state.", (
-        (0, 2, 1, -32768, 32767, "v", "mm/s", "forward speed", ()),
-        (2, 2, 1, -32768, 32767, "w", "mrad/s", "turn rate, positive = clockwise on screen", ()),
-        _u8(4, "led", "LED palette index", hi=7),
-        _u8(5, "state", "controller state"),
-        _u16(6, "tick16", "tick & 0xFFFF of the SYNC answered"),
-    )),
-    (HEARTBEAT, 6, -1, "NODE", "Node status, sent on boot, on change and periodically.", (
-        _u8(0, "status", "node state", hi=4, choices=_STATUS_CHOICES),
-        _u8(1, "code", "last refusal or error code"),
-        (2, 4, 0, 0, 4294967295, "tick", "tick", "last stepped tick", ()),
-    )),
-    (XFER_RX, 8, CMD_BEGIN, "", "Transfer start: kind, total length and CRC-32 of the payload.", (
-        _KIND,
-        _u16(2, "length", "payload bytes", unit="bytes"),
-        _u16(4, "crc_lo", "CRC-32 (zlib) of the payload, low 16 bits"),
-        _u16(6, "crc_hi", "CRC-32 (zlib) of the payload, high 16 bits"),
-    )),
-    (XFER_RX, 8, CMD_DATA, "", "Transfer segment: 6 payload bytes; the last segment pads with 0.", (
-        _u8(1, "seq", "segment index & 255"),
-        _d(0), _d(1), _d(2), _d(3), _d(4), _d(5),
-    )),
-    (XFER_RX, 8, CMD_UPLOAD, "", "Upload request: send me your store (bytes 2..7 zero).", (
-        _KIND,
-    )),
-    (XFER_RX, 8, CMD_ACK, "", "Transfer answer: status and bytes received (bytes 5..7 zero).", (
-        _KIND,
-        _u8(2, "status", "0 ok, else a refusal code"),
-        _u16(3, "length", "payload bytes received", unit="bytes"),
-    )),
-    (MSG_TX, 8, _VARLEN, "NODE", "A radio message sent by the node's step (1..8 bytes, the payload as is).", (
-        _m(0), _m(1), _m(2), _m(3), _m(4), _m(5), _m(6), _m(7),
-    )),
-    (MSG_FROM, 3, -1, "PLANT", "Sender and distance of the MSG_RX that follows (same node).", (
-        _u8(0, "sender", "the sender's radio id (its node id - 1)", hi=NODE_MAX - 1),
-        _u16(1, "dist", "centre distance to the sender at the send tick", unit="mm"),
-    )),
-    (MSG_RX, 8, _VARLEN, "PLANT", "A radio message delivered to the node (1..8 bytes, as sent).", (
-        _m(0), _m(1), _m(2), _m(3), _m(4), _m(5), _m(6), _m(7),
-    )),
-    (MSG_DELIVER, 8, _VARLEN, "PLANT",
-     "Which MSG_TX frames of the last tick (heard off the bus) reach this node: 2..8 bytes.", (
-         _u8(0, "mask", "bit r: a message from the sender at rank r of my NEIGHBORS set of the send tick",
-             unit="bits"),
-         _who(0), _who(1), _who(2), _who(3), _who(4), _who(5), _who(6),
-     )),
-    (TRACK_DELIVER, 8, _VARLEN, "PLANT",
-     "TRACK and a MSG_DELIVER of 1..2 messages in one frame, in TRACK's place: 7..8 bytes.", (
-         _SEQ,
-         _u16(1, "cluster_size", "robots in my cluster, me included (TRACK's)", lo=1, unit="robots"),
-         _u16(3, "coverage", "cluster coverage union / best possible, 1024 = 1.0 (TRACK's)", hi=1024,
-              unit="1/1024"),
-         _u8(5, "mask", "bit r: a message from the sender at rank r of my NEIGHBORS set of the send tick",
-             unit="bits"),
-         _u8(6, "who0", "message 0 in rank order: sender radio id (bits 0..6) | its index in the sender's "
-             "step (bit 7)"),
-         _u8(7, "who1", "message 1 in rank order, as who0; present when the frame's length is 8"),
-     )),
+# The catalog's codec columns, as bytes literals: one object each on a MicroPython heap, where the
+# catalog as tuples of names and comments took about 25 KB at import. The catalog itself (names,
+# units, comments, choices: what tools.gen_dbc writes to hal/lcn.dbc) is hal.catalog.LAYOUT, and
+# hal.catalog.codec_columns() derives these from it (tests/test_wire.py checks they agree;
+# hal.catalog.render_codec() writes these lines).
+# _MSG, 5 bytes a message (index M_*): function code (base >> 7), dlc, cmd + 2 (0: variable length
+# 1..dlc, 1: not multiplexed, 3..6: XFER cmd 1..4), its first signal's index in _SIG, signal count.
+# _SIG, 7 bytes a signal, in value order: offset, size (bytes, little-endian), range kind (0: lo..hi,
+# the u16s that follow; 1: 0..2**32-1; 2: -32768..32767, the one signed kind), lo u16, hi u16.
+_MSG = (
+    b"\x00\x02\x01\x00\x02\x01\x04\x01\x02\x01\x03\x08\x01\x03\x05"
+    b"\x04\x07\x01\x08\x04\x05\x05\x01\x0c\x03\x06\x07\x01\x0f\x05"
+    b"\x07\x08\x01\x14\x05\x0e\x06\x01\x19\x03\x0c\x08\x03\x1c\x04"
+    b"\x0c\x08\x04\x20\x07\x0c\x08\x05\x27\x01\x0c\x08\x06\x28\x03"
+    b"\x08\x08\x00\x2b\x08\x09\x03\x01\x33\x02\x0a\x08\x00\x35\x08"
+    b"\x02\x08\x00\x3d\x08\x0d\x08\x00\x45\x06"
 )
-
-#: Names of the logical messages (index = M_*).
-MESSAGE_NAMES = ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "HEARTBEAT",
-                 "XFER_BEGIN", "XFER_DATA", "XFER_UPLOAD", "XFER_ACK", "MSG_TX", "MSG_FROM", "MSG_RX",
-                 "MSG_DELIVER", "TRACK_DELIVER")
-#: Each logical message's signal names, in value order.
-SIGNAL_NAMES = tuple(tuple(s[5] for s in m[5]) for m in LAYOUT)
+_SIG = (
+    b"\x00\x01\x00\x00\x00\xff\x00\x01\x01\x00\x00\x00\x7f\x00\x00\x04\x01\x00\x00\x00\x00"
+    b"\x00\x01\x00\x00\x00\xff\x00\x01\x02\x00\x00\x00\xff\x03\x03\x02\x00\x00\x00\xff\x03"
+    b"\x05\x02\x00\x00\x00\xff\x03\x07\x01\x00\x00\x00\x03\x00\x00\x01\x00\x00\x00\xff\x00"
+    b"\x01\x02\x00\x00\x00\xff\xff\x03\x02\x00\x00\x00\xff\xff\x05\x02\x00\x00\x00\x8a\x18"
+    b"\x00\x01\x00\x00\x00\xff\x00\x01\x02\x00\x01\x00\xff\xff\x03\x02\x00\x00\x00\x00\x04"
+    b"\x00\x01\x00\x00\x00\xff\x00\x01\x01\x00\x00\x00\xff\x00\x02\x01\x00\x00\x00\xff\x00"
+    b"\x03\x02\x00\x00\x00\xff\xff\x05\x02\x00\x00\x00\xff\xff\x00\x02\x02\x00\x00\x00\x00"
+    b"\x02\x02\x02\x00\x00\x00\x00\x04\x01\x00\x00\x00\x07\x00\x05\x01\x00\x00\x00\xff\x00"
+    b"\x06\x02\x00\x00\x00\xff\xff\x00\x01\x00\x00\x00\x04\x00\x01\x01\x00\x00\x00\xff\x00"
+    b"\x02\x04\x01\x00\x00\x00\x00\x01\x01\x00\x01\x00\x02\x00\x02\x02\x00\x00\x00\xff\xff"
+    b"\x04\x02\x00\x00\x00\xff\xff\x06\x02\x00\x00\x00\xff\xff\x01\x01\x00\x00\x00\xff\x00"
+    b"\x02\x01\x00\x00\x00\xff\x00\x03\x01\x00\x00\x00\xff\x00\x04\x01\x00\x00\x00\xff\x00"
+    b"\x05\x01\x00\x00\x00\xff\x00\x06\x01\x00\x00\x00\xff\x00\x07\x01\x00\x00\x00\xff\x00"
+    b"\x01\x01\x00\x01\x00\x02\x00\x01\x01\x00\x01\x00\x02\x00\x02\x01\x00\x00\x00\xff\x00"
+    b"\x03\x02\x00\x00\x00\xff\xff\x00\x01\x00\x00\x00\xff\x00\x01\x01\x00\x00\x00\xff\x00"
+    b"\x02\x01\x00\x00\x00\xff\x00\x03\x01\x00\x00\x00\xff\x00\x04\x01\x00\x00\x00\xff\x00"
+    b"\x05\x01\x00\x00\x00\xff\x00\x06\x01\x00\x00\x00\xff\x00\x07\x01\x00\x00\x00\xff\x00"
+    b"\x00\x01\x00\x00\x00\x7e\x00\x01\x02\x00\x00\x00\xff\xff\x00\x01\x00\x00\x00\xff\x00"
+    b"\x01\x01\x00\x00\x00\xff\x00\x02\x01\x00\x00\x00\xff\x00\x03\x01\x00\x00\x00\xff\x00"
+    b"\x04\x01\x00\x00\x00\xff\x00\x05\x01\x00\x00\x00\xff\x00\x06\x01\x00\x00\x00\xff\x00"
+    b"\x07\x01\x00\x00\x00\xff\x00\x00\x01\x00\x00\x00\xff\x00\x01\x01\x00\x00\x00\xff\x00"
+    b"\x02\x01\x00\x00\x00\xff\x00\x03\x01\x00\x00\x00\xff\x00\x04\x01\x00\x00\x00\xff\x00"
+    b"\x05\x01\x00\x00\x00\xff\x00\x06\x01\x00\x00\x00\xff\x00\x07\x01\x00\x00\x00\xff\x00"
+    b"\x00\x01\x00\x00\x00\xff\x00\x01\x02\x00\x01\x00\xff\xff\x03\x02\x00\x00\x00\x00\x04"
+    b"\x05\x01\x00\x00\x00\xff\x00\x06\x01\x00\x00\x00\xff\x00\x07\x01\x00\x00\x00\xff\x00"
+)
+_BY_FUNCTION = (0, 1, 15, 2, 3, 4, 5, 6, 12, 13, 14, 17, 17, 16, 7, -4)
+_BY_CMD = (-4, 8, 9, 10, 11)
 
 _XFER = const(17)  # _BY_FUNCTION marker (MESSAGE_COUNT): multiplexed on byte 0, see _BY_CMD
-
-
-def _function_table():
-    t = [ERR_UNKNOWN] * 16
-    for k in range(MESSAGE_COUNT):
-        if LAYOUT[k][2] < 0:
-            t[LAYOUT[k][0] >> 7] = k
-    t[XFER_TX >> 7] = _XFER
-    t[XFER_RX >> 7] = _XFER
-    return tuple(t)
-
-
-def _cmd_table():
-    t = [ERR_UNKNOWN] * (CMD_ACK + 1)
-    for k in range(MESSAGE_COUNT):
-        if LAYOUT[k][2] >= 0:
-            t[LAYOUT[k][2]] = k
-    return tuple(t)
-
-
-_BY_FUNCTION = _function_table()  # function code >> 7 -> M_*, _XFER or ERR_UNKNOWN
-_BY_CMD = _cmd_table()  # XFER cmd -> M_* or ERR_UNKNOWN
+_U32_MAX = 4294967295  # a big int on a 32-bit port (31-bit small ints): made once, here
 
 
 def _known(msg):
@@ -361,14 +250,22 @@ def base_of(msg):
     """Base id of logical message `msg` (XFER ones: XFER_RX; a node sends them at XFER_TX)."""
     if not _known(msg):
         return ERR_UNKNOWN
-    return LAYOUT[msg][0]
+    return _MSG[5 * msg] << 7
 
 
 def dlc_of(msg):
     """Data length of logical message `msg`, or ERR_UNKNOWN."""
     if not _known(msg):
         return ERR_UNKNOWN
-    return LAYOUT[msg][1]
+    return _MSG[5 * msg + 1]
+
+
+def cmd_of(msg):
+    """The XFER multiplexer value (byte 0) of logical message `msg`: CMD_* (>= 0); -1 for a message
+    that is not multiplexed, -2 for one of variable length (MSG_TX...); ERR_UNKNOWN for a bad `msg`."""
+    if not _known(msg):
+        return ERR_UNKNOWN
+    return _MSG[5 * msg + 2] - 2
 
 
 def min_length(msg):
@@ -376,9 +273,8 @@ def min_length(msg):
     TRACK_DELIVER_MIN for TRACK_DELIVER (TRACK's 5 bytes, the mask, one who byte); ERR_UNKNOWN."""
     if not _known(msg):
         return ERR_UNKNOWN
-    m = LAYOUT[msg]
-    if m[2] != _VARLEN:
-        return m[1]
+    if _MSG[5 * msg + 2]:
+        return _MSG[5 * msg + 1]
     return TRACK_DELIVER_MIN if msg == M_TRACK_DELIVER else 1
 
 
@@ -387,10 +283,9 @@ def length_fits(msg, n):
     the variable-length MSG_TX, MSG_RX, MSG_DELIVER and TRACK_DELIVER; 0 otherwise (and for a bad `msg`)."""
     if not _known(msg):
         return 0
-    m = LAYOUT[msg]
-    if m[2] == _VARLEN:
-        return 1 if min_length(msg) <= n <= m[1] else 0
-    return 1 if n == m[1] else 0
+    if _MSG[5 * msg + 2] == 0:
+        return 1 if min_length(msg) <= n <= _MSG[5 * msg + 1] else 0
+    return 1 if n == _MSG[5 * msg + 1] else 0
 
 
 def neighbor_frames(count):
@@ -400,6 +295,16 @@ def neighbor_frames(count):
 
 
 # -- codec ---------------------------------------------------------------------------------------
+
+def _fits(j, v):
+    """1 when int v lies in the range of the signal at _SIG[j:j + 7]."""
+    kind = _SIG[j + 2]
+    if kind == 0:
+        return (_SIG[j + 3] | _SIG[j + 4] << 8) <= v <= (_SIG[j + 5] | _SIG[j + 6] << 8)
+    if kind == 1:
+        return 0 <= v <= _U32_MAX
+    return -32768 <= v <= 32767
+
 
 def encode(msg, values, buf):
     """Write logical message `msg` with `values` (ints, in signal order) into buf[0:dlc].
@@ -412,26 +317,26 @@ def encode(msg, values, buf):
     """
     if not _known(msg):
         return ERR_UNKNOWN
-    m = LAYOUT[msg]
-    sigs = m[5]
-    count = len(sigs)
+    p = 5 * msg
+    first = 7 * _MSG[p + 3]
+    count = _MSG[p + 4]
     for i in range(count):
-        s = sigs[i]
         v = values[i]
-        if type(v) is not int or v < s[3] or v > s[4]:
+        if type(v) is not int or not _fits(first + 7 * i, v):
             return ERR_RANGE
-    if m[2] >= 0:
-        buf[0] = m[2]
+    cmd = _MSG[p + 2] - 2
+    if cmd >= 0:
+        buf[0] = cmd
     end = 0
     for i in range(count):
-        s = sigs[i]
+        j = first + 7 * i
         v = values[i]
-        off = s[0]
-        end = off + s[1]
+        off = _SIG[j]
+        end = off + _SIG[j + 1]
         for k in range(off, end):
             buf[k] = v & 0xFF
             v >>= 8
-    dlc = m[1]
+    dlc = _MSG[p + 1]
     for k in range(end, dlc):
         buf[k] = 0
     return dlc
@@ -450,29 +355,30 @@ def decode(msg, data, n, values):
     """
     if not _known(msg):
         return ERR_UNKNOWN
-    m = LAYOUT[msg]
-    dlc = m[1]
-    if m[2] == _VARLEN and (TRACK_DELIVER_MIN if msg == M_TRACK_DELIVER else 1) <= n <= dlc:
+    p = 5 * msg
+    dlc = _MSG[p + 1]
+    cmd = _MSG[p + 2] - 2
+    if cmd == _VARLEN and (TRACK_DELIVER_MIN if msg == M_TRACK_DELIVER else 1) <= n <= dlc:
         dlc = n  # the message's own length: the signals that fit in n bytes
     elif n != dlc:
         return ERR_LENGTH
-    if m[2] >= 0 and data[0] != m[2]:
+    if cmd >= 0 and data[0] != cmd:
         return ERR_MUX
-    sigs = m[5]
-    count = len(sigs)
+    first = 7 * _MSG[p + 3]
+    count = _MSG[p + 4]
     end = 0
     for i in range(count):
-        s = sigs[i]
-        off = s[0]
-        size = s[1]
+        j = first + 7 * i
+        off = _SIG[j]
+        size = _SIG[j + 1]
         if off + size > dlc:
             return i  # a variable-length message ends here
         v = 0
         for k in range(size):
             v |= data[off + k] << (k << 3)
-        if s[2] and v >= 1 << ((size << 3) - 1):
-            v -= 1 << (size << 3)
-        if v < s[3] or v > s[4]:
+        if _SIG[j + 2] == 2 and v >= 32768:
+            v -= 65536
+        if not _fits(j, v):
             return ERR_RANGE
         values[i] = v
         end = off + size

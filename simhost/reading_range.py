@@ -9,7 +9,7 @@ Must not import tools.
 
 from __future__ import annotations
 
-from hal import wire
+from hal import catalog, wire
 from hal.errors import InitError, LcnError
 
 
@@ -35,8 +35,8 @@ _UNFIT_CAUSE = {
 def unfit_reading(msg: int, values: list, node: int, tick: int) -> LcnError:
     """The one-line error for `values` that wire.encode refused for message `msg` to `node`:
     the robot, the message, the first field that does not fit, its value and its range."""
-    name = wire.MESSAGE_NAMES[msg] if 0 <= msg < len(wire.MESSAGE_NAMES) else str(msg)
-    signals = wire.LAYOUT[msg][5] if 0 <= msg < len(wire.LAYOUT) else ()
+    name = catalog.MESSAGE_NAMES[msg] if 0 <= msg < len(catalog.MESSAGE_NAMES) else str(msg)
+    signals = catalog.LAYOUT[msg][5] if 0 <= msg < len(catalog.LAYOUT) else ()
     to = "every node" if node == 0 else f"robot {node - 1} (node {node})"
     for i, sig in enumerate(signals):
         v = values[i]

@@ -119,7 +119,7 @@ def test_size_report_is_printed_and_written(mp_bundle):
         row = next(ln for ln in report.splitlines() if ln.strip().startswith(b.name))
         assert f"/ {b.ram:,} B" in row and f"/ {b.flash:,} B" in row and re.search(r"(yes|no: .+)$", row)
     assert "Kilobot ATmega328P" in report and "no MicroPython port" in report
-    assert "heap measured under MicroPython" in report
+    assert "live heap under MicroPython" in report and "per module" in report
     for listed in ("main.py", "qtable.qt", "hal/", "firmware/", "manifest.json", "size-report.txt"):
         assert re.search(rf"^  {re.escape(listed)}\s", printed, re.M), listed
 

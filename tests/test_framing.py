@@ -10,7 +10,7 @@ import crc as crc_pkg
 import pytest
 from cobs import cobs as cobs_pkg
 
-from hal import framing, wire
+from hal import catalog, framing, wire
 from hal.crc import crc16_ccitt
 
 CRC16 = crc_pkg.Calculator(crc_pkg.Crc16.IBM_3740)  # CRC-16/CCITT-FALSE
@@ -87,13 +87,13 @@ def catalog_frames(rng: random.Random, count: int) -> list[tuple[int, bytes]]:
     buf = bytearray(8)
     for _ in range(count):
         msg = rng.randrange(wire.MESSAGE_COUNT)
-        sigs = wire.LAYOUT[msg][5]
+        sigs = catalog.LAYOUT[msg][5]
         values = [rng.randint(s[3], s[4]) for s in sigs]
         n = wire.encode(msg, values, buf)
         assert n >= 0
         node = 0 if msg in (wire.M_NMT, wire.M_SYNC) else rng.randint(1, wire.NODE_MAX)
         base = wire.base_of(msg)
-        if wire.LAYOUT[msg][2] >= 0 and rng.random() < 0.5:
+        if catalog.LAYOUT[msg][2] >= 0 and rng.random() < 0.5:
             base = wire.XFER_TX
         out.append((wire.can_id(base, node), bytes(buf[:n])))
     return out

@@ -16,7 +16,7 @@ import cantools
 import pytest
 from cantools.database.errors import EncodeError
 
-from hal import wire
+from hal import catalog, wire
 from hal.wire import (
     ERR_LENGTH, ERR_MUX, ERR_RANGE, ERR_UNKNOWN, M_DRIVE, M_FLOOR, M_HEARTBEAT, M_NEIGHBORS, M_NMT, M_POSE,
     M_SYNC, M_TRACK, M_XFER_ACK, M_XFER_BEGIN, M_XFER_DATA, M_XFER_UPLOAD,
@@ -34,7 +34,7 @@ def db():
 
 
 def signals(msg):
-    return wire.LAYOUT[msg][5]
+    return catalog.LAYOUT[msg][5]
 
 
 def value_sets(msg, n=RANDOM_SETS, seed=None):
@@ -49,10 +49,10 @@ def value_sets(msg, n=RANDOM_SETS, seed=None):
 
 def frame_ids(msg, node=1):
     """The (DBC name, can id) pairs a logical message travels under for `node`."""
-    if wire.LAYOUT[msg][2] >= 0:
+    if catalog.LAYOUT[msg][2] >= 0:
         return [("XFER_TX", wire.can_id(wire.XFER_TX, node)), ("XFER_RX", wire.can_id(wire.XFER_RX, node))]
     node = 0 if msg in (M_NMT, M_SYNC) else node
-    return [(wire.MESSAGE_NAMES[msg], wire.can_id(wire.base_of(msg), node))]
+    return [(catalog.MESSAGE_NAMES[msg], wire.can_id(wire.base_of(msg), node))]
 
 
 # -- the DBC file ------------------------------------------------------------------------------
@@ -113,24 +113,34 @@ def test_dbc_has_the_catalog_names_senders_and_choices(db):
 # -- the layout table --------------------------------------------------------------------------
 
 def test_layout_table_is_consistent():
-    assert len(wire.LAYOUT) == len(wire.MESSAGE_NAMES) == len(wire.SIGNAL_NAMES) == wire.MESSAGE_COUNT
-    assert wire.MESSAGE_NAMES == ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "HEARTBEAT",
+    assert len(catalog.LAYOUT) == len(catalog.MESSAGE_NAMES) == len(catalog.SIGNAL_NAMES) == wire.MESSAGE_COUNT
+    assert catalog.MESSAGE_NAMES == ("NMT", "SYNC", "FLOOR", "POSE", "TRACK", "NEIGHBORS", "DRIVE", "HEARTBEAT",
                                   "XFER_BEGIN", "XFER_DATA", "XFER_UPLOAD", "XFER_ACK", "MSG_TX", "MSG_FROM", "MSG_RX",
                                   "MSG_DELIVER", "TRACK_DELIVER")
-    for msg, (base, dlc, cmd, _sender, comment, sigs) in enumerate(wire.LAYOUT):
+    for msg, (base, dlc, cmd, _sender, comment, sigs) in enumerate(catalog.LAYOUT):
         assert 0 <= base <= 0x7FF and base & 0x7F == 0 and 1 <= dlc <= 8 and comment
         pos = 1 if cmd >= 0 else 0  # cmd occupies byte 0
         for off, size, signed, lo, hi, name, _unit, _comment, _choices in sigs:
-            assert off == pos, (wire.MESSAGE_NAMES[msg], name)
+            assert off == pos, (catalog.MESSAGE_NAMES[msg], name)
             assert size in (1, 2, 4)
             bits = 8 * size
             lo_ok, hi_ok = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
             assert lo_ok <= lo <= hi <= hi_ok, name
             pos = off + size
         assert pos <= dlc
-        assert wire.SIGNAL_NAMES[msg] == tuple(s[5] for s in sigs)
-    assert wire.SIGNAL_NAMES[M_XFER_DATA] == ("seq", "d0", "d1", "d2", "d3", "d4", "d5")
-    assert wire.SIGNAL_NAMES[M_DRIVE] == ("v", "w", "led", "state", "tick16")
+        assert catalog.SIGNAL_NAMES[msg] == tuple(s[5] for s in sigs)
+    assert catalog.SIGNAL_NAMES[M_XFER_DATA] == ("seq", "d0", "d1", "d2", "d3", "d4", "d5")
+    assert catalog.SIGNAL_NAMES[M_DRIVE] == ("v", "w", "led", "state", "tick16")
+
+
+def test_codec_tables_are_the_catalogs_columns():
+    # wire's codec reads bytes tables (small on a MicroPython heap); they must say what the catalog says.
+    msg, sig, by_function, by_cmd = catalog.codec_columns()
+    assert (wire._MSG, wire._SIG, wire._BY_FUNCTION, wire._BY_CMD) == (msg, sig, by_function, by_cmd), (
+        "hal/wire.py's codec tables differ from hal.catalog.LAYOUT: paste hal.catalog.render_codec()'s lines over them")
+    for m, (base, dlc, cmd, *_rest) in enumerate(catalog.LAYOUT):
+        assert (wire.base_of(m), wire.dlc_of(m), wire.cmd_of(m)) == (base, dlc, cmd)
+    assert wire.cmd_of(wire.MESSAGE_COUNT) == ERR_UNKNOWN
 
 
 def test_ids_and_helpers():
@@ -149,7 +159,7 @@ def test_ids_and_helpers():
 
 # -- encode/decode against cantools ------------------------------------------------------------
 
-@pytest.mark.parametrize("msg", MESSAGES, ids=wire.MESSAGE_NAMES)
+@pytest.mark.parametrize("msg", MESSAGES, ids=catalog.MESSAGE_NAMES)
 def test_round_trip_equals_cantools(msg, db):
     dlc = wire.dlc_of(msg)
     buf = bytearray(8)
@@ -182,7 +192,7 @@ def test_known_bytes():
     assert out[:3] == [2, 9, 0xFFFFFFFF]
 
 
-@pytest.mark.parametrize("msg", MESSAGES, ids=wire.MESSAGE_NAMES)
+@pytest.mark.parametrize("msg", MESSAGES, ids=catalog.MESSAGE_NAMES)
 def test_out_of_range_values_are_refused_by_both(msg, db):
     buf = bytearray(b"\x5a" * 8)
     sigs = signals(msg)
@@ -191,7 +201,7 @@ def test_out_of_range_values_are_refused_by_both(msg, db):
         for bad in (s[3] - 1, s[4] + 1):
             values = [x[3] for x in sigs]
             values[i] = bad
-            assert wire.encode(msg, values, buf) == ERR_RANGE, (wire.MESSAGE_NAMES[msg], s[5], bad)
+            assert wire.encode(msg, values, buf) == ERR_RANGE, (catalog.MESSAGE_NAMES[msg], s[5], bad)
             assert buf == b"\x5a" * 8, "a refused encode must leave buf untouched"
             with pytest.raises(EncodeError):
                 db.encode_message(name, to_dbc_dict(msg, values))
@@ -219,7 +229,7 @@ def encoded(msg, values):
     return buf, n
 
 
-@pytest.mark.parametrize("msg", MESSAGES, ids=wire.MESSAGE_NAMES)
+@pytest.mark.parametrize("msg", MESSAGES, ids=catalog.MESSAGE_NAMES)
 def test_decode_refuses_a_wrong_length(msg):
     buf, n = encoded(msg, [s[3] for s in signals(msg)])
     out = [0] * 8
@@ -299,7 +309,7 @@ def test_decode_refuses_the_wrong_multiplexer():
 
 # -- classify ----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("msg", MESSAGES, ids=wire.MESSAGE_NAMES)
+@pytest.mark.parametrize("msg", MESSAGES, ids=catalog.MESSAGE_NAMES)
 def test_classify_names_every_valid_frame(msg):
     for values in value_sets(msg, n=20):
         buf, n = encoded(msg, values)

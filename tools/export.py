@@ -92,7 +92,7 @@ class Sizes:
     flash_how: str
     ram_how: str
     needs_micropython: bool
-    detail: dict[str, int] = field(default_factory=dict)
+    detail: dict[str, Any] = field(default_factory=dict)
     holds: str = ""  # what the bundle's numbers cover, said in the report
     lacks: str = ""  # what a robot needs on top that they do not cover
 
@@ -191,9 +191,14 @@ def prepare_out(out: Path) -> Path:
 # -- MicroPython -----------------------------------------------------------------------------
 
 
+def bundle_seeds(name: str, main_py: Path) -> list[str]:
+    """What the board imports by name: the controller's module and main.py's hal/firmware imports."""
+    return [CONTROLLERS[name].__module__, *mprun.firmware_imports(main_py)]
+
+
 def bundle_modules(name: str, main_py: Path) -> list[str]:
     """The hal/firmware modules the controller and the board port (main_py) need, sorted."""
-    seeds = [CONTROLLERS[name].__module__, *mprun.firmware_imports(main_py)]
+    seeds = bundle_seeds(name, main_py)
     for mod in seeds:
         if mprun.module_path(mod) is None:
             raise ExportError(f"main.py imports {mod}, which this checkout lacks")
@@ -220,11 +225,13 @@ def export_micropython(name: str, table: QTableFile | None, out: Path) -> tuple[
     main_py.write_text(render_main(name))
     modules = bundle_modules(name, main_py)
     per_pkg: dict[str, list[int]] = {}
+    per_module: dict[str, int] = {}
     for mod in modules:
         src = mprun.module_path(mod)
         assert src is not None
         rel = src.relative_to(mprun.ROOT).with_suffix(".mpy")
-        per_pkg.setdefault(rel.parts[0], []).append(mprun.compile_module(src, out / rel))
+        per_module[mod] = mprun.compile_module(src, out / rel)
+        per_pkg.setdefault(rel.parts[0], []).append(per_module[mod])
     written = [("main.py", f"{main_py.stat().st_size:,} B, the board port: edit its # BOARD: lines")]
     if table is not None:
         (out / QTABLE_NAME).write_bytes(table.blob())
@@ -239,24 +246,59 @@ def export_micropython(name: str, table: QTableFile | None, out: Path) -> tuple[
         flash=flash, ram=ram[0], needs_micropython=True,
         flash_how=f"the bundle's files on the board (.mpy {mpy_bytes:,} B, main.py"
                   f"{', ' + QTABLE_NAME if table is not None else ''}); the MicroPython firmware itself comes on top",
-        ram_how=ram[1], detail={"mpy_bytes": mpy_bytes, **ram[2]},
+        ram_how=ram[1], detail={"mpy_bytes": mpy_bytes, "module_mpy_bytes": per_module, **ram[2]},
         holds=f"the whole controller: {name} and every hal/ and firmware/ module it imports (.mpy), main.py"
               f"{', the Q-table' if table is not None else ''}",
         lacks="the MicroPython firmware of the board")
 
 
-def measure_heap(name: str, modules: list[str], out: Path, has_table: bool) -> tuple[int, str, dict[str, int]]:
-    """(bytes, how, detail): the bundle's heap under MicroPython, or an estimate without it."""
+def import_order(modules: list[str], seeds: list[str]) -> list[str]:
+    """The modules that importing `seeds` (main.py's imports) runs, in the order MicroPython runs them
+    (a module that only a function imports, when called, is not among them): a package first (importing hal.x runs
+    hal/__init__ before it, and with it what __init__ imports), then each module after its imports;
+    so each module's heap is its own, and a package's includes the modules its __init__ imports."""
+    order: list[str] = []
+    seen: set[str] = set()
+
+    def visit(mod: str) -> None:
+        if mod in seen or mod not in modules:
+            return
+        seen.add(mod)
+        pkg = mod.rpartition(".")[0]
+        visit(pkg)
+        path = mprun.module_path(mod)
+        assert path is not None
+        if path.name == "__init__.py":
+            order.append(mod)  # MicroPython runs it before any of its modules, its imports inside it
+        for dep in mprun.firmware_imports(path, at_import=True):
+            visit(dep)
+        if path.name != "__init__.py":
+            order.append(mod)
+
+    for mod in seeds:
+        visit(mod)
+    return order
+
+
+def heap_script(name: str, modules: list[str], seeds: list[str], blob: str | None) -> str:
+    """tools/mp/bundle_heap.py and its calls, one part each (see its header): the heap of the bundle's
+    modules as main.py imports them (`seeds`), then of one controller."""
     cls = CONTROLLERS[name]
+    calls = [f"load({m!r})" for m in import_order(modules, seeds)]
+    calls += [f"prepare({cls.__module__!r}, {cls.__name__!r}, {blob!r})", "build()", "report()"]
+    return BUNDLE_HEAP.read_text() + "".join(f"\n#--- top level\n{c}\n" for c in calls)
+
+
+def measure_heap(name: str, modules: list[str], out: Path, has_table: bool) -> tuple[int, str, dict[str, Any]]:
+    """(bytes, how, detail): the bundle's live heap under MicroPython, or an estimate without it."""
     try:
         mprun.node()
     except mprun.MicroPythonMissing as exc:
         state = estimate_state_bytes(name, out / QTABLE_NAME if has_table else None)
         return state, (f"estimated: the controller's state, {state:,} B (controller.nbytes()); "
                        f"not measured ({exc}); the modules' heap is not counted"), {"controller_bytes": state}
-    mods = ", ".join(repr(m) for m in modules)
-    blob = repr("/" + QTABLE_NAME) if has_table else "None"
-    code = BUNDLE_HEAP.read_text() + f"\nmeasure([{mods}], {cls.__module__!r}, {cls.__name__!r}, {blob})\n"
+    seeds = bundle_seeds(name, out / "main.py")
+    code = heap_script(name, modules, seeds, "/" + QTABLE_NAME if has_table else None)
     files = {"/" + QTABLE_NAME: out / QTABLE_NAME} if has_table else {}
     res = mprun.run_script(code, files=files, modules=out, timeout=120)
     line = res.lines("HEAP")
@@ -266,10 +308,18 @@ def measure_heap(name: str, modules: list[str], out: Path, has_table: bool) -> t
     vals = {k: int(v) for k, v in (kv.split("=") for kv in line[0].split()[1:])}
     if has_table and vals["load"] != 0:
         raise ExportError(f"the bundle's {QTABLE_NAME} was refused under MicroPython (load_error {vals['load']})")
+    per_module = {}
+    for ln in res.lines("MODHEAP"):
+        kv = dict(f.split("=") for f in ln.split()[1:])
+        per_module[kv["module"]] = {"live": int(kv["live"]), "alloc": int(kv["alloc"])}
     total = vals["imports"] + vals["controller"]
-    how = (f"heap measured under MicroPython {npm_micropython_version() or ''} (gc.mem_alloc() growth): "
-           f"importing the bundle's modules {vals['imports']:,} B + one controller {vals['controller']:,} B")
-    return total, how, {"imports_heap_bytes": vals["imports"], "controller_heap_bytes": vals["controller"]}
+    how = (f"live heap under MicroPython {npm_micropython_version() or ''} (gc.mem_alloc() after a collection): "
+           f"the modules main.py imports {vals['imports']:,} B + one controller {vals['controller']:,} B; "
+           f"allocated meanwhile, garbage included: {vals['imports_alloc']:,} B + {vals['controller_alloc']:,} B "
+           f"(the transient peak is below their sum)")
+    return total, how, {"imports_heap_bytes": vals["imports"], "controller_heap_bytes": vals["controller"],
+                        "imports_alloc_bytes": vals["imports_alloc"],
+                        "controller_alloc_bytes": vals["controller_alloc"], "module_heap": per_module}
 
 
 def estimate_state_bytes(name: str, blob_path: Path | None) -> int:
@@ -472,7 +522,21 @@ def size_report(name: str, target: str, sizes: Sizes) -> str:
         lines.append(f"  not in it: {sizes.lacks}")
     lines.append(f"  flash: {sizes.flash_how}")
     lines.append(f"  RAM: {sizes.ram_how}")
+    lines += module_table(sizes.detail)
     return "\n".join(lines)
+
+
+def module_table(detail: dict[str, Any]) -> list[str]:
+    """The report's per-module lines (.mpy bytes, live heap of its import), heaviest first; none unmeasured."""
+    heap, mpy = detail.get("module_heap"), detail.get("module_mpy_bytes", {})
+    if not heap:
+        return []
+    rows = sorted(heap.items(), key=lambda kv: (-kv[1]["live"], kv[0]))
+    width = max(len(m) for m in heap)
+    out = [f"  per module (import order: dependencies first): {'module':<{width}}  {'.mpy':>7}  {'heap live':>9}"]
+    out += [f"    {m:<{width}}  {mpy.get(m, 0):>7,}  {v['live']:>9,}" + ("  (in its package's)" if v["live"] == 0 else "")
+            for m, v in rows]
+    return out
 
 
 def write_manifest(out: Path, name: str, target: str, table: QTableFile | None, qtable: Path | None,

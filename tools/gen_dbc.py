@@ -1,4 +1,4 @@
-"""Generate hal/lcn.dbc, the CAN catalog as a DBC file, from hal.wire's layout table (cantools).
+"""Generate hal/lcn.dbc, the CAN catalog as a DBC file, from hal.catalog's layout table (cantools).
 
     python -m tools.gen_dbc                         write hal/lcn.dbc
     python -m tools.gen_dbc --check                 exit 1 when hal/lcn.dbc is stale
@@ -33,7 +33,7 @@ import cantools
 from cantools.database.can import Bus, Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
-from hal import wire
+from hal import catalog, wire
 from tools.options import Parser
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -74,29 +74,29 @@ NODE_COMMENTS = {
 
 
 def is_xfer(msg: int) -> bool:
-    return wire.LAYOUT[msg][2] >= 0
+    return catalog.LAYOUT[msg][2] >= 0
 
 
 def xfer_prefix(msg: int) -> str:
     """`begin` for M_XFER_BEGIN...: the cmd's choice name and the prefix of its signals."""
-    return wire.MESSAGE_NAMES[msg][len("XFER_"):].lower()
+    return catalog.MESSAGE_NAMES[msg][len("XFER_"):].lower()
 
 
 def dbc_signal_name(msg: int, i: int) -> str:
     """The DBC name of logical message `msg`'s i-th signal (XFER ones are prefixed)."""
-    name = wire.SIGNAL_NAMES[msg][i]
+    name = catalog.SIGNAL_NAMES[msg][i]
     return f"{xfer_prefix(msg)}_{name}" if is_xfer(msg) else name
 
 
 def dbc_message_names(msg: int) -> tuple[str, ...]:
     """The DBC messages (node 0 names) that carry logical message `msg`."""
-    return tuple(n for n, _, _ in XFER_MESSAGES) if is_xfer(msg) else (wire.MESSAGE_NAMES[msg],)
+    return tuple(n for n, _, _ in XFER_MESSAGES) if is_xfer(msg) else (catalog.MESSAGE_NAMES[msg],)
 
 
 def to_dbc_dict(msg: int, values) -> dict[str, int]:
     """cantools' encode input for logical message `msg` (cmd included for XFER ones)."""
-    d = {"cmd": wire.LAYOUT[msg][2]} if is_xfer(msg) else {}
-    d.update((dbc_signal_name(msg, i), int(v)) for i, v in enumerate(values[:len(wire.SIGNAL_NAMES[msg])]))
+    d = {"cmd": catalog.LAYOUT[msg][2]} if is_xfer(msg) else {}
+    d.update((dbc_signal_name(msg, i), int(v)) for i, v in enumerate(values[:len(catalog.SIGNAL_NAMES[msg])]))
     return d
 
 
@@ -116,7 +116,7 @@ def _signal(sig: tuple, name: str, receiver: str, mux: int | None = None) -> Sig
 
 
 def _plain_message(msg: int, frame_id: int, name: str) -> Message:
-    base, dlc, _cmd, sender, comment, sigs = wire.LAYOUT[msg]
+    base, dlc, _cmd, sender, comment, sigs = catalog.LAYOUT[msg]
     receiver = NODE if sender == PLANT else PLANT
     signals = [_signal(s, s[5], receiver) for s in sigs]
     return Message(frame_id, name, dlc, signals, comment=comment, senders=[sender], sort_signals=None)
@@ -125,23 +125,23 @@ def _plain_message(msg: int, frame_id: int, name: str) -> Message:
 def _xfer_message(frame_id: int, name: str, sender: str) -> Message:
     receiver = NODE if sender == PLANT else PLANT
     xfers = [m for m in range(wire.MESSAGE_COUNT) if is_xfer(m)]
-    cmds = tuple((wire.LAYOUT[m][2], xfer_prefix(m)) for m in xfers)
+    cmds = tuple((catalog.LAYOUT[m][2], xfer_prefix(m)) for m in xfers)
     signals = [Signal("cmd", start=0, length=8, byte_order="little_endian", is_signed=False,
                       conversion=_conversion(cmds), minimum=min(c for c, _ in cmds),
                       maximum=max(c for c, _ in cmds), comment="transfer command (multiplexer)",
                       receivers=[receiver], is_multiplexer=True)]
     for m in xfers:
-        signals += [_signal(s, dbc_signal_name(m, i), receiver, mux=wire.LAYOUT[m][2])
-                    for i, s in enumerate(wire.LAYOUT[m][5])]
+        signals += [_signal(s, dbc_signal_name(m, i), receiver, mux=catalog.LAYOUT[m][2])
+                    for i, s in enumerate(catalog.LAYOUT[m][5])]
     comment = " ".join(["Segmented transfer, " + ("node to host." if sender == NODE else "host to node.")]
-                       + [f"cmd {wire.LAYOUT[m][2]} ({xfer_prefix(m)}): {wire.LAYOUT[m][4]}" for m in xfers])
-    return Message(frame_id, name, wire.LAYOUT[xfers[0]][1], signals, comment=comment, senders=[sender],
+                       + [f"cmd {catalog.LAYOUT[m][2]} ({xfer_prefix(m)}): {catalog.LAYOUT[m][4]}" for m in xfers])
+    return Message(frame_id, name, catalog.LAYOUT[xfers[0]][1], signals, comment=comment, senders=[sender],
                    sort_signals=None)
 
 
 def _catalog() -> list[tuple[int, str, Callable[[int, str], Message]]]:
     """Every DBC message as (base id, name, make(frame_id, name)), in id order."""
-    out = [(wire.base_of(m), wire.MESSAGE_NAMES[m], functools.partial(_plain_message, m))
+    out = [(wire.base_of(m), catalog.MESSAGE_NAMES[m], functools.partial(_plain_message, m))
            for m in range(wire.MESSAGE_COUNT) if not is_xfer(m)]
     out += [(base, name, functools.partial(_xfer_message, sender=sender)) for name, base, sender in XFER_MESSAGES]
     return sorted(out, key=lambda entry: entry[0])

@@ -115,10 +115,27 @@ def compile_mpy(out_dir: Path) -> dict[str, int]:
     return sizes
 
 
-def firmware_imports(path: Path) -> list[str]:
-    """The hal/firmware modules a source file imports by name (`from hal import wire` names hal.wire)."""
+def _module_level(tree: ast.Module) -> list[ast.AST]:
+    """The statements that run when a module is imported (inside if/try at the top too), not in functions."""
+    out: list[ast.AST] = []
+    todo: list[ast.stmt] = list(tree.body)
+    while todo:
+        stmt = todo.pop()
+        out.append(stmt)
+        if isinstance(stmt, (ast.If, ast.Try)):
+            todo += stmt.body + stmt.orelse + getattr(stmt, "finalbody", [])
+            todo += [s for h in getattr(stmt, "handlers", []) for s in h.body]
+    return out
+
+
+def firmware_imports(path: Path, at_import: bool = False) -> list[str]:
+    """The hal/firmware modules a source file imports by name (`from hal import wire` names hal.wire).
+
+    at_import: only those its import runs (module level), not those a function imports when called
+    (a controller imports its radio-only estimators in __init__, when params.tracker is 0)."""
     found = []
-    for node in ast.walk(ast.parse(path.read_text())):
+    tree = ast.parse(path.read_text())
+    for node in (_module_level(tree) if at_import else ast.walk(tree)):
         if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in FIRMWARE_PACKAGES:
             found.append(node.module)
             pkg = ROOT / Path(*node.module.split("."))

@@ -19,7 +19,7 @@ import types
 
 import pytest
 
-from hal import wire
+from hal import catalog, wire
 from tools.mprun import run_script
 
 pytestmark = pytest.mark.mpy
@@ -125,12 +125,12 @@ def cases() -> tuple:
     rng = random.Random(7)
     out = []
     for msg in range(wire.MESSAGE_COUNT):
-        sigs = wire.LAYOUT[msg][5]
+        sigs = catalog.LAYOUT[msg][5]
         his = [min(s[4], (1 << 30) - 1) for s in sigs]
         sets = [[s[3] for s in sigs], his] + [[rng.randint(s[3], h) for s, h in zip(sigs, his)] for _ in range(8)]
         for k, values in enumerate(sets):
             node = 0 if msg in (wire.M_NMT, wire.M_SYNC) else 1 + (k * 37) % wire.NODE_MAX
-            base = wire.base_of(msg) if k % 2 or wire.LAYOUT[msg][2] < 0 else wire.XFER_TX
+            base = wire.base_of(msg) if k % 2 or catalog.LAYOUT[msg][2] < 0 else wire.XFER_TX
             out.append((msg, tuple(values), wire.can_id(base, node)))
     return tuple(out)
 

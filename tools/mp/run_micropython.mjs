@@ -6,6 +6,13 @@
 // --modules DIR: copy hal/ and firmware/ from DIR (e.g. a folder of .mpy files from mpy-cross) instead of REPO.
 // --file HOST=MP: also copy the host file HOST to the MicroPython path MP.
 // stdout/stderr of MicroPython go to ours; an uncaught Python exception exits with code 1.
+//
+// A line `#--- top level` splits the script into parts, run one after the other (one namespace):
+// this port's gc.collect() frees nothing while Python code runs (WebAssembly keeps locals where a
+// conservative scan cannot see them, so the port does not collect under running code); between
+// parts no Python code is running, and a part's first gc.collect() frees the garbage of the ones
+// before it. A heap figure after a part boundary is the live heap; within one part it counts every
+// byte allocated since (garbage included).
 import { loadMicroPython } from "@micropython/micropython-webassembly-pyscript";
 import fs from "node:fs";
 import path from "node:path";
@@ -49,7 +56,9 @@ for (const spec of opt.files) {
   mp.FS.writeFile(target, fs.readFileSync(host));
 }
 try {
-  mp.runPython("import sys\nsys.path.insert(0, '/')\n" + fs.readFileSync(opt.script, "utf8"));
+  const parts = fs.readFileSync(opt.script, "utf8").split(/^#--- top level$/m);
+  mp.runPython("import sys\nsys.path.insert(0, '/')\n" + parts[0]);
+  for (const part of parts.slice(1)) mp.runPython(part);
 } catch (e) {
   process.stderr.write(`MicroPython: ${e.message}\n`);
   process.exit(1);
