@@ -55,6 +55,7 @@ BUNDLE_HEAP = Path(__file__).with_name("mp") / "bundle_heap.py"
 DBC = mprun.ROOT / "hal" / "lcn.dbc"
 QTABLE_NAME = "qtable.qt"
 MANIFEST = "manifest.json"
+FREEZE_MANIFEST = "manifest.py"
 REPORT = "size-report.txt"
 FORMAT = "lcn-export/1"
 _CONTROLLER_LINE = "# EXPORT: controller"
@@ -232,7 +233,10 @@ def export_micropython(name: str, table: QTableFile | None, out: Path) -> tuple[
         rel = src.relative_to(mprun.ROOT).with_suffix(".mpy")
         per_module[mod] = mprun.compile_module(src, out / rel)
         per_pkg.setdefault(rel.parts[0], []).append(per_module[mod])
-    written = [("main.py", f"{main_py.stat().st_size:,} B, the board port: edit its # BOARD: lines")]
+    frozen = sorted(p.relative_to(out).as_posix() for p in out.rglob("*.mpy"))
+    (out / FREEZE_MANIFEST).write_text(render_freeze_manifest(frozen))
+    written = [("main.py", f"{main_py.stat().st_size:,} B, the board port: edit its # BOARD: lines"),
+               (FREEZE_MANIFEST, f"freezes the {len(frozen)} .mpy into a board's firmware (see its header)")]
     if table is not None:
         (out / QTABLE_NAME).write_bytes(table.blob())
         written.append((QTABLE_NAME, f"{(out / QTABLE_NAME).stat().st_size:,} B, the Q-table blob "
@@ -287,6 +291,28 @@ def heap_script(name: str, modules: list[str], seeds: list[str], blob: str | Non
     calls = [f"load({m!r})" for m in import_order(modules, seeds)]
     calls += [f"prepare({cls.__module__!r}, {cls.__name__!r}, {blob!r})", "build()", "report()"]
     return BUNDLE_HEAP.read_text() + "".join(f"\n#--- top level\n{c}\n" for c in calls)
+
+
+def render_freeze_manifest(mpy_paths: list[str]) -> str:
+    """manifest.py: MicroPython's manifest syntax, freezing the bundle's .mpy files (paths relative to it)."""
+    files = "".join(f"    {p!r},\n" for p in mpy_paths)
+    return f"""# manifest.py: freeze this bundle's modules into a MicroPython firmware (written by lcn export).
+#
+# Frozen modules run from flash: their bytecode, strings and constants are not copied into the heap
+# (size-report.txt measures them loaded from the file system, where they are). Build the firmware
+# with this manifest, e.g. for a Raspberry Pi Pico:
+#
+#   cd micropython/ports/rp2 && make BOARD=RPI_PICO FROZEN_MANIFEST=/path/to/this/manifest.py
+#
+# then copy only main.py (and qtable.qt) to the board: a hal/ or firmware/ folder on its file system
+# would shadow the frozen modules (sys.path looks in "" before ".frozen").
+# The .mpy files are frozen as they are (freeze_mpy): the firmware must read their format, mpy v6
+# ({mprun.mpy_cross_version() or "mpy-cross"}).
+# BOARD: the port's own frozen modules (asyncio, the port's drivers...), as its default manifest has them.
+include("$(PORT_DIR)/boards/manifest.py")
+freeze_mpy(".", (
+{files}))
+"""
 
 
 def measure_heap(name: str, modules: list[str], out: Path, has_table: bool) -> tuple[int, str, dict[str, Any]]:
@@ -531,11 +557,16 @@ def module_table(detail: dict[str, Any]) -> list[str]:
     heap, mpy = detail.get("module_heap"), detail.get("module_mpy_bytes", {})
     if not heap:
         return []
-    rows = sorted(heap.items(), key=lambda kv: (-kv[1]["live"], kv[0]))
-    width = max(len(m) for m in heap)
-    out = [f"  per module (import order: dependencies first): {'module':<{width}}  {'.mpy':>7}  {'heap live':>9}"]
-    out += [f"    {m:<{width}}  {mpy.get(m, 0):>7,}  {v['live']:>9,}" + ("  (in its package's)" if v["live"] == 0 else "")
-            for m, v in rows]
+    names = sorted(mpy, key=lambda m: (-heap[m]["live"] if m in heap else 1, m))
+    width = max(len(m) for m in names)
+    out = ["  per module, imported as main.py imports them (a package's heap holds what its __init__ imports;",
+           "  the qstr pools grow in chunks, so a module may carry a few hundred bytes that later ones fill):",
+           f"    {'module':<{width}}  {'.mpy B':>7}  {'heap B':>7}"]
+    for m in names:
+        live = heap[m]["live"] if m in heap else None
+        note = ("  not imported: only a function imports it, when called" if live is None
+                else "  (imported by its package)" if live == 0 else "")
+        out.append(f"    {m:<{width}}  {mpy.get(m, 0):>7,}  {'-' if live is None else format(live, ','):>7}{note}")
     return out
 
 

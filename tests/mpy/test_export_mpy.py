@@ -9,6 +9,7 @@ tick for tick.
 
 from __future__ import annotations
 
+import ast
 import json
 from pathlib import Path
 
@@ -24,6 +25,15 @@ pytestmark = pytest.mark.mpy
 HERE = Path(__file__).parent
 TICKS = 400
 SEED = 7
+#: Issue 18's bound on one controller's own heap (bytes, live after a collection).
+CONTROLLER_HEAP_MAX = 1024
+#: The bound on the heap of the modules main.py imports plus one controller, loaded from the file
+#: system (live, bytes). 33,984-40,000 B measured with MicroPython 1.27 (hrsf-hardcoded..lrsf-rl);
+#: 49,712-57,168 B with hal.wire's catalog as tuples and the estimators always imported. Issue 18
+#: asks for 24 KB: not reached yet (frozen modules keep their bytecode in flash: see manifest.py).
+BUNDLE_HEAP_MAX = 44_000
+#: hal.wire's own import heap: 4.3-6.4 KB as bytes tables, 20.6 KB as the catalog's tuples.
+WIRE_HEAP_MAX = 8_192
 TABLES = {name: ROOT / "tables" / name / f"{name}.qt" for name in CONTROLLERS
           if hasattr(CONTROLLERS[name], "RL_STATES")}
 
@@ -63,7 +73,8 @@ def test_bundle_runs_under_micropython_with_cpythons_actions(name, bundles, tmp_
     bundle = bundles[name]
     manifest = json.loads((bundle / "manifest.json").read_text())
     assert manifest["controller"] == name and manifest["micropython"]["mpy_version"] == 6
-    assert [p.name for p in bundle.rglob("*.py")] == ["main.py"], "the modules are .mpy, main.py the only source"
+    assert sorted(p.name for p in bundle.rglob("*.py")) == ["main.py", "manifest.py"], (
+        "the modules are .mpy; main.py the only source, with the freezing manifest beside it")
     blob = bundle / "qtable.qt" if name in TABLES else None
     load, acts = run_bundle(bundle, name, blob, tmp_path)
     ref_load, ref = export_drive.run(CONTROLLERS[name], blob.read_bytes() if blob else b"", TICKS, SEED)
@@ -75,3 +86,33 @@ def test_bundle_runs_under_micropython_with_cpythons_actions(name, bundles, tmp_
     if blob is not None:  # the table is what decides: an empty store acts otherwise
         _, untrained = export_drive.run(CONTROLLERS[name], b"", TICKS, SEED)
         assert untrained != ref
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_bundle_heap_stays_within_its_bounds(name, bundles):
+    size = json.loads((bundles[name] / "manifest.json").read_text())["size"]
+    ctrl, imports = size["controller_heap_bytes"], size["imports_heap_bytes"]
+    assert 0 < ctrl <= CONTROLLER_HEAP_MAX, f"{name}: one controller takes {ctrl:,} B of heap"
+    assert 0 < imports + ctrl <= BUNDLE_HEAP_MAX, f"{name}: imports {imports:,} B + controller {ctrl:,} B of heap"
+    heap = size["module_heap"]
+    assert sum(m["live"] for m in heap.values()) == imports and heap["hal.wire"]["live"] <= WIRE_HEAP_MAX
+    # main.py with the arena tracker never loads the radio-only estimators (the controller imports them
+    # only with params.tracker = 0): in the bundle (flash), not on the heap.
+    assert "firmware.cluster_estimate" in size["module_mpy_bytes"] and "firmware.cluster_estimate" not in heap
+    assert imports <= size["imports_alloc_bytes"] and ctrl <= size["controller_alloc_bytes"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_freeze_manifest_lists_exactly_the_bundles_modules(name, bundles):
+    bundle = bundles[name]
+    tree = ast.parse((bundle / "manifest.py").read_text())
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)]
+    assert [c.func.id for c in calls] == ["include", "freeze_mpy"]  # MicroPython's manifest functions
+    freeze = calls[1]
+    assert ast.literal_eval(freeze.args[0]) == "."
+    frozen = ast.literal_eval(freeze.args[1])
+    assert sorted(frozen) == sorted(p.relative_to(bundle).as_posix() for p in bundle.rglob("*.mpy"))
+    listed = {f["path"] for f in json.loads((bundle / "manifest.json").read_text())["files"]}
+    assert set(frozen) <= listed and "manifest.py" in listed and "main.py" not in frozen
