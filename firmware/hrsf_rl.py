@@ -64,7 +64,7 @@ class HrsfRl:
         self.contour = Contour(hal, params)
         self.overlap = Overlap(hal, params)
         # params.tracker = 0: n and the coverage from messages only (no arena tracker). The estimators
-        # are imported here: a robot with the tracker never loads them (4.6 KB of a MicroPython heap).
+        # are imported here: a robot with the tracker never loads them (3.5 KB of lrsf-rl's MicroPython heap).
         self.est = None
         if not params.tracker:
             from firmware.cluster_estimate import ClusterEstimate

@@ -59,8 +59,8 @@ class LrsfHardcoded:
     def __init__(self, hal, params):
         require_pose(hal, self.NAME)
         # params.tracker = 0: the cluster's size from messages only (no arena tracker).
-        # ClusterEstimate is imported here: a robot with the arena tracker never loads it (2.9 KB of a
-        # MicroPython heap).
+        # ClusterEstimate is imported here: a robot with the arena tracker never loads it (about 3 KB of
+        # a MicroPython heap, its .mpy loaded from the file system).
         self.est = None
         if not params.tracker:
             from firmware.cluster_estimate import ClusterEstimate

@@ -70,7 +70,7 @@ class LrsfRl:
         self.backoff = Backoff(hal, params, wiggle=1)
         self.nav = Navigator(hal, params)
         # params.tracker = 0: n and the coverage from messages only (no arena tracker). The estimators
-        # are imported here: a robot with the tracker never loads them (4.6 KB of a MicroPython heap).
+        # are imported here: a robot with the tracker never loads them (3.5 KB of lrsf-rl's MicroPython heap).
         self.est = None
         if not params.tracker:
             from firmware.cluster_estimate import ClusterEstimate

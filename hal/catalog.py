@@ -4,8 +4,8 @@ columns of `LAYOUT` that hal.wire's codec reads, as the bytes literals hal.wire 
 
 The robot does not import this module: hal.wire's codec reads its own bytes tables (`_MSG`,
 `_SIG`, `_BY_FUNCTION`, `_BY_CMD`), which tests/test_wire.py checks against `codec_columns()`.
-Held as tuples and strings, the catalog took about 25 KB of a MicroPython board's heap at import;
-hosts (tools.gen_dbc, simhost.reading_range, the tests) read it from here.
+Held as tuples and strings in hal.wire, the catalog left 20.6 KB of a MicroPython board's heap in
+use after import; hosts (tools.gen_dbc, simhost.reading_range, the tests) read it from here.
 
 The messages, their ids and signals are described in hal.wire's docstring.
 

@@ -81,9 +81,9 @@ does not apply the mask: give it ``can_id & 0x780``), and candump output through
 ``python -m cantools decode -m 0x780 hal/lcn.dbc``; ``python -m tools.gen_dbc --nodes N --out FILE``
 writes a DBC with every node's ids spelled out (FLOOR_3 at 0x183...) for tools that cannot mask.
 
-The codec reads bytes tables (`_MSG`, `_SIG`): importing this module on a MicroPython board takes
-about 4 KB of heap (the catalog as tuples of names and comments took 32 KB); hosts read the names
-and comments from hal.catalog.
+The codec reads bytes tables (`_MSG`, `_SIG`): importing this module on a MicroPython board leaves
+4-6 KB of heap in use (the catalog as tuples of names and comments left 20.6 KB; lcn export's size
+report measures it); hosts read the names and comments from hal.catalog.
 
 MicroPython-compatible: imports only hal.compat.
 """
@@ -180,7 +180,7 @@ TRACK_DELIVER_MASK = const(5)
 # -- the codec's tables ------------------------------------------------------------------------
 
 # The catalog's codec columns, as bytes literals: one object each on a MicroPython heap, where the
-# catalog as tuples of names and comments took about 25 KB at import. The catalog itself (names,
+# catalog as tuples of names and comments left 20.6 KB in use after import. The catalog itself (names,
 # units, comments, choices: what tools.gen_dbc writes to hal/lcn.dbc) is hal.catalog.LAYOUT, and
 # hal.catalog.codec_columns() derives these from it (tests/test_wire.py checks they agree;
 # hal.catalog.render_codec() writes these lines).

@@ -7,8 +7,11 @@ MicroPython: the controller's module closure from hal/ and firmware/ (found stat
 imports of the controller's module and of the board port) compiled by mpy-cross to .mpy in the
 package layout (hal/..., firmware/...), the Q-table as its versioned blob (`qtable.qt`), `main.py`
 (the board port template tools/mp/board_main.py: machine ADC/Pin/PWM/UART, every board-specific
-line marked `# BOARD:`), `manifest.json` (files with bytes and SHA-256, mpy and mpy-cross
-versions, controller, parameters, Q-table shape and CRC-32) and `size-report.txt`.
+line marked `# BOARD:`), `manifest.py` (MicroPython's freezing manifest: `freeze_mpy` of exactly
+the bundle's .mpy, for a board build that runs them from flash), `manifest.json` (files with bytes
+and SHA-256, mpy and mpy-cross versions, controller, parameters, Q-table shape and CRC-32) and
+`size-report.txt`: .mpy bytes, flash, and the live heap under the npm MicroPython of the modules
+main.py imports (per module, tools/mp/bundle_heap.py) and of one controller.
 
 C: `lcn_tables.h` (firmware/_tables.py), `lcn_params.h` (firmware/params.py), `lcn_qtable.h` (the
 Q-table, learning controllers only) as `const` stdint arrays, `lcn_tables.c` (the one translation
@@ -20,7 +23,7 @@ what it does not (the C bundle holds no controller: the controllers exist in Pyt
 learning controller exported without --qtable gets an all-zero table: the firmware's own default
 (every action equally good, ties broken at random; it learns on the robot), said in one line.
 
-About 500 lines: the two targets share the inputs, the output folder's staging, the manifest and
+About 600 lines: the two targets share the inputs, the output folder's staging, the manifest and
 the size report, and each target's writer is the half of it that differs; splitting them would
 spread one bundle format over three modules.
 
@@ -560,7 +563,7 @@ def module_table(detail: dict[str, Any]) -> list[str]:
     names = sorted(mpy, key=lambda m: (-heap[m]["live"] if m in heap else 1, m))
     width = max(len(m) for m in names)
     out = ["  per module, imported as main.py imports them (a package's heap holds what its __init__ imports;",
-           "  the qstr pools grow in chunks, so a module may carry a few hundred bytes that later ones fill):",
+           "  the qstr pools grow in chunks, so a module may carry up to about 2 KB that later ones fill):",
            f"    {'module':<{width}}  {'.mpy B':>7}  {'heap B':>7}"]
     for m in names:
         live = heap[m]["live"] if m in heap else None
