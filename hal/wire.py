@@ -188,6 +188,8 @@ TRACK_DELIVER_MASK = const(5)
 # 1..dlc, 1: not multiplexed, 3..6: XFER cmd 1..4), its first signal's index in _SIG, signal count.
 # _SIG, 7 bytes a signal, in value order: offset, size (bytes, little-endian), range kind (0: lo..hi,
 # the u16s that follow; 1: 0..2**32-1; 2: -32768..32767, the one signed kind), lo u16, hi u16.
+# _BY_FUNCTION: function code (id >> 7) -> M_*, _XFER (multiplexed on byte 0: see _BY_CMD) or
+# ERR_UNKNOWN; _BY_CMD: XFER cmd -> M_* or ERR_UNKNOWN.
 _MSG = (
     b"\x00\x02\x01\x00\x02\x01\x04\x01\x02\x01\x03\x08\x01\x03\x05"
     b"\x04\x07\x01\x08\x04\x05\x05\x01\x0c\x03\x06\x07\x01\x0f\x05"
