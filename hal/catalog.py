@@ -9,7 +9,8 @@ use after import; hosts (tools.gen_dbc, simhost.reading_range, the tests) read i
 
 The messages, their ids and signals are described in hal.wire's docstring.
 
-MicroPython-compatible (tests/mpy read it): imports only hal.wire.
+MicroPython-compatible (tests/mpy/test_wire_mpy.py derives hal.wire's tables from it there): imports
+only hal.wire.
 """
 
 from hal.wire import (

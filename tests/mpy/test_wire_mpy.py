@@ -218,3 +218,12 @@ def test_wire_under_micropython_equals_cpython_without_allocating():
     assert len(big) == 2 * len(BIG) and all(ln.endswith(" 3 True") or ln.endswith(" 1 True") for ln in big)
     # Documented limit: a u32 >= 2**30 is a big int on the 32-bit port, so decoding it allocates.
     assert "BIGLOCKED MemoryError" in mp and "BIGLOCKED ok" in cp
+
+
+def test_the_catalog_gives_wires_codec_tables_under_micropython_too():
+    code = ("from hal import catalog, wire\n"
+            "m, s, f, c = catalog.codec_columns()\n"
+            "print('TABLES', m == wire._MSG, s == wire._SIG, f == wire._BY_FUNCTION, c == wire._BY_CMD)\n")
+    res = run_script(code, timeout=60)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.lines("TABLES") == ["TABLES True True True True"]
