@@ -184,7 +184,9 @@ class BoardHal(Hal):
 
 
 def main():
-    link = LinkHal(NODE_ID, neighbor_capacity=32, store_capacity=1)
+    # The UART relays radio messages (MSG_FROM + MSG_RX): no peer's MSG_TX is heard off a bus, so no
+    # peer buffers (radio_peers=0: the LinkHal takes 1.1 KB of heap, 4.2 KB with all 127 peers').
+    link = LinkHal(NODE_ID, neighbor_capacity=32, store_capacity=1, radio_peers=0)
     hal = BoardHal(link)
     params = Params()
     # BOARD: your arena and swarm, as the simulator's scenario had them (firmware/params.py):
