@@ -165,45 +165,44 @@ SIGNAL_NAMES = tuple(tuple(s[5] for s in m[5]) for m in LAYOUT)
 
 
 def codec_columns():
-    """(_MSG, _SIG, _BY_FUNCTION, _BY_CMD): what hal.wire's codec reads of LAYOUT, as hal.wire holds it.
+    """(_MSG, _SIG, _LO, _HI, _BY_FUNCTION, _BY_CMD): what hal.wire's codec reads of LAYOUT, as hal.wire
+    holds it.
 
     _MSG, 5 bytes a message: function code (base >> 7), dlc, cmd + 2 (0: variable length,
-    1: not multiplexed, 3..6: XFER cmd 1..4), index of its first signal in _SIG, signal count.
-    _SIG, 7 bytes a signal: offset, size, range kind (0: lo..hi, the u16s that follow; 1: the
-    u32 range 0..2**32-1; 2: the i16 range -32768..32767), lo u16, hi u16 (little-endian).
-    _BY_FUNCTION: function code -> M_*, MESSAGE_COUNT (XFER: multiplexed on byte 0) or -4
-    (ERR_UNKNOWN); _BY_CMD: XFER cmd -> M_* or -4.
+    1: not multiplexed, 3..6: XFER cmd 1..4), index of its first signal, signal count.
+    _SIG, 3 bytes a signal (every message's, in order): offset, size, signed (0 or 1).
+    _LO, _HI: each signal's valid range (ints). _BY_FUNCTION: function code -> M_*,
+    MESSAGE_COUNT (XFER: multiplexed on byte 0) or -4 (ERR_UNKNOWN); _BY_CMD: XFER cmd -> M_* or -4.
     """
-    msg, sig = bytearray(), bytearray()
+    msg, sig, lo_all, hi_all = bytearray(), bytearray(), [], []
     by_function, by_cmd = [-4] * 16, [-4] * (CMD_ACK + 1)
     for k, (base, dlc, cmd, _sender, _comment, sigs) in enumerate(LAYOUT):
-        msg += bytes((base >> 7, dlc, cmd + 2, len(sig) // 7, len(sigs)))
+        msg += bytes((base >> 7, dlc, cmd + 2, len(lo_all), len(sigs)))
         for off, size, signed, lo, hi, *_doc in sigs:
-            if signed:
-                assert (size, lo, hi) == (2, -32768, 32767), "wire's codec knows one signed range: i16"
-                kind, lo, hi = 2, 0, 0
-            elif hi > 0xFFFF:
-                assert (size, lo, hi) == (4, 0, 0xFFFFFFFF), "wire's codec knows one range past u16: u32"
-                kind, lo, hi = 1, 0, 0
-            else:
-                kind = 0
-            sig += bytes((off, size, kind, lo & 0xFF, lo >> 8, hi & 0xFF, hi >> 8))
+            sig += bytes((off, size, signed))
+            lo_all.append(lo)
+            hi_all.append(hi)
         if cmd >= 0:
             by_cmd[cmd] = k
         else:
             by_function[base >> 7] = k
     by_function[XFER_TX >> 7] = by_function[XFER_RX >> 7] = MESSAGE_COUNT
-    return bytes(msg), bytes(sig), tuple(by_function), tuple(by_cmd)
+    return bytes(msg), bytes(sig), tuple(lo_all), tuple(hi_all), tuple(by_function), tuple(by_cmd)
 
 
 def render_codec():
     """hal.wire's source lines for codec_columns() (paste them over wire's when LAYOUT changes)."""
-    msg, sig, by_function, by_cmd = codec_columns()
+    msg, sig, lo, hi, by_function, by_cmd = codec_columns()
     out = []
-    for name, data, width in (("_MSG", msg, 5), ("_SIG", sig, 7)):
-        rows = [data[k:k + 3 * width] for k in range(0, len(data), 3 * width)]
+    for name, data, width in (("_MSG", msg, 15), ("_SIG", sig, 21)):
+        rows = [data[k:k + width] for k in range(0, len(data), width)]
         out.append(name + " = (")
         out += ['    b"' + "".join("\\x%02x" % b for b in row) + '"' for row in rows]
+        out.append(")")
+    for name, values, width in (("_LO", lo, 16), ("_HI", hi, 10)):
+        rows = [values[k:k + width] for k in range(0, len(values), width)]
+        out.append(name + " = (")
+        out += ["    " + ", ".join(str(v) for v in row) + "," for row in rows]
         out.append(")")
     out.append("_BY_FUNCTION = " + repr(by_function))
     out.append("_BY_CMD = " + repr(by_cmd))

@@ -81,8 +81,8 @@ does not apply the mask: give it ``can_id & 0x780``), and candump output through
 ``python -m cantools decode -m 0x780 hal/lcn.dbc``; ``python -m tools.gen_dbc --nodes N --out FILE``
 writes a DBC with every node's ids spelled out (FLOOR_3 at 0x183...) for tools that cannot mask.
 
-The codec reads bytes tables (`_MSG`, `_SIG`): importing this module on a MicroPython board leaves
-4-6 KB of heap in use (the catalog as tuples of names and comments left 20.6 KB; lcn export's size
+The codec reads constant tables (`_MSG`, `_SIG`, `_LO`, `_HI`): importing this module on a
+MicroPython board leaves 4-7 KB of heap in use (the catalog as tuples of names and comments left 20.6 KB; lcn export's size
 report measures it); hosts read the names and comments from hal.catalog.
 
 MicroPython-compatible: imports only hal.compat.
@@ -179,15 +179,16 @@ TRACK_DELIVER_MASK = const(5)
 
 # -- the codec's tables ------------------------------------------------------------------------
 
-# The catalog's codec columns, as bytes literals: one object each on a MicroPython heap, where the
-# catalog as tuples of names and comments left 20.6 KB in use after import. The catalog itself (names,
-# units, comments, choices: what tools.gen_dbc writes to hal/lcn.dbc) is hal.catalog.LAYOUT, and
-# hal.catalog.codec_columns() derives these from it (tests/test_wire.py checks they agree;
-# hal.catalog.render_codec() writes these lines).
+# The catalog's codec columns, as bytes literals and tuples of ints (constants in the .mpy: one
+# object each on a MicroPython heap, in flash when frozen), where the catalog as tuples of names and
+# comments left 20.6 KB in use after import. The catalog itself (names, units, comments, choices:
+# what tools.gen_dbc writes to hal/lcn.dbc) is hal.catalog.LAYOUT, and hal.catalog.codec_columns()
+# derives these from it (tests/test_wire.py checks they agree; hal.catalog.render_codec() writes
+# these lines).
 # _MSG, 5 bytes a message (index M_*): function code (base >> 7), dlc, cmd + 2 (0: variable length
-# 1..dlc, 1: not multiplexed, 3..6: XFER cmd 1..4), its first signal's index in _SIG, signal count.
-# _SIG, 7 bytes a signal, in value order: offset, size (bytes, little-endian), range kind (0: lo..hi,
-# the u16s that follow; 1: 0..2**32-1; 2: -32768..32767, the one signed kind), lo u16, hi u16.
+# 1..dlc, 1: not multiplexed, 3..6: XFER cmd 1..4), its first signal's index, signal count.
+# _SIG, 3 bytes a signal (every message's, in value order): offset, size (bytes, little-endian),
+# signed; _LO, _HI: its valid range (the tuples keep encode as fast on a host as the catalog did).
 # _BY_FUNCTION: function code (id >> 7) -> M_*, _XFER (multiplexed on byte 0: see _BY_CMD) or
 # ERR_UNKNOWN; _BY_CMD: XFER cmd -> M_* or ERR_UNKNOWN.
 _MSG = (
@@ -199,37 +200,38 @@ _MSG = (
     b"\x02\x08\x00\x3d\x08\x0d\x08\x00\x45\x06"
 )
 _SIG = (
-    b"\x00\x01\x00\x00\x00\xff\x00\x01\x01\x00\x00\x00\x7f\x00\x00\x04\x01\x00\x00\x00\x00"
-    b"\x00\x01\x00\x00\x00\xff\x00\x01\x02\x00\x00\x00\xff\x03\x03\x02\x00\x00\x00\xff\x03"
-    b"\x05\x02\x00\x00\x00\xff\x03\x07\x01\x00\x00\x00\x03\x00\x00\x01\x00\x00\x00\xff\x00"
-    b"\x01\x02\x00\x00\x00\xff\xff\x03\x02\x00\x00\x00\xff\xff\x05\x02\x00\x00\x00\x8a\x18"
-    b"\x00\x01\x00\x00\x00\xff\x00\x01\x02\x00\x01\x00\xff\xff\x03\x02\x00\x00\x00\x00\x04"
-    b"\x00\x01\x00\x00\x00\xff\x00\x01\x01\x00\x00\x00\xff\x00\x02\x01\x00\x00\x00\xff\x00"
-    b"\x03\x02\x00\x00\x00\xff\xff\x05\x02\x00\x00\x00\xff\xff\x00\x02\x02\x00\x00\x00\x00"
-    b"\x02\x02\x02\x00\x00\x00\x00\x04\x01\x00\x00\x00\x07\x00\x05\x01\x00\x00\x00\xff\x00"
-    b"\x06\x02\x00\x00\x00\xff\xff\x00\x01\x00\x00\x00\x04\x00\x01\x01\x00\x00\x00\xff\x00"
-    b"\x02\x04\x01\x00\x00\x00\x00\x01\x01\x00\x01\x00\x02\x00\x02\x02\x00\x00\x00\xff\xff"
-    b"\x04\x02\x00\x00\x00\xff\xff\x06\x02\x00\x00\x00\xff\xff\x01\x01\x00\x00\x00\xff\x00"
-    b"\x02\x01\x00\x00\x00\xff\x00\x03\x01\x00\x00\x00\xff\x00\x04\x01\x00\x00\x00\xff\x00"
-    b"\x05\x01\x00\x00\x00\xff\x00\x06\x01\x00\x00\x00\xff\x00\x07\x01\x00\x00\x00\xff\x00"
-    b"\x01\x01\x00\x01\x00\x02\x00\x01\x01\x00\x01\x00\x02\x00\x02\x01\x00\x00\x00\xff\x00"
-    b"\x03\x02\x00\x00\x00\xff\xff\x00\x01\x00\x00\x00\xff\x00\x01\x01\x00\x00\x00\xff\x00"
-    b"\x02\x01\x00\x00\x00\xff\x00\x03\x01\x00\x00\x00\xff\x00\x04\x01\x00\x00\x00\xff\x00"
-    b"\x05\x01\x00\x00\x00\xff\x00\x06\x01\x00\x00\x00\xff\x00\x07\x01\x00\x00\x00\xff\x00"
-    b"\x00\x01\x00\x00\x00\x7e\x00\x01\x02\x00\x00\x00\xff\xff\x00\x01\x00\x00\x00\xff\x00"
-    b"\x01\x01\x00\x00\x00\xff\x00\x02\x01\x00\x00\x00\xff\x00\x03\x01\x00\x00\x00\xff\x00"
-    b"\x04\x01\x00\x00\x00\xff\x00\x05\x01\x00\x00\x00\xff\x00\x06\x01\x00\x00\x00\xff\x00"
-    b"\x07\x01\x00\x00\x00\xff\x00\x00\x01\x00\x00\x00\xff\x00\x01\x01\x00\x00\x00\xff\x00"
-    b"\x02\x01\x00\x00\x00\xff\x00\x03\x01\x00\x00\x00\xff\x00\x04\x01\x00\x00\x00\xff\x00"
-    b"\x05\x01\x00\x00\x00\xff\x00\x06\x01\x00\x00\x00\xff\x00\x07\x01\x00\x00\x00\xff\x00"
-    b"\x00\x01\x00\x00\x00\xff\x00\x01\x02\x00\x01\x00\xff\xff\x03\x02\x00\x00\x00\x00\x04"
-    b"\x05\x01\x00\x00\x00\xff\x00\x06\x01\x00\x00\x00\xff\x00\x07\x01\x00\x00\x00\xff\x00"
+    b"\x00\x01\x00\x01\x01\x00\x00\x04\x00\x00\x01\x00\x01\x02\x00\x03\x02\x00\x05\x02\x00"
+    b"\x07\x01\x00\x00\x01\x00\x01\x02\x00\x03\x02\x00\x05\x02\x00\x00\x01\x00\x01\x02\x00"
+    b"\x03\x02\x00\x00\x01\x00\x01\x01\x00\x02\x01\x00\x03\x02\x00\x05\x02\x00\x00\x02\x01"
+    b"\x02\x02\x01\x04\x01\x00\x05\x01\x00\x06\x02\x00\x00\x01\x00\x01\x01\x00\x02\x04\x00"
+    b"\x01\x01\x00\x02\x02\x00\x04\x02\x00\x06\x02\x00\x01\x01\x00\x02\x01\x00\x03\x01\x00"
+    b"\x04\x01\x00\x05\x01\x00\x06\x01\x00\x07\x01\x00\x01\x01\x00\x01\x01\x00\x02\x01\x00"
+    b"\x03\x02\x00\x00\x01\x00\x01\x01\x00\x02\x01\x00\x03\x01\x00\x04\x01\x00\x05\x01\x00"
+    b"\x06\x01\x00\x07\x01\x00\x00\x01\x00\x01\x02\x00\x00\x01\x00\x01\x01\x00\x02\x01\x00"
+    b"\x03\x01\x00\x04\x01\x00\x05\x01\x00\x06\x01\x00\x07\x01\x00\x00\x01\x00\x01\x01\x00"
+    b"\x02\x01\x00\x03\x01\x00\x04\x01\x00\x05\x01\x00\x06\x01\x00\x07\x01\x00\x00\x01\x00"
+    b"\x01\x02\x00\x03\x02\x00\x05\x01\x00\x06\x01\x00\x07\x01\x00"
+)
+_LO = (
+    0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0,
+    0, 0, 0, 0, -32768, -32768, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0,
+    0, 0, 0, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0, 0,
+    0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+    0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0,
+)
+_HI = (
+    255, 127, 4294967295, 255, 1023, 1023, 1023, 3, 255, 65535,
+    65535, 6282, 255, 65535, 1024, 255, 255, 255, 65535, 65535,
+    32767, 32767, 7, 255, 65535, 4, 255, 4294967295, 2, 65535,
+    65535, 65535, 255, 255, 255, 255, 255, 255, 255, 2,
+    2, 255, 65535, 255, 255, 255, 255, 255, 255, 255,
+    255, 126, 65535, 255, 255, 255, 255, 255, 255, 255,
+    255, 255, 255, 255, 255, 255, 255, 255, 255, 255,
+    65535, 1024, 255, 255, 255,
 )
 _BY_FUNCTION = (0, 1, 15, 2, 3, 4, 5, 6, 12, 13, 14, 17, 17, 16, 7, -4)
 _BY_CMD = (-4, 8, 9, 10, 11)
-
 _XFER = const(17)  # _BY_FUNCTION marker (MESSAGE_COUNT): multiplexed on byte 0, see _BY_CMD
-_U32_MAX = 4294967295  # a big int on a 32-bit port (31-bit small ints): made once, here
 
 
 def _known(msg):
@@ -298,16 +300,6 @@ def neighbor_frames(count):
 
 # -- codec ---------------------------------------------------------------------------------------
 
-def _fits(j, v):
-    """1 when int v lies in the range of the signal at _SIG[j:j + 7]."""
-    kind = _SIG[j + 2]
-    if kind == 0:
-        return (_SIG[j + 3] | _SIG[j + 4] << 8) <= v <= (_SIG[j + 5] | _SIG[j + 6] << 8)
-    if kind == 1:
-        return 0 <= v <= _U32_MAX
-    return -32768 <= v <= 32767
-
-
 def encode(msg, values, buf):
     """Write logical message `msg` with `values` (ints, in signal order) into buf[0:dlc].
 
@@ -320,18 +312,18 @@ def encode(msg, values, buf):
     if not _known(msg):
         return ERR_UNKNOWN
     p = 5 * msg
-    first = 7 * _MSG[p + 3]
+    first = _MSG[p + 3]
     count = _MSG[p + 4]
     for i in range(count):
         v = values[i]
-        if type(v) is not int or not _fits(first + 7 * i, v):
+        if type(v) is not int or v < _LO[first + i] or v > _HI[first + i]:
             return ERR_RANGE
     cmd = _MSG[p + 2] - 2
     if cmd >= 0:
         buf[0] = cmd
     end = 0
     for i in range(count):
-        j = first + 7 * i
+        j = 3 * (first + i)
         v = values[i]
         off = _SIG[j]
         end = off + _SIG[j + 1]
@@ -366,11 +358,11 @@ def decode(msg, data, n, values):
         return ERR_LENGTH
     if cmd >= 0 and data[0] != cmd:
         return ERR_MUX
-    first = 7 * _MSG[p + 3]
+    first = _MSG[p + 3]
     count = _MSG[p + 4]
     end = 0
     for i in range(count):
-        j = first + 7 * i
+        j = 3 * (first + i)
         off = _SIG[j]
         size = _SIG[j + 1]
         if off + size > dlc:
@@ -378,9 +370,9 @@ def decode(msg, data, n, values):
         v = 0
         for k in range(size):
             v |= data[off + k] << (k << 3)
-        if _SIG[j + 2] == 2 and v >= 32768:
-            v -= 65536
-        if not _fits(j, v):
+        if _SIG[j + 2] and v >= 1 << ((size << 3) - 1):
+            v -= 1 << (size << 3)
+        if v < _LO[first + i] or v > _HI[first + i]:
             return ERR_RANGE
         values[i] = v
         end = off + size

@@ -28,11 +28,11 @@ SEED = 7
 #: Issue 18's bound on one controller's own heap (bytes, live after a collection).
 CONTROLLER_HEAP_MAX = 1024
 #: The bound on the heap of the modules main.py imports plus one controller, loaded from the file
-#: system (live, bytes). 33,984-40,000 B measured with MicroPython 1.27 (hrsf-hardcoded..lrsf-rl);
+#: system (live, bytes). 34,256-40,304 B measured with MicroPython 1.27 (hrsf-hardcoded..lrsf-rl);
 #: 49,712-57,168 B with hal.wire's catalog as tuples and the estimators always imported. Issue 18
 #: asks for 24 KB: not reached yet (frozen modules keep their bytecode in flash: see manifest.py).
 BUNDLE_HEAP_MAX = 44_000
-#: hal.wire's own import heap: 4.3-6.4 KB as bytes tables, 20.6 KB as the catalog's tuples.
+#: hal.wire's own import heap: 4-7 KB as constant tables, 20.6 KB as the catalog's tuples.
 WIRE_HEAP_MAX = 8_192
 TABLES = {name: ROOT / "tables" / name / f"{name}.qt" for name in CONTROLLERS
           if hasattr(CONTROLLERS[name], "RL_STATES")}

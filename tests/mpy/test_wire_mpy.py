@@ -222,8 +222,8 @@ def test_wire_under_micropython_equals_cpython_without_allocating():
 
 def test_the_catalog_gives_wires_codec_tables_under_micropython_too():
     code = ("from hal import catalog, wire\n"
-            "m, s, f, c = catalog.codec_columns()\n"
-            "print('TABLES', m == wire._MSG, s == wire._SIG, f == wire._BY_FUNCTION, c == wire._BY_CMD)\n")
+            "got = (wire._MSG, wire._SIG, wire._LO, wire._HI, wire._BY_FUNCTION, wire._BY_CMD)\n"
+            "print('TABLES', [a == b for a, b in zip(catalog.codec_columns(), got)])\n")
     res = run_script(code, timeout=60)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert res.lines("TABLES") == ["TABLES True True True True"]
+    assert res.lines("TABLES") == ["TABLES [True, True, True, True, True, True]"]
