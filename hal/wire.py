@@ -82,8 +82,8 @@ does not apply the mask: give it ``can_id & 0x780``), and candump output through
 writes a DBC with every node's ids spelled out (FLOOR_3 at 0x183...) for tools that cannot mask.
 
 The codec reads constant tables (`_MSG`, `_SIG`, `_LO`, `_HI`): importing this module on a
-MicroPython board leaves 4-7 KB of heap in use (the catalog as tuples of names and comments left 20.6 KB; lcn export's size
-report measures it); hosts read the names and comments from hal.catalog.
+MicroPython board leaves 4-7 KB of heap in use (the catalog as tuples of names and comments left
+20.6 KB; lcn export's size report measures it); hosts read the names and comments from hal.catalog.
 
 MicroPython-compatible: imports only hal.compat.
 """
