@@ -19,7 +19,7 @@ import types
 
 import pytest
 
-from hal import wire
+from hal import catalog, wire
 from tools.mprun import run_script
 
 pytestmark = pytest.mark.mpy
@@ -125,12 +125,12 @@ def cases() -> tuple:
     rng = random.Random(7)
     out = []
     for msg in range(wire.MESSAGE_COUNT):
-        sigs = wire.LAYOUT[msg][5]
+        sigs = catalog.LAYOUT[msg][5]
         his = [min(s[4], (1 << 30) - 1) for s in sigs]
         sets = [[s[3] for s in sigs], his] + [[rng.randint(s[3], h) for s, h in zip(sigs, his)] for _ in range(8)]
         for k, values in enumerate(sets):
             node = 0 if msg in (wire.M_NMT, wire.M_SYNC) else 1 + (k * 37) % wire.NODE_MAX
-            base = wire.base_of(msg) if k % 2 or wire.LAYOUT[msg][2] < 0 else wire.XFER_TX
+            base = wire.base_of(msg) if k % 2 or catalog.LAYOUT[msg][2] < 0 else wire.XFER_TX
             out.append((msg, tuple(values), wire.can_id(base, node)))
     return tuple(out)
 
@@ -218,3 +218,12 @@ def test_wire_under_micropython_equals_cpython_without_allocating():
     assert len(big) == 2 * len(BIG) and all(ln.endswith(" 3 True") or ln.endswith(" 1 True") for ln in big)
     # Documented limit: a u32 >= 2**30 is a big int on the 32-bit port, so decoding it allocates.
     assert "BIGLOCKED MemoryError" in mp and "BIGLOCKED ok" in cp
+
+
+def test_the_catalog_gives_wires_codec_tables_under_micropython_too():
+    code = ("from hal import catalog, wire\n"
+            "got = (wire._MSG, wire._SIG, wire._LO, wire._HI, wire._BY_FUNCTION, wire._BY_CMD)\n"
+            "print('TABLES', [a == b for a, b in zip(catalog.codec_columns(), got)])\n")
+    res = run_script(code, timeout=60)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.lines("TABLES") == ["TABLES [True, True, True, True, True, True]"]
