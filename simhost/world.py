@@ -231,22 +231,11 @@ class World:
         self._state_cols = np.array([pos, pos + 1, ang, vel, vel + 1, angv], dtype=np.intp)
         self._state_cols_identity = self._read_stride == 6 and bool(np.all(self._state_cols == np.arange(6)))
         # One write buffer, reused every tick: robots' own velocities, then the commands.
-        self._vel = np.zeros((n_bodies, write_stride), dtype=np.float64)
         self._vel_buf = pbatch.Buffer()
-        self._vel_buf.set_float_buf(self._vel.reshape(-1))
-        wv, ww = write_off[F.VELOCITY], write_off[F.ANGULAR_VELOCITY]
-        self._vel_vx, self._vel_vy, self._vel_w = self._vel[:, wv], self._vel[:, wv + 1], self._vel[:, ww]
-        n = self.n
-        # Views made once: the robots' vx, vy, w (one block where they are adjacent, as in every
-        # pymunk so far), and the control bodies' vx, vy and w columns.
-        self._vel_robots = self._vel[:n, wv : wv + 3] if ww == wv + 2 else None
-        self._vel_cx = self._vel_vx[n : 2 * n]
-        self._vel_cy = self._vel_vy[n : 2 * n]
-        self._vel_cw = self._vel_w[n : 2 * n]
-        self.state = np.zeros((self.n, 6), dtype=np.float64)
-        self._state_vel = self.state[:, 3:6]
-        self._heading = self.state[:, 2]
-        self._xy = self.state[:, 0:2]
+        #: The velocity record columns vx and w (vy follows vx).
+        self._vel_cols = (write_off[F.VELOCITY], write_off[F.ANGULAR_VELOCITY])
+        self._bind_buffers(np.zeros((self.n, 6), dtype=np.float64),
+                           np.zeros((n_bodies, write_stride), dtype=np.float64))
         self._xy_buf = np.zeros((self.n, 2), dtype=np.float64)
         self._direct = False  # True once the batch calls go straight to pymunk's library
         if _lib is not None and fast_path:
@@ -290,6 +279,45 @@ class World:
             s = pymunk.Poly(sb, ob.corners())
         s.friction = 0.0
         self.space.add(s)
+
+    def _bind_buffers(self, state: np.ndarray, vel: np.ndarray) -> None:
+        """Keep the robots' state [n, 6] in `state` and the velocity write records in `vel`
+        [bodies, stride] (C-contiguous), and make the views the per-tick code uses of them."""
+        self._vel = vel
+        self._vel_buf.set_float_buf(vel.reshape(-1))
+        wv, ww = self._vel_cols
+        self._vel_vx, self._vel_vy, self._vel_w = vel[:, wv], vel[:, wv + 1], vel[:, ww]
+        n = self.n
+        # Views made once: the robots' vx, vy, w (one block where they are adjacent, as in every
+        # pymunk so far), and the control bodies' vx, vy and w columns.
+        self._vel_robots = vel[:n, wv : wv + 3] if ww == wv + 2 else None
+        self._vel_cx = self._vel_vx[n : 2 * n]
+        self._vel_cy = self._vel_vy[n : 2 * n]
+        self._vel_cw = self._vel_w[n : 2 * n]
+        self.state = state
+        self._state_vel = state[:, 3:6]
+        self._heading = state[:, 2]
+        self._xy = state[:, 0:2]
+
+    def share_buffers(self, state: np.ndarray, vel: np.ndarray) -> None:
+        """Keep `state` and the velocity write records in the caller's arrays (blocks of one
+        array over several worlds: `simhost.batch` writes every world's commands in one numpy
+        call), the current values copied in. `state` is [n, 6] and `vel` shaped as `_vel`, both
+        C-contiguous float64 views that outlive this world; then `advance()` steps the world."""
+        if state.shape != self.state.shape or vel.shape != self._vel.shape or not vel.flags.c_contiguous:
+            raise ValueError(f"share_buffers: want state {self.state.shape} and C-contiguous vel {self._vel.shape}")
+        state[...] = self.state
+        vel[...] = self._vel
+        self._bind_buffers(state, vel)
+        if self._direct:
+            self._set_data.floatArray = self._vel_buf._float_arr
+
+    def advance(self) -> None:
+        """One physics step with the velocity records as they stand (the caller wrote them: see
+        `share_buffers`), then `state` refreshed: `step` without its own writes."""
+        self._write_velocities()
+        self.space.step(self.dt)
+        self.refresh()
 
     def _read(self) -> np.ndarray:
         """Every body's batch record, [bodies, stride] in pymunk's own layout (see

@@ -1,0 +1,179 @@
+"""One sensor computation over K arenas of n robots each: K `SensorFrame`s, each the frame the
+arena's own `SensorModel.frame` would build, bit for bit.
+
+The arenas share their geometry and field (`simhost.batch` groups only such trials), so every
+array operation of the single-arena numpy frame runs once over all K n robots: cosines and
+sines, the floor readings, the contact bits, the neighbour search (every pair strictly within
+an arena: blocks of robot indices, never across), range E, the cluster labels. Every float is
+computed by the same operation on the same operands as in `simhost.sensors` (np.hypot of the
+same differences, the field's own `reading`, the same comparisons), so the integers the HAL
+serves are those of a trial stepped alone; `tests/test_batch.py` checks the frames and the runs.
+
+Each arena's frame then takes its slice of the results in the style the single trial uses at
+its size: up to `SensorModel.python_max` robots a plain-Python frame (lists of positions, pairs
+and labels, which its metrics and coverage read), beyond a numpy one (pairs and labels as
+arrays). Labels are global (canonical over all K n robots: numbered by each cluster's smallest
+robot, so arena k's run from the label of its robot 0); each arena's are shifted to start at 0,
+which is what the arena alone gets.
+
+Must not import tools or firmware.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simhost.sensors import _FLOOR_ANGLES, UINT16_MAX, SensorFrame, SensorModel
+from simhost.spatial import BRUTE_FORCE_MAX, close_pairs, components
+
+
+
+def _block_pairs(k: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair i < j inside each of k blocks of n indices, sorted by (i, j)."""
+    a, b = np.triu_indices(n, k=1)
+    off = (np.arange(k, dtype=np.int64) * n)[:, None]
+    return (a[None, :] + off).ravel(), (b[None, :] + off).ravel()
+
+
+def _within(xy: np.ndarray, radius: float, a: np.ndarray, b: np.ndarray):
+    """`close_pairs`' brute-force answer for candidate pairs (a, b): the same differences, the
+    same squared-distance prefilter and the same hypot deciding "d < radius"."""
+    x = xy[:, 0]
+    y = xy[:, 1]
+    dx = x[b] - x[a]
+    dy = y[b] - y[a]
+    lim = radius * (1.0 + 1e-9)
+    cand = np.flatnonzero(dx * dx + dy * dy < lim * lim)
+    d = np.hypot(dx[cand], dy[cand])
+    keep = d < radius
+    cand = cand[keep]
+    return a[cand], b[cand], d[keep]
+
+
+class BatchSensors:
+    """Frames for K arenas of `n` robots, one `SensorModel` each (equal geometry and field)."""
+
+    def __init__(self, models: list[SensorModel], n: int) -> None:
+        self.models = list(models)
+        self.k = len(self.models)
+        self.n = int(n)
+        m = self.models[0]
+        self.model = m
+        self.py_style = self.n <= m.python_max
+        self.reach = 2.0 * m.robot_radius_mm + m.contact_range_mm
+        self._brute = self.n <= BRUTE_FORCE_MAX
+        if self._brute:
+            self._a, self._b = _block_pairs(self.k, self.n)
+        self._first = np.arange(self.k, dtype=np.int64) * self.n  # each arena's robot 0
+        self._arena = np.repeat(np.arange(self.k, dtype=np.int64), self.n)  # each robot's arena
+
+    def pairs(self, xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Close pairs (global indices, i < j, sorted) strictly within each arena."""
+        if self._brute:
+            return _within(xy, radius, self._a, self._b)
+        n = self.n
+        out_i, out_j, out_d = [], [], []
+        for k, model in enumerate(self.models):
+            blk = xy[k * n : (k + 1) * n]
+            i, j, d = model.pairs(blk) if radius == 2.0 * model.r_c else close_pairs(blk, radius)
+            out_i.append(i + k * n)
+            out_j.append(j + k * n)
+            out_d.append(d)
+        return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_d)
+
+    def _contacts(self, xy, cos, sin, i, j, d) -> np.ndarray:
+        """`SensorModel._obstacle` over every arena (its re-search for a contact reach beyond
+        2 r_c kept within arenas)."""
+        m = self.model
+        r = m.robot_radius_mm
+        px = xy[:, 0:1] + r * cos
+        py = xy[:, 1:2] + r * sin
+        rng = m.contact_range_mm
+        hit = (px < rng) | (m.width_mm - px < rng) | (py < rng) | (m.height_mm - py < rng)
+        for ob in m.obstacles:
+            hit |= ob.distance(px, py) < rng
+        reach = self.reach
+        if reach > 2.0 * m.r_c:
+            i, j, d = self.pairs(xy, reach)
+        near = d < reach
+        if near.any():
+            a, b = i[near], j[near]
+            src = np.concatenate([a, b])
+            dst = np.concatenate([b, a])
+            dd = np.hypot(px[src] - xy[dst, 0:1], py[src] - xy[dst, 1:2]) - r
+            np.logical_or.at(hit, src, dd < rng)
+        return hit[:, 0].astype(np.int64) | (hit[:, 1].astype(np.int64) << 1)
+
+    def frames(self, xy: np.ndarray, heading: np.ndarray) -> list[SensorFrame]:
+        """The K frames for robots at `xy` [K n, 2] with `heading` [K n], arena by arena."""
+        m = self.model
+        n = self.n
+        total = self.k * n
+        ang = heading[:, None] + _FLOOR_ANGLES
+        cos = np.cos(ang)
+        sin = np.sin(ang)
+        rd = m._floor_readings(xy, cos, sin)
+        floor = list(zip(rd[:, 0].tolist(), rd[:, 1].tolist(), rd[:, 2].tolist()))
+        i, j, d = self.pairs(xy, 2.0 * m.r_c)
+        obstacle = self._contacts(xy, cos[:, 1:3], sin[:, 1:3], i, j, d).tolist()
+
+        # Range E, as SensorModel._neighbors with sorted pairs: by robot, nearest first, ties by index.
+        dd = np.concatenate([d, d])
+        src = np.concatenate([j, i])
+        o = np.argsort(dd, kind="stable")
+        order = o[np.argsort(src[o], kind="stable")]
+        counts = np.bincount(src, minlength=total)
+        starts = np.cumsum(counts) - counts
+        near = dd[order]
+        if 2.0 * m.r_c > UINT16_MAX:
+            np.minimum(near, UINT16_MAX, out=near)
+        nb_dist = near.astype(np.int64).tolist()
+        arena_start = starts[self._first]  # each arena's first entry in nb_dist
+        nb_start = (starts - arena_start[self._arena]).tolist()
+        nb_count = counts.tolist()
+        edge_bounds = np.append(arena_start, len(nb_dist)).tolist()
+
+        labels = components(total, i, j)
+        sizes = np.bincount(labels, minlength=1)
+        cluster_size = sizes[labels].tolist()
+        local = labels - labels[self._first][self._arena]
+
+        # Each arena's pairs, in local indices.
+        pair_bounds = np.searchsorted(i, np.append(self._first, total)).tolist()
+        off = self._arena[i]
+        li = i - off * n
+        lj = j - off * n
+        py_style = self.py_style
+        if py_style:
+            xs = xy[:, 0].tolist()
+            ys = xy[:, 1].tolist()
+            hs = heading.tolist()
+            li_l, lj_l, d_l = li.tolist(), lj.tolist(), d.tolist()
+            label_l = local.tolist()
+        out = []
+        for k, model in enumerate(self.models):
+            s, e = k * n, (k + 1) * n
+            p0, p1 = pair_bounds[k], pair_bounds[k + 1]
+            f = SensorFrame()
+            f._model = model
+            f.xy = xy[s:e]
+            f.floor = floor[s:e]
+            f.obstacle = obstacle[s:e]
+            f.nb_dist = nb_dist[edge_bounds[k] : edge_bounds[k + 1]]
+            f.nb_start = nb_start[s:e]
+            f.nb_count = nb_count[s:e]
+            f.cluster_size = cluster_size[s:e]
+            f._pose = None
+            if py_style:
+                f._xy_lists = (xs[s:e], ys[s:e])
+                f._pairs = None
+                f._pair_lists = (li_l[p0:p1], lj_l[p0:p1], d_l[p0:p1])
+                f._labels = None
+                f._label_list = label_l[s:e]
+                f._pose_src = (xs[s:e], ys[s:e], hs[s:e])
+            else:
+                f._pairs = (li[p0:p1], lj[p0:p1], d[p0:p1])
+                f._labels = local[s:e]
+                f._pose_src = (xy[s:e, 0].copy(), xy[s:e, 1].copy(), heading[s:e].copy())
+            out.append(f)
+        return out
