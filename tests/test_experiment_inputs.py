@@ -207,7 +207,7 @@ def test_the_lock_is_removed_when_the_experiment_fails(tiny, capsys, monkeypatch
     def broken(job):
         raise ExperimentError("a trial failed")
 
-    monkeypatch.setattr(experiment, "_run_trial", broken)
+    monkeypatch.setattr(experiment, "_run_batch", broken)
     assert run_tiny(spec, out) == 2
     assert "a trial failed" in one_line_error(capsys)
     assert not (out / LOCK_NAME).exists()

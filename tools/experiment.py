@@ -78,8 +78,9 @@ from firmware.params import Params
 from hal.errors import LcnError
 from simhost.qtfile import QTableError, read_qt
 from simhost.scenario import Scenario, ScenarioError, _check_keys, load_scenario, tomllib
+from simhost.batch import BatchSimulation, batch_key
 from simhost.sim import Simulation
-from tools.options import SNAPSHOTS, add_quiet
+from tools.options import BATCH_TRIALS, SNAPSHOTS, add_quiet
 from tools.progress import ProgressBar
 from tools.run import write_outputs
 
@@ -362,20 +363,64 @@ def _inside(out: Path, d: Path) -> None:
 # -- running ---------------------------------------------------------------------------
 
 
-def _run_trial(job: tuple[Scenario, bytes | None, str, str, int, dict[str, Any]]) -> str:
-    sc, table, out, dest, record_every, key = job
+Job = tuple[Scenario, bytes | None, str, str, int, dict[str, Any]]
+
+
+def _write_trial(job: Job, sim: Simulation, result) -> str:
+    """A finished trial's outputs into its folder: written to <trial>.partial, then renamed."""
+    _sc, _table, out, dest, _record_every, key = job
     d = Path(dest)
     tmp = d.with_name(d.name + ".partial")
     _inside(Path(out), tmp)
     _inside(Path(out), d)
     shutil.rmtree(tmp, ignore_errors=True)
-    sim = Simulation(sc, stores=table)
-    result = sim.run(record_every=record_every)
     write_outputs(tmp, result, sim, png=False)
     (tmp / TRIAL_KEY).write_text(json.dumps(key, indent=2) + "\n", encoding="utf-8")
     shutil.rmtree(d, ignore_errors=True)
     tmp.rename(d)
     return dest
+
+
+def _run_trial(job: Job) -> str:
+    sc, table, _out, _dest, record_every, _key = job
+    sim = Simulation(sc, stores=table)
+    return _write_trial(job, sim, sim.run(record_every=record_every))
+
+
+def _run_batch(batch: list[Job]) -> list[str]:
+    """Trials that share a `simhost.batch.batch_key` and a record_every, stepped together
+    (`BatchSimulation`); each written as `_run_trial` writes it (the same files). A trial that
+    failed raises its error once the others are written, as a trial alone would have."""
+    if len(batch) == 1:
+        return [_run_trial(batch[0])]
+    sims = [Simulation(sc, stores=table) for sc, table, *_ in batch]
+    results = BatchSimulation(sims).run(record_every=batch[0][4])
+    done = [_write_trial(job, sim, r) for job, sim, r in zip(batch, sims, results) if not isinstance(r, Exception)]
+    for r in results:
+        if isinstance(r, Exception):
+            raise r
+    return done
+
+
+def plan_batches(todo: list[Job], size: int, jobs: int = 1) -> list[list[Job]]:
+    """The trials in batches of at most `size` that can be stepped together (the same
+    `batch_key` and record_every), in the grid's order within each; a group is cut into equal
+    batches, and further while there are fewer batches than `jobs`, so every worker has one."""
+    groups: dict[tuple, list[Job]] = {}
+    for job in todo:
+        groups.setdefault((batch_key(job[0]), job[4]), []).append(job)
+    parts = {key: max(1, math.ceil(len(g) / max(1, size))) for key, g in groups.items()}
+    while sum(parts.values()) < jobs:
+        key = max(groups, key=lambda k: len(groups[k]) / parts[k])
+        if len(groups[key]) <= parts[key]:
+            break
+        parts[key] += 1
+    out: list[list[Job]] = []
+    for key, g in groups.items():
+        p = parts[key]
+        step = math.ceil(len(g) / p)
+        out += [g[i : i + step] for i in range(0, len(g), step)]
+    return out
 
 
 @dataclass(frozen=True)
@@ -388,10 +433,11 @@ class GridResult:
 
 
 def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
-               tables: dict[str, bytes | None] | None = None) -> GridResult:
-    """Run every trial that is missing, half-written or made for something else; reuse the others."""
+               tables: dict[str, bytes | None] | None = None, batch: int = BATCH_TRIALS) -> GridResult:
+    """Run every trial that is missing, half-written or made for something else; reuse the others.
+    `batch`: the most trials stepped together in one worker (1: each alone)."""
     tables = row_tables(exp) if tables is None else tables
-    todo: list[tuple[Scenario, bytes | None, str, str, int, dict[str, Any]]] = []
+    todo: list[Job] = []
     skipped = redone = 0
     for row in exp.rows:
         table = tables[row.slug]
@@ -410,24 +456,25 @@ def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
     bar = ProgressBar(len(todo), f"experiment {exp.name}", unit="trials", enabled=False if quiet else None)
     done = 0
     if todo:
+        batches = plan_batches(todo, batch, jobs) if batch > 1 else [[job] for job in todo]
         if jobs <= 1:
-            for job in todo:
-                _run_trial(job)
-                done += 1
+            for b in batches:
+                done += len(_run_batch(b))
                 bar.update(done)
         else:
             ctx = multiprocessing.get_context("spawn")  # no forked numpy/pymunk state
-            with ctx.Pool(jobs) as pool:
-                for _ in pool.imap_unordered(_run_trial, todo):
-                    done += 1
+            with ctx.Pool(min(jobs, len(batches))) as pool:
+                for dests in pool.imap_unordered(_run_batch, batches):
+                    done += len(dests)
                     bar.update(done)
         bar.close()
     return GridResult(len(todo), skipped, redone, time.perf_counter() - t0)
 
 
-def run_grid(exp: Experiment, out: Path, jobs: int, quiet: bool = False) -> tuple[int, int, float]:
+def run_grid(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
+             batch: int = BATCH_TRIALS) -> tuple[int, int, float]:
     """Run every missing trial; return (trials run, trials skipped, wall seconds)."""
-    g = run_trials(exp, out, jobs, quiet)
+    g = run_trials(exp, out, jobs, quiet, batch=batch)
     return g.ran, g.skipped, g.wall_s
 
 
@@ -496,6 +543,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ticks", type=int, metavar="T", help="ticks per trial (default: the experiment's; paper: 10000)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="worker processes (default: all cores, here %(default)s)")
+    p.add_argument("--batch", type=int, default=BATCH_TRIALS, metavar="N",
+                   help="the most trials one worker steps together (same arena, field and ticks; 1: each alone); "
+                   "the outputs are the same")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/experiment-<name>/); one experiment at a "
                    "time (<out>/.lock)")
     p.add_argument("--snapshots", default=SNAPSHOTS, metavar="T,T,...",
@@ -515,6 +565,7 @@ def main(args: argparse.Namespace) -> int:
     if args.ticks is not None:
         exp.ticks = check_count(args.ticks, "--ticks", 1, MAX_TICKS)
     check_count(args.jobs, "--jobs", 1, 1024)
+    check_count(args.batch, "--batch", 1, MAX_TRIALS)
     try:
         snaps = sorted({int(t) for t in args.snapshots.split(",") if t.strip()})
     except ValueError:
@@ -522,7 +573,7 @@ def main(args: argparse.Namespace) -> int:
     tables = row_tables(exp)  # every row's table checked before anything runs or is locked
     out = Path(args.out) if args.out else Path("runs") / f"experiment-{slug_of(exp.name) or 'unnamed'}"
     with out_lock(out):
-        g = run_trials(exp, out, args.jobs, args.quiet, tables)
+        g = run_trials(exp, out, args.jobs, args.quiet, tables, batch=args.batch)
         total = len(exp.rows) * exp.trials
         redone = f" ({g.redone} redone: made for another scenario, Q-table or record_every)" if g.redone else ""
         print(f"experiment {exp.name}: {len(exp.rows)} rows x {exp.trials:,} trials x {exp.ticks:,} ticks: ran {g.ran:,}"

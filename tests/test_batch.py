@@ -1,0 +1,188 @@
+"""Trials stepped together (simhost.batch) give each trial exactly what it gives alone: the
+frames, the trace hash, the metrics, the recordings, the faults and the radio totals; a trial
+that breaks an invariant leaves the batch and the others go on; an experiment's outputs do not
+depend on --batch."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware import CONTROLLERS
+from hal.errors import InitError
+from simhost.batch import BatchSimulation, batch_key
+from simhost.batch_sensors import BatchSensors
+from simhost.invariants import InvariantError
+from simhost.scenario import Scenario, load_scenario
+from simhost.sim import Simulation
+from tools.cli import main as lcn
+from tools.experiment import plan_batches
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = Scenario()
+
+
+class Faulty(CONTROLLERS["lrsf-hardcoded"]):
+    """lrsf-hardcoded whose robot 3 raises at tick 40 (a firmware bug in one robot)."""
+
+    def __init__(self, hal, params):
+        super().__init__(hal, params)
+        self._h = hal
+
+    def step(self):
+        if self._h.index == 3 and self._h.ticks() == 40:
+            raise ZeroDivisionError("robot 3's bug")
+        super().step()
+
+
+def same_result(a, b) -> None:
+    assert a.trace_sha256 == b.trace_sha256
+    assert a.metrics == b.metrics
+    for name in ("tick", "x", "y", "heading", "led", "state"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert [f.__dict__ for f in a.faults] == [f.__dict__ for f in b.faults]
+    assert a.radio == b.radio
+
+
+def frame_fields(f) -> dict:
+    out = {k: getattr(f, k) for k in ("floor", "obstacle", "nb_dist", "nb_start", "nb_count", "cluster_size", "pose")}
+    out["labels"] = f.labels.tolist()
+    out["pairs"] = [a.tolist() for a in f.pairs]
+    out["coverage"] = [f.coverage(k) for k in range(len(f.floor))]
+    out["metrics"] = f.metrics(75.0)
+    return out
+
+
+def batch_vs_alone(specs, ticks=120, record_every=10):
+    """[(scenario, controller_cls)] run alone and as one batch: both results, trial by trial."""
+    alone = [Simulation(sc, controller_cls=cls).run(record_every=record_every) for sc, cls in specs]
+    together = BatchSimulation([Simulation(sc, controller_cls=cls) for sc, cls in specs]).run(record_every=record_every)
+    return alone, together
+
+
+def test_a_mixed_batch_gives_every_trial_its_own_run():
+    # Different controllers and seeds, the tracker off (messages instead), radio loss and
+    # latency, a robot whose firmware faults: all LRSF (one field), so one batch.
+    specs = [
+        (BASE.with_overrides(controller="lrsf-hardcoded", ticks=120, seed=0), None),
+        (BASE.with_overrides(controller="lrsf-rl", ticks=120, seed=1), None),
+        (BASE.with_overrides(controller="lrsf-rl", ticks=120, seed=2, params=(("tracker", 0),), radio_loss=0.3), None),
+        (BASE.with_overrides(controller="lrsf-hardcoded", ticks=120, seed=3, params=(("tracker", 0),),
+                             radio_latency_ticks=2), None),
+        (BASE.with_overrides(controller="lrsf-hardcoded", ticks=120, seed=4), Faulty),
+    ]
+    alone, together = batch_vs_alone(specs, record_every=7)
+    for a, b in zip(alone, together):
+        same_result(a, b)
+    assert alone[2].radio and alone[2].radio["lost"] > 0 and alone[3].radio  # the radio did carry messages
+    assert [f.robot for f in alone[4].faults] == [3] and alone[4].faults[0].tick == 40
+    assert len({r.trace_sha256 for r in alone}) == len(alone)
+
+
+def test_an_obstacle_layout_batch_gives_every_trial_its_own_run():
+    layout = load_scenario(ROOT / "scenarios" / "obstacles" / "boxes-on-orbit.toml")
+    specs = [(layout.with_overrides(controller=c, ticks=150, seed=s), None)
+             for c, s in (("hrsf-hardcoded", 0), ("hrsf-rl", 1), ("hrsf-hardcoded", 2))]
+    alone, together = batch_vs_alone(specs, ticks=150)
+    for a, b in zip(alone, together):
+        same_result(a, b)
+
+
+@pytest.mark.parametrize("robots, python_max", [(8, 20), (8, 0), (30, 20)])
+def test_batched_frames_equal_each_arena_s_own_frame(robots, python_max):
+    # Crowded arenas (many pairs and contacts), plain-Python and numpy frame styles.
+    scs = [BASE.with_overrides(controller=c, robots=robots, seed=s, arena_width_mm=400.0, arena_height_mm=400.0)
+           for c, s in (("hrsf-hardcoded", 0), ("hrsf-rl", 5), ("hrsf-hardcoded", 9))]
+    sims = [Simulation(sc) for sc in scs]
+    for s in sims:
+        s.sensors.python_max = python_max
+    for _ in range(30):
+        for s in sims:
+            s.step()
+    xy = np.concatenate([s.world.xy for s in sims])
+    heading = np.concatenate([s.world.heading for s in sims])
+    frames = BatchSensors([s.sensors for s in sims], robots).frames(xy, heading)
+    for s, f in zip(sims, frames):
+        own = s.sensors.frame(s.world.xy, s.world.heading)
+        assert frame_fields(f) == frame_fields(own)
+        assert (f._xy_lists is None) == (own._xy_lists is None)  # the same style as alone
+    assert any(n > 1 for f in frames for n in f.cluster_size)  # the check saw neighbours
+
+
+def test_a_trial_that_breaks_an_invariant_leaves_the_batch_and_the_others_go_on():
+    specs = [BASE.with_overrides(controller="hrsf-hardcoded", ticks=100, seed=s) for s in range(3)]
+    alone = [Simulation(sc).run() for sc in specs]
+    sims = [Simulation(sc) for sc in specs]
+    leaky = sims[1].world
+    real = leaky.advance
+
+    def advance():  # robot 2 of trial 1 tunnels out through the east wall at tick 40
+        real()
+        if sims[1].tick >= 39:
+            leaky.state[2, 0] = 950.0
+
+    leaky.advance = advance
+    out = BatchSimulation(sims).run()
+    assert isinstance(out[1], InvariantError) and "robot 2" in str(out[1]) and "tick 40" in str(out[1])
+    assert not hasattr(out[1], "partial")  # a broken invariant keeps nothing
+    same_result(alone[0], out[0])
+    same_result(alone[2], out[2])
+
+
+def test_only_compatible_new_trials_are_batched():
+    a = Simulation(BASE.with_overrides(controller="lrsf-hardcoded", ticks=50))
+    b = Simulation(BASE.with_overrides(controller="hrsf-hardcoded", ticks=50))  # another field
+    assert batch_key(a.scenario) != batch_key(b.scenario)
+    with pytest.raises(InitError, match="batch_key"):
+        BatchSimulation([a, b])
+    c = Simulation(BASE.with_overrides(controller="lrsf-rl", ticks=50, seed=3))
+    c.step()
+    with pytest.raises(InitError, match="tick 0"):
+        BatchSimulation([a, c])
+
+
+def test_batches_group_compatible_trials_and_cover_every_worker():
+    def job(controller, seed, ticks=100):
+        return (BASE.with_overrides(controller=controller, seed=seed, ticks=ticks), None, "o", f"d{controller}{seed}", 10, {})
+
+    todo = [job("lrsf-rl", s) for s in range(5)] + [job("hrsf-rl", s) for s in range(5)] + [job("lrsf-rl", 9, 50)]
+    batches = plan_batches(todo, 16, jobs=1)
+    assert [[j[3] for j in b] for b in batches] == [[f"dlrsf-rl{s}" for s in range(5)],
+                                                     [f"dhrsf-rl{s}" for s in range(5)], ["dlrsf-rl9"]]
+    assert [len(b) for b in plan_batches(todo, 2, jobs=1)] == [2, 2, 1, 2, 2, 1, 1]
+    assert sorted(len(b) for b in plan_batches(todo[:5], 16, jobs=2)) == [2, 3]  # both workers busy
+    assert sum(len(b) for b in plan_batches(todo, 16, jobs=8)) == len(todo)
+
+
+@pytest.mark.slow
+def test_an_experiment_s_outputs_do_not_depend_on_batching(tmp_path):
+    spec = tmp_path / "exp.toml"
+    spec.write_text('name = "b"\ntrials = 3\nticks = 200\n'
+                    '[[rows]]\ncontroller = "lrsf-hardcoded"\n'
+                    '[[rows]]\ncontroller = "lrsf-rl"\n[rows.params]\ntracker = 0\n'
+                    '[[rows]]\ncontroller = "hrsf-rl"\n')
+    outs = {}
+    for batch, jobs in ((1, 1), (16, 1), (2, 2)):
+        out = tmp_path / f"b{batch}-j{jobs}"
+        assert lcn(["experiment", str(spec), "--out", str(out), "--jobs", str(jobs), "--batch", str(batch),
+                    "--quiet"]) == 0
+        outs[batch, jobs] = out
+    ref = outs[1, 1]
+    report = (ref / "report.md").read_text()
+    for out in outs.values():
+        for row in ("lrsf-hardcoded", "lrsf-rl", "hrsf-rl"):
+            assert (out / row / "aggregate.csv").read_bytes() == (ref / row / "aggregate.csv").read_bytes()
+            for s in range(3):
+                d, r = out / row / f"trial-{s}", ref / row / f"trial-{s}"
+                for name in ("metrics.csv", "trace.npz", "scenario.toml", "trial.json"):
+                    assert (d / name).read_bytes() == (r / name).read_bytes(), (row, s, name)
+                a, b = json.loads((d / "summary.json").read_text()), json.loads((r / "summary.json").read_text())
+                for noisy in ("wall_s", "robot_steps_per_s", "provenance"):
+                    a.pop(noisy), b.pop(noisy)
+                assert a == b
+        # The report's text differs only in the wall time and job counts it quotes.
+        mask = [line for line in (out / "report.md").read_text().splitlines() if " s " not in line and "job" not in line]
+        assert mask == [line for line in report.splitlines() if " s " not in line and "job" not in line]
