@@ -141,3 +141,22 @@ def test_a_failure_mid_bench_keeps_the_sizes_already_measured(tmp_path, monkeypa
     assert "lcn bench: error: node 3 went silent (test)" in err
     data = json.loads(out.read_text())
     assert [row["robots"] for row in data["closed_loop"]] == [8] and data["error"] == "node 3 went silent (test)"
+
+
+@pytest.mark.slow
+def test_the_whole_paper_experiment_is_timed_batched_beside_the_one_at_a_time_figure(quick):
+    exp = quick["experiment"]
+    b = exp["batched"]
+    assert len(b["rows"]) == 6 and b["rows"][:4] == exp["rows"] and b["batch"] == bench_options().BATCH_TRIALS
+    assert set(b["wall_s"]) == set(b["robot_steps_per_s"]) == {"1", "2"}
+    steps = 6 * exp["trials"] * exp["ticks"] * exp["robots"]
+    for j, w in b["wall_s"].items():  # the rate is the work over the wall time, not a separate figure
+        assert math.isclose(b["robot_steps_per_s"][j], steps / w, rel_tol=1e-3, abs_tol=1)
+    text = bench.table(quick)
+    assert "one trial at a time (--batch 1)" in text and f"stepped together (--batch {b['batch']})" in text
+
+
+def bench_options():
+    from tools import options
+
+    return options

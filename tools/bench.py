@@ -21,7 +21,11 @@ tick 0 for T ticks by `Simulation.run` (metrics every 10 ticks, as `lcn run`). R
 - "experiment": the wall time of the paper experiment's trials (four controllers x 10 trials x
   10,000 ticks x 8 robots) with 1 and 2 worker processes, and the speed-up (`experiment_bench`;
   `--no-experiment` skips it); a one-job run under MIN_SPEEDUP_S (10 s, so any --quick run) gets
-  no speed-up figure, and a `speedup_note` saying why.
+  no speed-up figure, and a `speedup_note` saying why. These trials run one at a time (`--batch 1`),
+  the figure earlier releases gave; beside it, "experiment.batched": the whole paper experiment
+  (its six rows, the two trained ones included: 60 trials) as `lcn experiment paper` runs it,
+  trials stepped together (`--batch` BATCH_TRIALS, simhost.batch), with 1 and 2 jobs, in
+  robot-steps/s (trials x ticks x robots / wall s).
 
 Machine info (CPU, cores, Python, numpy, pymunk) heads the table. `--json FILE` writes every
 number (`--json -`: to stdout, the table then goes to stderr). Progress is drawn on stderr.
@@ -219,44 +223,67 @@ QUICK_EXPERIMENT_TRIALS, QUICK_EXPERIMENT_TICKS = 2, 200
 MIN_SPEEDUP_S = 10.0
 
 
-def experiment_bench(quick: bool, jobs: tuple[int, ...] = (1, 2)) -> dict[str, Any]:
-    """Wall time of the paper experiment's four controller rows x trials x ticks (8 robots) with
-    each number of worker processes in `jobs`, through `tools.experiment.run_grid` (the same
-    pool `lcn experiment --jobs N` uses; trial outputs written to a temporary folder, the report
-    and figures not made), and the speed-up over one job."""
+def _grid_walls(exp, jobs: tuple[int, ...], quick: bool, batch: int) -> dict[str, float]:
+    """Wall seconds of `exp`'s trials with each number of jobs (outputs to a temporary folder)."""
     import shutil
     import tempfile
     from pathlib import Path
 
-    from tools.experiment import paper_experiment, run_grid
+    from tools.experiment import run_grid
 
-    trials = QUICK_EXPERIMENT_TRIALS if quick else EXPERIMENT_TRIALS
-    ticks = QUICK_EXPERIMENT_TICKS if quick else EXPERIMENT_TICKS
-    exp = paper_experiment(trials=trials, ticks=ticks)
-    exp.rows = [r for r in exp.rows if not r.qtable]
     walls: dict[str, float] = {}
     for j in jobs:
         out = Path(tempfile.mkdtemp(prefix="lcn-bench-exp-"))
         try:
-            _, _, wall = run_grid(exp, out, j, quiet=quick)
+            _, _, wall = run_grid(exp, out, j, quiet=quick, batch=batch)
         finally:
             shutil.rmtree(out, ignore_errors=True)
         walls[str(j)] = round(wall, 3)
+    return walls
+
+
+def experiment_bench(quick: bool, jobs: tuple[int, ...] = (1, 2)) -> dict[str, Any]:
+    """Wall time of the paper experiment's four controller rows x trials x ticks (8 robots) with
+    each number of worker processes in `jobs`, through `tools.experiment.run_grid` (the same
+    pool `lcn experiment --jobs N` uses; trial outputs written to a temporary folder, the report
+    and figures not made), one trial at a time, and the speed-up over one job; then "batched":
+    all six rows as `lcn experiment paper` runs them, trials stepped together."""
+    from tools.experiment import paper_experiment
+    from tools.options import BATCH_TRIALS
+
+    trials = QUICK_EXPERIMENT_TRIALS if quick else EXPERIMENT_TRIALS
+    ticks = QUICK_EXPERIMENT_TICKS if quick else EXPERIMENT_TICKS
+    exp = paper_experiment(trials=trials, ticks=ticks)
+    full_rows = list(exp.rows)
+    exp.rows = [r for r in exp.rows if not r.qtable]
+    walls = _grid_walls(exp, jobs, quick, batch=1)
+    steps = len(exp.rows) * trials * ticks * exp.base.robots
     one = walls.get("1")
     # A pool's start-up (a worker imports numpy, pymunk and the firmware: about a second) is paid
     # once per run whatever its length: below MIN_SPEEDUP_S of one-job work it is most of what is
     # timed, and the ratio says nothing about the trials (--quick: x0.4). Left out then, and said.
     measurable = one is not None and one >= MIN_SPEEDUP_S
+    exp.rows = full_rows
+    bwalls = _grid_walls(exp, jobs, quick, batch=BATCH_TRIALS)
+    bsteps = len(exp.rows) * trials * ticks * exp.base.robots
     return {
-        "rows": [r.label for r in exp.rows],
+        "rows": [r.label for r in full_rows if not r.qtable],
         "trials": trials,
         "ticks": ticks,
         "robots": exp.base.robots,
         "wall_s": walls,
+        "robot_steps_per_s": {k: round(steps / v) for k, v in walls.items() if v > 0},
         "speedup": {k: round(one / v, 3) for k, v in walls.items()} if measurable else {},
         "speedup_note": None if measurable else (f"speed-up not given: the 1-job run took {one:.1f} s, under the "
                                                  f"{MIN_SPEEDUP_S:g} s it takes to measure one (worker start-up "
                                                  "dominates); run lcn bench without --quick"),
+        "batched": {
+            "rows": [r.label for r in full_rows],
+            "trials": trials,
+            "batch": BATCH_TRIALS,
+            "wall_s": bwalls,
+            "robot_steps_per_s": {k: round(bsteps / v) for k, v in bwalls.items() if v > 0},
+        },
     }
 
 
@@ -355,6 +382,15 @@ def table(result: dict[str, Any]) -> str:
         note = f"; {exp['speedup_note']}" if exp.get("speedup_note") else ""
         lines.insert(-1, f"experiment paper, {len(exp['rows'])} controllers x {exp['trials']:,} trials x {exp['ticks']:,} ticks "
                          f"x {exp['robots']} robots: {runs}{note}")
+        b = exp.get("batched")
+        if b:
+            rates = exp.get("robot_steps_per_s", {})
+            lines.insert(-1, "  one trial at a time (--batch 1): " + "; ".join(
+                f"{j} job(s) {rates[j]:,} robot-steps/s" for j in exp["wall_s"] if j in rates))
+            lines.insert(-1, f"experiment paper, all {len(b['rows'])} rows x {b['trials']:,} trials, stepped together "
+                             f"(--batch {b['batch']}): " + "; ".join(
+                                 f"{j} job(s) {w:.1f} s, {b['robot_steps_per_s'].get(j, 0):,} robot-steps/s"
+                                 for j, w in b["wall_s"].items()))
     return "\n".join(lines)
 
 
