@@ -71,16 +71,15 @@ class _Trial:
         self.led: list[np.ndarray] = []
         self.state: list[np.ndarray] = []
 
-    def record(self, frame) -> None:
+    def record(self, frame, x: np.ndarray, y: np.ndarray, h: np.ndarray) -> None:
+        """`Simulation.run`'s record() after the invariants were checked: x, y and the heading
+        mod 2 pi are this trial's rows of arrays made for the whole batch (the same values)."""
         sim = self.sim
-        world = sim.world
-        self.checker.check(world.state, sim.clock.tick)  # a broken world stops here, before any number is kept
         self.rows.append(sim.metrics_row(frame))
         self.tick.append(sim.clock.tick)
-        xy = world.xy
-        self.x.append(xy[:, 0].copy())
-        self.y.append(xy[:, 1].copy())
-        self.h.append(np.mod(world.heading, 2.0 * math.pi))
+        self.x.append(x)
+        self.y.append(y)
+        self.h.append(h)
         self.led.append(np.array(sim.cmd_led, dtype=np.uint8))
         self.state.append(np.array(sim.states(), dtype=np.uint8))
 
@@ -246,11 +245,33 @@ class BatchSimulation:
         every = max(1, total // 200)
         t0 = time.perf_counter()
 
+        # One check of every trial's state, with the strictest motor limits among them (one arena:
+        # batch_key): passed, every trial passes its own; failed, each is checked with its own.
+        sc0 = self.sims[0].scenario
+        checker = InvariantChecker(sc0.arena_width_mm, sc0.arena_height_mm, sc0.robot_radius_mm,
+                                   min(s.scenario.v_limit_mm_s for s in self.sims),
+                                   min(s.scenario.w_limit_mrad_s for s in self.sims) * 1e-3)
+
         def record_all(frames) -> None:
+            state = self.state
             failed = []
+            try:  # every trial at once; only when something is broken, trial by trial to say which
+                checker.check(state.reshape(-1, 6), 0)
+            except InvariantError:
+                for m, k in enumerate(self.live):
+                    try:
+                        trials[k].checker.check(state[m], self.sims[k].clock.tick)
+                    except InvariantError as exc:
+                        out[k] = exc
+                        failed.append(m)
+            x = state[:, :, 0].copy()
+            y = state[:, :, 1].copy()
+            h = np.mod(state[:, :, 2], 2.0 * math.pi)
             for m, k in enumerate(self.live):
+                if m in failed:
+                    continue
                 try:
-                    trials[k].record(frames[m])
+                    trials[k].record(frames[m], x[m], y[m], h[m])
                 except LcnError as exc:
                     if not isinstance(exc, InvariantError) and trials[k].tick:
                         exc.partial = trials[k].result(time.perf_counter() - t0)  # type: ignore[attr-defined]

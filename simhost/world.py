@@ -238,6 +238,7 @@ class World:
                            np.zeros((n_bodies, write_stride), dtype=np.float64))
         self._xy_buf = np.zeros((self.n, 2), dtype=np.float64)
         self._direct = False  # True once the batch calls go straight to pymunk's library
+        self._stepped = False  # advance() has taken its first step through Space.step
         if _lib is not None and fast_path:
             self._cspace = space._space
             self._get_data = _ffi.new("pmBatchedData *")
@@ -316,7 +317,14 @@ class World:
         """One physics step with the velocity records as they stand (the caller wrote them: see
         `share_buffers`), then `state` refreshed: `step` without its own writes."""
         self._write_velocities()
-        self.space.step(self.dt)
+        if self._direct and self._stepped:
+            # Space.step's own work around cpSpaceStep (checking new bodies' masses, adding what
+            # a callback queued) has nothing to do once the first step is past: this world adds
+            # no bodies and has no callbacks. The same call, a microsecond and a half less a tick.
+            _lib.cpSpaceStep(self._cspace, self.dt)
+        else:
+            self.space.step(self.dt)
+            self._stepped = True
         self.refresh()
 
     def _read(self) -> np.ndarray:
