@@ -186,3 +186,15 @@ def test_an_experiment_s_outputs_do_not_depend_on_batching(tmp_path):
         # The report's text differs only in the wall time and job counts it quotes.
         mask = [line for line in (out / "report.md").read_text().splitlines() if " s " not in line and "job" not in line]
         assert mask == [line for line in report.splitlines() if " s " not in line and "job" not in line]
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_learning_rates_trained_together_learn_what_each_learns_alone(shared):
+    from simhost.training import train, train_rates
+
+    sc = BASE.with_overrides(controller="hrsf-rl", ticks=120, seed=7, decision_ticks=10)
+    together = train_rates(sc, 2, [0.1, 0.5], shared=shared)
+    for lr, got in zip((0.1, 0.5), together):
+        alone = train(sc, 2, lr, shared=shared)
+        assert got.learning_rate == lr and got.rows == alone.rows and got.table == alone.table
+    assert together[0].table != together[1].table  # two rates, two tables: the check can tell them apart

@@ -9,7 +9,8 @@ rates also NAME-lr<rate>.qt for each; and NAME.training.csv beside it, named aft
 that two tables trained into one folder keep their own logs (learning_rate, episode, seed,
 mean_reward, ticks_to_one_cluster, final_lcn_ratio). The best rate is the one with the highest mean reward
 over the last quarter of its episodes. Episodes use seeds S, S+1, ... (default S = 1000, apart
-from the evaluation seeds 0-9 of the paper's experiments).
+from the evaluation seeds 0-9 of the paper's experiments). The rates' episodes e run together
+(`simhost.training.train_rates`); each rate's table and log are what it gives trained alone.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -22,7 +23,7 @@ from pathlib import Path
 
 from simhost.scenario import Scenario, ScenarioError, load_scenario
 from simhost.qtfile import write_qt
-from simhost.training import TRAINING_COLUMNS, TrainingOutcome, train, training_csv_path
+from simhost.training import TRAINING_COLUMNS, TrainingOutcome, train_rates, training_csv_path
 from tools.options import TRAIN_EPISODES, TRAIN_SEED, add_controller, add_quiet
 from tools.progress import ProgressBar
 
@@ -62,21 +63,20 @@ def main(args: argparse.Namespace) -> int:
     if out.suffix != ".qt":
         raise ScenarioError(f"--out must name a .qt file, got {str(out)!r}")
     rates = args.learning_rates or [sc.learning_rate]
-    outcomes: list[TrainingOutcome] = []
-    for lr in rates:
-        bar = ProgressBar(args.episodes * sc.ticks, f"{sc.controller} lr={lr:g}", unit="ticks",
-                          enabled=False if args.quiet else None)
+    # Every rate's episode e runs together with the others' (simhost.training.train_rates): one bar.
+    bar = ProgressBar(len(rates) * args.episodes * sc.ticks, f"{sc.controller} lr={','.join(f'{lr:g}' for lr in rates)}",
+                      unit="ticks", enabled=False if args.quiet else None)
 
-        def episode_done(row: tuple, bar: ProgressBar = bar) -> None:
-            bar.postfix = f"episode {row[1] + 1}: mean reward {row[3]:+.3f}"
-            if not bar.enabled and not args.quiet:
-                one = "never one cluster" if row[4] is None else f"one cluster at t={row[4]:,}"
-                print(f"{sc.controller} lr={row[0]:g} episode {row[1] + 1}/{args.episodes} (seed {row[2]}): "
-                      f"mean reward {row[3]:+.3f}, {one}, final LCN ratio {row[5]:.3f}")
+    def episode_done(row: tuple) -> None:
+        bar.postfix = f"lr={row[0]:g} episode {row[1] + 1}: mean reward {row[3]:+.3f}"
+        if not bar.enabled and not args.quiet:
+            one = "never one cluster" if row[4] is None else f"one cluster at t={row[4]:,}"
+            print(f"{sc.controller} lr={row[0]:g} episode {row[1] + 1}/{args.episodes} (seed {row[2]}): "
+                  f"mean reward {row[3]:+.3f}, {one}, final LCN ratio {row[5]:.3f}")
 
-        outcomes.append(train(sc, args.episodes, lr, shared=not args.per_robot,
-                              on_tick=bar.update, on_episode=episode_done))
-        bar.close()
+    outcomes: list[TrainingOutcome] = train_rates(sc, args.episodes, rates, shared=not args.per_robot,
+                                                  on_tick=bar.update, on_episode=episode_done)
+    bar.close()
     best = max(outcomes, key=lambda o: o.score())
     written = [write_qt(out, best.table)]
     if len(outcomes) > 1:
