@@ -135,6 +135,8 @@ class BatchSimulation:
         for m, sim in enumerate(sims):
             sim.world.share_buffers(self.state[m], self.vel[m])
         flat = self.state.reshape(k * n, 6)
+        self._flat_state = flat
+        self._state_cols = w0._state_cols
         self._xy = flat[:, 0:2]
         self._heading = flat[:, 2]
         self._state_vel = self.state[:, :, 3:6]
@@ -219,8 +221,10 @@ class BatchSimulation:
         np.multiply(v.reshape(shape), np.cos(heading).reshape(shape), out=self._vel_cx)
         np.multiply(v.reshape(shape), np.sin(heading).reshape(shape), out=self._vel_cy)
         self._vel_cw[...] = w.reshape(shape)
-        for sim in sims:
-            sim.world.advance()
+        # Each world steps; their records are gathered into every state in one call (what
+        # World.refresh does world by world).
+        records = np.concatenate([sim.world.advance(refresh=False) for sim in sims])
+        records.take(self._state_cols, 1, self._flat_state)
         np.copyto(self._xy_buf, self.state[:, :, 0:2])
         for sim, row in zip(sims, self._xy_rows):
             sim._hash.update(row)

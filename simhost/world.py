@@ -313,9 +313,12 @@ class World:
         if self._direct:
             self._set_data.floatArray = self._vel_buf._float_arr
 
-    def advance(self) -> None:
+    def advance(self, refresh: bool = True) -> np.ndarray | None:
         """One physics step with the velocity records as they stand (the caller wrote them: see
-        `share_buffers`), then `state` refreshed: `step` without its own writes."""
+        `share_buffers`), then `state` refreshed: `step` without its own writes. refresh=False
+        leaves `state` as it was and returns the robots' batch records instead ([n, stride] in
+        pymunk's layout, `_state_cols` maps them; valid until the next read), for a caller that
+        gathers many worlds' records into their states in one call."""
         self._write_velocities()
         if self._direct and self._stepped:
             # Space.step's own work around cpSpaceStep (checking new bodies' masses, adding what
@@ -325,7 +328,11 @@ class World:
         else:
             self.space.step(self.dt)
             self._stepped = True
-        self.refresh()
+        if refresh:
+            self.refresh()
+            return None
+        rec = self._read()
+        return self._read_robots if self._direct else rec[: self.n]
 
     def _read(self) -> np.ndarray:
         """Every body's batch record, [bodies, stride] in pymunk's own layout (see

@@ -119,10 +119,11 @@ def test_a_trial_that_breaks_an_invariant_leaves_the_batch_and_the_others_go_on(
     leaky = sims[1].world
     real = leaky.advance
 
-    def advance():  # robot 2 of trial 1 tunnels out through the east wall at tick 40
-        real()
+    def advance(refresh=True):  # robot 2 of trial 1 tunnels out through the east wall at tick 40
         if sims[1].tick >= 39:
-            leaky.state[2, 0] = 950.0
+            body = leaky.bodies[2]
+            body.position = (950.0, body.position.y)
+        return real(refresh)
 
     leaky.advance = advance
     out = BatchSimulation(sims).run()
