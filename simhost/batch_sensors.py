@@ -66,6 +66,7 @@ class BatchSensors:
             self._a, self._b = _block_pairs(self.k, self.n)
         self._first = np.arange(self.k, dtype=np.int64) * self.n  # each arena's robot 0
         self._arena = np.repeat(np.arange(self.k, dtype=np.int64), self.n)  # each robot's arena
+        self._blocks = [(model, k * self.n, (k + 1) * self.n) for k, model in enumerate(self.models)]
 
     def pairs(self, xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Close pairs (global indices, i < j, sorted) strictly within each arena."""
@@ -151,8 +152,7 @@ class BatchSensors:
             li_l, lj_l, d_l = li.tolist(), lj.tolist(), d.tolist()
             label_l = local.tolist()
         out = []
-        for k, model in enumerate(self.models):
-            s, e = k * n, (k + 1) * n
+        for k, (model, s, e) in enumerate(self._blocks):
             p0, p1 = pair_bounds[k], pair_bounds[k + 1]
             f = SensorFrame()
             f._model = model
@@ -165,15 +165,20 @@ class BatchSensors:
             f.cluster_size = cluster_size[s:e]
             f._pose = None
             if py_style:
-                f._xy_lists = (xs[s:e], ys[s:e])
+                xk = xs[s:e]
+                yk = ys[s:e]
+                f._xy_lists = (xk, yk)
                 f._pairs = None
                 f._pair_lists = (li_l[p0:p1], lj_l[p0:p1], d_l[p0:p1])
                 f._labels = None
                 f._label_list = label_l[s:e]
-                f._pose_src = (xs[s:e], ys[s:e], hs[s:e])
+                f._pose_src = (xk, yk, hs[s:e])
             else:
+                f._xy_lists = None
                 f._pairs = (li[p0:p1], lj[p0:p1], d[p0:p1])
+                f._pair_lists = None
                 f._labels = local[s:e]
+                f._label_list = None
                 f._pose_src = (xy[s:e, 0].copy(), xy[s:e, 1].copy(), heading[s:e].copy())
             out.append(f)
         return out
