@@ -34,7 +34,9 @@ temporary folder renamed when complete, with trial.json: the SHA-256 of the reso
 TOML, of the Q-table the robots booted from, and record_every. A rerun reuses a complete trial
 only when its trial.json equals what the row asks for now; it redoes a half-written one and one
 made for another scenario (and the report counts those). A trial's result depends only on its
-scenario, table and seed, never on --jobs. After the grid: aggregate.csv and summary.json per
+scenario, table and seed, never on --jobs or --batch. Each worker steps up to --batch trials
+together (`simhost.batch`: trials that share a `batch_key`, in the grid's order, cut into equal
+batches, more of them when there are fewer than --jobs); --batch 1 runs each alone. After the grid: aggregate.csv and summary.json per
 row, figures and report.md (tools/report.py).
 
 A row's folder is its label's slug: lower case, [a-z0-9._-] only, no leading dot (so never `.`,
