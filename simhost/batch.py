@@ -11,8 +11,10 @@ Per tick, in `simhost.sim`'s order:
    messages; every trial's commands go into one array, every world's velocity records are
    written by one numpy call (`World.share_buffers`: each world's records are a block of one
    array), then each world takes its own pymunk step (`World.advance`). One Space per trial, not
-   one for all: Chipmunk's solver visits contacts in an order the other arenas' shapes would
-   change, and that changes the floats; K Spaces give each trial its own trajectory exactly.
+   one for all: Chipmunk's solver visits contacts in an order the other arenas' shapes change,
+   and that changes the floats. Checked: four arenas in one Space (the same coordinates, shape
+   filters keeping the arenas apart), driven with the commands their own Spaces got, part from
+   them at tick 451 (0.13 mm); one arena alone in that set-up matches bit for bit.
 
 Each trial's `RunResult` (trace_sha256, metrics, recordings, faults, radio totals) equals
 `Simulation(sc).run()`'s; only `wall_s` differs (the batch's wall time, shared equally).
@@ -20,8 +22,16 @@ Each trial's `RunResult` (trace_sha256, metrics, recordings, faults, radio total
 another `LcnError` with what it had recorded as `exc.partial`, as `Simulation.run` keeps it)
 leaves the batch at that tick; the others go on, and `run()` returns the error in its place.
 
-`record_run` below is `Simulation.run`'s recording (its `record` and `result`) for one trial of a
-batch: the same arrays in the same order (the tests compare every one).
+`_Trial` below is `Simulation.run`'s recording (its `record` and `result`) for one trial of a
+batch: the same arrays in the same order (the tests compare every one); the invariants are
+checked, and x, y and the heading copied, once for the whole batch at each recorded tick.
+
+Measured (CPU time, this 2-core Xeon shared with other work; 8 robots, 1,000 ticks, the four
+controllers, median of 3 interleaved rounds, the trials alone = 1.00): per robot-step, batches of
+1 1.61 (a lone arena's numpy frame is slower than the plain-Python frame a trial alone uses),
+4 0.79, 16 0.64, 64 0.69. At 16 (HRSF hard-coded), a trial's tick costs about 47 us: firmware
+17, sensors 14, physics 9 (3.3 of it pymunk's own step), metrics 5. The paper experiment's 60
+trials in one process: 80,000 robot-steps per CPU second alone, 127,600 in batches of 16.
 
 Must not import tools.
 """
@@ -142,6 +152,7 @@ class BatchSimulation:
         self._state_vel = self.state[:, :, 3:6]
         wv, ww = w0._vel_cols
         self._vel_robots = self.vel[:, :n, wv : wv + 3] if ww == wv + 2 else None
+        self._robot_cols = [wv, wv + 1, ww]  # (where vx, vy, w are not one block)
         self._vel_cx = self.vel[:, n : 2 * n, wv]
         self._vel_cy = self.vel[:, n : 2 * n, wv + 1]
         self._vel_cw = self.vel[:, n : 2 * n, ww]
@@ -217,7 +228,7 @@ class BatchSimulation:
         if self._vel_robots is not None:
             self._vel_robots[...] = self._state_vel
         else:
-            self.vel[:, : self.n, self._vel_cols_w()] = self._state_vel
+            self.vel[:, : self.n, self._robot_cols] = self._state_vel
         np.multiply(v.reshape(shape), np.cos(heading).reshape(shape), out=self._vel_cx)
         np.multiply(v.reshape(shape), np.sin(heading).reshape(shape), out=self._vel_cy)
         self._vel_cw[...] = w.reshape(shape)
@@ -229,10 +240,6 @@ class BatchSimulation:
         for sim, row in zip(sims, self._xy_rows):
             sim._hash.update(row)
             sim.clock.tick += 1
-
-    def _vel_cols_w(self) -> list[int]:
-        wv, ww = self.sims[self.live[0]].world._vel_cols
-        return [wv, wv + 1, ww]
 
     # -- the whole run -------------------------------------------------------------------
 

@@ -24,8 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from simhost.sensors import _FLOOR_ANGLES, UINT16_MAX, SensorFrame, SensorModel
-from simhost.spatial import BRUTE_FORCE_MAX, close_pairs, components
-
+from simhost.spatial import BRUTE_FORCE_MAX, components, pairs_among
 
 
 def _block_pairs(k: int, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -33,21 +32,6 @@ def _block_pairs(k: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     a, b = np.triu_indices(n, k=1)
     off = (np.arange(k, dtype=np.int64) * n)[:, None]
     return (a[None, :] + off).ravel(), (b[None, :] + off).ravel()
-
-
-def _within(xy: np.ndarray, radius: float, a: np.ndarray, b: np.ndarray):
-    """`close_pairs`' brute-force answer for candidate pairs (a, b): the same differences, the
-    same squared-distance prefilter and the same hypot deciding "d < radius"."""
-    x = xy[:, 0]
-    y = xy[:, 1]
-    dx = x[b] - x[a]
-    dy = y[b] - y[a]
-    lim = radius * (1.0 + 1e-9)
-    cand = np.flatnonzero(dx * dx + dy * dy < lim * lim)
-    d = np.hypot(dx[cand], dy[cand])
-    keep = d < radius
-    cand = cand[keep]
-    return a[cand], b[cand], d[keep]
 
 
 class BatchSensors:
@@ -60,7 +44,7 @@ class BatchSensors:
         m = self.models[0]
         self.model = m
         self.py_style = self.n <= m.python_max
-        self.reach = 2.0 * m.robot_radius_mm + m.contact_range_mm
+        self.reach = 2.0 * m.robot_radius_mm + m.contact_range_mm  # (SensorModel._obstacle's)
         self._brute = self.n <= BRUTE_FORCE_MAX
         if self._brute:
             self._a, self._b = _block_pairs(self.k, self.n)
@@ -68,42 +52,30 @@ class BatchSensors:
         self._arena = np.repeat(np.arange(self.k, dtype=np.int64), self.n)  # each robot's arena
         self._blocks = [(model, k * self.n, (k + 1) * self.n) for k, model in enumerate(self.models)]
 
-    def pairs(self, xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Close pairs (global indices, i < j, sorted) strictly within each arena."""
+    def pairs(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Close pairs (d < 2 r_c; global indices, i < j, sorted) strictly within each arena:
+        close_pairs' direct check over every arena's own pairs, or each arena's own search."""
+        radius = 2.0 * self.model.r_c
         if self._brute:
-            return _within(xy, radius, self._a, self._b)
+            return pairs_among(xy, radius, self._a, self._b)
         n = self.n
         out_i, out_j, out_d = [], [], []
-        for k, model in enumerate(self.models):
-            blk = xy[k * n : (k + 1) * n]
-            i, j, d = model.pairs(blk) if radius == 2.0 * model.r_c else close_pairs(blk, radius)
-            out_i.append(i + k * n)
-            out_j.append(j + k * n)
+        for model, s, e in self._blocks:
+            i, j, d = model.pairs(xy[s:e])
+            out_i.append(i + s)
+            out_j.append(j + s)
             out_d.append(d)
         return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_d)
 
     def _contacts(self, xy, cos, sin, i, j, d) -> np.ndarray:
-        """`SensorModel._obstacle` over every arena (its re-search for a contact reach beyond
-        2 r_c kept within arenas)."""
+        """Contact bits D of every robot: `SensorModel._obstacle` over all arenas at once (it is
+        vectorized per robot and takes the pairs it is given, all within arenas), or arena by
+        arena where its contact reach exceeds 2 r_c and it searches pairs of its own."""
         m = self.model
-        r = m.robot_radius_mm
-        px = xy[:, 0:1] + r * cos
-        py = xy[:, 1:2] + r * sin
-        rng = m.contact_range_mm
-        hit = (px < rng) | (m.width_mm - px < rng) | (py < rng) | (m.height_mm - py < rng)
-        for ob in m.obstacles:
-            hit |= ob.distance(px, py) < rng
-        reach = self.reach
-        if reach > 2.0 * m.r_c:
-            i, j, d = self.pairs(xy, reach)
-        near = d < reach
-        if near.any():
-            a, b = i[near], j[near]
-            src = np.concatenate([a, b])
-            dst = np.concatenate([b, a])
-            dd = np.hypot(px[src] - xy[dst, 0:1], py[src] - xy[dst, 1:2]) - r
-            np.logical_or.at(hit, src, dd < rng)
-        return hit[:, 0].astype(np.int64) | (hit[:, 1].astype(np.int64) << 1)
+        if self.reach <= 2.0 * m.r_c:
+            return m._obstacle(xy, cos, sin, i, j, d)
+        return np.concatenate([model._obstacle(xy[s:e], cos[s:e], sin[s:e], i, j, d)
+                               for model, s, e in self._blocks])
 
     def frames(self, xy: np.ndarray, heading: np.ndarray) -> list[SensorFrame]:
         """The K frames for robots at `xy` [K n, 2] with `heading` [K n], arena by arena."""
@@ -115,7 +87,7 @@ class BatchSensors:
         sin = np.sin(ang)
         rd = m._floor_readings(xy, cos, sin)
         floor = list(zip(rd[:, 0].tolist(), rd[:, 1].tolist(), rd[:, 2].tolist()))
-        i, j, d = self.pairs(xy, 2.0 * m.r_c)
+        i, j, d = self.pairs(xy)
         obstacle = self._contacts(xy, cos[:, 1:3], sin[:, 1:3], i, j, d).tolist()
 
         # Range E, as SensorModel._neighbors with sorted pairs: by robot, nearest first, ties by index.

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["NeighbourList", "close_pairs", "components", "components_lists", "pair_distances"]
+__all__ = ["NeighbourList", "close_pairs", "components", "components_lists", "pair_distances", "pairs_among"]
 
 _EMPTY_I = np.empty(0, dtype=np.int64)
 _EMPTY_D = np.empty(0, dtype=np.float64)
@@ -42,6 +42,23 @@ def pair_distances(xy: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     return np.hypot(xy[j, 0] - xy[i, 0], xy[j, 1] - xy[i, 1])
 
 
+def pairs_among(xy: np.ndarray, radius: float, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The candidate pairs (a[m], b[m]) closer than `radius`, in the candidates' order: close_pairs'
+    direct check (simhost.batch_sensors gives it the pairs within each of many arenas)."""
+    x = xy[:, 0]
+    y = xy[:, 1]
+    dx = x[b] - x[a]
+    dy = y[b] - y[a]
+    # Squared distances (cheap) pick the candidates, with a margin far above their rounding;
+    # hypot, the one distance the host uses, then decides "d < radius" for those alone.
+    lim = radius * (1.0 + 1e-9)
+    cand = np.flatnonzero(dx * dx + dy * dy < lim * lim)
+    d = np.hypot(dx[cand], dy[cand])
+    keep = d < radius
+    cand = cand[keep]
+    return a[cand], b[cand], d[keep]
+
+
 def close_pairs(xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All unordered pairs i < j with centre distance strictly below `radius`.
 
@@ -55,18 +72,7 @@ def close_pairs(xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, 
         return _EMPTY_I.copy(), _EMPTY_I.copy(), _EMPTY_D.copy()
     if n <= BRUTE_FORCE_MAX:
         a, b = _all_pairs(n)
-        x = xy[:, 0]
-        y = xy[:, 1]
-        dx = x[b] - x[a]
-        dy = y[b] - y[a]
-        # Squared distances (cheap) pick the candidates, with a margin far above their rounding;
-        # hypot, the one distance the host uses, then decides "d < radius" for those alone.
-        lim = radius * (1.0 + 1e-9)
-        cand = np.flatnonzero(dx * dx + dy * dy < lim * lim)
-        d = np.hypot(dx[cand], dy[cand])
-        keep = d < radius
-        cand = cand[keep]
-        return a[cand], b[cand], d[keep]
+        return pairs_among(xy, radius, a, b)
     # The tree measures distance its own way (and keeps d <= r); a pair whose hypot is below
     # the radius but whose tree distance rounds one ulp above it would be lost. Searching a
     # hair wider and then filtering on hypot makes "d < radius" the only rule that decides.

@@ -21,7 +21,7 @@ write and one batch read compared with the bodies' own properties, and refuses t
 (`InitError`, one line naming the pymunk version) when either differs: wrong offsets would put
 every robot's x in its angle and give a plausible-looking but wrong run.
 
-Why one module of about 425 lines: the check of pymunk's batch layout (above) lives beside the
+Why one module of about 470 lines: the check of pymunk's batch layout (above) lives beside the
 world that depends on it.
 
 Must not import tools or firmware (this module knows nothing of controllers).

@@ -52,7 +52,7 @@ def frame_fields(f) -> dict:
     out["labels"] = f.labels.tolist()
     out["pairs"] = [a.tolist() for a in f.pairs]
     out["coverage"] = [f.coverage(k) for k in range(len(f.floor))]
-    out["metrics"] = f.metrics(75.0)
+    out["metrics"] = f.metrics(f._model.r_c)
     return out
 
 
@@ -91,10 +91,14 @@ def test_an_obstacle_layout_batch_gives_every_trial_its_own_run():
         same_result(a, b)
 
 
-@pytest.mark.parametrize("robots, python_max", [(8, 20), (8, 0), (30, 20)])
-def test_batched_frames_equal_each_arena_s_own_frame(robots, python_max):
-    # Crowded arenas (many pairs and contacts), plain-Python and numpy frame styles.
-    scs = [BASE.with_overrides(controller=c, robots=robots, seed=s, arena_width_mm=400.0, arena_height_mm=400.0)
+@pytest.mark.parametrize("robots, python_max, r_c", [(8, 20, 75), (8, 0, 75), (30, 20, 75), (120, 20, 75),
+                                                     (20, 20, 11)])
+def test_batched_frames_equal_each_arena_s_own_frame(robots, python_max, r_c):
+    # Crowded arenas (many pairs and contacts), plain-Python and numpy frame styles, a swarm past
+    # the direct pair search, coverage discs smaller than the contact reach (its own search).
+    side = 400.0 if robots <= 30 else 1200.0
+    scs = [BASE.with_overrides(controller=c, robots=robots, seed=s, arena_width_mm=side, arena_height_mm=side,
+                               coverage_radius_mm=r_c)
            for c, s in (("hrsf-hardcoded", 0), ("hrsf-rl", 5), ("hrsf-hardcoded", 9))]
     sims = [Simulation(sc) for sc in scs]
     for s in sims:
@@ -109,7 +113,10 @@ def test_batched_frames_equal_each_arena_s_own_frame(robots, python_max):
         own = s.sensors.frame(s.world.xy, s.world.heading)
         assert frame_fields(f) == frame_fields(own)
         assert (f._xy_lists is None) == (own._xy_lists is None)  # the same style as alone
-    assert any(n > 1 for f in frames for n in f.cluster_size)  # the check saw neighbours
+    if r_c > 20:
+        assert any(n > 1 for f in frames for n in f.cluster_size)  # the check saw neighbours
+    else:
+        assert any(b for f in frames for b in f.obstacle)  # ... or contacts, from the arenas' own searches
 
 
 def test_a_trial_that_breaks_an_invariant_leaves_the_batch_and_the_others_go_on():

@@ -30,7 +30,7 @@ tick 0 for T ticks by `Simulation.run` (metrics every 10 ticks, as `lcn run`). R
 Machine info (CPU, cores, Python, numpy, pymunk) heads the table. `--json FILE` writes every
 number (`--json -`: to stdout, the table then goes to stderr). Progress is drawn on stderr.
 
-Why one module of about 450 lines: the closed loop, the bare pymunk loop and the HIL and
+Why one module of about 500 lines: the closed loop, the bare pymunk loop and the HIL and
 experiment figures are measured on the same scaled scenarios and printed as one table; split, one
 measurement's definition would be spread over several files.
 

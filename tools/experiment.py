@@ -50,7 +50,7 @@ An experiment file's keys are type-checked (`trials = "abc"`, `rows = [1]` or
 against its controller before anything runs: a refused table fails the experiment in one line,
 never runs the row from a default table.
 
-Why one module of about 500 lines: the grid (rows, seeds, `vary`), its file format and the
+Why one module of about 590 lines: the grid (rows, seeds, `vary`), its file format and the
 resumable parallel runner share the trial key and the folder layout; the report and the figures
 are tools.report and tools.figures.
 
