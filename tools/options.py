@@ -68,8 +68,8 @@ TRAIN_SEED = 1000
 #: lcn experiment: the ticks of the snapshot strips.
 SNAPSHOTS = "0,1000,3000,10000"
 #: lcn experiment --batch: the most trials one worker steps together (simhost.batch); 1 runs
-#: each trial alone. Chosen by measurement (README, "Experiments"): 16 gains nearly all there
-#: is (CPU time per robot-step at 8 robots: 1 alone 1.00, 4 together 0.71, 16 0.55, 64 0.55).
+#: each trial alone. Chosen by measurement (simhost/batch.py's docstring): CPU time per
+#: robot-step at 8 robots, the trials alone 1.00, batches of 4 0.79, 16 0.64, 64 0.69.
 BATCH_TRIALS = 16
 
 #: python -m tools.estimate_table: seeds 0..N-1 and ticks per trial (the paper's set-up).
