@@ -206,3 +206,24 @@ def test_learning_rates_trained_together_learn_what_each_learns_alone(shared):
         alone = train(sc, 2, lr, shared=shared)
         assert got.learning_rate == lr and got.rows == alone.rows and got.table == alone.table
     assert together[0].table != together[1].table  # two rates, two tables: the check can tell them apart
+
+
+def test_an_experiment_whose_batched_trial_breaks_an_invariant_writes_the_others_and_exits_3(tmp_path, monkeypatch,
+                                                                                             capsys):
+    import tools.experiment as experiment
+
+    class OneBreaks(BatchSimulation):
+        def run(self, record_every=10, progress=None):
+            out = super().run(record_every, progress)
+            out[1] = InvariantError("physics invariant broken at tick 40, robot 2: made up by the test")
+            return out
+
+    monkeypatch.setattr(experiment, "BatchSimulation", OneBreaks)
+    spec = tmp_path / "exp.toml"
+    spec.write_text('name = "b"\ntrials = 3\nticks = 30\n[[rows]]\ncontroller = "hrsf-hardcoded"\n')
+    out = tmp_path / "out"
+    assert lcn(["experiment", str(spec), "--out", str(out), "--jobs", "1", "--quiet"]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "made up by the test" in err[0]
+    done = sorted(p.name for p in (out / "hrsf-hardcoded").iterdir())
+    assert done == ["trial-0", "trial-2"]  # the trials batched with it are kept; it is not
