@@ -36,8 +36,8 @@ only when its trial.json equals what the row asks for now; it redoes a half-writ
 made for another scenario (and the report counts those). A trial's result depends only on its
 scenario, table and seed, never on --jobs or --batch. Each worker steps up to --batch trials
 together (`simhost.batch`: trials that share a `batch_key`, in the grid's order, cut into equal
-batches, more of them when there are fewer than --jobs); --batch 1 runs each alone. After the grid: aggregate.csv and summary.json per
-row, figures and report.md (tools/report.py).
+batches, more of them when there are fewer than --jobs); --batch 1 runs each alone. After the
+grid: aggregate.csv and summary.json per row, figures and report.md (tools/report.py).
 
 A row's folder is its label's slug: lower case, [a-z0-9._-] only, no leading dot (so never `.`,
 `..` or a path); two rows whose slugs are equal are refused, as are the report's own names
@@ -78,9 +78,9 @@ from typing import Any
 from firmware import CONTROLLERS
 from firmware.params import Params
 from hal.errors import LcnError
+from simhost.batch import BatchSimulation, batch_key
 from simhost.qtfile import QTableError, read_qt
 from simhost.scenario import Scenario, ScenarioError, _check_keys, load_scenario, tomllib
-from simhost.batch import BatchSimulation, batch_key
 from simhost.sim import Simulation
 from tools.options import BATCH_TRIALS, SNAPSHOTS, add_quiet
 from tools.progress import ProgressBar
