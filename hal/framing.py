@@ -22,11 +22,11 @@ DLC; 1..8 for the radio's MSG_TX, MSG_RX and MSG_DELIVER, 7..8 for TRACK_DELIVER
 `errors[-code]` (names in `ERROR_NAMES`); nothing is raised, and the decoder is back in step at
 the next 0x00. It never holds more than one maximum frame.
 
-MicroPython-compatible: imports only hal.compat, hal.crc and hal.wire; integers only; neither
+MicroPython-compatible: imports only hal.compat, hal.crc and hal.wire_rx (hal.wire's receiving half); integers only; neither
 encode_frame nor push nor feed allocates.
 """
 
-from hal import wire
+from hal import wire_rx as wire
 from hal.compat import const
 from hal.crc import crc16_byte, crc16_ccitt
 

@@ -8,7 +8,9 @@ every received frame with `feed(can_id, data, n)` and sends what `encode_drive` 
 
 Per tick the plant sends FLOOR, POSE, TRACK and the NEIGHBORS frames of robot `node_id`, then
 SYNC(t). `feed` keeps the latest values and the tick (seq = t & 255) each arrived for; on SYNC
-it returns EV_SYNC and `complete()` says whether every reading of tick t is in. A frame for
+it returns EV_SYNC and `complete()` says whether every reading of tick t is in: that much is
+hal.tracklink.TrackLink's, the base class (all a UART board's main.py loads: lcn export), and
+this class adds every other frame (`_other`: NMT, the radio, the transfers). A frame for
 another node is ignored silently (a CAN controller's acceptance filter would never pass it up);
 a malformed one (wrong length, unknown id, out-of-range value, wrong multiplexer) is counted in
 `bad_frames` / `bad_by_error[-code]`, kept in `last_error` and `last_error_id` for the node's
@@ -52,16 +54,14 @@ encoders (buffers are sized at construction).
 
 from hal import wire
 from hal.compat import const, zeros
-from hal.contract import INBOX_SIZE, MSG_MAX, OUTBOX_SIZE, Hal
+from hal.contract import INBOX_SIZE, MSG_MAX, OUTBOX_SIZE
 from hal.palette import LED_COUNT, LED_FAULT
+from hal.tracklink import EV_BAD, EV_NONE, EV_SYNC, TrackLink, xorshift16  # noqa: F401  (re-exported)
 
-EV_NONE = const(0)  # nothing for this node (another node's frame, or a reading stored)
-EV_SYNC = const(1)  # SYNC(t): step now if complete()
 EV_NMT = const(2)  # a network command for this node: see nmt_command
 EV_XFER_BEGIN = const(3)  # XFER BEGIN for this node: values in `xv` (kind, length, crc_lo, crc_hi)
 EV_XFER_DATA = const(4)  # XFER DATA for this node: values in `xv` (seq, 6 bytes)
 EV_XFER_UPLOAD = const(5)  # the host asks for this node's store (kind in xv[0])
-EV_BAD = const(6)  # a malformed frame was dropped (see last_error)
 
 # HEARTBEAT status values (the catalog's)
 HB_BOOT = wire.STATUS_BOOT
@@ -70,24 +70,9 @@ HB_RUNNING = wire.STATUS_RUNNING
 HB_FAULT = wire.STATUS_FAULT
 HB_STOPPED = wire.STATUS_STOPPED
 
-# Readings that must all be in for tick t (bit per message).
-_HAVE_FLOOR = const(1)
-_HAVE_POSE = const(2)
-_HAVE_TRACK = const(4)
-_HAVE_NEIGHBORS = const(8)
-_HAVE_ALL = const(15)
 
-
-def xorshift16(state):
-    """Next state of a 16-bit xorshift (period 65,535; never 0): rand() for a board without one."""
-    state ^= (state << 7) & 0xFFFF
-    state ^= state >> 9
-    state ^= (state << 8) & 0xFFFF
-    return state
-
-
-class LinkHal(Hal):
-    """HAL of robot `node_id` (1..127), fed by frames.
+class LinkHal(TrackLink):
+    """HAL of robot `node_id` (1..127), fed by frames: the tracker's readings (TrackLink) and the rest.
 
     :param node_id: this node's id on the wire (robot index + 1).
     :param neighbor_capacity: most neighbour distances kept per tick (more are counted, not kept).
@@ -97,31 +82,11 @@ class LinkHal(Hal):
         for MSG_DELIVER; OUTBOX_SIZE x MSG_MAX + 4 bytes each.
     """
 
-    has_pose = True
-    has_tracker = True
     has_radio = True
 
     def __init__(self, node_id, neighbor_capacity=32, store_capacity=4096, rand=None, radio_peers=wire.NODE_MAX):
-        self.node_id = node_id
-        self.v = [0] * 8  # decoded values of the frame being fed
+        TrackLink.__init__(self, node_id, neighbor_capacity)
         self.xv = self.v
-        # readings
-        self.floor_v = zeros("H", 3)
-        self.obstacle_v = 0
-        self.pose_v = zeros("H", 3)
-        self.cluster_size_v = 1
-        self.coverage_v = 0
-        self.nb = zeros("H", neighbor_capacity if neighbor_capacity > 0 else 1)
-        self.nb_count = 0
-        self.nb_frames = 0  # NEIGHBORS frames received for the set being assembled
-        self.nb_seq = -1
-        # which readings arrived for which tick
-        self.seq_floor = -1
-        self.seq_pose = -1
-        self.seq_track = -1
-        self.seq_nb = -1  # set when the neighbour set of a tick is complete
-        self.tick = 0  # the tick being stepped (SYNC's)
-        self.sync_tick = -1
         self.nmt_command = 0
         # actuators
         self.v_limit = 32767
@@ -162,26 +127,11 @@ class LinkHal(Hal):
         self.peer_open = zeros("H", radio_peers)  # tick16 of the SYNC a peer's open set began under
         self.dl_key = zeros("H", wire.DELIVER_MAX)  # a MSG_DELIVER's messages: sender << 1 | index
         self.dl_rank = zeros("B", wire.DELIVER_MAX)
-        # malformed-frame accounting
-        self.bad_frames = 0
-        self.bad_by_error = [0] * 5
-        self.last_error = 0
-        self.last_error_id = 0
 
     # -- frames in ---------------------------------------------------------------------
 
-    def feed(self, can_id, data, n):
-        """Take one received frame; return an EV_* code."""
-        m = wire.classify(can_id, data, n) if can_id <= 0x7FF else wire.ERR_UNKNOWN
-        if m < 0:
-            return self._bad(m, can_id)
-        node = can_id & 0x7F
-        if m == wire.M_SYNC:
-            r = wire.decode(m, data, n, self.v)
-            if r < 0:
-                return self._bad(r, can_id)
-            self.sync_tick = self.v[0]
-            return EV_SYNC
+    def _other(self, m, can_id, data, n):
+        """Every frame but SYNC and this node's FLOOR, POSE, TRACK and NEIGHBORS (TrackLink's)."""
         if m == wire.M_NMT:
             r = wire.decode(m, data, n, self.v)
             if r < 0:
@@ -190,6 +140,7 @@ class LinkHal(Hal):
                 return EV_NONE
             self.nmt_command = self.v[0]
             return EV_NMT
+        node = can_id & 0x7F
         if node != self.node_id:
             if m == wire.M_MSG_TX or m == wire.M_DRIVE:
                 self._peer_frame(m, node - 1, data, n)
@@ -200,24 +151,7 @@ class LinkHal(Hal):
         if r < 0:
             return self._bad(r, can_id)
         v = self.v
-        if m == wire.M_FLOOR:
-            self.floor_v[0] = v[1]
-            self.floor_v[1] = v[2]
-            self.floor_v[2] = v[3]
-            self.obstacle_v = v[4]
-            self.seq_floor = v[0]
-        elif m == wire.M_POSE:
-            self.pose_v[0] = v[1]
-            self.pose_v[1] = v[2]
-            self.pose_v[2] = v[3]
-            self.seq_pose = v[0]
-        elif m == wire.M_TRACK:
-            self.cluster_size_v = v[1]
-            self.coverage_v = v[2]
-            self.seq_track = v[0]
-        elif m == wire.M_NEIGHBORS:
-            self._neighbors_frame(v)
-        elif m == wire.M_MSG_FROM:
+        if m == wire.M_MSG_FROM:
             self.radio_frames += 1
             self.hdr_from = v[0]
             self.hdr_dist = v[1]
@@ -248,26 +182,6 @@ class LinkHal(Hal):
         elif m == wire.M_XFER_UPLOAD:
             return EV_XFER_UPLOAD
         return EV_NONE
-
-    def _neighbors_frame(self, v):
-        seq = v[0]
-        count = v[1]
-        first = v[2]
-        if first == 0:
-            self.nb_seq = seq
-            self.nb_count = count
-            self.nb_frames = 0
-        elif seq != self.nb_seq or count != self.nb_count or first != 2 * self.nb_frames:
-            self.nb_seq = -1  # a frame of the set was lost: the set is incomplete
-            return
-        cap = len(self.nb)
-        if first < cap:
-            self.nb[first] = v[3]
-        if first + 1 < cap:
-            self.nb[first + 1] = v[4]
-        self.nb_frames += 1
-        if self.nb_frames == wire.neighbor_frames(count):
-            self.seq_nb = seq
 
     def _peer_frame(self, m, k, data, n):
         """A peer's MSG_TX or DRIVE heard on the bus (radio id k): keep its step's messages."""
@@ -392,20 +306,6 @@ class LinkHal(Hal):
             buf[m] = d[o + m]
         return n
 
-    def _bad(self, code, can_id):
-        self.bad_frames += 1
-        self.bad_by_error[-code] += 1
-        self.last_error = code
-        self.last_error_id = can_id
-        return EV_BAD
-
-    def complete(self):
-        """1 when every reading of the SYNC's tick has arrived."""
-        s = self.sync_tick & 255
-        if self.seq_floor == s and self.seq_pose == s and self.seq_track == s and self.seq_nb == s:
-            return 1
-        return 0
-
     def begin_step(self):
         """Make the SYNC's tick the one firmware sees in ticks(); empty the outbox."""
         self.tick = self.sync_tick
@@ -441,43 +341,6 @@ class LinkHal(Hal):
         return wire.encode(wire.M_HEARTBEAT, v, buf)
 
     # -- the HAL contract --------------------------------------------------------------
-
-    def floor(self, buf3):
-        f = self.floor_v
-        buf3[0] = f[0]
-        buf3[1] = f[1]
-        buf3[2] = f[2]
-        return 3
-
-    def obstacle(self):
-        return self.obstacle_v
-
-    def neighbors(self, buf):
-        n = self.nb_count
-        if n > len(self.nb):
-            n = len(self.nb)
-        if n > len(buf):
-            n = len(buf)
-        nb = self.nb
-        for m in range(n):
-            buf[m] = nb[m]
-        return n
-
-    def cluster_size(self):
-        return self.cluster_size_v
-
-    def cluster_coverage(self):
-        return self.coverage_v
-
-    def pose(self, buf3):
-        p = self.pose_v
-        buf3[0] = p[0]
-        buf3[1] = p[1]
-        buf3[2] = p[2]
-        return 3
-
-    def ticks(self):
-        return self.tick
 
     def rand(self):
         if self._rand is not None:

@@ -5,7 +5,7 @@
 # Q-table store in a file) and steps the controller at TICK_HZ (30 Hz). What a robot cannot sense
 # itself (neighbour distances E, cluster size and coverage, pose F) comes from the arena tracker
 # over the UART: the message catalog of hal/lcn.dbc (TRACK, POSE, NEIGHBORS), one COBS frame per
-# message (hal.framing), kept by a hal.link.LinkHal.
+# message (hal.framing), kept by a hal.tracklink.TrackLink.
 #
 # Every place where one board differs from another is marked `# BOARD:`. The defaults are for a
 # Raspberry Pi Pico (RP2040); the numbers, not the structure, change from board to board.
@@ -21,7 +21,7 @@ from firmware.hrsf_hardcoded import HrsfHardcoded as Controller  # EXPORT: contr
 from firmware.params import Params
 from hal.contract import OBSTACLE_LEFT, OBSTACLE_RIGHT, TICK_HZ, Hal
 from hal.framing import FrameDecoder
-from hal.link import LinkHal, xorshift16
+from hal.tracklink import TrackLink, xorshift16
 from hal.palette import LED_OFF
 
 # BOARD: where the Q-table lives (lcn export writes it there) and the most the store may hold.
@@ -184,9 +184,9 @@ class BoardHal(Hal):
 
 
 def main():
-    # The UART relays radio messages (MSG_FROM + MSG_RX): no peer's MSG_TX is heard off a bus, so no
-    # peer buffers (radio_peers=0: the LinkHal takes 1.1 KB of heap, 4.2 KB with all 127 peers').
-    link = LinkHal(NODE_ID, neighbor_capacity=32, store_capacity=1, radio_peers=0)
+    # The tracker's readings only (hal.tracklink): the board has its own motors, LED and store, and no
+    # radio (hal.link.LinkHal, a bus node's HAL, adds those; its code would take ~4 KB more heap).
+    link = TrackLink(NODE_ID, neighbor_capacity=32)
     hal = BoardHal(link)
     params = Params()
     # BOARD: your arena and swarm, as the simulator's scenario had them (firmware/params.py):
