@@ -18,7 +18,7 @@ Every tick:
    for both), and while clear the orbit rules steer me back to my contour, so I bounce along the
    obstacle's edge round whichever side I touched it on, and back onto the contour beyond it.
    Squeezed between the obstacle and a wall (A more than DETOUR_WALL below tau), every contact
-   turns me right: round the inside. The detour ends when no contact came for DETOUR_QUIET ticks
+   turns me right: round the inside. The detour ends when no contact came for _DETOUR_QUIET ticks
    and A is no more than DETOUR_ENTER below tau (where a new contact starts one again), or after
    DETOUR_MAX ticks. (The orbit rules alone turn away only from a left contact and leave a robot
    pushing against an obstacle on its right.)
@@ -28,7 +28,7 @@ Every tick:
    right when B reads most, and with the motors' one-tick lag the two hard turns then alternate
    and march a robot that a contact turned towards the light straight at it, forwards or, on a
    back-off, pinned across the orbit between its neighbours; (b) a back-off while I am well off
-   my contour (A more than BACKOFF_OFF from tau, about 30 mm) holds still for its first
+   my contour (A more than _BACKOFF_OFF from tau, about 30 mm) holds still for its first
    BACKOFF_HOLD ticks and lets the neighbour on the contour back away: a pair side by side
    across the orbit (one pushed off it by an obstacle) otherwise reverses in step and never parts;
    (c) a back-off holds still in a random half of its BACKOFF_COIN-tick spells (a coin per spell
@@ -65,9 +65,9 @@ _DETOUR = const(3)
 _EITHER = const(1)
 _INSIDE = const(2)
 
-#: A detour ends once DETOUR_QUIET ticks passed with no contact and A is no more than
+#: A detour ends once _DETOUR_QUIET ticks passed with no contact and A is no more than
 #: DETOUR_ENTER below tau (where a new contact would start one again), or after DETOUR_MAX ticks.
-DETOUR_QUIET = const(30)
+_DETOUR_QUIET = const(30)
 DETOUR_MAX = const(3000)
 #: A contact starts a detour only within DETOUR_ENTER of tau_floor: a wall is r_c beyond it, so a
 #: robot touching a wall reads less (60 mm of the cone: 96 in the paper's arena, 24 at 130 robots).
@@ -75,14 +75,14 @@ DETOUR_ENTER = const(16)
 #: A detour DETOUR_WALL below tau (half-way to the wall in the paper's arena) is squeezed between
 #: the obstacle and a wall: from then on it turns right at every contact (goes round inside).
 DETOUR_WALL = const(48)
-#: Once I have met an obstacle, a back-off more than BACKOFF_OFF off my contour holds still for
+#: Once I have met an obstacle, a back-off more than _BACKOFF_OFF off my contour holds still for
 #: its first BACKOFF_HOLD ticks, then reverses as the paper's does (two robots both off their
 #: contour would otherwise hold still for good). Seeds 10-39 with the tracker, trials of 30 that
 #: ended as one cluster with every overlap <= 2%, boxes / large-circle / measured / small-circles
 #: on orbit: the first detour (commit 65daee2) 5/21/19/8; the bounce detour and rule 6a without
 #: 6b 11/27/28/11; with 6b holding 60 ticks 18/28/28/14, 200 20/29/30/14, 400 17/29/29/14, for
 #: good 13/26/29/16.
-BACKOFF_OFF = const(48)
+_BACKOFF_OFF = const(48)
 BACKOFF_HOLD = const(200)
 #: Once I have met an obstacle, a back-off holds still in a random half of its BACKOFF_COIN-tick
 #: spells (6c). Seeds 0-39 with the tracker, trials of 40 that ended as one cluster with every
@@ -145,7 +145,7 @@ class HrsfHardcoded:
             v = bo.speed(f_max)
             if self.detours and hal.ticks() - self.bo_start < BACKOFF_HOLD:
                 off = contour.floor[0] - contour.tau
-                if off > BACKOFF_OFF or off < -BACKOFF_OFF:
+                if off > _BACKOFF_OFF or off < -_BACKOFF_OFF:
                     v = 0  # off my contour: the neighbour on it backs away (6b)
             if self.detours:  # 6c: a coin per spell, so that two robots reversing in step part
                 now = hal.ticks()
@@ -189,7 +189,7 @@ class HrsfHardcoded:
     def _edge(self, contact):
         """The detour's turn rate: hard away from a contact (right for both, or for any once the
         outside is a wall's), else the orbit rules, which steer back to my contour and so along the
-        obstacle's edge; ends the detour when no contact came for DETOUR_QUIET ticks on or inside
+        obstacle's edge; ends the detour when no contact came for _DETOUR_QUIET ticks on or inside
         the band where a new contact starts one again."""
         contour = self.contour
         self.age += 1
@@ -203,7 +203,7 @@ class HrsfHardcoded:
                 return contour.w_max
             return -contour.w_max
         self.quiet += 1
-        if (self.quiet >= DETOUR_QUIET and a + DETOUR_ENTER >= tau) or self.age >= DETOUR_MAX:
+        if (self.quiet >= _DETOUR_QUIET and a + DETOUR_ENTER >= tau) or self.age >= DETOUR_MAX:
             self.side = 0
         return self._turn(0)
 

@@ -80,8 +80,8 @@ class LrsfHardcoded:
         self.wait_start = 0
         self.leave = 0
         self.state = _NAVIGATE
-        self.arena_w = params.arena_w_mm
-        self.arena_h = params.arena_h_mm
+        self.arena_w_mm = params.arena_w_mm
+        self.arena_h_mm = params.arena_h_mm
         self.detour = 0  # ticks left on a waypoint beside an obstacle; 0 = heading for the target
         self.gx = 0  # the real target while on a detour
         self.gy = 0
@@ -160,7 +160,7 @@ class LrsfHardcoded:
         the paper's rule (a new target), which leaves the obstacle-free runs as they were."""
         pose = self.nav.pose
         m = self.nav.margin  # r_c / 2: the navigator's targets keep it from the walls too
-        return 1 if m <= pose[0] <= self.arena_w - m and m <= pose[1] <= self.arena_h - m else 0
+        return 1 if m <= pose[0] <= self.arena_w_mm - m and m <= pose[1] <= self.arena_h_mm - m else 0
 
     def _sidestep(self, contact):
         """Obstacle ahead: keep the target, go first to a waypoint beside the way to it.
@@ -189,8 +189,8 @@ class LrsfHardcoded:
         x = nav.pose[0] + px * _SIDESTEP_MM // norm
         y = nav.pose[1] + py * _SIDESTEP_MM // norm
         m = nav.margin
-        nav.tx = m if x < m else (self.arena_w - m if x > self.arena_w - m else x)
-        nav.ty = m if y < m else (self.arena_h - m if y > self.arena_h - m else y)
+        nav.tx = m if x < m else (self.arena_w_mm - m if x > self.arena_w_mm - m else x)
+        nav.ty = m if y < m else (self.arena_h_mm - m if y > self.arena_h_mm - m else y)
         self.detour = _DETOUR_TICKS
         self.sidesteps += 1
 

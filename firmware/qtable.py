@@ -40,7 +40,7 @@ from hal.crc import crc32_write  # noqa: F401  (re-exported: hosts and tests che
 SCALE = const(1024)
 _Q_MAX = const(32767)
 _Q_MIN = const(-32768)
-BLOB_VERSION = const(1)
+_BLOB_VERSION = const(1)
 BLOB_HEADER = const(8)  # magic, version, states, actions, name length
 NAME_MAX = const(32)
 _MAGIC0 = const(0x4C)  # "L"
@@ -85,7 +85,7 @@ def pack_blob(buf, name, states, actions, values):
     buf[1] = _MAGIC1
     buf[2] = _MAGIC2
     buf[3] = _MAGIC3
-    buf[4] = BLOB_VERSION
+    buf[4] = _BLOB_VERSION
     buf[5] = states
     buf[6] = actions
     buf[7] = L
@@ -114,7 +114,7 @@ def check_blob(buf, n, name, states, actions):
         return BLOB_TRUNCATED
     if buf[0] != _MAGIC0 or buf[1] != _MAGIC1 or buf[2] != _MAGIC2 or buf[3] != _MAGIC3:
         return BLOB_MAGIC
-    if buf[4] != BLOB_VERSION:
+    if buf[4] != _BLOB_VERSION:
         return BLOB_VERSION_MISMATCH
     s = buf[5]
     a = buf[6]

@@ -12,12 +12,17 @@ MicroPython-compatible: imports only `array` and `micropython` (guarded).
 
 from array import array
 
-_ITEMSIZE = {"b": 1, "B": 1, "h": 2, "H": 2, "i": 4, "I": 4, "l": 4, "L": 4}
-
 
 def zeros(typecode, n):
     """array(typecode) of n zeros (n >= 0), sized exactly; typecodes b B h H i I l L."""
-    return array(typecode, bytes(_ITEMSIZE[typecode] * n))
+    # Item sizes spelled out rather than a dict of typecodes: on a board every key is a string on the heap.
+    if typecode == "b" or typecode == "B":
+        return array(typecode, bytes(n))
+    if typecode == "h" or typecode == "H":
+        return array(typecode, bytes(2 * n))
+    if typecode == "i" or typecode == "I" or typecode == "l" or typecode == "L":
+        return array(typecode, bytes(4 * n))
+    raise KeyError(typecode)
 
 
 try:

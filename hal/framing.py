@@ -30,9 +30,9 @@ from hal import wire_rx as wire
 from hal.compat import const
 from hal.crc import crc16_byte, crc16_ccitt
 
-MAX_PAYLOAD = const(8)
+_MAX_PAYLOAD = const(8)
 MAX_RAW = const(12)  # id (2) + payload (8) + CRC (2)
-MIN_RAW = const(4)  # id + CRC, no payload
+_MIN_RAW = const(4)  # id + CRC, no payload
 MAX_WIRE = const(14)  # COBS adds one byte to <= 254 bytes, plus the delimiter
 
 ERR_CRC = const(-5)
@@ -40,7 +40,7 @@ ERR_COBS = const(-6)
 ERR_OVERFLOW = const(-7)
 #: Names of the framing's results for log lines, indexed by -code (0 = ok); 1..4 are hal.wire's.
 ERROR_NAMES = wire.ERROR_NAMES + ("bad CRC", "bad COBS code", "frame too long")
-ERROR_COUNT = const(8)
+_ERROR_COUNT = const(8)
 
 _ID_MAX = const(0x7FF)
 
@@ -101,7 +101,7 @@ def encode_frame(can_id, data, n, out):
     included; return its length, or ERR_UNKNOWN for an id past 11 bits, ERR_LENGTH for n > 8."""
     if can_id < 0 or can_id > _ID_MAX:
         return wire.ERR_UNKNOWN
-    if n < 0 or n > MAX_PAYLOAD:
+    if n < 0 or n > _MAX_PAYLOAD:
         return wire.ERR_LENGTH
     hi = can_id >> 8
     lo = can_id & 0xFF
@@ -145,13 +145,13 @@ class FrameDecoder:
 
     def __init__(self):
         self._raw = bytearray(MAX_RAW)
-        self.data = bytearray(MAX_PAYLOAD)
+        self.data = bytearray(_MAX_PAYLOAD)
         self.can_id = -1
         self.length = 0
         self.message = -1
         self.frames = 0
         self.skipped = 0
-        self.errors = [0] * ERROR_COUNT
+        self.errors = [0] * _ERROR_COUNT
         self.reset()
 
     def reset(self):
@@ -197,7 +197,7 @@ class FrameDecoder:
         if not bad and self._left:
             bad = ERR_COBS  # the last code promised more bytes than came
         self.reset()
-        if not bad and n < MIN_RAW:
+        if not bad and n < _MIN_RAW:
             bad = wire.ERR_LENGTH
         raw = self._raw
         if not bad and crc16_ccitt(raw, 0, n - 2) != (raw[n - 2] << 8 | raw[n - 1]):

@@ -8,9 +8,10 @@ every received frame with `feed(can_id, data, n)` and sends what `encode_drive` 
 
 Per tick the plant sends FLOOR, POSE, TRACK and the NEIGHBORS frames of robot `node_id`, then
 SYNC(t). `feed` keeps the latest values and the tick (seq = t & 255) each arrived for; on SYNC
-it returns EV_SYNC and `complete()` says whether every reading of tick t is in: that much is
-hal.tracklink.TrackLink's, the base class (all a UART board's main.py loads: lcn export), and
-this class adds every other frame (`_other`: NMT, the radio, the transfers). A frame for
+it returns EV_SYNC and `complete()` says whether every reading of tick t is in. Keeping the
+readings is hal.tracklink.TrackLink's, the base class (all a UART board's main.py loads: lcn
+export); this class adds `complete()` and every other frame (`_other`: NMT, the radio, the
+transfers), the actuators, the store and the encoders. A frame for
 another node is ignored silently (a CAN controller's acceptance filter would never pass it up);
 a malformed one (wrong length, unknown id, out-of-range value, wrong multiplexer) is counted in
 `bad_frames` / `bad_by_error[-code]`, kept in `last_error` and `last_error_id` for the node's
@@ -305,6 +306,13 @@ class LinkHal(TrackLink):
         for m in range(n):
             buf[m] = d[o + m]
         return n
+
+    def complete(self):
+        """1 when every reading of the SYNC's tick has arrived."""
+        s = self.sync_tick & 255
+        if self.seq_floor == s and self.seq_pose == s and self.seq_track == s and self.seq_nb == s:
+            return 1
+        return 0
 
     def begin_step(self):
         """Make the SYNC's tick the one firmware sees in ticks(); empty the outbox."""

@@ -3,9 +3,10 @@
 What a robot cannot sense itself comes from the arena tracker as catalog frames (hal.wire), over
 CAN or a serial line (hal.framing): per tick FLOOR, POSE, TRACK and the NEIGHBORS frames of robot
 `node_id`, then SYNC(t). `feed(can_id, data, n)` keeps the latest values and the tick (seq = t &
-255) each arrived for, and serves them through the HAL calls `floor`, `obstacle`, `neighbors`,
-`cluster_size`, `cluster_coverage` and `pose`; on SYNC it returns EV_SYNC and `complete()` says
-whether every reading of tick t is in. A malformed frame (wrong length, unknown id, out-of-range
+255) each arrived for (`seq_floor`, `seq_pose`, `seq_track`, `seq_nb`), and serves them through
+the HAL calls `floor`, `obstacle`, `neighbors`, `cluster_size`, `cluster_coverage` and `pose`; on
+SYNC it returns EV_SYNC (a bus node's LinkHal then asks `complete()` whether every reading of tick
+t is in; a board steps on its own clock). A malformed frame (wrong length, unknown id, out-of-range
 value) is counted in `bad_frames` / `bad_by_error[-code]`, kept in `last_error` and
 `last_error_id`, and dropped: it never reaches the firmware and never raises.
 
@@ -105,33 +106,30 @@ class TrackLink(Hal):
             self.cluster_size_v = v[1]
             self.coverage_v = v[2]
             self.seq_track = v[0]
-        else:
-            self._neighbors_frame(v)
+        else:  # NEIGHBORS: one frame of the set, two distances (inline: a method's name is heap on a board)
+            seq = v[0]
+            count = v[1]
+            first = v[2]
+            if first == 0:
+                self.nb_seq = seq
+                self.nb_count = count
+                self.nb_frames = 0
+            elif seq != self.nb_seq or count != self.nb_count or first != 2 * self.nb_frames:
+                self.nb_seq = -1  # a frame of the set was lost: the set is incomplete
+                return EV_NONE
+            cap = len(self.nb)
+            if first < cap:
+                self.nb[first] = v[3]
+            if first + 1 < cap:
+                self.nb[first + 1] = v[4]
+            self.nb_frames += 1
+            if self.nb_frames == wire.neighbor_frames(count):
+                self.seq_nb = seq
         return EV_NONE
 
     def _other(self, m, can_id, data, n):
         """A frame that is not this node's FLOOR, POSE, TRACK or NEIGHBORS, nor SYNC: ignored here."""
         return EV_NONE
-
-    def _neighbors_frame(self, v):
-        seq = v[0]
-        count = v[1]
-        first = v[2]
-        if first == 0:
-            self.nb_seq = seq
-            self.nb_count = count
-            self.nb_frames = 0
-        elif seq != self.nb_seq or count != self.nb_count or first != 2 * self.nb_frames:
-            self.nb_seq = -1  # a frame of the set was lost: the set is incomplete
-            return
-        cap = len(self.nb)
-        if first < cap:
-            self.nb[first] = v[3]
-        if first + 1 < cap:
-            self.nb[first + 1] = v[4]
-        self.nb_frames += 1
-        if self.nb_frames == wire.neighbor_frames(count):
-            self.seq_nb = seq
 
     def _bad(self, code, can_id):
         self.bad_frames += 1
@@ -139,13 +137,6 @@ class TrackLink(Hal):
         self.last_error = code
         self.last_error_id = can_id
         return EV_BAD
-
-    def complete(self):
-        """1 when every reading of the SYNC's tick has arrived."""
-        s = self.sync_tick & 255
-        if self.seq_floor == s and self.seq_pose == s and self.seq_track == s and self.seq_nb == s:
-            return 1
-        return 0
 
     # -- the HAL contract: the tracker's readings --------------------------------------
 

@@ -89,11 +89,16 @@ def mpy_cross() -> list[str]:
 def compile_module(src: Path, dst: Path) -> int:
     """Compile one module with mpy-cross to dst; return its bytes.
 
-    The source name stored in the .mpy (tracebacks show it) is the path relative to the
-    repository, e.g. hal/wire.py, never this machine's absolute path.
+    The source name stored in the .mpy (tracebacks show it) is a repository module's dotted name,
+    e.g. hal.wire (hal for hal/__init__.py), never this machine's absolute path: on a board that
+    name is already on the heap (the module's own), where a path was one more string per module
+    (20 of them, ~300 B of an lcn export bundle's heap). Another file keeps its file name.
     """
     dst.parent.mkdir(parents=True, exist_ok=True)
-    name = src.relative_to(ROOT).as_posix() if src.is_relative_to(ROOT) else src.name
+    name = src.name
+    if src.is_relative_to(ROOT):
+        parts = src.relative_to(ROOT).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
     res = subprocess.run(mpy_cross() + ["-s", name, "-o", str(dst), str(src)], capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"mpy-cross failed on {name}: {res.stderr.strip()}")

@@ -28,11 +28,15 @@ SEED = 7
 #: Issue 18's bound on one controller's own heap (bytes, live after a collection).
 CONTROLLER_HEAP_MAX = 1024
 #: The bound on the heap of the modules main.py imports plus one controller, loaded from the file
-#: system (live, bytes). 34,256-40,304 B measured with MicroPython 1.27 (hrsf-hardcoded..lrsf-rl);
-#: 49,712-57,168 B with hal.wire's catalog as tuples and the estimators always imported. Issue 18
-#: asks for 24 KB: not reached yet (frozen modules keep their bytecode in flash: see manifest.py).
-BUNDLE_HEAP_MAX = 44_000
-#: hal.wire's own import heap: 4-7 KB as constant tables, 20.6 KB as the catalog's tuples.
+#: system (live, bytes). 25,312-33,392 B measured with MicroPython 1.27 (hrsf-hardcoded..lrsf-rl;
+#: main.py on hal.tracklink and hal.wire_rx, not hal.link and hal.wire); 34,256-40,304 B on
+#: hal.link; 49,712-57,168 B with hal.wire's catalog as tuples and the estimators always imported.
+#: Issue 18 asks for 24 KB: not reached yet from the file system (frozen modules keep their bytecode
+#: in flash: see manifest.py). The qstr pool grows by 320 entries (2.3 KB) at the 301st name, so a
+#: few names more or less move a figure by that much.
+BUNDLE_HEAP_MAX = 35_000
+#: The codec's import heap on the board (hal.wire_rx, its receiving half): 2.8-5.2 KB as constant tables
+#: (a share of the qstr pool's growth included); hal.wire with the catalog's tuples took 20.6 KB.
 WIRE_HEAP_MAX = 8_192
 TABLES = {name: ROOT / "tables" / name / f"{name}.qt" for name in CONTROLLERS
           if hasattr(CONTROLLERS[name], "RL_STATES")}
@@ -96,10 +100,13 @@ def test_bundle_heap_stays_within_its_bounds(name, bundles):
     assert 0 < ctrl <= CONTROLLER_HEAP_MAX, f"{name}: one controller takes {ctrl:,} B of heap"
     assert 0 < imports + ctrl <= BUNDLE_HEAP_MAX, f"{name}: imports {imports:,} B + controller {ctrl:,} B of heap"
     heap = size["module_heap"]
-    assert sum(m["live"] for m in heap.values()) == imports and heap["hal.wire"]["live"] <= WIRE_HEAP_MAX
+    assert sum(m["live"] for m in heap.values()) == imports and heap["hal.wire_rx"]["live"] <= WIRE_HEAP_MAX
     # main.py with the arena tracker never loads the radio-only estimators (the controller imports them
     # only with params.tracker = 0): in the bundle (flash), not on the heap.
     assert "firmware.cluster_estimate" in size["module_mpy_bytes"] and "firmware.cluster_estimate" not in heap
+    # main.py keeps the tracker's readings in hal.tracklink over hal.wire_rx: a bus node's hal.link and the
+    # whole codec (hal.wire, its encoder and catalog constants) are not loaded on the board.
+    assert "hal.tracklink" in heap and "hal.wire_rx" in heap and "hal.link" not in heap and "hal.wire" not in heap
     assert imports <= size["imports_alloc_bytes"] and ctrl <= size["controller_alloc_bytes"]
 
 
