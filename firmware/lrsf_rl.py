@@ -60,10 +60,10 @@ class LrsfRl:
     def __init__(self, hal, params):
         require_pose(hal, self.NAME)
         self.hal = hal
-        self.tr = params.tr
+        # 12 attributes at most (tr is the learner's, the lowest speed derives from step_mm_s): a 13th
+        # grows the instance's table from 12 to 17 slots on MicroPython (48 B of this 1 KiB budget).
         self.step_mm_s = params.speed_up_mm_s
         self.v_top = params.v_max_mm_s * 3 // 2
-        self.v_low = params.speed_up_mm_s if params.speed_up_mm_s > 0 else 1
         self.speed = params.v_max_mm_s
         self.floor = zeros("H", 3)
         self.overlap = Overlap(hal, params)
@@ -86,7 +86,7 @@ class LrsfRl:
     def nbytes(self):
         """Bytes of state this controller keeps between ticks (buffers, table, counters)."""
         return (6 + self.overlap.nbytes() + self.backoff.nbytes() + self.nav.nbytes()
-                + self.learner.nbytes() + 8 * 4 + (0 if self.est is None else self.est.nbytes()))
+                + self.learner.nbytes() + 6 * 4 + (0 if self.est is None else self.est.nbytes()))
 
     def act(self, a, q):
         """Carry out action a, chosen in quadrant q."""
@@ -99,7 +99,8 @@ class LrsfRl:
         elif a == _SPEED_UP:
             self.speed = self.speed + self.step_mm_s if self.speed + self.step_mm_s < self.v_top else self.v_top
         elif a == _SLOW_DOWN:
-            self.speed = self.speed - self.step_mm_s if self.speed - self.step_mm_s > self.v_low else self.v_low
+            v_low = self.step_mm_s if self.step_mm_s > 0 else 1
+            self.speed = self.speed - self.step_mm_s if self.speed - self.step_mm_s > v_low else v_low
         if a != _STOP and nav.dest == 0:
             nav.pick(q - 1 if q > 1 else 1)
 
@@ -119,8 +120,8 @@ class LrsfRl:
             self.backoff.stop()
         nav = self.nav
         nav.read_pose()
-        s = size_state(n, self.tr)
         learner = self.learner
+        s = size_state(n, learner.tr)
         moving = self.action != _STOP
         if (self.state == _BACKOFF or learner.a < 0 or s != learner.s or learner.due()
                 or (moving and nav.reached())):
