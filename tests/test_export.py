@@ -84,7 +84,8 @@ def test_manifest_sizes_and_sha256_match_the_files(mp_bundle):
     assert (out / "qtable.qt").read_bytes() == HRSF_QT.read_bytes()
     mp = manifest["micropython"]
     assert mp["mpy_version"] == 6 and mp["small_int_bits"] == 31 and mp["mpy_cross"] == mpy_cross_version()
-    assert "hal/framing.mpy" in mp["modules"] and "firmware/hrsf_rl.mpy" in mp["modules"]
+    assert "hal/framing_rx.mpy" in mp["modules"] and "firmware/hrsf_rl.mpy" in mp["modules"]
+    assert "hal/framing.mpy" not in mp["modules"]  # main.py only receives: the sender's half stays home
     assert "firmware/lrsf_rl.mpy" not in mp["modules"], "only the controller's own closure"
     assert "firmware/__init__.mpy" not in mp["modules"], "the registry would import every controller"
 

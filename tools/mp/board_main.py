@@ -5,7 +5,7 @@
 # Q-table store in a file) and steps the controller at TICK_HZ (30 Hz). What a robot cannot sense
 # itself (neighbour distances E, cluster size and coverage, pose F) comes from the arena tracker
 # over the UART: the message catalog of hal/lcn.dbc (TRACK, POSE, NEIGHBORS), one COBS frame per
-# message (hal.framing), kept by a hal.tracklink.TrackLink.
+# message (hal.framing; its receiver hal.framing_rx), kept by a hal.tracklink.TrackLink.
 #
 # Every place where one board differs from another is marked `# BOARD:`. The defaults are for a
 # Raspberry Pi Pico (RP2040); the numbers, not the structure, change from board to board.
@@ -20,7 +20,7 @@ from machine import ADC, PWM, UART, Pin, unique_id
 from firmware.hrsf_hardcoded import HrsfHardcoded as Controller  # EXPORT: controller
 from firmware.params import Params
 from hal.contract import OBSTACLE_LEFT, OBSTACLE_RIGHT, TICK_HZ, Hal
-from hal.framing import FrameDecoder
+from hal.framing_rx import FrameDecoder
 from hal.tracklink import TrackLink, xorshift16
 from hal.palette import LED_OFF
 
