@@ -1,8 +1,8 @@
 """The CAN message catalog's documentation: `LAYOUT` (every message and signal with its names,
 units, comments and choices), `MESSAGE_NAMES`, `SIGNAL_NAMES`; and `codec_columns()`, the
-columns of `LAYOUT` that hal.wire's codec reads, as the bytes literals hal.wire holds.
+columns of `LAYOUT` that hal.wire's codec reads, as the bytes literals hal.wire_rx holds.
 
-The robot does not import this module: hal.wire's codec reads its own bytes tables (`_MSG`,
+The robot does not import this module: hal.wire's codec reads its own bytes tables (hal.wire_rx's `_MSG`,
 `_SIG`, `_BY_FUNCTION`, `_BY_CMD`), which tests/test_wire.py checks against `codec_columns()`.
 Held as tuples and strings in hal.wire, the catalog left 20.6 KB of a MicroPython board's heap in
 use after import; hosts (tools.gen_dbc, simhost.reading_range, the tests) read it from here.
@@ -191,7 +191,7 @@ def codec_columns():
 
 
 def render_codec():
-    """hal.wire's source lines for codec_columns() (paste them over wire's when LAYOUT changes)."""
+    """hal.wire_rx's source lines for codec_columns() (paste them over wire_rx's when LAYOUT changes)."""
     msg, sig, lo, hi, by_function, by_cmd = codec_columns()
     out = []
     for name, data, width in (("_MSG", msg, 15), ("_SIG", sig, 21)):

@@ -84,8 +84,12 @@ writes a DBC with every node's ids spelled out (FLOOR_3 at 0x183...) for tools t
 The codec reads constant tables (`_MSG`, `_SIG`, `_LO`, `_HI`): importing this module on a
 MicroPython board leaves 4-7 KB of heap in use (the catalog as tuples of names and comments left
 20.6 KB; lcn export's size report measures it); hosts read the names and comments from hal.catalog.
+The receiving half (`classify`, `length_fits`, `min_length`, `decode`, `neighbor_frames`, the tables,
+the messages a receiver dispatches on and the error codes) is hal.wire_rx, re-exported here: a board
+that only receives (lcn export's main.py) imports that alone (2.9 KB), not the ids, the encoder and
+the 40-odd catalog constants (each public name is RAM on a board).
 
-MicroPython-compatible: imports only hal.compat.
+MicroPython-compatible: imports only hal.compat and hal.wire_rx.
 """
 
 from hal.compat import const

@@ -136,7 +136,7 @@ def test_layout_table_is_consistent():
 def test_codec_tables_are_the_catalogs_columns():
     # wire's codec reads bytes tables (small on a MicroPython heap); they must say what the catalog says.
     assert (wire._MSG, wire._SIG, wire._LO, wire._HI, wire._BY_FUNCTION, wire._BY_CMD) == catalog.codec_columns(), (
-        "hal/wire.py's codec tables differ from hal.catalog.LAYOUT: paste hal.catalog.render_codec()'s lines over them")
+        "hal/wire_rx.py's codec tables differ from hal.catalog.LAYOUT: paste hal.catalog.render_codec()'s lines over them")
     for m, (base, dlc, cmd, *_rest) in enumerate(catalog.LAYOUT):
         assert (wire.base_of(m), wire.dlc_of(m), wire.cmd_of(m)) == (base, dlc, cmd)
     assert wire.cmd_of(wire.MESSAGE_COUNT) == ERR_UNKNOWN

@@ -185,7 +185,8 @@ class BoardHal(Hal):
 
 def main():
     # The tracker's readings only (hal.tracklink): the board has its own motors, LED and store, and no
-    # radio (hal.link.LinkHal, a bus node's HAL, adds those; its code would take ~4 KB more heap).
+    # radio (hal.link.LinkHal, a bus node's HAL, adds those: 4.8 KB more heap for its code, 1.1 KB for
+    # an instance against 464 B).
     link = TrackLink(NODE_ID, neighbor_capacity=32)
     hal = BoardHal(link)
     params = Params()

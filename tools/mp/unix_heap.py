@@ -34,7 +34,7 @@ hal = StubHal(blob)
 # main.py's imports (tools/mp/board_main.py). Importing bundle_heap above (a .py compiled here, as a
 # board compiles main.py) paid the import machinery's one-time costs: without it the first frozen
 # import measured 4-7 KB more.
-seeds = (module, "hal.contract", "hal.framing", "hal.link", "hal.palette", "firmware.params")
+seeds = (module, "hal.contract", "hal.framing_rx", "hal.tracklink", "hal.palette", "firmware.params")
 gc.collect()
 base = gc.mem_alloc()
 for m in seeds:
