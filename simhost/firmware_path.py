@@ -1,12 +1,14 @@
 """Which firmware the host runs: the interpreted sources, or the compiled fast path.
 
 The fast path is the same firmware/*.py compiled by mypyc into build/compiled/ (`make compiled`,
-tools/compiled.py). `select()` chooses before anything imports `firmware`; simhost/__init__,
+tools/compiled.py), with the simulator's HAL (simhost/simhal.py, HOST_MODULES) compiled beside it
+so that the firmware's HAL calls are native calls too. `select()` chooses before anything imports
+`firmware` or `simhost.simhal`; simhost/__init__,
 tools/__init__ and tests/conftest call it, so every host that loads firmware (simhost.sim,
 simhost.node, the HIL nodes in their own processes, training, `--jobs` workers) chooses alike:
 
 - LCN_FIRMWARE unset (or "auto"): compiled when build/compiled/ holds a build whose recorded
-  hash matches today's sources (firmware/, hal/ and the recipe, tools/compiled.py), else
+  hash matches today's sources (firmware/, hal/, SOURCE_FILES and the recipe), else
   interpreted; a stale build is never used, and `describe()` says why in one line;
 - LCN_FIRMWARE=interpreted or compiled forces one; compiled with no usable build is a one-line
   error (SystemExit), not a quiet fall-back.
@@ -38,14 +40,20 @@ MANIFEST = "BUILD.json"
 #: the build stale.
 SOURCE_PACKAGES = ("firmware", "hal")
 RECIPE = "tools/compiled.py"
+#: The host's modules compiled with the firmware (the HAL it calls), loaded from BUILD/simhost/.
+HOST_MODULES = ("simhost/simhal.py",)
+#: The host files a build is checked against besides SOURCE_PACKAGES: the compiled host modules,
+#: the modules whose types they were compiled against (the frame's lists, the radio's inboxes),
+#: and the recipe.
+SOURCE_FILES = HOST_MODULES + ("simhost/sensors.py", "simhost/radio.py", RECIPE)
 
 _state: dict[str, str] = {}
 
 
 def sources_sha256(root: Path = ROOT) -> str:
-    """sha256 over the names and bytes of every .py file of SOURCE_PACKAGES and of RECIPE."""
+    """sha256 over the names and bytes of every .py file of SOURCE_PACKAGES and of SOURCE_FILES."""
     h = hashlib.sha256()
-    files = [p for pkg in SOURCE_PACKAGES for p in sorted((root / pkg).rglob("*.py"))] + [root / RECIPE]
+    files = [p for pkg in SOURCE_PACKAGES for p in sorted((root / pkg).rglob("*.py"))] + [root / f for f in SOURCE_FILES]
     for p in files:
         h.update(p.relative_to(root).as_posix().encode() + b"\0")
         h.update(p.read_bytes() if p.is_file() else b"(missing)")
@@ -68,7 +76,7 @@ def build_problem(build: Path = BUILD, root: Path = ROOT) -> str | None:
         return f"is for another Python ({manifest.get('ext_suffix')}): run make compiled"
     if manifest.get("sources_sha256") != sources_sha256(root):
         return f"is stale (firmware/, hal/ or {RECIPE} changed since it was built): run make compiled"
-    if not all((build / "firmware" / (Path(m).stem + sysconfig.get_config_var("EXT_SUFFIX"))).is_file()
+    if not all((build / Path(m).with_suffix(sysconfig.get_config_var("EXT_SUFFIX") or ".so")).is_file()
                for m in manifest.get("modules", ["missing"])):
         return "is incomplete: run make compiled"
     return None
@@ -104,6 +112,12 @@ def select() -> str:
         # (pytest puts the checkout there).
         sys.path.insert(0, str(BUILD))
         import firmware  # noqa: F401
+        # simhost is the checkout's package (this module's, being imported): its compiled
+        # modules are found first in the build's simhost/, the rest in the checkout.
+        import simhost
+
+        if "simhost.simhal" not in sys.modules:
+            simhost.__path__.insert(0, str(BUILD / "simhost"))
     _state.update(path=path, note=note)
     os.environ[ENV] = path  # children (nodes, pool workers) load the same path
     return path
@@ -115,6 +129,14 @@ def loaded() -> str:
 
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
     return "compiled" if sys.modules["firmware.orbit"].__file__.endswith(suffix) else "interpreted"
+
+
+def loaded_hal() -> str:
+    """"compiled" or "interpreted": what simhost.simhal was imported as (it imports it if need be)."""
+    import simhost.simhal  # noqa: F401
+
+    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    return "compiled" if sys.modules["simhost.simhal"].__file__.endswith(suffix) else "interpreted"
 
 
 def describe() -> str:

@@ -2,8 +2,9 @@
 refusal of a stale build, LCN_FIRMWARE, and the golden traces in the path this run did not load.
 
 The whole suite runs in one path (compiled when `make compiled` has built it, as `make test`
-does); test_other_path_same_traces runs the golden-trace, closed-loop and replay tests again in
-a child process under the other path, so that one pytest run checks both.
+does); test_other_path_same_traces runs the golden-trace, closed-loop, replay, sensor, HAL and
+radio tests again in a child process under the other path, so that one pytest run checks both.
+The compiled path compiles the simulator's HAL (simhost/simhal.py) too: test_the_hal_follows_the_path.
 """
 
 from __future__ import annotations
@@ -116,6 +117,7 @@ def test_spawned_workers_load_the_same_path() -> None:
 
 def test_this_run_loaded_what_was_chosen() -> None:
     assert fp.loaded() == os.environ[fp.ENV]
+    assert fp.loaded_hal() == fp.loaded(), "firmware and simhost.simhal come from the same path"
     if os.environ.get("CI"):
         assert fp.loaded() == "compiled", "in CI the compiled firmware must be built (make compiled) and tested"
 
@@ -169,7 +171,40 @@ def test_other_path_same_traces() -> None:
     other = "interpreted" if fp.loaded() == "compiled" else "compiled"
     res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                           "tests/test_golden_traces.py", "tests/test_closed_loop.py", "tests/test_replay.py",
+                          "tests/test_sensors.py", "tests/test_simhal.py", "tests/test_radio.py",
                           "tests/test_compiled.py::test_this_run_loaded_what_was_chosen"],
                          cwd=ROOT, capture_output=True, text=True, env={**os.environ, fp.ENV: other})
     assert res.returncode == 0, f"{other} firmware: {res.stdout[-3000:]}{res.stderr[-1000:]}"
     assert " passed" in res.stdout and " failed" not in res.stdout
+
+
+def test_the_hal_follows_the_path() -> None:
+    """Compiled: SimHal is a native class of the build (its constants still class attributes,
+    interpreted subclasses and patched methods still work); interpreted: the checkout's source."""
+    import simhost.simhal as sh
+    from simhost.recording import EV_DRIVE, RecordingSimHal
+
+    assert Path(sh.__file__).parent == (fp.BUILD / "simhost" if fp.loaded() == "compiled" else ROOT / "simhost")
+    assert sh.SimHal.has_pose is True and sh.SimHal.has_radio is True
+    hal = RecordingSimHal(0, sh.SimClock(), [0], [0], [0], 90, 9000, 0)
+    hal.drive(200, -5)
+    assert hal.events == [EV_DRIVE, 200, -5]  # the interpreted override ran, then the base's
+    assert hal._cmd_v == [90] and hal._cmd_w == [-5] and hal.ticks() == 0
+
+
+def test_the_hal_sources_make_the_build_stale(tmp_path: Path) -> None:
+    """An edit of the compiled HAL, or of a module it was compiled against, makes the build stale."""
+    for f in fp.SOURCE_FILES:
+        assert (ROOT / f).is_file(), f
+    for pkg in fp.SOURCE_PACKAGES:
+        shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    for f in fp.SOURCE_FILES:
+        (tmp_path / f).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(ROOT / f, tmp_path / f)
+    build = _fake_build(tmp_path, fp.sources_sha256(tmp_path))
+    for f in ("simhost/simhal.py", "simhost/sensors.py"):
+        assert fp.resolve(None, build, tmp_path) == ("compiled", "")
+        before = (tmp_path / f).read_text()
+        (tmp_path / f).write_text(before + "\n# one more line\n")
+        assert "stale" in fp.resolve(None, build, tmp_path)[1]
+        (tmp_path / f).write_text(before)

@@ -3,10 +3,14 @@
     python -m tools.compiled            # build build/compiled/ unless it is current
     python -m tools.compiled --check    # exit 0 when the build is current, 1 (one line) if not
 
-Every firmware/*.py is copied to build/compiled-src/ and compiled there with mypyc into C
-extension modules under build/compiled/firmware/; simhost/firmware_path.py then loads them
-in place of the sources when their recorded hash (BUILD.json) still matches firmware/, hal/ and
-this recipe.
+Every firmware/*.py, and the simulator's HAL (simhost/simhal.py: `firmware_path.HOST_MODULES`),
+is copied to build/compiled-src/ and compiled there with mypyc into C extension modules under
+build/compiled/firmware/ and build/compiled/simhost/; simhost/firmware_path.py then loads them
+in place of the sources when their recorded hash (BUILD.json) still matches firmware/, hal/,
+`firmware_path.SOURCE_FILES` and this recipe. The HAL is compiled so that the firmware's eight
+or so HAL calls a robot-step are calls of native methods, not of interpreted functions.
+hal/ and the rest of simhost/ are copied beside them for the type checks only (hal/contract.py
+marked as well: SimHal's class constants override Hal's) and stay interpreted.
 
 The copies differ from the sources in two mechanical ways, line for line (`mark_for_mypyc`):
 a class-body constant (`NAME = ...`, `STATE_NAMES = (...)`, ...) gets the annotation `: "ClassVar"`,
@@ -16,8 +20,7 @@ on the blank line above it, since tests and users subclass controllers in interp
 two imports go at the end of the module. The firmware itself may not import typing (MicroPython
 lacks it). Nothing else changes: the golden traces (tests/test_golden_traces.py,
 tests/test_compiled.py) prove the compiled firmware makes the same trajectories, call for call,
-as the interpreted one. Measured in the README (Speed: the compiled firmware): the firmware
-stage 15-30% faster; the HAL it calls (simhost/simhal.py) stays interpreted.
+as the interpreted one. Measured in the README (Speed: the compiled firmware).
 
 No C compiler, or no mypy: one line on stderr and exit status 3, so that `make test` can go on
 with the interpreted firmware (in CI, with CI set, it fails instead).
@@ -39,12 +42,16 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
-from simhost.firmware_path import BUILD, MANIFEST, ROOT, build_problem, sources_sha256
+from simhost.firmware_path import BUILD, HOST_MODULES, MANIFEST, ROOT, build_problem, sources_sha256
 
 SRC = ROOT / "build" / "compiled-src"
 #: mypy's --check-untyped-defs lets mypyc infer local and attribute types (ints, the helper
-#: objects) in the firmware's un-annotated methods instead of treating every value as object.
-MYPY_FLAGS = ("--check-untyped-defs",)
+#: objects) in the firmware's un-annotated methods instead of treating every value as object;
+#: --follow-imports=silent: the modules a compiled one imports (simhost.sensors, numpy, ...) give
+#: their types, their own type errors are not this build's.
+MYPY_FLAGS = ("--check-untyped-defs", "--follow-imports=silent")
+#: Copied unmarked for the type checks only, except these (whose classes compiled ones subclass).
+TYPECHECK_MARKED = ("hal/contract.py",)
 NO_COMPILER = 3
 
 
@@ -78,15 +85,19 @@ def mark_for_mypyc(text: str) -> str:
 
 
 def stage_sources() -> list[Path]:
-    """Copy firmware/*.py (marked) into SRC/firmware; the copies' paths, relative to SRC."""
+    """Copy firmware/*.py and HOST_MODULES (marked) into SRC, with hal/*.py and the rest of
+    simhost/*.py for the type checks; the paths of the copies to compile, relative to SRC."""
     shutil.rmtree(SRC, ignore_errors=True)
-    (SRC / "firmware").mkdir(parents=True)
-    out = []
-    for p in sorted((ROOT / "firmware").glob("*.py")):
-        rel = Path("firmware") / p.name
-        (SRC / rel).write_text(mark_for_mypyc(p.read_text(encoding="utf-8")), encoding="utf-8")
-        out.append(rel)
-    return out
+    compile_ = [Path("firmware") / p.name for p in sorted((ROOT / "firmware").glob("*.py"))]
+    compile_ += [Path(m) for m in HOST_MODULES]
+    marked = set(compile_) | {Path(m) for m in TYPECHECK_MARKED}
+    for pkg in ("firmware", "hal", "simhost"):
+        (SRC / pkg).mkdir(parents=True)
+        for p in sorted((ROOT / pkg).glob("*.py")):
+            rel = Path(pkg) / p.name
+            text = p.read_text(encoding="utf-8")
+            (SRC / rel).write_text(mark_for_mypyc(text) if rel in marked else text, encoding="utf-8")
+    return compile_
 
 
 def missing_tools() -> str | None:
@@ -112,7 +123,8 @@ def build() -> None:
     shutil.rmtree(BUILD, ignore_errors=True)
     BUILD.mkdir(parents=True)
     # setup.py in a child process: setuptools' build_ext and mypyc print a lot, and only the
-    # errors matter here. hal/ (not compiled) is on MYPYPATH for the type checks.
+    # errors matter here. SRC (the copies, hal/ and simhost/ included) is MYPYPATH for the type
+    # checks, so that mypy sees the marked hal/contract.py, not the checkout's.
     setup = (
         "from setuptools import setup\n"
         "from mypyc.build import mypycify\n"
@@ -122,7 +134,7 @@ def build() -> None:
     )
     with tempfile.TemporaryDirectory(prefix="lcn-compiled-") as tmp:
         (Path(tmp) / "setup.py").write_text(setup, encoding="utf-8")
-        env = {**os.environ, "MYPYPATH": str(ROOT)}
+        env = {**os.environ, "MYPYPATH": str(SRC)}
         res = subprocess.run([sys.executable, str(Path(tmp) / "setup.py")], cwd=SRC, env=env,
                              capture_output=True, text=True)
         shutil.rmtree(SRC / "c", ignore_errors=True)
