@@ -52,7 +52,7 @@ from simhost.radio import Radio
 from simhost.recording import RecordingSimHal, write_recording
 from simhost.scenario import Scenario
 from simhost.sensors import SensorModel
-from simhost.simhal import SimClock, SimHal
+from simhost.simhal import SimClock, SimHal, point
 from simhost.world import World
 
 FAULT_STATE = 255
@@ -247,8 +247,7 @@ class Simulation:
         w = self.world
         frame = self.sensors.frame(w.xy, w.heading)
         if frame is not self.frame:  # (the same frame again for a swarm standing still)
-            for hal in self.hals:
-                hal.frame = frame
+            point(self.hals, frame)
             self.frame = frame
         if self.radio.pending:
             self.radio.deliver(self.clock.tick)
