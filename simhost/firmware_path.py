@@ -1,9 +1,11 @@
 """Which firmware the host runs: the interpreted sources, or the compiled fast path.
 
 The fast path is the same firmware/*.py compiled by mypyc into build/compiled/ (`make compiled`,
-tools/compiled.py), with the simulator's HAL (simhost/simhal.py, HOST_MODULES) compiled beside it
-so that the firmware's HAL calls are native calls too. `select()` chooses before anything imports
-`firmware` or `simhost.simhal`; simhost/__init__,
+tools/compiled.py), with two modules of the host compiled beside it (HOST_MODULES): the
+simulator's HAL (simhost/simhal.py), so that the firmware's HAL calls are native calls too, and
+the floor field (simhost/field.py), whose plain-Python sampling is a third of a small swarm's
+sensor frame. `select()` chooses before anything imports `firmware` or those modules;
+simhost/__init__,
 tools/__init__ and tests/conftest call it, so every host that loads firmware (simhost.sim,
 simhost.node, the HIL nodes in their own processes, training, `--jobs` workers) chooses alike:
 
@@ -40,8 +42,9 @@ MANIFEST = "BUILD.json"
 #: the build stale.
 SOURCE_PACKAGES = ("firmware", "hal")
 RECIPE = "tools/compiled.py"
-#: The host's modules compiled with the firmware (the HAL it calls), loaded from BUILD/simhost/.
-HOST_MODULES = ("simhost/simhal.py",)
+#: The host's modules compiled with the firmware (the HAL it calls, the field the sensors sample),
+#: loaded from BUILD/simhost/ (the rest of simhost from the checkout).
+HOST_MODULES = ("simhost/simhal.py", "simhost/field.py")
 #: The host files a build is checked against besides SOURCE_PACKAGES: the compiled host modules,
 #: the modules whose types they were compiled against (the frame's lists, the radio's inboxes),
 #: and the recipe.
@@ -113,11 +116,10 @@ def select() -> str:
         sys.path.insert(0, str(BUILD))
         import firmware  # noqa: F401
         # simhost is the checkout's package (this module's, being imported): its compiled
-        # modules are found first in the build's simhost/, the rest in the checkout.
+        # modules (HOST_MODULES) are found first in the build's simhost/, the rest in the checkout.
         import simhost
 
-        if "simhost.simhal" not in sys.modules:
-            simhost.__path__.insert(0, str(BUILD / "simhost"))
+        simhost.__path__.insert(0, str(BUILD / "simhost"))
     _state.update(path=path, note=note)
     os.environ[ENV] = path  # children (nodes, pool workers) load the same path
     return path

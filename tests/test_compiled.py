@@ -4,7 +4,8 @@ refusal of a stale build, LCN_FIRMWARE, and the golden traces in the path this r
 The whole suite runs in one path (compiled when `make compiled` has built it, as `make test`
 does); test_other_path_same_traces runs the golden-trace, closed-loop, replay, sensor, HAL and
 radio tests again in a child process under the other path, so that one pytest run checks both.
-The compiled path compiles the simulator's HAL (simhost/simhal.py) too: test_the_hal_follows_the_path.
+The compiled path compiles the simulator's HAL and field (simhost/simhal.py, simhost/field.py)
+too: test_the_host_modules_follow_the_path.
 """
 
 from __future__ import annotations
@@ -171,20 +172,25 @@ def test_other_path_same_traces() -> None:
     other = "interpreted" if fp.loaded() == "compiled" else "compiled"
     res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                           "tests/test_golden_traces.py", "tests/test_closed_loop.py", "tests/test_replay.py",
-                          "tests/test_sensors.py", "tests/test_simhal.py", "tests/test_radio.py",
+                          "tests/test_sensors.py", "tests/test_simhal.py", "tests/test_radio.py", "tests/test_field.py",
                           "tests/test_compiled.py::test_this_run_loaded_what_was_chosen"],
                          cwd=ROOT, capture_output=True, text=True, env={**os.environ, fp.ENV: other})
     assert res.returncode == 0, f"{other} firmware: {res.stdout[-3000:]}{res.stderr[-1000:]}"
     assert " passed" in res.stdout and " failed" not in res.stdout
 
 
-def test_the_hal_follows_the_path() -> None:
-    """Compiled: SimHal is a native class of the build (its constants still class attributes,
-    interpreted subclasses and patched methods still work); interpreted: the checkout's source."""
+def test_the_host_modules_follow_the_path() -> None:
+    """Compiled: simhost.simhal and simhost.field come from the build, SimHal a native class (its
+    constants still class attributes, interpreted subclasses still work); interpreted: the
+    checkout's sources."""
+    import importlib
+
     import simhost.simhal as sh
     from simhost.recording import EV_DRIVE, RecordingSimHal
 
-    assert Path(sh.__file__).parent == (fp.BUILD / "simhost" if fp.loaded() == "compiled" else ROOT / "simhost")
+    where = fp.BUILD / "simhost" if fp.loaded() == "compiled" else ROOT / "simhost"
+    for m in fp.HOST_MODULES:
+        assert Path(importlib.import_module(m[:-3].replace("/", ".")).__file__).parent == where, m
     assert sh.SimHal.has_pose is True and sh.SimHal.has_radio is True
     hal = RecordingSimHal(0, sh.SimClock(), [0], [0], [0], 90, 9000, 0)
     hal.drive(200, -5)
@@ -202,7 +208,7 @@ def test_the_hal_sources_make_the_build_stale(tmp_path: Path) -> None:
         (tmp_path / f).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(ROOT / f, tmp_path / f)
     build = _fake_build(tmp_path, fp.sources_sha256(tmp_path))
-    for f in ("simhost/simhal.py", "simhost/sensors.py"):
+    for f in ("simhost/simhal.py", "simhost/field.py", "simhost/sensors.py"):
         assert fp.resolve(None, build, tmp_path) == ("compiled", "")
         before = (tmp_path / f).read_text()
         (tmp_path / f).write_text(before + "\n# one more line\n")

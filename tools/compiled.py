@@ -3,12 +3,15 @@
     python -m tools.compiled            # build build/compiled/ unless it is current
     python -m tools.compiled --check    # exit 0 when the build is current, 1 (one line) if not
 
-Every firmware/*.py, and the simulator's HAL (simhost/simhal.py: `firmware_path.HOST_MODULES`),
-is copied to build/compiled-src/ and compiled there with mypyc into C extension modules under
+Every firmware/*.py, and the host modules of `firmware_path.HOST_MODULES` (the simulator's HAL,
+simhost/simhal.py, and the floor field, simhost/field.py), is copied to build/compiled-src/ and compiled there with mypyc into C extension modules under
 build/compiled/firmware/ and build/compiled/simhost/; simhost/firmware_path.py then loads them
 in place of the sources when their recorded hash (BUILD.json) still matches firmware/, hal/,
 `firmware_path.SOURCE_FILES` and this recipe. The HAL is compiled so that the firmware's eight
-or so HAL calls a robot-step are calls of native methods, not of interpreted functions.
+or so HAL calls a robot-step are calls of native methods, not of interpreted functions; the field
+because its bilinear sampling (`Field.readings_around`) is a third of an 8-robot sensor frame.
+The C is compiled with -ffp-contract=off: the field's floats must be Python's, bit for bit, and a
+compiler may otherwise fuse a * b + c into one FMA (clang, and gcc on a target with FMA).
 hal/ and the rest of simhost/ are copied beside them for the type checks only (hal/contract.py
 marked as well: SimHal's class constants override Hal's) and stay interpreted.
 
@@ -134,7 +137,8 @@ def build() -> None:
     )
     with tempfile.TemporaryDirectory(prefix="lcn-compiled-") as tmp:
         (Path(tmp) / "setup.py").write_text(setup, encoding="utf-8")
-        env = {**os.environ, "MYPYPATH": str(SRC)}
+        env = {**os.environ, "MYPYPATH": str(SRC),
+               "CFLAGS": (os.environ.get("CFLAGS", "") + " -ffp-contract=off").strip()}
         res = subprocess.run([sys.executable, str(Path(tmp) / "setup.py")], cwd=SRC, env=env,
                              capture_output=True, text=True)
         shutil.rmtree(SRC / "c", ignore_errors=True)
