@@ -23,6 +23,12 @@ make them chatter); ``nearest`` returns the cell's value (the default for ``quad
 boundaries must stay sharp). Points outside the arena read the nearest edge.
 A reading is round(value * 1023), the 10-bit ADC of the HAL contract.
 
+Compiled by mypyc in the compiled path (`make compiled`, tools/compiled.py), since the plain-Python
+sampling (`readings_around`) is a third of an 8-robot sensor frame (10 against 4.7 us compiled, 24
+samples): the module must pass mypy, and its annotations are enforced there (a list attribute
+must hold a list). The same floats either way (tests/test_compiled.py reruns the sensor and field
+tests in the other path).
+
 Must not import tools or firmware.
 """
 

@@ -56,7 +56,8 @@ _state: dict[str, str] = {}
 def sources_sha256(root: Path = ROOT) -> str:
     """sha256 over the names and bytes of every .py file of SOURCE_PACKAGES and of SOURCE_FILES."""
     h = hashlib.sha256()
-    files = [p for pkg in SOURCE_PACKAGES for p in sorted((root / pkg).rglob("*.py"))] + [root / f for f in SOURCE_FILES]
+    files = [p for pkg in SOURCE_PACKAGES for p in sorted((root / pkg).rglob("*.py"))]
+    files += [root / f for f in SOURCE_FILES]
     for p in files:
         h.update(p.relative_to(root).as_posix().encode() + b"\0")
         h.update(p.read_bytes() if p.is_file() else b"(missing)")
@@ -78,7 +79,8 @@ def build_problem(build: Path = BUILD, root: Path = ROOT) -> str | None:
     if manifest.get("ext_suffix") != sysconfig.get_config_var("EXT_SUFFIX"):
         return f"is for another Python ({manifest.get('ext_suffix')}): run make compiled"
     if manifest.get("sources_sha256") != sources_sha256(root):
-        return f"is stale (firmware/, hal/ or {RECIPE} changed since it was built): run make compiled"
+        return (f"is stale (firmware/, hal/, {', '.join(SOURCE_FILES[:-1])} or {RECIPE} changed since it was built): "
+                "run make compiled")
     if not all((build / Path(m).with_suffix(sysconfig.get_config_var("EXT_SUFFIX") or ".so")).is_file()
                for m in manifest.get("modules", ["missing"])):
         return "is incomplete: run make compiled"
@@ -125,20 +127,22 @@ def select() -> str:
     return path
 
 
-def loaded() -> str:
-    """"compiled" or "interpreted": what `firmware` was imported as (it imports it if need be)."""
-    import firmware.orbit  # noqa: F401  (a plain module: the package's __init__ may be either)
+def _loaded_as(module: str) -> str:
+    """"compiled" or "interpreted": what `module` was imported as (it imports it if need be)."""
+    import importlib
 
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
-    return "compiled" if sys.modules["firmware.orbit"].__file__.endswith(suffix) else "interpreted"
+    return "compiled" if (importlib.import_module(module).__file__ or "").endswith(suffix) else "interpreted"
+
+
+def loaded() -> str:
+    """"compiled" or "interpreted": what `firmware` was imported as (it imports it if need be)."""
+    return _loaded_as("firmware.orbit")  # a plain module: the package's __init__ may be either
 
 
 def loaded_hal() -> str:
     """"compiled" or "interpreted": what simhost.simhal was imported as (it imports it if need be)."""
-    import simhost.simhal  # noqa: F401
-
-    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
-    return "compiled" if sys.modules["simhost.simhal"].__file__.endswith(suffix) else "interpreted"
+    return _loaded_as("simhost.simhal")
 
 
 def describe() -> str:

@@ -124,7 +124,9 @@ class SimHal(Hal):
         self._v_limit = int(v_limit)
         self._w_limit = int(w_limit)
         self._rand = RandStream(seed, index)
-        self.frame: SensorFrame = SensorFrame()
+        # Any, not SensorFrame: compiled, a SensorFrame annotation would be checked at every
+        # assignment, and a frame is read by its lists only (duck-typed, as interpreted).
+        self.frame: Any = SensorFrame()
         self.store = store if store is not None else bytearray()
         self.store_capacity = STORE_CAPACITY
         self.radio = radio if radio is not None else Radio(index + 1, seed)
@@ -248,9 +250,9 @@ class SimHal(Hal):
         return len(buf)
 
 
-def point(hals: list[SimHal], frame: SensorFrame) -> None:
-    """Give every HAL of `hals` this tick's frame. Compiled, one native loop: 1.2 us a new frame
-    at 512 robots, where an interpreted loop setting the compiled SimHal's attribute takes 8.8
-    (and 4.5 over interpreted SimHals; CPU time, best of 50)."""
+def point(hals: list[SimHal], frame: Any) -> None:
+    """Give every HAL of `hals` this tick's frame (a `SensorFrame`). Compiled, one native loop:
+    1.2 us a new frame at 512 robots, where an interpreted loop setting the compiled SimHal's
+    attribute takes 8.8 (and 4.5 over interpreted SimHals; CPU time, best of 50)."""
     for hal in hals:
         hal.frame = frame

@@ -4,8 +4,9 @@
     python -m tools.compiled --check    # exit 0 when the build is current, 1 (one line) if not
 
 Every firmware/*.py, and the host modules of `firmware_path.HOST_MODULES` (the simulator's HAL,
-simhost/simhal.py, and the floor field, simhost/field.py), is copied to build/compiled-src/ and compiled there with mypyc into C extension modules under
-build/compiled/firmware/ and build/compiled/simhost/; simhost/firmware_path.py then loads them
+simhost/simhal.py, and the floor field, simhost/field.py), is copied to build/compiled-src/ and
+compiled there with mypyc into C extension modules under build/compiled/firmware/ and
+build/compiled/simhost/; simhost/firmware_path.py then loads them
 in place of the sources when their recorded hash (BUILD.json) still matches firmware/, hal/,
 `firmware_path.SOURCE_FILES` and this recipe. The HAL is compiled so that the firmware's eight
 or so HAL calls a robot-step are calls of native methods, not of interpreted functions; the field
