@@ -15,12 +15,23 @@ MSG_MAX.
 (1, robot id)); 16-bit values are drawn in blocks of 1,024 (the block size does not change the
 sequence). Same seed and id -> the same numbers in every process.
 
+Compiled too: `make compiled` (tools/compiled.py) compiles this module with the firmware, so
+that compiled firmware calls native methods (simhost/firmware_path.py loads the build). Hence the
+`Any` on the frame's lists and rows below: mypyc would otherwise unbox every reading into a C
+integer and box it again for the caller (a new int object for each value above 256), where a
+reading only passes through here (floor() took 145 ns compiled with the rows typed as int tuples,
+112 as they are); interpreted, the annotations cost nothing. A HAL call from compiled code,
+interpreted -> compiled SimHal (ns, best of 3 interleaved runs of 7 x 200,000 calls, 64 robots):
+floor 136 -> 112, neighbors (3 distances) 329 -> 157, cluster_size 43 -> 31, obstacle 44 -> 32,
+drive 123 -> 31, led 62 -> 41, ticks 33 -> 19, rand 186 -> 96.
+
 Must not import tools or firmware.
 """
 
 from __future__ import annotations
 
 from array import array
+from typing import Any
 
 import numpy as np
 
@@ -113,7 +124,9 @@ class SimHal(Hal):
         self._v_limit = int(v_limit)
         self._w_limit = int(w_limit)
         self._rand = RandStream(seed, index)
-        self.frame: SensorFrame = SensorFrame()
+        # Any, not SensorFrame: compiled, a SensorFrame annotation would be checked at every
+        # assignment, and a frame is read by its lists only (duck-typed, as interpreted).
+        self.frame: Any = SensorFrame()
         self.store = store if store is not None else bytearray()
         self.store_capacity = STORE_CAPACITY
         self.radio = radio if radio is not None else Radio(index + 1, seed)
@@ -124,23 +137,28 @@ class SimHal(Hal):
     # -- sensors -----------------------------------------------------------------------
 
     def floor(self, buf3) -> int:
-        buf3[0], buf3[1], buf3[2] = self.frame.floor[self.index]
+        rows: list[Any] = self.frame.floor
+        row: tuple[Any, Any, Any] = rows[self.index]
+        buf3[0], buf3[1], buf3[2] = row
         return 3
 
     def obstacle(self) -> int:
-        return self.frame.obstacle[self.index]
+        bits: list[Any] = self.frame.obstacle
+        return bits[self.index]
 
     def neighbors(self, buf) -> int:
         f = self.frame
         k = self.index
-        n = f.nb_count[k]
+        counts: list[Any] = f.nb_count
+        n: int = counts[k]
         if not n:
             return 0
         cap = len(buf)
         if n > cap:
             n = cap
-        s = f.nb_start[k]
-        dist = f.nb_dist
+        starts: list[Any] = f.nb_start
+        s: int = starts[k]
+        dist: list[Any] = f.nb_dist
         if n == 1:
             buf[0] = dist[s]
             return 1
@@ -149,13 +167,16 @@ class SimHal(Hal):
         return n
 
     def cluster_size(self) -> int:
-        return self.frame.cluster_size[self.index]
+        sizes: list[Any] = self.frame.cluster_size
+        return sizes[self.index]
 
     def cluster_coverage(self) -> int:
         return self.frame.coverage(self.index)
 
     def pose(self, buf3) -> int:
-        buf3[0], buf3[1], buf3[2] = self.frame.pose[self.index]
+        rows: list[Any] = self.frame.pose
+        row: tuple[Any, Any, Any] = rows[self.index]
+        buf3[0], buf3[1], buf3[2] = row
         return 3
 
     def ticks(self) -> int:
@@ -227,3 +248,11 @@ class SimHal(Hal):
             raise ValueError(f"store_write: {len(buf)} bytes exceed the store's {self.store_capacity}")
         self.store[:] = bytes(buf)
         return len(buf)
+
+
+def point(hals: list[SimHal], frame: Any) -> None:
+    """Give every HAL of `hals` this tick's frame (a `SensorFrame`). Compiled, one native loop:
+    1.2 us a new frame at 512 robots, where an interpreted loop setting the compiled SimHal's
+    attribute takes 8.8 (and 4.5 over interpreted SimHals; CPU time, best of 50)."""
+    for hal in hals:
+        hal.frame = frame
