@@ -49,6 +49,7 @@ import numpy as np
 
 from hal.errors import InitError, LcnError
 from simhost.batch_sensors import BatchSensors
+from simhost.gc_pause import frozen_gc
 from simhost.invariants import InvariantChecker, InvariantError
 from simhost.scenario import Scenario
 from simhost.sim import FAULT_STATE, RunResult, Simulation
@@ -298,20 +299,21 @@ class BatchSimulation:
                     self.live = []
 
         tick = 0
-        while tick < total and self.live:
-            frames = self.sense()
-            self.think()
-            if tick % record_every == 0:
-                record_all(frames)
-                if not self.live:
-                    break
-            self.act(frames)
-            tick += 1
-            if progress is not None and (tick % every == 0 or tick == total):
-                for k in self.live:
-                    progress(k, tick, total)
-        if self.live:
-            record_all(self.sense())  # the final state, with the LEDs the robots showed last
+        with frozen_gc():  # the built worlds out of every collection's walk, as in Simulation.run
+            while tick < total and self.live:
+                frames = self.sense()
+                self.think()
+                if tick % record_every == 0:
+                    record_all(frames)
+                    if not self.live:
+                        break
+                self.act(frames)
+                tick += 1
+                if progress is not None and (tick % every == 0 or tick == total):
+                    for k in self.live:
+                        progress(k, tick, total)
+            if self.live:
+                record_all(self.sense())  # the final state, with the LEDs the robots showed last
         wall = (time.perf_counter() - t0) / len(self.sims)
         for k in self.live:
             out[k] = trials[k].result(wall)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simhost.sensors import _FLOOR_ANGLES, UINT16_MAX, SensorFrame, SensorModel
+from simhost.sensors import _FLOOR_ANGLES, UINT16_MAX, SensorFrame, SensorModel, clusters_py
 from simhost.spatial import BRUTE_FORCE_MAX, components, pairs_among
 
 
@@ -47,48 +47,91 @@ class BatchSensors:
         self.reach = 2.0 * m.robot_radius_mm + m.contact_range_mm  # (SensorModel._obstacle's)
         self._brute = self.n <= BRUTE_FORCE_MAX
         if self._brute:
+            # Every arena's pairs in one block after another: the first m arenas' pairs are the
+            # first m blocks, whichever arenas those m are this tick.
             self._a, self._b = _block_pairs(self.k, self.n)
+            self._per_arena = len(self._a) // self.k if self.k else 0
         self._first = np.arange(self.k, dtype=np.int64) * self.n  # each arena's robot 0
         self._arena = np.repeat(np.arange(self.k, dtype=np.int64), self.n)  # each robot's arena
+        self._rows = np.arange(self.k * self.n, dtype=np.int64).reshape(self.k, self.n)
         self._blocks = [(model, k * self.n, (k + 1) * self.n) for k, model in enumerate(self.models)]
 
-    def pairs(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Close pairs (d < 2 r_c; global indices, i < j, sorted) strictly within each arena:
-        close_pairs' direct check over every arena's own pairs, or each arena's own search."""
+    def pairs(self, xy: np.ndarray, models: list[SensorModel] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Close pairs (d < 2 r_c; indices into `xy`, i < j, sorted) strictly within each arena of
+        `xy` (the arenas of `models`, default all, in blocks of n robots): close_pairs' direct
+        check over every arena's own pairs, or each arena's own search."""
         radius = 2.0 * self.model.r_c
-        if self._brute:
-            return pairs_among(xy, radius, self._a, self._b)
+        models = self.models if models is None else models
         n = self.n
+        if self._brute:
+            c = len(models) * self._per_arena
+            return pairs_among(xy, radius, self._a[:c], self._b[:c])
         out_i, out_j, out_d = [], [], []
-        for model, s, e in self._blocks:
-            i, j, d = model.pairs(xy[s:e])
+        for q, model in enumerate(models):
+            s = q * n
+            i, j, d = model.pairs(xy[s : s + n])
             out_i.append(i + s)
             out_j.append(j + s)
             out_d.append(d)
         return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_d)
 
-    def _contacts(self, xy, cos, sin, i, j, d) -> np.ndarray:
+    def _contacts(self, xy, cos, sin, i, j, d, models: list[SensorModel]) -> np.ndarray:
         """Contact bits D of every robot: `SensorModel._obstacle` over all arenas at once (it is
         vectorized per robot and takes the pairs it is given, all within arenas), or arena by
         arena where its contact reach exceeds 2 r_c and it searches pairs of its own."""
         m = self.model
         if self.reach <= 2.0 * m.r_c:
             return m._obstacle(xy, cos, sin, i, j, d)
-        return np.concatenate([model._obstacle(xy[s:e], cos[s:e], sin[s:e], i, j, d)
-                               for model, s, e in self._blocks])
+        n = self.n
+        return np.concatenate([model._obstacle(xy[s : s + n], cos[s : s + n], sin[s : s + n], i, j, d)
+                               for model, s in zip(models, range(0, len(models) * n, n))])
 
     def frames(self, xy: np.ndarray, heading: np.ndarray) -> list[SensorFrame]:
-        """The K frames for robots at `xy` [K n, 2] with `heading` [K n], arena by arena."""
+        """The K frames for robots at `xy` [K n, 2] with `heading` [K n], arena by arena.
+
+        With plain-Python frames, an arena whose x, y and heading have the bits of its last
+        frame's gets that frame again (`SensorModel.still_frame`, as its trial alone does), and
+        the others are computed together."""
+        if not self.py_style:
+            return self._build(self.models, xy, heading)
+        out: list = [None] * self.k
+        moving: list[int] = []
+        keys = []
+        for k, (model, s, e) in enumerate(self._blocks):
+            key, still = model.still_frame(xy[s:e], heading[s:e])
+            if still is None:
+                moving.append(k)
+                keys.append(key)
+            else:
+                out[k] = still
+        if not moving:
+            return out
+        models = self.models
+        if len(moving) == self.k:
+            built = self._build(models, xy, heading)
+        else:
+            rows = self._rows[moving].ravel()
+            built = self._build([models[k] for k in moving], xy[rows], heading[rows])
+        for k, key, f in zip(moving, keys, built):
+            models[k]._last_py = (key, f)
+            out[k] = f
+        return out
+
+    def _build(self, models: list[SensorModel], xy: np.ndarray, heading: np.ndarray) -> list[SensorFrame]:
+        """The frames of the arenas of `models`, whose robots are `xy`, `heading` in blocks of n."""
         m = self.model
         n = self.n
-        total = self.k * n
+        count = len(models)
+        total = count * n
         ang = heading[:, None] + _FLOOR_ANGLES
         cos = np.cos(ang)
         sin = np.sin(ang)
         rd = m._floor_readings(xy, cos, sin)
         floor = list(zip(rd[:, 0].tolist(), rd[:, 1].tolist(), rd[:, 2].tolist()))
-        i, j, d = self.pairs(xy)
-        obstacle = self._contacts(xy, cos[:, 1:3], sin[:, 1:3], i, j, d).tolist()
+        i, j, d = self.pairs(xy, models)
+        obstacle = self._contacts(xy, cos[:, 1:3], sin[:, 1:3], i, j, d, models).reshape(count, n).tolist()
+        first = self._first[:count]
+        arena = self._arena[:total]
 
         # Range E, as SensorModel._neighbors with sorted pairs: by robot, nearest first, ties by index.
         dd = np.concatenate([d, d])
@@ -101,56 +144,78 @@ class BatchSensors:
         if 2.0 * m.r_c > UINT16_MAX:
             np.minimum(near, UINT16_MAX, out=near)
         nb_dist = near.astype(np.int64).tolist()
-        arena_start = starts[self._first]  # each arena's first entry in nb_dist
-        nb_start = (starts - arena_start[self._arena]).tolist()
-        nb_count = counts.tolist()
+        arena_start = starts[first]  # each arena's first entry in nb_dist
+        nb_start = (starts - arena_start[arena]).reshape(count, n).tolist()
+        nb_count = counts.reshape(count, n).tolist()
         edge_bounds = np.append(arena_start, len(nb_dist)).tolist()
 
+        # Each arena's pairs, in local indices.
+        pair_bounds = np.searchsorted(i, np.append(first, total)).tolist()
+        off = arena[i] * n
+        li = i - off
+        lj = j - off
+        out = []
+        new = SensorFrame.__new__
+        if self.py_style:
+            # Lists per arena from one call each; the tracker per arena, in plain Python (the
+            # arena alone's own code, on the arena's own pairs).
+            xs = xy[:, 0].reshape(count, n).tolist()
+            ys = xy[:, 1].reshape(count, n).tolist()
+            hs = heading.reshape(count, n).tolist()
+            li_l, lj_l, d_l = li.tolist(), lj.tolist(), d.tolist()
+            for k, model in enumerate(models):
+                s = k * n
+                p0, p1 = pair_bounds[k], pair_bounds[k + 1]
+                pi = li_l[p0:p1]
+                pj = lj_l[p0:p1]
+                xk = xs[k]
+                yk = ys[k]
+                f = new(SensorFrame)  # every slot set below (SensorFrame.__init__'s, for this frame)
+                f._model = model
+                f.xy = xy[s : s + n]
+                f.floor = floor[s : s + n]
+                f.obstacle = obstacle[k]
+                f.nb_dist = nb_dist[edge_bounds[k] : edge_bounds[k + 1]]
+                f.nb_start = nb_start[k]
+                f.nb_count = nb_count[k]
+                f._label_list, f.cluster_size = clusters_py(n, pi, pj)
+                f._labels = None
+                f._pose = None
+                f._pose_src = (xk, yk, hs[k])
+                f._xy_lists = (xk, yk)
+                f._pairs = None
+                f._pair_lists = (pi, pj, d_l[p0:p1])
+                f._coverage = None
+                f.contrib = None
+                f._metrics = None
+                out.append(f)
+            return out
         labels = components(total, i, j)
         sizes = np.bincount(labels, minlength=1)
-        cluster_size = sizes[labels].tolist()
-        local = labels - labels[self._first][self._arena]
-
-        # Each arena's pairs, in local indices.
-        pair_bounds = np.searchsorted(i, np.append(self._first, total)).tolist()
-        off = self._arena[i]
-        li = i - off * n
-        lj = j - off * n
-        py_style = self.py_style
-        if py_style:
-            xs = xy[:, 0].tolist()
-            ys = xy[:, 1].tolist()
-            hs = heading.tolist()
-            li_l, lj_l, d_l = li.tolist(), lj.tolist(), d.tolist()
-            label_l = local.tolist()
-        out = []
-        for k, (model, s, e) in enumerate(self._blocks):
+        cluster_size = sizes[labels].reshape(count, n).tolist()
+        local = labels - labels[first][arena]
+        for k, model in enumerate(models):
+            s = k * n
+            e = s + n
             p0, p1 = pair_bounds[k], pair_bounds[k + 1]
-            f = SensorFrame()
+            f = new(SensorFrame)
             f._model = model
             f.xy = xy[s:e]
             f.floor = floor[s:e]
-            f.obstacle = obstacle[s:e]
+            f.obstacle = obstacle[k]
             f.nb_dist = nb_dist[edge_bounds[k] : edge_bounds[k + 1]]
-            f.nb_start = nb_start[s:e]
-            f.nb_count = nb_count[s:e]
-            f.cluster_size = cluster_size[s:e]
+            f.nb_start = nb_start[k]
+            f.nb_count = nb_count[k]
+            f.cluster_size = cluster_size[k]
+            f._labels = local[s:e]
+            f._label_list = None
             f._pose = None
-            if py_style:
-                xk = xs[s:e]
-                yk = ys[s:e]
-                f._xy_lists = (xk, yk)
-                f._pairs = None
-                f._pair_lists = (li_l[p0:p1], lj_l[p0:p1], d_l[p0:p1])
-                f._labels = None
-                f._label_list = label_l[s:e]
-                f._pose_src = (xk, yk, hs[s:e])
-            else:
-                f._xy_lists = None
-                f._pairs = (li[p0:p1], lj[p0:p1], d[p0:p1])
-                f._pair_lists = None
-                f._labels = local[s:e]
-                f._label_list = None
-                f._pose_src = (xy[s:e, 0].copy(), xy[s:e, 1].copy(), heading[s:e].copy())
+            f._pose_src = (xy[s:e, 0].copy(), xy[s:e, 1].copy(), heading[s:e].copy())
+            f._xy_lists = None
+            f._pairs = (li[p0:p1], lj[p0:p1], d[p0:p1])
+            f._pair_lists = None
+            f._coverage = None
+            f.contrib = None
+            f._metrics = None
             out.append(f)
         return out

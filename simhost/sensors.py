@@ -173,6 +173,18 @@ _FLOOR_ANGLES = np.array(FLOOR_SENSOR_ANGLES)[None, :]
 _TWO_PI = 2.0 * math.pi
 
 
+def clusters_py(n: int, pi: list[int], pj: list[int]) -> tuple[list[int], list[int]]:
+    """Tracker of a plain-Python frame: each robot's cluster label (canonical, as
+    `simhost.spatial.components`) and its cluster's size, from the close pairs as lists."""
+    if not pi:
+        return list(range(n)), [1] * n
+    labels = components_lists(n, pi, pj)
+    sizes = [0] * n
+    for lab in labels:
+        sizes[lab] += 1
+    return labels, [sizes[lab] for lab in labels]
+
+
 def _py_close_pairs(xs: list[float], ys: list[float], radius: float) -> tuple[list[int], list[int], list[float]]:
     """`simhost.spatial.close_pairs` for a few points, as lists: the same pairs, in the same
     (i, j) order, with the same d (np.hypot of the same differences)."""
@@ -243,7 +255,7 @@ class SensorModel:
         self.python_max = int(python_max)
         self._neighbour_list = NeighbourList(2.0 * self.r_c)
         #: The last plain-Python frame and the bytes of the x, y and headings it was built from.
-        self._last_py: tuple[bytes, bytes, SensorFrame] | None = None
+        self._last_py: tuple[tuple[bytes, bytes], SensorFrame] | None = None
 
     def pairs(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Close pairs (i < j, d < 2 r_c), the one neighbour search of a tick: close_pairs'
@@ -267,11 +279,9 @@ class SensorModel:
             # A swarm standing still (an HRSF swarm once whole: 60-77% of the ticks of the
             # paper's 8-robot trials) gets the last frame again: the same bits in, the same
             # frame out, its lazily computed coverage and metrics included. A frame is read-only.
-            key_xy = xy.tobytes()
-            key_h = heading.tobytes()
-            last = self._last_py
-            if last is not None and last[0] == key_xy and last[1] == key_h:
-                return last[2]
+            key, still = self.still_frame(xy, heading)
+            if still is not None:
+                return still
         f = SensorFrame()
         f._model = self
         f.xy = xy
@@ -333,23 +343,25 @@ class SensorModel:
 
         # Tracker: clusters are connected components (simhost.spatial's labels).
         f._labels = None
-        if not pi:
-            f._label_list = list(range(n))
-            f.cluster_size = [1] * n
-        else:
-            labels = components_lists(n, pi, pj)
-            sizes = [0] * n
-            for lab in labels:
-                sizes[lab] += 1
-            f._label_list = labels
-            f.cluster_size = [sizes[lab] for lab in labels]
+        f._label_list, f.cluster_size = clusters_py(n, pi, pj)
 
         # Position F, when first asked for.
         f._pose = None
         f._pose_src = (xs, ys, heading.tolist())
         if pairs is None:
-            self._last_py = (key_xy, key_h, f)
+            self._last_py = (key, f)
         return f
+
+    def still_frame(self, xy: np.ndarray, heading: np.ndarray) -> tuple[tuple[bytes, bytes], SensorFrame | None]:
+        """The test of a swarm standing still, for this model's plain-Python frames (and each
+        arena of `simhost.batch_sensors`): the key of x, y and heading (their bytes, so -0.0 and
+        NaN are told apart as the frame would tell them) and the last frame kept under the
+        same key, or None. Whoever builds a frame for a new key keeps it (`_last_py`)."""
+        key = (xy.tobytes(), heading.tobytes())
+        last = self._last_py
+        if last is not None and last[0] == key:
+            return key, last[1]
+        return key, None
 
     def _contacts_py(self, n, xs, ys, cs, ss, pi, pj, pd) -> list[int]:
         """Contact bits D of every robot, in plain Python (`_obstacle`'s floats and tests).

@@ -110,13 +110,54 @@ def test_batched_frames_equal_each_arena_s_own_frame(robots, python_max, r_c):
     heading = np.concatenate([s.world.heading for s in sims])
     frames = BatchSensors([s.sensors for s in sims], robots).frames(xy, heading)
     for s, f in zip(sims, frames):
+        s.sensors._last_py = None  # (the batch kept its frame there: the arena's own is built anew)
         own = s.sensors.frame(s.world.xy, s.world.heading)
+        assert own is not f
         assert frame_fields(f) == frame_fields(own)
         assert (f._xy_lists is None) == (own._xy_lists is None)  # the same style as alone
     if r_c > 20:
         assert any(n > 1 for f in frames for n in f.cluster_size)  # the check saw neighbours
     else:
         assert any(b for f in frames for b in f.obstacle)  # ... or contacts, from the arenas' own searches
+
+
+class Halting(CONTROLLERS["hrsf-hardcoded"]):
+    """hrsf-hardcoded whose robots all stop dead at tick HALT (a swarm standing still)."""
+
+    HALT = 60
+
+    def __init__(self, hal, params):
+        super().__init__(hal, params)
+        self._h = hal
+
+    def step(self):
+        if self._h.ticks() >= self.HALT:
+            self._h.drive(0, 0)
+        else:
+            super().step()
+
+
+class LateHalting(Halting):
+    HALT = 90
+
+
+def test_arenas_standing_still_get_their_last_frame_again_and_each_trial_its_own_run(monkeypatch):
+    # Trials 0 and 3 stand still from tick 60, trial 2 from 90, trial 1 never: the frames of the
+    # arenas that moved are computed together (every arena, then trials 1 and 2, then 1 alone).
+    specs = [(BASE.with_overrides(controller="hrsf-hardcoded", ticks=150, seed=s), cls)
+             for s, cls in ((0, Halting), (1, None), (2, LateHalting), (3, Halting))]
+    built = []
+    real = BatchSensors._build
+
+    def build(self, models, xy, heading):
+        built.append(len(models))
+        return real(self, models, xy, heading)
+
+    monkeypatch.setattr(BatchSensors, "_build", build)
+    alone, together = batch_vs_alone(specs, ticks=150)
+    for a, b in zip(alone, together):
+        same_result(a, b)
+    assert built[:61] == [4] * 61 and set(built[62:90]) == {2} and set(built[92:]) == {1}
 
 
 def test_a_trial_that_breaks_an_invariant_leaves_the_batch_and_the_others_go_on():
