@@ -27,6 +27,13 @@ from simhost.sensors import _FLOOR_ANGLES, UINT16_MAX, SensorFrame, SensorModel,
 from simhost.spatial import BRUTE_FORCE_MAX, components, pairs_among
 
 
+#: With fewer arenas than this moving in a tick, each builds its own plain-Python frame: the
+#: batched frame's fixed cost (some forty numpy calls, about 65 us) outweighs its gain per arena
+#: (about 28 us alone against 7 batched at 8 robots; CPU time, best of 3 x 1,000 frames of real
+#: positions: 1 arena 71 us batched against 27 alone, 2 72 against 55, 3 83 against 86).
+BATCH_FRAME_MIN = 3
+
+
 def _block_pairs(k: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Every pair i < j inside each of k blocks of n indices, sorted by (i, j)."""
     a, b = np.triu_indices(n, k=1)
@@ -54,7 +61,11 @@ class BatchSensors:
         self._first = np.arange(self.k, dtype=np.int64) * self.n  # each arena's robot 0
         self._arena = np.repeat(np.arange(self.k, dtype=np.int64), self.n)  # each robot's arena
         self._rows = np.arange(self.k * self.n, dtype=np.int64).reshape(self.k, self.n)
-        self._blocks = [(model, k * self.n, (k + 1) * self.n) for k, model in enumerate(self.models)]
+        # Every arena's pose_key in one row of one buffer: x, y robot by robot, then the headings.
+        keys = np.zeros((self.k, 3 * self.n), dtype=np.float64)
+        self._key_xy = keys[:, : 2 * self.n].reshape(self.k, self.n, 2)
+        self._key_h = keys[:, 2 * self.n :]
+        self._key_rows = list(keys)
 
     def pairs(self, xy: np.ndarray, models: list[SensorModel] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Close pairs (d < 2 r_c; indices into `xy`, i < j, sorted) strictly within each arena of
@@ -90,15 +101,20 @@ class BatchSensors:
         """The K frames for robots at `xy` [K n, 2] with `heading` [K n], arena by arena.
 
         With plain-Python frames, an arena whose x, y and heading have the bits of its last
-        frame's gets that frame again (`SensorModel.still_frame`, as its trial alone does), and
-        the others are computed together."""
+        frame's gets that frame again (`SensorModel.still_frame`, as its trial alone does); the
+        others are computed together, or each alone when fewer than BATCH_FRAME_MIN moved."""
         if not self.py_style:
             return self._build(self.models, xy, heading)
-        out: list = [None] * self.k
+        k_, n = self.k, self.n
+        np.copyto(self._key_xy, xy.reshape(k_, n, 2))
+        np.copyto(self._key_h, heading.reshape(k_, n))
+        out: list = [None] * k_
         moving: list[int] = []
         keys = []
-        for k, (model, s, e) in enumerate(self._blocks):
-            key, still = model.still_frame(xy[s:e], heading[s:e])
+        models = self.models
+        for k, (model, row) in enumerate(zip(models, self._key_rows)):
+            key = row.tobytes()  # pose_key(xy[s:e], heading[s:e]): the same bytes
+            still = model.still_frame(key)
             if still is None:
                 moving.append(k)
                 keys.append(key)
@@ -106,14 +122,18 @@ class BatchSensors:
                 out[k] = still
         if not moving:
             return out
-        models = self.models
-        if len(moving) == self.k:
+        if len(moving) < BATCH_FRAME_MIN:
+            for k in moving:
+                s = k * n
+                out[k] = models[k].frame(xy[s : s + n], heading[s : s + n])
+            return out
+        if len(moving) == k_:
             built = self._build(models, xy, heading)
         else:
             rows = self._rows[moving].ravel()
             built = self._build([models[k] for k in moving], xy[rows], heading[rows])
         for k, key, f in zip(moving, keys, built):
-            models[k]._last_py = (key, f)
+            models[k].keep_frame(key, f)
             out[k] = f
         return out
 

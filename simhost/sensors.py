@@ -173,6 +173,14 @@ _FLOOR_ANGLES = np.array(FLOOR_SENSOR_ANGLES)[None, :]
 _TWO_PI = 2.0 * math.pi
 
 
+def pose_key(xy: np.ndarray, heading: np.ndarray) -> bytes:
+    """The bits of a swarm's pose: x and y robot by robot (the bytes of xy [n, 2]), then the
+    headings. Equal keys, equal frames (`SensorModel.still_frame`); bytes, not values, so -0.0
+    and NaN are told apart as the frame would tell them. `simhost.batch_sensors` lays out the
+    same bytes for all its arenas at once."""
+    return xy.tobytes() + heading.tobytes()
+
+
 def clusters_py(n: int, pi: list[int], pj: list[int]) -> tuple[list[int], list[int]]:
     """Tracker of a plain-Python frame: each robot's cluster label (canonical, as
     `simhost.spatial.components`) and its cluster's size, from the close pairs as lists."""
@@ -255,7 +263,7 @@ class SensorModel:
         self.python_max = int(python_max)
         self._neighbour_list = NeighbourList(2.0 * self.r_c)
         #: The last plain-Python frame and the bytes of the x, y and headings it was built from.
-        self._last_py: tuple[tuple[bytes, bytes], SensorFrame] | None = None
+        self._last_py: tuple[bytes, SensorFrame] | None = None
 
     def pairs(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Close pairs (i < j, d < 2 r_c), the one neighbour search of a tick: close_pairs'
@@ -279,7 +287,8 @@ class SensorModel:
             # A swarm standing still (an HRSF swarm once whole: 60-77% of the ticks of the
             # paper's 8-robot trials) gets the last frame again: the same bits in, the same
             # frame out, its lazily computed coverage and metrics included. A frame is read-only.
-            key, still = self.still_frame(xy, heading)
+            key = pose_key(xy, heading)
+            still = self.still_frame(key)
             if still is not None:
                 return still
         f = SensorFrame()
@@ -349,19 +358,19 @@ class SensorModel:
         f._pose = None
         f._pose_src = (xs, ys, heading.tolist())
         if pairs is None:
-            self._last_py = (key, f)
+            self.keep_frame(key, f)
         return f
 
-    def still_frame(self, xy: np.ndarray, heading: np.ndarray) -> tuple[tuple[bytes, bytes], SensorFrame | None]:
-        """The test of a swarm standing still, for this model's plain-Python frames (and each
-        arena of `simhost.batch_sensors`): the key of x, y and heading (their bytes, so -0.0 and
-        NaN are told apart as the frame would tell them) and the last frame kept under the
-        same key, or None. Whoever builds a frame for a new key keeps it (`_last_py`)."""
-        key = (xy.tobytes(), heading.tobytes())
+    def still_frame(self, key: bytes) -> SensorFrame | None:
+        """The last plain-Python frame, if it was built for the pose `key` (`pose_key`): the test
+        of a swarm standing still, for a trial alone and for each arena of
+        `simhost.batch_sensors`. Whoever builds a frame for a new key keeps it (`keep_frame`)."""
         last = self._last_py
-        if last is not None and last[0] == key:
-            return key, last[1]
-        return key, None
+        return last[1] if last is not None and last[0] == key else None
+
+    def keep_frame(self, key: bytes, f: SensorFrame) -> None:
+        """Keep `f` as the frame of pose `key`, for `still_frame`."""
+        self._last_py = (key, f)
 
     def _contacts_py(self, n, xs, ys, cs, ss, pi, pj, pd) -> list[int]:
         """Contact bits D of every robot, in plain Python (`_obstacle`'s floats and tests).

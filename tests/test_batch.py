@@ -14,9 +14,10 @@ import pytest
 from firmware import CONTROLLERS
 from hal.errors import InitError
 from simhost.batch import BatchSimulation, batch_key
-from simhost.batch_sensors import BatchSensors
+from simhost.batch_sensors import BATCH_FRAME_MIN, BatchSensors
 from simhost.invariants import InvariantError
 from simhost.scenario import Scenario, load_scenario
+from simhost.sensors import pose_key
 from simhost.sim import Simulation
 from tools.cli import main as lcn
 from tools.experiment import plan_batches
@@ -142,10 +143,11 @@ class LateHalting(Halting):
 
 
 def test_arenas_standing_still_get_their_last_frame_again_and_each_trial_its_own_run(monkeypatch):
-    # Trials 0 and 3 stand still from tick 60, trial 2 from 90, trial 1 never: the frames of the
-    # arenas that moved are computed together (every arena, then trials 1 and 2, then 1 alone).
+    # Trials 0 and 4 stand still from tick 60, trial 3 from 90, trials 1 and 2 never: the arenas
+    # that moved are computed together (all five, then 1, 2 and 3), then each alone (1 and 2:
+    # fewer than BATCH_FRAME_MIN).
     specs = [(BASE.with_overrides(controller="hrsf-hardcoded", ticks=150, seed=s), cls)
-             for s, cls in ((0, Halting), (1, None), (2, LateHalting), (3, Halting))]
+             for s, cls in ((0, Halting), (1, None), (2, None), (3, LateHalting), (4, Halting))]
     built = []
     real = BatchSensors._build
 
@@ -157,7 +159,24 @@ def test_arenas_standing_still_get_their_last_frame_again_and_each_trial_its_own
     alone, together = batch_vs_alone(specs, ticks=150)
     for a, b in zip(alone, together):
         same_result(a, b)
-    assert built[:61] == [4] * 61 and set(built[62:90]) == {2} and set(built[92:]) == {1}
+    assert BATCH_FRAME_MIN == 3
+    assert built[:61] == [5] * 61 and set(built[62:]) == {3} and 25 < len(built) - 61 <= 31
+
+
+def test_a_batch_s_pose_keys_are_each_arena_s_own():
+    sims = [Simulation(BASE.with_overrides(controller="hrsf-hardcoded", seed=s)) for s in range(3)]
+    for _ in range(5):
+        for s in sims:
+            s.step()
+    xy = np.concatenate([s.world.xy for s in sims])
+    heading = np.concatenate([s.world.heading for s in sims])
+    bs = BatchSensors([s.sensors for s in sims], 8)
+    frames = bs.frames(xy, heading)
+    for s, f in zip(sims, frames):
+        assert s.sensors.still_frame(pose_key(s.world.xy, s.world.heading)) is f
+    heading[9] = np.nextafter(heading[9], 10.0)  # one bit of one heading in arena 1
+    again = bs.frames(xy, heading)
+    assert again[0] is frames[0] and again[2] is frames[2] and again[1] is not frames[1]
 
 
 def test_a_trial_that_breaks_an_invariant_leaves_the_batch_and_the_others_go_on():
