@@ -4,18 +4,27 @@ arena's own `SensorModel.frame` would build, bit for bit.
 The arenas share their geometry and field (`simhost.batch` groups only such trials), so every
 array operation of the single-arena numpy frame runs once over all K n robots: cosines and
 sines, the floor readings, the contact bits, the neighbour search (every pair strictly within
-an arena: blocks of robot indices, never across), range E, the cluster labels. Every float is
-computed by the same operation on the same operands as in `simhost.sensors` (np.hypot of the
-same differences, the field's own `reading`, the same comparisons), so the integers the HAL
-serves are those of a trial stepped alone; `tests/test_batch.py` checks the frames and the runs.
+an arena: blocks of robot indices, never across), range E (and the cluster labels of
+numpy-style frames). Every float is computed by the same operation on the same operands as in
+`simhost.sensors` (np.hypot of the same differences, the field's own `reading`, the same
+comparisons), so the integers the HAL serves are those of a trial stepped alone; `tests/test_batch.py` checks the frames and the runs.
 
-Each arena's frame then takes its slice of the results in the style the single trial uses at
+Each arena's frame then takes its part of the results in the style the single trial uses at
 its size: up to `SensorModel.python_max` robots a plain-Python frame (lists of positions, pairs
-and labels, which its metrics and coverage read), beyond a numpy one (pairs and labels as
-arrays). Labels are global (canonical over all K n robots: numbered by each cluster's smallest
-robot, so arena k's run from the label of its robot 0); each arena's are shifted to start at 0,
-which is what the arena alone gets.
+and labels, which its metrics and coverage read; each per-robot list from one `tolist` of an
+[arenas, n] array, the cluster labels from the arena's own pairs by `sensors.clusters_py`, the
+trial alone's code), beyond a numpy one (pairs and labels as arrays; labels global, canonical
+over all K n robots, so arena k's run from the label of its robot 0, shifted to start at 0,
+which is what the arena alone gets).
 
+A plain-Python arena standing still (its x, y and heading the very bits of its last frame's)
+gets that frame again, as its trial alone does (`SensorModel.still_frame` on the same
+`sensors.pose_key`, laid out for all arenas in one buffer a tick); only the arenas that moved
+are computed, together, or each alone (`SensorModel.frame`) when fewer than BATCH_FRAME_MIN
+moved. In the paper's batches of 15 (ten hard-coded trials, which halt once whole, and five RL
+ones), about 40% of the arena-ticks are still.
+
+Must not import tools or firmware.
 Must not import tools or firmware.
 """
 

@@ -223,6 +223,13 @@ def test_batches_group_compatible_trials_and_cover_every_worker():
     assert [len(b) for b in plan_batches(todo, 2, jobs=1)] == [2, 2, 1, 2, 2, 1, 1]
     assert sorted(len(b) for b in plan_batches(todo[:5], 16, jobs=2)) == [2, 3]  # both workers busy
     assert sum(len(b) for b in plan_batches(todo, 16, jobs=8)) == len(todo)
+    # A group of two rows is dealt out: each batch holds half of each row (the same work).
+    mixed = [job("lrsf-hardcoded", s) for s in range(6)] + [job("lrsf-rl", s) for s in range(6)]
+    halves = plan_batches(mixed, 6, jobs=1)
+    assert [[j[3] for j in b] for b in halves] == [
+        [f"dlrsf-hardcoded{s}" for s in (0, 2, 4)] + [f"dlrsf-rl{s}" for s in (0, 2, 4)],
+        [f"dlrsf-hardcoded{s}" for s in (1, 3, 5)] + [f"dlrsf-rl{s}" for s in (1, 3, 5)]]
+    assert [len(b) for b in plan_batches(mixed[:10], 4, jobs=1)] == [4, 3, 3]
 
 
 @pytest.mark.slow

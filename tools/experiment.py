@@ -407,7 +407,11 @@ def _run_batch(batch: list[Job]) -> list[str]:
 def plan_batches(todo: list[Job], size: int, jobs: int = 1) -> list[list[Job]]:
     """The trials in batches of at most `size` that can be stepped together (the same
     `batch_key` and record_every), in the grid's order within each; a group is cut into equal
-    batches, and further while there are fewer batches than `jobs`, so every worker has one."""
+    batches, and further while there are fewer batches than `jobs`, so every worker has one.
+    A group is dealt out in turn (trial t of p batches into batch t mod p), so every batch
+    holds the same mix of the group's rows: cut in runs, the paper's LRSF group gave one batch
+    of ten hard-coded and five RL trials and one of fifteen RL trials (7.9 against 10.7 CPU s),
+    and with two workers one waited for the other."""
     groups: dict[tuple, list[Job]] = {}
     for job in todo:
         groups.setdefault((batch_key(job[0]), job[4]), []).append(job)
@@ -419,9 +423,8 @@ def plan_batches(todo: list[Job], size: int, jobs: int = 1) -> list[list[Job]]:
         parts[key] += 1
     out: list[list[Job]] = []
     for key, g in groups.items():
-        p = parts[key]
-        step = math.ceil(len(g) / p)
-        out += [g[i : i + step] for i in range(0, len(g), step)]
+        p = min(parts[key], len(g))
+        out += [g[i::p] for i in range(p)]
     return out
 
 
