@@ -170,9 +170,10 @@ class BatchSimulation:
         for m, k in enumerate(self.live):
             sim = self.sims[k]
             frame = frames[m]
-            for hal in sim.hals:
-                hal.frame = frame
-            sim.frame = frame
+            if frame is not sim.frame:  # (an arena standing still has its last frame again)
+                for hal in sim.hals:
+                    hal.frame = frame
+                sim.frame = frame
             if sim.radio.pending:
                 sim.radio.deliver(sim.clock.tick)
         return frames

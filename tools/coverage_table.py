@@ -12,7 +12,8 @@ Both parts boot every robot from the committed table (tables/<c>/<c>.qt).
   (firmware.reward.estimate_coverage_q10 with the same n) and for robots whose n is right.
 - outcome: with the tracker and without it, frozen greedy and learning online: trials ended as
   one cluster, as one with every overlap <= 2%, time to one cluster, final LCN ratio and overlap.
-Host code; must not be imported by simhost, firmware or hal.
+Each worker steps its share of a row's seeds together (`simhost.batch`: every trial its own run,
+bit for bit). Host code; must not be imported by simhost, firmware or hal.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from multiprocessing import Pool
 from pathlib import Path
 
 from firmware.reward import estimate_coverage_q10
+from simhost.batch import BatchSimulation
 from simhost.metrics import GOOD_OVERLAP
 from simhost.qtfile import read_qt_bytes
 from simhost.scenario import Scenario
@@ -39,57 +41,72 @@ def table_blob(ctrl: str) -> bytes:
     return read_qt_bytes(TABLES / ctrl / f"{ctrl}.qt")
 
 
-def coverage_errors(job: tuple[str, float, int, int]) -> dict:
-    """One trial of job (controller, loss, seed, ticks), frozen greedy, tracker = 0, stepped tick
-    by tick: sums of the message and local estimates' errors against the tracker's value."""
-    ctrl, loss, seed, ticks = job
-    sc = Scenario(controller=ctrl, ticks=ticks, seed=seed, radio_loss=loss, frozen=True, greedy=True,
-                  params=(("tracker", 0),))
-    sim = Simulation(sc, stores=table_blob(ctrl))
-    n = sc.robots
+def _chunks(seeds: int, jobs: int) -> list[tuple[int, ...]]:
+    """Seeds 0..seeds-1 dealt out to at most `jobs` workers (each chunk's trials run together)."""
+    return [c for c in (tuple(range(seeds))[w::jobs] for w in range(max(1, jobs))) if c]
+
+
+def coverage_errors(job: tuple[str, float, tuple[int, ...], int]) -> dict:
+    """The trials of job (controller, loss, seeds, ticks), frozen greedy, tracker = 0, stepped
+    together tick by tick (`simhost.batch`): sums of the message and local estimates' errors
+    against the tracker's value."""
+    ctrl, loss, seeds, ticks = job
+    scs = [Scenario(controller=ctrl, ticks=ticks, seed=seed, radio_loss=loss, frozen=True, greedy=True,
+                    params=(("tracker", 0),)) for seed in seeds]
+    blob = table_blob(ctrl)
+    sims = [Simulation(sc, stores=blob) for sc in scs]
+    batch = BatchSimulation(sims)
     acc = {"total": 0, "abs": 0, "bias": 0, "local_abs": 0, "local_bias": 0, "n_ok": 0, "ok_abs": 0, "ok_bias": 0}
-    for _ in range(sc.ticks):
-        sim.sense()
-        sim.think()
-        frame = sim.frame
-        for k in range(n):
-            c = sim.controllers[k]
-            est = c.est
-            exact = frame.coverage(k)
-            e = est.payload.coverage_q10(est.cur, est.prev) - exact
-            ov = c.overlap
-            local = estimate_coverage_q10(est.n, ov.dist, ov.n, ov.r_c, n) - exact
-            acc["total"] += 1
-            acc["abs"] += abs(e)
-            acc["bias"] += e
-            acc["local_abs"] += abs(local)
-            acc["local_bias"] += local
-            if est.n == frame.cluster_size[k]:
-                acc["n_ok"] += 1
-                acc["ok_abs"] += abs(e)
-                acc["ok_bias"] += e
-        sim.act()
+    for _ in range(ticks):
+        frames = batch.sense()
+        batch.think()
+        for sim, frame in zip(sims, frames):
+            n = sim.scenario.robots
+            for k in range(n):
+                c = sim.controllers[k]
+                est = c.est
+                exact = frame.coverage(k)
+                e = est.payload.coverage_q10(est.cur, est.prev) - exact
+                ov = c.overlap
+                local = estimate_coverage_q10(est.n, ov.dist, ov.n, ov.r_c, n) - exact
+                acc["total"] += 1
+                acc["abs"] += abs(e)
+                acc["bias"] += e
+                acc["local_abs"] += abs(local)
+                acc["local_bias"] += local
+                if est.n == frame.cluster_size[k]:
+                    acc["n_ok"] += 1
+                    acc["ok_abs"] += abs(e)
+                    acc["ok_bias"] += e
+        batch.act(frames)
     return acc
 
 
-def outcome(job: tuple[str, int, bool, int, int]) -> dict:
-    """One trial of job (controller, tracker, online, seed, ticks): its summary's finals."""
-    ctrl, tracker, online, seed, ticks = job
-    sc = Scenario(controller=ctrl, ticks=ticks, seed=seed, frozen=not online, greedy=not online,
-                  params=() if tracker else (("tracker", 0),))
-    s = Simulation(sc, stores=table_blob(ctrl)).run(record_every=10).summary()
-    f = s["final"]
-    return {"one": f["clusters"] == 1, "good": f["clusters"] == 1 and f["max_overlap"] <= GOOD_OVERLAP,
-            "t_one": s["time_to_one_cluster"], "lcn": f["lcn_ratio"], "overlap": f["max_overlap"]}
+def outcome(job: tuple[str, int, bool, tuple[int, ...], int]) -> list[dict]:
+    """The trials of job (controller, tracker, online, seeds, ticks), run together
+    (`simhost.batch`): each one's summary's finals."""
+    ctrl, tracker, online, seeds, ticks = job
+    blob = table_blob(ctrl)
+    sims = [Simulation(Scenario(controller=ctrl, ticks=ticks, seed=seed, frozen=not online, greedy=not online,
+                                params=() if tracker else (("tracker", 0),)), stores=blob) for seed in seeds]
+    out = []
+    for r in BatchSimulation(sims).run(record_every=10):
+        if isinstance(r, Exception):
+            raise r
+        s = r.summary()
+        f = s["final"]
+        out.append({"one": f["clusters"] == 1, "good": f["clusters"] == 1 and f["max_overlap"] <= GOOD_OVERLAP,
+                    "t_one": s["time_to_one_cluster"], "lcn": f["lcn_ratio"], "overlap": f["max_overlap"]})
+    return out
 
 
-def error_table(seeds: int, ticks: int, pool) -> list[str]:
+def error_table(seeds: int, ticks: int, pool, jobs: int) -> list[str]:
     lines = ["| controller | radio loss | robot-ticks | messages: mean abs error, bias (Q10) | "
              "local estimate: mean abs error, bias | messages where n is right (share of robot-ticks): mae, bias |",
              "|---|---|---|---|---|---|"]
     for ctrl in CONTROLLERS:
         for loss in LOSSES:
-            parts = pool.map(coverage_errors, [(ctrl, loss, s, ticks) for s in range(seeds)])
+            parts = pool.map(coverage_errors, [(ctrl, loss, c, ticks) for c in _chunks(seeds, jobs)])
             a = {k: sum(p[k] for p in parts) for k in parts[0]}
             t = a["total"]
             ok = a["n_ok"]
@@ -100,14 +117,15 @@ def error_table(seeds: int, ticks: int, pool) -> list[str]:
     return lines
 
 
-def outcome_table(seeds: int, ticks: int, pool) -> list[str]:
+def outcome_table(seeds: int, ticks: int, pool, jobs: int) -> list[str]:
     lines = ["| controller | table | n and coverage from | one cluster | one cluster, overlaps <= 2% | "
              "time to one cluster (mean) | final LCN ratio (mean) | final max overlap (mean) |",
              "|---|---|---|---|---|---|---|---|"]
     for ctrl in CONTROLLERS:
         for online in (False, True):
             for tracker in (1, 0):
-                res = pool.map(outcome, [(ctrl, tracker, online, s, ticks) for s in range(seeds)])
+                res = [r for part in pool.map(outcome, [(ctrl, tracker, online, c, ticks) for c in _chunks(seeds, jobs)])
+                       for r in part]
                 t = [r["t_one"] for r in res if r["t_one"] is not None]
                 mean = f"{sum(t) / len(t):,.0f}" if t else "-"
                 lines.append(f"| {ctrl} | {'learning online' if online else 'frozen greedy'} | "
@@ -131,9 +149,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     with Pool(args.jobs) as pool:
         if args.part in ("errors", "both"):
-            print("\n".join(error_table(args.seeds, args.ticks, pool)), flush=True)
+            print("\n".join(error_table(args.seeds, args.ticks, pool, args.jobs)), flush=True)
         if args.part in ("outcome", "both"):
-            print("\n".join(outcome_table(args.seeds, args.ticks, pool)), flush=True)
+            print("\n".join(outcome_table(args.seeds, args.ticks, pool, args.jobs)), flush=True)
     return 0
 
 

@@ -8,7 +8,8 @@ Per row: trials ended as one cluster with every overlap <= 2%, the time to a sta
 for the tracker-free rows how the estimate compares with the tracker's cluster_size() on the same
 tick (every robot, every tick): how often it differs (over- and undercounts), and how long each
 spell of a wrong estimate lasts (its lag), by the diameter in hops of the robot's cluster when the
-spell began. Host code; must not be imported by simhost, firmware or hal.
+spell began. A row's seeds are stepped together (`simhost.batch`: every trial its own run, bit
+for bit). Host code; must not be imported by simhost, firmware or hal.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
 
+from simhost.batch import BatchSimulation
 from simhost.metrics import GOOD_OVERLAP
 from simhost.scenario import Scenario
 from simhost.sim import Simulation
@@ -40,42 +42,54 @@ def cluster_diameter(frame, k: int, n: int) -> int:
     return int(sub.max())
 
 
-def estimate_errors(sc: Scenario) -> dict:
-    """Step `sc` tick by tick; compare every robot's estimate with the tracker's value."""
-    sim = Simulation(sc)
-    n = sc.robots
-    wrong_start = [-1] * n
-    wrong_diam = [0] * n
-    over = under = total = 0
-    spells: list[tuple[int, int]] = []  # (diameter in hops, ticks wrong)
-    for _ in range(sc.ticks):
-        sim.sense()
-        sim.think()
-        frame = sim.frame
-        t = sim.tick
-        for k in range(n):
-            est = sim.controllers[k].est.n
-            true = frame.cluster_size[k]
-            total += 1
-            if est != true:
-                if est > true:
-                    over += 1
-                else:
-                    under += 1
-                if wrong_start[k] < 0:
-                    wrong_start[k] = t
-                    wrong_diam[k] = cluster_diameter(frame, k, n)
-            elif wrong_start[k] >= 0:
-                spells.append((wrong_diam[k], t - wrong_start[k]))
-                wrong_start[k] = -1
-        sim.act()
-    return {"over": over, "under": under, "total": total, "spells": spells}
+def estimate_errors(scs: list[Scenario]) -> list[dict]:
+    """Step the trials `scs` (seeds of one row) together tick by tick (`simhost.batch`); compare
+    every robot's estimate with the tracker's value, trial by trial."""
+    sims = [Simulation(sc) for sc in scs]
+    batch = BatchSimulation(sims)
+    out = []
+    for sim in sims:
+        n = sim.scenario.robots
+        out.append({"over": 0, "under": 0, "total": 0, "spells": [], "start": [-1] * n, "diam": [0] * n})
+    for _ in range(scs[0].ticks):
+        frames = batch.sense()
+        batch.think()
+        for sim, acc, frame in zip(sims, out, frames):
+            n = sim.scenario.robots
+            t = sim.tick
+            wrong_start = acc["start"]
+            wrong_diam = acc["diam"]
+            spells: list[tuple[int, int]] = acc["spells"]  # (diameter in hops, ticks wrong)
+            for k in range(n):
+                est = sim.controllers[k].est.n
+                true = frame.cluster_size[k]
+                acc["total"] += 1
+                if est != true:
+                    if est > true:
+                        acc["over"] += 1
+                    else:
+                        acc["under"] += 1
+                    if wrong_start[k] < 0:
+                        wrong_start[k] = t
+                        wrong_diam[k] = cluster_diameter(frame, k, n)
+                elif wrong_start[k] >= 0:
+                    spells.append((wrong_diam[k], t - wrong_start[k]))
+                    wrong_start[k] = -1
+        batch.act(frames)
+    return [{k: acc[k] for k in ("over", "under", "total", "spells")} for acc in out]
 
 
-def outcome(sc: Scenario) -> tuple[bool, int | None]:
-    s = Simulation(sc).run(record_every=10).summary()
-    good = s["final"]["clusters"] == 1 and s["final"]["max_overlap"] <= GOOD_OVERLAP
-    return good, s["time_to_stable_cluster"]
+def outcomes(scs: list[Scenario]) -> list[tuple[bool, int | None]]:
+    """Each trial's (one cluster with every overlap <= 2%, time to a stable cluster), the trials
+    run together (`simhost.batch`: each its own run, bit for bit)."""
+    out = []
+    for r in BatchSimulation([Simulation(sc) for sc in scs]).run(record_every=10):
+        if isinstance(r, Exception):
+            raise r
+        s = r.summary()
+        out.append((s["final"]["clusters"] == 1 and s["final"]["max_overlap"] <= GOOD_OVERLAP,
+                    s["time_to_stable_cluster"]))
+    return out
 
 
 def table(seeds: int, ticks: int) -> list[str]:
@@ -92,14 +106,13 @@ def table(seeds: int, ticks: int) -> list[str]:
             times: list[int] = []
             over = under = total = 0
             spells: list[tuple[int, int]] = []
-            for seed in range(seeds):
-                sc = replace(base, seed=seed)
-                g, t = outcome(sc)
+            scs = [replace(base, seed=seed) for seed in range(seeds)]
+            for g, t in outcomes(scs):
                 good += g
                 if t is not None:
                     times.append(t)
-                if not tracker:
-                    e = estimate_errors(sc)
+            if not tracker:
+                for e in estimate_errors(scs):
                     over += e["over"]
                     under += e["under"]
                     total += e["total"]
