@@ -294,3 +294,29 @@ def test_an_experiment_whose_batched_trial_breaks_an_invariant_writes_the_others
     assert len(err) == 1 and "made up by the test" in err[0]
     done = sorted(p.name for p in (out / "hrsf-hardcoded").iterdir())
     assert done == ["trial-0", "trial-2"]  # the trials batched with it are kept; it is not
+
+
+def test_an_experiment_s_progress_bar_moves_with_the_ticks_of_a_batch(tmp_path, monkeypatch):
+    import tools.experiment as te
+
+    seen = []
+
+    class Bar:
+        enabled = True
+
+        def __init__(self, total, *a, **k):
+            self.total = total
+
+        def update(self, done):
+            seen.append(done)
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(te, "ProgressBar", Bar)
+    spec = tmp_path / "e.toml"
+    spec.write_text('name = "p"\ntrials = 4\nticks = 400\n[[rows]]\ncontroller = "lrsf-hardcoded"\n')
+    g = te.run_trials(te.load_experiment(spec), tmp_path / "out", 1, quiet=False, batch=16)
+    assert g.ran == 4
+    # One batch of four trials: the bar passed through 1, 2 and 3 trials' worth of ticks on the way.
+    assert {1, 2, 3} <= set(seen) and seen[-1] == 4 and seen == sorted(seen)

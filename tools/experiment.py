@@ -69,7 +69,7 @@ import re
 import shutil
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -383,10 +383,44 @@ def _write_trial(job: Job, sim: Simulation, result) -> str:
     return dest
 
 
+#: Trial-ticks stepped so far in this run, summed over every worker (a shared counter the
+#: parent's progress bar reads between finished batches), or None when no bar is drawn.
+_TICKS: Any = None
+#: Called after each count in the parent's own process (one job: it redraws the bar), or None.
+_ON_TICK: Callable[[], None] | None = None
+
+
+def _count_ticks(counter: Any, on_tick: Callable[[], None] | None = None) -> None:
+    """A pool worker's initializer (and the parent's, with one job): where to count ticks."""
+    global _TICKS, _ON_TICK
+    _TICKS = counter
+    _ON_TICK = on_tick
+
+
+def _tick_counter(trials: int) -> Any:
+    """A progress callback for `trials` trials that adds each one's new ticks to _TICKS."""
+    counter = _TICKS
+    if counter is None:
+        return None
+    hook = _ON_TICK
+    last = [0] * trials
+
+    def progress(k: int, tick: int, _total: int) -> None:
+        with counter.get_lock():
+            counter.value += tick - last[k]
+        last[k] = tick
+        if hook is not None:
+            hook()
+
+    return progress
+
+
 def _run_trial(job: Job) -> str:
     sc, table, _out, _dest, record_every, _key = job
     sim = Simulation(sc, stores=table)
-    return _write_trial(job, sim, sim.run(record_every=record_every))
+    one = _tick_counter(1)
+    return _write_trial(job, sim, sim.run(record_every=record_every,
+                                          progress=None if one is None else lambda t, n: one(0, t, n)))
 
 
 def _run_batch(batch: list[Job]) -> list[str]:
@@ -396,7 +430,7 @@ def _run_batch(batch: list[Job]) -> list[str]:
     if len(batch) == 1:
         return [_run_trial(batch[0])]
     sims = [Simulation(sc, stores=table) for sc, table, *_ in batch]
-    results = BatchSimulation(sims).run(record_every=batch[0][4])
+    results = BatchSimulation(sims).run(record_every=batch[0][4], progress=_tick_counter(len(sims)))
     done = [_write_trial(job, sim, r) for job, sim, r in zip(batch, sims, results) if not isinstance(r, Exception)]
     for r in results:
         if isinstance(r, Exception):
@@ -462,16 +496,36 @@ def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
     done = 0
     if todo:
         batches = plan_batches(todo, batch, jobs) if batch > 1 else [[job] for job in todo]
+        ctx = multiprocessing.get_context("spawn")  # no forked numpy/pymunk state
+        # The bar moves with the trials' ticks, as the workers step them (a batch of 16 is a
+        # quarter of the paper's grid: by finished trials alone it would jump four times).
+        counter = ctx.Value("q", 0) if bar.enabled else None
+
+        def show(finished: int) -> None:
+            ticks = counter.value if counter is not None else 0
+            bar.update(max(finished, min(len(todo), ticks // max(1, exp.ticks))))
+
         if jobs <= 1:
-            for b in batches:
-                done += len(_run_batch(b))
-                bar.update(done)
+            _count_ticks(counter, lambda: show(done))
+            try:
+                for b in batches:
+                    done += len(_run_batch(b))
+                    show(done)
+            finally:
+                _count_ticks(None)
         else:
-            ctx = multiprocessing.get_context("spawn")  # no forked numpy/pymunk state
-            with ctx.Pool(min(jobs, len(batches))) as pool:
-                for dests in pool.imap_unordered(_run_batch, batches):
+            with ctx.Pool(min(jobs, len(batches)), initializer=_count_ticks, initargs=(counter,)) as pool:
+                it = pool.imap_unordered(_run_batch, batches)
+                while done < len(todo):
+                    try:
+                        dests = it.next(timeout=0.5 if counter is not None else None)
+                    except multiprocessing.TimeoutError:
+                        show(done)
+                        continue
+                    except StopIteration:
+                        break
                     done += len(dests)
-                    bar.update(done)
+                    show(done)
         bar.close()
     return GridResult(len(todo), skipped, redone, time.perf_counter() - t0)
 
