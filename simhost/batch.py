@@ -28,10 +28,16 @@ checked, and x, y and the heading copied, once for the whole batch at each recor
 
 Measured (CPU time, this 2-core Xeon shared with other work; 8 robots, 1,000 ticks, the four
 controllers, median of 3 interleaved rounds, the trials alone = 1.00): per robot-step, batches of
-1 1.61 (a lone arena's numpy frame is slower than the plain-Python frame a trial alone uses),
-4 0.79, 16 0.64, 64 0.69. At 16 (HRSF hard-coded), a trial's tick costs about 47 us: firmware
-17, sensors 14, physics 9 (3.3 of it pymunk's own step), metrics 5. The paper experiment's 60
-trials in one process: 80,000 robot-steps per CPU second alone, 127,600 in batches of 16.
+1 1.61 (a lone arena's numpy frame was slower than the plain-Python frame a trial alone uses;
+since, fewer than `batch_sensors.BATCH_FRAME_MIN` moving arenas build their own), 4 0.79, 16
+0.64, 64 0.69. A tick of an arena standing still reuses its frame (`simhost.batch_sensors`), its
+metrics with it, and leaves its HALs alone; the run freezes the built worlds for the garbage
+collector (`simhost.gc_pause`), as `Simulation.run` does. In the paper's HRSF batch of 15 (ten
+hard-coded trials, five RL; compiled firmware; 10,000 ticks, 2 interleaved rounds) a trial's
+tick costs about 43 us (it was 47): sensors 14 (15.6-16.6), firmware 14, physics 9.6 (World.advance
+is 7.6 of it, pymunk's own step 5.9: nothing left to trim around it), metrics and records 5.3
+(7.4-7.8). The paper experiment's 60 trials in one process (interpreted firmware, 10,000 ticks,
+2 interleaved rounds): 126,000 and 150,000 robot-steps per CPU second against 124,000 and 137,500.
 
 Must not import tools.
 """
