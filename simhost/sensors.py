@@ -34,10 +34,11 @@ search (`_py_close_pairs`, the twin of `close_pairs`) alone is worth 1.05-1.10x.
 A plain-Python frame asked for with the very same bytes of x, y and heading as the last one is
 that frame again, read-only (its coverage and metrics, computed once, included): a swarm standing
 still, as an 8-robot HRSF or LRSF hard-coded swarm does once it is whole (60-77% of the ticks of
-the default 10,000-tick trial, seeds 0-2), costs two byte strings and a comparison a tick instead
+the default 10,000-tick trial, seeds 0-2), costs a byte string and a comparison a tick instead
 of a frame (0.9 against 27 us, CPU time, best of 5). The test is `pose_key` and
-`SensorModel.still_frame`, which `simhost.batch_sensors` applies to each of its arenas. The numpy path keeps no such copy: a large
-swarm is seldom all still (0.1% of hrsf-hardcoded's robot-ticks at 64 robots).
+`SensorModel.still_frame`, which `simhost.batch_sensors` applies to each of its arenas. The numpy
+path keeps no such copy: a large swarm is seldom all still (0.1% of hrsf-hardcoded's robot-ticks
+at 64 robots).
 
 Module above 400 lines: the two frame builders share the SensorFrame and the coverage, and the
 measurement above is about the pair of them.

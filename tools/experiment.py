@@ -384,7 +384,7 @@ def _write_trial(job: Job, sim: Simulation, result) -> str:
 
 
 #: Trial-ticks stepped so far in this run, summed over every worker (a shared counter the
-#: parent's progress bar reads between finished batches), or None when no bar is drawn.
+#: parent's progress bar reads while it waits for batches), or None when no bar is drawn.
 _TICKS: Any = None
 #: Called after each count in the parent's own process (one job: it redraws the bar), or None.
 _ON_TICK: Callable[[], None] | None = None
