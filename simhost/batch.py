@@ -28,10 +28,16 @@ checked, and x, y and the heading copied, once for the whole batch at each recor
 
 Measured (CPU time, this 2-core Xeon shared with other work; 8 robots, 1,000 ticks, the four
 controllers, median of 3 interleaved rounds, the trials alone = 1.00): per robot-step, batches of
-1 1.61 (a lone arena's numpy frame is slower than the plain-Python frame a trial alone uses),
-4 0.79, 16 0.64, 64 0.69. At 16 (HRSF hard-coded), a trial's tick costs about 47 us: firmware
-17, sensors 14, physics 9 (3.3 of it pymunk's own step), metrics 5. The paper experiment's 60
-trials in one process: 80,000 robot-steps per CPU second alone, 127,600 in batches of 16.
+1 1.61 (a lone arena's numpy frame was slower than the plain-Python frame a trial alone uses;
+since, fewer than `batch_sensors.BATCH_FRAME_MIN` moving arenas build their own), 4 0.79, 16
+0.64, 64 0.69. A tick of an arena standing still reuses its frame (`simhost.batch_sensors`), its
+metrics with it, and leaves its HALs alone; the run freezes the built worlds for the garbage
+collector (`simhost.gc_pause`), as `Simulation.run` does. In the paper's HRSF batch of 15 (ten
+hard-coded trials, five RL; compiled firmware; 10,000 ticks, 2 interleaved rounds) a trial's
+tick costs about 43 us (it was 47): sensors 14 (15.6-16.6), firmware 14, physics 9.6 (World.advance
+is 7.6 of it, pymunk's own step 5.9: nothing left to trim around it), metrics and records 5.3
+(7.4-7.8). The paper experiment's 60 trials in one process (interpreted firmware, 10,000 ticks,
+2 interleaved rounds): 126,000 and 150,000 robot-steps per CPU second against 124,000 and 137,500.
 
 Must not import tools.
 """
@@ -49,6 +55,7 @@ import numpy as np
 
 from hal.errors import InitError, LcnError
 from simhost.batch_sensors import BatchSensors
+from simhost.gc_pause import frozen_gc
 from simhost.invariants import InvariantChecker, InvariantError
 from simhost.scenario import Scenario
 from simhost.sim import FAULT_STATE, RunResult, Simulation
@@ -169,9 +176,10 @@ class BatchSimulation:
         for m, k in enumerate(self.live):
             sim = self.sims[k]
             frame = frames[m]
-            for hal in sim.hals:
-                hal.frame = frame
-            sim.frame = frame
+            if frame is not sim.frame:  # (an arena standing still has its last frame again)
+                for hal in sim.hals:
+                    hal.frame = frame
+                sim.frame = frame
             if sim.radio.pending:
                 sim.radio.deliver(sim.clock.tick)
         return frames
@@ -298,20 +306,21 @@ class BatchSimulation:
                     self.live = []
 
         tick = 0
-        while tick < total and self.live:
-            frames = self.sense()
-            self.think()
-            if tick % record_every == 0:
-                record_all(frames)
-                if not self.live:
-                    break
-            self.act(frames)
-            tick += 1
-            if progress is not None and (tick % every == 0 or tick == total):
-                for k in self.live:
-                    progress(k, tick, total)
-        if self.live:
-            record_all(self.sense())  # the final state, with the LEDs the robots showed last
+        with frozen_gc():  # the built worlds out of every collection's walk, as in Simulation.run
+            while tick < total and self.live:
+                frames = self.sense()
+                self.think()
+                if tick % record_every == 0:
+                    record_all(frames)
+                    if not self.live:
+                        break
+                self.act(frames)
+                tick += 1
+                if progress is not None and (tick % every == 0 or tick == total):
+                    for k in self.live:
+                        progress(k, tick, total)
+            if self.live:
+                record_all(self.sense())  # the final state, with the LEDs the robots showed last
         wall = (time.perf_counter() - t0) / len(self.sims)
         for k in self.live:
             out[k] = trials[k].result(wall)

@@ -4,18 +4,27 @@ arena's own `SensorModel.frame` would build, bit for bit.
 The arenas share their geometry and field (`simhost.batch` groups only such trials), so every
 array operation of the single-arena numpy frame runs once over all K n robots: cosines and
 sines, the floor readings, the contact bits, the neighbour search (every pair strictly within
-an arena: blocks of robot indices, never across), range E, the cluster labels. Every float is
-computed by the same operation on the same operands as in `simhost.sensors` (np.hypot of the
-same differences, the field's own `reading`, the same comparisons), so the integers the HAL
-serves are those of a trial stepped alone; `tests/test_batch.py` checks the frames and the runs.
+an arena: blocks of robot indices, never across), range E (and the cluster labels of
+numpy-style frames). Every float is computed by the same operation on the same operands as in
+`simhost.sensors` (np.hypot of the same differences, the field's own `reading`, the same
+comparisons), so the integers the HAL serves are those of a trial stepped alone; `tests/test_batch.py` checks the frames and the runs.
 
-Each arena's frame then takes its slice of the results in the style the single trial uses at
+Each arena's frame then takes its part of the results in the style the single trial uses at
 its size: up to `SensorModel.python_max` robots a plain-Python frame (lists of positions, pairs
-and labels, which its metrics and coverage read), beyond a numpy one (pairs and labels as
-arrays). Labels are global (canonical over all K n robots: numbered by each cluster's smallest
-robot, so arena k's run from the label of its robot 0); each arena's are shifted to start at 0,
-which is what the arena alone gets.
+and labels, which its metrics and coverage read; each per-robot list from one `tolist` of an
+[arenas, n] array, the cluster labels from the arena's own pairs by `sensors.clusters_py`, the
+trial alone's code), beyond a numpy one (pairs and labels as arrays; labels global, canonical
+over all K n robots, so arena k's run from the label of its robot 0, shifted to start at 0,
+which is what the arena alone gets).
 
+A plain-Python arena standing still (its x, y and heading the very bits of its last frame's)
+gets that frame again, as its trial alone does (`SensorModel.still_frame` on the same
+`sensors.pose_key`, laid out for all arenas in one buffer a tick); only the arenas that moved
+are computed, together, or each alone (`SensorModel.frame`) when fewer than BATCH_FRAME_MIN
+moved. In the paper's batches of 15 (ten hard-coded trials, which halt once whole, and five RL
+ones), about 40% of the arena-ticks are still.
+
+Must not import tools or firmware.
 Must not import tools or firmware.
 """
 
@@ -23,8 +32,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from simhost.sensors import _FLOOR_ANGLES, UINT16_MAX, SensorFrame, SensorModel
+from simhost.sensors import _FLOOR_ANGLES, UINT16_MAX, SensorFrame, SensorModel, clusters_py
 from simhost.spatial import BRUTE_FORCE_MAX, components, pairs_among
+
+
+#: With fewer arenas than this moving in a tick, each builds its own plain-Python frame: the
+#: batched frame's fixed cost (some forty numpy calls, about 65 us) outweighs its gain per arena
+#: (about 28 us alone against 7 batched at 8 robots; CPU time, best of 3 x 1,000 frames of real
+#: positions: 1 arena 71 us batched against 27 alone, 2 72 against 55, 3 83 against 86).
+BATCH_FRAME_MIN = 3
 
 
 def _block_pairs(k: int, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -47,48 +63,104 @@ class BatchSensors:
         self.reach = 2.0 * m.robot_radius_mm + m.contact_range_mm  # (SensorModel._obstacle's)
         self._brute = self.n <= BRUTE_FORCE_MAX
         if self._brute:
+            # Every arena's pairs in one block after another: the first m arenas' pairs are the
+            # first m blocks, whichever arenas those m are this tick.
             self._a, self._b = _block_pairs(self.k, self.n)
+            self._per_arena = len(self._a) // self.k if self.k else 0
         self._first = np.arange(self.k, dtype=np.int64) * self.n  # each arena's robot 0
         self._arena = np.repeat(np.arange(self.k, dtype=np.int64), self.n)  # each robot's arena
-        self._blocks = [(model, k * self.n, (k + 1) * self.n) for k, model in enumerate(self.models)]
+        self._rows = np.arange(self.k * self.n, dtype=np.int64).reshape(self.k, self.n)
+        # Every arena's pose_key in one row of one buffer: x, y robot by robot, then the headings.
+        keys = np.zeros((self.k, 3 * self.n), dtype=np.float64)
+        self._key_xy = keys[:, : 2 * self.n].reshape(self.k, self.n, 2)
+        self._key_h = keys[:, 2 * self.n :]
+        self._key_rows = list(keys)
 
-    def pairs(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Close pairs (d < 2 r_c; global indices, i < j, sorted) strictly within each arena:
-        close_pairs' direct check over every arena's own pairs, or each arena's own search."""
+    def pairs(self, xy: np.ndarray, models: list[SensorModel] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Close pairs (d < 2 r_c; indices into `xy`, i < j, sorted) strictly within each arena of
+        `xy` (the arenas of `models`, default all, in blocks of n robots): close_pairs' direct
+        check over every arena's own pairs, or each arena's own search."""
         radius = 2.0 * self.model.r_c
-        if self._brute:
-            return pairs_among(xy, radius, self._a, self._b)
+        models = self.models if models is None else models
         n = self.n
+        if self._brute:
+            c = len(models) * self._per_arena
+            return pairs_among(xy, radius, self._a[:c], self._b[:c])
         out_i, out_j, out_d = [], [], []
-        for model, s, e in self._blocks:
-            i, j, d = model.pairs(xy[s:e])
+        for q, model in enumerate(models):
+            s = q * n
+            i, j, d = model.pairs(xy[s : s + n])
             out_i.append(i + s)
             out_j.append(j + s)
             out_d.append(d)
         return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_d)
 
-    def _contacts(self, xy, cos, sin, i, j, d) -> np.ndarray:
+    def _contacts(self, xy, cos, sin, i, j, d, models: list[SensorModel]) -> np.ndarray:
         """Contact bits D of every robot: `SensorModel._obstacle` over all arenas at once (it is
         vectorized per robot and takes the pairs it is given, all within arenas), or arena by
         arena where its contact reach exceeds 2 r_c and it searches pairs of its own."""
         m = self.model
         if self.reach <= 2.0 * m.r_c:
             return m._obstacle(xy, cos, sin, i, j, d)
-        return np.concatenate([model._obstacle(xy[s:e], cos[s:e], sin[s:e], i, j, d)
-                               for model, s, e in self._blocks])
+        n = self.n
+        return np.concatenate([model._obstacle(xy[s : s + n], cos[s : s + n], sin[s : s + n], i, j, d)
+                               for model, s in zip(models, range(0, len(models) * n, n))])
 
     def frames(self, xy: np.ndarray, heading: np.ndarray) -> list[SensorFrame]:
-        """The K frames for robots at `xy` [K n, 2] with `heading` [K n], arena by arena."""
+        """The K frames for robots at `xy` [K n, 2] with `heading` [K n], arena by arena.
+
+        With plain-Python frames, an arena whose x, y and heading have the bits of its last
+        frame's gets that frame again (`SensorModel.still_frame`, as its trial alone does); the
+        others are computed together, or each alone when fewer than BATCH_FRAME_MIN moved."""
+        if not self.py_style:
+            return self._build(self.models, xy, heading)
+        k_, n = self.k, self.n
+        np.copyto(self._key_xy, xy.reshape(k_, n, 2))
+        np.copyto(self._key_h, heading.reshape(k_, n))
+        out: list = [None] * k_
+        moving: list[int] = []
+        keys = []
+        models = self.models
+        for k, (model, row) in enumerate(zip(models, self._key_rows)):
+            key = row.tobytes()  # pose_key(xy[s:e], heading[s:e]): the same bytes
+            still = model.still_frame(key)
+            if still is None:
+                moving.append(k)
+                keys.append(key)
+            else:
+                out[k] = still
+        if not moving:
+            return out
+        if len(moving) < BATCH_FRAME_MIN:
+            for k in moving:
+                s = k * n
+                out[k] = models[k].frame(xy[s : s + n], heading[s : s + n])
+            return out
+        if len(moving) == k_:
+            built = self._build(models, xy, heading)
+        else:
+            rows = self._rows[moving].ravel()
+            built = self._build([models[k] for k in moving], xy[rows], heading[rows])
+        for k, key, f in zip(moving, keys, built):
+            models[k].keep_frame(key, f)
+            out[k] = f
+        return out
+
+    def _build(self, models: list[SensorModel], xy: np.ndarray, heading: np.ndarray) -> list[SensorFrame]:
+        """The frames of the arenas of `models`, whose robots are `xy`, `heading` in blocks of n."""
         m = self.model
         n = self.n
-        total = self.k * n
+        count = len(models)
+        total = count * n
         ang = heading[:, None] + _FLOOR_ANGLES
         cos = np.cos(ang)
         sin = np.sin(ang)
         rd = m._floor_readings(xy, cos, sin)
         floor = list(zip(rd[:, 0].tolist(), rd[:, 1].tolist(), rd[:, 2].tolist()))
-        i, j, d = self.pairs(xy)
-        obstacle = self._contacts(xy, cos[:, 1:3], sin[:, 1:3], i, j, d).tolist()
+        i, j, d = self.pairs(xy, models)
+        obstacle = self._contacts(xy, cos[:, 1:3], sin[:, 1:3], i, j, d, models).reshape(count, n).tolist()
+        first = self._first[:count]
+        arena = self._arena[:total]
 
         # Range E, as SensorModel._neighbors with sorted pairs: by robot, nearest first, ties by index.
         dd = np.concatenate([d, d])
@@ -101,56 +173,78 @@ class BatchSensors:
         if 2.0 * m.r_c > UINT16_MAX:
             np.minimum(near, UINT16_MAX, out=near)
         nb_dist = near.astype(np.int64).tolist()
-        arena_start = starts[self._first]  # each arena's first entry in nb_dist
-        nb_start = (starts - arena_start[self._arena]).tolist()
-        nb_count = counts.tolist()
+        arena_start = starts[first]  # each arena's first entry in nb_dist
+        nb_start = (starts - arena_start[arena]).reshape(count, n).tolist()
+        nb_count = counts.reshape(count, n).tolist()
         edge_bounds = np.append(arena_start, len(nb_dist)).tolist()
 
+        # Each arena's pairs, in local indices.
+        pair_bounds = np.searchsorted(i, np.append(first, total)).tolist()
+        off = arena[i] * n
+        li = i - off
+        lj = j - off
+        out = []
+        new = SensorFrame.__new__
+        if self.py_style:
+            # Lists per arena from one call each; the tracker per arena, in plain Python (the
+            # arena alone's own code, on the arena's own pairs).
+            xs = xy[:, 0].reshape(count, n).tolist()
+            ys = xy[:, 1].reshape(count, n).tolist()
+            hs = heading.reshape(count, n).tolist()
+            li_l, lj_l, d_l = li.tolist(), lj.tolist(), d.tolist()
+            for k, model in enumerate(models):
+                s = k * n
+                p0, p1 = pair_bounds[k], pair_bounds[k + 1]
+                pi = li_l[p0:p1]
+                pj = lj_l[p0:p1]
+                xk = xs[k]
+                yk = ys[k]
+                f = new(SensorFrame)  # every slot set below (SensorFrame.__init__'s, for this frame)
+                f._model = model
+                f.xy = xy[s : s + n]
+                f.floor = floor[s : s + n]
+                f.obstacle = obstacle[k]
+                f.nb_dist = nb_dist[edge_bounds[k] : edge_bounds[k + 1]]
+                f.nb_start = nb_start[k]
+                f.nb_count = nb_count[k]
+                f._label_list, f.cluster_size = clusters_py(n, pi, pj)
+                f._labels = None
+                f._pose = None
+                f._pose_src = (xk, yk, hs[k])
+                f._xy_lists = (xk, yk)
+                f._pairs = None
+                f._pair_lists = (pi, pj, d_l[p0:p1])
+                f._coverage = None
+                f.contrib = None
+                f._metrics = None
+                out.append(f)
+            return out
         labels = components(total, i, j)
         sizes = np.bincount(labels, minlength=1)
-        cluster_size = sizes[labels].tolist()
-        local = labels - labels[self._first][self._arena]
-
-        # Each arena's pairs, in local indices.
-        pair_bounds = np.searchsorted(i, np.append(self._first, total)).tolist()
-        off = self._arena[i]
-        li = i - off * n
-        lj = j - off * n
-        py_style = self.py_style
-        if py_style:
-            xs = xy[:, 0].tolist()
-            ys = xy[:, 1].tolist()
-            hs = heading.tolist()
-            li_l, lj_l, d_l = li.tolist(), lj.tolist(), d.tolist()
-            label_l = local.tolist()
-        out = []
-        for k, (model, s, e) in enumerate(self._blocks):
+        cluster_size = sizes[labels].reshape(count, n).tolist()
+        local = labels - labels[first][arena]
+        for k, model in enumerate(models):
+            s = k * n
+            e = s + n
             p0, p1 = pair_bounds[k], pair_bounds[k + 1]
-            f = SensorFrame()
+            f = new(SensorFrame)
             f._model = model
             f.xy = xy[s:e]
             f.floor = floor[s:e]
-            f.obstacle = obstacle[s:e]
+            f.obstacle = obstacle[k]
             f.nb_dist = nb_dist[edge_bounds[k] : edge_bounds[k + 1]]
-            f.nb_start = nb_start[s:e]
-            f.nb_count = nb_count[s:e]
-            f.cluster_size = cluster_size[s:e]
+            f.nb_start = nb_start[k]
+            f.nb_count = nb_count[k]
+            f.cluster_size = cluster_size[k]
+            f._labels = local[s:e]
+            f._label_list = None
             f._pose = None
-            if py_style:
-                xk = xs[s:e]
-                yk = ys[s:e]
-                f._xy_lists = (xk, yk)
-                f._pairs = None
-                f._pair_lists = (li_l[p0:p1], lj_l[p0:p1], d_l[p0:p1])
-                f._labels = None
-                f._label_list = label_l[s:e]
-                f._pose_src = (xk, yk, hs[s:e])
-            else:
-                f._xy_lists = None
-                f._pairs = (li[p0:p1], lj[p0:p1], d[p0:p1])
-                f._pair_lists = None
-                f._labels = local[s:e]
-                f._label_list = None
-                f._pose_src = (xy[s:e, 0].copy(), xy[s:e, 1].copy(), heading[s:e].copy())
+            f._pose_src = (xy[s:e, 0].copy(), xy[s:e, 1].copy(), heading[s:e].copy())
+            f._xy_lists = None
+            f._pairs = (li[p0:p1], lj[p0:p1], d[p0:p1])
+            f._pair_lists = None
+            f._coverage = None
+            f.contrib = None
+            f._metrics = None
             out.append(f)
         return out

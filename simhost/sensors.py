@@ -34,9 +34,11 @@ search (`_py_close_pairs`, the twin of `close_pairs`) alone is worth 1.05-1.10x.
 A plain-Python frame asked for with the very same bytes of x, y and heading as the last one is
 that frame again, read-only (its coverage and metrics, computed once, included): a swarm standing
 still, as an 8-robot HRSF or LRSF hard-coded swarm does once it is whole (60-77% of the ticks of
-the default 10,000-tick trial, seeds 0-2), costs two byte strings and a comparison a tick instead
-of a frame (0.9 against 27 us, CPU time, best of 5). The numpy path keeps no such copy: a large
-swarm is seldom all still (0.1% of hrsf-hardcoded's robot-ticks at 64 robots).
+the default 10,000-tick trial, seeds 0-2), costs a byte string and a comparison a tick instead
+of a frame (0.9 against 27 us, CPU time, best of 5). The test is `pose_key` and
+`SensorModel.still_frame`, which `simhost.batch_sensors` applies to each of its arenas. The numpy
+path keeps no such copy: a large swarm is seldom all still (0.1% of hrsf-hardcoded's robot-ticks
+at 64 robots).
 
 Module above 400 lines: the two frame builders share the SensorFrame and the coverage, and the
 measurement above is about the pair of them.
@@ -173,6 +175,26 @@ _FLOOR_ANGLES = np.array(FLOOR_SENSOR_ANGLES)[None, :]
 _TWO_PI = 2.0 * math.pi
 
 
+def pose_key(xy: np.ndarray, heading: np.ndarray) -> bytes:
+    """The bits of a swarm's pose: x and y robot by robot (the bytes of xy [n, 2]), then the
+    headings. Equal keys, equal frames (`SensorModel.still_frame`); bytes, not values, so -0.0
+    and NaN are told apart as the frame would tell them. `simhost.batch_sensors` lays out the
+    same bytes for all its arenas at once."""
+    return xy.tobytes() + heading.tobytes()
+
+
+def clusters_py(n: int, pi: list[int], pj: list[int]) -> tuple[list[int], list[int]]:
+    """Tracker of a plain-Python frame: each robot's cluster label (canonical, as
+    `simhost.spatial.components`) and its cluster's size, from the close pairs as lists."""
+    if not pi:
+        return list(range(n)), [1] * n
+    labels = components_lists(n, pi, pj)
+    sizes = [0] * n
+    for lab in labels:
+        sizes[lab] += 1
+    return labels, [sizes[lab] for lab in labels]
+
+
 def _py_close_pairs(xs: list[float], ys: list[float], radius: float) -> tuple[list[int], list[int], list[float]]:
     """`simhost.spatial.close_pairs` for a few points, as lists: the same pairs, in the same
     (i, j) order, with the same d (np.hypot of the same differences)."""
@@ -243,7 +265,7 @@ class SensorModel:
         self.python_max = int(python_max)
         self._neighbour_list = NeighbourList(2.0 * self.r_c)
         #: The last plain-Python frame and the bytes of the x, y and headings it was built from.
-        self._last_py: tuple[bytes, bytes, SensorFrame] | None = None
+        self._last_py: tuple[bytes, SensorFrame] | None = None
 
     def pairs(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Close pairs (i < j, d < 2 r_c), the one neighbour search of a tick: close_pairs'
@@ -267,11 +289,10 @@ class SensorModel:
             # A swarm standing still (an HRSF swarm once whole: 60-77% of the ticks of the
             # paper's 8-robot trials) gets the last frame again: the same bits in, the same
             # frame out, its lazily computed coverage and metrics included. A frame is read-only.
-            key_xy = xy.tobytes()
-            key_h = heading.tobytes()
-            last = self._last_py
-            if last is not None and last[0] == key_xy and last[1] == key_h:
-                return last[2]
+            key = pose_key(xy, heading)
+            still = self.still_frame(key)
+            if still is not None:
+                return still
         f = SensorFrame()
         f._model = self
         f.xy = xy
@@ -333,23 +354,25 @@ class SensorModel:
 
         # Tracker: clusters are connected components (simhost.spatial's labels).
         f._labels = None
-        if not pi:
-            f._label_list = list(range(n))
-            f.cluster_size = [1] * n
-        else:
-            labels = components_lists(n, pi, pj)
-            sizes = [0] * n
-            for lab in labels:
-                sizes[lab] += 1
-            f._label_list = labels
-            f.cluster_size = [sizes[lab] for lab in labels]
+        f._label_list, f.cluster_size = clusters_py(n, pi, pj)
 
         # Position F, when first asked for.
         f._pose = None
         f._pose_src = (xs, ys, heading.tolist())
         if pairs is None:
-            self._last_py = (key_xy, key_h, f)
+            self.keep_frame(key, f)
         return f
+
+    def still_frame(self, key: bytes) -> SensorFrame | None:
+        """The last plain-Python frame, if it was built for the pose `key` (`pose_key`): the test
+        of a swarm standing still, for a trial alone and for each arena of
+        `simhost.batch_sensors`. Whoever builds a frame for a new key keeps it (`keep_frame`)."""
+        last = self._last_py
+        return last[1] if last is not None and last[0] == key else None
+
+    def keep_frame(self, key: bytes, f: SensorFrame) -> None:
+        """Keep `f` as the frame of pose `key`, for `still_frame`."""
+        self._last_py = (key, f)
 
     def _contacts_py(self, n, xs, ys, cs, ss, pi, pj, pd) -> list[int]:
         """Contact bits D of every robot, in plain Python (`_obstacle`'s floats and tests).

@@ -14,9 +14,10 @@ import pytest
 from firmware import CONTROLLERS
 from hal.errors import InitError
 from simhost.batch import BatchSimulation, batch_key
-from simhost.batch_sensors import BatchSensors
+from simhost.batch_sensors import BATCH_FRAME_MIN, BatchSensors
 from simhost.invariants import InvariantError
 from simhost.scenario import Scenario, load_scenario
+from simhost.sensors import pose_key
 from simhost.sim import Simulation
 from tools.cli import main as lcn
 from tools.experiment import plan_batches
@@ -110,13 +111,72 @@ def test_batched_frames_equal_each_arena_s_own_frame(robots, python_max, r_c):
     heading = np.concatenate([s.world.heading for s in sims])
     frames = BatchSensors([s.sensors for s in sims], robots).frames(xy, heading)
     for s, f in zip(sims, frames):
+        s.sensors._last_py = None  # (the batch kept its frame there: the arena's own is built anew)
         own = s.sensors.frame(s.world.xy, s.world.heading)
+        assert own is not f
         assert frame_fields(f) == frame_fields(own)
         assert (f._xy_lists is None) == (own._xy_lists is None)  # the same style as alone
     if r_c > 20:
         assert any(n > 1 for f in frames for n in f.cluster_size)  # the check saw neighbours
     else:
         assert any(b for f in frames for b in f.obstacle)  # ... or contacts, from the arenas' own searches
+
+
+class Halting(CONTROLLERS["hrsf-hardcoded"]):
+    """hrsf-hardcoded whose robots all stop dead at tick HALT (a swarm standing still)."""
+
+    HALT = 60
+
+    def __init__(self, hal, params):
+        super().__init__(hal, params)
+        self._h = hal
+
+    def step(self):
+        if self._h.ticks() >= self.HALT:
+            self._h.drive(0, 0)
+        else:
+            super().step()
+
+
+class LateHalting(Halting):
+    HALT = 90
+
+
+def test_arenas_standing_still_get_their_last_frame_again_and_each_trial_its_own_run(monkeypatch):
+    # Trials 0 and 4 stand still from tick 60, trial 3 from 90, trials 1 and 2 never: the arenas
+    # that moved are computed together (all five, then 1, 2 and 3), then each alone (1 and 2:
+    # fewer than BATCH_FRAME_MIN).
+    specs = [(BASE.with_overrides(controller="hrsf-hardcoded", ticks=150, seed=s), cls)
+             for s, cls in ((0, Halting), (1, None), (2, None), (3, LateHalting), (4, Halting))]
+    built = []
+    real = BatchSensors._build
+
+    def build(self, models, xy, heading):
+        built.append(len(models))
+        return real(self, models, xy, heading)
+
+    monkeypatch.setattr(BatchSensors, "_build", build)
+    alone, together = batch_vs_alone(specs, ticks=150)
+    for a, b in zip(alone, together):
+        same_result(a, b)
+    assert BATCH_FRAME_MIN == 3
+    assert built[:61] == [5] * 61 and set(built[62:]) == {3} and 25 < len(built) - 61 <= 31
+
+
+def test_a_batch_s_pose_keys_are_each_arena_s_own():
+    sims = [Simulation(BASE.with_overrides(controller="hrsf-hardcoded", seed=s)) for s in range(3)]
+    for _ in range(5):
+        for s in sims:
+            s.step()
+    xy = np.concatenate([s.world.xy for s in sims])
+    heading = np.concatenate([s.world.heading for s in sims])
+    bs = BatchSensors([s.sensors for s in sims], 8)
+    frames = bs.frames(xy, heading)
+    for s, f in zip(sims, frames):
+        assert s.sensors.still_frame(pose_key(s.world.xy, s.world.heading)) is f
+    heading[9] = np.nextafter(heading[9], 10.0)  # one bit of one heading in arena 1
+    again = bs.frames(xy, heading)
+    assert again[0] is frames[0] and again[2] is frames[2] and again[1] is not frames[1]
 
 
 def test_a_trial_that_breaks_an_invariant_leaves_the_batch_and_the_others_go_on():
@@ -163,6 +223,13 @@ def test_batches_group_compatible_trials_and_cover_every_worker():
     assert [len(b) for b in plan_batches(todo, 2, jobs=1)] == [2, 2, 1, 2, 2, 1, 1]
     assert sorted(len(b) for b in plan_batches(todo[:5], 16, jobs=2)) == [2, 3]  # both workers busy
     assert sum(len(b) for b in plan_batches(todo, 16, jobs=8)) == len(todo)
+    # A group of two rows is dealt out: each batch holds half of each row (the same work).
+    mixed = [job("lrsf-hardcoded", s) for s in range(6)] + [job("lrsf-rl", s) for s in range(6)]
+    halves = plan_batches(mixed, 6, jobs=1)
+    assert [[j[3] for j in b] for b in halves] == [
+        [f"dlrsf-hardcoded{s}" for s in (0, 2, 4)] + [f"dlrsf-rl{s}" for s in (0, 2, 4)],
+        [f"dlrsf-hardcoded{s}" for s in (1, 3, 5)] + [f"dlrsf-rl{s}" for s in (1, 3, 5)]]
+    assert [len(b) for b in plan_batches(mixed[:10], 4, jobs=1)] == [4, 3, 3]
 
 
 @pytest.mark.slow
@@ -227,3 +294,29 @@ def test_an_experiment_whose_batched_trial_breaks_an_invariant_writes_the_others
     assert len(err) == 1 and "made up by the test" in err[0]
     done = sorted(p.name for p in (out / "hrsf-hardcoded").iterdir())
     assert done == ["trial-0", "trial-2"]  # the trials batched with it are kept; it is not
+
+
+def test_an_experiment_s_progress_bar_moves_with_the_ticks_of_a_batch(tmp_path, monkeypatch):
+    import tools.experiment as te
+
+    seen = []
+
+    class Bar:
+        enabled = True
+
+        def __init__(self, total, *a, **k):
+            self.total = total
+
+        def update(self, done):
+            seen.append(done)
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(te, "ProgressBar", Bar)
+    spec = tmp_path / "e.toml"
+    spec.write_text('name = "p"\ntrials = 4\nticks = 400\n[[rows]]\ncontroller = "lrsf-hardcoded"\n')
+    g = te.run_trials(te.load_experiment(spec), tmp_path / "out", 1, quiet=False, batch=16)
+    assert g.ran == 4
+    # One batch of four trials: the bar passed through 1, 2 and 3 trials' worth of ticks on the way.
+    assert {1, 2, 3} <= set(seen) and seen[-1] == 4 and seen == sorted(seen)
