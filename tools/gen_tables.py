@@ -8,7 +8,7 @@ committed file equals `render()`. Regenerate after changing anything here with
     python -m tools.gen_tables --check    # exit 1 when it is stale
     python -m tools.gen_tables --help
 
-Tables (all `array('H')`, 257 entries, linear interpolation between entries in the firmware):
+Tables (uint16, 257 entries each, linear interpolation between entries in the firmware):
 
 - LENS[k]: overlap fraction of two equal discs of radius r whose centres are d = k r / 128 apart,
   lens area / (pi r^2), in Q14 (FRAC_ONE = 16384 = 1.0). LENS[0] = 16384, LENS[256] = 0 (d = 2r).
@@ -70,18 +70,35 @@ def atan_table() -> list[int]:
     return [_round(math.atan(k / ATAN_STEPS) * 1000.0) for k in range(ATAN_STEPS + 1)]
 
 
-def _render_array(name: str, typecode: str, values: list[int]) -> str:
-    """`NAME = array('H', b'...')`: the values as one little-endian bytes literal (adjacent literals,
+def _render_bytes(name: str, values: list[int]) -> str:
+    """`_NAME = (b'...')`: the values as one little-endian bytes literal (adjacent literals,
     _PER_LINE values a line), not a tuple of ints. Under MicroPython a tuple literal is built on
     the heap at import, an int object per entry (about 17 KB for the three tables); a bytes
-    literal is one constant that the array copies (514 B a table)."""
-    assert typecode == "H"
-    lines = [f"{name} = array('{typecode}', ("]
+    literal is one constant (514 B a table), which the module reads in place (see _FOOTER)."""
+    lines = [f"_{name} = ("]
     for i in range(0, len(values), _PER_LINE):
         chunk = b"".join(v.to_bytes(2, "little") for v in values[i : i + _PER_LINE])
         lines.append("    b'" + "".join(f"\\x{c:02x}" for c in chunk) + "'")
-    lines.append("))")
+    lines.append(")")
     return "\n".join(lines) + "\n"
+
+
+#: Entries of every table (index 0..256).
+_ENTRIES = 257
+
+_FOOTER = '''
+try:
+    from uctypes import ARRAY, LITTLE_ENDIAN, UINT16, addressof, struct  # type: ignore[import-not-found]
+except ImportError:  # CPython, or a board built without uctypes: each table copied into an array
+    LENS = array('H', _LENS)
+    EXP = array('H', _EXP)
+    ATAN = array('H', _ATAN)
+else:  # MicroPython: uint16 views of the bytes above, in place (the module keeps the bytes referenced)
+    _ROW = (ARRAY | 0, UINT16 | 257)
+    LENS = struct(addressof(_LENS), _ROW, LITTLE_ENDIAN)
+    EXP = struct(addressof(_EXP), _ROW, LITTLE_ENDIAN)
+    ATAN = struct(addressof(_ATAN), _ROW, LITTLE_ENDIAN)
+'''
 
 
 _HEADER = '''\
@@ -97,10 +114,14 @@ half up from the float value; the firmware interpolates linearly between neighbo
 - EXP[k], k = 0..256: e^(k / EXP_STEPS) in Q10 (EXP_ONE = 1.0).
 - ATAN[k], k = 0..256: atan(k / ATAN_STEPS) in milliradians.
 
-Each table is an array('H') made from a little-endian bytes literal (far less heap at import
-under MicroPython than a tuple of ints); a big-endian host is refused at import.
+Each table is a little-endian bytes literal (far less heap at import under MicroPython than a
+tuple of ints), read as uint16: on MicroPython through a `uctypes` view of the bytes in place
+(index 0..256 only: no len(), no negative index; nothing is copied, so the tables cost their
+bytes and 32 B a view, and frozen into a board's firmware they stay in flash), elsewhere (CPython,
+or a board built without uctypes) as an array('H') copy, where a big-endian host is refused at
+import. The firmware only indexes them, so both read the same values.
 
-MicroPython-compatible: imports only `array`, `sys` and `hal.compat`.
+MicroPython-compatible: imports only `array`, `sys`, `uctypes` (guarded) and `hal.compat`.
 """
 
 import sys
@@ -133,8 +154,9 @@ def render() -> str:
     ]
     for name, make in tables:
         values = make()
-        assert all(0 <= v <= 0xFFFF for v in values), name
-        parts.append("\n" + _render_array(name, "H", values))
+        assert len(values) == _ENTRIES and all(0 <= v <= 0xFFFF for v in values), name
+        parts.append("\n" + _render_bytes(name, values))
+    parts.append(_FOOTER)
     return "".join(parts)
 
 

@@ -1,6 +1,7 @@
 """firmware/_tables.py under real MicroPython, from its .mpy: the tables read back exactly as on
-CPython, and importing them costs little heap (bytes literals, not tuples of ints: the tuple form
-took 17,824 B of heap at import; issue 18's board budget)."""
+CPython, and importing them costs little heap (bytes literals read in place through uctypes views,
+not tuples of ints: the tuple form took 17,824 B of heap at import, array copies of the bytes
+4,128 B; issue 18's board budget)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,9 @@ from tools.mprun import compile_mpy, run_script
 
 pytestmark = pytest.mark.mpy
 
-#: The import's heap may grow to this (bytes; 4,128 measured with MicroPython 1.27).
-TABLES_HEAP_MAX = 6_000
+#: The import's heap may grow to this (bytes; 2,736 measured with MicroPython 1.27 reading the bytes
+#: through uctypes views, 4,128 with array copies).
+TABLES_HEAP_MAX = 3_200
 
 SCRIPT = """
 import gc
@@ -25,9 +27,9 @@ print("HEAP", gc.mem_alloc() - before)
 for name in ("LENS", "EXP", "ATAN"):
     a = getattr(t, name)
     s = 0
-    for k in range(len(a)):
+    for k in range(257):  # a uctypes view has no len(): the firmware only indexes 0..256
         s = (s * 31 + a[k]) & 0xFFFFFF
-    print(name, len(a), a[0], a[len(a) - 1], s)
+    print(name, type(a).__name__, a[0], a[256], s)
 """
 
 
@@ -46,7 +48,10 @@ def test_the_tables_read_back_exactly_and_import_cheaply(tmp_path):
     assert res.returncode == 0, res.stderr
     lines = res.stdout.split("\n")
     heap = int(next(ln for ln in lines if ln.startswith("HEAP ")).split()[1])
-    got = {ln.split()[0]: [int(x) for x in ln.split()[1:]] for ln in lines if ln[:4] in ("LENS", "EXP ", "ATAN")}
+    rows = {ln.split()[0]: ln.split()[1:] for ln in lines if ln[:4] in ("LENS", "EXP ", "ATAN")}
+    # under MicroPython the tables are uctypes views of the bytes literals, not array copies
+    got = {name: [row[0]] + [int(x) for x in row[1:]] for name, row in rows.items()}
+    assert {row[0] for row in rows.values()} == {"struct"}, rows
     for name, a in (("LENS", LENS), ("EXP", EXP), ("ATAN", ATAN)):
-        assert got[name] == [len(a), a[0], a[-1], digest(a)], name
+        assert len(a) == 257 and got[name][1:] == [a[0], a[-1], digest(a)], name
     assert 0 < heap <= TABLES_HEAP_MAX, f"importing firmware._tables took {heap} B of heap"
