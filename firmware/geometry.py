@@ -14,20 +14,11 @@ Scales:
 MicroPython-compatible: imports only `hal` and `firmware` (no math, no floats, no typing).
 """
 
-from firmware._tables import ATAN, EXP, EXP_ONE, FRAC_ONE, LENS
+from firmware._tables import ATAN, EXP, EXP_ONE, FRAC_ONE, LENS  # noqa: F401  (EXP_ONE, FRAC_ONE re-exported)
 from hal.compat import const
 from hal.contract import HEADING_MRAD
 
-__all__ = (
-    "EXP_ONE",
-    "FRAC_ONE",
-    "GOOD_FRAC",
-    "HEADING_MRAD",
-    "atan2_mrad",
-    "exp_q10",
-    "lens_frac",
-    "wrap_mrad",
-)
+# No __all__: on a board it would be one more name and a tuple in RAM.
 
 #: An overlap fraction f <= GOOD_FRAC counts as "at most 2%": 327 / 16384 = 1.996% (Q14).
 #: For equal discs f = 2% at d = 1.8687 r (float); lens_frac(d, 75) <= GOOD_FRAC from d = 141 mm.

@@ -8,7 +8,8 @@ target reached, or `decision_ticks` since the last one).
 
 Persistence: at boot the learner reads the store; a valid blob for this controller and shape is
 loaded, anything else (empty, truncated, corrupted, wrong shape, another controller's) is
-refused, `load_error` keeps the reason (a `qtable.BLOB_*` code, -1 for an empty store) and the
+refused, `load_error` keeps the reason (check_blob's code, 0 when loaded, simhost.qtfile's
+BLOB_ERRORS says what each means; -1 for an empty store) and the
 default table (all zeros: every action equally good, ties broken at random) is kept. While
 learning, the table is written back every `save_ticks` ticks (0 = never), from a blob buffer
 allocated at boot: `step()` never allocates.
@@ -16,7 +17,7 @@ allocated at boot: `step()` never allocates.
 Imports only hal and firmware.
 """
 
-from firmware.qtable import BLOB_OK, QTable, blob_size, check_blob, pack_blob, unpack_values
+from firmware.qtable import QTable, blob_size, check_blob, pack_blob, unpack_values
 from firmware.reward import estimate_coverage_q10, reward_q10
 
 LOAD_EMPTY = -1
@@ -49,13 +50,13 @@ class Learner:
         return self.q.nbytes() + len(self.blob) + 8 * 4
 
     def load(self):
-        """Load the table from the store; return BLOB_OK, LOAD_EMPTY or the refusal's code."""
+        """Load the table from the store; return 0 (loaded), LOAD_EMPTY or check_blob's refusal code."""
         n = self.hal.store_read(self.blob)
         if n == 0:
             return LOAD_EMPTY
         q = self.q
         err = check_blob(self.blob, n, self.name, q.states, q.actions)
-        if err == BLOB_OK:
+        if err == 0:  # valid (qtable's _BLOB_OK: a `_` const is not importable on a board)
             unpack_values(self.blob, q.values, q.states * q.actions)
         return err
 

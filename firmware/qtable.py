@@ -24,12 +24,17 @@ Blob (what `store_write` holds and what a host `.qt` file contains), little-endi
     ...     4     CRC-32 (IEEE, as zlib.crc32) over every byte before it
 
 `check_blob` refuses a truncated, corrupted, wrong-version, wrong-shape or wrong-controller blob
-with an error code (`BLOB_ERRORS` names them); nothing is loaded unless every check passes.
+with an error code (0 when valid; simhost.qtfile's BLOB_ERRORS says what each means); nothing is
+loaded unless every check passes.
 CRC-32 is computed in two 16-bit halves, so no intermediate leaves 31 bits (a 32-bit CRC as one
 int would be a heap-allocated big int on a 32-bit MicroPython board).
 
 `pack_blob` and `QTable.choose/update` allocate nothing; `check_blob` (a boot-time call) allocates
 its 4-byte CRC scratch.
+The codes and sizes are `_`-prefixed const()s: on a board a public module constant is a name in
+RAM and a dict entry, a `_` const() is compiled in. CPython keeps them as module attributes, which
+simhost.qtfile re-exports under public names (BLOB_OK, BLOB_HEADER, NAME_MAX, SCALE...): this is
+their one definition.
 Imports only array, hal and firmware.
 """
 
@@ -37,41 +42,30 @@ Imports only array, hal and firmware.
 from hal.compat import const, zeros
 from hal.crc import crc32_write  # noqa: F401  (re-exported: hosts and tests check blobs with it)
 
-SCALE = const(1024)
+_SCALE = const(1024)
 _Q_MAX = const(32767)
 _Q_MIN = const(-32768)
 _BLOB_VERSION = const(1)
-BLOB_HEADER = const(8)  # magic, version, states, actions, name length
-NAME_MAX = const(32)
+_BLOB_HEADER = const(8)  # magic, version, states, actions, name length
+_NAME_MAX = const(32)
 _MAGIC0 = const(0x4C)  # "L"
 _MAGIC1 = const(0x43)  # "C"
 _MAGIC2 = const(0x4E)  # "N"
 _MAGIC3 = const(0x51)  # "Q"
 
-BLOB_OK = const(0)
-BLOB_TRUNCATED = const(1)
-BLOB_MAGIC = const(2)
-BLOB_VERSION_MISMATCH = const(3)
-BLOB_CRC = const(4)
-BLOB_SHAPE = const(5)
-BLOB_NAME = const(6)
-BLOB_SCALE = const(7)
-#: What each error code means, for logs and host tools.
-BLOB_ERRORS = (
-    "ok",
-    "truncated (its length does not match its header)",
-    "not a Q-table (bad magic)",
-    "unsupported format version",
-    "corrupted (CRC-32 mismatch)",
-    "wrong shape for this controller",
-    "made for another controller",
-    "unsupported scale",
-)
+_BLOB_OK = const(0)
+_BLOB_TRUNCATED = const(1)
+_BLOB_MAGIC = const(2)
+_BLOB_VERSION_MISMATCH = const(3)
+_BLOB_CRC = const(4)
+_BLOB_SHAPE = const(5)
+_BLOB_NAME = const(6)
+_BLOB_SCALE = const(7)
 
 
 def blob_size(states, actions, name_len):
     """Bytes of a blob for a states x actions table and a name of name_len bytes."""
-    return BLOB_HEADER + name_len + 2 + 2 * states * actions + 4
+    return _BLOB_HEADER + name_len + 2 + 2 * states * actions + 4
 
 
 def pack_blob(buf, name, states, actions, values):
@@ -90,10 +84,10 @@ def pack_blob(buf, name, states, actions, values):
     buf[6] = actions
     buf[7] = L
     for k in range(L):
-        buf[BLOB_HEADER + k] = name[k]
-    p = BLOB_HEADER + L
-    buf[p] = SCALE & 0xFF
-    buf[p + 1] = SCALE >> 8
+        buf[_BLOB_HEADER + k] = name[k]
+    p = _BLOB_HEADER + L
+    buf[p] = _SCALE & 0xFF
+    buf[p + 1] = _SCALE >> 8
     p += 2
     for k in range(states * actions):
         v = values[k]
@@ -105,51 +99,51 @@ def pack_blob(buf, name, states, actions, values):
 
 
 def check_blob(buf, n, name, states, actions):
-    """Error code (BLOB_OK = 0 when valid) of the first n bytes of buf for this controller.
+    """Error code (_BLOB_OK = 0 when valid) of the first n bytes of buf for this controller.
 
     :param name: the expected controller name as bytes; pass b"" to accept any name.
     :param states, actions: the expected shape; pass 0 to accept any.
     """
-    if n < BLOB_HEADER:
-        return BLOB_TRUNCATED
+    if n < _BLOB_HEADER:
+        return _BLOB_TRUNCATED
     if buf[0] != _MAGIC0 or buf[1] != _MAGIC1 or buf[2] != _MAGIC2 or buf[3] != _MAGIC3:
-        return BLOB_MAGIC
+        return _BLOB_MAGIC
     if buf[4] != _BLOB_VERSION:
-        return BLOB_VERSION_MISMATCH
+        return _BLOB_VERSION_MISMATCH
     s = buf[5]
     a = buf[6]
     L = buf[7]
-    if L < 1 or L > NAME_MAX:
-        return BLOB_TRUNCATED
+    if L < 1 or L > _NAME_MAX:
+        return _BLOB_TRUNCATED
     # Name and shape first (a store may hold a longer blob than this controller reads): "made for
     # another controller" is the useful answer; the CRC then vouches for every byte.
-    if len(name) and n >= BLOB_HEADER + L:
+    if len(name) and n >= _BLOB_HEADER + L:
         if L != len(name):
-            return BLOB_NAME
+            return _BLOB_NAME
         for k in range(L):
-            if buf[BLOB_HEADER + k] != name[k]:
-                return BLOB_NAME
+            if buf[_BLOB_HEADER + k] != name[k]:
+                return _BLOB_NAME
     if (states and s != states) or (actions and a != actions) or s * a == 0:
-        return BLOB_SHAPE
+        return _BLOB_SHAPE
     size = blob_size(s, a, L)
     if n < size:
-        return BLOB_TRUNCATED
+        return _BLOB_TRUNCATED
     crc_at = size - 4
     crc = bytearray(4)  # boot-time check: this is its one allocation
     crc32_write(buf, crc_at, crc, 0)
     if crc[0] != buf[crc_at] or crc[1] != buf[crc_at + 1] or crc[2] != buf[crc_at + 2] or crc[3] != buf[crc_at + 3]:
-        return BLOB_CRC
+        return _BLOB_CRC
     if n != size:
-        return BLOB_TRUNCATED  # trailing bytes: not this format
-    p = BLOB_HEADER + L
-    if buf[p] | (buf[p + 1] << 8) != SCALE:
-        return BLOB_SCALE
-    return BLOB_OK
+        return _BLOB_TRUNCATED  # trailing bytes: not this format
+    p = _BLOB_HEADER + L
+    if buf[p] | (buf[p + 1] << 8) != _SCALE:
+        return _BLOB_SCALE
+    return _BLOB_OK
 
 
 def blob_values_offset(buf):
     """Offset of the first value in a valid blob."""
-    return BLOB_HEADER + buf[7] + 2
+    return _BLOB_HEADER + buf[7] + 2
 
 
 def unpack_values(buf, values, count):

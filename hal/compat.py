@@ -1,10 +1,10 @@
 """Shims that let the same firmware source run on CPython and MicroPython.
 
-`zeros(typecode, n)`: an `array` of n zeros, allocated at its exact size. (Building it from a
-list, `array("h", [0] * n)`, makes MicroPython grow the array element by element and keep the
-slack: a 32-entry Q-table took 272 heap bytes that way, 176 this way.)
+`zeros(code, n)`: an `array` of typecode `code` holding n zeros, allocated at its exact size.
+(Building it from a list, `array("h", [0] * n)`, makes MicroPython grow the array element by
+element and keep the slack: a 32-entry Q-table took 272 heap bytes that way, 176 this way.)
 
-`const(x)`: MicroPython's compile-time constant (`from micropython import const`); on CPython it
+`const(n)`: MicroPython's compile-time constant (`from micropython import const`); on CPython it
 is the identity. Firmware writes `from hal.compat import const` and `_NAME = const(3)`.
 
 MicroPython-compatible: imports only `array` and `micropython` (guarded).
@@ -13,21 +13,16 @@ MicroPython-compatible: imports only `array` and `micropython` (guarded).
 from array import array
 
 
-def zeros(typecode, n):
-    """array(typecode) of n zeros (n >= 0), sized exactly; typecodes b B h H i I l L."""
-    # Item sizes spelled out rather than a dict of typecodes: on a board every key is a string on the heap.
-    if typecode == "b" or typecode == "B":
-        return array(typecode, bytes(n))
-    if typecode == "h" or typecode == "H":
-        return array(typecode, bytes(2 * n))
-    if typecode == "i" or typecode == "I" or typecode == "l" or typecode == "L":
-        return array(typecode, bytes(4 * n))
-    raise KeyError(typecode)
+def zeros(code, n):
+    """array(code) of n zeros (n >= 0), sized exactly, for any typecode `array` takes."""
+    # The item size from an 8-byte probe rather than a table of typecodes: on a board every string
+    # and name in a module is RAM. The probe is garbage at once (zeros is a boot-time call).
+    return array(code, bytes(n * (8 // len(array(code, bytes(8))))))
 
 
 try:
     from micropython import const  # noqa: F401  (MicroPython)
 except ImportError:  # CPython
 
-    def const(x):
-        return x
+    def const(n):
+        return n

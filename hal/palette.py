@@ -5,7 +5,8 @@ quadrants Q1..Q4, yellow for stopped; red/green/yellow for HRSF forward/backward
 for "speed up" in HRSF RL. Index 7 is reserved for hosts: a robot whose firmware raised is shown
 in LED_FAULT, which no controller may set (SimHal refuses it).
 
-RGB values (0xRRGGBB) are plain ints so that hosts and plots share one table.
+How hosts show them (each index's name and 0xRRGGBB colour, `LED_NAMES`, `LED_RGB`) is
+tools/plot.py's: a board loads this module, and on a board every name and constant here is RAM.
 
 MicroPython-compatible: no imports.
 """
@@ -20,9 +21,3 @@ LED_CYAN = 6
 LED_FAULT = 7  # reserved for hosts: firmware fault
 
 LED_COUNT = 8
-
-#: Name of each index, for logs and legends.
-LED_NAMES = ("off", "red", "green", "blue", "yellow", "purple", "cyan", "fault")
-
-#: Display colour of each index, 0xRRGGBB.
-LED_RGB = (0x404040, 0xE41A1C, 0x4DAF4A, 0x377EB8, 0xFFD92F, 0x984EA3, 0x17BECF, 0x000000)

@@ -22,10 +22,34 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware.qtable import (
-    BLOB_ERRORS, BLOB_HEADER, BLOB_OK, NAME_MAX, SCALE, blob_size, check_blob, pack_blob, unpack_values,
-)
+from firmware import qtable as _qtable
+from firmware.qtable import blob_size, check_blob, pack_blob, unpack_values
 from hal.errors import LcnError
+
+# The blob's codes and sizes under public names: firmware.qtable defines them once, as `_` const()s
+# (on a board a public constant is a name in RAM; CPython keeps the `_` names as module attributes).
+SCALE: int = _qtable._SCALE
+BLOB_HEADER: int = _qtable._BLOB_HEADER
+NAME_MAX: int = _qtable._NAME_MAX
+BLOB_OK: int = _qtable._BLOB_OK
+BLOB_TRUNCATED: int = _qtable._BLOB_TRUNCATED
+BLOB_MAGIC: int = _qtable._BLOB_MAGIC
+BLOB_VERSION_MISMATCH: int = _qtable._BLOB_VERSION_MISMATCH
+BLOB_CRC: int = _qtable._BLOB_CRC
+BLOB_SHAPE: int = _qtable._BLOB_SHAPE
+BLOB_NAME: int = _qtable._BLOB_NAME
+BLOB_SCALE: int = _qtable._BLOB_SCALE
+#: What each of check_blob's codes means (index = code), for the host's one-line refusals.
+BLOB_ERRORS = (
+    "ok",
+    "truncated (its length does not match its header)",
+    "not a Q-table (bad magic)",
+    "unsupported format version",
+    "corrupted (CRC-32 mismatch)",
+    "wrong shape for this controller",
+    "made for another controller",
+    "unsupported scale",
+)
 
 
 #: The longest blob the format can describe (one-byte shape fields, the longest name).
@@ -72,7 +96,7 @@ def decode_blob(data: bytes, where: str, controller: str = "", states: int = 0, 
     err = check_blob(buf, len(buf), controller.encode("ascii"), states, actions)
     if err != BLOB_OK:
         detail = ""
-        if err in (5, 6) and len(buf) >= BLOB_HEADER:  # shape or name: say what it is
+        if err in (BLOB_SHAPE, BLOB_NAME) and len(buf) >= BLOB_HEADER:  # shape or name: say what it is
             got = bytes(buf[BLOB_HEADER:BLOB_HEADER + buf[7]]).decode("ascii", "replace")
             detail = f" (it holds a {buf[5]} x {buf[6]} table for {got!r}"
             detail += f"; {controller!r} needs {states} x {actions})" if controller else ")"

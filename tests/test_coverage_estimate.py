@@ -13,11 +13,10 @@ from firmware.cluster_estimate import MAX_ROBOTS, ClusterEstimate
 from firmware.coverage_estimate import EVERY, UNKNOWN, CoverageEstimate
 from firmware.overlap import Overlap
 from firmware.params import Params
-from firmware.qtable import BLOB_OK
 from firmware.reward import estimate_coverage_q10
 from hal.contract import MSG_MAX
 from simhost.metrics import union_area_per_disc
-from simhost.qtfile import decode_blob
+from simhost.qtfile import BLOB_OK, decode_blob
 from simhost.scenario import Scenario
 from simhost.sim import Simulation
 from simhost.spatial import close_pairs

@@ -104,8 +104,8 @@ def test_a_1_gb_qtable_is_refused_by_its_size_before_it_is_read(tmp_path, capsys
 
 
 def test_the_qtable_size_limit_is_the_formats_largest_table(tmp_path):
-    from firmware.qtable import NAME_MAX, blob_size
-    from simhost.qtfile import MAX_QT_BYTES, QTableError, read_qt_bytes
+    from firmware.qtable import blob_size
+    from simhost.qtfile import MAX_QT_BYTES, NAME_MAX, QTableError, read_qt_bytes
 
     assert MAX_QT_BYTES == blob_size(255, 255, NAME_MAX) == 130_096
     assert len(read_qt_bytes(sparse(tmp_path / "edge.qt", MAX_QT_BYTES))) == MAX_QT_BYTES  # read, then judged

@@ -10,11 +10,11 @@ import pytest
 
 from firmware.learner import LOAD_EMPTY, Learner
 from firmware.params import Params
-from firmware.qtable import (
-    BLOB_CRC, BLOB_MAGIC, BLOB_NAME, BLOB_OK, BLOB_SCALE, BLOB_SHAPE, BLOB_TRUNCATED, BLOB_VERSION_MISMATCH,
-    SCALE, QTable, blob_size, check_blob, pack_blob,
+from firmware.qtable import QTable, blob_size, check_blob, pack_blob
+from simhost.qtfile import (
+    BLOB_CRC, BLOB_ERRORS, BLOB_MAGIC, BLOB_NAME, BLOB_OK, BLOB_SCALE, BLOB_SHAPE, BLOB_TRUNCATED,
+    BLOB_VERSION_MISMATCH, SCALE, QTableError, QTableFile, decode_blob, encode_blob, read_qt, write_qt,
 )
-from simhost.qtfile import QTableError, QTableFile, decode_blob, encode_blob, read_qt, write_qt
 from tests.scripted import ScriptedHal
 
 
@@ -188,3 +188,13 @@ def test_qt_files_round_trip_and_refuse_garbage_in_one_line(tmp_path):
     with pytest.raises(QTableError, match="another controller.*'lrsf-rl'"):
         read_qt(p, "hrsf-rl", 4, 3)
     assert t.as_array()[0, 1] == 1 / SCALE
+
+
+def test_the_hosts_blob_codes_are_the_firmwares_and_each_has_its_sentence():
+    """firmware.qtable's codes are `_` const()s (no names in a board's RAM); simhost.qtfile re-exports them."""
+    import firmware.qtable as fq
+    codes = sorted(v for k, v in vars(fq).items() if k.startswith("_BLOB_") and k != "_BLOB_VERSION"
+                   and k != "_BLOB_HEADER")
+    assert codes == list(range(len(BLOB_ERRORS))) == [BLOB_OK, BLOB_TRUNCATED, BLOB_MAGIC, BLOB_VERSION_MISMATCH,
+                                                      BLOB_CRC, BLOB_SHAPE, BLOB_NAME, BLOB_SCALE]
+    assert not [k for k in vars(fq) if k.startswith("BLOB_")], "a public BLOB_* costs a board a name in RAM"

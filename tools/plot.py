@@ -25,10 +25,15 @@ from matplotlib.image import AxesImage
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Polygon
 
-from hal.palette import (LED_BLUE, LED_CYAN, LED_FAULT, LED_GREEN, LED_NAMES, LED_PURPLE, LED_RED, LED_RGB,
-                         LED_YELLOW)
+from hal.palette import LED_BLUE, LED_COUNT, LED_CYAN, LED_FAULT, LED_GREEN, LED_PURPLE, LED_RED, LED_YELLOW
 from simhost.field import Field
 from simhost.world import BoxObstacle, CircleObstacle, Obstacle
+
+#: Name of each hal.palette index, for legends (kept off the board: hal.palette is firmware).
+LED_NAMES = ("off", "red", "green", "blue", "yellow", "purple", "cyan", "fault")
+#: Display colour of each hal.palette index, 0xRRGGBB.
+LED_RGB = (0x404040, 0xE41A1C, 0x4DAF4A, 0x377EB8, 0xFFD92F, 0x984EA3, 0x17BECF, 0x000000)
+assert len(LED_NAMES) == len(LED_RGB) == LED_COUNT
 
 #: What each LED colour means, per controller (the firmware modules' docstrings; paper Figs. 4, 7, 8).
 _LRSF = {LED_RED: "heading for Q1", LED_GREEN: "heading for Q2", LED_PURPLE: "heading for Q3",

@@ -157,7 +157,7 @@ class BoardHal(Hal):
         pwm.duty_u16(mm_s * 65535 // WHEEL_MAX_MM_S)
 
     def led(self, color):
-        # BOARD: one plain LED here; an RGB LED or a NeoPixel shows hal.palette.LED_RGB[color].
+        # BOARD: one plain LED here; an RGB LED or a NeoPixel shows tools/plot.py's LED_RGB[color].
         self.led_pin.value(0 if color == LED_OFF else 1)
 
     def stop(self):
