@@ -98,6 +98,12 @@ class ClusterEstimate:
         return 2 * self.set_bytes + 2 * MSG_MAX + 10 * 4 + (
             0 if self.payload is None else self.payload.nbytes())
 
+    def coverage_q10(self):
+        """The payload's coverage term (a learner's CoverageEstimate) over this epoch's members and
+        the last's: here, so that a learner reads it without naming cur, prev and payload (on a board
+        every name is RAM)."""
+        return self.payload.coverage_q10(self.cur, self.prev)
+
     def _turn_over(self, epoch, keep):
         """Begin `epoch`: prev = cur when `keep` (it follows mine), else empty; cur = me."""
         cur = self.cur

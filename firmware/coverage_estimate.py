@@ -59,6 +59,7 @@ estimate's).
 Integers only, no allocation in step(): the buffers are made at boot. Imports only hal and firmware.
 """
 
+from firmware.cluster_estimate import ClusterEstimate
 from firmware.reward import disc_share_q14
 from hal.compat import const
 from hal.contract import COVERAGE_ONE, MSG_MAX
@@ -187,3 +188,9 @@ class CoverageEstimate:
         # s <= 56 * 255 and members <= 56: products stay far below 2**30 (a small int on a board).
         q = s * members // known * COVERAGE_ONE // (_WHOLE * self.tr)
         return q if q < COVERAGE_ONE else COVERAGE_ONE
+
+
+def radio_estimate(hal, params, overlap):
+    """A learner's estimators for params.tracker = 0: a ClusterEstimate of n whose payload is this
+    robot's CoverageEstimate (what the learning controllers build; one import of one name each)."""
+    return ClusterEstimate(hal, params, payload=CoverageEstimate(hal, params, overlap))

@@ -67,10 +67,9 @@ class HrsfRl:
         # are imported here: a robot with the tracker never loads them (3.5 KB of lrsf-rl's MicroPython heap).
         self.est = None
         if not params.tracker:
-            from firmware.cluster_estimate import ClusterEstimate
-            from firmware.coverage_estimate import CoverageEstimate
+            from firmware.coverage_estimate import radio_estimate  # one module name + one function: RAM
 
-            self.est = ClusterEstimate(hal, params, payload=CoverageEstimate(hal, params, self.overlap))
+            self.est = radio_estimate(hal, params, self.overlap)
         if self.est is None:
             require_tracker(hal, self.NAME)
         self.learner = Learner(hal, params, self.NAME, 4, 3, self.est)

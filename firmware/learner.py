@@ -19,41 +19,42 @@ Imports only hal and firmware.
 
 from firmware.qtable import QTable, blob_size, check_blob, pack_blob, unpack_values
 from firmware.reward import estimate_coverage_q10, reward_q10
+from hal.compat import const
 
-LOAD_EMPTY = -1
+#: load_error of an empty store (a `_` const: hosts and tests read it as learner._LOAD_EMPTY on CPython).
+_LOAD_EMPTY = const(-1)
 
 
 class Learner:
     """One robot's Q-table and its learning state."""
 
     def __init__(self, hal, params, name, states, actions, est=None):
+        # 12 attributes (a 13th grows a MicroPython instance's table from 12 to 17 slots): the
+        # parameters read only at decisions (r_c_mm, decision_ticks, save_ticks, coverage_estimate)
+        # stay in `params`.
         self.hal = hal
+        self.params = params
         self.tr = params.tr
-        self.r_c = params.r_c_mm
         self.q = QTable(hal, states, actions, params.alpha_256, params.gamma_256, params.eps16,
                         params.learn, params.greedy)
         self.name = name.encode()
         self.blob = bytearray(blob_size(states, actions, len(self.name)))
-        self.decision_ticks = params.decision_ticks
-        self.save_ticks = params.save_ticks
-        self.estimate = params.coverage_estimate
         #: tracker = 0: the controller's ClusterEstimate, whose payload is a CoverageEstimate.
         self.est = est
         self.s = -1
         self.a = -1
         self.next_decision = 0
         self.last_save = 0
-        self.reward = 0  # the last reward, Q10
         self.load_error = self.load()
 
     def nbytes(self):
-        return self.q.nbytes() + len(self.blob) + 8 * 4
+        return self.q.nbytes() + len(self.blob) + 6 * 4
 
     def load(self):
-        """Load the table from the store; return 0 (loaded), LOAD_EMPTY or check_blob's refusal code."""
+        """Load the table from the store; return 0 (loaded), _LOAD_EMPTY or check_blob's refusal code."""
         n = self.hal.store_read(self.blob)
         if n == 0:
-            return LOAD_EMPTY
+            return _LOAD_EMPTY
         q = self.q
         err = check_blob(self.blob, n, self.name, q.states, q.actions)
         if err == 0:  # valid (qtable's _BLOB_OK: a `_` const is not importable on a board)
@@ -67,25 +68,24 @@ class Learner:
     def coverage(self, n, overlap):
         """My cluster's coverage term: the local estimate (coverage_estimate = 1), the shares
         heard over the radio (tracker = 0), or the tracker's exact union."""
-        if self.estimate:
-            return estimate_coverage_q10(n, overlap.dist, overlap.n, self.r_c, self.tr)
-        est = self.est
-        if est is not None:
-            return est.payload.coverage_q10(est.cur, est.prev)
+        if self.params.coverage_estimate:
+            return estimate_coverage_q10(n, overlap.dist, overlap.n, self.params.r_c_mm, self.tr)
+        if self.est is not None:
+            return self.est.coverage_q10()
         return self.hal.cluster_coverage()
 
     def decide(self, s, n, overlap):
         """A decision epoch in state s: reward, update, choose. Return the new action."""
         r = reward_q10(n, self.coverage(n, overlap), self.tr)
-        self.reward = r
         q = self.q
         if self.a >= 0:
             q.update(self.s, self.a, r, s)
         self.s = s
         self.a = q.choose(s)
         now = self.hal.ticks()
-        self.next_decision = now + self.decision_ticks
-        if q.learn and self.save_ticks and now - self.last_save >= self.save_ticks:
+        p = self.params
+        self.next_decision = now + p.decision_ticks
+        if q.learn and p.save_ticks and now - self.last_save >= p.save_ticks:
             self.save()
         return self.a
 

@@ -34,10 +34,13 @@ from hal.framing_rx import (  # noqa: F401  (the receiving half, re-exported: se
     ERR_COBS,
     ERR_CRC,
     ERR_OVERFLOW,
-    ERROR_NAMES,
     MAX_RAW,
     FrameDecoder,
 )
+from hal.wire import ERROR_NAMES as _WIRE_ERROR_NAMES
+
+#: Names of every code FrameDecoder counts (hal.wire's, then the framing's own), indexed by -code.
+ERROR_NAMES = _WIRE_ERROR_NAMES + ("bad CRC", "bad COBS code", "frame too long")
 
 _MAX_PAYLOAD = const(8)
 MAX_WIRE = const(14)  # COBS adds one byte to <= 254 bytes, plus the delimiter

@@ -20,8 +20,7 @@ _MIN_RAW = const(4)  # id + CRC, no payload
 ERR_CRC = const(-5)
 ERR_COBS = const(-6)
 ERR_OVERFLOW = const(-7)
-#: Names of the framing's results for log lines, indexed by -code (0 = ok); 1..4 are hal.wire's.
-ERROR_NAMES = wire.ERROR_NAMES + ("bad CRC", "bad COBS code", "frame too long")
+# Codes 0..7 (0 = ok, 1..4 hal.wire_rx's); hal.framing's ERROR_NAMES names them for log lines.
 _ERROR_COUNT = const(8)
 
 

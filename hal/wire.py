@@ -104,7 +104,6 @@ from hal.wire_rx import (  # noqa: F401  (the receiving half, re-exported: see h
     ERR_MUX,
     ERR_RANGE,
     ERR_UNKNOWN,
-    ERROR_NAMES,
     M_FLOOR,
     M_NEIGHBORS,
     M_NMT,
@@ -156,7 +155,11 @@ M_MSG_RX = const(14)
 M_MSG_DELIVER = const(15)
 # M_NMT, M_SYNC, M_FLOOR, M_POSE, M_TRACK, M_NEIGHBORS (0..5), M_TRACK_DELIVER (16) and MESSAGE_COUNT
 # (17) are hal.wire_rx's, imported above, as are the codes ERR_LENGTH, ERR_RANGE, ERR_MUX,
-# ERR_UNKNOWN (-1..-4) and ERROR_NAMES, their names for log lines (indexed by -code, 0 = ok).
+# ERR_UNKNOWN (-1..-4).
+
+#: Names of the codec's results for log lines, indexed by -code (0 = ok). Here, not in hal.wire_rx:
+#: a board's TrackLink counts refusals by code and logs no names (each string would be its RAM).
+ERROR_NAMES = ("ok", "wrong length", "value out of range", "wrong multiplexer", "unknown id")
 
 # -- codes ---------------------------------------------------------------------------------------
 

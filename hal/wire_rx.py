@@ -32,8 +32,7 @@ ERR_LENGTH = const(-1)
 ERR_RANGE = const(-2)
 ERR_MUX = const(-3)
 ERR_UNKNOWN = const(-4)
-#: Names of the codec's results for log lines, indexed by -code (0 = ok).
-ERROR_NAMES = ("ok", "wrong length", "value out of range", "wrong multiplexer", "unknown id")
+# Their names for log lines are hal.wire's ERROR_NAMES (host-side: a board logs no names).
 
 _NODE_MASK = const(0x7F)
 _ID_MAX = const(0x7FF)

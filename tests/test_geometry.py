@@ -46,12 +46,12 @@ def test_tables_file_is_current() -> None:
 
 def test_table_lengths_and_endpoints() -> None:
     assert FRAC_ONE == 16384 and EXP_ONE == 1024
-    assert len(_tables.LENS) == 2 * _tables.LENS_STEPS + 1 == 257
+    assert len(_tables.LENS) == 2 * gen_tables.LENS_STEPS + 1 == 257
     assert _tables.LENS[0] == FRAC_ONE and _tables.LENS[-1] == 0
     assert all(a >= b for a, b in zip(_tables.LENS, _tables.LENS[1:]))
-    assert len(_tables.EXP) == _tables.EXP_STEPS + 1 == 257
+    assert len(_tables.EXP) == gen_tables.EXP_STEPS + 1 == 257
     assert _tables.EXP[0] == 1024 and _tables.EXP[-1] == round(math.e * 1024) == 2784
-    assert len(_tables.ATAN) == _tables.ATAN_STEPS + 1 == 257
+    assert len(_tables.ATAN) == gen_tables.ATAN_STEPS + 1 == 257
     assert _tables.ATAN[0] == 0 and _tables.ATAN[-1] == round(250 * math.pi) == 785
     for table in (_tables.LENS, _tables.EXP, _tables.ATAN):
         assert table.typecode == "H"

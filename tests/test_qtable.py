@@ -8,7 +8,7 @@ from array import array
 
 import pytest
 
-from firmware.learner import LOAD_EMPTY, Learner
+from firmware.learner import _LOAD_EMPTY as LOAD_EMPTY, Learner
 from firmware.params import Params
 from firmware.qtable import QTable, blob_size, check_blob, pack_blob
 from simhost.qtfile import (

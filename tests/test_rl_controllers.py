@@ -92,9 +92,9 @@ def test_hrsf_rl_decides_on_state_change_and_every_decision_ticks_and_learns():
     ctrl.step()
     assert learner.s == 1 and learner.next_decision == 70
     r = reward_q10(2, 200, 8)
-    assert learner.reward == r
-    first_action = learner.q.values  # the update landed on (state 0, the action taken there)
-    assert any(v != 0 for v in first_action[0:3])
+    first_action = learner.q.values  # the update landed on (state 0, the action taken there):
+    # alpha = 128/256 towards r (gamma * max Q(s') is 0: the table was all zeros)
+    assert [v for v in first_action[0:3] if v] == [(128 * r + 128) >> 8]
     hal.tick = 70
     ctrl.step()
     assert learner.next_decision == 130

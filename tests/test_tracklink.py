@@ -68,6 +68,6 @@ def test_link_hal_is_a_track_link_that_also_takes_the_bus_nodes_frames():
 
 
 def test_wire_re_exports_its_receiving_half():
-    for name in ("classify", "decode", "length_fits", "min_length", "neighbor_frames", "ERROR_NAMES", "_MSG"):
+    for name in ("classify", "decode", "length_fits", "min_length", "neighbor_frames", "_MSG"):
         assert getattr(wire, name) is getattr(wire_rx, name)
     assert (wire.M_TRACK_DELIVER, wire.MESSAGE_COUNT, wire.ERR_UNKNOWN) == (16, 17, -4)

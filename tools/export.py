@@ -50,7 +50,7 @@ from firmware import _tables
 from firmware.params import Params
 from hal.errors import LcnError
 from simhost.qtfile import QTableFile, read_qt
-from tools import mprun
+from tools import gen_tables, mprun
 from tools.options import LEARNERS, add_controller, refuse_rl_options
 
 BOARD_MAIN = Path(__file__).with_name("mp") / "board_main.py"
@@ -407,8 +407,8 @@ def c_header(guard: str, comment: str, decls: list[str], defines: list[str], arr
 
 def tables_header() -> str:
     arrays, decls, defines = [], [], []
-    for k in ("FRAC_ONE", "LENS_STEPS", "EXP_ONE", "EXP_STEPS", "ATAN_STEPS"):
-        defines.append(f"#define LCN_{k} {int(getattr(_tables, k))}")
+    for k in ("FRAC_ONE", "LENS_STEPS", "EXP_ONE", "EXP_STEPS", "ATAN_STEPS"):  # the generator's: _tables' are `_` consts
+        defines.append(f"#define LCN_{k} {int(getattr(gen_tables, k))}")
     for k, what in (("LENS", "overlap fraction of two equal discs, Q14, by centre distance / r in LENS_STEPS"),
                     ("EXP", "e^(k / EXP_STEPS) in Q10"), ("ATAN", "atan(k / ATAN_STEPS) in mrad")):
         vals = list(getattr(_tables, k))

@@ -71,15 +71,15 @@ def atan_table() -> list[int]:
 
 
 def _render_bytes(name: str, values: list[int]) -> str:
-    """`_NAME = (b'...')`: the values as one little-endian bytes literal (adjacent literals,
-    _PER_LINE values a line), not a tuple of ints. Under MicroPython a tuple literal is built on
-    the heap at import, an int object per entry (about 17 KB for the three tables); a bytes
-    literal is one constant (514 B a table), which the module reads in place (see _FOOTER)."""
-    lines = [f"_{name} = ("]
+    """One table's values as one little-endian bytes literal (adjacent literals, _PER_LINE values a
+    line), an item of _RAW, not a tuple of ints. Under MicroPython a tuple literal is built on the
+    heap at import, an int object per entry (about 17 KB for the three tables); a bytes literal is
+    one constant (514 B a table), which the module reads in place (see _FOOTER)."""
+    lines = [f"    # {name}"]
     for i in range(0, len(values), _PER_LINE):
         chunk = b"".join(v.to_bytes(2, "little") for v in values[i : i + _PER_LINE])
         lines.append("    b'" + "".join(f"\\x{c:02x}" for c in chunk) + "'")
-    lines.append(")")
+    lines[-1] += ","
     return "\n".join(lines) + "\n"
 
 
@@ -90,14 +90,14 @@ _FOOTER = '''
 try:
     from uctypes import ARRAY, LITTLE_ENDIAN, UINT16, addressof, struct  # type: ignore[import-not-found]
 except ImportError:  # CPython, or a board built without uctypes: each table copied into an array
-    LENS = array('H', _LENS)
-    EXP = array('H', _EXP)
-    ATAN = array('H', _ATAN)
-else:  # MicroPython: uint16 views of the bytes above, in place (the module keeps the bytes referenced)
+    LENS = array('H', _RAW[0])
+    EXP = array('H', _RAW[1])
+    ATAN = array('H', _RAW[2])
+else:  # MicroPython: uint16 views of _RAW's bytes, in place (_RAW keeps them referenced)
     _ROW = (ARRAY | 0, UINT16 | 257)
-    LENS = struct(addressof(_LENS), _ROW, LITTLE_ENDIAN)
-    EXP = struct(addressof(_EXP), _ROW, LITTLE_ENDIAN)
-    ATAN = struct(addressof(_ATAN), _ROW, LITTLE_ENDIAN)
+    LENS = struct(addressof(_RAW[0]), _ROW, LITTLE_ENDIAN)
+    EXP = struct(addressof(_RAW[1]), _ROW, LITTLE_ENDIAN)
+    ATAN = struct(addressof(_RAW[2]), _ROW, LITTLE_ENDIAN)
 '''
 
 
@@ -146,17 +146,20 @@ def render() -> str:
         ("ATAN_STEPS", ATAN_STEPS, "ATAN steps per unit of the ratio; entries are in mrad."),
     ]
     for name, value, doc in consts:
+        # Only geometry reads the scales; the step counts are `_` const()s (no names in a board's RAM).
+        name = name if name.endswith("_ONE") else "_" + name
         parts.append(f"#: {doc}\n{name} = const({value})\n")
     tables: list[tuple[str, Callable[[], list[int]]]] = [
         ("LENS", lens_table),
         ("EXP", exp_table),
         ("ATAN", atan_table),
     ]
+    parts.append("\n# The tables' bytes, LENS, EXP, ATAN (one name: on a board each name is RAM).\n_RAW = (\n")
     for name, make in tables:
         values = make()
         assert len(values) == _ENTRIES and all(0 <= v <= 0xFFFF for v in values), name
-        parts.append("\n" + _render_bytes(name, values))
-    parts.append(_FOOTER)
+        parts.append(_render_bytes(name, values))
+    parts.append(")\n" + _FOOTER)
     return "".join(parts)
 
 
