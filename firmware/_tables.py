@@ -11,13 +11,13 @@ half up from the float value; the firmware interpolates linearly between neighbo
 - ATAN[k], k = 0..256: atan(k / ATAN_STEPS) in milliradians.
 
 Each table is a little-endian bytes literal (far less heap at import under MicroPython than a
-tuple of ints), read as uint16: on MicroPython through a `uctypes` view of the bytes in place
-(index 0..256 only: no len(), no negative index; nothing is copied, so the tables cost their
-bytes and 32 B a view, and frozen into a board's firmware they stay in flash), elsewhere (CPython,
-or a board built without uctypes) as an array('H') copy, where a big-endian host is refused at
-import. The firmware only indexes them, so both read the same values.
+tuple of ints), read as uint16: on MicroPython in place, two byte reads a lookup (`_InPlace`;
+index 0..256 only: no len(), no negative index; nothing is copied, so the tables cost their bytes
+and 48 B a table, and frozen into a board's firmware the bytes stay in flash), on CPython as an
+array('H') copy (a host's fastest lookup), where a big-endian host is refused at import. The
+firmware only indexes them, so both read the same values.
 
-MicroPython-compatible: imports only `array`, `sys`, `uctypes` (guarded) and `hal.compat`.
+MicroPython-compatible: imports only `array`, `sys` and `hal.compat`.
 """
 
 import sys
@@ -112,14 +112,23 @@ _RAW = (
     b'\x0a\x03\x0c\x03\x0d\x03\x0f\x03\x11\x03',
 )
 
-try:
-    from uctypes import ARRAY, LITTLE_ENDIAN, UINT16, addressof, struct  # type: ignore[import-not-found]
-except ImportError:  # CPython, or a board built without uctypes: each table copied into an array
+
+class _InPlace:
+    """A table read in place from its little-endian bytes (MicroPython): two byte reads a lookup."""
+
+    def __init__(self, data):
+        self.data = data
+
+    def __getitem__(self, k):
+        data = self.data
+        return data[2 * k] | (data[2 * k + 1] << 8)
+
+
+if sys.implementation.name != "micropython":  # CPython: arrays, the fastest lookups a host has
     LENS = array('H', _RAW[0])
     EXP = array('H', _RAW[1])
     ATAN = array('H', _RAW[2])
-else:  # MicroPython: uint16 views of _RAW's bytes, in place (_RAW keeps them referenced)
-    _ROW = (ARRAY | 0, UINT16 | 257)
-    LENS = struct(addressof(_RAW[0]), _ROW, LITTLE_ENDIAN)
-    EXP = struct(addressof(_RAW[1]), _ROW, LITTLE_ENDIAN)
-    ATAN = struct(addressof(_RAW[2]), _ROW, LITTLE_ENDIAN)
+else:  # MicroPython: no copies (1.5 KB of heap; frozen, the bytes stay in flash)
+    LENS = _InPlace(_RAW[0])  # type: ignore[assignment]
+    EXP = _InPlace(_RAW[1])  # type: ignore[assignment]
+    ATAN = _InPlace(_RAW[2])  # type: ignore[assignment]

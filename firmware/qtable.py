@@ -141,14 +141,9 @@ def check_blob(buf, n, name, states, actions):
     return _BLOB_OK
 
 
-def blob_values_offset(buf):
-    """Offset of the first value in a valid blob."""
-    return _BLOB_HEADER + buf[7] + 2
-
-
 def unpack_values(buf, values, count):
     """Copy `count` int16 values from a blob that passed check_blob into `values`."""
-    p = blob_values_offset(buf)
+    p = _BLOB_HEADER + buf[7] + 2  # past the header, the name and the scale
     for k in range(count):
         v = buf[p] | (buf[p + 1] << 8)
         values[k] = v - 65536 if v > 32767 else v

@@ -34,21 +34,15 @@ def crc32_write(src, n, dst, pos):
     dst[pos + 3] = hi >> 8
 
 
-_CRC16_NIBBLE = (
+CRC16_NIBBLE = (
     0x0000, 0x1021, 0x2042, 0x3063, 0x4084, 0x50A5, 0x60C6, 0x70E7,
     0x8108, 0x9129, 0xA14A, 0xB16B, 0xC18C, 0xD1AD, 0xE1CE, 0xF1EF,
 )
 
 
-def crc16_byte(crc, b):
-    """The CRC-16/CCITT-FALSE register after one more byte b."""
-    crc = ((crc << 4) & 0xFFFF) ^ _CRC16_NIBBLE[(crc >> 12) ^ (b >> 4)]
-    return ((crc << 4) & 0xFFFF) ^ _CRC16_NIBBLE[(crc >> 12) ^ (b & 0x0F)]
-
-
 def crc16_ccitt(src, start, n, crc=0xFFFF):
     """CRC-16/CCITT-FALSE of src[start:start+n], continuing from `crc` (0xFFFF to begin)."""
-    table = _CRC16_NIBBLE
+    table = CRC16_NIBBLE
     for i in range(start, start + n):
         b = src[i]
         crc = ((crc << 4) & 0xFFFF) ^ table[(crc >> 12) ^ (b >> 4)]

@@ -29,7 +29,7 @@ receiving half); integers only; neither encode_frame nor push nor feed allocates
 
 from hal import wire_rx as wire
 from hal.compat import const
-from hal.crc import crc16_byte, crc16_ccitt
+from hal.crc import CRC16_NIBBLE, crc16_ccitt
 from hal.framing_rx import (  # noqa: F401  (the receiving half, re-exported: see hal.framing_rx)
     ERR_COBS,
     ERR_CRC,
@@ -99,6 +99,13 @@ def cobs_decode(src, n, dst):
     return o
 
 
+def _crc16_byte(crc, b):
+    """The CRC-16/CCITT-FALSE register after one more byte b (hal.crc's step: here, the sender's
+    only use, so that a board's receiver does not load it)."""
+    crc = ((crc << 4) & 0xFFFF) ^ CRC16_NIBBLE[(crc >> 12) ^ (b >> 4)]
+    return ((crc << 4) & 0xFFFF) ^ CRC16_NIBBLE[(crc >> 12) ^ (b & 0x0F)]
+
+
 def encode_frame(can_id, data, n, out):
     """Write the frame of one message (id, data[0:n]) into out (>= MAX_WIRE bytes), delimiter
     included; return its length, or ERR_UNKNOWN for an id past 11 bits, ERR_LENGTH for n > 8."""
@@ -108,7 +115,7 @@ def encode_frame(can_id, data, n, out):
         return wire.ERR_LENGTH
     hi = can_id >> 8
     lo = can_id & 0xFF
-    crc = crc16_ccitt(data, 0, n, crc16_byte(crc16_byte(0xFFFF, hi), lo))
+    crc = crc16_ccitt(data, 0, n, _crc16_byte(_crc16_byte(0xFFFF, hi), lo))
     # Stuff on the fly: raw byte k is id_hi, id_lo, data[0..n-1], crc_hi, crc_lo. At most 12
     # bytes, so a block's code never reaches 0xFF.
     code_at = 0

@@ -1,7 +1,7 @@
 """firmware/_tables.py under real MicroPython, from its .mpy: the tables read back exactly as on
-CPython, and importing them costs little heap (bytes literals read in place through uctypes views,
-not tuples of ints: the tuple form took 17,824 B of heap at import, array copies of the bytes
-4,128 B; issue 18's board budget)."""
+CPython, and importing them costs little heap (bytes literals read in place, not tuples of ints:
+the tuple form took 17,824 B of heap at import, array copies of the bytes 4,128 B; issue 18's
+board budget)."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ from tools.mprun import compile_mpy, run_script
 
 pytestmark = pytest.mark.mpy
 
-#: The import's heap may grow to this (bytes; 2,736 measured with MicroPython 1.27 reading the bytes
-#: through uctypes views, 4,128 with array copies).
-TABLES_HEAP_MAX = 3_200
+#: The import's heap may grow to this (bytes; 3,488 measured with MicroPython 1.27 reading the bytes
+#: in place, 4,128 with array copies of them: this bound fails the copies).
+TABLES_HEAP_MAX = 3_800
 
 SCRIPT = """
 import gc
@@ -27,7 +27,7 @@ print("HEAP", gc.mem_alloc() - before)
 for name in ("LENS", "EXP", "ATAN"):
     a = getattr(t, name)
     s = 0
-    for k in range(257):  # a uctypes view has no len(): the firmware only indexes 0..256
+    for k in range(257):  # an in-place table has no len(): the firmware only indexes 0..256
         s = (s * 31 + a[k]) & 0xFFFFFF
     print(name, type(a).__name__, a[0], a[256], s)
 """
@@ -49,9 +49,9 @@ def test_the_tables_read_back_exactly_and_import_cheaply(tmp_path):
     lines = res.stdout.split("\n")
     heap = int(next(ln for ln in lines if ln.startswith("HEAP ")).split()[1])
     rows = {ln.split()[0]: ln.split()[1:] for ln in lines if ln[:4] in ("LENS", "EXP ", "ATAN")}
-    # under MicroPython the tables are uctypes views of the bytes literals, not array copies
+    # under MicroPython the tables are read in place from the bytes literals, not array copies
     got = {name: [row[0]] + [int(x) for x in row[1:]] for name, row in rows.items()}
-    assert {row[0] for row in rows.values()} == {"struct"}, rows
+    assert {row[0] for row in rows.values()} == {"_InPlace"}, rows
     for name, a in (("LENS", LENS), ("EXP", EXP), ("ATAN", ATAN)):
         assert len(a) == 257 and got[name][1:] == [a[0], a[-1], digest(a)], name
     assert 0 < heap <= TABLES_HEAP_MAX, f"importing firmware._tables took {heap} B of heap"
