@@ -14,7 +14,7 @@ Each table is a little-endian bytes literal (far less heap at import under Micro
 tuple of ints), read as uint16: on MicroPython in place, two byte reads a lookup (`_InPlace`;
 index 0..256 only: no len(), no negative index; nothing is copied, so the tables cost their bytes
 and 48 B a table, and frozen into a board's firmware the bytes stay in flash), on CPython as an
-array('H') copy (a host's fastest lookup), where a big-endian host is refused at import. The
+array('H') copy (a host's fastest lookup; byte-swapped on a big-endian host). The
 firmware only indexes them, so both read the same values.
 
 MicroPython-compatible: imports only `array`, `sys` and `hal.compat`.
@@ -24,9 +24,6 @@ import sys
 from array import array
 
 from hal.compat import const
-
-if sys.byteorder != "little":
-    raise ImportError("firmware._tables holds little-endian uint16 tables; this host is big-endian")
 
 #: Q14 scale of LENS and of every overlap fraction: 16384 = 1.0.
 FRAC_ONE = const(16384)
@@ -128,6 +125,10 @@ if sys.implementation.name != "micropython":  # CPython: arrays, the fastest loo
     LENS = array('H', _RAW[0])
     EXP = array('H', _RAW[1])
     ATAN = array('H', _RAW[2])
+    if sys.byteorder != "little":  # the bytes are little-endian; an array holds native ints
+        LENS.byteswap()
+        EXP.byteswap()
+        ATAN.byteswap()
 else:  # MicroPython: no copies (1.5 KB of heap; frozen, the bytes stay in flash)
     LENS = _InPlace(_RAW[0])  # type: ignore[assignment]
     EXP = _InPlace(_RAW[1])  # type: ignore[assignment]
