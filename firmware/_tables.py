@@ -129,7 +129,7 @@ if sys.implementation.name != "micropython":  # CPython: arrays, the fastest loo
         LENS.byteswap()
         EXP.byteswap()
         ATAN.byteswap()
-else:  # MicroPython: no copies (1.5 KB of heap; frozen, the bytes stay in flash)
+else:  # MicroPython: no copies (about 1.3 KB less heap; frozen, the bytes stay in flash)
     LENS = _InPlace(_RAW[0])  # type: ignore[assignment]
     EXP = _InPlace(_RAW[1])  # type: ignore[assignment]
     ATAN = _InPlace(_RAW[2])  # type: ignore[assignment]

@@ -29,13 +29,13 @@ SEED = 7
 CONTROLLER_HEAP_MAX = 1024
 #: Issue 18's bound on the heap of the modules main.py imports plus one controller, loaded from the
 #: file system (live, bytes): 24 KB, taken as 24 KiB. Measured with MicroPython 1.27 (third round):
-#: lrsf-hardcoded 22,528, hrsf-hardcoded 22,064, hrsf-rl 24,496 B; second round 24,432-32,592 B (main.py
+#: lrsf-hardcoded 22,448, hrsf-hardcoded 21,888, hrsf-rl 24,432 B; second round 24,432-32,592 B (main.py
 #: on hal.tracklink and hal.wire_rx), first 34,256-40,304 B (hal.link), the issue's 49,712-57,168 B
 #: (hal.wire's catalog as tuples, the estimators always imported). The qstr pool grows by 320 entries
 #: (2.3 KB) at the 301st runtime name (hrsf-rl has 295 in this measurement), so a few names more move
 #: a figure by that much.
 BUNDLE_HEAP_MAX = 24_576
-#: lrsf-rl does not meet it yet: 29,072 B measured (314 names: past the pool's step), bounded here.
+#: lrsf-rl does not meet it yet: 28,896 B measured (314 names: past the pool's step), bounded here.
 BUNDLE_HEAP_MAX_BY_NAME = {"lrsf-rl": 29_600}
 #: The codec's import heap on the board (hal.wire_rx, its receiving half): 2.8-5.2 KB as constant tables
 #: (a share of the qstr pool's growth included); hal.wire with the catalog's tuples took 20.6 KB.
