@@ -10,8 +10,12 @@ half up from the float value; the firmware interpolates linearly between neighbo
 - EXP[k], k = 0..256: e^(k / EXP_STEPS) in Q10 (EXP_ONE = 1.0).
 - ATAN[k], k = 0..256: atan(k / ATAN_STEPS) in milliradians.
 
-Each table is an array('H') made from a little-endian bytes literal (far less heap at import
-under MicroPython than a tuple of ints); a big-endian host is refused at import.
+Each table is a little-endian bytes literal (far less heap at import under MicroPython than a
+tuple of ints), read as uint16: on MicroPython in place, two byte reads a lookup (`_InPlace`;
+index 0..256 only: no len(), no negative index; nothing is copied, so the tables cost their bytes
+and 48 B a table, and frozen into a board's firmware the bytes stay in flash), on CPython as an
+array('H') copy (a host's fastest lookup; byte-swapped on a big-endian host). The
+firmware only indexes them, so both read the same values.
 
 MicroPython-compatible: imports only `array`, `sys` and `hal.compat`.
 """
@@ -21,21 +25,20 @@ from array import array
 
 from hal.compat import const
 
-if sys.byteorder != "little":
-    raise ImportError("firmware._tables holds little-endian uint16 tables; this host is big-endian")
-
 #: Q14 scale of LENS and of every overlap fraction: 16384 = 1.0.
 FRAC_ONE = const(16384)
 #: LENS steps per coverage radius.
-LENS_STEPS = const(128)
+_LENS_STEPS = const(128)
 #: Q10 scale of EXP: 1024 = 1.0.
 EXP_ONE = const(1024)
 #: EXP steps per unit of x.
-EXP_STEPS = const(256)
+_EXP_STEPS = const(256)
 #: ATAN steps per unit of the ratio; entries are in mrad.
-ATAN_STEPS = const(256)
+_ATAN_STEPS = const(256)
 
-LENS = array('H', (
+# The tables' bytes, LENS, EXP, ATAN (one name: on a board each name is RAM).
+_RAW = (
+    # LENS
     b'\x00\x40\xaf\x3f\x5d\x3f\x0c\x3f\xba\x3e\x69\x3e\x17\x3e\xc6\x3d\x74\x3d\x23\x3d\xd1\x3c\x80\x3c'
     b'\x2f\x3c\xdd\x3b\x8c\x3b\x3a\x3b\xe9\x3a\x98\x3a\x46\x3a\xf5\x39\xa4\x39\x53\x39\x01\x39\xb0\x38'
     b'\x5f\x38\x0e\x38\xbd\x37\x6c\x37\x1b\x37\xca\x36\x79\x36\x28\x36\xd7\x35\x86\x35\x36\x35\xe5\x34'
@@ -57,10 +60,8 @@ LENS = array('H', (
     b'\xa2\x04\x76\x04\x4b\x04\x21\x04\xf7\x03\xce\x03\xa5\x03\x7c\x03\x55\x03\x2e\x03\x07\x03\xe1\x02'
     b'\xbc\x02\x97\x02\x73\x02\x4f\x02\x2d\x02\x0a\x02\xe9\x01\xc8\x01\xa8\x01\x89\x01\x6b\x01\x4d\x01'
     b'\x30\x01\x14\x01\xf9\x00\xdf\x00\xc6\x00\xae\x00\x97\x00\x81\x00\x6c\x00\x59\x00\x46\x00\x36\x00'
-    b'\x26\x00\x19\x00\x0e\x00\x05\x00\x00\x00'
-))
-
-EXP = array('H', (
+    b'\x26\x00\x19\x00\x0e\x00\x05\x00\x00\x00',
+    # EXP
     b'\x00\x04\x04\x04\x08\x04\x0c\x04\x10\x04\x14\x04\x18\x04\x1c\x04\x21\x04\x25\x04\x29\x04\x2d\x04'
     b'\x31\x04\x35\x04\x3a\x04\x3e\x04\x42\x04\x46\x04\x4b\x04\x4f\x04\x53\x04\x58\x04\x5c\x04\x60\x04'
     b'\x65\x04\x69\x04\x6d\x04\x72\x04\x76\x04\x7b\x04\x7f\x04\x84\x04\x88\x04\x8d\x04\x91\x04\x96\x04'
@@ -82,10 +83,8 @@ EXP = array('H', (
     b'\x4d\x09\x56\x09\x60\x09\x69\x09\x72\x09\x7c\x09\x85\x09\x8f\x09\x98\x09\xa2\x09\xac\x09\xb5\x09'
     b'\xbf\x09\xc9\x09\xd3\x09\xdd\x09\xe6\x09\xf0\x09\xfa\x09\x04\x0a\x0e\x0a\x18\x0a\x23\x0a\x2d\x0a'
     b'\x37\x0a\x41\x0a\x4b\x0a\x56\x0a\x60\x0a\x6a\x0a\x75\x0a\x7f\x0a\x8a\x0a\x94\x0a\x9f\x0a\xaa\x0a'
-    b'\xb4\x0a\xbf\x0a\xca\x0a\xd5\x0a\xe0\x0a'
-))
-
-ATAN = array('H', (
+    b'\xb4\x0a\xbf\x0a\xca\x0a\xd5\x0a\xe0\x0a',
+    # ATAN
     b'\x00\x00\x04\x00\x08\x00\x0c\x00\x10\x00\x14\x00\x17\x00\x1b\x00\x1f\x00\x23\x00\x27\x00\x2b\x00'
     b'\x2f\x00\x33\x00\x37\x00\x3b\x00\x3e\x00\x42\x00\x46\x00\x4a\x00\x4e\x00\x52\x00\x56\x00\x5a\x00'
     b'\x5d\x00\x61\x00\x65\x00\x69\x00\x6d\x00\x71\x00\x75\x00\x79\x00\x7c\x00\x80\x00\x84\x00\x88\x00'
@@ -107,5 +106,30 @@ ATAN = array('H', (
     b'\xbd\x02\xbf\x02\xc1\x02\xc4\x02\xc6\x02\xc8\x02\xca\x02\xcd\x02\xcf\x02\xd1\x02\xd3\x02\xd5\x02'
     b'\xd8\x02\xda\x02\xdc\x02\xde\x02\xe0\x02\xe2\x02\xe5\x02\xe7\x02\xe9\x02\xeb\x02\xed\x02\xef\x02'
     b'\xf1\x02\xf3\x02\xf5\x02\xf7\x02\xf9\x02\xfb\x02\xfd\x02\x00\x03\x02\x03\x04\x03\x06\x03\x08\x03'
-    b'\x0a\x03\x0c\x03\x0d\x03\x0f\x03\x11\x03'
-))
+    b'\x0a\x03\x0c\x03\x0d\x03\x0f\x03\x11\x03',
+)
+
+
+class _InPlace:
+    """A table read in place from its little-endian bytes (MicroPython): two byte reads a lookup."""
+
+    def __init__(self, data):
+        self.data = data
+
+    def __getitem__(self, k):
+        data = self.data
+        return data[2 * k] | (data[2 * k + 1] << 8)
+
+
+if sys.implementation.name != "micropython":  # CPython: arrays, the fastest lookups a host has
+    LENS = array('H', _RAW[0])
+    EXP = array('H', _RAW[1])
+    ATAN = array('H', _RAW[2])
+    if sys.byteorder != "little":  # the bytes are little-endian; an array holds native ints
+        LENS.byteswap()
+        EXP.byteswap()
+        ATAN.byteswap()
+else:  # MicroPython: no copies (about 1.3 KB less heap; frozen, the bytes stay in flash)
+    LENS = _InPlace(_RAW[0])  # type: ignore[assignment]
+    EXP = _InPlace(_RAW[1])  # type: ignore[assignment]
+    ATAN = _InPlace(_RAW[2])  # type: ignore[assignment]

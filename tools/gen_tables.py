@@ -8,7 +8,7 @@ committed file equals `render()`. Regenerate after changing anything here with
     python -m tools.gen_tables --check    # exit 1 when it is stale
     python -m tools.gen_tables --help
 
-Tables (all `array('H')`, 257 entries, linear interpolation between entries in the firmware):
+Tables (uint16, 257 entries each, linear interpolation between entries in the firmware):
 
 - LENS[k]: overlap fraction of two equal discs of radius r whose centres are d = k r / 128 apart,
   lens area / (pi r^2), in Q14 (FRAC_ONE = 16384 = 1.0). LENS[0] = 16384, LENS[256] = 0 (d = 2r).
@@ -70,18 +70,48 @@ def atan_table() -> list[int]:
     return [_round(math.atan(k / ATAN_STEPS) * 1000.0) for k in range(ATAN_STEPS + 1)]
 
 
-def _render_array(name: str, typecode: str, values: list[int]) -> str:
-    """`NAME = array('H', b'...')`: the values as one little-endian bytes literal (adjacent literals,
-    _PER_LINE values a line), not a tuple of ints. Under MicroPython a tuple literal is built on
-    the heap at import, an int object per entry (about 17 KB for the three tables); a bytes
-    literal is one constant that the array copies (514 B a table)."""
-    assert typecode == "H"
-    lines = [f"{name} = array('{typecode}', ("]
+def _render_bytes(name: str, values: list[int]) -> str:
+    """One table's values as one little-endian bytes literal (adjacent literals, _PER_LINE values a
+    line), an item of _RAW, not a tuple of ints. Under MicroPython a tuple literal is built on the
+    heap at import, an int object per entry (about 17 KB for the three tables); a bytes literal is
+    one constant (514 B a table), which the module reads in place (see _FOOTER)."""
+    lines = [f"    # {name}"]
     for i in range(0, len(values), _PER_LINE):
         chunk = b"".join(v.to_bytes(2, "little") for v in values[i : i + _PER_LINE])
         lines.append("    b'" + "".join(f"\\x{c:02x}" for c in chunk) + "'")
-    lines.append("))")
+    lines[-1] += ","
     return "\n".join(lines) + "\n"
+
+
+#: Entries of every table (index 0..256).
+_ENTRIES = 257
+
+_FOOTER = '''
+
+class _InPlace:
+    """A table read in place from its little-endian bytes (MicroPython): two byte reads a lookup."""
+
+    def __init__(self, data):
+        self.data = data
+
+    def __getitem__(self, k):
+        data = self.data
+        return data[2 * k] | (data[2 * k + 1] << 8)
+
+
+if sys.implementation.name != "micropython":  # CPython: arrays, the fastest lookups a host has
+    LENS = array('H', _RAW[0])
+    EXP = array('H', _RAW[1])
+    ATAN = array('H', _RAW[2])
+    if sys.byteorder != "little":  # the bytes are little-endian; an array holds native ints
+        LENS.byteswap()
+        EXP.byteswap()
+        ATAN.byteswap()
+else:  # MicroPython: no copies (about 1.3 KB less heap; frozen, the bytes stay in flash)
+    LENS = _InPlace(_RAW[0])  # type: ignore[assignment]
+    EXP = _InPlace(_RAW[1])  # type: ignore[assignment]
+    ATAN = _InPlace(_RAW[2])  # type: ignore[assignment]
+'''
 
 
 _HEADER = '''\
@@ -97,8 +127,12 @@ half up from the float value; the firmware interpolates linearly between neighbo
 - EXP[k], k = 0..256: e^(k / EXP_STEPS) in Q10 (EXP_ONE = 1.0).
 - ATAN[k], k = 0..256: atan(k / ATAN_STEPS) in milliradians.
 
-Each table is an array('H') made from a little-endian bytes literal (far less heap at import
-under MicroPython than a tuple of ints); a big-endian host is refused at import.
+Each table is a little-endian bytes literal (far less heap at import under MicroPython than a
+tuple of ints), read as uint16: on MicroPython in place, two byte reads a lookup (`_InPlace`;
+index 0..256 only: no len(), no negative index; nothing is copied, so the tables cost their bytes
+and 48 B a table, and frozen into a board's firmware the bytes stay in flash), on CPython as an
+array('H') copy (a host's fastest lookup; byte-swapped on a big-endian host). The
+firmware only indexes them, so both read the same values.
 
 MicroPython-compatible: imports only `array`, `sys` and `hal.compat`.
 """
@@ -107,9 +141,6 @@ import sys
 from array import array
 
 from hal.compat import const
-
-if sys.byteorder != "little":
-    raise ImportError("firmware._tables holds little-endian uint16 tables; this host is big-endian")
 
 '''
 
@@ -125,16 +156,20 @@ def render() -> str:
         ("ATAN_STEPS", ATAN_STEPS, "ATAN steps per unit of the ratio; entries are in mrad."),
     ]
     for name, value, doc in consts:
+        # Only geometry reads the scales; the step counts are `_` const()s (no names in a board's RAM).
+        name = name if name.endswith("_ONE") else "_" + name
         parts.append(f"#: {doc}\n{name} = const({value})\n")
     tables: list[tuple[str, Callable[[], list[int]]]] = [
         ("LENS", lens_table),
         ("EXP", exp_table),
         ("ATAN", atan_table),
     ]
+    parts.append("\n# The tables' bytes, LENS, EXP, ATAN (one name: on a board each name is RAM).\n_RAW = (\n")
     for name, make in tables:
         values = make()
-        assert all(0 <= v <= 0xFFFF for v in values), name
-        parts.append("\n" + _render_array(name, "H", values))
+        assert len(values) == _ENTRIES and all(0 <= v <= 0xFFFF for v in values), name
+        parts.append(_render_bytes(name, values))
+    parts.append(")\n" + _FOOTER)
     return "".join(parts)
 
 
