@@ -112,16 +112,20 @@ def select() -> str:
         return _state["path"]
     path, note = resolve(os.environ.get(ENV))
     if path == "compiled" and "firmware" not in sys.modules:
+        # Chosen before the imports below: simhost/__init__ (when simhost is not imported yet)
+        # calls select() again, which must return at once.
+        _state.update(path=path, note=note)
+        # simhost is the checkout's package (this module's, being imported): its compiled
+        # modules (HOST_MODULES) are found first in the build's simhost/, the rest in the checkout.
+        # Before firmware: the compiled firmware imports the compiled SimHal (tools/compiled.py).
+        import simhost
+
+        simhost.__path__.insert(0, str(BUILD / "simhost"))
         # Imported here and now: the package's __path__ is then the build's, and every later
         # `import firmware.x` follows it, whatever else is put before it on sys.path later
         # (pytest puts the checkout there).
         sys.path.insert(0, str(BUILD))
         import firmware  # noqa: F401
-        # simhost is the checkout's package (this module's, being imported): its compiled
-        # modules (HOST_MODULES) are found first in the build's simhost/, the rest in the checkout.
-        import simhost
-
-        simhost.__path__.insert(0, str(BUILD / "simhost"))
     _state.update(path=path, note=note)
     os.environ[ENV] = path  # children (nodes, pool workers) load the same path
     return path

@@ -56,10 +56,17 @@ SRC = ROOT / "build" / "compiled-src"
 MYPY_FLAGS = ("--check-untyped-defs", "--follow-imports=silent")
 #: Copied unmarked for the type checks only, except these (whose classes compiled ones subclass).
 TYPECHECK_MARKED = ("hal/contract.py",)
+#: The HAL modules whose module-level int constants (LED_RED = 1, OBSTACLE_LEFT = 1, ...) the
+#: copies declare Final, so that mypyc puts their values into the compiled firmware as literals.
+FINAL_CONSTANTS = ("hal/contract.py", "hal/palette.py")
 NO_COMPILER = 3
 
 
-def mark_for_mypyc(text: str) -> str:
+#: The firmware's `self.hal = hal` (a controller or helper keeping its HAL), typed in the copies.
+_HAL_ATTR = re.compile(r"^(\s*)self\.hal\s*=\s*hal\s*$")
+
+
+def mark_for_mypyc(text: str, native_hal: bool = False, literal_finals: bool = False) -> str:
     """The source marked for mypyc, line for line: every class-body `NAME = value` becomes
     `NAME: "ClassVar" = value`, and every class gets `@mypyc_attr(allow_interpreted_subclasses=True)`
     on the (blank) line above it; the imports of both go at the end of the module."""
@@ -81,7 +88,38 @@ def mark_for_mypyc(text: str) -> str:
                 lines[i], n = re.subn(rf"^(\s*){re.escape(name)}\s*=", rf'\1{name}: "ClassVar" =', lines[i], count=1)
                 if n != 1:
                     raise SystemExit(f"make compiled: cannot mark {name} (line {st.lineno}) as ClassVar")
+    finals = 0
+    for node in ast.parse(text).body:  # module-level NAME = const(value), on one line
+        if (isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)
+                and isinstance(node.value, ast.Call) and isinstance(node.value.func, ast.Name)
+                and node.value.func.id == "const" and len(node.value.args) == 1 and not node.value.keywords
+                and node.lineno == node.end_lineno):
+            i = node.lineno - 1
+            raw = lines[i].encode("utf-8")
+            arg = node.value.args[0]
+            value = raw[arg.col_offset:arg.end_col_offset]
+            name = node.targets[0].id.encode()
+            lines[i] = (name + b': "Final" = ' + value + raw[node.value.end_col_offset:]).decode("utf-8")
+            finals += 1
+        elif (literal_finals and isinstance(node, ast.Assign) and len(node.targets) == 1
+              and isinstance(node.targets[0], ast.Name) and node.targets[0].id.isupper()
+              and isinstance(node.value, ast.Constant) and type(node.value.value) is int
+              and node.lineno == node.end_lineno):
+            i = node.lineno - 1
+            name = node.targets[0].id
+            lines[i], n = re.subn(rf"^{re.escape(name)}\s*=", f'{name}: "Final" =', lines[i], count=1)
+            finals += n
+    typed_hal = False
+    if native_hal:
+        for i, line in enumerate(lines):
+            lines[i], n = _HAL_ATTR.subn(r'\1self.hal: "Union[SimHal, Any]" = hal', line)
+            typed_hal = typed_hal or n > 0
     out = "\n".join(lines)
+    if typed_hal:
+        out = out.rstrip("\n") + ("\nfrom typing import Any, Union  # noqa: E402  (added by tools/compiled.py)"
+                                  "\nfrom simhost.simhal import SimHal  # noqa: E402\n")
+    if finals:
+        out = out.rstrip("\n") + "\nfrom typing import Final  # noqa: E402  (added by tools/compiled.py)\n"
     if classes:
         out = out.rstrip("\n") + ("\nfrom typing import ClassVar  # noqa: E402  (added by tools/compiled.py)"
                                   "\nfrom mypy_extensions import mypyc_attr  # noqa: E402\n")
@@ -100,7 +138,12 @@ def stage_sources() -> list[Path]:
         for p in sorted((ROOT / pkg).glob("*.py")):
             rel = Path(pkg) / p.name
             text = p.read_text(encoding="utf-8")
-            (SRC / rel).write_text(mark_for_mypyc(text) if rel in marked else text, encoding="utf-8")
+            marked_text = text
+            if rel in marked:
+                marked_text = mark_for_mypyc(text, native_hal=pkg == "firmware", literal_finals=rel in FINAL_CONSTANTS)
+            elif rel in FINAL_CONSTANTS:
+                marked_text = mark_for_mypyc(text, literal_finals=True)
+            (SRC / rel).write_text(marked_text, encoding="utf-8")
     return compile_
 
 
