@@ -135,6 +135,53 @@ def test_the_marked_copy_keeps_every_line_in_place() -> None:
         mark_for_mypyc("x = 1\nclass B:\n    pass\n")
 
 
+def test_the_copies_type_the_hal_and_the_constants() -> None:
+    """The firmware's `self.hal = hal` is typed Union[SimHal, Any] (native calls on a SimHal, the
+    generic call on any other HAL), `_X = const(v)` becomes a Final, and so, in the HAL modules
+    named, do the int constants; lines stay in place, the imports go at the end."""
+    src = 'from hal.compat import const\n_A = const(3)  # why (x)\nB = const(1 << 4)\nC = 5\n\n\nclass K:\n' \
+          '    def __init__(self, hal):\n        self.hal = hal\n        self.hal2 = hal\n'
+    out = mark_for_mypyc(src, native_hal=True).splitlines()
+    assert out[1:4] == ['_A: "Final" = 3  # why (x)', 'B: "Final" = 1 << 4', 'C = 5']
+    assert out[8:10] == ['        self.hal: "Union[SimHal, Any]" = hal', '        self.hal2 = hal']
+    assert out[10:] == ["from typing import Any, Union, Final, ClassVar  # noqa: E402  (added by tools/compiled.py)",
+                        "from simhost.simhal import SimHal  # noqa: E402", "from mypy_extensions import mypyc_attr  # noqa: E402"]
+    assert mark_for_mypyc(src).splitlines()[8] == "        self.hal = hal"  # a host module: untyped
+    assert mark_for_mypyc("X = 1\nlower = 2\nY = (1, 2)\n", literal_finals=True).splitlines()[:3] == [
+        'X: "Final" = 1', 'lower = 2', 'Y = (1, 2)']
+
+
+def test_a_controller_runs_on_any_hal() -> None:
+    """Compiled, a controller's HAL calls take the native branch for a SimHal (and its interpreted
+    subclasses, whose overrides still run) and the generic one for any other object with the
+    HAL's methods: the same commands either way."""
+    from firmware.hrsf_hardcoded import HrsfHardcoded
+    from firmware.params import Params
+    from simhost.recording import EV_DRIVE, EV_LED, RecordingSimHal
+    from simhost.simhal import SimClock
+    from tests.scripted import ScriptedHal
+
+    class Duck:  # no Hal, no SimHal: the HAL's methods only
+        def __init__(self) -> None:
+            self._hal = ScriptedHal()
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(self._hal, name)
+
+    duck = Duck()
+    c = HrsfHardcoded(duck, Params())
+    for _ in range(3):
+        c.step()
+    assert c.hal is duck and len(duck.drives) == 3 and len(duck.leds) == 3
+    rec = RecordingSimHal(0, SimClock(), [0], [0], [0], 90, 9000, 0)
+    f = rec.frame
+    f.floor, f.obstacle, f.nb_count, f.nb_start, f.cluster_size = [(500, 600, 400)], [0], [0], [0], [1]
+    c = HrsfHardcoded(rec, Params())
+    c.step()
+    assert c.hal is rec and rec._cmd_led[0] == duck.leds[0]  # the same colour as on the duck
+    assert EV_DRIVE in rec.events and EV_LED in rec.events  # the interpreted overrides ran
+
+
 def test_an_interpreted_subclass_of_a_controller_works() -> None:
     """Tests and users subclass controllers (tests/test_hil_radio.py's TalkingHrsf); compiled
     classes allow it, and the subclass may add attributes."""

@@ -16,15 +16,26 @@ compiler may otherwise fuse a * b + c into one FMA (clang, and gcc on a target w
 hal/ and the rest of simhost/ are copied beside them for the type checks only (hal/contract.py
 marked as well: SimHal's class constants override Hal's) and stay interpreted.
 
-The copies differ from the sources in two mechanical ways, line for line (`mark_for_mypyc`):
+The copies differ from the sources in four mechanical ways, line for line (`mark_for_mypyc`):
 a class-body constant (`NAME = ...`, `STATE_NAMES = (...)`, ...) gets the annotation `: "ClassVar"`,
 since mypyc's native classes otherwise make such a name a per-instance default and `cls.NAME`
-on the class would stop working; and every class gets `@mypyc_attr(allow_interpreted_subclasses=True)`
-on the blank line above it, since tests and users subclass controllers in interpreted code. The
-two imports go at the end of the module. The firmware itself may not import typing (MicroPython
-lacks it). Nothing else changes: the golden traces (tests/test_golden_traces.py,
-tests/test_compiled.py) prove the compiled firmware makes the same trajectories, call for call,
-as the interpreted one. Measured in the README (Speed: the compiled firmware).
+on the class would stop working; every class gets `@mypyc_attr(allow_interpreted_subclasses=True)`
+on the blank line above it, since tests and users subclass controllers in interpreted code; in
+firmware/, `self.hal = hal` becomes `self.hal: "Union[SimHal, Any]" = hal`, so that each HAL
+call is one type check and a native (vtable) call of the compiled SimHal, or of an interpreted
+subclass's override (RecordingSimHal), and the generic call for any other HAL (ReplayHal, a
+node's LinkHal, a test's duck-typed double), which the attribute still accepts; and a
+module-level `NAME = const(value)` becomes `NAME: "Final" = value`, as do the int constants of
+FINAL_CONSTANTS (LED_RED, OBSTACLE_LEFT, ...) in their type-check copies, so that mypyc puts
+the values into the C as literals instead of looking each name up in the module's globals and
+doing generic arithmetic on it (const() is the identity on CPython: the same values). The
+imports these need go at the end of the module (the compiled firmware imports simhost.simhal;
+simhost/firmware_path.py sets up simhost's build path before it imports firmware). The
+firmware itself may not import typing (MicroPython lacks it). Nothing else changes: the golden
+traces (tests/test_golden_traces.py, tests/test_compiled.py) prove the compiled firmware makes
+the same trajectories, call for call, as the interpreted one. Measured in the README (Speed:
+the compiled firmware): the typed HAL calls and constants took the firmware stage from
+1.07 / 1.30 / 1.56 to 0.89 / 1.09 / 1.52 us a robot-step at 8 / 512 / 4,096 robots.
 
 No C compiler, or no mypy: one line on stderr and exit status 3, so that `make test` can go on
 with the interpreted firmware (in CI, with CI set, it fails instead).
@@ -115,14 +126,13 @@ def mark_for_mypyc(text: str, native_hal: bool = False, literal_finals: bool = F
             lines[i], n = _HAL_ATTR.subn(r'\1self.hal: "Union[SimHal, Any]" = hal', line)
             typed_hal = typed_hal or n > 0
     out = "\n".join(lines)
+    typing = (["Any", "Union"] if typed_hal else []) + (["Final"] if finals else []) + (["ClassVar"] if classes else [])
+    if typing:
+        out = out.rstrip("\n") + f"\nfrom typing import {', '.join(typing)}  # noqa: E402  (added by tools/compiled.py)\n"
     if typed_hal:
-        out = out.rstrip("\n") + ("\nfrom typing import Any, Union  # noqa: E402  (added by tools/compiled.py)"
-                                  "\nfrom simhost.simhal import SimHal  # noqa: E402\n")
-    if finals:
-        out = out.rstrip("\n") + "\nfrom typing import Final  # noqa: E402  (added by tools/compiled.py)\n"
+        out += "from simhost.simhal import SimHal  # noqa: E402\n"
     if classes:
-        out = out.rstrip("\n") + ("\nfrom typing import ClassVar  # noqa: E402  (added by tools/compiled.py)"
-                                  "\nfrom mypy_extensions import mypyc_attr  # noqa: E402\n")
+        out += "from mypy_extensions import mypyc_attr  # noqa: E402\n"
     return out
 
 
