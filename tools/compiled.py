@@ -35,7 +35,8 @@ firmware itself may not import typing (MicroPython lacks it). Nothing else chang
 traces (tests/test_golden_traces.py, tests/test_compiled.py) prove the compiled firmware makes
 the same trajectories, call for call, as the interpreted one. Measured in the README (Speed:
 the compiled firmware): the typed HAL calls and constants took the firmware stage from
-1.07 / 1.30 / 1.56 to 0.89 / 1.09 / 1.52 us a robot-step at 8 / 512 / 4,096 robots.
+1.07 / 1.25 / 1.40 to 0.90 / 1.09 / 1.23 us a robot-step at 8 / 512 / 4,096 robots (CPU time,
+the best of 5 interleaved rounds).
 
 No C compiler, or no mypy: one line on stderr and exit status 3, so that `make test` can go on
 with the interpreted firmware (in CI, with CI set, it fails instead).
