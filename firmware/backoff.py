@@ -26,8 +26,7 @@ class Backoff:
 
     def __init__(self, hal, params, wiggle=0):
         self.hal = hal
-        self.v_unit = params.v_unit_mm_s
-        self.window = params.backoff_window_ticks
+        self.params = params  # V_UNIT and the window, read when used (no attribute names of their own)
         # wiggle: also draw a slight turn rate per back-off, in [-w_max/16, w_max/16) (LRSF).
         self.wiggle = wiggle
         self.w_max = params.w_max_mrad_s
@@ -39,7 +38,7 @@ class Backoff:
         self.f0 = 0
 
     def nbytes(self):
-        return 10 * 4
+        return 8 * 4
 
     def speed(self, f_max):
         """Forward speed in mm/s (negative = backwards) for this tick of a back-off.
@@ -55,13 +54,13 @@ class Backoff:
             self.direction = -1
             self.t0 = now
             self.f0 = f_max
-        elif now - self.t0 >= self.window:
+        elif now - self.t0 >= self.params.backoff_window_ticks:
             if f_max > self.f0 or (f_max == self.f0 and self.hal.obstacle()):
                 self.direction = -self.direction
             self.t0 = now
             self.f0 = f_max
         # (e^f in Q10 + U in Q10) * V_UNIT <= (2784 + 1023) * 1000: well inside 31 bits.
-        mag = ((exp_q10(f_max) + self.u_q10) * self.v_unit) >> 10
+        mag = ((exp_q10(f_max) + self.u_q10) * self.params.v_unit_mm_s) >> 10
         return self.direction * mag
 
     def stop(self):

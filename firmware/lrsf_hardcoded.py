@@ -159,7 +159,7 @@ class LrsfHardcoded:
         and the back-off would run instead), so a contact is a wall or an obstacle; walls keep
         the paper's rule (a new target), which leaves the obstacle-free runs as they were."""
         pose = self.nav.pose
-        m = self.nav.margin  # r_c / 2: the navigator's targets keep it from the walls too
+        m = self.nav.params.r_c_mm // 2  # the navigator's targets keep r_c / 2 from the walls too
         return 1 if m <= pose[0] <= self.arena_w_mm - m and m <= pose[1] <= self.arena_h_mm - m else 0
 
     def _sidestep(self, contact):
@@ -188,7 +188,7 @@ class LrsfHardcoded:
             norm = 1
         x = nav.pose[0] + px * _SIDESTEP_MM // norm
         y = nav.pose[1] + py * _SIDESTEP_MM // norm
-        m = nav.margin
+        m = nav.params.r_c_mm // 2  # the navigator's margin
         nav.tx = m if x < m else (self.arena_w_mm - m if x > self.arena_w_mm - m else x)
         nav.ty = m if y < m else (self.arena_h_mm - m if y > self.arena_h_mm - m else y)
         self.detour = _DETOUR_TICKS

@@ -60,10 +60,9 @@ class LrsfRl:
     def __init__(self, hal, params):
         require_pose(hal, self.NAME)
         self.hal = hal
-        # 12 attributes at most (tr is the learner's, the lowest speed derives from step_mm_s): a 13th
-        # grows the instance's table from 12 to 17 slots on MicroPython (48 B of this 1 KiB budget).
-        self.step_mm_s = params.speed_up_mm_s
-        self.v_top = params.v_max_mm_s * 3 // 2
+        # 12 attributes at most (tr and params are the learner's; the speed steps and bounds derive from
+        # params when an action needs them): a 13th grows the instance's table from 12 to 17 slots on
+        # MicroPython (48 B of this 1 KiB budget), and each attribute name is a string in its RAM.
         self.speed = params.v_max_mm_s
         self.floor = zeros("H", 3)
         self.overlap = Overlap(hal, params)
@@ -96,10 +95,13 @@ class LrsfRl:
         elif a <= 4:
             nav.pick(a)
         elif a == _SPEED_UP:
-            self.speed = self.speed + self.step_mm_s if self.speed + self.step_mm_s < self.v_top else self.v_top
+            step = self.learner.params.speed_up_mm_s
+            top = self.learner.params.v_max_mm_s * 3 // 2
+            self.speed = self.speed + step if self.speed + step < top else top
         elif a == _SLOW_DOWN:
-            v_low = self.step_mm_s if self.step_mm_s > 0 else 1
-            self.speed = self.speed - self.step_mm_s if self.speed - self.step_mm_s > v_low else v_low
+            step = self.learner.params.speed_up_mm_s
+            v_low = step if step > 0 else 1
+            self.speed = self.speed - step if self.speed - step > v_low else v_low
         if a != _STOP and nav.dest == 0:
             nav.pick(q - 1 if q > 1 else 1)
 

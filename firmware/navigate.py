@@ -31,24 +31,23 @@ class Navigator:
 
     def __init__(self, hal, params):
         self.hal = hal
+        # The arena's halves, the margin (r_c / 2) and the target tolerance are read from `params`
+        # when used: on MicroPython every attribute name is a string in RAM.
+        self.params = params
         self.w_max = params.w_max_mrad_s
-        self.half_w = params.arena_w_mm // 2
-        self.half_h = params.arena_h_mm // 2
-        self.margin = params.r_c_mm // 2
-        self.tol2 = params.target_tol_mm * params.target_tol_mm
         self.pose = zeros("h", 3)
         self.tx = 0
         self.ty = 0
         self.dest = 0  # destination quadrant 1..4; 0 = no target
 
     def nbytes(self):
-        return 6 + 5 * 4
+        return 6 + 4 * 4
 
     def pick(self, q):
         """Draw a random spot in quadrant q (1..4) as the new target (two rand() calls)."""
-        hw = self.half_w
-        hh = self.half_h
-        m = self.margin
+        hw = self.params.arena_w_mm // 2
+        hh = self.params.arena_h_mm // 2
+        m = self.params.r_c_mm // 2  # the margin from the quadrant's sides
         # rand() < 2**16 and spans < 2**14: products stay inside 31 bits.
         x = m + ((self.hal.rand() * (hw - 2 * m)) >> 16)
         y = m + ((self.hal.rand() * (hh - 2 * m)) >> 16)
@@ -68,7 +67,8 @@ class Navigator:
         """1 when the last pose read lies within target_tol_mm of the target."""
         dx = self.tx - self.pose[0]
         dy = self.ty - self.pose[1]
-        return 1 if dx * dx + dy * dy <= self.tol2 else 0
+        tol = self.params.target_tol_mm
+        return 1 if dx * dx + dy * dy <= tol * tol else 0
 
     def steer(self, v_max):
         """Drive towards the target (from the last pose read) at up to v_max mm/s."""

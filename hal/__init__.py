@@ -1,4 +1,5 @@
-"""hal: what firmware may call. The contract (`Hal`), the LED palette, the error tree.
+"""hal: what firmware may call. The contract (hal.contract; its `Hal` base in hal.base), the LED palette,
+the error tree.
 
 A robot's code is exactly `hal/` + `firmware/` (+ a board port): everything here must import
 on MicroPython, so nothing here imports numpy, pymunk, typing, abc, dataclasses or enum.
@@ -11,7 +12,6 @@ from hal.contract import (  # noqa: F401
     OBSTACLE_LEFT,
     OBSTACLE_RIGHT,
     TICK_HZ,
-    Hal,
     require_pose,
     require_tracker,
 )

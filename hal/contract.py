@@ -5,7 +5,8 @@ All values are integers so that a reading crosses a CAN frame, a serial frame or
 heap without loss. Multi-value reads fill a buffer the caller allocated once (`array('H')`,
 `array('h')`) and return a count, like MicroPython's `readinto`; no call allocates.
 
-Hosts subclass `Hal` and override what their hardware has. Optional capabilities (the arena
+Hosts subclass `Hal` (hal.base, re-exported here for them; a board's main.py does without it) and
+override what their hardware has. Optional capabilities (the arena
 tracker: `cluster_size`, `cluster_coverage`, `pose`) raise NotImplementedError with a sentence
 when missing, and are announced by the flags `has_pose` and `has_tracker` so that a controller
 can check them once, at boot (`require_pose`, `require_tracker`), never inside `step()`. The
@@ -26,10 +27,15 @@ Frame of reference: the arena's origin is its top-left corner, x to the right, y
 coordinates, as in the paper's figures). Headings are measured from +x towards +y, so a positive
 turn rate turns the robot clockwise on screen, i.e. to its right.
 
-MicroPython-compatible: imports nothing but `hal` itself (no typing, abc, dataclasses, enum).
+MicroPython-compatible: imports nothing but `hal` itself (hal.base only when `Hal` is asked for) (no typing, abc, dataclasses, enum).
 """
 
 from hal.errors import CapabilityError
+
+#: False when running; a type checker takes it as True and sees `Hal` imported (see __getattr__).
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from hal.base import Hal  # noqa: F401
 
 #: Control ticks per second: `step()` is called this often, `ticks()` counts them.
 TICK_HZ = 30
@@ -60,192 +66,34 @@ OBSTACLE_LEFT = 1   # contact sensor at -45 degrees (left of the nose)
 OBSTACLE_RIGHT = 2  # contact sensor at +45 degrees (right of the nose)
 
 
-class Hal:
-    """Base class of every host's HAL. The docstrings are the contract; subclasses implement it.
+def require_pose(hal, name):
+    """Raise CapabilityError at boot when `hal` has no position sensor; `name` names the caller.
 
-    Capability flags are class or instance attributes, read at boot:
-
-    - ``has_pose``: `pose()` works (position sensor F, from an arena tracker).
-    - ``has_tracker``: `cluster_size()` and `cluster_coverage()` work (arena tracker).
-    - ``has_radio``: the message calls work (`send`, `recv`, `recv_from`, `recv_distance`,
-      `recv_overflow`, `radio_id`).
+    (`name`, a MicroPython built-in name: an argument's name of its own would be a string in RAM.)
     """
-
-    has_pose = False
-    has_tracker = False
-    has_radio = False
-
-    # -- sensors -----------------------------------------------------------------------------
-
-    def floor(self, buf3):
-        """Light on the floor under sensors A (centre), B (left, -45 deg), C (right, +45 deg).
-
-        :param buf3: caller-owned buffer of at least 3 ints (`array('H', (0, 0, 0))`);
-            filled with A, B, C, each 0..1023 (10-bit ADC; 1023 = field value 1.0).
-        :return: 3, the number of values written.
-        """
-        raise NotImplementedError("this HAL has no floor sensors")
-
-    def obstacle(self):
-        """Contact/obstacle sensor D.
-
-        :return: 0..3; bit 0 (OBSTACLE_LEFT): a wall, obstacle or robot within 5 mm of the rim
-            at -45 degrees; bit 1 (OBSTACLE_RIGHT): the same at +45 degrees.
-        """
-        raise NotImplementedError("this HAL has no obstacle sensor")
-
-    def neighbors(self, buf):
-        """Communication-range sensor E: robots whose coverage discs overlap ours.
-
-        :param buf: caller-owned `array('H')`; filled with centre distances in mm (uint16) of
-            the robots at distance < 2 r_c, nearest first, at most len(buf) of them.
-        :return: how many distances were written, 0..len(buf).
-        """
-        raise NotImplementedError("this HAL has no range sensor")
-
-    def cluster_size(self):
-        """Robots in my connected cluster (edge iff centre distance < 2 r_c), me included.
-
-        Needs the arena tracker (``has_tracker``).
-
-        :return: 1..N.
-        """
-        raise CapabilityError("no tracker: cluster_size() needs an arena tracker")
-
-    def cluster_coverage(self):
-        """Union area of my cluster's coverage discs over the best possible, TR * pi * r_c**2.
-
-        Needs the arena tracker (``has_tracker``); the tracker computes the union exactly.
-
-        :return: 0..1024 (1024 = 1.0).
-        """
-        raise CapabilityError("no tracker: cluster_coverage() needs an arena tracker")
-
-    def pose(self, buf3):
-        """Position sensor F: where the tracker sees me.
-
-        Needs ``has_pose``.
-
-        :param buf3: caller-owned buffer of at least 3 ints (`array('h')` or `array('H')`);
-            filled with x in mm, y in mm (origin top-left, y down), heading in mrad 0..6282.
-        :return: 3.
-        """
-        raise CapabilityError("no pose: pose() needs a position sensor or an arena tracker")
-
-    def ticks(self):
-        """Control ticks since boot (uint32, TICK_HZ per second). The only clock firmware uses."""
-        raise NotImplementedError("this HAL has no tick counter")
-
-    def rand(self):
-        """16 random bits from this robot's own generator: 0..65535."""
-        raise NotImplementedError("this HAL has no random generator")
-
-    # -- actuators ---------------------------------------------------------------------------
-
-    def drive(self, v, w):
-        """Set the wheels for the next tick.
-
-        :param v: forward speed in mm/s (int16); negative drives backwards.
-        :param w: turn rate in mrad/s (int16); positive turns right (clockwise on screen).
-        Values beyond the robot's limits saturate at them; nothing is raised.
-        """
-        raise NotImplementedError("this HAL has no motors")
-
-    def led(self, color):
-        """Set the indicator LED to palette index `color`, 0..7 (see hal.palette)."""
-        raise NotImplementedError("this HAL has no LED")
-
-    # -- radio (``has_radio``) ---------------------------------------------------------------
-
-    def send(self, buf, n):
-        """Broadcast buf[0:n] to the robots within 2 r_c (centre distance, as sensor E sees them).
-
-        It arrives at the next tick (after any latency the host adds), or never (lost, or the
-        receiver's inbox was full); nothing says which, as on a real radio.
-
-        :param buf: caller-owned bytes-like (a `bytearray(MSG_MAX)` made at boot), at least n bytes.
-        :param n: bytes to send, 1..MSG_MAX.
-        :return: 1 when sent; 0 when this step already sent OUTBOX_SIZE messages (not sent).
-            An n outside 1..MSG_MAX is a firmware bug: the simulator raises ValueError.
-        """
-        raise CapabilityError("no radio: send() needs a radio (has_radio)")
-
-    def recv(self, buf):
-        """Take the oldest message out of my inbox into the caller's buffer.
-
-        :param buf: caller-owned `bytearray(MSG_MAX)` (made once, at boot); at most len(buf)
-            bytes are written (the simulator refuses a buffer shorter than MSG_MAX).
-        :return: the message's length, 1..MSG_MAX; 0 when the inbox is empty.
-        """
-        raise CapabilityError("no radio: recv() needs a radio (has_radio)")
-
-    def recv_from(self):
-        """Sender of the message the last `recv()` returned: its `radio_id()`, 0..N-1.
-
-        Two scalar calls (this one and `recv_distance`) rather than a second buffer: each returns
-        one small int, which allocates nothing on any port, a firmware that needs neither pays
-        nothing, and each host serves them from the message it already holds (a recording keeps
-        them with the message, so a replay has no extra event per call).
-
-        :return: 0..N-1; -1 before the first message or after a `recv()` that returned 0.
-        """
-        raise CapabilityError("no radio: recv_from() needs a radio (has_radio)")
-
-    def recv_distance(self):
-        """Centre distance to the sender of the last `recv()`'s message when it was sent, mm.
-
-        The same floored whole mm as `neighbors()` reports (uint16, below 2 r_c).
-
-        :return: 0..2 r_c - 1; -1 before the first message or after a `recv()` that returned 0.
-        """
-        raise CapabilityError("no radio: recv_distance() needs a radio (has_radio)")
-
-    def recv_overflow(self):
-        """Messages dropped since boot because they arrived at a full inbox (INBOX_SIZE).
-
-        Lost messages (radio loss) are not counted: a receiver cannot know of them.
-
-        :return: 0..2**30 - 1 (saturates there: a small int on a 32-bit port).
-        """
-        raise CapabilityError("no radio: recv_overflow() needs a radio (has_radio)")
-
-    def radio_id(self):
-        """My own id on the radio, as other robots' `recv_from()` reports it: 0..N-1.
-
-        :return: 0..N-1 (the host's robot index; on a CAN bus, node id - 1).
-        """
-        raise CapabilityError("no radio: radio_id() needs a radio (has_radio)")
-
-    # -- non-volatile storage ----------------------------------------------------------------
-
-    def store_read(self, buf):
-        """Read non-volatile storage into the caller's bytearray.
-
-        :return: bytes read (0 when the store is empty).
-        """
-        raise NotImplementedError("this HAL has no storage")
-
-    def store_write(self, buf):
-        """Write the caller's bytes to non-volatile storage, replacing what was there.
-
-        :return: bytes written; raises ValueError past the board's capacity.
-        """
-        raise NotImplementedError("this HAL has no storage")
-
-
-def require_pose(hal, who):
-    """Raise CapabilityError at boot when `hal` has no position sensor; `who` names the caller."""
     if not hal.has_pose:
-        raise CapabilityError(who + " needs pose() (position sensor F / arena tracker)")
+        raise CapabilityError(name + " needs pose() (position sensor F / arena tracker)")
 
 
-def require_radio(hal, who):
-    """Raise CapabilityError at boot when `hal` has no radio; `who` names the caller."""
+def require_radio(hal, name):
+    """Raise CapabilityError at boot when `hal` has no radio; `name` names the caller."""
     if not hal.has_radio:
-        raise CapabilityError(who + " needs send()/recv() (a radio)")
+        raise CapabilityError(name + " needs send()/recv() (a radio)")
 
 
-def require_tracker(hal, who):
-    """Raise CapabilityError at boot when `hal` has no arena tracker; `who` names the caller."""
+def require_tracker(hal, name):
+    """Raise CapabilityError at boot when `hal` has no arena tracker; `name` names the caller."""
     if not hal.has_tracker:
-        raise CapabilityError(who + " needs cluster_size() (arena tracker)")
+        raise CapabilityError(name + " needs cluster_size() (arena tracker)")
+
+
+def __getattr__(name):
+    """`from hal.contract import Hal` (hosts): the base class, from hal.base, imported when first asked for.
+
+    Lazily, so that a board, whose code never asks for it, does not load it (hal.base says why).
+    """
+    if name == "Hal":
+        from hal.base import Hal
+
+        return Hal
+    raise AttributeError(name)

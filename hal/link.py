@@ -54,6 +54,7 @@ encoders (buffers are sized at construction).
 """
 
 from hal import wire
+from hal.base import Hal
 from hal.compat import const, zeros
 from hal.contract import INBOX_SIZE, MSG_MAX, OUTBOX_SIZE
 from hal.palette import LED_COUNT, LED_FAULT
@@ -72,7 +73,7 @@ HB_FAULT = wire.STATUS_FAULT
 HB_STOPPED = wire.STATUS_STOPPED
 
 
-class LinkHal(TrackLink):
+class LinkHal(TrackLink, Hal):
     """HAL of robot `node_id` (1..127), fed by frames: the tracker's readings (TrackLink) and the rest.
 
     :param node_id: this node's id on the wire (robot index + 1).
@@ -175,7 +176,7 @@ class LinkHal(TrackLink):
             self.radio_frames += 1
             self.cluster_size_v = v[1]
             self.coverage_v = v[2]
-            self.seq_track = v[0]
+            self.seq[2] = v[0]  # TRACK
         elif m == wire.M_XFER_BEGIN:
             return EV_XFER_BEGIN
         elif m == wire.M_XFER_DATA:
@@ -221,7 +222,7 @@ class LinkHal(TrackLink):
         if n < off + 2:
             return wire.ERR_LENGTH
         s = self.sync_tick & 255
-        if self.seq_nb != s or self.nb_seq != s:
+        if self.seq[3] != s or self.nb_seq != s:  # NEIGHBORS
             return wire.ERR_RANGE  # the send tick's neighbour set is not here (or no longer whole)
         cap = self.nb_count if self.nb_count < len(self.nb) else len(self.nb)
         t16 = self.sync_tick & 0xFFFF
@@ -310,7 +311,8 @@ class LinkHal(TrackLink):
     def complete(self):
         """1 when every reading of the SYNC's tick has arrived."""
         s = self.sync_tick & 255
-        if self.seq_floor == s and self.seq_pose == s and self.seq_track == s and self.seq_nb == s:
+        seq = self.seq  # FLOOR, POSE, TRACK, NEIGHBORS
+        if seq[0] == s and seq[1] == s and seq[2] == s and seq[3] == s:
             return 1
         return 0
 

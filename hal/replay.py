@@ -37,8 +37,9 @@ MicroPython-compatible: imports only array and hal.
 """
 
 
+from hal.base import Hal
 from hal.compat import const, zeros
-from hal.contract import OUTBOX_SIZE, Hal
+from hal.contract import OUTBOX_SIZE
 
 MAGIC = const(0x524E434C)
 VERSION = const(2)

@@ -3,7 +3,8 @@
 What a robot cannot sense itself comes from the arena tracker as catalog frames (hal.wire), over
 CAN or a serial line (hal.framing): per tick FLOOR, POSE, TRACK and the NEIGHBORS frames of robot
 `node_id`, then SYNC(t). `feed(can_id, data, n)` keeps the latest values and the tick (seq = t &
-255) each arrived for (`seq_floor`, `seq_pose`, `seq_track`, `seq_nb`), and serves them through
+255) each arrived for (`seq`: FLOOR, POSE, TRACK, NEIGHBORS at 0..3; one array rather than four
+attributes, whose names would be RAM on a board), and serves them through
 the HAL calls `floor`, `obstacle`, `neighbors`, `cluster_size`, `cluster_coverage` and `pose`; on
 SYNC it returns EV_SYNC (a bus node's LinkHal then asks `complete()` whether every reading of tick
 t is in; a board steps on its own clock). A malformed frame (wrong length, unknown id, out-of-range
@@ -22,7 +23,6 @@ sized at construction).
 
 from hal import wire_rx as wire
 from hal.compat import const, zeros
-from hal.contract import Hal
 
 EV_NONE = const(0)  # nothing for this node (another node's frame, or a reading stored)
 EV_SYNC = const(1)  # SYNC(t): step now if complete()
@@ -37,8 +37,10 @@ def xorshift16(state):
     return state
 
 
-class TrackLink(Hal):
+class TrackLink:
     """The tracker's readings for robot `node_id` (1..127), fed by frames.
+
+    Not a `Hal` itself (hal.base stays off a board): LinkHal adds the base, a board's BoardHal wraps it.
 
     :param node_id: this node's id on the wire (robot index + 1).
     :param neighbor_capacity: most neighbour distances kept per tick (more are counted, not kept).
@@ -59,11 +61,11 @@ class TrackLink(Hal):
         self.nb_count = 0
         self.nb_frames = 0  # NEIGHBORS frames received for the set being assembled
         self.nb_seq = -1
-        # which readings arrived for which tick
-        self.seq_floor = -1
-        self.seq_pose = -1
-        self.seq_track = -1
-        self.seq_nb = -1  # set when the neighbour set of a tick is complete
+        # which readings arrived for which tick: FLOOR, POSE, TRACK, NEIGHBORS (set when the
+        # neighbour set of a tick is complete); -1 before the first
+        self.seq = zeros("h", 4)
+        for k in range(4):
+            self.seq[k] = -1
         self.tick = 0  # the tick being stepped (SYNC's)
         self.sync_tick = -1
         # malformed-frame accounting
@@ -96,16 +98,16 @@ class TrackLink(Hal):
             self.floor_v[1] = v[2]
             self.floor_v[2] = v[3]
             self.obstacle_v = v[4]
-            self.seq_floor = v[0]
+            self.seq[0] = v[0]  # FLOOR
         elif m == wire.M_POSE:
             self.pose_v[0] = v[1]
             self.pose_v[1] = v[2]
             self.pose_v[2] = v[3]
-            self.seq_pose = v[0]
+            self.seq[1] = v[0]  # POSE
         elif m == wire.M_TRACK:
             self.cluster_size_v = v[1]
             self.coverage_v = v[2]
-            self.seq_track = v[0]
+            self.seq[2] = v[0]  # TRACK
         else:  # NEIGHBORS: one frame of the set, two distances (inline: a method's name is heap on a board)
             seq = v[0]
             count = v[1]
@@ -124,7 +126,7 @@ class TrackLink(Hal):
                 self.nb[first + 1] = v[4]
             self.nb_frames += 1
             if self.nb_frames == wire.neighbor_frames(count):
-                self.seq_nb = seq
+                self.seq[3] = seq  # NEIGHBORS
         return EV_NONE
 
     def _other(self, m, can_id, data, n):

@@ -211,8 +211,7 @@ class Bridge:
             view.state = 255 if self.runner.node.faulted else getattr(self.runner.controller, "state", 0)
         elif outcome == "incomplete":
             s = hal.sync_tick & 255
-            have = (("FLOOR", hal.seq_floor), ("POSE", hal.seq_pose), ("TRACK", hal.seq_track),
-                    ("NEIGHBORS", hal.seq_nb))
+            have = zip(("FLOOR", "POSE", "TRACK", "NEIGHBORS"), hal.seq)  # hal.tracklink's order
             view.missing = ", ".join(name for name, seq in have if seq != s)
         return view
 

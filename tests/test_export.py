@@ -101,7 +101,7 @@ def test_main_py_compiles_and_keeps_the_firmware_rules(mp_bundle, tmp_path):
     main_py = out / "main.py"
     text = main_py.read_text()
     assert "from firmware.hrsf_rl import HrsfRl as Controller" in text
-    for needed in ("ADC(", "PWM(", "UART(", "Pin(", "TICK_HZ", "# BOARD:", "class BoardHal(Hal)", ".step"):
+    for needed in ("ADC(", "PWM(", "UART(", "Pin(", "TICK_HZ", "# BOARD:", "class BoardHal:", "has_radio = False", ".step"):
         assert needed in text, needed
     assert compile_module(main_py, tmp_path / "main.mpy") > 0
     if CHECKER.is_file():

@@ -333,7 +333,7 @@ def test_track_deliver_is_a_track_and_a_deliver_in_one_frame():
     _peer_step(hal, 4, 5, b"xyz")
     tail = deliver_frame(near, [(0, 55, b"ab", 0), (4, 40, b"xyz", 0)])
     assert _feed(hal, _joint(6, 3, 700, tail)) == EV_NONE and hal.radio_frames == 1 and hal.bad_frames == 0
-    assert (hal.cluster_size(), hal.cluster_coverage(), hal.seq_track) == (3, 700, 6)
+    assert (hal.cluster_size(), hal.cluster_coverage(), hal.seq[2]) == (3, 700, 6)  # seq[2]: TRACK's
     buf = bytearray(MSG_MAX)
     out = []
     while (n := hal.recv(buf)):
@@ -355,7 +355,7 @@ def test_a_bad_track_deliver_is_dropped_whole_its_track_too(why, tail, code):
     _peer_step(hal, 1, 5)
     assert _feed(hal, _joint(6, 3, 700, tail)) == EV_BAD, why
     assert hal.last_error == code and hal.bad_frames == 1 and hal.radio_frames == 0, why
-    assert hal.recv(bytearray(MSG_MAX)) == 0 and hal.seq_track != 6 and hal.cluster_size() == 1, why
+    assert hal.recv(bytearray(MSG_MAX)) == 0 and hal.seq[2] != 6 and hal.cluster_size() == 1, why
 
 
 def test_track_deliver_after_the_next_neighbors_began_is_refused():

@@ -33,7 +33,7 @@ def test_track_link_serves_a_ticks_readings_and_says_when_they_are_complete():
     for f in readings:
         assert link.feed(*f) == EV_NONE
     assert link.feed(*sync) == EV_SYNC
-    assert (link.seq_floor, link.seq_pose, link.seq_track, link.seq_nb, link.sync_tick) == (7, 7, 7, 7, 7)
+    assert (*link.seq, link.sync_tick) == (7, 7, 7, 7, 7)  # FLOOR, POSE, TRACK, NEIGHBORS
     buf = array("H", [0] * 3)
     assert link.floor(buf) == 3 and list(buf) == [100, 200, 300] and link.obstacle() == 2
     assert link.pose(buf) == 3 and list(buf) == [450, 500, 1234]
@@ -47,7 +47,7 @@ def test_track_link_ignores_what_is_not_its_readings_and_counts_a_malformed_one(
     link = TrackLink(NODE)
     for f in tick_frames(9, node=NODE + 1):  # another robot's readings
         link.feed(*f)
-    assert link.seq_floor == link.seq_nb == -1 and link.cluster_size() == 1
+    assert link.seq[0] == link.seq[3] == -1 and link.cluster_size() == 1
     assert link.feed(*frame(wire.M_NMT, [wire.NMT_STOP, NODE])) == EV_NONE  # a bus node's command
     assert link.feed(*frame(wire.M_MSG_FROM, [3, 40])) == EV_NONE  # the radio: LinkHal's
     can_id, data, n = frame(wire.M_FLOOR, [1, 100, 200, 300, 0])

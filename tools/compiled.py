@@ -55,7 +55,7 @@ SRC = ROOT / "build" / "compiled-src"
 #: their types, their own type errors are not this build's.
 MYPY_FLAGS = ("--check-untyped-defs", "--follow-imports=silent")
 #: Copied unmarked for the type checks only, except these (whose classes compiled ones subclass).
-TYPECHECK_MARKED = ("hal/contract.py",)
+TYPECHECK_MARKED = ("hal/base.py",)
 NO_COMPILER = 3
 
 

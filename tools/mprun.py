@@ -121,13 +121,16 @@ def compile_mpy(out_dir: Path) -> dict[str, int]:
 
 
 def _module_level(tree: ast.Module) -> list[ast.AST]:
-    """The statements that run when a module is imported (inside if/try at the top too), not in functions."""
+    """The statements that run when a module is imported (inside if/try at the top too), not in functions
+    nor under `if TYPE_CHECKING:` (False when running: hal.contract's re-export of hal.base.Hal)."""
     out: list[ast.AST] = []
     todo: list[ast.stmt] = list(tree.body)
     while todo:
         stmt = todo.pop()
         out.append(stmt)
-        if isinstance(stmt, (ast.If, ast.Try)):
+        if isinstance(stmt, ast.If) and isinstance(stmt.test, ast.Name) and stmt.test.id == "TYPE_CHECKING":
+            todo += stmt.orelse
+        elif isinstance(stmt, (ast.If, ast.Try)):
             todo += stmt.body + stmt.orelse + getattr(stmt, "finalbody", [])
             todo += [s for h in getattr(stmt, "handlers", []) for s in h.body]
     return out

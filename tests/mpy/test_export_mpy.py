@@ -110,6 +110,9 @@ def test_bundle_heap_stays_within_its_bounds(name, bundles):
     # main.py keeps the tracker's readings in hal.tracklink over hal.wire_rx: a bus node's hal.link and the
     # whole codec (hal.wire, its encoder and catalog constants) are not loaded on the board.
     assert "hal.tracklink" in heap and "hal.wire_rx" in heap and "hal.link" not in heap and "hal.wire" not in heap
+    # Nor the Hal base class (hal.base: a sentence for every call a HAL lacks): BoardHal and TrackLink do
+    # without it, and hal.contract imports it only when a host asks for `Hal`.
+    assert "hal.base" in size["module_mpy_bytes"] and "hal.base" not in heap
     assert imports <= size["imports_alloc_bytes"] and ctrl <= size["controller_alloc_bytes"]
 
 

@@ -1,6 +1,6 @@
 # main.py: one robot's firmware on a MicroPython board, written by `lcn export`.
 #
-# The board runs this file at boot. It builds a HAL for this board (hal.contract.Hal: floor
+# The board runs this file at boot. It builds a HAL for this board (hal.contract's calls: floor
 # sensors A/B/C on ADCs, the contact sensor D on two pins, two motors on PWM, the LED, the
 # Q-table store in a file) and steps the controller at TICK_HZ (30 Hz). What a robot cannot sense
 # itself (neighbour distances E, cluster size and coverage, pose F) comes from the arena tracker
@@ -19,7 +19,7 @@ from machine import ADC, PWM, UART, Pin, unique_id
 
 from firmware.hrsf_hardcoded import HrsfHardcoded as Controller  # EXPORT: controller
 from firmware.params import Params
-from hal.contract import OBSTACLE_LEFT, OBSTACLE_RIGHT, TICK_HZ, Hal
+from hal.contract import OBSTACLE_LEFT, OBSTACLE_RIGHT, TICK_HZ
 from hal.framing_rx import FrameDecoder
 from hal.tracklink import TrackLink, xorshift16
 from hal.palette import LED_OFF
@@ -56,11 +56,15 @@ FLOOR_INVERTED = 0
 PERIOD_US = 1000000 // TICK_HZ
 
 
-class BoardHal(Hal):
+class BoardHal:
     """The HAL contract on this board: local sensors and motors, the tracker's readings from `link`."""
 
+    # Not a subclass of hal.base.Hal: its defaults (a sentence for each call a board lacks) would
+    # take about 3 KB of heap. A board has every call but the radio's, which no controller calls
+    # without require_radio() at boot, and that reads this flag.
     has_pose = True
     has_tracker = True
+    has_radio = False
 
     def __init__(self, link):
         self.link = link
