@@ -31,17 +31,19 @@ class Navigator:
 
     def __init__(self, hal, params):
         self.hal = hal
-        # The arena's halves, the margin (r_c / 2) and the target tolerance are read from `params`
-        # when used: on MicroPython every attribute name is a string in RAM.
+        # The arena's halves and the margin (r_c / 2) are read from `params` when a target is drawn:
+        # on MicroPython every attribute name is a string in RAM. tol2 is kept: reached() runs twice
+        # a tick (reading it from params costs the host's closed loop 23 ns a call).
         self.params = params
         self.w_max = params.w_max_mrad_s
+        self.tol2 = params.target_tol_mm * params.target_tol_mm
         self.pose = zeros("h", 3)
         self.tx = 0
         self.ty = 0
         self.dest = 0  # destination quadrant 1..4; 0 = no target
 
     def nbytes(self):
-        return 6 + 4 * 4
+        return 6 + 5 * 4
 
     def pick(self, q):
         """Draw a random spot in quadrant q (1..4) as the new target (two rand() calls)."""
@@ -67,8 +69,7 @@ class Navigator:
         """1 when the last pose read lies within target_tol_mm of the target."""
         dx = self.tx - self.pose[0]
         dy = self.ty - self.pose[1]
-        tol = self.params.target_tol_mm
-        return 1 if dx * dx + dy * dy <= tol * tol else 0
+        return 1 if dx * dx + dy * dy <= self.tol2 else 0
 
     def steer(self, v_max):
         """Drive towards the target (from the last pose read) at up to v_max mm/s."""

@@ -53,8 +53,38 @@ class FrameDecoder:
     def push(self, b):
         """Take one byte: 1 when it completed a good frame, 0 when none, a negative code when
         it ended a refused one."""
-        if b == 0:
-            return self._end()
+        if b == 0:  # the frame's end (inline: a method's name is heap on a board)
+            n = self._n
+            bad = self._bad
+            if self._code == 0 and not bad:
+                return 0  # an empty frame: a delimiter before a frame, or two in a row
+            if not bad and self._left:
+                bad = ERR_COBS  # the last code promised more bytes than came
+            self.reset()
+            if not bad and n < _MIN_RAW:
+                bad = wire.ERR_LENGTH
+            raw = self._raw
+            if not bad and crc16_ccitt(raw, 0, n - 2) != (raw[n - 2] << 8 | raw[n - 1]):
+                bad = ERR_CRC
+            if not bad:
+                can_id = raw[0] << 8 | raw[1]
+                length = n - 4
+                data = self.data
+                for i in range(length):
+                    data[i] = raw[2 + i]
+                m = wire.classify(can_id, data, length)
+                if m < 0:
+                    bad = m
+                elif not wire.length_fits(m, length):
+                    bad = wire.ERR_LENGTH
+                else:
+                    self.can_id = can_id
+                    self.length = length
+                    self.message = m
+                    self.frames += 1
+                    return 1
+            self.errors[-bad] += 1
+            return bad
         if self._bad:
             self.skipped += 1
             return 0
@@ -77,39 +107,6 @@ class FrameDecoder:
             return
         self._raw[self._n] = b
         self._n += 1
-
-    def _end(self):
-        n = self._n
-        bad = self._bad
-        if self._code == 0 and not bad:
-            return 0  # an empty frame: a delimiter before a frame, or two in a row
-        if not bad and self._left:
-            bad = ERR_COBS  # the last code promised more bytes than came
-        self.reset()
-        if not bad and n < _MIN_RAW:
-            bad = wire.ERR_LENGTH
-        raw = self._raw
-        if not bad and crc16_ccitt(raw, 0, n - 2) != (raw[n - 2] << 8 | raw[n - 1]):
-            bad = ERR_CRC
-        if not bad:
-            can_id = raw[0] << 8 | raw[1]
-            length = n - 4
-            data = self.data
-            for i in range(length):
-                data[i] = raw[2 + i]
-            m = wire.classify(can_id, data, length)
-            if m < 0:
-                bad = m
-            elif not wire.length_fits(m, length):
-                bad = wire.ERR_LENGTH
-            else:
-                self.can_id = can_id
-                self.length = length
-                self.message = m
-                self.frames += 1
-                return 1
-        self.errors[-bad] += 1
-        return bad
 
     def feed(self, buf, n, sink):
         """Push buf[0:n]; call sink(can_id, data, length) for each good frame; return how many."""

@@ -28,15 +28,14 @@ SEED = 7
 #: Issue 18's bound on one controller's own heap (bytes, live after a collection).
 CONTROLLER_HEAP_MAX = 1024
 #: Issue 18's bound on the heap of the modules main.py imports plus one controller, loaded from the
-#: file system (live, bytes): 24 KB, taken as 24 KiB. Measured with MicroPython 1.27 (third round):
-#: lrsf-hardcoded 22,448, hrsf-hardcoded 21,888, hrsf-rl 24,432 B; second round 24,432-32,592 B (main.py
-#: on hal.tracklink and hal.wire_rx), first 34,256-40,304 B (hal.link), the issue's 49,712-57,168 B
-#: (hal.wire's catalog as tuples, the estimators always imported). The qstr pool grows by 320 entries
-#: (2.3 KB) at the 301st runtime name (hrsf-rl has 295 in this measurement), so a few names more move
-#: a figure by that much.
+#: file system (live, bytes): 24 KB, taken as 24 KiB. Measured with MicroPython 1.27 (fourth round,
+#: the Hal base class off the board): lrsf-hardcoded 20,192, hrsf-hardcoded 19,696, lrsf-rl 24,432,
+#: hrsf-rl 22,368 B; third round 21,888-28,896 B, second 24,432-32,592 B (main.py on hal.tracklink
+#: and hal.wire_rx), first 34,256-40,304 B (hal.link), the issue's 49,712-57,168 B (hal.wire's
+#: catalog as tuples, the estimators always imported). The qstr pool grows by 320 entries (2.3 KB)
+#: at the 301st runtime name (lrsf-rl has 299 in this measurement), so a few names more move a
+#: figure by that much.
 BUNDLE_HEAP_MAX = 24_576
-#: lrsf-rl does not meet it yet: 28,896 B measured (314 names: past the pool's step), bounded here.
-BUNDLE_HEAP_MAX_BY_NAME = {"lrsf-rl": 29_600}
 #: The codec's import heap on the board (hal.wire_rx, its receiving half): 2.8-5.2 KB as constant tables
 #: (a share of the qstr pool's growth included); hal.wire with the catalog's tuples took 20.6 KB.
 WIRE_HEAP_MAX = 8_192
@@ -100,8 +99,8 @@ def test_bundle_heap_stays_within_its_bounds(name, bundles):
     size = json.loads((bundles[name] / "manifest.json").read_text())["size"]
     ctrl, imports = size["controller_heap_bytes"], size["imports_heap_bytes"]
     assert 0 < ctrl <= CONTROLLER_HEAP_MAX, f"{name}: one controller takes {ctrl:,} B of heap"
-    bound = BUNDLE_HEAP_MAX_BY_NAME.get(name, BUNDLE_HEAP_MAX)
-    assert 0 < imports + ctrl <= bound, f"{name}: imports {imports:,} B + controller {ctrl:,} B of heap (bound {bound:,})"
+    assert 0 < imports + ctrl <= BUNDLE_HEAP_MAX, (
+        f"{name}: imports {imports:,} B + controller {ctrl:,} B of heap (bound {BUNDLE_HEAP_MAX:,})")
     heap = size["module_heap"]
     assert sum(m["live"] for m in heap.values()) == imports and heap["hal.wire_rx"]["live"] <= WIRE_HEAP_MAX
     # main.py with the arena tracker never loads the radio-only estimators (the controller imports them
