@@ -31,10 +31,11 @@ class Navigator:
 
     def __init__(self, hal, params):
         self.hal = hal
+        # The arena's halves and the margin (r_c / 2) are read from `params` when a target is drawn:
+        # on MicroPython every attribute name is a string in RAM. tol2 is kept: reached() runs twice
+        # a tick (reading it from params costs the host's closed loop 23 ns a call).
+        self.params = params
         self.w_max = params.w_max_mrad_s
-        self.half_w = params.arena_w_mm // 2
-        self.half_h = params.arena_h_mm // 2
-        self.margin = params.r_c_mm // 2
         self.tol2 = params.target_tol_mm * params.target_tol_mm
         self.pose = zeros("h", 3)
         self.tx = 0
@@ -46,9 +47,9 @@ class Navigator:
 
     def pick(self, q):
         """Draw a random spot in quadrant q (1..4) as the new target (two rand() calls)."""
-        hw = self.half_w
-        hh = self.half_h
-        m = self.margin
+        hw = self.params.arena_w_mm // 2
+        hh = self.params.arena_h_mm // 2
+        m = self.params.r_c_mm // 2  # the margin from the quadrant's sides
         # rand() < 2**16 and spans < 2**14: products stay inside 31 bits.
         x = m + ((self.hal.rand() * (hw - 2 * m)) >> 16)
         y = m + ((self.hal.rand() * (hh - 2 * m)) >> 16)

@@ -13,8 +13,8 @@ or so HAL calls a robot-step are calls of native methods, not of interpreted fun
 because its bilinear sampling (`Field.readings_around`) is a third of an 8-robot sensor frame.
 The C is compiled with -ffp-contract=off: the field's floats must be Python's, bit for bit, and a
 compiler may otherwise fuse a * b + c into one FMA (clang, and gcc on a target with FMA).
-hal/ and the rest of simhost/ are copied beside them for the type checks only (hal/contract.py
-marked as well: SimHal's class constants override Hal's) and stay interpreted.
+hal/ and the rest of simhost/ are copied beside them for the type checks only (hal/base.py
+marked as well: SimHal's class constants override those of its base, Hal) and stay interpreted.
 
 The copies differ from the sources in four mechanical ways, line for line (`mark_for_mypyc`):
 a class-body constant (`NAME = ...`, `STATE_NAMES = (...)`, ...) gets the annotation `: "ClassVar"`,
@@ -67,7 +67,7 @@ SRC = ROOT / "build" / "compiled-src"
 #: their types, their own type errors are not this build's.
 MYPY_FLAGS = ("--check-untyped-defs", "--follow-imports=silent")
 #: Copied unmarked for the type checks only, except these (whose classes compiled ones subclass).
-TYPECHECK_MARKED = ("hal/contract.py",)
+TYPECHECK_MARKED = ("hal/base.py",)
 #: The HAL modules whose module-level int constants (LED_RED = 1, OBSTACLE_LEFT = 1, ...) the
 #: copies declare Final, so that mypyc puts their values into the compiled firmware as literals.
 FINAL_CONSTANTS = ("hal/contract.py", "hal/palette.py")
@@ -182,7 +182,7 @@ def build() -> None:
     BUILD.mkdir(parents=True)
     # setup.py in a child process: setuptools' build_ext and mypyc print a lot, and only the
     # errors matter here. SRC (the copies, hal/ and simhost/ included) is MYPYPATH for the type
-    # checks, so that mypy sees the marked hal/contract.py, not the checkout's.
+    # checks, so that mypy sees the marked hal/base.py, not the checkout's.
     setup = (
         "from setuptools import setup\n"
         "from mypyc.build import mypycify\n"
