@@ -120,7 +120,9 @@ def test_this_run_loaded_what_was_chosen() -> None:
     assert fp.loaded() == os.environ[fp.ENV]
     assert fp.loaded_hal() == fp.loaded(), "firmware and simhost.simhal come from the same path"
     if os.environ.get("CI"):
-        assert fp.loaded() == "compiled", "in CI the compiled firmware must be built (make compiled) and tested"
+        # Both paths run in CI (test_other_path_same_traces reruns these tests interpreted), so
+        # what CI must have is a current build, whichever path this run was told to load.
+        assert BUILT, f"in CI the compiled firmware must be built (make compiled) and tested: {fp.build_problem()}"
 
 
 def test_the_marked_copy_keeps_every_line_in_place() -> None:
