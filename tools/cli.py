@@ -33,6 +33,9 @@ COMMANDS = (
     ("experiment", "experiment", "run a grid of trials, aggregate, plot, report",
      "Run an experiment (built-in: paper) over trials in parallel, resumably; write per-row aggregates, figures "
      "and report.md."),
+    ("sweep", "sweep", "run a parameter grid (ranges x seeds), summarise, plot per parameter",
+     "Run a sweep (a TOML file: a base scenario and, in [sweep], lists or ranges of parameters) over seeds on the "
+     "experiment's runner, resumably; write sweep.csv, sweep.md and a figure per swept parameter."),
     ("replay", "replay", "replay a --record-io recording under MicroPython",
      "Replay a recording (lcn run --record-io) under real MicroPython, every step() heap-locked, and check every "
      "actuator call against the recorded one."),

@@ -229,18 +229,20 @@ def _vary_value(value: Any, want: type, where: str) -> Any:
     return value
 
 
-def _table_overrides(r: dict[str, Any], k: int, where: str) -> list[tuple[str, Any]]:
+def _table_overrides(r: dict[str, Any], k: int, where: str, prefix: str | None = None) -> list[tuple[str, Any]]:
     """A row's [rows.params] and [rows.radio] tables as (key, value) overrides, type-checked here
-    (their ranges are the scenario's, checked when the row's scenario is built)."""
+    (their ranges are the scenario's, checked when the row's scenario is built). `prefix` names
+    the table in errors (default "rows[k]."; lcn sweep's fixed options: "")."""
+    at = f"rows[{k}]." if prefix is None else prefix
     out: list[tuple[str, Any]] = []
     params = r.get("params", {})
-    _check_keys(params, {name: int for name in Params.TUNABLE}, f"rows[{k}].params.", where)
+    _check_keys(params, {name: int for name in Params.TUNABLE}, f"{at}params.", where)
     out += list(params.items())  # integers (checked above); ranges when the row's scenario is built
     radio = r.get("radio", {})
-    _check_keys(radio, {key: VARY_TYPES[f] for key, f in RADIO_FIELDS.items()}, f"rows[{k}].radio.", where)
+    _check_keys(radio, {key: VARY_TYPES[f] for key, f in RADIO_FIELDS.items()}, f"{at}radio.", where)
     for key, value in radio.items():  # loss as a float (TOML's 0 is an int), finite
         f = RADIO_FIELDS[key]
-        out.append((f, _vary_value(value, VARY_TYPES[f], f"{where}: 'rows[{k}].radio.{key}'")))
+        out.append((f, _vary_value(value, VARY_TYPES[f], f"{where}: '{at}radio.{key}'")))
     return out
 
 

@@ -71,6 +71,9 @@ SNAPSHOTS = "0,1000,3000,10000"
 #: each trial alone. Chosen by measurement (simhost/batch.py's docstring): CPU time per
 #: robot-step at 8 robots, the trials alone 1.00, batches of 4 0.79, 16 0.64, 64 0.69.
 BATCH_TRIALS = 16
+#: lcn sweep: a sweep of more trials than this runs only with --yes (it prints its size first;
+#: lcn experiment paper's 60 trials of 10,000 ticks took 34 s on two cores: 10,000 would take 1.5 hours).
+SWEEP_ASK_TRIALS = 10_000
 
 #: python -m tools.estimate_table: seeds 0..N-1 and ticks per trial (the paper's set-up).
 ESTIMATE_SEEDS = 10
