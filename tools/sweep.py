@@ -73,6 +73,8 @@ MAX_SEEDS = 10_000
 MAX_TICKS = 10**9
 #: A point's folder name longer than this is cut and ends with a digest of its label (still unique).
 _FOLDER_MAX = 60
+#: --dry-run lists this many points.
+DRY_RUN_LIST = 50
 
 
 class SweepError(ExperimentError):
@@ -213,7 +215,11 @@ def load_sweep(path: Path) -> Sweep:
         raise SweepError(f"{where}: 'grid' must be \"product\" (every combination) or \"axes\" (one key at a time), "
                          f"got {grid!r}")
     base_sc = load_scenario(path.parent / data["scenario"]) if "scenario" in data else Scenario()
-    ctrl = data.get("controller", base_sc.controller)
+    spec = data.get("sweep", {})
+    swept = spec.get("controller") if isinstance(spec, dict) else None
+    # The base controller: the file's, else the first swept one (the base must run), else the scenario's.
+    ctrl = data.get("controller", swept[0] if isinstance(swept, list) and swept and swept[0] in CONTROLLERS
+                    else base_sc.controller)
     if ctrl not in CONTROLLERS:
         raise SweepError(f"{where}: 'controller' must be one of {', '.join(CONTROLLERS)}; got {ctrl!r}")
     qt = data.get("qtable", "")
@@ -221,7 +227,6 @@ def load_sweep(path: Path) -> Sweep:
         qt = str((path.parent / qt).resolve())
     fixed: list[tuple[str, Any]] = [(key, data[key]) for key in ("frozen", "greedy") if key in data]
     fixed += _table_overrides(data, 0, where, prefix="")
-    spec = data.get("sweep", {})
     if not spec:
         raise SweepError(f"{where}: no [sweep] table (or an empty one); name at least one key to vary, "
                          f"e.g. learning_rate = [0.05, 0.1]")
@@ -238,7 +243,11 @@ def load_sweep(path: Path) -> Sweep:
         raise SweepError(f"{where}: 'qtable' needs a learning controller, not {ctrl!r}")
     axes = [(key, expand(key, values, where)) for key, values in spec.items()]
     exp = Experiment(data.get("name", path.stem), [], seeds, ticks, record_every, first_seed, base_sc)
-    base = {key: base_value(exp.scenario(Row("base", ctrl, qt, tuple(fixed)), first_seed), key) for key, _ in axes}
+    try:
+        base_sc = exp.scenario(Row("base", ctrl, qt, tuple(fixed)), first_seed)
+    except ScenarioError as exc:
+        raise SweepError(f"{where}: the base point ({ctrl}): {str(exc).removeprefix('command line: ')}") from None
+    base = {key: base_value(base_sc, key) for key, _ in axes}
     # Every value on its own over the base, by the scenario's validation (a row's check).
     for key, values in axes:
         for v in values:
@@ -311,8 +320,10 @@ def main(args: argparse.Namespace) -> int:
         raise SweepError(f"{sw.trials:,} trials, more than {MAX_SWEEP_TRIALS:,} one sweep can plan; use fewer --seeds")
     print(sw.describe(), flush=True)
     if args.dry_run:
-        for pt in sw.points:
+        for pt in sw.points[:DRY_RUN_LIST]:
             print(f"  {pt.slug}/: {pt.label}" + (f" ({pt.controller})" if "controller" not in dict(sw.axes) else ""))
+        if len(sw.points) > DRY_RUN_LIST:
+            print(f"  ... and {len(sw.points) - DRY_RUN_LIST:,} more points")
         print("dry run: nothing was run")
         return 0
     if sw.trials > SWEEP_ASK_TRIALS and not args.yes:
