@@ -246,14 +246,19 @@ def _table_overrides(r: dict[str, Any], k: int, where: str, prefix: str | None =
     return out
 
 
+def read_toml(path: Path, what: str, missing: str) -> dict[str, Any]:
+    """A grid file's TOML (an experiment's, lcn sweep's), or one line: `missing` when it is no file."""
+    if not path.is_file():
+        raise ExperimentError(f"{what} {str(path)!r} {missing}")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ExperimentError(f"{what} {str(path)!r} is not valid TOML: {exc}") from exc
+
+
 def load_experiment(path: Path) -> Experiment:
     where = str(path)
-    if not path.is_file():
-        raise ExperimentError(f"experiment {where!r} is neither a built-in name (paper) nor a file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ExperimentError(f"experiment {where!r} is not valid TOML: {exc}") from exc
+    data = read_toml(path, "experiment", "is neither a built-in name (paper) nor a file")
     _check_keys(data, _TOP_KEYS, "", where)
     trials = check_count(data.get("trials", 10), f"{where}: 'trials'", 1, MAX_TRIALS)
     ticks = check_count(data.get("ticks", 10_000), f"{where}: 'ticks'", 1, MAX_TICKS)

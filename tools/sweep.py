@@ -52,9 +52,9 @@ from typing import Any
 
 from firmware import CONTROLLERS
 from firmware.params import Params
-from simhost.scenario import Scenario, ScenarioError, _check_keys, load_scenario, tomllib
+from simhost.scenario import Scenario, ScenarioError, _check_keys, load_scenario
 from tools.experiment import (VARY_TYPES, Experiment, ExperimentError, Row, _table_overrides, _vary_value,
-                              check_count, check_rows, out_lock, row_tables, run_trials, slug_of)
+                              check_count, check_rows, out_lock, read_toml, row_tables, run_trials, slug_of)
 from tools.options import BATCH_TRIALS, SWEEP_ASK_TRIALS, add_quiet, learns
 
 #: What [sweep] may vary, with the type of its values.
@@ -199,12 +199,7 @@ def _label(assignment: dict[str, Any]) -> str:
 
 def load_sweep(path: Path) -> Sweep:
     where = str(path)
-    if not path.is_file():
-        raise SweepError(f"sweep {where!r} is not a file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise SweepError(f"sweep {where!r} is not valid TOML: {exc}") from exc
+    data = read_toml(path, "sweep", "is not a file")
     _check_keys(data, _TOP_KEYS, "", where)
     seeds = check_count(data.get("seeds", 10), f"{where}: 'seeds'", 1, MAX_SEEDS)
     ticks = check_count(data.get("ticks", 10_000), f"{where}: 'ticks'", 1, MAX_TICKS)
@@ -281,7 +276,7 @@ def load_sweep(path: Path) -> Sweep:
                 if tuple(a.items()) not in seen:  # the base point can lie on several axes: run it once
                     seen.add(tuple(a.items()))
                     assignments.append(a)
-    points = []
+    points: list[Row] = []  # Points (a list of Row: what Experiment holds)
     for a in assignments:
         over = tuple(fixed) + tuple((k, v) for k, v in a.items() if k != "controller")
         points.append(Point(_label(a), a.get("controller", ctrl), qt, over, tuple(a.items())))

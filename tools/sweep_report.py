@@ -32,7 +32,7 @@ from matplotlib.figure import Figure
 
 from tools.figures import PALETTE, save
 from tools.provenance import markdown_lines
-from tools.report import _fmt, _shared_toml, _stat
+from tools.report import _fmt, _shared_toml, _stat, _table_sha
 from tools.stats import LEVEL, MIN_INTERVAL_N
 
 #: The per-trial values summarised: name, what it is (figure axis and table header).
@@ -197,6 +197,12 @@ def write_markdown(sw, out: Path, stats: dict[str, dict], figures: list[Path], w
          f"(Student t); fewer than {MIN_INTERVAL_N} values show the mean only (n<{MIN_INTERVAL_N}).", ""]
     L += ["## Grid", "", f"`grid = \"{sw.grid}\"`; the swept keys and their values:", ""]
     L += [f"- `{k}`: {', '.join(map(str, v))} (base: {sw.base[k]})" for k, v in sw.axes]
+    fixed = ", ".join(f"{k} = {v}" for k, v in first.overrides if k not in keys) or "none"
+    sha = _table_sha(exp.trial_dir(out, first, exp.first_seed))
+    start = (f"`{Path(first.qtable).name}` (SHA-256 `{sha or '?'}`)" if first.qtable
+             else "each controller's default table" if any(pt.learns for pt in sw.points) else "-")
+    L += ["", "Controller: " + ("swept" if "controller" in keys else f"`{first.controller}`")
+          + f"; Q-table every robot boots from: {start}; fixed options: {fixed}."]
     L += ["", f"Every point runs this scenario (point `{first.label}`'s, without its controller and field), with "
           "the swept keys set as in the table; each trial's own `scenario.toml` has every value:", "", "```toml",
           _shared_toml(exp.scenario(first, exp.first_seed), exp.first_seed), "```", ""]
