@@ -239,10 +239,10 @@ def load_sweep(path: Path) -> Sweep:
     axes = [(key, expand(key, values, where)) for key, values in spec.items()]
     exp = Experiment(data.get("name", path.stem), [], seeds, ticks, record_every, first_seed, base_sc)
     try:
-        base_sc = exp.scenario(Row("base", ctrl, qt, tuple(fixed)), first_seed)
+        at_base = exp.scenario(Row("base", ctrl, qt, tuple(fixed)), first_seed)
     except ScenarioError as exc:
         raise SweepError(f"{where}: the base point ({ctrl}): {str(exc).removeprefix('command line: ')}") from None
-    base = {key: base_value(base_sc, key) for key, _ in axes}
+    base = {key: base_value(at_base, key) for key, _ in axes}
     # Every value on its own over the base, by the scenario's validation (a row's check).
     for key, values in axes:
         for v in values:
