@@ -67,7 +67,8 @@ LAYOUT = (
         _u8(0, "command", "NMT command", choices=_NMT_CHOICES),
         _u8(1, "node", "target node id, 0 = all nodes", hi=NODE_MAX),
     )),
-    (SYNC, 4, -1, "PLANT", "Lockstep tick: every node steps once and answers DRIVE(tick).", (
+    (SYNC, 4, -1, "PLANT", "Lockstep tick: at node 0 the plant's, every node steps once and answers "
+     "DRIVE(tick); at 0x080 + node id a robot body's own, its readings of tick are complete (lcn bridge).", (
         (0, 4, 0, 0, 4294967295, "tick", "tick", "plant tick the nodes step to", ()),
     )),
     (FLOOR, 8, -1, "PLANT", "Floor light under sensors A (centre), B (left), C (right), and sensor D.", (

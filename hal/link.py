@@ -12,7 +12,8 @@ it returns EV_SYNC and `complete()` says whether every reading of tick t is in. 
 readings is hal.tracklink.TrackLink's, the base class (all a UART board's main.py loads: lcn
 export); this class adds `complete()` and every other frame (`_other`: NMT, the radio, the
 transfers), the actuators, the store and the encoders. A frame for
-another node is ignored silently (a CAN controller's acceptance filter would never pass it up);
+another node is ignored silently (SYNC included: at node 0 it is the plant's, every node's; at
+0x080 + k robot k's own, from its body to `lcn bridge`) (a CAN controller's acceptance filter would never pass it up);
 a malformed one (wrong length, unknown id, out-of-range value, wrong multiplexer) is counted in
 `bad_frames` / `bad_by_error[-code]`, kept in `last_error` and `last_error_id` for the node's
 log line, and dropped: it never reaches the firmware and never raises.
@@ -131,6 +132,14 @@ class LinkHal(TrackLink, Hal):
         self.dl_rank = zeros("B", wire.DELIVER_MAX)
 
     # -- frames in ---------------------------------------------------------------------
+
+    def feed(self, can_id, data, n):
+        """TrackLink's, except that another robot's own SYNC (0x080 + its node id, sent by its body
+        to `lcn bridge --robot-ids`) is not this node's tick: ignored, as every frame for another
+        node is. (Here, not in TrackLink: a board's main.py steps on its own clock and never asks.)"""
+        if can_id & 0x780 == wire.SYNC and can_id & 0x7F and can_id & 0x7F != self.node_id:
+            return EV_NONE
+        return TrackLink.feed(self, can_id, data, n)
 
     def _other(self, m, can_id, data, n):
         """Every frame but SYNC and this node's FLOOR, POSE, TRACK and NEIGHBORS (TrackLink's)."""

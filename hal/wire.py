@@ -8,7 +8,8 @@ indices into hal.catalog.LAYOUT) and their signals, in value order (offset and s
     M_NMT        NMT 0x000, dlc 2, plant -> all    command u8 @0 (1 start, 2 stop,
                                                    128 pre_operational, 129 reset_node,
                                                    130 reset_comm); node u8 @1 0..127 (0 = all)
-    M_SYNC       SYNC 0x080, dlc 4, plant          tick u32 @0
+    M_SYNC       SYNC 0x080, dlc 4, plant          tick u32 @0; at node 0 the plant's broadcast, at
+                                                   0x080 + node a robot body's own (lcn bridge)
     M_FLOOR      FLOOR 0x180, dlc 8, plant         seq u8 @0 (tick & 255); floor_a, floor_b,
                                                    floor_c u16 @1, @3, @5 0..1023; obstacle u8 @7 0..3
     M_POSE       POSE 0x200, dlc 7, plant          seq u8 @0; x u16 @1 mm; y u16 @3 mm;

@@ -179,7 +179,7 @@ def classify(can_id, data, n):
     """Which logical message (M_*) a received frame is, from its id and (XFER) byte 0.
 
     :return: an M_* index; ERR_UNKNOWN for an id outside 11 bits, a function code not in the
-        catalog, a per-node message from node 0, NMT or SYNC with a node id, or an XFER cmd
+        catalog, a per-node message from node 0, NMT with a node id, or an XFER cmd
         that does not exist; ERR_LENGTH for an XFER frame with n < 1. The length of the
         other messages is decode's to check.
     """
@@ -189,7 +189,9 @@ def classify(can_id, data, n):
     node = can_id & _NODE_MASK
     if m == ERR_UNKNOWN:
         return ERR_UNKNOWN
-    if m == M_NMT or m == M_SYNC:  # the broadcasts: node 0 only
+    if m == M_SYNC:  # the plant's at node 0, a robot body's own at its node id (lcn bridge)
+        return m
+    if m == M_NMT:  # the broadcast: node 0 only
         return m if node == 0 else ERR_UNKNOWN
     if node == 0:
         return ERR_UNKNOWN

@@ -325,7 +325,7 @@ def test_classify_refuses_ids_outside_the_catalog():
     for base in (wire.FLOOR, wire.POSE, wire.TRACK, wire.NEIGHBORS, wire.DRIVE, wire.HEARTBEAT, wire.XFER_TX,
                  wire.XFER_RX, wire.MSG_TX, wire.MSG_FROM, wire.MSG_RX, wire.MSG_DELIVER, wire.TRACK_DELIVER):
         assert wire.classify(base, data, 8) == ERR_UNKNOWN, f"node 0 at {base:#x}"
-    assert wire.classify(wire.can_id(wire.SYNC, 5), data, 4) == ERR_UNKNOWN
+    assert wire.classify(wire.can_id(wire.SYNC, 5), data, 4) == wire.M_SYNC  # robot 5's own (lcn bridge)
     assert wire.classify(wire.can_id(wire.NMT, 1), data, 2) == ERR_UNKNOWN
     for cmd in (0, 5, 9, 255):
         bad = bytes([cmd]) + data[1:]
@@ -395,7 +395,8 @@ def test_expanded_dbc_decodes_node_3_without_a_mask(tmp_path):
     assert gen_dbc.main(["--nodes", "5", "--out", str(path)]) == 0
     db5 = cantools.database.load_file(str(path))
     names = {m.name for m in db5.messages}
-    assert len(db5.messages) == 2 + 13 * 5 and {"NMT", "SYNC", "FLOOR_1", "FLOOR_5", "XFER_RX_5"} <= names
+    assert len(db5.messages) == 2 + 14 * 5 and {"NMT", "SYNC", "SYNC_3", "FLOOR_1", "FLOOR_5", "XFER_RX_5"} <= names
+    assert db5.get_message_by_name("SYNC_3").frame_id == 0x083  # robot 3's body's own SYNC
     assert db5.get_message_by_name("FLOOR_3").frame_id == 0x183
     values = [200, 1, 2, 1023, 1]
     buf, n = encoded(M_FLOOR, values)

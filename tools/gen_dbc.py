@@ -9,7 +9,7 @@ hal/lcn.dbc defines each per-node message once, at its base id (node 0); decoder
 ``cantools.database.load_file("hal/lcn.dbc", frame_id_mask=0x780)`` so that any node's frame
 decodes: ``db.get_message_by_frame_id(can_id).decode(data)``. (cantools applies the mask in
 get_message_by_frame_id only; ``db.decode_message(can_id, data)`` needs ``can_id & 0x780``.)
-candump output: ``candump can0 | python -m cantools decode -m 0x780 hal/lcn.dbc``. The expanded file (`--nodes N`) holds NMT, SYNC and, for nodes 1..N, FLOOR_1 at 0x181,
+candump output: ``candump can0 | python -m cantools decode -m 0x780 hal/lcn.dbc``. The expanded file (`--nodes N`) holds NMT, SYNC and, for nodes 1..N, SYNC_1 at 0x081 (a robot body's own), FLOOR_1 at 0x181,
 FLOOR_2 at 0x182... and needs no mask.
 
 XFER_TX and XFER_RX share one layout multiplexed on byte 0 (`cmd`); a DBC wants signal names
@@ -47,7 +47,8 @@ XFER_MESSAGES = (("XFER_TX", wire.XFER_TX, NODE), ("XFER_RX", wire.XFER_RX, PLAN
 
 _ABOUT = (
     "lcn-swarm message catalog, generated from hal/wire.py by python -m tools.gen_dbc. "
-    "11-bit ids: function base (code << 7) + node id 1..127; NMT and SYNC are broadcasts at node 0. "
+    "11-bit ids: function base (code << 7) + node id 1..127; NMT is a broadcast at node 0, SYNC the plant's broadcast at node 0 or a robot body's own "
+    "at its node id (lcn bridge --robot-ids: many robots on one line). "
 )
 _MASKED = (
     "Each per-node message is defined here at its base id (node 0): load this file with "
@@ -68,7 +69,8 @@ _LAYOUT = (
 #: The DBC's network comment (CM_ "..."), for hal/lcn.dbc.
 BUS_COMMENT = _ABOUT + _MASKED + _LAYOUT
 NODE_COMMENTS = {
-    PLANT: "The plant: simulator or test rig. Sends SYNC, the sensor frames and NMT; steps physics.",
+    PLANT: "The plant: simulator or test rig. Sends SYNC, the sensor frames and NMT; steps physics. "
+           "A robot body driven by lcn bridge sends its own sensor frames and SYNC at 0x080 + its node id.",
     NODE: "A robot's firmware, one per node id 1..127: answers each SYNC with DRIVE.",
 }
 
@@ -153,8 +155,10 @@ def build_database(nodes: int = 0) -> Database:
         raise ValueError(f"--nodes must be 0..{wire.NODE_MAX}, got {nodes}")
     messages = []
     for base, name, make in _catalog():
-        if nodes == 0 or base in (wire.NMT, wire.SYNC):  # the broadcasts have no node id
+        if nodes == 0 or base == wire.NMT:  # the broadcast has no node id
             messages.append(make(base, name))
+        elif base == wire.SYNC:  # the plant's broadcast, and each robot body's own (lcn bridge)
+            messages += [make(base, name)] + [make(base + k, f"{name}_{k}") for k in range(1, nodes + 1)]
         else:
             messages += [make(base + k, f"{name}_{k}") for k in range(1, nodes + 1)]
     comment = BUS_COMMENT if nodes == 0 else _ABOUT + _EXPANDED.format(n=nodes) + _LAYOUT

@@ -5,8 +5,9 @@ the Webots remote-control pattern. Each control tick t the robot
 
 1. reads its sensors through its `Board`: floor A, B, C, contact bits, pose, cluster size and
    coverage, neighbour distances;
-2. sends FLOOR, POSE, TRACK and its NEIGHBORS frames (seq = t & 255, node = its id), then SYNC(t),
-   the end of tick t's readings (hal.wire's catalog, the frames a HIL plant sends);
+2. sends FLOOR, POSE, TRACK and its NEIGHBORS frames (seq = t & 255, node = its id), then its
+   own SYNC(t) at 0x080 + its node id, the end of *its* readings of tick t (hal.wire's catalog, the
+   frames a HIL plant sends; the plant's SYNC is the broadcast at node 0);
 3. waits for DRIVE(t) from the brain up to `deadline_ms`, polling its link;
 4. applies it (`set_motors`, `set_led`); without one by the deadline it stops its motors (the
    watchdog) and counts the miss; then `wait_tick()` and t + 1.
@@ -29,9 +30,14 @@ block briefly, e.g. a UART's read timeout). `SerialLink` is that over a byte str
 CRC-16 framing (hal.framing): a UART, a USB-serial or radio dongle. A CAN board's port gives its
 CAN controller the same two methods.
 
-Several bodies in one host on one bus (a simulator, simhost.sim_robot) share one clock: they
-call `send_readings()` each and a single `send_sync()`, then `poll()`/`on_frame()`, `apply()`
-and `advance()`, which `step()` composes for one robot.
+Many robots on one line (a CAN bus, a radio dongle, RS-485 multi-drop): every frame carries
+the node id, SYNC included, so one `lcn bridge --robot-ids 1-8` tells each robot's tick end from
+the others' and steps that robot's controller alone; each robot keeps its own clock, watchdog
+and deadline (a silent one stops itself; the others go on). Before addressed SYNCs a body sent
+the broadcast SYNC (0x080): a bridge still takes it as the end of the tick of every robot it
+drives, so a body flashed before works with one bridge of one robot. Several bodies in one host
+(a simulator, simhost.sim_robot) call `send_readings()` and `send_sync()` each, then
+`poll()`/`on_frame()`, `apply()` and `advance()`, which `step()` composes for one robot.
 
 MicroPython-compatible: imports only hal; integers only; nothing is allocated per tick once the
 loop is constructed (buffers and the bound sink are made in __init__).
@@ -175,6 +181,7 @@ class RemoteLoop:
         self.id_track = wire.can_id(wire.TRACK, node_id)
         self.id_neighbors = wire.can_id(wire.NEIGHBORS, node_id)
         self.id_drive = wire.can_id(wire.DRIVE, node_id)
+        self.id_sync = wire.can_id(wire.SYNC, node_id)  # addressed: this robot's readings are complete
         # radio: the brain's messages of this tick, until its DRIVE; one received message
         self.radio = 1 if getattr(board, "has_radio", False) else 0
         self.id_msg_tx = wire.can_id(wire.MSG_TX, node_id)
@@ -272,9 +279,9 @@ class RemoteLoop:
             self.radio_forwarded += 1
 
     def send_sync(self):
-        """SYNC(tick): this tick's readings are complete."""
+        """SYNC(tick) at 0x080 + node id: this robot's readings of this tick are complete."""
         self.v[0] = self.tick
-        self._send(wire.M_SYNC, wire.SYNC)
+        self._send(wire.M_SYNC, self.id_sync)
 
     # -- frames in -------------------------------------------------------------------------
 

@@ -153,6 +153,8 @@ class Brain:
             self.wrong += 1
             return
         if m == wire.M_SYNC:
+            if can_id != wire.SYNC + NODE:
+                self.wrong += 1  # a robot's SYNC carries its node id (lcn bridge --robot-ids)
             self.answer(v[0])
             return
         if can_id - wire.function_of(can_id) != NODE:
