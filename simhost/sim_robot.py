@@ -4,10 +4,12 @@
 run `hal.ports.remote.RemoteLoop`, the very loop a physical robot runs, under CPython with a
 `SimBoard`: a `hal.ports.remote.Board` whose sensors are the tick's `SensorFrame` (the values the
 in-process HAL serves and the plant sends) and whose motors are the simulator's command lists.
-The brains are `lcn bridge` processes (or `simhost.bridge.Bridge` objects), one per robot, at the
-other end of the links. `think()` is one tick of every body: each sends its readings and SYNC(t),
-then they wait together for their DRIVE(t) up to `deadline_ms`; a body without one stops (the
-watchdog). Until every brain has answered once the world holds at tick 0 (`hold_ms`), so the
+The brains are `lcn bridge` processes (or `simhost.bridge.Bridge` objects), one for several
+robots or one per robot, at the other end of the links. `think()` is one tick of every body: each
+sends its readings and its own SYNC(t) (0x080 + its node id, as a physical robot does), then they
+wait together for their DRIVE(t) up to `deadline_ms`; a body without one stops (the watchdog).
+`mute` silences bodies for some ticks (a robot that drops out: it sends nothing and hears nothing,
+its watchdog stops it every tick, the world does not wait for it), and they rejoin after. Until every brain has answered once the world holds at tick 0 (`hold_ms`), so the
 brains may start after the bodies. With every DRIVE in time, `run()` gives the in-process
 `trace_sha256`, LEDs and states.
 
@@ -20,10 +22,10 @@ Links, each a hal.ports.remote link (`send(can_id, buf, n)`, `poll(sink)`):
 - serial: `serial_link(port)`: `hal.ports.remote.SerialLink` (the robot's own COBS framing) over a
   `PortStream` of a pyserial-like port: the master of `simhost.pty_port.pty_pair()` (the
   bridge opens the slave's path), or one end of a `NullModem` (socket://; the bridge opens the
-  other), or a real port; one per robot;
+  other), or a real port; one per robot, or one shared by every body (`shared=True`: a radio
+  dongle or an RS-485 multi-drop line, every frame carrying its node id);
 - CAN: `TransportLink` over a `FrameTransport` (python-can's virtual bus, the socketcand hub),
-  one shared by every body (`shared=True`): one SYNC per tick for them all, as one bus has one
-  clock.
+  one shared by every body (`shared=True`).
 
 Must not import tools.
 """
@@ -200,11 +202,12 @@ class SimBodies(Simulation):
     :param deadline_ms: how long a tick waits for every DRIVE(t) (wall clock).
     :param hold_ms: until every brain has answered once, resend tick 0 this often.
     :param hold_timeout_s: give up holding after this long (LinkTimeout).
+    :param mute: (robot index, first tick, last tick) triples: that body is silent over those ticks.
     """
 
     def __init__(self, scenario: Scenario, links: list[Any], *, shared: bool = False, remote: list[int] | None = None,
                  deadline_ms: int = 5000, hold_ms: int = 250, hold_timeout_s: float = 60.0,
-                 stores: bytes | list[bytes] | None = None) -> None:
+                 stores: bytes | list[bytes] | None = None, mute: list[tuple[int, int, int]] | None = None) -> None:
         n = scenario.robots
         remote = list(range(n)) if remote is None else sorted(set(remote))
         if not remote or not 0 <= remote[0] <= remote[-1] < n:
@@ -228,6 +231,14 @@ class SimBodies(Simulation):
                                  neighbor_capacity=255) for i, k in enumerate(remote)]
         self.holding = hold_ms > 0
         self.hold_rounds = 0
+        where = {k: i for i, k in enumerate(remote)}
+        self.mute = []  # (loop, first tick, last tick)
+        for k, first, last in mute or ():
+            if k not in where or not 0 < first <= last:
+                raise InitError(f"sim bodies: mute robot {k + 1} ticks {first}..{last}: a body's id and ticks 1..")
+            self.mute.append((self.loops[where[k]], first, last))
+        self.muted = [0] * len(self.loops)  # ticks each body was silent
+        self.active = list(self.loops)  # the bodies that speak this tick
         self._fds = {}
         if not shared:
             for loop in self.loops:
@@ -237,21 +248,18 @@ class SimBodies(Simulation):
                 self._fds[stream.fileno()] = loop
 
     def _dispatch(self, can_id: int, data: bytes | bytearray, n: int) -> None:
-        for loop in self.loops:
+        for loop in self.active:
             loop.on_frame(can_id, data, n)
 
     def _send_round(self) -> None:
-        for loop in self.loops:
+        for loop in self.active:
             if not loop.got:
                 loop.send_readings()
-                if not self.shared:
-                    loop.send_sync()
-        if self.shared:
-            self.loops[0].send_sync()
+                loop.send_sync()
 
     def _wait(self, limit_s: float) -> bool:
         """Poll until every body has its DRIVE or limit_s passed; True if all came."""
-        loops = self.loops
+        loops = self.active
         end = time.monotonic() + limit_s
         while True:
             if all(loop.got for loop in loops):
@@ -260,9 +268,17 @@ class SimBodies(Simulation):
             if left <= 0:
                 return False
             if self.shared:
-                self.links[0].poll(self._dispatch)
+                link = self.links[0]
+                stream = getattr(link, "stream", None)  # a shared serial line: wait on its fd, not in a spin
+                if stream is None:
+                    link.poll(self._dispatch)
+                elif stream.closed:
+                    time.sleep(min(left, 0.01))
+                elif select.select([stream.fileno()], [], [], min(left, 0.05))[0]:
+                    link.poll(self._dispatch)
                 continue
-            live = [fd for fd, loop in self._fds.items() if not loop.got and not loop.link.stream.closed]
+            live = [fd for fd, loop in self._fds.items()
+                    if not loop.got and not loop.link.stream.closed and loop in loops]
             if not live:
                 time.sleep(min(left, 0.01))
                 continue
@@ -271,6 +287,11 @@ class SimBodies(Simulation):
 
     def think(self) -> None:
         loops = self.loops
+        tick = self.clock.tick
+        self.active = [loop for loop in loops if not any(m is loop and first <= tick <= last
+                                                         for m, first, last in self.mute)]
+        for i, loop in enumerate(loops):
+            self.muted[i] += loop not in self.active
         if self.holding:
             t_end = time.monotonic() + self.hold_timeout_s
             while True:
@@ -278,10 +299,10 @@ class SimBodies(Simulation):
                 if self._wait(self.hold_ms / 1000.0):
                     break
                 self.hold_rounds += 1
-                for loop in loops:
+                for loop in self.active:
                     loop.repeats += not loop.got
                 if time.monotonic() > t_end:
-                    silent = ", ".join(str(loop.node_id) for loop in loops if not loop.got)
+                    silent = ", ".join(str(loop.node_id) for loop in self.active if not loop.got)
                     raise LinkTimeout(f"sim bodies: no DRIVE from the brain(s) of robot(s) {silent} in "
                                       f"{self.hold_timeout_s:g} s: is each one started, with its robot id, on the "
                                       "same line or bus?")
@@ -314,12 +335,12 @@ class SimBodies(Simulation):
         return self.state
 
     def body_summary(self) -> dict:
-        """Per robot: ticks answered, watchdog stops, late DRIVEs, hold rounds, refused frames."""
+        """Per robot: ticks answered, watchdog stops, late DRIVEs, hold rounds, muted ticks, refused frames."""
         out = []
-        for loop in self.loops:
+        for loop, muted in zip(self.loops, self.muted):
             refused = getattr(loop.link, "refused", None)
             out.append({"robot": loop.node_id, "answered": loop.answered, "missed": loop.missed, "late": loop.late,
-                        "repeats": loop.repeats, "bad_readings": loop.bad_readings,
+                        "repeats": loop.repeats, "bad_readings": loop.bad_readings, "muted": muted,
                         "refused": refused() if callable(refused) else 0})
         return {"hold_rounds": self.hold_rounds, "per_robot": out,
                 "answered": sum(r["answered"] for r in out), "missed": sum(r["missed"] for r in out)}

@@ -59,9 +59,11 @@ def procs():
             p.communicate()
 
 
-def lcn_bridge(procs: list, sc, robot_id: int, *link: str, extra: tuple[str, ...] = (),
+def lcn_bridge(procs: list, sc, robot_id: int | str, *link: str, extra: tuple[str, ...] = (),
                quiet: bool = True) -> subprocess.Popen:
-    args = [sys.executable, "-m", "tools.cli", "bridge", "--controller", sc.controller, "--robot-id", str(robot_id),
+    """An lcn bridge process for robot `robot_id`, or robots "1-8" (--robot-ids)."""
+    who = ["--robot-id", str(robot_id)] if isinstance(robot_id, int) else ["--robot-ids", robot_id]
+    args = [sys.executable, "-m", "tools.cli", "bridge", "--controller", sc.controller, *who,
             "--robots", str(sc.robots), "--seed", str(sc.seed), *(["--quiet"] if quiet else []), *link, *extra]
     if sc.controller in TABLES:
         args += ["--qtable", str(TABLES[sc.controller])]
@@ -138,7 +140,8 @@ def test_bridges_over_pty_pairs_drive_the_bodies_bit_for_bit():
 
 
 def test_a_robot_streaming_as_another_node_is_named_in_the_summary():
-    """The body is node 1, the bridge waits for node 2: every tick incomplete, and the summary says so."""
+    """The body is node 1, the bridge waits for node 2: its readings and its own SYNCs are not robot 2's
+    (nothing stepped, nothing counted incomplete), and the summary names node 1."""
     ch = f"bridge-{uuid.uuid4().hex}"
     bridge = Bridge(open_can("virtual", ch), scenario(robots=2), 2)
     th = threading.Thread(target=bridge.run, kwargs={"wait_s": 5.0, "silence_s": 0.3}, daemon=True)
@@ -152,7 +155,8 @@ def test_a_robot_streaming_as_another_node_is_named_in_the_summary():
         bodies.close()
         bridge.transport.close()
     st = bridge.stats
-    assert st.end == "silent" and st.answered == 0 and st.incomplete == 10 and st.other_nodes == {1}
+    assert st.end == "silent" and st.answered == st.syncs == st.incomplete == 0 and st.other_nodes == {1}
+    assert st.frames_in == 10 * 5 and st.malformed == 0  # FLOOR, POSE, TRACK, NEIGHBORS, its SYNC a tick
     assert "readings for other node id(s) 1 came (is --robot-id the robot's node id?)" in st.line()
 
 
@@ -294,7 +298,11 @@ def test_sim_robot_bad_options_are_one_line_and_exit_2(capsys):
     for args, words in (
         (["--ticks", "10"], "--serial-port URL"),
         (["--serial-port", "loop://", "--can-interface", "virtual"], "not both"),
-        (["--robot-id", "1-2", "--serial-port", "loop://"], "1 --serial-port(s) for 2 robot id(s)"),
+        (["--robot-id", "1-3", "--serial-port", "loop://", "--serial-port", "loop://"],
+         "2 --serial-port(s) for 3 robot id(s)"),
+        (["--robot-id", "1-2", "--serial-port", "loop://", "--mute", "3:10-20"], "robot 3 is not a body here"),
+        (["--robot-id", "1-2", "--serial-port", "loop://", "--mute", "2:x"], "write ID:FROM-TO"),
+        (["--robot-id", "1-2", "--serial-port", "loop://", "--mute", "2:0-5"], "from 1"),
         (["--robot-id", "9", "--serial-port", "loop://"], "the swarm has 8 robot(s)"),
         (["--robot-id", "x", "--can-interface", "virtual"], "--robot-id 'x'"),
         (["--serial-port", "loop://", "--can-bitrate", "5"], "--can-bitrate is a CAN option"),
@@ -579,3 +587,126 @@ def test_talking_bridges_over_pty_pairs_carry_the_messages_bit_for_bit(chat):
     assert got.trace_sha256 == Simulation(sc).run(record_every=50).trace_sha256
     assert all(b.stats.answered == sc.ticks and b.stats.malformed == 0 for b in bridges)
     assert all(loop.radio_forwarded > 0 for loop in bodies.loops)
+
+
+# -- many robots on one line: lcn bridge --robot-ids ----------------------------------------------
+
+
+def run_one_bridge(sc, bridge_transport, link, mute=None, ticks=None):
+    """ONE Bridge for every robot of `sc` (a thread), the bodies here on one shared link."""
+    store = table(sc.controller)
+    bridge = Bridge(bridge_transport, sc, list(range(1, sc.robots + 1)), store, deadline_s=5.0)
+    th = threading.Thread(target=bridge.run, kwargs={"ticks": ticks or sc.ticks, "wait_s": 30.0, "silence_s": 30.0},
+                          daemon=True)
+    th.start()
+    bodies = SimBodies(sc, [link], shared=True, stores=store or None, mute=mute)
+    try:
+        result = bodies.run(record_every=50)
+    finally:
+        th.join(30)
+        bodies.close()
+        bridge_transport.close()
+    return bodies, bridge, result
+
+
+def test_one_bridge_drives_eight_bodies_on_one_virtual_can_bus_bit_for_bit():
+    sc = scenario("lrsf-rl", robots=8, ticks=200)
+    ch = f"bridge-{uuid.uuid4().hex}"
+    bodies, bridge, got = run_one_bridge(sc, open_can("virtual", ch), TransportLink(open_can("virtual", ch)))
+    assert_same_run(sc, got)
+    st = bridge.stats
+    assert st.end == "ticks" and st.answered == 8 * sc.ticks and (st.first_tick, st.last_tick) == (0, sc.ticks - 1)
+    assert st.incomplete == st.skipped == st.malformed == st.link_errors == 0 and not st.other_nodes
+    assert [r.robot for r in st.robots] == list(range(1, 9))
+    assert all(r.answered == sc.ticks and r.dropouts == r.rejoins == 0 for r in st.robots)
+    assert bodies.body_summary()["missed"] == 0
+    # Every robot's frames a tick: FLOOR, POSE, TRACK, its NEIGHBORS frames and its own SYNC in; DRIVE
+    # out, and the nodes' HEARTBEAT(running) every 30 steps.
+    ld = st.load
+    assert ld is not None and ld.frames_in == st.frames_in / sc.ticks >= 8 * 5
+    assert 8 < ld.frames_out == st.frames_out / sc.ticks < 8 * (1 + 1 / 20)
+    # serial: n + 6 bytes a frame; FLOOR 8, POSE 7, TRACK 5, SYNC 4 data bytes, every NEIGHBORS frame 7
+    assert ld.serial_in == pytest.approx(6 * ld.frames_in + (8 + 7 + 5 + 4) * 8 + 7 * (ld.frames_in - 8 * 4))
+    assert "line per tick: " in st.line() and "bits (CAN, stuffed)" in st.line()
+
+
+def test_a_muted_body_is_stopped_by_its_watchdog_and_rejoins_the_others_unaffected(caplog):
+    """Body 3 says nothing over ticks 60..89 (a robot dropping out): its watchdog stops it every one of
+    those ticks, the bridge counts one dropout and one rejoin for robot 3 alone, answers the seven
+    others every tick, and robot 3 is answered again from tick 90."""
+    sc = scenario("hrsf-hardcoded", robots=8, ticks=150)
+    ch = f"bridge-{uuid.uuid4().hex}"
+    with caplog.at_level("WARNING", logger="lcn.bridge"):
+        bodies, bridge, _ = run_one_bridge(sc, open_can("virtual", ch), TransportLink(open_can("virtual", ch)),
+                                           mute=[(2, 60, 89)])
+    per = {r["robot"]: r for r in bodies.body_summary()["per_robot"]}
+    assert per[3]["missed"] == per[3]["muted"] == 30 and per[3]["answered"] == sc.ticks - 30
+    assert all(per[k]["missed"] == 0 and per[k]["answered"] == sc.ticks for k in per if k != 3)
+    st = bridge.stats
+    r3 = st.robots[2]
+    assert (r3.answered, r3.skipped, r3.dropouts, r3.rejoins, r3.last_tick) == (sc.ticks - 30, 30, 1, 1, sc.ticks - 1)
+    assert all((r.answered, r.skipped, r.dropouts) == (sc.ticks, 0, 0) for r in st.robots if r.robot != 3)
+    assert st.end == "ticks" and st.incomplete == st.malformed == 0
+    assert "dropped out: robot 3 (1x, back 1x)" in st.line()
+    assert "robot 3: 120 answered, ticks 0..149;" in r3.line() and "30 skipped, 1 dropout(s), 1 rejoin(s)" in r3.line()
+    said = [r.getMessage() for r in caplog.records]
+    assert said == ["robot 3 missed tick(s) 60..89 (its watchdog stopped it)", "robot 3 back at tick 90"], said
+
+
+def test_a_broadcast_sync_ends_the_tick_of_every_robot_and_another_robots_sync_is_not_ours():
+    """A body flashed before addressed SYNCs sends the broadcast SYNC (0x080): the bridge steps every robot
+    whose readings are in. A LinkHal fed robot 5's own SYNC (0x085) ignores it; its own (0x082) is its tick."""
+    from hal import wire
+    from hal.link import LinkHal
+    from hal.tracklink import EV_NONE, EV_SYNC
+
+    buf = bytearray(8)
+
+    def frame(msg, values, node):
+        n = wire.encode(msg, values, buf)
+        return wire.can_id(wire.base_of(msg), node), bytes(buf[:n])
+
+    hal = LinkHal(2)
+    for node, tick, ev in ((5, 7, EV_NONE), (2, 7, EV_SYNC), (0, 8, EV_SYNC)):
+        can_id, data = frame(wire.M_SYNC, [tick], node)
+        assert hal.feed(can_id, data, len(data)) == ev and hal.sync_tick == (-1 if ev == EV_NONE else tick)
+    assert hal.bad_frames == 0
+
+    ch = f"bridge-{uuid.uuid4().hex}"
+    body, brain = open_can("virtual", ch), open_can("virtual", ch)
+    try:
+        bridge = Bridge(brain, scenario(robots=3), [1, 3], deadline_s=5.0)
+        for node in (1, 3):
+            for msg, values in ((wire.M_FLOOR, [0, 500, 500, 500, 0]), (wire.M_POSE, [0, 400, 400, 0]),
+                                (wire.M_TRACK, [0, 1, 128]), (wire.M_NEIGHBORS, [0, 0, 0, 0, 0])):
+                body.send(*frame(msg, values, node))
+        body.send(*frame(wire.M_SYNC, [0], 0))
+        st = bridge.run(ticks=1, wait_s=5.0, silence_s=1.0)
+        drives = sorted(f[0] for f in iter(lambda: body.recv(0.5), None) if f[0] & 0x780 == wire.DRIVE)
+    finally:
+        body.close()
+        brain.close()
+    assert st.end == "ticks" and [r.answered for r in st.robots] == [1, 1] and st.malformed == 0
+    assert drives == [wire.DRIVE + 1, wire.DRIVE + 3]
+
+
+@pytest.mark.slow  # an lcn bridge process for eight robots over one pty: ~3 s on 2 busy cores
+def test_one_lcn_bridge_process_drives_eight_bodies_on_one_pty_line_bit_for_bit(procs):
+    sc = scenario("hrsf-rl", robots=8, ticks=200)
+    path, master = pty_pair()
+    p = lcn_bridge(procs, sc, "1-8", "--serial-port", path, extra=("--ticks", str(sc.ticks), "--deadline-ms", "5000"))
+    bodies = SimBodies(sc, [serial_link(master)], shared=True, stores=table(sc.controller))
+    try:
+        got = bodies.run(record_every=50)
+    finally:
+        bodies.close()
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 0, err
+    lines = out.splitlines()
+    assert lines[0].startswith(f"lcn bridge: robots 1..8 (hrsf-rl) on serial:{path}: 1,600 robot-tick(s) of 8 robots "
+                               f"answered"), lines[0]
+    assert "0 incomplete" in lines[0] and "0 malformed" in lines[0] and "B in, " in lines[0], lines[0]
+    assert [ln.split(":")[1].strip() for ln in lines[1:]] == [f"robot {k}" for k in range(1, 9)], lines
+    assert all(f"200 answered, ticks 0..199;" in ln and "0 dropout(s)" in ln for ln in lines[1:]), lines
+    assert_same_run(sc, got)
+    assert bodies.body_summary()["missed"] == 0

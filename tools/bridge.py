@@ -1,9 +1,17 @@
-"""`lcn bridge`: drive a physical robot from the laptop; the firmware is the brain, the robot the body.
+"""`lcn bridge`: drive physical robots from the laptop; the firmware is the brain, the robots the bodies.
 
     lcn bridge --controller hrsf-hardcoded --robot-id 1 --serial-port /dev/ttyUSB0 --baud 115200
     lcn bridge --controller hrsf-rl --qtable tables/hrsf-rl/hrsf-rl.qt --robot-id 3 \\
         --can-interface socketcan --can-channel can0
+    lcn bridge --controller hrsf-hardcoded --robot-ids 1-8 --can-interface socketcan --can-channel can0
+    lcn bridge --controller lrsf-hardcoded --robot-ids 2-4,7 --serial-port /dev/ttyUSB0 --baud 1000000
     lcn bridge --controller lrsf-hardcoded --robot-id 1 --serial-port socket://192.168.4.1:23 --dry-run
+
+`--robot-ids` drives several robots over one CAN bus or one serial line (a radio dongle, RS-485
+multi-drop) from one process: each robot's body sends its frames and its own SYNC(t) with its node
+id (simhost.bridge says why), each robot keeps its watchdog and deadline, and one that drops out
+is stopped by its own watchdog while the others go on (a line on stderr when it drops out and
+when it is back); the summary gives every robot's line after the run's.
 
 The robot runs hal.ports.remote.RemoteLoop (or anything that streams FLOOR, POSE, TRACK,
 NEIGHBORS and SYNC(t) and obeys DRIVE); the bridge runs the controller behind
@@ -33,10 +41,11 @@ import sys
 
 from hal import wire
 from hal.errors import InitError
-from simhost.bridge import Bridge, TickView
+from simhost.bridge import Bridge, TickView, id_list
 from simhost.scenario import Scenario, check_range, load_scenario
 from simhost.transport import FrameTransport
 from tools.canopts import add_can_arguments, open_bus
+from tools.node import parse_ids
 from tools.progress import ProgressBar
 from tools.options import (BRIDGE_SILENCE_S, BRIDGE_WAIT_S, add_controller, add_deadline, add_quiet, check_deadline,
                            pick_link, refuse_rl_options)
@@ -46,15 +55,19 @@ from tools.serialopts import add_serial_arguments, check_baud, open_port_of
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_controller(p)
-    p.add_argument("--robot-id", required=True, type=int, metavar="ID",
-                   help="the robot's id on the wire, 1..127 (robot index + 1): the node id its body sends as")
+    who = p.add_mutually_exclusive_group(required=True)
+    who.add_argument("--robot-id", type=int, metavar="ID",
+                     help="the robot's id on the wire, 1..127 (robot index + 1): the node id its body sends as")
+    who.add_argument("--robot-ids", metavar="IDS",
+                     help="several robots on this one line: 1-8, 1,3,5 or 2-4,7 (each its node id)")
     p.add_argument("--qtable", metavar="FILE.qt", help="learning controllers: the table the robot boots from")
     d = Scenario()  # the paper's set-up: what an option left out takes when the scenario does not say
     p.add_argument("--seed", type=int, metavar="S",
                    help=f"trial seed of the robot's rand() stream (default: the scenario's; {d.seed})")
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML the controller is configured from (default: the paper's)")
     p.add_argument("--robots", type=int, metavar="N", help=f"robots in the swarm, TR (default: the scenario's; {d.robots})")
-    p.add_argument("--ticks", type=int, metavar="N", help="stop after answering N ticks (default: run until Ctrl-C)")
+    p.add_argument("--ticks", type=int, metavar="N", help="stop after answering N ticks (several robots: each has N ticks answered or "
+                        "skipped, or dropped out; default: run until Ctrl-C)")
     add_deadline(p)  # an answer later than that counts as late: give the robot's own deadline_ms
     p.add_argument("--wait", type=float, default=BRIDGE_WAIT_S, metavar="S",
                    help="give up when nothing comes from the robot for S seconds at the start")
@@ -70,10 +83,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_can_arguments(p)
 
 
-def resolve(args: argparse.Namespace) -> Scenario:
-    """The scenario the options describe, every option checked (InitError in one line)."""
+def robot_ids(args: argparse.Namespace) -> list[int]:
+    """The ids of `--robot-id` or `--robot-ids`, low to high (InitError in one line)."""
+    if args.robot_ids is not None:
+        return sorted(parse_ids(args.robot_ids, "--robot-ids"))
     if not 1 <= args.robot_id <= wire.NODE_MAX:
         raise InitError(f"--robot-id {args.robot_id}: ids are 1..{wire.NODE_MAX} (robot index + 1)")
+    return [args.robot_id]
+
+
+def resolve(args: argparse.Namespace) -> Scenario:
+    """The scenario the options describe, every option checked (InitError in one line)."""
+    args.ids = robot_ids(args)
     if pick_link(args, "the robot is", "give the robot's link: --serial-port URL (e.g. /dev/ttyUSB0) or "
                  "--can-interface NAME --can-channel CH") == "serial":
         check_baud(args)
@@ -86,8 +107,9 @@ def resolve(args: argparse.Namespace) -> Scenario:
                     what="how long to wait")
     sc = load_scenario(args.scenario).with_overrides(controller=args.controller, robots=args.robots, seed=args.seed)
     refuse_rl_options(args, sc.controller)
-    if args.robot_id > sc.robots:
-        raise InitError(f"--robot-id {args.robot_id}: the swarm has {sc.robots} robot(s) (--robots N); ids 1..{sc.robots}")
+    if args.ids[-1] > sc.robots:
+        given = f"--robot-id {args.robot_id}" if args.robot_ids is None else f"--robot-ids {args.robot_ids}"
+        raise InitError(f"{given}: the swarm has {sc.robots} robot(s) (--robots N); ids 1..{sc.robots}")
     return sc
 
 
@@ -102,31 +124,34 @@ def main(args: argparse.Namespace) -> int:
     store = boot_table(sc, args.qtable) or b""  # a table the firmware would refuse: an error here
     logging.basicConfig(level=logging.WARNING, format="lcn bridge: %(message)s", stream=sys.stderr)
     transport = open_link(args)
+    ids = args.ids
+    who = f"robot {ids[0]}" if len(ids) == 1 else f"robots {id_list(ids)}"
     tty = sys.stderr.isatty() and not args.quiet and not args.dry_run
-    bar = ProgressBar(args.ticks or 1, f"robot {args.robot_id}", unit="ticks", enabled=tty and bool(args.ticks))
+    bar = ProgressBar((args.ticks or 1) * len(ids), who, unit="ticks", enabled=tty and bool(args.ticks))
     status_every = [0]
 
     def on_tick(view: TickView) -> None:
         if args.dry_run:
-            print(view.line(), flush=True)
+            print(view.line() if len(ids) == 1 else f"robot {view.robot}: {view.line()}", flush=True)
             return
         st = bridge.stats
         if bar.enabled:
             bar.postfix = f"{st.late} late, {st.incomplete} incomplete, {st.malformed} malformed"
-            bar.update(st.answered)
+            bar.update(sum(min(args.ticks, r.answered + r.skipped) for r in st.robots))
         elif tty and st.answered >= status_every[0]:
-            status_every[0] = st.answered + 30
-            sys.stderr.write(f"\rrobot {args.robot_id}: tick {view.tick}, {st.answered:,} answered, {st.late} late, "
+            status_every[0] = st.answered + 30 * len(ids)
+            sys.stderr.write(f"\r{who}: tick {view.tick}, {st.answered:,} answered, {st.late} late, "
                              f"{st.incomplete} incomplete")
             sys.stderr.flush()
 
     try:
-        bridge = Bridge(transport, sc, args.robot_id, store, deadline_s=args.deadline_ms / 1000.0,
+        bridge = Bridge(transport, sc, ids, store, deadline_s=args.deadline_ms / 1000.0,
                         dry_run=args.dry_run, on_tick=on_tick, radio=args.radio)
         if not args.quiet:
             mode = "dry run, sending nothing" if args.dry_run else "answering DRIVE"
-            print(f"lcn bridge: {sc.controller} for robot {args.robot_id} on {transport.name} ({mode}); waiting for "
-                  "the robot's frames", flush=True)
+            frames = "the robot's frames" if len(ids) == 1 else "the robots' frames"
+            print(f"lcn bridge: {sc.controller} for {who} on {transport.name} ({mode}); waiting for {frames}",
+                  flush=True)
         try:
             stats = bridge.run(args.ticks, wait_s=args.wait, silence_s=args.silence)
         except KeyboardInterrupt:
@@ -139,10 +164,13 @@ def main(args: argparse.Namespace) -> int:
     elif tty and stats.answered:
         sys.stderr.write("\n")
     how = {"ticks": f"--ticks {args.ticks} reached", "interrupted": "stopped by Ctrl-C",
-           "silent": "the robot fell silent", "cut": "the line was cut"}.get(stats.end, stats.end)
-    print(f"lcn bridge: robot {args.robot_id} ({sc.controller}) on {transport.name}: "
-          f"{stats.line()}; {how}", flush=True)
-    for fault in bridge.runner.faults:
+           "silent": "the robot fell silent" if len(ids) == 1 else "the robots fell silent",
+           "cut": "the line was cut"}.get(stats.end, stats.end)
+    print(f"lcn bridge: {who} ({sc.controller}) on {transport.name}: {stats.line()}; {how}", flush=True)
+    if len(ids) > 1:
+        for r in stats.robots:
+            print(f"lcn bridge: {r.line()}", flush=True)
+    for fault in bridge.faults:
         print(f"lcn bridge: {fault}", file=sys.stderr)
     if not stats.ok:
         print(f"lcn bridge: {stats.message}", file=sys.stderr)

@@ -56,9 +56,10 @@ COMMANDS = (
     ("serial-pair", "serial_pair", "serve a null-modem serial line on 127.0.0.1 (two socket:// ends)",
      "Serve a null-modem cable for pyserial's socket:// URLs: every byte one end sends reaches the other. Run the "
      "plant (lcn run --host serial --nodes external) and the nodes (lcn node --serial-port) at its two ends."),
-    ("bridge", "bridge", "drive a physical robot from the laptop (the firmware is the brain, the robot the body)",
-     "Run one robot's firmware on this laptop against a robot that streams FLOOR, POSE, TRACK, NEIGHBORS and SYNC "
-     "over a serial line or a CAN bus (hal/ports/remote.py is what it runs) and obeys the DRIVE answers; --dry-run "
+    ("bridge", "bridge", "drive physical robots from the laptop (the firmware is the brain, the robot the body)",
+     "Run one robot's firmware (--robot-id) or several robots' (--robot-ids 1-8, one line for all) on this laptop "
+     "against robots that stream FLOOR, POSE, TRACK, NEIGHBORS and their SYNC "
+     "over a serial line or a CAN bus (hal/ports/remote.py is what they run) and obey the DRIVE answers; --dry-run "
      "prints the decoded readings and the commands it would send, and sends nothing."),
     ("sim-robot", "sim_robot", "simulated robot bodies for lcn bridge (try a bridge without hardware)",
      "Run a scenario's world with some robots (--robot-id, default 1) as bodies that stream their readings over a "

@@ -6,14 +6,21 @@
 
     lcn can-hub &
     lcn sim-robot --ticks 500 --robot-id 1-8 --can-interface socketcand &
-    lcn bridge --controller hrsf-hardcoded --robot-id 3 --ticks 500 --can-interface socketcand   # one per id
+    lcn bridge --controller hrsf-hardcoded --robot-ids 1-8 --ticks 500 --can-interface socketcand
+
+    lcn sim-robot --ticks 500 --robot-id 1-8 --mute 3:200-239 --serial-port socket://127.0.0.1:29540 &
+    lcn bridge --controller hrsf-hardcoded --robot-ids 1-8 --ticks 500 --serial-port socket://127.0.0.1:29540
 
 The scenario's world (`--scenario`, `--controller`, `--robots`, `--seed`, `--qtable`, as for `lcn
 run`) with the robots of `--robot-id` (default 1) as bodies: each runs hal.ports.remote.RemoteLoop,
 the loop a physical robot runs (simhost.sim_robot), and streams its readings to its brain, an `lcn
 bridge` at the other end of the line. The other robots run their firmware here, as `lcn run` does.
-Over a serial line each body needs a line of its own (`--serial-port URL` once per id, in order);
-on a CAN bus (`--can-interface`, `--can-channel`, ... as for `lcn run --host can`) they share it.
+Over serial the bodies share one line (one `--serial-port URL`: a radio dongle, RS-485; every frame
+carries its node id) or have one each (`--serial-port URL` once per id, in order); on a CAN bus
+(`--can-interface`, `--can-channel`, ... as for `lcn run --host can`) they share it. Each body sends
+its own SYNC (0x080 + its id), so one `lcn bridge --robot-ids` or one bridge per robot may drive
+them. `--mute ID:FROM-TO` silences body ID over those ticks (a robot dropping out: it sends and
+hears nothing, its watchdog stops it, the world goes on; it rejoins after TO).
 The world holds at tick 0 until every brain has answered once (`--hold-ms`, `--hold-timeout`;
 `--hold-ms 0` streams from the start, for a `lcn bridge --dry-run`), then steps once every body has
 its DRIVE or `--deadline-ms` passed (a body without one stops: its watchdog).
@@ -22,7 +29,8 @@ It prints a start line and, at the end, one line per body and one line with the 
 `trace_sha256`: with no DRIVE missed, the same as `lcn run` writes into summary.json for the
 same scenario and seed (the bridged robot is the in-process robot, bit for bit).
 
-Exit codes: 0 after the run; 1 when a body missed DRIVEs (the run is not the in-process one);
+Exit codes: 0 after the run; 1 when a body missed DRIVEs (the run is not the in-process one; a
+muted body misses its muted ticks);
 2 when it cannot start or no brain answered within `--hold-timeout` (one line).
 
 Host code; must not be imported by simhost, firmware or hal.
@@ -37,6 +45,7 @@ import time
 from hal.errors import InitError
 from simhost.scenario import Scenario, check_range, load_scenario
 from simhost.serial_link import open_port
+from simhost.bridge import id_list
 from simhost.sim_robot import SimBodies, TransportLink, serial_link
 from tools.canopts import add_can_arguments, open_bus
 from tools.node import parse_ids
@@ -65,11 +74,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "stream from the start (for lcn bridge --dry-run, which never answers)")
     add_quiet(p)
     g = p.add_argument_group("serial line (pyserial)")
+    p.add_argument("--mute", action="append", default=[], metavar="ID:FROM-TO",
+                   help="body ID sends and hears nothing from tick FROM to TO (a robot dropping out; repeatable)")
     g.add_argument("--serial-port", action="append", metavar="URL",
-                   help="a body's line (socket://127.0.0.1:29540 from lcn serial-pair, a pty, /dev/ttyUSB0): "
-                        "once per --robot-id, in order")
+                   help="the bodies' line (socket://127.0.0.1:29540 from lcn serial-pair, a pty, /dev/ttyUSB0): "
+                        "once for all of --robot-id (one shared line), or once per id, in order")
     g.add_argument("--baud", type=int, default=SERIAL_BAUD, metavar="B", help="8N1; also the line-load figures' rate")
     add_can_arguments(p)
+
+
+def parse_mute(text: str, ids: list[int]) -> tuple[int, int, int]:
+    """`3:200-239` as (robot index, first tick, last tick) (InitError in one line)."""
+    who, _, span = text.partition(":")
+    lo, _, hi = span.partition("-")
+    try:
+        k, first, last = int(who), int(lo), int(hi or lo)
+    except ValueError:
+        raise InitError(f"--mute {text!r}: write ID:FROM-TO, e.g. 3:200-239 (body 3 silent from tick 200 to 239)") \
+            from None
+    if k not in ids:
+        raise InitError(f"--mute {text!r}: robot {k} is not a body here (--robot-id {','.join(map(str, ids))})")
+    if not 1 <= first <= last:
+        raise InitError(f"--mute {text!r}: ticks FROM <= TO, from 1 (tick 0 is the hold, before every brain answered)")
+    return k - 1, first, last
 
 
 def resolve(args: argparse.Namespace) -> tuple[Scenario, list[int]]:
@@ -77,10 +104,11 @@ def resolve(args: argparse.Namespace) -> tuple[Scenario, list[int]]:
     ids = parse_ids(args.robot_id, "--robot-id")
     if pick_link(args, "the bodies are", "give the bodies' link: --serial-port URL (e.g. socket://127.0.0.1:29540 from "
                  "lcn serial-pair) or --can-interface NAME (e.g. socketcand with lcn can-hub)") == "serial":
-        if len(args.serial_port) != len(ids):
+        if len(args.serial_port) not in (1, len(ids)):
             raise InitError(f"{len(args.serial_port)} --serial-port(s) for {len(ids)} robot id(s) (--robot-id "
-                            f"{args.robot_id}): a serial line carries one robot, give one --serial-port per id")
+                            f"{args.robot_id}): give one line for all of them, or one --serial-port per id")
         check_baud(args)
+    args.mutes = [parse_mute(m, ids) for m in args.mute]
     if args.ticks is not None and args.ticks < 1:
         raise InitError(f"--ticks must be at least 1, got {args.ticks}")
     check_deadline(args)
@@ -97,9 +125,7 @@ def resolve(args: argparse.Namespace) -> tuple[Scenario, list[int]]:
 
 
 def _ids(indexes: list[int]) -> str:
-    ids = [k + 1 for k in indexes]
-    return f"{ids[0]}..{ids[-1]}" if len(ids) > 2 and ids == list(range(ids[0], ids[-1] + 1)) else \
-        ", ".join(str(k) for k in ids)
+    return id_list([k + 1 for k in indexes])
 
 
 def main(args: argparse.Namespace) -> int:
@@ -109,6 +135,7 @@ def main(args: argparse.Namespace) -> int:
     sc = with_table(sc, table_path, stores)
     links = []
     try:
+        shared = not args.serial_port or len(args.serial_port) == 1 < len(remote)
         if args.serial_port:
             for url in args.serial_port:
                 links.append(serial_link(open_port(url, args.baud)))
@@ -117,15 +144,17 @@ def main(args: argparse.Namespace) -> int:
             bus = open_bus(args)
             links.append(TransportLink(bus))
             where = bus.name
-        bodies = SimBodies(sc, links, shared=not args.serial_port, remote=remote, stores=stores,
+        bodies = SimBodies(sc, links, shared=shared, remote=remote, stores=stores,
                            deadline_ms=max(1, round(args.deadline_ms)), hold_ms=args.hold_ms,
-                           hold_timeout_s=args.hold_timeout)
+                           hold_timeout_s=args.hold_timeout, mute=args.mutes)
     except BaseException:
         for link in links:
             (getattr(link, "stream", None) or link.transport).close()
         raise
     others = f"robot(s) {_ids(bodies.local)} run here" if bodies.local else "none runs here"
-    brains = f"--robot-id {remote[0] + 1}" if len(remote) == 1 else f"--robot-id K for each K of {_ids(remote)}"
+    brains = f"--robot-id {remote[0] + 1}" if len(remote) == 1 else \
+        f"--robot-ids {_ids(remote).replace('..', '-').replace(' ', '')}" if shared else \
+        f"--robot-id K for each K of {_ids(remote)}"
     hold = "holding at tick 0 until their brains answer" if args.hold_ms else "streaming from tick 0 (no hold)"
     if not args.quiet:
         print(f"lcn sim-robot: {sc.robots} robots of {sc.controller}, seed {sc.seed}, {sc.ticks:,} ticks; bodies: "
@@ -141,7 +170,8 @@ def main(args: argparse.Namespace) -> int:
     wall = time.monotonic() - t0
     s = bodies.body_summary()
     for r in s["per_robot"]:
-        print(f"robot {r['robot']}: {r['answered']:,} DRIVE(s) in time, {r['missed']:,} missed (watchdog stop), "
+        muted = f" ({r['muted']:,} of them muted)" if r["muted"] else ""
+        print(f"robot {r['robot']}: {r['answered']:,} DRIVE(s) in time, {r['missed']:,} missed (watchdog stop){muted}, "
               f"{r['late']:,} late, {r['bad_readings']:,} reading(s) not sent, {r['refused']:,} frame(s) refused")
     for fault in result.faults:
         print(fault.line(), file=sys.stderr)
