@@ -710,3 +710,46 @@ def test_one_lcn_bridge_process_drives_eight_bodies_on_one_pty_line_bit_for_bit(
     assert all(f"200 answered, ticks 0..199;" in ln and "0 dropout(s)" in ln for ln in lines[1:]), lines
     assert_same_run(sc, got)
     assert bodies.body_summary()["missed"] == 0
+
+
+@pytest.mark.slow  # half a second of robot 1 alone, then the line's silence: ~1 s
+def test_a_robot_silent_while_the_others_stream_drops_out_and_is_taken_back(caplog):
+    """Robots 1 and 2 on one bus; robot 2's body falls silent for longer than --silence while robot 1 streams:
+    robot 2 is counted as one dropout (logged once), robot 1 is answered throughout, and robot 2's next
+    tick is answered again (one rejoin, its missed ticks skipped, not a second dropout)."""
+    import time
+    from hal import wire
+
+    buf = bytearray(8)
+
+    def tick(bus, node, t):
+        for msg, values in ((wire.M_FLOOR, [t & 255, 500, 500, 500, 0]), (wire.M_POSE, [t & 255, 400, 400, 0]),
+                            (wire.M_TRACK, [t & 255, 1, 128]), (wire.M_NEIGHBORS, [t & 255, 0, 0, 0, 0]),
+                            (wire.M_SYNC, [t])):
+            n = wire.encode(msg, values, buf)
+            bus.send(wire.can_id(wire.base_of(msg), node), bytes(buf[:n]))  # SYNC too: robot `node`'s own
+
+    ch = f"bridge-{uuid.uuid4().hex}"
+    body, brain = open_can("virtual", ch), open_can("virtual", ch)
+    bridge = Bridge(brain, scenario(robots=2), [1, 2], deadline_s=5.0)
+    th = threading.Thread(target=bridge.run, kwargs={"wait_s": 5.0, "silence_s": 0.2}, daemon=True)
+    try:
+        with caplog.at_level("WARNING", logger="lcn.bridge"):
+            th.start()
+            tick(body, 1, 0)
+            tick(body, 2, 0)
+            for t in range(1, 11):  # 0.5 s of robot 1 alone
+                time.sleep(0.05)
+                tick(body, 1, t)
+            tick(body, 2, 10)
+            th.join(10)
+    finally:
+        body.close()
+        brain.close()
+    r1, r2 = bridge.stats.robots
+    assert (r1.answered, r1.dropouts, r1.skipped) == (11, 0, 0)
+    assert (r2.answered, r2.skipped, r2.dropouts, r2.rejoins, r2.silent) == (2, 9, 1, 1, False)
+    said = [r.getMessage() for r in caplog.records]
+    assert said == ["robot 2 silent for 0.2s after tick 0 (its watchdog stops it); answering the others",
+                    "robot 2 back at tick 10"], said
+    assert bridge.stats.end == "silent"
