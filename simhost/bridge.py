@@ -130,10 +130,9 @@ class TickView:
 
 
 @dataclass
-class RobotStats:
-    """What one robot of a bridge run did; `line()` says it in one line."""
+class TickCounts:
+    """What SYNCs came to and what was answered: one robot's (RobotStats) or every robot's (BridgeStats)."""
 
-    robot: int
     answered: int = 0
     syncs: int = 0
     late: int = 0
@@ -143,14 +142,30 @@ class RobotStats:
     restarts: int = 0
     malformed: int = 0
     faults: int = 0
-    dropouts: int = 0  # times it went missing: silent while the line lived, or its ticks jumped
-    rejoins: int = 0  # times it answered again after a dropout
-    heard: bool = False
-    silent: bool = False  # silent now (dropped out, not back)
     first_tick: int = -1
     last_tick: int = -1
     response_ms_sum: float = 0.0
     response_ms_max: float = 0.0
+
+    def answer(self, tick: int, ms: float, late: bool) -> None:
+        """Count tick `tick` answered `ms` after its SYNC arrived."""
+        self.answered += 1
+        self.response_ms_sum += ms
+        self.response_ms_max = max(self.response_ms_max, ms)
+        self.late += late
+        self.first_tick = tick if self.first_tick < 0 else min(self.first_tick, tick)
+        self.last_tick = max(self.last_tick, tick)
+
+
+@dataclass
+class RobotStats(TickCounts):
+    """What one robot of a bridge run did; `line()` says it in one line."""
+
+    robot: int = 0
+    dropouts: int = 0  # times it went missing: silent while the line lived, or its ticks jumped
+    rejoins: int = 0  # times it answered again after a dropout
+    heard: bool = False
+    silent: bool = False  # silent now (dropped out, not back)
 
     def line(self) -> str:
         if not self.heard:
@@ -166,28 +181,15 @@ class RobotStats:
 
 
 @dataclass
-class BridgeStats:
+class BridgeStats(TickCounts):
     """What one bridge run saw, every robot together; `line()` says it in one line, `robots` per robot."""
 
-    answered: int = 0
-    syncs: int = 0
-    late: int = 0
-    incomplete: int = 0
-    repeated: int = 0
-    skipped: int = 0
-    restarts: int = 0
-    malformed: int = 0
     link_errors: int = 0
-    faults: int = 0
     frames_in: int = 0
     frames_out: int = 0
     not_sent: int = 0  # DRIVEs a dry run did not send
     dry_run: bool = False  # `answered` then counts the ticks stepped: nothing was sent
     deadline_ms: float = 100.0  # an answer later than this after its SYNC counted as late (the Bridge's)
-    first_tick: int = -1
-    last_tick: int = -1
-    response_ms_sum: float = 0.0
-    response_ms_max: float = 0.0
     wall_s: float = 0.0
     other_nodes: set[int] = field(default_factory=set)  # ids whose readings came instead (a wrong --robot-id?)
     end: str = ""  # "ticks", "silent", "cut", "interrupted"
@@ -245,7 +247,7 @@ class _Robot:
 
     def __init__(self, bridge: "Bridge", robot_id: int) -> None:
         self.id = robot_id
-        self.stats = RobotStats(robot_id)
+        self.stats = RobotStats(robot=robot_id)
         self.id_drive = wire.can_id(wire.DRIVE, robot_id)
         self.runner = NodeRunner(robot_id, bridge.scenario.controller,
                                  lambda can_id, data: bridge._transmit(can_id, data))
@@ -376,16 +378,9 @@ class Bridge:
         robot.last_sync = t
         if node.steps > steps:
             ms = (time.monotonic() - arrived) * 1000.0
-            for s in (st, rs):
-                s.answered += 1
-                s.response_ms_sum += ms
-                s.response_ms_max = max(s.response_ms_max, ms)
-                s.late += ms > self.deadline_s * 1000.0
-            if rs.first_tick < 0:
-                rs.first_tick = t
-            rs.last_tick = t
-            st.first_tick = t if st.first_tick < 0 else min(st.first_tick, t)
-            st.last_tick = max(st.last_tick, t)
+            late = ms > self.deadline_s * 1000.0
+            st.answer(t, ms, late)
+            rs.answer(t, ms, late)
             if robot.away:
                 robot.away = False
                 rs.rejoins += 1

@@ -28,7 +28,10 @@ from hal.palette import LED_OFF
 QTABLE_FILE = "qtable.qt"
 STORE_CAPACITY = 4096
 
-# BOARD: this robot's id on the link (1..127): the tracker addresses its frames to it.
+# BOARD: this robot's id on the link (1..127): the tracker addresses its frames to it. Many boards
+# may share one line (a radio dongle in broadcast mode, RS-485 multi-drop): each keeps only the
+# frames with its own id (hal.tracklink), so give every robot its own. The board steps on its own
+# clock: no SYNC, the plant's (node 0) or another robot's (0x080 + its id), moves it.
 NODE_ID = 1
 # BOARD: pins (RP2040 GPIO numbers; an STM32 board names them, e.g. "X1").
 PIN_FLOOR_A = 26  # ADC0, centre floor sensor
