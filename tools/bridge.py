@@ -55,7 +55,7 @@ from tools.serialopts import add_serial_arguments, check_baud, open_port_of
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_controller(p)
-    who = p.add_mutually_exclusive_group(required=True)
+    who = p.add_mutually_exclusive_group()  # one of them: robot_ids() says so in one line
     who.add_argument("--robot-id", type=int, metavar="ID",
                      help="the robot's id on the wire, 1..127 (robot index + 1): the node id its body sends as")
     who.add_argument("--robot-ids", metavar="IDS",
@@ -87,6 +87,8 @@ def robot_ids(args: argparse.Namespace) -> list[int]:
     """The ids of `--robot-id` or `--robot-ids`, low to high (InitError in one line)."""
     if args.robot_ids is not None:
         return sorted(parse_ids(args.robot_ids, "--robot-ids"))
+    if args.robot_id is None:
+        raise InitError("give the robot's node id (--robot-id 3) or several robots' on this one line (--robot-ids 1-8)")
     if not 1 <= args.robot_id <= wire.NODE_MAX:
         raise InitError(f"--robot-id {args.robot_id}: ids are 1..{wire.NODE_MAX} (robot index + 1)")
     return [args.robot_id]
