@@ -9,8 +9,9 @@ robots or one per robot, at the other end of the links. `think()` is one tick of
 sends its readings and its own SYNC(t) (0x080 + its node id, as a physical robot does), then they
 wait together for their DRIVE(t) up to `deadline_ms`; a body without one stops (the watchdog).
 `mute` silences bodies for some ticks (a robot that drops out: it sends nothing and hears nothing,
-its watchdog stops it every tick, the world does not wait for it), and they rejoin after. Until every brain has answered once the world holds at tick 0 (`hold_ms`), so the
-brains may start after the bodies. With every DRIVE in time, `run()` gives the in-process
+its watchdog stops it every tick, the world does not wait for it), and they rejoin after. Until
+every brain has answered once the world holds at tick 0 (`hold_ms`), so the brains may start after
+the bodies. With every DRIVE in time, `run()` gives the in-process
 `trace_sha256`, LEDs and states.
 
 `remote` picks which robots are bodies (default: all); the others run their firmware here, in
@@ -235,7 +236,8 @@ class SimBodies(Simulation):
         self.mute = []  # (loop, first tick, last tick)
         for k, first, last in mute or ():
             if k not in where or not 0 < first <= last:
-                raise InitError(f"sim bodies: mute robot {k + 1} ticks {first}..{last}: a body's id and ticks 1..")
+                raise InitError(f"sim bodies: mute robot {k + 1} ticks {first}..{last}: not a body here, or not "
+                                "ticks 1 <= first <= last")
             self.mute.append((self.loops[where[k]], first, last))
         self.muted = [0] * len(self.loops)  # ticks each body was silent
         self.active = list(self.loops)  # the bodies that speak this tick

@@ -27,7 +27,7 @@ controller refuses at boot. Without a robot, `lcn sim-robot` (tools/sim_robot.py
 other end of `lcn serial-pair` or on `lcn can-hub`.
 
 Exit codes: 0 after `--ticks` answers or Ctrl-C; 1 when the robot fell silent (`--wait` before
-its first frame, `--silence` after) or the line was cut: the summary, then one line on stderr;
+its first frame, `--silence` after; several robots: the whole line) or the line was cut: the summary, then one line on stderr;
 2 when it could not start (bad options, a port or bus that does not open, a refused table).
 
 Host code; must not be imported by simhost, firmware or hal.
@@ -72,7 +72,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wait", type=float, default=BRIDGE_WAIT_S, metavar="S",
                    help="give up when nothing comes from the robot for S seconds at the start")
     p.add_argument("--silence", type=float, default=BRIDGE_SILENCE_S, metavar="S",
-                   help="give up when the robot falls silent for S seconds once it has streamed")
+                   help="give up when the robot falls silent for S seconds once it has streamed (several "
+                        "robots: one silent that long drops out, the others go on; the run ends when all are)")
     p.add_argument("--dry-run", action="store_true",
                    help="print every tick's decoded readings and the DRIVE it would send; send nothing")
     p.add_argument("--radio", action="store_true",
