@@ -68,6 +68,7 @@ log = logging.getLogger("lcn.bridge")
 
 _CUT_AFTER_S = 1.0  # every send failing this long: the line is cut
 _POLL_S = 0.25  # longest single wait in recv (Ctrl-C and the silence check stay prompt)
+_CHECK_S = 0.05  # how often several robots are checked for one that fell silent (not at every frame)
 _READINGS = (wire.FLOOR, wire.POSE, wire.TRACK, wire.NEIGHBORS)  # what a robot streams, by function code
 
 
@@ -291,7 +292,7 @@ class Bridge:
         self.on_tick = on_tick
         self.stats = BridgeStats(dry_run=dry_run, deadline_ms=self.deadline_s * 1000.0,
                                  host=getattr(transport, "host", "can"))
-        self.line = LineCount()
+        self.line = LineCount(can_bits=self.stats.host != "serial")
         self._fail_since: float | None = None
         self._drives = {wire.can_id(wire.DRIVE, k) for k in ids}
         self.robots = [_Robot(self, k) for k in ids]
@@ -475,6 +476,7 @@ class Bridge:
         count = self.line.add
         t0 = time.monotonic()
         last = t0
+        next_check = t0
         heard = False
         try:
             while True:
@@ -493,7 +495,8 @@ class Bridge:
                     st.message = (f"{self._who()}: every send failed for {_CUT_AFTER_S:g} s on "
                                   f"{self.transport.name}: the line is cut")
                     break
-                if several:
+                if several and now >= next_check:  # a robot fell silent (and so may leave --ticks met)
+                    next_check = now + _CHECK_S
                     self._check_silent(now, t0, wait_s, silence_s)
                     if self._done(ticks):
                         st.end = "ticks"

@@ -37,16 +37,22 @@ class TickLoad:
 
 
 class LineCount:
-    """Frames, CAN bits and serial bytes of a line, per direction."""
+    """Frames, CAN bits and serial bytes of a line, per direction.
 
-    def __init__(self) -> None:
+    :param can_bits: count the CAN bits too (a CRC-15 and the stuffing per frame, about 4 us; a
+        serial line's bridge leaves it out, its load is the bytes).
+    """
+
+    def __init__(self, can_bits: bool = True) -> None:
         self.frames = [0, 0]
         self.can_bits = [0, 0]
         self.serial_bytes = [0, 0]
+        self.count_bits = can_bits
 
     def add(self, direction: int, can_id: int, data: bytes) -> None:
         self.frames[direction] += 1
-        self.can_bits[direction] += frame_bits(can_id, data, can_id > 0x7FF)
+        if self.count_bits:
+            self.can_bits[direction] += frame_bits(can_id, data, can_id > 0x7FF)
         self.serial_bytes[direction] += len(data) + SERIAL_OVERHEAD
 
     def per_tick(self, ticks: int) -> TickLoad | None:

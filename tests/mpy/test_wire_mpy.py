@@ -155,7 +155,8 @@ def frames() -> tuple:
 
 
 def ids() -> tuple:
-    """(can_id, data, n) for classify: an unknown function code, node 0, broadcasts with a node, bad cmd."""
+    """(can_id, data, n) for classify: an unknown function code, node 0, NMT with a node, a robot's own
+    SYNC (0x085: robot 5's, a SYNC), bad cmd."""
     data = bytes([9, 1, 0, 0, 0, 0, 0, 0])
     return (
         (0x680, data, 8), (0x781, data, 8), (0x100, data, 8), (0x180, data, 8), (0x085, data, 4),
@@ -210,7 +211,8 @@ def test_wire_under_micropython_equals_cpython_without_allocating():
         assert cp[1 + n_cases + i].startswith(f"DEC {i} {len(values)} {list(values) + [-7] * (8 - len(values))}")
     cls = [int(ln.split()[2]) for ln in cp if ln.startswith("CLS")]
     assert cls[:n_cases] == [c[0] for c in cases()]
-    assert cls[n_cases:] == [wire.ERR_UNKNOWN] * 8 + [wire.ERR_LENGTH, wire.ERR_UNKNOWN, wire.ERR_UNKNOWN]
+    assert cls[n_cases:] == [wire.ERR_UNKNOWN] * 4 + [wire.M_SYNC] + [wire.ERR_UNKNOWN] * 3 + [
+        wire.ERR_LENGTH, wire.ERR_UNKNOWN, wire.ERR_UNKNOWN]
     dec = [int(ln.split()[2]) for ln in cp if ln.startswith("DEC")][n_cases:]
     R, L, M, U = wire.ERR_RANGE, wire.ERR_LENGTH, wire.ERR_MUX, wire.ERR_UNKNOWN
     assert dec == [R, L, R, 5, R, R, R, M, R, R, R, L, U]
