@@ -1,7 +1,8 @@
 """The CAN message catalog's ids and codes, and the integer codec that reads and writes its frames.
 
 Ids are 11 bits, CANopen-like: ``can_id = base + node``, base = function code << 7, node 1..127
-(0 for the broadcasts NMT and SYNC). Every signal is byte-aligned, little-endian (Intel), an
+(0 for the broadcasts NMT and the plant's SYNC; a robot body's own SYNC carries its node id:
+lcn bridge --robot-ids). Every signal is byte-aligned, little-endian (Intel), an
 integer with scale 1 and offset 0; every message has a fixed DLC. The logical messages (`M_*`,
 indices into hal.catalog.LAYOUT) and their signals, in value order (offset and size in bytes):
 
