@@ -757,3 +757,32 @@ def test_a_robot_silent_while_the_others_stream_drops_out_and_is_taken_back(capl
     assert said == ["robot 2 silent for 0.2s after tick 0 (its watchdog stops it); answering the others",
                     "robot 2 back at tick 10"], said
     assert bridge.stats.end == "silent"
+
+
+@pytest.mark.slow  # three processes (a null modem, eight bodies, one bridge for all): ~4 s on 2 busy cores
+def test_readme_many_robots_on_one_serial_line_with_a_muted_body(procs):
+    """The README's --robot-ids walk-through: lcn serial-pair, lcn sim-robot --robot-id 1-8 --mute 3:200-239 on
+    that one line, one lcn bridge --robot-ids 1-8: robot 3 drops out for 40 ticks and comes back, the others
+    are answered every tick, and both commands say so as the README shows."""
+    ticks = 300
+    pair = lcn_proc(procs, "serial-pair", "--port", "0")
+    url = served_at(pair, "lcn serial-pair: null modem on ").split()[5].rstrip(":")
+    body = lcn_proc(procs, "sim-robot", "--ticks", str(ticks), "--robot-id", "1-8", "--mute", "3:200-239",
+                    "--serial-port", url)
+    bridge = lcn_proc(procs, "bridge", "--controller", "hrsf-hardcoded", "--robot-ids", "1-8", "--ticks", str(ticks),
+                      "--serial-port", url)
+    out, err = bridge.communicate(timeout=120)
+    assert bridge.returncode == 0, out + err
+    assert err.splitlines() == ["lcn bridge: robot 3 missed tick(s) 200..239 (its watchdog stopped it)",
+                                "lcn bridge: robot 3 back at tick 240"], err
+    lines = out.splitlines()
+    assert "2,360 robot-tick(s) of 8 robots answered" in lines[1] and "40 skipped" in lines[1], lines[1]
+    assert "dropped out: robot 3 (1x, back 1x); --ticks 300 reached" in lines[1], lines[1]
+    assert "robot 3: 260 answered, ticks 0..299;" in lines[4] and "40 skipped, 1 dropout(s), 1 rejoin(s)" in lines[4]
+    assert all("300 answered" in ln and "0 dropout(s)" in ln for k, ln in enumerate(lines[2:]) if k != 2), lines
+    bout, berr = body.communicate(timeout=120)
+    assert body.returncode == 1, bout + berr  # not the in-process run: body 3 missed its muted ticks
+    assert "robot 3: 260 DRIVE(s) in time, 40 missed (watchdog stop) (40 of them muted)" in bout, bout
+    assert bout.count(f"{ticks} DRIVE(s) in time, 0 missed") == 7, bout
+    pair.terminate()
+    pair.communicate(timeout=30)
