@@ -1,14 +1,16 @@
 """The CAN message catalog's ids and codes, and the integer codec that reads and writes its frames.
 
 Ids are 11 bits, CANopen-like: ``can_id = base + node``, base = function code << 7, node 1..127
-(0 for the broadcasts NMT and SYNC). Every signal is byte-aligned, little-endian (Intel), an
+(0 for the broadcasts NMT and the plant's SYNC; a robot body's own SYNC carries its node id:
+lcn bridge --robot-ids). Every signal is byte-aligned, little-endian (Intel), an
 integer with scale 1 and offset 0; every message has a fixed DLC. The logical messages (`M_*`,
 indices into hal.catalog.LAYOUT) and their signals, in value order (offset and size in bytes):
 
     M_NMT        NMT 0x000, dlc 2, plant -> all    command u8 @0 (1 start, 2 stop,
                                                    128 pre_operational, 129 reset_node,
                                                    130 reset_comm); node u8 @1 0..127 (0 = all)
-    M_SYNC       SYNC 0x080, dlc 4, plant          tick u32 @0
+    M_SYNC       SYNC 0x080, dlc 4, plant          tick u32 @0; at node 0 the plant's broadcast, at
+                                                   0x080 + node a robot body's own (lcn bridge)
     M_FLOOR      FLOOR 0x180, dlc 8, plant         seq u8 @0 (tick & 255); floor_a, floor_b,
                                                    floor_c u16 @1, @3, @5 0..1023; obstacle u8 @7 0..3
     M_POSE       POSE 0x200, dlc 7, plant          seq u8 @0; x u16 @1 mm; y u16 @3 mm;
