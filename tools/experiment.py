@@ -82,7 +82,7 @@ from simhost.batch import BatchSimulation, batch_key
 from simhost.qtfile import QTableError, read_qt
 from simhost.scenario import Scenario, ScenarioError, _check_keys, load_scenario, tomllib
 from simhost.sim import Simulation
-from tools.options import BATCH_TRIALS, SNAPSHOTS, add_quiet
+from tools.options import BATCH_TRIALS, SCHEDULER_TIMEOUT_S, SNAPSHOTS, add_quiet
 from tools.progress import ProgressBar
 from tools.run import write_outputs
 
@@ -366,21 +366,56 @@ def _inside(out: Path, d: Path) -> None:
 
 
 Job = tuple[Scenario, bytes | None, str, str, int, dict[str, Any]]
+#: A finished trial as a worker hands it back: its folder (Job's dest) and {file name: content},
+#: or the error that stopped it.
+TrialFiles = tuple[str, "dict[str, bytes] | Exception"]
 
 
-def _write_trial(job: Job, sim: Simulation, result) -> str:
-    """A finished trial's outputs into its folder: written to <trial>.partial, then renamed."""
-    _sc, _table, out, dest, _record_every, key = job
+def trial_files(job: Job, sim: Simulation, result) -> dict[str, bytes]:
+    """A finished trial's outputs as {file name: bytes}, trial.json included: what `lcn run`
+    writes, made in a temporary folder of the worker's own (a worker of a Dask cluster may not
+    see --out at all) and read back. The scenario names no file inside its folder (an
+    experiment's robots boot from bytes, not from a qtable.qt copy), so where the files are
+    made changes none of them."""
+    import tempfile
+
+    key = job[5]
+    with tempfile.TemporaryDirectory(prefix="lcn-trial-") as tmp:
+        d = Path(tmp)
+        write_outputs(d, result, sim, png=False)
+        (d / TRIAL_KEY).write_text(json.dumps(key, indent=2) + "\n", encoding="utf-8")
+        return {p.name: p.read_bytes() for p in sorted(d.iterdir()) if p.is_file()}
+
+
+def store_trial(out: Path, dest: str, files: dict[str, bytes]) -> str:
+    """Write a trial's files into its folder (by the process that holds --out's lock, whoever ran
+    it): into <trial>.partial, then renamed, so a folder named trial-<seed> is always complete."""
     d = Path(dest)
     tmp = d.with_name(d.name + ".partial")
-    _inside(Path(out), tmp)
-    _inside(Path(out), d)
+    _inside(out, tmp)
+    _inside(out, d)
+    for name in files:
+        if name != Path(name).name or name in ("", ".", ".."):  # a worker names files, never paths
+            raise ExperimentError(f"internal: a worker returned the file name {name!r} for {dest!r}; nothing written")
     shutil.rmtree(tmp, ignore_errors=True)
-    write_outputs(tmp, result, sim, png=False)
-    (tmp / TRIAL_KEY).write_text(json.dumps(key, indent=2) + "\n", encoding="utf-8")
+    tmp.mkdir(parents=True)
+    for name, data in files.items():
+        (tmp / name).write_bytes(data)
     shutil.rmtree(d, ignore_errors=True)
     tmp.rename(d)
     return dest
+
+
+def store_batch(out: Path, done: list[TrialFiles]) -> int:
+    """Store a batch's finished trials; then raise the first failed trial's error, if one failed
+    (the others are written first, as a trial alone would have been). Returns the count stored."""
+    errors = [r for _d, r in done if isinstance(r, Exception)]
+    for dest, files in done:
+        if not isinstance(files, Exception):
+            store_trial(out, dest, files)
+    if errors:
+        raise errors[0]
+    return len(done)
 
 
 #: Trial-ticks stepped so far in this run, summed over every worker (a shared counter the
@@ -415,27 +450,28 @@ def _tick_counter(trials: int) -> Any:
     return progress
 
 
-def _run_trial(job: Job) -> str:
-    sc, table, _out, _dest, record_every, _key = job
+def _run_trial(job: Job) -> TrialFiles:
+    sc, table, _out, dest, record_every, _key = job
     sim = Simulation(sc, stores=table)
     one = _tick_counter(1)
-    return _write_trial(job, sim, sim.run(record_every=record_every,
-                                          progress=None if one is None else lambda t, n: one(0, t, n)))
+    result = sim.run(record_every=record_every, progress=None if one is None else lambda t, n: one(0, t, n))
+    return dest, trial_files(job, sim, result)
 
 
-def _run_batch(batch: list[Job]) -> list[str]:
+def _run_batch(batch: list[Job]) -> list[TrialFiles]:
     """Trials that share a `simhost.batch.batch_key` and a record_every, stepped together
-    (`BatchSimulation`); each written as `_run_trial` writes it (the same files). A trial that
-    failed raises its error once the others are written, as a trial alone would have."""
+    (`BatchSimulation`), each made into the files `_run_trial` makes (the same bytes). A trial
+    that failed comes back as its error, beside the others. This is what a worker runs, in the
+    local pool and on a Dask cluster alike; it writes nothing outside its temporary folders."""
     if len(batch) == 1:
-        return [_run_trial(batch[0])]
+        try:
+            return [_run_trial(batch[0])]
+        except Exception as exc:  # handed back like a batch's failed trial: the caller raises it
+            return [(batch[0][3], exc)]
     sims = [Simulation(sc, stores=table) for sc, table, *_ in batch]
     results = BatchSimulation(sims).run(record_every=batch[0][4], progress=_tick_counter(len(sims)))
-    done = [_write_trial(job, sim, r) for job, sim, r in zip(batch, sims, results) if not isinstance(r, Exception)]
-    for r in results:
-        if isinstance(r, Exception):
-            raise r
-    return done
+    return [(job[3], r if isinstance(r, Exception) else trial_files(job, sim, r))
+            for job, sim, r in zip(batch, sims, results)]
 
 
 def plan_batches(todo: list[Job], size: int, jobs: int = 1) -> list[list[Job]]:
@@ -469,13 +505,24 @@ class GridResult:
     #: Of `ran`: trials whose folder held a complete trial made for another scenario, table or record_every.
     redone: int
     wall_s: float
+    #: Worker processes (threads, on Dask) the trials were dealt to: --jobs, or the cluster's.
+    slots: int = 1
+    #: Where they ran, for the summary line: "2 job(s)", or "Dask local:2 (2 workers)".
+    engine: str = ""
 
 
 def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
-               tables: dict[str, bytes | None] | None = None, batch: int = BATCH_TRIALS) -> GridResult:
+               tables: dict[str, bytes | None] | None = None, batch: int = BATCH_TRIALS,
+               scheduler: str | None = None, scheduler_timeout_s: float = SCHEDULER_TIMEOUT_S) -> GridResult:
     """Run every trial that is missing, half-written or made for something else; reuse the others.
-    `batch`: the most trials stepped together in one worker (1: each alone)."""
+    `batch`: the most trials stepped together in one worker (1: each alone). `scheduler`: run
+    them on that Dask cluster (tcp://HOST:PORT or local:N, tools.cluster) instead of a local pool
+    of `jobs` processes; either way this process writes every trial into `out` (store_trial)."""
     tables = row_tables(exp) if tables is None else tables
+    if scheduler is not None:
+        from tools.cluster import parse_scheduler
+
+        parse_scheduler(scheduler)  # a malformed address is refused before anything is planned
     todo: list[Job] = []
     skipped = redone = 0
     for row in exp.rows:
@@ -494,7 +541,11 @@ def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
     t0 = time.perf_counter()
     bar = ProgressBar(len(todo), f"experiment {exp.name}", unit="trials", enabled=False if quiet else None)
     done = 0
-    if todo:
+    slots, engine = jobs, f"{jobs} job(s)"
+    if todo and scheduler is not None:
+        slots, engine = _run_on_cluster(exp, out, todo, batch, bar, scheduler, scheduler_timeout_s)
+        done = len(todo)
+    elif todo:
         batches = plan_batches(todo, batch, jobs) if batch > 1 else [[job] for job in todo]
         ctx = multiprocessing.get_context("spawn")  # no forked numpy/pymunk state
         # The bar moves with the trials' ticks, as the workers step them (a batch of 16 is a
@@ -509,7 +560,7 @@ def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
             _count_ticks(counter, lambda: show(done))
             try:
                 for b in batches:
-                    done += len(_run_batch(b))
+                    done += store_batch(out, _run_batch(b))
                     show(done)
             finally:
                 _count_ticks(None)
@@ -518,16 +569,53 @@ def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
                 it = pool.imap_unordered(_run_batch, batches)
                 while done < len(todo):
                     try:
-                        dests = it.next(timeout=0.5 if counter is not None else None)
+                        finished = it.next(timeout=0.5 if counter is not None else None)
                     except multiprocessing.TimeoutError:
                         show(done)
                         continue
                     except StopIteration:
                         break
-                    done += len(dests)
+                    done += store_batch(out, finished)
                     show(done)
         bar.close()
-    return GridResult(len(todo), skipped, redone, time.perf_counter() - t0)
+    return GridResult(len(todo), skipped, redone, time.perf_counter() - t0, slots, engine)
+
+
+def _run_on_cluster(exp: Experiment, out: Path, todo: list[Job], batch: int, bar: ProgressBar, scheduler: str,
+                    timeout_s: float) -> tuple[int, str]:
+    """The trials of `todo` on a Dask cluster, a task per batch (planned for the cluster's
+    worker threads as for a pool's jobs), each task's trials stored here as it finishes.
+    Returns (worker threads, a description for the summary line)."""
+    import threading
+
+    from tools.cluster import Cluster
+
+    with Cluster.connect(scheduler, timeout_s) as c:
+        want = c.check_workers()  # before any trial runs: every worker in this environment, or one line
+        slots = c.slots()
+        batches = plan_batches(todo, batch, slots) if batch > 1 else [[job] for job in todo]
+        done = 0
+        running = 0  # ticks of the tasks under way (their latest events)
+        lock = threading.Lock()  # the bar is drawn from here and from Dask's event thread
+
+        def show() -> None:
+            with lock:
+                bar.update(max(done, min(len(todo), (done * exp.ticks + running) // max(1, exp.ticks))))
+
+        def on_ticks(ticks: dict[str, int]) -> None:
+            nonlocal running
+            running = sum(ticks.values())
+            show()
+
+        results = c.map_unordered(_run_batch, batches, want, init=_count_ticks if bar.enabled else None,
+                                  on_ticks=on_ticks if bar.enabled else None)
+        for finished in results:
+            n = store_batch(out, finished)
+            with lock:
+                done += n
+            show()
+        bar.close()
+        return slots, f"Dask {scheduler} ({c.workers()} worker(s), {slots} thread(s))"
 
 
 def run_grid(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
@@ -605,6 +693,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", type=int, default=BATCH_TRIALS, metavar="N",
                    help="the most trials one worker steps together (same arena, field and ticks; 1: each alone); "
                    "the outputs are the same")
+    p.add_argument("--scheduler", metavar="ADDRESS|local:N",
+                   help="run the trials on a Dask cluster: tcp://HOST:PORT of a running `dask scheduler`, or local:N "
+                   "for N worker processes on this machine (default: a local pool of --jobs processes); the results "
+                   "are written here, into --out, by this process")
+    p.add_argument("--scheduler-timeout", type=float, default=SCHEDULER_TIMEOUT_S, metavar="S",
+                   help="seconds to wait for the scheduler to answer, then for its first worker")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/experiment-<name>/); one experiment at a "
                    "time (<out>/.lock)")
     p.add_argument("--snapshots", default=SNAPSHOTS, metavar="T,T,...",
@@ -625,6 +719,12 @@ def main(args: argparse.Namespace) -> int:
         exp.ticks = check_count(args.ticks, "--ticks", 1, MAX_TICKS)
     check_count(args.jobs, "--jobs", 1, 1024)
     check_count(args.batch, "--batch", 1, MAX_TRIALS)
+    if args.scheduler is not None:
+        from tools.cluster import parse_scheduler
+
+        parse_scheduler(args.scheduler)  # refused in one line before anything is read or locked
+        if not (math.isfinite(args.scheduler_timeout) and 0 < args.scheduler_timeout <= 3600):
+            raise ExperimentError(f"--scheduler-timeout must be 0..3600 seconds, got {args.scheduler_timeout:g}")
     try:
         snaps = sorted({int(t) for t in args.snapshots.split(",") if t.strip()})
     except ValueError:
@@ -632,12 +732,14 @@ def main(args: argparse.Namespace) -> int:
     tables = row_tables(exp)  # every row's table checked before anything runs or is locked
     out = Path(args.out) if args.out else Path("runs") / f"experiment-{slug_of(exp.name) or 'unnamed'}"
     with out_lock(out):
-        g = run_trials(exp, out, args.jobs, args.quiet, tables, batch=args.batch)
+        g = run_trials(exp, out, args.jobs, args.quiet, tables, batch=args.batch, scheduler=args.scheduler,
+                       scheduler_timeout_s=args.scheduler_timeout)
         total = len(exp.rows) * exp.trials
         redone = f" ({g.redone} redone: made for another scenario, Q-table or record_every)" if g.redone else ""
+        where = g.engine if g.engine else f"{args.jobs} job(s)"
         print(f"experiment {exp.name}: {len(exp.rows)} rows x {exp.trials:,} trials x {exp.ticks:,} ticks: ran {g.ran:,}"
-              f"{redone}, skipped {g.skipped} complete, in {g.wall_s:.1f} s with {args.jobs} job(s)")
-        paths = write_report(exp, out, snaps, wall_s=g.wall_s, jobs=args.jobs, ran=g.ran, total=total,
+              f"{redone}, skipped {g.skipped} complete, in {g.wall_s:.1f} s with {where}")
+        paths = write_report(exp, out, snaps, wall_s=g.wall_s, jobs=g.slots, ran=g.ran, total=total,
                              redone=g.redone)
     print("wrote " + ", ".join(str(p.relative_to(out)) for p in paths) + f" in {out}/")
     return 0

@@ -71,6 +71,9 @@ SNAPSHOTS = "0,1000,3000,10000"
 #: each trial alone. Chosen by measurement (simhost/batch.py's docstring): CPU time per
 #: robot-step at 8 robots, the trials alone 1.00, batches of 4 0.79, 16 0.64, 64 0.69.
 BATCH_TRIALS = 16
+#: lcn experiment --scheduler-timeout: seconds to wait for the Dask scheduler to answer, and then
+#: for its first worker (tools/cluster.py).
+SCHEDULER_TIMEOUT_S = 30.0
 
 #: python -m tools.estimate_table: seeds 0..N-1 and ticks per trial (the paper's set-up).
 ESTIMATE_SEEDS = 10
