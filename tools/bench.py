@@ -304,6 +304,117 @@ def experiment_bench(quick: bool, jobs: tuple[int, ...] = (1, 2)) -> dict[str, A
     }
 
 
+#: lcn bench's Dask figure: interleaved rounds of (pool, Dask) at each worker count.
+DASK_ROUNDS, QUICK_DASK_ROUNDS = 2, 1
+#: No-op tasks timed through the cluster for the engine's cost per task.
+DASK_NOOP_TASKS, QUICK_DASK_NOOP_TASKS = 400, 40
+#: Worker counts the projection is written for (trials per hour).
+PROJECTED_WORKERS = (16, 64, 256)
+
+
+def _cpu_s() -> tuple[float, float]:
+    """(this process's CPU seconds, its finished children's), user + system."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime
+
+
+def _timed_grid(exp, jobs: int, batch: int, scheduler: str | None) -> dict[str, float]:
+    """One run of `exp` into a temporary folder: wall seconds and CPU seconds, of this process
+    (client, scheduler, the store of every trial) and of the workers (processes that ended: the
+    pool's, and a LocalCluster's, are joined before run_trials returns)."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from tools.experiment import run_trials
+
+    out = Path(tempfile.mkdtemp(prefix="lcn-bench-dask-"))
+    try:
+        me0, kids0 = _cpu_s()
+        g = run_trials(exp, out, jobs, quiet=True, batch=batch, scheduler=scheduler)
+        me1, kids1 = _cpu_s()
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    return {"wall_s": g.wall_s, "client_cpu_s": me1 - me0, "worker_cpu_s": kids1 - kids0}
+
+
+def _noop(_item: int) -> None:
+    return None
+
+
+def dask_task_cost(tasks: int) -> dict[str, float]:
+    """The engine's own cost per task: `tasks` no-op tasks through a LocalCluster of 2 workers
+    (tools.cluster: the version check in every task, submit, schedule, result back), wall and
+    this process's CPU (client and scheduler) per task, the cluster's start excluded."""
+    from tools.cluster import Cluster
+
+    with Cluster.connect("local:2", timeout_s=60) as c:
+        want = c.check_workers()
+        list(c.map_unordered(_noop, list(range(8)), want))  # warm: the workers import tools.cluster
+        me0, _ = _cpu_s()
+        t0 = time.perf_counter()
+        n = sum(1 for _ in c.map_unordered(_noop, list(range(tasks)), want))
+        wall = time.perf_counter() - t0
+        me1, _ = _cpu_s()
+    return {"tasks": n, "wall_s_per_task": wall / n, "client_cpu_s_per_task": (me1 - me0) / n}
+
+
+def dask_bench(quick: bool, workers: tuple[int, ...] = (1, 2)) -> dict[str, Any]:
+    """The paper experiment (all six rows: 60 trials, stepped together as `lcn experiment paper`
+    runs them) through the local pool (--jobs W) and through Dask (--scheduler local:W), for each
+    W in `workers`, in interleaved rounds (pool, Dask, pool, Dask, ...: a busy machine slows both
+    alike). Per run: wall seconds, and CPU seconds of this process and of the workers (the noise
+    of other processes on the machine does not enter CPU time). Then the cost of a task
+    (`dask_task_cost`) and a projection of trials per hour at PROJECTED_WORKERS workers:
+    min(W / worker CPU per trial, 1 / client CPU per trial), both measured through Dask at the
+    largest W (the client stores every trial and hosts the scheduler: its CPU per trial bounds
+    the cluster however many workers it has)."""
+    from tools.experiment import paper_experiment
+    from tools.options import BATCH_TRIALS
+
+    trials = QUICK_EXPERIMENT_TRIALS if quick else EXPERIMENT_TRIALS
+    ticks = QUICK_EXPERIMENT_TICKS if quick else EXPERIMENT_TICKS
+    exp = paper_experiment(trials=trials, ticks=ticks)
+    n = len(exp.rows) * trials
+    rounds = QUICK_DASK_ROUNDS if quick else DASK_ROUNDS
+    runs: dict[str, dict[str, list[dict[str, float]]]] = {str(w): {"pool": [], "dask": []} for w in workers}
+    for _ in range(rounds):
+        for w in workers:
+            runs[str(w)]["pool"].append(_timed_grid(exp, w, BATCH_TRIALS, None))
+            runs[str(w)]["dask"].append(_timed_grid(exp, w, BATCH_TRIALS, f"local:{w}"))
+    table: dict[str, dict[str, Any]] = {}
+    for w, r in runs.items():
+        row: dict[str, Any] = {}
+        for engine in ("pool", "dask"):
+            wall = statistics.median(x["wall_s"] for x in r[engine])
+            row[engine] = {
+                "wall_s": round(wall, 3),
+                "wall_s_all": [round(x["wall_s"], 3) for x in r[engine]],
+                "trials_per_hour": round(3600 * n / wall),
+                "worker_cpu_s_per_trial": round(statistics.median(x["worker_cpu_s"] for x in r[engine]) / n, 4),
+                "client_cpu_s_per_trial": round(statistics.median(x["client_cpu_s"] for x in r[engine]) / n, 4),
+            }
+        # Each round's Dask wall over the pool's just before it: the ratio the target is about.
+        ratios = [d["wall_s"] / p["wall_s"] for p, d in zip(r["pool"], r["dask"]) if p["wall_s"] > 0]
+        cpu = [(d["worker_cpu_s"] + d["client_cpu_s"]) / (p["worker_cpu_s"] + p["client_cpu_s"])
+               for p, d in zip(r["pool"], r["dask"]) if p["worker_cpu_s"] + p["client_cpu_s"] > 0]
+        row["dask_over_pool_wall"] = round(statistics.median(ratios), 3) if ratios else None
+        row["dask_over_pool_cpu"] = round(statistics.median(cpu), 3) if cpu else None
+        table[w] = row
+    cost = dask_task_cost(QUICK_DASK_NOOP_TASKS if quick else DASK_NOOP_TASKS)
+    top = table[str(max(workers))]["dask"]
+    per_trial, client = top["worker_cpu_s_per_trial"], max(top["client_cpu_s_per_trial"], 1e-9)
+    projection = {str(w): round(3600 * min(w / per_trial, 1 / client)) if per_trial > 0 else None
+                  for w in PROJECTED_WORKERS}
+    return {
+        "rows": [r.label for r in exp.rows], "trials": n, "ticks": ticks, "batch": BATCH_TRIALS, "rounds": rounds,
+        "workers": table, "task_cost": {k: round(v, 6) if isinstance(v, float) else v for k, v in cost.items()},
+        "projection_trials_per_hour": projection,
+        "projection_bound_workers": round(per_trial / client, 1) if per_trial > 0 else None,
+    }
+
+
 def peak_rss_mb() -> float:
     """The process's peak resident memory so far, MB (ru_maxrss: kB on Linux, bytes on macOS)."""
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -410,6 +521,22 @@ def table(result: dict[str, Any]) -> str:
                              f"(--batch {b['batch']}): " + "; ".join(
                                  f"{j} job(s) {w:.1f} s, {b['robot_steps_per_s'].get(j, 0):,} robot-steps/s"
                                  for j, w in b["wall_s"].items()))
+    d = result.get("dask")
+    if d:
+        lines.insert(-1, f"experiment paper through Dask, {d['trials']} trials x {d['ticks']:,} ticks (--batch {d['batch']}), "
+                         f"median of {d['rounds']} interleaved round(s), pool | Dask:")
+        for w, r in d["workers"].items():
+            p, k = r["pool"], r["dask"]
+            lines.insert(-1, f"  {w} worker(s): {p['wall_s']:.1f} s | {k['wall_s']:.1f} s wall, "
+                             f"{p['trials_per_hour']:,} | {k['trials_per_hour']:,} trials/h (Dask/pool: wall x"
+                             f"{r['dask_over_pool_wall']}, CPU x{r['dask_over_pool_cpu']}); worker CPU "
+                             f"{p['worker_cpu_s_per_trial']:.3f} | {k['worker_cpu_s_per_trial']:.3f} s/trial, client CPU "
+                             f"{p['client_cpu_s_per_trial']:.4f} | {k['client_cpu_s_per_trial']:.4f} s/trial")
+        c = d["task_cost"]
+        lines.insert(-1, f"  a no-op task: {1000 * c['wall_s_per_task']:.2f} ms wall, {1000 * c['client_cpu_s_per_task']:.2f} ms "
+                         "client+scheduler CPU; projected trials/h: " + ", ".join(
+                             f"{w} workers {v:,}" for w, v in d["projection_trials_per_hour"].items() if v is not None)
+                         + f" (the client saturates near {d['projection_bound_workers']} workers)")
     return "\n".join(lines)
 
 
@@ -443,6 +570,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="small sizes and few ticks (a few seconds in all; for tests)")
     p.add_argument("--no-experiment", action="store_true",
                    help="skip the paper experiment's --jobs 1 vs 2 timing (about 1.5 minutes on 2 cores)")
+    p.add_argument("--no-dask", action="store_true",
+                   help="skip the Dask figure (the paper experiment through the pool and through --scheduler local:W, "
+                   "W = 1 and 2, interleaved: several minutes on 2 cores)")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON to FILE ('-': stdout, the table to stderr)")
 
 
@@ -479,6 +609,7 @@ def main(args: argparse.Namespace) -> int:
         "closed_loop": rows,
         "hil": None,
         "experiment": None,
+        "dask": None,
     }
     try:
         for n, t in zip(sizes, ticks):
@@ -487,6 +618,7 @@ def main(args: argparse.Namespace) -> int:
         bar.close()
         result["hil"] = hil_bench(args.quick)
         result["experiment"] = None if args.no_experiment else experiment_bench(args.quick)
+        result["dask"] = None if args.no_experiment or args.no_dask else dask_bench(args.quick)
     except LcnError as exc:
         # What was measured before the failure is kept: the JSON says where it stopped.
         bar.close()

@@ -36,6 +36,7 @@ import uuid
 import warnings
 from collections.abc import Callable, Iterator
 from concurrent.futures import CancelledError
+from functools import lru_cache
 from importlib import metadata
 from typing import Any
 
@@ -82,7 +83,13 @@ def fingerprint() -> dict[str, str | None]:
     """What this process's results are made with, as the workers' must be: tools.provenance's
     record less what does not change a number (git_dirty, the MicroPython of the tests, which
     firmware path runs: the compiled and interpreted paths give the same traces bit for bit,
-    tests/test_compiled.py), plus Dask's own packages."""
+    tests/test_compiled.py), plus Dask's own packages. Read once per process (every task
+    checks it: a few milliseconds of metadata look-ups each time otherwise)."""
+    return dict(_fingerprint())
+
+
+@lru_cache(maxsize=1)
+def _fingerprint() -> dict[str, str | None]:
     from tools.provenance import provenance
 
     p = provenance()

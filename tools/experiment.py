@@ -541,7 +541,7 @@ def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
     t0 = time.perf_counter()
     bar = ProgressBar(len(todo), f"experiment {exp.name}", unit="trials", enabled=False if quiet else None)
     done = 0
-    slots, engine = jobs, f"{jobs} job(s)"
+    slots, engine = jobs, f"{jobs} job(s)" if scheduler is None else f"Dask {scheduler} (not started: nothing to run)"
     if todo and scheduler is not None:
         slots, engine = _run_on_cluster(exp, out, todo, batch, bar, scheduler, scheduler_timeout_s)
         done = len(todo)
@@ -592,15 +592,18 @@ def _run_on_cluster(exp: Experiment, out: Path, todo: list[Job], batch: int, bar
 
     with Cluster.connect(scheduler, timeout_s) as c:
         want = c.check_workers()  # before any trial runs: every worker in this environment, or one line
-        slots = c.slots()
+        slots, workers = c.slots(), c.workers()
         batches = plan_batches(todo, batch, slots) if batch > 1 else [[job] for job in todo]
         done = 0
         running = 0  # ticks of the tasks under way (their latest events)
         lock = threading.Lock()  # the bar is drawn from here and from Dask's event thread
 
         def show() -> None:
+            # Below the end until the last trial is stored: a dead worker's last count stays in
+            # `running` until its task, rerun elsewhere, reports again.
             with lock:
-                bar.update(max(done, min(len(todo), (done * exp.ticks + running) // max(1, exp.ticks))))
+                left = len(todo) - done
+                bar.update(done + min(max(0, left - 1), running // max(1, exp.ticks)) if left else done)
 
         def on_ticks(ticks: dict[str, int]) -> None:
             nonlocal running
@@ -615,7 +618,7 @@ def _run_on_cluster(exp: Experiment, out: Path, todo: list[Job], batch: int, bar
                 done += n
             show()
         bar.close()
-        return slots, f"Dask {scheduler} ({c.workers()} worker(s), {slots} thread(s))"
+        return slots, f"Dask {scheduler} ({workers} worker(s), {slots} thread(s))"
 
 
 def run_grid(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
