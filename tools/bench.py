@@ -27,6 +27,10 @@ tick 0 for T ticks by `Simulation.run` (metrics every 10 ticks, as `lcn run`). R
   (its six rows, the two trained ones included: 60 trials) as `lcn experiment paper` runs it,
   trials stepped together (`--batch` BATCH_TRIALS, simhost.batch), with 1 and 2 jobs, in
   robot-steps/s (trials x ticks x robots / wall s).
+- "dask": the same 60 trials through the local pool (--jobs W) and through Dask (--scheduler
+  local:W) at W = 1 and 2, interleaved rounds, wall and CPU seconds (client, workers) per trial;
+  the cost of a no-op task through the cluster; a projection of trials per hour at 16, 64 and
+  256 workers (`dask_bench`; `--no-dask` or `--no-experiment` skips it).
 
 Machine info (CPU, cores, Python, numpy, pymunk) and the firmware path that ran (interpreted,
 or compiled by mypyc: simhost/firmware_path.py; the JSON's "firmware") head the table. `--json FILE` writes every

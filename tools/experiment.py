@@ -36,8 +36,11 @@ only when its trial.json equals what the row asks for now; it redoes a half-writ
 made for another scenario (and the report counts those). A trial's result depends only on its
 scenario, table and seed, never on --jobs or --batch. Each worker steps up to --batch trials
 together (`simhost.batch`: trials that share a `batch_key`, in the grid's order, cut into equal
-batches, more of them when there are fewer than --jobs); --batch 1 runs each alone. After the
-grid: aggregate.csv and summary.json per row, figures and report.md (tools/report.py).
+batches, more of them when there are fewer than --jobs); --batch 1 runs each alone. With
+--scheduler ADDRESS|local:N the batches go to a Dask cluster instead (tools/cluster.py), planned
+for its worker threads. Either way a worker returns its trials' files and this process writes
+them (`store_trial`): workers need no access to --out. After the grid: aggregate.csv and
+summary.json per row, figures and report.md (tools/report.py).
 
 A row's folder is its label's slug: lower case, [a-z0-9._-] only, no leading dot (so never `.`,
 `..` or a path); two rows whose slugs are equal are refused, as are the report's own names
@@ -50,7 +53,7 @@ An experiment file's keys are type-checked (`trials = "abc"`, `rows = [1]` or
 against its controller before anything runs: a refused table fails the experiment in one line,
 never runs the row from a default table.
 
-Why one module of about 590 lines: the grid (rows, seeds, `vary`), its file format and the
+Why one module of about 750 lines: the grid (rows, seeds, `vary`), its file format and the
 resumable parallel runner share the trial key and the folder layout; the report and the figures
 are tools.report and tools.figures.
 
