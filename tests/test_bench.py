@@ -161,3 +161,21 @@ def bench_options():
     from tools import options
 
     return options
+
+
+@pytest.mark.slow
+def test_dask_is_timed_beside_the_pool_at_one_and_two_workers_with_a_projection(quick):
+    d = quick["dask"]
+    assert d["trials"] == 6 * bench.QUICK_EXPERIMENT_TRIALS and d["ticks"] == bench.QUICK_EXPERIMENT_TICKS
+    assert set(d["workers"]) == {"1", "2"}
+    for w, row in d["workers"].items():
+        for engine in ("pool", "dask"):
+            r = row[engine]
+            assert r["wall_s"] > 0 and math.isclose(r["trials_per_hour"], 3600 * d["trials"] / r["wall_s"], rel_tol=0.01)
+        assert row["dask_over_pool_wall"] > 0 and row["dask_over_pool_cpu"] > 0
+    assert d["task_cost"]["tasks"] == bench.QUICK_DASK_NOOP_TASKS and d["task_cost"]["wall_s_per_task"] > 0
+    proj = d["projection_trials_per_hour"]
+    assert set(proj) == {str(w) for w in bench.PROJECTED_WORKERS}
+    assert proj["16"] <= proj["64"] <= proj["256"]  # more workers never fewer trials, up to the client's bound
+    text = bench.table(quick)
+    assert "experiment paper through Dask" in text and "projected trials/h: 16 workers" in text

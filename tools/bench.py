@@ -29,7 +29,7 @@ tick 0 for T ticks by `Simulation.run` (metrics every 10 ticks, as `lcn run`). R
   robot-steps/s (trials x ticks x robots / wall s).
 - "dask": the same 60 trials through the local pool (--jobs W) and through Dask (--scheduler
   local:W) at W = 1 and 2, interleaved rounds, wall and CPU seconds (client, workers) per trial;
-  the cost of a no-op task through the cluster; a projection of trials per hour at 16, 64 and
+  the client's cost of one more trial (a trial-sized task, stored); a projection of trials per hour at 16, 64 and
   256 workers (`dask_bench`; `--no-dask` or `--no-experiment` skips it).
 
 Machine info (CPU, cores, Python, numpy, pymunk) and the firmware path that ran (interpreted,
@@ -310,7 +310,7 @@ def experiment_bench(quick: bool, jobs: tuple[int, ...] = (1, 2)) -> dict[str, A
 
 #: lcn bench's Dask figure: interleaved rounds of (pool, Dask) at each worker count.
 DASK_ROUNDS, QUICK_DASK_ROUNDS = 2, 1
-#: No-op tasks timed through the cluster for the engine's cost per task.
+#: Trial-sized tasks timed through the cluster for the engine's cost per trial (dask_task_cost).
 DASK_NOOP_TASKS, QUICK_DASK_NOOP_TASKS = 400, 40
 #: Worker counts the projection is written for (trials per hour).
 PROJECTED_WORKERS = (16, 64, 256)
@@ -343,25 +343,48 @@ def _timed_grid(exp, jobs: int, batch: int, scheduler: str | None) -> dict[str, 
     return {"wall_s": g.wall_s, "client_cpu_s": me1 - me0, "worker_cpu_s": kids1 - kids0}
 
 
-def _noop(_item: int) -> None:
-    return None
+#: A 10,000-tick trial's files at 8 robots, bytes (lrsf/hrsf, hard-coded/RL: trace.npz 57-179 kB).
+TRIAL_FILE_BYTES = {"metrics.csv": 71_600, "trace.npz": 104_000, "summary.json": 1_120, "scenario.toml": 600,
+                    "trial.json": 140}
+
+
+def _trial_like(seed: int) -> dict[str, bytes]:
+    """A task that returns what a trial's task returns (TRIAL_FILE_BYTES of incompressible bytes)."""
+    rng = np.random.default_rng(seed)
+    return {name: rng.bytes(n) for name, n in TRIAL_FILE_BYTES.items()}
 
 
 def dask_task_cost(tasks: int) -> dict[str, float]:
-    """The engine's own cost per task: `tasks` no-op tasks through a LocalCluster of 2 workers
-    (tools.cluster: the version check in every task, submit, schedule, result back), wall and
-    this process's CPU (client and scheduler) per task, the cluster's start excluded."""
-    from tools.cluster import Cluster
+    """The engine's own cost per trial: `tasks` tasks through a LocalCluster of 2 workers, each
+    returning one trial's worth of files (TRIAL_FILE_BYTES) that this process stores into a
+    temporary --out as an experiment does (tools.experiment.store_trial): the version check in
+    every task, submit, schedule, the files back and written. Wall and this process's CPU
+    (client, scheduler, store) per task, the cluster's start excluded: what each further trial
+    costs the client, whatever the number of workers."""
+    import shutil
+    import tempfile
+    from pathlib import Path
 
-    with Cluster.connect("local:2", timeout_s=60) as c:
-        want = c.check_workers()
-        list(c.map_unordered(_noop, list(range(8)), want))  # warm: the workers import tools.cluster
-        me0, _ = _cpu_s()
-        t0 = time.perf_counter()
-        n = sum(1 for _ in c.map_unordered(_noop, list(range(tasks)), want))
-        wall = time.perf_counter() - t0
-        me1, _ = _cpu_s()
-    return {"tasks": n, "wall_s_per_task": wall / n, "client_cpu_s_per_task": (me1 - me0) / n}
+    from tools.cluster import Cluster
+    from tools.experiment import store_trial
+
+    out = Path(tempfile.mkdtemp(prefix="lcn-bench-task-"))
+    try:
+        with Cluster.connect("local:2", timeout_s=60) as c:
+            want = c.check_workers()
+            list(c.map_unordered(_trial_like, list(range(4)), want))  # warm: the workers import tools.bench
+            me0, _ = _cpu_s()
+            t0 = time.perf_counter()
+            n = 0
+            for files in c.map_unordered(_trial_like, list(range(tasks)), want):
+                store_trial(out, str(out / "row" / f"trial-{n}"), files)
+                n += 1
+            wall = time.perf_counter() - t0
+            me1, _ = _cpu_s()
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    return {"tasks": n, "bytes_per_task": sum(TRIAL_FILE_BYTES.values()), "wall_s_per_task": wall / n,
+            "client_cpu_s_per_task": (me1 - me0) / n}
 
 
 def dask_bench(quick: bool, workers: tuple[int, ...] = (1, 2)) -> dict[str, Any]:
@@ -371,9 +394,10 @@ def dask_bench(quick: bool, workers: tuple[int, ...] = (1, 2)) -> dict[str, Any]
     alike). Per run: wall seconds, and CPU seconds of this process and of the workers (the noise
     of other processes on the machine does not enter CPU time). Then the cost of a task
     (`dask_task_cost`) and a projection of trials per hour at PROJECTED_WORKERS workers:
-    min(W / worker CPU per trial, 1 / client CPU per trial), both measured through Dask at the
-    largest W (the client stores every trial and hosts the scheduler: its CPU per trial bounds
-    the cluster however many workers it has)."""
+    min(W / worker CPU per trial, 1 / client CPU per trial): the first measured through Dask at
+    the largest W (worker start-up included), the second the client's cost of one more trial
+    (`dask_task_cost`: the client stores every trial and, here, hosts the scheduler, so its CPU
+    per trial bounds the cluster however many workers it has)."""
     from tools.experiment import paper_experiment
     from tools.options import BATCH_TRIALS
 
@@ -407,8 +431,8 @@ def dask_bench(quick: bool, workers: tuple[int, ...] = (1, 2)) -> dict[str, Any]
         row["dask_over_pool_cpu"] = round(statistics.median(cpu), 3) if cpu else None
         table[w] = row
     cost = dask_task_cost(QUICK_DASK_NOOP_TASKS if quick else DASK_NOOP_TASKS)
-    top = table[str(max(workers))]["dask"]
-    per_trial, client = top["worker_cpu_s_per_trial"], max(top["client_cpu_s_per_trial"], 1e-9)
+    per_trial = table[str(max(workers))]["dask"]["worker_cpu_s_per_trial"]
+    client = max(cost["client_cpu_s_per_task"], 1e-9)  # a task per trial: an upper bound with --batch
     projection = {str(w): round(3600 * min(w / per_trial, 1 / client)) if per_trial > 0 else None
                   for w in PROJECTED_WORKERS}
     return {
@@ -537,8 +561,8 @@ def table(result: dict[str, Any]) -> str:
                              f"{p['worker_cpu_s_per_trial']:.3f} | {k['worker_cpu_s_per_trial']:.3f} s/trial, client CPU "
                              f"{p['client_cpu_s_per_trial']:.4f} | {k['client_cpu_s_per_trial']:.4f} s/trial")
         c = d["task_cost"]
-        lines.insert(-1, f"  a no-op task: {1000 * c['wall_s_per_task']:.2f} ms wall, {1000 * c['client_cpu_s_per_task']:.2f} ms "
-                         "client+scheduler CPU; projected trials/h: " + ", ".join(
+        lines.insert(-1, f"  a task returning a trial's {c['bytes_per_task'] / 1000:.0f} kB, stored: {1000 * c['wall_s_per_task']:.2f} ms wall, "
+                         f"{1000 * c['client_cpu_s_per_task']:.2f} ms client+scheduler CPU; projected trials/h: " + ", ".join(
                              f"{w} workers {v:,}" for w, v in d["projection_trials_per_hour"].items() if v is not None)
                          + f" (the client saturates near {d['projection_bound_workers']} workers)")
     return "\n".join(lines)

@@ -202,8 +202,14 @@ class Cluster:
             warnings.filterwarnings("ignore", message=".*[Mm]ismatched versions.*")
             try:
                 if kind == "local":
-                    local = LocalCluster(n_workers=int(where), threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=logging.ERROR)
+                    import dask
+
+                    # Dask's statistical profiler samples every worker thread's stack 100 times a
+                    # second: 4-7% more worker CPU per trial here (lcn bench), for a dashboard
+                    # nobody sees. (`dask worker` started by hand: README, More than one machine.)
+                    with dask.config.set({"distributed.worker.profile.enabled": False}):
+                        local = LocalCluster(n_workers=int(where), threads_per_worker=1, processes=True,
+                                             dashboard_address=None, silence_logs=logging.CRITICAL)
                     client = Client(local, timeout=timeout_s)
                 else:
                     client = Client(str(where), timeout=timeout_s)
@@ -229,11 +235,17 @@ class Cluster:
         self.close()
 
     def close(self) -> None:
+        # Closing races Dask's own streams: a CommClosedError traceback logged on the way out
+        # says nothing about the trials (stored or not already), so it is not shown.
+        log = logging.getLogger("distributed")
+        level = log.level
+        log.setLevel(logging.CRITICAL)
         try:
             self.client.close()
-        finally:
             if self._local is not None:
                 self._local.close()
+        finally:
+            log.setLevel(level)
 
     def slots(self) -> int:
         """Worker threads in the cluster now (what the batches are planned for)."""
@@ -297,7 +309,11 @@ class Cluster:
                     raise ClusterError(f"--scheduler {self.spec}: the cluster cancelled the trials (scheduler "
                                        "restarted or gone); the trials stored so far are kept: run again to resume")\
                         from None
-                except (OSError, TimeoutError) as exc:
+                except Exception as exc:
+                    if fut.status == "error":  # the task's own error (a trial's): the caller's to report
+                        raise
+                    if not isinstance(exc, (OSError, TimeoutError)):
+                        raise
                     raise ClusterError(f"--scheduler {self.spec}: lost the scheduler ({type(exc).__name__}); the "
                                        "trials stored so far are kept: run again to resume") from None
                 with lock:
