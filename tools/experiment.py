@@ -547,7 +547,6 @@ def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
     slots, engine = jobs, f"{jobs} job(s)" if scheduler is None else f"Dask {scheduler} (not started: nothing to run)"
     if todo and scheduler is not None:
         slots, engine = _run_on_cluster(exp, out, todo, batch, bar, scheduler, scheduler_timeout_s)
-        done = len(todo)
     elif todo:
         batches = plan_batches(todo, batch, jobs) if batch > 1 else [[job] for job in todo]
         ctx = multiprocessing.get_context("spawn")  # no forked numpy/pymunk state
