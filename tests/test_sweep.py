@@ -181,3 +181,29 @@ def test_a_sweep_trial_is_the_same_run_as_lcn_run(small, tmp_path):
     alone = json.loads((tmp_path / "run" / "summary.json").read_text())["trace_sha256"]
     swept = json.loads((out / "robots_6_coverage_radius_mm_75" / "trial-1" / "summary.json").read_text())["trace_sha256"]
     assert swept == alone
+
+
+def test_a_bad_scheduler_is_refused_before_the_sweep_runs(tmp_path, capsys):
+    spec = tmp_path / "s.toml"
+    spec.write_text(SMALL)
+    assert lcn(["sweep", str(spec), "--out", str(tmp_path / "o"), "--scheduler", "local:0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "local:0" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_a_sweep_on_a_local_dask_cluster_redoes_a_trial_as_the_pool_made_it(small, tmp_path, capsys):
+    spec, out = small
+    trial = out / "robots_6_coverage_radius_mm_75" / "trial-1"
+    want = json.loads((trial / "summary.json").read_text())["trace_sha256"]
+    copy = tmp_path / "out"
+    import shutil
+
+    shutil.copytree(out, copy)
+    (copy / trial.relative_to(out) / "summary.json").unlink()
+    capsys.readouterr()
+    assert lcn(["sweep", str(spec), "--out", str(copy), "--quiet", "--scheduler", "local:1"]) == 0
+    got = capsys.readouterr().out
+    assert "ran 1, skipped 11 complete" in got and "Dask local:1" in got
+    assert json.loads((copy / trial.relative_to(out) / "summary.json").read_text())["trace_sha256"] == want

@@ -74,6 +74,9 @@ BATCH_TRIALS = 16
 #: lcn sweep: a sweep of more trials than this runs only with --yes (it prints its size first;
 #: lcn experiment paper's 60 trials of 10,000 ticks took 34 s on two cores: 10,000 would take 1.5 hours).
 SWEEP_ASK_TRIALS = 10_000
+#: lcn experiment --scheduler-timeout: seconds to wait for the Dask scheduler to answer, and then
+#: for its first worker (tools/cluster.py).
+SCHEDULER_TIMEOUT_S = 30.0
 
 #: python -m tools.estimate_table: seeds 0..N-1 and ticks per trial (the paper's set-up).
 ESTIMATE_SEEDS = 10

@@ -54,7 +54,8 @@ from firmware import CONTROLLERS
 from firmware.params import Params
 from simhost.scenario import Scenario, ScenarioError, _check_keys, load_scenario
 from tools.experiment import (VARY_TYPES, Experiment, ExperimentError, Row, _table_overrides, _vary_value,
-                              check_count, check_rows, out_lock, read_toml, row_tables, run_trials, slug_of)
+                              add_scheduler_arguments, check_count, check_rows, check_scheduler, out_lock, read_toml,
+                              row_tables, run_trials, slug_of)
 from tools.options import BATCH_TRIALS, SWEEP_ASK_TRIALS, add_quiet, learns
 
 #: What [sweep] may vary, with the type of its values.
@@ -293,7 +294,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="worker processes (default: all cores, here %(default)s)")
     p.add_argument("--batch", type=int, default=BATCH_TRIALS, metavar="N",
                    help="the most trials one worker steps together (as lcn experiment --batch); the outputs are the same")
-    # TODO(lead, issue 17): --scheduler ADDRESS as lcn experiment's, passed on to run_trials(..., scheduler=...).
+    add_scheduler_arguments(p)
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/sweep-<name>/); one run at a time (<out>/.lock)")
     p.add_argument("--yes", action="store_true",
                    help=f"run a sweep of more than {SWEEP_ASK_TRIALS:,} trials (without it, such a sweep is refused)")
@@ -311,6 +312,7 @@ def main(args: argparse.Namespace) -> int:
         sw.exp.ticks = check_count(args.ticks, "--ticks", 1, MAX_TICKS)
     check_count(args.jobs, "--jobs", 1, 1024)
     check_count(args.batch, "--batch", 1, MAX_SWEEP_TRIALS)
+    check_scheduler(args)
     if sw.trials > MAX_SWEEP_TRIALS:
         raise SweepError(f"{sw.trials:,} trials, more than {MAX_SWEEP_TRIALS:,} one sweep can plan; use fewer --seeds")
     print(sw.describe(), flush=True)
@@ -327,10 +329,11 @@ def main(args: argparse.Namespace) -> int:
     tables = row_tables(sw.exp)  # a refused table stops the sweep before anything runs
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{slug_of(sw.name) or 'unnamed'}"
     with out_lock(out):
-        g = run_trials(sw.exp, out, args.jobs, args.quiet, tables, batch=args.batch)
+        g = run_trials(sw.exp, out, args.jobs, args.quiet, tables, batch=args.batch, scheduler=args.scheduler,
+                       scheduler_timeout_s=args.scheduler_timeout)
         redone = f" ({g.redone} redone: made for another scenario, Q-table or record_every)" if g.redone else ""
         print(f"sweep {sw.name}: ran {g.ran:,}{redone}, skipped {g.skipped:,} complete, in {g.wall_s:.1f} s "
-              f"with {args.jobs} job(s)")
+              f"with {g.engine or f'{args.jobs} job(s)'}")
         paths = write_sweep_report(sw, out, wall_s=g.wall_s, ran=g.ran)
     print("wrote " + ", ".join(str(p.relative_to(out)) for p in paths) + f" in {out}/")
     return 0
