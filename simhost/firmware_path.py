@@ -48,7 +48,7 @@ HOST_MODULES = ("simhost/simhal.py", "simhost/field.py")
 #: The host files a build is checked against besides SOURCE_PACKAGES: the compiled host modules,
 #: the modules whose types they were compiled against (the frame's lists, the radio's inboxes),
 #: and the recipe.
-SOURCE_FILES = HOST_MODULES + ("simhost/sensors.py", "simhost/radio.py", RECIPE)
+SOURCE_FILES = HOST_MODULES + ("simhost/sensors.py", "simhost/radio.py", RECIPE, "tools/compiled_types.py")
 
 _state: dict[str, str] = {}
 

@@ -153,6 +153,33 @@ def test_the_copies_type_the_hal_and_the_constants() -> None:
         'X: "Final" = 1', 'lower = 2', 'Y = (1, 2)']
 
 
+def test_the_copies_declare_the_firmware_ints() -> None:
+    """tools/compiled_types.py's signatures go into the def lines (line for line), `params` is typed
+    Params in the firmware, the HAL's other branch is the AnyHal protocol (imported for the type
+    checks only); a name the source lacks stops the build."""
+    from tools.compiled import annotate
+
+    src = 'def f(a, b=2):  # why\n    return a\n\n\nclass K:\n    def g(self, hal, params, x):\n        pass\n'
+    out = annotate(src, "x.py", {"f": "(a: int, b: int) -> int", "K.g": "(x: int) -> None"}, "Params").splitlines()
+    assert out[0] == "def f(a: int, b: int=2) -> int:  # why"
+    assert out[5] == '    def g(self, hal, params: "Params", x: int) -> None:'
+    assert out[7].startswith("from firmware.params import Params")
+    assert annotate(src, "x.py", {}) == src
+    with pytest.raises(SystemExit, match="has no K.h"):
+        annotate(src, "x.py", {"K.h": "() -> int"})
+    with pytest.raises(SystemExit, match="no argument 'y'"):
+        annotate(src, "x.py", {"f": "(y: int) -> int"})
+    marked = mark_for_mypyc("\n\nclass K:\n    def __init__(self, hal):\n        self.hal = hal\n", native_hal=True,
+                            hal_other="AnyHal")
+    assert '        self.hal: "Union[SimHal, AnyHal]" = hal' in marked.splitlines()
+    assert "if TYPE_CHECKING:\n    from _compiled_hal import AnyHal" in marked
+    # Every table entry names a function of today's sources (the build would stop otherwise).
+    from tools.compiled_types import SIGNATURES
+
+    for rel, table in SIGNATURES.items():
+        annotate((fp.ROOT / rel).read_text(encoding="utf-8"), rel, table)
+
+
 def test_a_controller_runs_on_any_hal() -> None:
     """Compiled, a controller's HAL calls take the native branch for a SimHal (and its interpreted
     subclasses, whose overrides still run) and the generic one for any other object with the

@@ -33,7 +33,14 @@ imports these need go at the end of the module (the compiled firmware imports si
 simhost/firmware_path.py sets up simhost's build path before it imports firmware). The
 firmware itself may not import typing (MicroPython lacks it). Nothing else changes: the golden
 traces (tests/test_golden_traces.py, tests/test_compiled.py) prove the compiled firmware makes
-the same trajectories, call for call, as the interpreted one. Measured in the README (Speed:
+the same trajectories, call for call, as the interpreted one.
+
+And the types (`annotate`, tools/compiled_types.py): the int arguments and return values of the
+firmware's functions written into their def lines, every `params` typed as the compiled Params,
+`hal.compat.zeros` an array of ints, and the HAL's other branch the AnyHal protocol instead of
+Any (its calls return ints), so that a robot-step's arithmetic is native: the firmware stage
+went from 0.92 / 1.14 / 1.17 to 0.65 / 0.76 / 0.89 us a robot-step at 8 / 512 / 4,096 robots
+(CPU time of the main thread, the better of 2 runs each, the bench's scenarios). Measured in the README (Speed:
 the compiled firmware): the typed HAL calls and constants took the firmware stage from
 1.07 / 1.25 / 1.40 to 0.90 / 1.09 / 1.23 us a robot-step at 8 / 512 / 4,096 robots (CPU time,
 the best of 5 interleaved rounds).
@@ -59,6 +66,7 @@ import tempfile
 from pathlib import Path
 
 from simhost.firmware_path import BUILD, HOST_MODULES, MANIFEST, ROOT, build_problem, sources_sha256
+from tools.compiled_types import HAL_PROTOCOL, HAL_PROTOCOL_MODULE, PARAMS_TYPE, SIGNATURES
 
 SRC = ROOT / "build" / "compiled-src"
 #: mypy's --check-untyped-defs lets mypyc infer local and attribute types (ints, the helper
@@ -78,10 +86,13 @@ NO_COMPILER = 3
 _HAL_ATTR = re.compile(r"^(\s*)self\.hal\s*=\s*hal\s*$")
 
 
-def mark_for_mypyc(text: str, native_hal: bool = False, literal_finals: bool = False) -> str:
+def mark_for_mypyc(text: str, native_hal: bool = False, literal_finals: bool = False,
+                   hal_other: str = "Any") -> str:
     """The source marked for mypyc, line for line: every class-body `NAME = value` becomes
     `NAME: "ClassVar" = value`, and every class gets `@mypyc_attr(allow_interpreted_subclasses=True)`
-    on the (blank) line above it; the imports of both go at the end of the module."""
+    on the (blank) line above it; the imports of both go at the end of the module. With native_hal,
+    `self.hal = hal` is typed Union[SimHal, hal_other] (hal_other: "Any", or the AnyHal protocol of
+    tools/compiled_types.py, which stage_sources uses)."""
     lines = text.split("\n")
     classes = 0
     for node in ast.walk(ast.parse(text)):
@@ -124,16 +135,83 @@ def mark_for_mypyc(text: str, native_hal: bool = False, literal_finals: bool = F
     typed_hal = False
     if native_hal:
         for i, line in enumerate(lines):
-            lines[i], n = _HAL_ATTR.subn(r'\1self.hal: "Union[SimHal, Any]" = hal', line)
+            lines[i], n = _HAL_ATTR.subn(rf'\1self.hal: "Union[SimHal, {hal_other}]" = hal', line)
             typed_hal = typed_hal or n > 0
     out = "\n".join(lines)
-    typing = (["Any", "Union"] if typed_hal else []) + (["Final"] if finals else []) + (["ClassVar"] if classes else [])
+    protocol = typed_hal and hal_other != "Any"
+    typing = ((["TYPE_CHECKING", "Union"] if protocol else ["Any", "Union"]) if typed_hal else []) + (
+        ["Final"] if finals else []) + (["ClassVar"] if classes else [])
     if typing:
         out = out.rstrip("\n") + f"\nfrom typing import {', '.join(typing)}  # noqa: E402  (added by tools/compiled.py)\n"
     if typed_hal:
         out += "from simhost.simhal import SimHal  # noqa: E402\n"
+    if protocol:  # the protocol is the type checks' only: never imported at run time
+        out += f"if TYPE_CHECKING:\n    from {HAL_PROTOCOL_MODULE} import {hal_other}  # noqa: E402\n"
     if classes:
         out += "from mypy_extensions import mypyc_attr  # noqa: E402\n"
+    return out
+
+
+_SPEC = re.compile(r"^\((?P<args>.*)\)\s*->\s*(?P<ret>.+)$")
+
+
+def annotate(text: str, where: str, signatures: dict[str, str], params_type: str | None = None) -> str:
+    """`text` with the arguments and return types of `signatures` (tools/compiled_types.py) written
+    into its def lines, and every argument named `params` typed `params_type`; line for line. A
+    name the source lacks stops the build (the table must follow the source)."""
+    lines = text.split("\n")
+    found: set[str] = set()
+    funcs: list[tuple[str, ast.FunctionDef]] = []
+    tree = ast.parse(text)
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef):
+            funcs.append((node.name, node))
+        elif isinstance(node, ast.ClassDef):
+            funcs += [(f"{node.name}.{f.name}", f) for f in node.body if isinstance(f, ast.FunctionDef)]
+    typed_params = False
+    for qual, node in funcs:
+        spec = signatures.get(qual)
+        arg_types: dict[str, str] = {}
+        ret = None
+        if spec is not None:
+            m = _SPEC.match(spec)
+            if m is None:
+                raise SystemExit(f"make compiled: {where} {qual}: bad signature {spec!r}")
+            ret = m.group("ret").strip()
+            for part in filter(None, (a.strip() for a in m.group("args").split(","))):
+                name, _, typ = part.partition(":")
+                arg_types[name.strip()] = typ.strip()
+            found.add(qual)
+        args = {a.arg: a for a in node.args.args + node.args.kwonlyargs}
+        if params_type is not None and "params" in args and "params" not in arg_types:
+            arg_types["params"] = f'"{params_type}"'
+            typed_params = True
+        if not arg_types and ret is None:
+            continue
+        i = node.lineno - 1
+        if node.body[0].lineno - 1 == i or not re.search(r"\)\s*:\s*(#.*)?$", lines[i]):
+            raise SystemExit(f"make compiled: {where} {qual} (line {node.lineno}): annotate needs a one-line def")
+        inserts = []
+        for name, typ in arg_types.items():
+            if name not in args:
+                raise SystemExit(f"make compiled: {where} {qual} has no argument {name!r} (tools/compiled_types.py)")
+            a = args[name]
+            if a.lineno != node.lineno:
+                raise SystemExit(f"make compiled: {where} {qual} (line {node.lineno}): annotate needs a one-line def")
+            inserts.append((a.end_col_offset, f": {typ}"))
+        raw = lines[i].encode("utf-8")  # ast offsets count bytes
+        for col, add in sorted(inserts, reverse=True):
+            raw = raw[:col] + add.encode("utf-8") + raw[col:]
+        line = raw.decode("utf-8")
+        if ret is not None:
+            line = re.sub(r"\)(\s*):(\s*(#.*)?)$", lambda m: f") -> {ret}{m.group(1)}:{m.group(2)}", line, count=1)
+        lines[i] = line
+    missing = sorted(set(signatures) - found)
+    if missing:
+        raise SystemExit(f"make compiled: {where} has no {', '.join(missing)} (tools/compiled_types.py)")
+    out = "\n".join(lines)
+    if typed_params:
+        out = out.rstrip("\n") + "\nfrom firmware.params import Params  # noqa: E402  (added by tools/compiled.py)\n"
     return out
 
 
@@ -149,12 +227,17 @@ def stage_sources() -> list[Path]:
         for p in sorted((ROOT / pkg).glob("*.py")):
             rel = Path(pkg) / p.name
             text = p.read_text(encoding="utf-8")
+            if rel.as_posix() in SIGNATURES or pkg == "firmware":
+                text = annotate(text, rel.as_posix(), SIGNATURES.get(rel.as_posix(), {}),
+                                PARAMS_TYPE if pkg == "firmware" and rel.name != "params.py" else None)
             marked_text = text
             if rel in marked:
-                marked_text = mark_for_mypyc(text, native_hal=pkg == "firmware", literal_finals=rel in FINAL_CONSTANTS)
+                marked_text = mark_for_mypyc(text, native_hal=pkg == "firmware", literal_finals=rel in FINAL_CONSTANTS,
+                                             hal_other="AnyHal")
             elif rel in FINAL_CONSTANTS:
                 marked_text = mark_for_mypyc(text, literal_finals=True)
             (SRC / rel).write_text(marked_text, encoding="utf-8")
+    (SRC / f"{HAL_PROTOCOL_MODULE}.py").write_text(HAL_PROTOCOL, encoding="utf-8")
     return compile_
 
 
