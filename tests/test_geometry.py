@@ -12,6 +12,7 @@ from __future__ import annotations
 import ast
 import math
 import random
+import struct
 from typing import Any
 
 import pytest
@@ -53,8 +54,10 @@ def test_table_lengths_and_endpoints() -> None:
     assert _tables.EXP[0] == 1024 and _tables.EXP[-1] == round(math.e * 1024) == 2784
     assert len(_tables.ATAN) == gen_tables.ATAN_STEPS + 1 == 257
     assert _tables.ATAN[0] == 0 and _tables.ATAN[-1] == round(250 * math.pi) == 785
-    for table in (_tables.LENS, _tables.EXP, _tables.ATAN):
-        assert table.typecode == "H"
+    for raw, table in zip(_tables._RAW, (_tables.LENS, _tables.EXP, _tables.ATAN)):
+        # An array('H') interpreted; compiled, a list of the same ints (tools/compiled_types.FINAL_LISTS).
+        assert getattr(table, "typecode", "H") == "H"
+        assert list(table) == list(struct.unpack(f"<{len(raw) // 2}H", raw))
 
 
 # -- lens_frac --------------------------------------------------------------------------------

@@ -66,7 +66,7 @@ import tempfile
 from pathlib import Path
 
 from simhost.firmware_path import BUILD, HOST_MODULES, MANIFEST, ROOT, build_problem, sources_sha256
-from tools.compiled_types import HAL_PROTOCOL, HAL_PROTOCOL_MODULE, PARAMS_TYPE, SIGNATURES
+from tools.compiled_types import FINAL_LISTS, HAL_PROTOCOL, HAL_PROTOCOL_MODULE, PARAMS_TYPE, SIGNATURES
 
 SRC = ROOT / "build" / "compiled-src"
 #: mypy's --check-untyped-defs lets mypyc infer local and attribute types (ints, the helper
@@ -215,6 +215,23 @@ def annotate(text: str, where: str, signatures: dict[str, str], params_type: str
     return out
 
 
+def final_lists(text: str, where: str, names: tuple[str, ...]) -> str:
+    """`text` with the module-level tables `names` (assigned in a module-level if/else) renamed
+    there to `_<NAME>_TABLE` and bound at the end as `NAME: "Final[List[int]]" = list(...)`: the
+    same values, in a C static, indexed natively."""
+    lines = text.split("\n")
+    blocks = [n for n in ast.parse(text).body if isinstance(n, ast.If)]
+    pattern = re.compile(rf"\b({'|'.join(map(re.escape, names))})\b")
+    renamed: set[str] = set()
+    for node in blocks:
+        for i in range(node.lineno - 1, node.end_lineno):
+            lines[i] = pattern.sub(lambda m: (renamed.add(m.group(1)), f"_{m.group(1)}_TABLE")[1], lines[i])
+    if renamed != set(names):
+        raise SystemExit(f"make compiled: {where} assigns no {', '.join(sorted(set(names) - renamed))} in an if block")
+    out = "\n".join(lines).rstrip("\n") + "\nfrom typing import Final, List  # noqa: E402  (added by tools/compiled.py)\n"
+    return out + "".join(f'{name}: "Final[List[int]]" = list(_{name}_TABLE)\n' for name in names)
+
+
 def stage_sources() -> list[Path]:
     """Copy firmware/*.py and HOST_MODULES (marked) into SRC, with hal/*.py and the rest of
     simhost/*.py for the type checks; the paths of the copies to compile, relative to SRC."""
@@ -230,6 +247,8 @@ def stage_sources() -> list[Path]:
             if rel.as_posix() in SIGNATURES or pkg == "firmware":
                 text = annotate(text, rel.as_posix(), SIGNATURES.get(rel.as_posix(), {}),
                                 PARAMS_TYPE if pkg == "firmware" and rel.name != "params.py" else None)
+            if rel.as_posix() in FINAL_LISTS:
+                text = final_lists(text, rel.as_posix(), FINAL_LISTS[rel.as_posix()])
             marked_text = text
             if rel in marked:
                 marked_text = mark_for_mypyc(text, native_hal=pkg == "firmware", literal_finals=rel in FINAL_CONSTANTS,

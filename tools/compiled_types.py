@@ -134,6 +134,14 @@ SIGNATURES: dict[str, dict[str, str]] = {
     },
 }
 
+#: Module-level tables (assigned in an if/else: arrays on CPython, in-place readers on MicroPython)
+#: that the copies hold as Final lists of ints: a compiled module keeps a Final in a C static and
+#: indexes a list natively, where it looked an ordinary global up in the module's dict and indexed
+#: the array generically (a new int object for every entry above 256) at every lookup.
+FINAL_LISTS: dict[str, tuple[str, ...]] = {
+    "firmware/_tables.py": ("LENS", "EXP", "ATAN"),
+}
+
 #: The annotation of `params` in every firmware function that takes one (firmware.params.Params,
 #: compiled: its fields are native ints).
 PARAMS_TYPE = "Params"
