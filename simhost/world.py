@@ -242,7 +242,7 @@ class World:
                            np.zeros((n_bodies, write_stride), dtype=np.float64))
         self._xy_buf = np.zeros((self.n, 2), dtype=np.float64)
         self._direct = False  # True once the batch calls go straight to pymunk's library
-        self._stepped = False  # advance() has taken its first step through Space.step
+        self._stepped = False  # the first step has gone through Space.step (_space_step)
         if _lib is not None and fast_path:
             self._cspace = space._space
             self._get_data = _ffi.new("pmBatchedData *")
@@ -328,6 +328,15 @@ class World:
         pymunk's layout, `_state_cols` maps them; valid until the next read), for a caller that
         gathers many worlds' records into their states in one call."""
         self._write_velocities()
+        self._space_step()
+        if refresh:
+            self.refresh()
+            return None
+        rec = self._read()
+        return self._read_robots if self._direct else rec[: self.n]
+
+    def _space_step(self) -> None:
+        """One pymunk step of dt."""
         if self._direct and self._stepped:
             # Space.step's own work around cpSpaceStep (checking new bodies' masses, adding what
             # a callback queued) has nothing to do once the first step is past: this world adds
@@ -336,11 +345,6 @@ class World:
         else:
             self.space.step(self.dt)
             self._stepped = True
-        if refresh:
-            self.refresh()
-            return None
-        rec = self._read()
-        return self._read_robots if self._direct else rec[: self.n]
 
     def _read(self) -> np.ndarray:
         """Every body's batch record, [bodies, stride] in pymunk's own layout (see
@@ -476,5 +480,5 @@ class World:
         np.multiply(v_mm_s, np.sin(heading), out=self._vel_cy)
         self._vel_cw[...] = w_rad_s
         self._write_velocities()
-        self.space.step(self.dt)
+        self._space_step()
         self.refresh()
