@@ -77,7 +77,8 @@ def close_pairs(xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, 
     # the radius but whose tree distance rounds one ulp above it would be lost. Searching a
     # hair wider and then filtering on hypot makes "d < radius" the only rule that decides.
     search = radius * (1.0 + 1e-12) + 1e-300
-    from scipy.spatial import cKDTree  # here, not at import: half a second that small swarms never need
+    # here, not at import: half a second that small swarms never need (scipy has no type stubs here)
+    from scipy.spatial import cKDTree  # type: ignore[import-untyped]
 
     pairs = cKDTree(xy).query_pairs(search, output_type="ndarray")
     if pairs.shape[0] == 0:
@@ -208,8 +209,8 @@ def components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     if i.shape[0] <= PYTHON_EDGES_MAX:
         return np.array(components_lists(n, i.tolist(), j.tolist()), dtype=np.int64)
     # here, not at import: small swarms never need scipy.sparse
-    from scipy.sparse import coo_array
-    from scipy.sparse.csgraph import connected_components
+    from scipy.sparse import coo_array  # type: ignore[import-untyped]
+    from scipy.sparse.csgraph import connected_components  # type: ignore[import-untyped]
 
     graph = coo_array((np.ones(i.shape[0], dtype=np.int8), (i, j)), shape=(n, n))
     count, labels = connected_components(graph, directed=False)
