@@ -48,11 +48,12 @@ RECIPE = "tools/compiled.py"
 #: the metrics, whose plain-Python union of discs a small swarm's coverage and metrics run every
 #: tick, and the neighbour search, whose plain-Python union-find labels clusters of up to 512
 #: edges), loaded from BUILD/simhost/ (the rest of simhost from the checkout).
-HOST_MODULES = ("simhost/simhal.py", "simhost/field.py", "simhost/metrics.py", "simhost/spatial.py")
+HOST_MODULES = ("simhost/simhal.py", "simhost/field.py", "simhost/metrics.py", "simhost/spatial.py",
+                "simhost/sensors.py")
 #: The host files a build is checked against besides SOURCE_PACKAGES: the compiled host modules,
 #: the modules whose types they were compiled against (the frame's lists, the radio's inboxes),
 #: the types table of the copies, and the recipe.
-SOURCE_FILES = HOST_MODULES + ("simhost/sensors.py", "simhost/radio.py", "tools/compiled_types.py", RECIPE)
+SOURCE_FILES = HOST_MODULES + ("simhost/radio.py", "tools/compiled_types.py", RECIPE)
 
 _state: dict[str, str] = {}
 

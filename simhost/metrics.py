@@ -7,6 +7,11 @@ trial CSV (`METRIC_COLUMNS`), and time to one cluster / to a cluster that stays 
 Every disc has the same radius r: the lens formula, the coverage test of an arc and the
 coincident-disc rule below all rely on it. Unequal radii are not supported.
 
+Compiled by `make compiled` (tools/compiled.py, simhost/firmware_path.HOST_MODULES) for the fast
+path, as written: its plain-Python union of discs and metrics then runs as C, the same floats bit for bit (the C is
+built with -ffp-contract=off; numpy's calls stay numpy's); tests/test_compiled.py reruns its tests
+interpreted.
+
 Imports numpy and `simhost.spatial` only. It must not import `tools` (the arrows run
 tools -> simhost). The firmware keeps its own integer lens table; this module is float64 host
 geometry and is never flashed.

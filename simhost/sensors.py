@@ -43,12 +43,18 @@ at 64 robots).
 Module above 400 lines: the two frame builders share the SensorFrame and the coverage, and the
 measurement above is about the pair of them.
 
+Compiled by `make compiled` (tools/compiled.py, simhost/firmware_path.HOST_MODULES) for the fast
+path, as written: its plain-Python frame (the small swarms') then runs as C, the same floats bit for bit (the C is
+built with -ffp-contract=off; numpy's calls stay numpy's); tests/test_compiled.py reruns its tests
+interpreted.
+
 Must not import tools or firmware.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -93,18 +99,18 @@ class SensorFrame:
         self.nb_count: list[int] = []
         self.cluster_size: list[int] = []
         self._pose: list[tuple[int, int, int]] | None = []
-        self._pose_src: tuple | None = None
+        self._pose_src: Any = None  # (x, y, heading): lists, or numpy arrays
         self.xy: np.ndarray = _NO_XY  # the positions these readings were taken at
         self._xy_lists: tuple | None = None  # the same, as lists x, y (plain-Python frames)
         self._labels: np.ndarray | None = _NO_LABELS
-        self._label_list: list[int] | None = None
+        self._label_list: Any = None  # list[int] | None
         self._pairs: tuple | None = ()
-        self._pair_lists: tuple | None = None
-        self._model = None
+        self._pair_lists: Any = None  # (i, j, d) as lists | None
+        self._model: Any = None  # the SensorModel that built it
         self._coverage: list[int] | None = None
         #: Each robot's share of the union area (`simhost.metrics.union_area_per_disc`), once
         #: the coverage has been computed this tick (a list for a plain-Python frame); None before.
-        self.contrib: np.ndarray | list[float] | None = None
+        self.contrib: Any = None  # np.ndarray | list[float] | None
         self._metrics: tuple[float, dict] | None = None  # (r, metrics(r)), the last asked for
 
     @property
@@ -564,9 +570,8 @@ class SensorModel:
                 out.append(0 if q < 0 else (COVERAGE_ONE if q > COVERAGE_ONE else q))
             return out
         i, j, d = f.pairs
-        contrib = union_area_per_disc(f.xy, self.r_c, i, j, d)
-        f.contrib = contrib
-        labels = f.labels
-        union = cluster_union(labels, contrib)
-        q = np.floor(union[labels] * COVERAGE_ONE / self.best_union)
-        return np.clip(q, 0, COVERAGE_ONE).astype(np.int64).tolist()
+        shares = union_area_per_disc(f.xy, self.r_c, i, j, d)
+        f.contrib = shares
+        label_array = f.labels
+        q_array = np.floor(cluster_union(label_array, shares)[label_array] * COVERAGE_ONE / self.best_union)
+        return np.clip(q_array, 0, COVERAGE_ONE).astype(np.int64).tolist()

@@ -124,9 +124,8 @@ class SimHal(Hal):
         self._v_limit = int(v_limit)
         self._w_limit = int(w_limit)
         self._rand = RandStream(seed, index)
-        # Any, not SensorFrame: compiled, a SensorFrame annotation would be checked at every
-        # assignment, and a frame is read by its lists only (duck-typed, as interpreted).
-        self.frame: Any = SensorFrame()
+        # A SensorFrame (compiled with this module: a HAL call reads the frame's lists natively).
+        self.frame: SensorFrame = SensorFrame()
         self.store = store if store is not None else bytearray()
         self.store_capacity = STORE_CAPACITY
         self.radio = radio if radio is not None else Radio(index + 1, seed)
@@ -250,7 +249,7 @@ class SimHal(Hal):
         return len(buf)
 
 
-def point(hals: list[SimHal], frame: Any) -> None:
+def point(hals: list[SimHal], frame: SensorFrame) -> None:
     """Give every HAL of `hals` this tick's frame (a `SensorFrame`). Compiled, one native loop:
     1.2 us a new frame at 512 robots, where an interpreted loop setting the compiled SimHal's
     attribute takes 8.8 (and 4.5 over interpreted SimHals; CPU time, best of 50)."""

@@ -8,6 +8,11 @@ hundred edges, where scipy's sparse-matrix set-up costs a hundred times more, an
 the sensors and the metrics all take their pair distances from `close_pairs`, so every caller
 sees bit-identical values for the same positions.
 
+Compiled by `make compiled` (tools/compiled.py, simhost/firmware_path.HOST_MODULES) for the fast
+path, as written: its plain-Python union-find and neighbour sweep then runs as C, the same floats bit for bit (the C is
+built with -ffp-contract=off; numpy's calls stay numpy's); tests/test_compiled.py reruns its tests
+interpreted.
+
 Imports numpy and scipy only. It must not import `tools` (the arrows run tools -> simhost), and it
 has no need of `firmware` or `hal`: this is float geometry for the host, never flashed.
 """
