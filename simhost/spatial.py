@@ -9,7 +9,7 @@ the sensors and the metrics all take their pair distances from `close_pairs`, so
 sees bit-identical values for the same positions.
 
 Compiled by `make compiled` (tools/compiled.py, simhost/firmware_path.HOST_MODULES) for the fast
-path, as written: its plain-Python union-find and neighbour sweep then runs as C, the same floats bit for bit (the C is
+path, as written: its plain-Python union-find then runs as C, the same floats bit for bit (the C is
 built with -ffp-contract=off; numpy's calls stay numpy's); tests/test_compiled.py reruns its tests
 interpreted.
 
