@@ -1,12 +1,14 @@
 """Which firmware the host runs: the interpreted sources, or the compiled fast path.
 
 The fast path is the same firmware/*.py compiled by mypyc into build/compiled/ (`make compiled`,
-tools/compiled.py), with four modules of the host compiled beside it (HOST_MODULES): the
+tools/compiled.py), with six modules of the host compiled beside it (HOST_MODULES): the
 simulator's HAL (simhost/simhal.py), so that the firmware's HAL calls are native calls too,
 the floor field (simhost/field.py), whose plain-Python sampling is a third of a small swarm's
 sensor frame, the metrics (simhost/metrics.py), whose plain-Python union of discs a small
 swarm's coverage (the learners ask for it every tick) and metrics run, and the neighbour search
-(simhost/spatial.py), whose plain-Python union-find labels the clusters of up to 512 edges.
+(simhost/spatial.py), whose plain-Python union-find labels the clusters of up to 512 edges; the
+sensors (simhost/sensors.py, simhost/batch_sensors.py), whose plain-Python frames small swarms
+build, and whose SensorFrame every HAL call reads.
 `select()` chooses before anything imports `firmware` or those modules; simhost/__init__,
 tools/__init__ and tests/conftest call it, so every host that loads firmware (simhost.sim,
 simhost.node, the HIL nodes in their own processes, training, `--jobs` workers) chooses alike:
@@ -46,10 +48,12 @@ SOURCE_PACKAGES = ("firmware", "hal")
 RECIPE = "tools/compiled.py"
 #: The host's modules compiled with the firmware (the HAL it calls, the field the sensors sample,
 #: the metrics, whose plain-Python union of discs a small swarm's coverage and metrics run every
-#: tick, and the neighbour search, whose plain-Python union-find labels clusters of up to 512
-#: edges), loaded from BUILD/simhost/ (the rest of simhost from the checkout).
+#: tick, the neighbour search, whose plain-Python union-find labels clusters of up to 512 edges,
+#: the sensors, whose plain-Python frame a small swarm builds every tick and whose SensorFrame
+#: every HAL call reads, and the batch's frames, each arena's built in plain Python), loaded from
+#: BUILD/simhost/ (the rest of simhost from the checkout).
 HOST_MODULES = ("simhost/simhal.py", "simhost/field.py", "simhost/metrics.py", "simhost/spatial.py",
-                "simhost/sensors.py")
+                "simhost/sensors.py", "simhost/batch_sensors.py")
 #: The host files a build is checked against besides SOURCE_PACKAGES: the compiled host modules,
 #: the modules whose types they were compiled against (the frame's lists, the radio's inboxes),
 #: the types table of the copies, and the recipe.

@@ -13,6 +13,7 @@ import pytest
 
 from firmware import CONTROLLERS
 from hal.errors import InitError
+import simhost.batch
 from simhost.batch import BatchSimulation, batch_key
 from simhost.batch_sensors import BATCH_FRAME_MIN, BatchSensors
 from simhost.invariants import InvariantError
@@ -149,13 +150,13 @@ def test_arenas_standing_still_get_their_last_frame_again_and_each_trial_its_own
     specs = [(BASE.with_overrides(controller="hrsf-hardcoded", ticks=150, seed=s), cls)
              for s, cls in ((0, Halting), (1, None), (2, None), (3, LateHalting), (4, Halting))]
     built = []
-    real = BatchSensors._build
 
-    def build(self, models, xy, heading):
-        built.append(len(models))
-        return real(self, models, xy, heading)
+    class Counting(BatchSensors):  # a subclass, not a patched method: compiled, _build is a native call
+        def _build(self, models, xy, heading):
+            built.append(len(models))
+            return super()._build(models, xy, heading)
 
-    monkeypatch.setattr(BatchSensors, "_build", build)
+    monkeypatch.setattr(simhost.batch, "BatchSensors", Counting)
     alone, together = batch_vs_alone(specs, ticks=150)
     for a, b in zip(alone, together):
         same_result(a, b)

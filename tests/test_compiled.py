@@ -249,7 +249,7 @@ def test_other_path_same_traces() -> None:
     res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                           "tests/test_golden_traces.py", "tests/test_closed_loop.py", "tests/test_replay.py",
                           "tests/test_sensors.py", "tests/test_simhal.py", "tests/test_radio.py", "tests/test_field.py",
-                          "tests/test_metrics.py", "tests/test_geometry.py", "tests/test_spatial.py",
+                          "tests/test_metrics.py", "tests/test_geometry.py", "tests/test_spatial.py", "tests/test_batch.py",
                           "tests/test_compiled.py::test_this_run_loaded_what_was_chosen"],
                          cwd=ROOT, capture_output=True, text=True, env={**os.environ, fp.ENV: other})
     assert res.returncode == 0, f"{other} firmware: {res.stdout[-3000:]}{res.stderr[-1000:]}"
