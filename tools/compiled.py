@@ -4,14 +4,17 @@
     python -m tools.compiled --check    # exit 0 when the build is current, 1 (one line) if not
 
 Every firmware/*.py, and the host modules of `firmware_path.HOST_MODULES` (the simulator's HAL,
-simhost/simhal.py, and the floor field, simhost/field.py), is copied to build/compiled-src/ and
+simhost/simhal.py, the floor field, simhost/field.py, and the plain-Python frames, metrics and
+union-find of small swarms: sensors.py, batch_sensors.py, metrics.py, spatial.py), is copied to
+build/compiled-src/ and
 compiled there with mypyc into C extension modules under build/compiled/firmware/ and
 build/compiled/simhost/; simhost/firmware_path.py then loads them
 in place of the sources when their recorded hash (BUILD.json) still matches firmware/, hal/,
 `firmware_path.SOURCE_FILES` and this recipe. The HAL is compiled so that the firmware's eight
 or so HAL calls a robot-step are calls of native methods, not of interpreted functions; the field
-because its bilinear sampling (`Field.readings_around`) is a third of an 8-robot sensor frame.
-The C is compiled with -ffp-contract=off: the field's floats must be Python's, bit for bit, and a
+because its bilinear sampling (`Field.readings_around`) is a third of an 8-robot sensor frame;
+the frames, metrics and union-find because small swarms run them in plain Python every tick.
+The C is compiled with -ffp-contract=off: the host modules' floats must be Python's, bit for bit, and a
 compiler may otherwise fuse a * b + c into one FMA (clang, and gcc on a target with FMA).
 hal/ and the rest of simhost/ are copied beside them for the type checks only (hal/base.py
 marked as well: SimHal's class constants override those of its base, Hal) and stay interpreted.
