@@ -41,7 +41,6 @@ from simhost.radio import Radio
 from simhost.sensors import SensorFrame
 
 _RAND_BLOCK = 1024
-_LED_OK = frozenset(range(LED_COUNT)) - {LED_FAULT}  # what led() accepts
 STORE_CAPACITY = 4096  # bytes of non-volatile storage per simulated robot
 
 
@@ -196,7 +195,8 @@ class SimHal(Hal):
         self._cmd_w[k] = lim if w > lim else (-lim if w < -lim else w)
 
     def led(self, color) -> None:
-        if type(color) is not int or color not in _LED_OK:
+        # What led() accepts: 0..LED_COUNT-1 but LED_FAULT (compared, not looked up: native ints).
+        if type(color) is not int or not 0 <= color < LED_COUNT or color == LED_FAULT:
             raise ValueError(f"led({color!r}): palette index 0..{LED_COUNT - 1} except {LED_FAULT} (fault, host only)")
         self._cmd_led[self.index] = color
 
