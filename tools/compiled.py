@@ -6,16 +6,15 @@
 Every firmware/*.py, and the host modules of `firmware_path.HOST_MODULES` (the simulator's HAL,
 simhost/simhal.py, the floor field, simhost/field.py, and the plain-Python frames, metrics and
 union-find of small swarms: sensors.py, batch_sensors.py, metrics.py, spatial.py), is copied to
-build/compiled-src/ and
-compiled there with mypyc into C extension modules under build/compiled/firmware/ and
-build/compiled/simhost/; simhost/firmware_path.py then loads them
+build/compiled-src/ and compiled there with mypyc into C extension modules under
+build/compiled/firmware/ and build/compiled/simhost/; simhost/firmware_path.py then loads them
 in place of the sources when their recorded hash (BUILD.json) still matches firmware/, hal/,
 `firmware_path.SOURCE_FILES` and this recipe. The HAL is compiled so that the firmware's eight
 or so HAL calls a robot-step are calls of native methods, not of interpreted functions; the field
 because its bilinear sampling (`Field.readings_around`) is a third of an 8-robot sensor frame;
 the frames, metrics and union-find because small swarms run them in plain Python every tick.
-The C is compiled with -ffp-contract=off: the host modules' floats must be Python's, bit for bit, and a
-compiler may otherwise fuse a * b + c into one FMA (clang, and gcc on a target with FMA).
+The C is compiled with -ffp-contract=off: the host modules' floats must be Python's, bit for bit,
+and a compiler may otherwise fuse a * b + c into one FMA (clang, and gcc on a target with FMA).
 hal/ and the rest of simhost/ are copied beside them for the type checks only (hal/base.py
 marked as well: SimHal's class constants override those of its base, Hal) and stay interpreted.
 
@@ -43,8 +42,8 @@ firmware's functions written into their def lines, every `params` typed as the c
 `hal.compat.zeros` an array of ints, and the HAL's other branch the AnyHal protocol instead of
 Any (its calls return ints), so that a robot-step's arithmetic is native: the firmware stage
 went from 0.92 / 1.14 / 1.17 to 0.65 / 0.76 / 0.89 us a robot-step at 8 / 512 / 4,096 robots
-(CPU time of the main thread, the better of 2 runs each, the bench's scenarios). Measured in the README (Speed:
-the compiled firmware): the typed HAL calls and constants took the firmware stage from
+(CPU time of the main thread, the better of 2 runs each, the bench's scenarios); `FINAL_LISTS` makes
+the lookup tables C statics. Measured in the README (Speed: the compiled firmware): the typed HAL calls and constants took the firmware stage from
 1.07 / 1.25 / 1.40 to 0.90 / 1.09 / 1.23 us a robot-step at 8 / 512 / 4,096 robots (CPU time,
 the best of 5 interleaved rounds).
 
