@@ -54,7 +54,8 @@ install-dev: $(DEVSTAMP) $(NODESTAMP)
 run: $(STAMP)
 	$(BIN)/lcn run
 
-## make compiled: the firmware, with the simulator's HAL and field, compiled by mypyc into build/compiled/
+## make compiled: the firmware, with the host modules of simhost/firmware_path.HOST_MODULES (the
+# simulator's HAL, field, sensors, metrics, neighbour search), compiled by mypyc into build/compiled/
 # (the host's fast path; README)
 # Exit 3 = no C compiler or headers here: a note, and the firmware runs interpreted; in CI
 # (CI set) that is a failure, since the compiled path must be tested there.
