@@ -41,7 +41,6 @@ from simhost.radio import Radio
 from simhost.sensors import SensorFrame
 
 _RAND_BLOCK = 1024
-_LED_OK = frozenset(range(LED_COUNT)) - {LED_FAULT}  # what led() accepts
 STORE_CAPACITY = 4096  # bytes of non-volatile storage per simulated robot
 
 
@@ -124,9 +123,8 @@ class SimHal(Hal):
         self._v_limit = int(v_limit)
         self._w_limit = int(w_limit)
         self._rand = RandStream(seed, index)
-        # Any, not SensorFrame: compiled, a SensorFrame annotation would be checked at every
-        # assignment, and a frame is read by its lists only (duck-typed, as interpreted).
-        self.frame: Any = SensorFrame()
+        # A SensorFrame (compiled with this module: a HAL call reads the frame's lists natively).
+        self.frame: SensorFrame = SensorFrame()
         self.store = store if store is not None else bytearray()
         self.store_capacity = STORE_CAPACITY
         self.radio = radio if radio is not None else Radio(index + 1, seed)
@@ -197,7 +195,8 @@ class SimHal(Hal):
         self._cmd_w[k] = lim if w > lim else (-lim if w < -lim else w)
 
     def led(self, color) -> None:
-        if type(color) is not int or color not in _LED_OK:
+        # What led() accepts: 0..LED_COUNT-1 but LED_FAULT (compared, not looked up: native ints).
+        if type(color) is not int or not 0 <= color < LED_COUNT or color == LED_FAULT:
             raise ValueError(f"led({color!r}): palette index 0..{LED_COUNT - 1} except {LED_FAULT} (fault, host only)")
         self._cmd_led[self.index] = color
 
@@ -250,7 +249,7 @@ class SimHal(Hal):
         return len(buf)
 
 
-def point(hals: list[SimHal], frame: Any) -> None:
+def point(hals: list[SimHal], frame: SensorFrame) -> None:
     """Give every HAL of `hals` this tick's frame (a `SensorFrame`). Compiled, one native loop:
     1.2 us a new frame at 512 robots, where an interpreted loop setting the compiled SimHal's
     attribute takes 8.8 (and 4.5 over interpreted SimHals; CPU time, best of 50)."""
