@@ -582,6 +582,8 @@ class BusPlant(Simulation):
                 self.max_command_age = max(self.max_command_age, age)
 
     def states(self) -> list[int]:
+        if self.mixed is not None:
+            self.mixed.mark(self.state)
         return self.state
 
     # -- the end ------------------------------------------------------------------------

@@ -197,6 +197,8 @@ class Simulation:
         self._hash = hashlib.sha256()
         self._hash.update(np.ascontiguousarray(self.world.xy).tobytes())
         self.frame = None
+        #: Physical robots following reported poses (`simhost.mixed.attach`); None: all simulated.
+        self.mixed = None
 
     def _boot_firmware(self, controller_cls, stores, shared_table) -> None:
         """One HAL and one controller per robot, booted in robot order."""
@@ -288,6 +290,8 @@ class Simulation:
         # heading's cosine, w here into a buffer made once (the same floats as astype(float64)
         # then * 1e-3 gave).
         world = self.world
+        if self.mixed is not None:  # the physical robots' commands out, their next poses in (simhost.mixed)
+            self.mixed.follow(self.clock.tick, self.cmd_v, self.cmd_w)
         world.step(_int64(self.cmd_v), np.multiply(_int64(self.cmd_w), 1e-3, out=self._w_rad))
         self._hash.update(world.xy_contiguous())
         self.clock.tick += 1
@@ -312,6 +316,8 @@ class Simulation:
         controllers = self.controllers
         for k in self._active:
             out[k] = getattr(controllers[k], "state", 0)
+        if self.mixed is not None:
+            self.mixed.mark(out)
         return out
 
     def metrics_row(self, frame=None) -> tuple:
