@@ -142,6 +142,8 @@ class StandIn:
         return (x, y, h), delay
 
     def poses(self, tick: int, wanted: list[int], deadline_s: float) -> dict[int, tuple[float, float, float]]:
+        if tick == 0:  # the start: the placement itself (no draw; noise starts with the first move)
+            return {k: (p[0], p[1], p[2]) for k, p in self.true.items()}
         out = {}
         for k in self.physical:  # one report per robot and tick, waited for or not: the draws stay aligned
             pose, delay = self.report(k)

@@ -61,6 +61,10 @@ COMMANDS = (
      "against robots that stream FLOOR, POSE, TRACK, NEIGHBORS and their SYNC "
      "over a serial line or a CAN bus (hal/ports/remote.py is what they run) and obey the DRIVE answers; --dry-run "
      "prints the decoded readings and the commands it would send, and sends nothing."),
+    ("stand-in", "stand_in", "stand-in bodies for the physical robots of a mixed run (lcn run --physical)",
+     "Stand in for the physical robots of a mixed run (lcn run --host can --physical 3,5): listen on the plant's CAN "
+     "bus for their DRIVE frames, move each robot with a seeded model (optional pose noise and jitter) and send its "
+     "pose to the plant's tracker input (UDP lines of tick, id, x, y, heading), as a camera tracker would."),
     ("sim-robot", "sim_robot", "simulated robot bodies for lcn bridge (try a bridge without hardware)",
      "Run a scenario's world with some robots (--robot-id, default 1) as bodies that stream their readings over a "
      "serial line (--serial-port, e.g. lcn serial-pair's socket:// URL) or a CAN bus (--can-interface, e.g. "

@@ -59,6 +59,12 @@ HUB_BUFFER_MIB = 4.0
 #: lcn bridge: seconds of silence before the robot's first frame, and after it has streamed.
 BRIDGE_WAIT_S = 10.0
 BRIDGE_SILENCE_S = 2.0
+#: lcn run --physical (simhost.mixed): the tracker input's UDP port, how long a tick waits for the
+#: physical robots' poses (ms; a pose later than this is late, the robot stays where it was seen),
+#: and late ticks in a row after which a physical robot is lost (frozen, not waited for).
+POSE_UDP_PORT = 29545
+POSE_DEADLINE_MS = 50.0
+POSE_LOST_AFTER = 3
 #: lcn run: record metrics and the trace every K ticks.
 RECORD_EVERY = 10
 #: lcn train: episodes per learning rate, and the first episode's seed (apart from the
@@ -92,6 +98,9 @@ HIL_OPTIONS = {"nodes": "local", "deadline_ms": DEADLINE_MS, "watchdog_ticks": W
 #: either link's: a serial line's frames are CAN frames too, and candump reads them.
 CAN_ONLY = dict(CAN_OPTIONS)
 SERIAL_ONLY = {**SERIAL_OPTIONS, "fault_flip": 0.0}
+#: lcn run: options that need --physical (mixed swarms), with their defaults.
+MIXED_OPTIONS = {"pose_udp": None, "pose_deadline_ms": POSE_DEADLINE_MS, "pose_lost_after": POSE_LOST_AFTER,
+                 "stand_in": False, "noise_mm": 0.0, "noise_rad": 0.0, "jitter_ms": 0.0}
 #: Options that only a learning controller can use.
 RL_OPTIONS = {"qtable": None, "frozen": False, "greedy": False}
 

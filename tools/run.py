@@ -82,6 +82,7 @@ from tools.serialopts import add_serial_arguments, check_baud
 from tools.options import (BOOT_TIMEOUT_S, CAN_ONLY, FAULT_DELAY_P, HIL_OPTIONS, RECORD_EVERY, SERIAL_ONLY, WATCHDOG_TICKS,
                            LEARNERS, add_controller, add_deadline, add_quiet, check_deadline, refuse_given,
                            refuse_rl_options)
+from tools.physical import add_physical_arguments, attach_physical, check_physical_options, physical_line
 from tools.progress import ProgressBar
 
 
@@ -133,6 +134,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g = add_serial_arguments(p)
     g.add_argument("--fault-flip", type=float, default=0.0, metavar="P",
                    help="--host serial: corrupt each byte on the line (one bit) with probability P, both directions")
+    add_physical_arguments(p)
 
 
 def resolve_scenario(args: argparse.Namespace) -> Scenario:
@@ -429,6 +431,7 @@ def main(args: argparse.Namespace) -> int:
     if args.record_every < 1:
         raise ScenarioError(f"--record-every must be >= 1, got {args.record_every}")
     check_hil_options(args)
+    check_physical_options(args)
     out = Path(args.out) if args.out else Path("runs") / f"{sc.controller}-{sc.seed}"
     check_out(out)
     if args.record_io:
@@ -440,6 +443,7 @@ def main(args: argparse.Namespace) -> int:
     if args.host != "sim":
         return main_hil(args, sc, out, stores)
     sim = open_host(args.host, sc).simulation(stores, record_io=bool(args.record_io))
+    mixed = attach_physical(args, sim, sc)
     if args.verbose:
         size = sim.state_bytes()
         learners = sim.learners()
@@ -449,10 +453,13 @@ def main(args: argparse.Namespace) -> int:
     bar = ProgressBar(sc.ticks, f"{sc.controller} seed {sc.seed}", unit="ticks", enabled=None if not args.quiet else False)
     result = sim.run(record_every=args.record_every, progress=lambda done, total: bar.update(done))
     bar.close()
+    if mixed is not None:
+        mixed.source.close()
     for fault in result.faults:
         print(fault.line(), file=sys.stderr)
     clear_previous(out)
-    paths = write_outputs(out, result, sim, png=not args.no_png, table=stores)
+    paths = write_outputs(out, result, sim, png=not args.no_png, table=stores,
+                          extra={"physical": mixed.summary()} if mixed is not None else None)
     if args.gif:
         from tools.plot import save_gif
 
@@ -464,6 +471,8 @@ def main(args: argparse.Namespace) -> int:
         rec = sim.save_recording(args.record_io)
         print(f"recorded the HAL traffic of {sc.robots:,} robots x {sc.ticks:,} ticks: {rec} ({rec.stat().st_size:,} bytes)")
     print(summary_line(result, out))
+    if mixed is not None:
+        print(physical_line(mixed.summary()))
     print("wrote " + ", ".join(p.name for p in paths) + f" in {out}/")
     return 0
 
@@ -481,6 +490,8 @@ def write_partial(out: Path, exc: LcnError, plant: BusPlant, stores: bytes | Non
         link = None
     clear_previous(out)
     extra = {"incomplete": f"stopped at tick {int(partial.tick[-1])}: {exc}", "link": link}
+    if getattr(plant, "mixed", None) is not None:
+        extra["physical"] = plant.mixed.summary()
     paths = write_outputs(out, partial, plant, png=False, extra=extra, table=stores)
     # Frames, not ticks: one every --record-every ticks (137 frames are ticks 0..1,360 at 10).
     print(f"lcn run: wrote the {len(partial.tick):,} frame(s) recorded before the error (ticks 0..{int(partial.tick[-1]):,}; "
@@ -496,8 +507,10 @@ def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | 
         print(f"lcn run: waiting for {sc.robots} node(s) on {where} (start them with `lcn node --node-id "
               f"1-{sc.robots} --controller {sc.controller} {how}`)", file=sys.stderr, flush=True)
     host = open_host(args.host, sc, link_options(args))
+    mixed = None
     try:
         plant = host.simulation(stores)
+        mixed = attach_physical(args, plant, sc)
         bar = ProgressBar(sc.ticks, f"{sc.controller} seed {sc.seed} over {args.host}", unit="ticks",
                           enabled=None if not args.quiet else False)
         try:
@@ -510,13 +523,16 @@ def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | 
         blobs = host.finish(plant)
     finally:
         host.close()
+        if mixed is not None:
+            mixed.source.close()
     link = plant.link_summary(result.wall_s)
     for warning in host.warnings:
         print(f"lcn run: warning: {warning}", file=sys.stderr)
     for fault in result.faults:
         print(fault.line(), file=sys.stderr)
     clear_previous(out)
-    paths = write_outputs(out, result, plant, png=not args.no_png, extra={"link": link}, table=stores)
+    extra = {"link": link, **({"physical": mixed.summary()} if mixed is not None else {})}
+    paths = write_outputs(out, result, plant, png=not args.no_png, extra=extra, table=stores)
     if args.gif:
         from tools.plot import save_gif
 
@@ -526,6 +542,8 @@ def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | 
     if args.can_log:
         print(f"wrote {link['bus']['frames']:,} frames to {args.can_log}")
     print(summary_line(result, out))
+    if mixed is not None:
+        print(physical_line(mixed.summary()))
     print(link_line(link))
     print("wrote " + ", ".join(p.name for p in paths) + f" in {out}/")
     return 0
