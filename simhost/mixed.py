@@ -48,6 +48,7 @@ import numpy as np
 from hal.errors import InitError
 from simhost.placement import place_robots
 from simhost.scenario import Scenario
+from simhost.world import World
 
 #: A physical robot's body mass (and moment factor): nothing simulated can move it.
 PHYSICAL_MASS = 1e12
@@ -94,43 +95,66 @@ def parse_ids(text: str, n: int) -> list[int]:
 
 
 class StandIn:
-    """The physical robots as a seeded unicycle model (see the module docstring).
+    """The physical robots' bodies as a world of their own (see the module docstring).
 
-    :param physical: 0-based indexes; they start at the scenario's placement.
+    The stand-in's world is the plant's mirrored: the physical robots are its simulated robots
+    (dynamic, dragged by their DRIVE commands as in `simhost.world`), every other robot is a heavy
+    body held at the pose the plant's POSE readings give it (mm, mrad: what a robot on the bus
+    hears; `observe`). So a physical robot meets walls, obstacles and the simulated robots as an
+    all-simulated one would, one tick behind them; its pose for tick t + 1 is its place after the
+    physics step of tick t, and what is reported is that pose plus the noise.
+
+    :param physical: 0-based indexes; every robot starts at the scenario's placement.
     :param noise_mm, noise_rad: standard deviation of the reported pose's error (the true pose is kept).
-    :param jitter_ms: each report is delayed by U(0, jitter_ms) ms; with `sleep` the delay is real
-        (a stand-in across a line), otherwise a delay past the plant's deadline marks it late.
+    :param jitter_ms: each report is delayed by U(0, jitter_ms) ms: a stand-in across a line sleeps
+        it (simhost.stand_in); in process a delay past the plant's deadline makes the pose late.
     """
 
     def __init__(self, sc: Scenario, physical: list[int], *, noise_mm: float = 0.0, noise_rad: float = 0.0,
-                 jitter_ms: float = 0.0, sleep: bool = False) -> None:
-        if min(noise_mm, noise_rad, jitter_ms) < 0:
-            raise InitError("stand-in: noise and jitter are >= 0 (mm, rad, ms)")
-        xy, heading = place_robots(sc.robots, sc.arena_width_mm, sc.arena_height_mm, sc.robot_radius_mm, sc.seed,
-                                   sc.obstacles)
-        self.physical = list(physical)
-        self.true = {k: [float(xy[k, 0]), float(xy[k, 1]), float(heading[k])] for k in physical}
+                 jitter_ms: float = 0.0) -> None:
+        if not all(math.isfinite(v) and v >= 0 for v in (noise_mm, noise_rad, jitter_ms)):
+            raise InitError("stand-in: noise and jitter are finite and >= 0 (mm, rad, ms)")
+        n = sc.robots
+        xy, heading = place_robots(n, sc.arena_width_mm, sc.arena_height_mm, sc.robot_radius_mm, sc.seed, sc.obstacles)
+        self.world = World(sc.arena_width_mm, sc.arena_height_mm, sc.robot_radius_mm, xy, heading, sc.obstacles)
+        self.physical = sorted(set(physical))
+        self.others = [k for k in range(n) if k not in self.physical]
+        make_heavy(self.world, self.others)
         r = float(sc.robot_radius_mm)
         self.box = (r, float(sc.arena_width_mm) - r, r, float(sc.arena_height_mm) - r)
-        self.dt = 1.0 / 30.0
         self.noise_mm, self.noise_rad, self.jitter_ms = float(noise_mm), float(noise_rad), float(jitter_ms)
-        self.sleep = sleep
+        self.cmd_v = [0] * n
+        self.cmd_w = [0] * n
+        self.seen: list | None = None  # the others' POSE readings (x mm, y mm, heading mrad) of this tick
+        self.stepped = 0  # the tick the world is at
         # One stream per robot: (trial seed, robot id), as each robot's rand().
-        self.rng = {k: np.random.default_rng([sc.seed, k + 1, 0x5057]) for k in physical}
-        self.tick = 0
+        self.rng = {k: np.random.default_rng([sc.seed, k + 1, 0x5057]) for k in self.physical}
+
+    def observe(self, tick: int, poses) -> None:
+        """The POSE readings of `tick` (every robot's, indexable by robot index)."""
+        self.seen = [tuple(poses[k]) for k in range(self.world.n)]
 
     def drive(self, k: int, v_mm_s: int, w_mrad_s: int, tick: int) -> None:
-        p = self.true[k]
-        p[2] += w_mrad_s * 1e-3 * self.dt
-        x = p[0] + v_mm_s * math.cos(p[2]) * self.dt
-        y = p[1] + v_mm_s * math.sin(p[2]) * self.dt
-        lo_x, hi_x, lo_y, hi_y = self.box
-        p[0] = min(max(x, lo_x), hi_x)
-        p[1] = min(max(y, lo_y), hi_y)
+        self.cmd_v[k] = v_mm_s
+        self.cmd_w[k] = w_mrad_s
+
+    def step(self) -> None:
+        """One physics step: the others put at their readings, the physical robots driven."""
+        w = self.world
+        if self.seen is not None:
+            for k in self.others:
+                x, y, h = self.seen[k]
+                hold_at(w, k, float(x), float(y), h * 1e-3)
+        w.step(np.array(self.cmd_v, dtype=np.int64), np.multiply(np.array(self.cmd_w, dtype=np.int64), 1e-3))
+        self.stepped += 1
+
+    def true_pose(self, k: int) -> tuple[float, float, float]:
+        x, y, h = self.world.state[k, 0:3]
+        return float(x), float(y), float(h)
 
     def report(self, k: int) -> tuple[tuple[float, float, float], float]:
         """Robot k's reported pose now and its delay in ms (the draws of one report, in fixed order)."""
-        x, y, h = self.true[k]
+        x, y, h = self.true_pose(k)
         rng = self.rng[k]
         if self.noise_mm > 0 or self.noise_rad > 0:
             dx, dy, dh = rng.normal(0.0, 1.0, 3)
@@ -143,7 +167,9 @@ class StandIn:
 
     def poses(self, tick: int, wanted: list[int], deadline_s: float) -> dict[int, tuple[float, float, float]]:
         if tick == 0:  # the start: the placement itself (no draw; noise starts with the first move)
-            return {k: (p[0], p[1], p[2]) for k, p in self.true.items()}
+            return {k: self.true_pose(k) for k in self.physical}
+        while self.stepped < tick:
+            self.step()
         out = {}
         for k in self.physical:  # one report per robot and tick, waited for or not: the draws stay aligned
             pose, delay = self.report(k)
@@ -153,6 +179,27 @@ class StandIn:
 
     def close(self) -> None:
         pass
+
+
+def make_heavy(world: World, robots: list[int]) -> None:
+    """Robots of `world` as bodies put in place from outside: no traction joints, a mass nothing moves."""
+    space = world.space
+    for k in robots:
+        body = world.bodies[k]
+        for c in list(body.constraints):
+            space.remove(c)
+        body.mass = PHYSICAL_MASS
+        body.moment = PHYSICAL_MASS * body.moment
+
+
+def hold_at(world: World, k: int, x: float, y: float, heading: float) -> None:
+    """Put heavy robot k at (x, y, heading) at rest (its velocity in `state` too: `World.step` writes it back)."""
+    body = world.bodies[k]
+    body.position = (x, y)
+    body.angle = heading
+    body.velocity = (0.0, 0.0)
+    body.angular_velocity = 0.0
+    world.state[k, 3:6] = 0.0
 
 
 def pose_line(tick: int, robot_id: int, pose: tuple[float, float, float]) -> str:
@@ -248,13 +295,7 @@ class PhysicalBodies:
         self.deadline_s = float(deadline_s)
         self.lost_after = int(lost_after)
         self.start_s = float(start_s)
-        space = world.space
-        for k in self.physical:
-            body = world.bodies[k]
-            for c in list(body.constraints):
-                space.remove(c)
-            body.mass = PHYSICAL_MASS
-            body.moment = PHYSICAL_MASS * body.moment
+        make_heavy(world, self.physical)
         n = len(self.physical)
         self.reports = [0] * n  # poses taken
         self.late = [0] * n  # ticks without a pose in time
@@ -280,14 +321,16 @@ class PhysicalBodies:
         for k, (x, y, h) in got.items():
             body = w.bodies[k]
             self.max_jump_mm = max(self.max_jump_mm, math.hypot(x - body.position.x, y - body.position.y))
-            body.position = (x, y)
-            body.angle = h
-            body.velocity = (0.0, 0.0)
-            body.angular_velocity = 0.0
+            hold_at(w, k, x, y, h)
 
-    def follow(self, tick: int, cmd_v: list[int], cmd_w: list[int]) -> None:
-        """Before the physics step of `tick`: the commands to the source, the poses of tick + 1 in place."""
+    def follow(self, tick: int, cmd_v: list[int], cmd_w: list[int], frame=None) -> None:
+        """Before the physics step of `tick`: the readings and commands to the source, the poses of
+        tick + 1 in place. `frame`: the tick's SensorFrame (its POSE readings go to a source that
+        observes them, the in-process stand-in; one across the bus reads them off the bus)."""
         src = self.source
+        observe = getattr(src, "observe", None)
+        if observe is not None and frame is not None:
+            observe(tick, frame.pose)
         for k in self.physical:
             src.drive(k, cmd_v[k], cmd_w[k], tick)
         wanted = [k for i, k in enumerate(self.physical) if not self.lost[i]]

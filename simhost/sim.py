@@ -291,7 +291,7 @@ class Simulation:
         # then * 1e-3 gave).
         world = self.world
         if self.mixed is not None:  # the physical robots' commands out, their next poses in (simhost.mixed)
-            self.mixed.follow(self.clock.tick, self.cmd_v, self.cmd_w)
+            self.mixed.follow(self.clock.tick, self.cmd_v, self.cmd_w, self.frame)
         world.step(_int64(self.cmd_v), np.multiply(_int64(self.cmd_w), 1e-3, out=self._w_rad))
         self._hash.update(world.xy_contiguous())
         self.clock.tick += 1
