@@ -38,33 +38,50 @@ class StandInLoop:
                  noise_mm: float = 0.0, noise_rad: float = 0.0, jitter_ms: float = 0.0, hello_s: float = 0.1,
                  timeout_s: float = 30.0) -> None:
         self.model = StandIn(sc, physical, noise_mm=noise_mm, noise_rad=noise_rad, jitter_ms=jitter_ms)
-        self.physical = set(physical)
+        self.physical = sorted(set(physical))
         self.transport = transport
         self.pose_to = pose_to
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.hello_s = hello_s
         self.timeout_s = timeout_s
-        self.tick = [0] * sc.robots  # each robot's last DRIVE tick (tick16 is extended from it)
+        n = sc.robots
+        self.seen = [(0, 0, 0)] * n  # every robot's last POSE reading from the plant
+        self.tick = 0  # the tick whose DRIVEs are awaited
+        self.got: dict[int, tuple[int, int]] = {}  # physical robot -> (v, w) of that tick
         self.drives = 0
         self.reports = 0
+        self.short_steps = 0  # ticks stepped without every physical robot's DRIVE (the plant moved on)
         self.started = False
-
-    def _report(self, k: int, tick: int) -> None:
-        pose, delay = self.model.report(k)
-        if delay > 0:
-            time.sleep(delay / 1000.0)
-        self.sock.sendto(pose_line(tick, k + 1, pose).encode("ascii"), self.pose_to)
-        self.reports += 1
 
     def _hello(self) -> None:
         """The tick-0 poses, exactly (no draw: noise starts with the first move)."""
-        lines = "".join(pose_line(0, k + 1, tuple(self.model.true[k])) for k in sorted(self.physical))
+        lines = "".join(pose_line(0, k + 1, self.model.true_pose(k)) for k in self.physical)
         self.sock.sendto(lines.encode("ascii"), self.pose_to)
+
+    def _step(self) -> None:
+        """Tick `tick` of the bodies: the others at their readings, every physical robot driven, the poses out."""
+        t = self.tick
+        model = self.model
+        model.observe(t, self.seen)
+        for k in self.physical:
+            v, w = self.got.get(k, (0, 0))  # no DRIVE: the robot's own watchdog stops it
+            model.drive(k, v, w, t)
+        self.short_steps += len(self.got) < len(self.physical)
+        model.step()
+        for k in self.physical:
+            pose, delay = model.report(k)
+            if delay > 0:
+                time.sleep(delay / 1000.0)
+            self.sock.sendto(pose_line(t + 1, k + 1, pose).encode("ascii"), self.pose_to)
+            self.reports += 1
+        self.got = {}
+        self.tick = t + 1
 
     def run(self) -> str:
         """Serve until the plant stops; why it ended ('stopped' or 'timeout')."""
         last = time.monotonic()
         next_hello = 0.0
+        physical = set(self.physical)
         while True:
             now = time.monotonic()
             if not self.started and now >= next_hello:
@@ -78,20 +95,26 @@ class StandInLoop:
             last = time.monotonic()
             can_id, data = frame
             fn = wire.function_of(can_id)
-            if fn == wire.NMT and len(data) >= 1 and data[0] == NMT_STOP and self.started:
+            node = can_id - fn
+            if fn == wire.POSE and 1 <= node <= len(self.seen) and len(data) >= 7:
+                _seq, x, y, h = struct.unpack_from("<BHHH", data)
+                self.seen[node - 1] = (x, y, h)
+            elif fn == wire.SYNC and node == 0 and len(data) >= 4:
+                t = struct.unpack_from("<I", data)[0]
+                while self.started and self.tick < t:  # the plant moved on without some DRIVE
+                    self._step()
+                self.tick = max(self.tick, t)
+            elif fn == wire.NMT and len(data) >= 1 and data[0] == NMT_STOP and self.started:
                 return "stopped"
-            if fn != wire.DRIVE or len(data) < 8:
-                continue
-            k = (can_id - wire.DRIVE) - 1
-            if k not in self.physical:
-                continue
-            v, w, _led, _state, tick16 = struct.unpack_from("<hhBBH", data)
-            t = self.tick[k] + ((tick16 - self.tick[k]) & 0xFFFF)
-            self.tick[k] = t
-            self.started = True
-            self.drives += 1
-            self.model.drive(k, v, w, t)
-            self._report(k, t + 1)
+            elif fn == wire.DRIVE and node - 1 in physical and len(data) >= 8:
+                v, w, _led, _state, tick16 = struct.unpack_from("<hhBBH", data)
+                if tick16 != self.tick & 0xFFFF:
+                    continue  # a late DRIVE, for a tick already stepped
+                self.started = True
+                self.drives += 1
+                self.got[node - 1] = (v, w)
+                if len(self.got) == len(self.physical):
+                    self._step()
 
     def close(self) -> None:
         self.sock.close()
