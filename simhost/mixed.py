@@ -22,16 +22,26 @@ it lost (counted, shown as LOST_STATE in the recorded states: the trace) until a
 again. Before tick 0 (`start`) every physical robot's first pose is waited for (`start_s`).
 
 Pose sources:
-- `StandIn`: the physical robots' bodies as a seeded model in this process: a unicycle that
-  integrates each DRIVE (v mm/s, w mrad/s) over one tick from the scenario's placement, kept
-  inside the arena, with optional pose noise (Gaussian, mm and rad) and jitter (a report's delay,
-  uniform in 0..jitter_ms; past the deadline it is late). Pure floats, no physics with the
-  others: what a robot that drives as commanded reports. The same model runs behind a command
-  (simhost.stand_in) across a CAN bus and the tracker input below, and gives the same poses.
+- `StandIn`: the physical robots' bodies as a world of their own in this process, the plant's
+  mirrored: there the physical robots are dynamic robots dragged by their DRIVE commands (as in
+  simhost.world) and every other robot is a heavy body held at the pose of its POSE reading (what
+  a robot on the bus hears), so a stand-in robot meets walls, obstacles and the simulated robots
+  as a simulated one would. Its report is its pose after the physics step, plus optional noise
+  (Gaussian, mm and rad, seeded per robot from (trial seed, robot id)) and jitter (a report's
+  delay, uniform in 0..jitter_ms; in process, one past the deadline is late). The same model runs
+  behind a command (simhost.stand_in, `lcn stand-in`) across a CAN bus and the tracker input
+  below, and gives the same poses.
 - `UdpPoseInput`: the tracker input (a camera tracker, or robots' odometry): UDP datagrams of text
   lines ``tick id x y heading`` (tick: the tick the pose is for, the plant's tick counter; id: the
   robot id 1..N; x, y in mm from the arena's top-left corner, y down; heading in radians from +x
   towards +y), any number of lines per datagram. `repr` floats round-trip exactly.
+
+What equals what (tests/test_mixed.py): with no noise and no jitter, a physical robot of the
+stand-in moves exactly as the simulated robot would until it touches a simulated robot (there the
+heavy bodies differ from two dynamic ones: neither side is pushed), so a run without such a
+contact has the all-simulated `trace_sha256` (seeds 0 and 3 over 10,000 ticks, robots 3 and 5,
+did); and the same mixed run across processes (`lcn node`, `lcn stand-in` on a socketcand hub, the
+UDP input) has the in-process mixed run's hash whatever the contacts: the line adds nothing.
 
 Must not import tools.
 """

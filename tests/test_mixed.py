@@ -236,4 +236,4 @@ def test_noisy_mixed_outcome_over_seeds_0_9_is_not_told_apart_from_the_all_simul
     for j in range(3):
         assert welch(stat(m[:, j]), stat(a[:, j])) == 0, (j, a[:, j], m[:, j])
     assert m[:, 0].sum() >= 8
-    assert 0.005 * 2 * 10 * 10_000 < late < 0.05 * 2 * 10 * 10_000 and lost >= 0
+    assert 0.005 * 2 * 10 * 10_000 < late < 0.05 * 2 * 10 * 10_000  # (lost: 1 event in these runs)
