@@ -20,7 +20,7 @@ import argparse
 import math
 
 from hal.errors import InitError
-from simhost.mixed import PhysicalBodies, StandIn, UdpPoseInput, attach, parse_ids
+from simhost.mixed import PhysicalBodies, PoseSource, StandIn, UdpPoseInput, attach, parse_ids
 from simhost.scenario import Scenario
 from tools.options import LOCAL_HOST, MIXED_OPTIONS, POSE_DEADLINE_MS, POSE_LOST_AFTER, POSE_UDP_PORT, refuse_given
 
@@ -90,6 +90,7 @@ def attach_physical(args: argparse.Namespace, sim, sc: Scenario) -> PhysicalBodi
     if args.physical is None:
         return None
     physical = parse_ids(args.physical, sc.robots)
+    source: PoseSource
     if args.stand_in:
         source = StandIn(sc, physical, noise_mm=args.noise_mm, noise_rad=args.noise_rad, jitter_ms=args.jitter_ms)
     else:
