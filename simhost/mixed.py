@@ -315,6 +315,11 @@ class PhysicalBodies:
         self._streak = [0] * n
         self.lost = [False] * n
         self.max_jump_mm = 0.0
+        # A pose off the arena floor (a tracker's glitch, a robot lifted off) is clamped onto it, and
+        # counted: the world's invariants (inside the arena) hold for the bodies the plant places.
+        r = world.robot_radius_mm
+        self.box = (r, world.width_mm - r, r, world.height_mm - r)
+        self.clamped = 0
 
     def start(self) -> None:
         """Put every physical robot at its pose of tick 0 (InitError if one never comes)."""
@@ -328,7 +333,11 @@ class PhysicalBodies:
 
     def _place(self, got: dict[int, tuple[float, float, float]]) -> None:
         w = self.world
+        lo_x, hi_x, lo_y, hi_y = self.box
         for k, (x, y, h) in got.items():
+            if not (lo_x <= x <= hi_x and lo_y <= y <= hi_y):
+                self.clamped += 1
+                x, y = min(max(x, lo_x), hi_x), min(max(y, lo_y), hi_y)
             body = w.bodies[k]
             self.max_jump_mm = max(self.max_jump_mm, math.hypot(x - body.position.x, y - body.position.y))
             hold_at(w, k, x, y, h)
@@ -378,7 +387,7 @@ class PhysicalBodies:
                for i, k in enumerate(self.physical)]
         out = {"robots": [k + 1 for k in self.physical], "deadline_s": self.deadline_s, "lost_after": self.lost_after,
                "late_poses": sum(self.late), "lost_events": sum(self.lost_events),
-               "max_jump_mm": round(self.max_jump_mm, 3), "per_robot": per}
+               "max_jump_mm": round(self.max_jump_mm, 3), "clamped_poses": self.clamped, "per_robot": per}
         for name in ("stale", "bad", "lines"):
             if hasattr(self.source, name):
                 out[f"input_{name}"] = getattr(self.source, name)

@@ -237,3 +237,19 @@ def test_noisy_mixed_outcome_over_seeds_0_9_is_not_told_apart_from_the_all_simul
         assert welch(stat(m[:, j]), stat(a[:, j])) == 0, (j, a[:, j], m[:, j])
     assert m[:, 0].sum() >= 8
     assert 0.005 * 2 * 10 * 10_000 < late < 0.05 * 2 * 10 * 10_000  # (lost: 1 event in these runs)
+
+
+def test_a_pose_off_the_arena_is_clamped_onto_it_and_counted():
+    sc = load_scenario(None).with_overrides(ticks=20)
+
+    class Glitch(StandIn):
+        def poses(self, tick, wanted, deadline_s):
+            got = super().poses(tick, wanted, deadline_s)
+            if tick == 10:
+                got[2] = (-50.0, 2000.0, 0.0)
+            return got
+
+    result, bodies = mixed_run(sc, Glitch(sc, PHYSICAL))
+    assert bodies.summary()["clamped_poses"] == 1
+    r = sc.robot_radius_mm
+    assert result.x[:, 2].min() >= r - 1e-6 and result.y[:, 2].max() <= sc.arena_height_mm - r + 1e-6
