@@ -1,8 +1,12 @@
 """`lcn stand-in`: stand-in bodies for the physical robots of a mixed run, so it can be tried without hardware.
 
     lcn can-hub &
+    lcn node --node-id 1-8 --controller hrsf-hardcoded --can-interface socketcand &
     lcn stand-in --physical 3,5 --can-interface socketcand &
-    lcn run --host can --can-interface socketcand --physical 3,5 --ticks 1000
+    lcn run --host can --nodes external --can-interface socketcand --physical 3,5 --pose-deadline-ms 500
+
+(External nodes: the plant steps nodes of its own process without waiting, which a hub's round
+trip does not allow.)
 
 The scenario (`--scenario`, `--robots`, `--seed`, as for `lcn run`) gives the robots' start poses;
 the robots of `--physical` are moved by simhost.stand_in: on the plant's CAN bus (`--can-interface`,
