@@ -184,7 +184,7 @@ def test_lcn_stand_in_across_the_socketcand_hub_gives_the_in_process_mixed_trace
                                   stderr=subprocess.PIPE, text=True)
                  for args in (["node", "--node-id", "1-8", "--controller", sc.controller, "--quiet", "--timeout", "120"],
                               ["stand-in", "--physical", "3,5", "--pose-udp", f"127.0.0.1:{inp.address[1]}",
-                               "--timeout", "120"])]
+                               "--idle-timeout", "120"])]
         try:
             plant = BusPlant(sc, open_can("socketcand", "can0", host="127.0.0.1", port=hub.port, tcp_tune=True),
                              deadline_s=5.0, boot_timeout_s=60.0)

@@ -65,6 +65,8 @@ BRIDGE_SILENCE_S = 2.0
 POSE_UDP_PORT = 29545
 POSE_DEADLINE_MS = 50.0
 POSE_LOST_AFTER = 3
+#: lcn stand-in: seconds without a frame on the bus before it gives up.
+STAND_IN_IDLE_S = 30.0
 #: lcn run: record metrics and the trace every K ticks.
 RECORD_EVERY = 10
 #: lcn train: episodes per learning rate, and the first episode's seed (apart from the

@@ -17,7 +17,7 @@ standard deviation) and `--jitter-ms` (each report delayed by up to that) model 
 none of them (the default) gives the trace of `lcn run --stand-in` in process.
 
 Prints one line at the start and one at the end (DRIVEs taken, poses sent, why it ended). Exit
-codes: 0 after the plant stopped it; 1 when no frame came for `--timeout` seconds; 2 when it cannot
+codes: 0 after the plant stopped it; 1 when no frame came for `--idle-timeout` seconds; 2 when it cannot
 start (one line).
 
 Host code; must not be imported by simhost, firmware or hal.
@@ -31,7 +31,7 @@ from simhost.mixed import parse_ids
 from simhost.scenario import load_scenario
 from simhost.stand_in import StandInLoop
 from tools.canopts import add_can_arguments, open_bus
-from tools.options import LOCAL_HOST, POSE_UDP_PORT, add_quiet
+from tools.options import LOCAL_HOST, POSE_UDP_PORT, STAND_IN_IDLE_S, add_quiet
 from tools.physical import add_noise_arguments, check_noise, parse_address
 
 
@@ -40,10 +40,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robots", type=int, metavar="N", help="robots in the swarm (default: the scenario's, 8)")
     p.add_argument("--seed", type=int, metavar="S", help="trial seed (default: the scenario's, 0)")
     p.add_argument("--physical", required=True, metavar="IDS", help="the physical robots' ids, e.g. 3,5 or 2-4")
-    p.add_argument("--pose-udp", default=f"{LOCAL_HOST}:{POSE_UDP_PORT}", metavar="HOST:PORT",
-                   help="the plant's tracker input (lcn run --pose-udp)")
+    p.add_argument("--pose-udp", metavar="HOST:PORT",
+                   help=f"the plant's tracker input (lcn run --pose-udp; default {LOCAL_HOST}:{POSE_UDP_PORT})")
     add_noise_arguments(p)
-    p.add_argument("--timeout", type=float, default=30.0, metavar="S", help="give up after S seconds without a frame")
+    p.add_argument("--idle-timeout", type=float, default=STAND_IN_IDLE_S, metavar="S",
+                   help="give up after S seconds without a frame on the bus")
     add_can_arguments(p)
     add_quiet(p)
 
@@ -52,9 +53,9 @@ def main(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario).with_overrides(robots=args.robots, seed=args.seed)
     physical = parse_ids(args.physical, sc.robots)
     check_noise(args)
-    to = parse_address(args.pose_udp)
+    to = parse_address(args.pose_udp or str(POSE_UDP_PORT))
     loop = StandInLoop(sc, physical, open_bus(args), to, noise_mm=args.noise_mm, noise_rad=args.noise_rad,
-                       jitter_ms=args.jitter_ms, timeout_s=args.timeout)
+                       jitter_ms=args.jitter_ms, timeout_s=args.idle_timeout)
     ids = ",".join(str(k + 1) for k in physical)
     if not args.quiet:
         print(f"lcn stand-in: robot(s) {ids} of {sc.robots}, seed {sc.seed}; poses to udp {to[0]}:{to[1]}", flush=True)
@@ -63,5 +64,5 @@ def main(args: argparse.Namespace) -> int:
     finally:
         loop.close()
     print(f"lcn stand-in: {loop.drives:,} DRIVE(s) taken, {loop.reports:,} pose(s) sent; "
-          + ("stopped by the plant" if why == "stopped" else f"no frame for {args.timeout:g} s"), flush=True)
+          + ("stopped by the plant" if why == "stopped" else f"no frame for {args.idle_timeout:g} s"), flush=True)
     return 0 if why == "stopped" else 1
