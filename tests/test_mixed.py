@@ -32,27 +32,35 @@ def mixed_run(sc, source=None, host=None, **kw):
     return sim.run(record_every=50), bodies
 
 
-def test_physical_robots_without_noise_give_the_all_simulated_trace_over_a_can_bus():
+def test_physical_robots_without_noise_give_the_all_simulated_trace():
     """No noise, no jitter: the stand-in's physical robots move exactly as simulated ones would (no
-    contact between a physical and a simulated robot in this run), so the mixed run over the
-    virtual CAN bus (the nodes answering DRIVE, the poses put into the plant's world) has the
-    all-simulated trace. A pose rounded, a tick late or a command lost would change it."""
+    contact between a physical and a simulated robot in this run), so the mixed run has the
+    all-simulated trace. A pose rounded, a tick late or a command lost would change it; 0.5 mm of
+    pose noise does."""
     sc = load_scenario(None).with_overrides(ticks=600)
     want = Simulation(sc).run(record_every=50).trace_sha256
     got, bodies = mixed_run(sc)
     assert got.trace_sha256 == want
     assert bodies.summary()["late_poses"] == 0 and bodies.reports == [600, 600]
+    noisy, _ = mixed_run(sc, StandIn(sc, PHYSICAL, noise_mm=0.5))
+    assert noisy.trace_sha256 != want
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("link", ["can", "serial"])
+def test_the_mixed_run_across_a_line_is_the_in_process_one(link):
+    """The same over the virtual CAN bus and a pty line (the nodes answering DRIVE, the poses put
+    into the plant's world): the all-simulated trace again, no deadline missed."""
     from simhost.links import LinkOptions, open_host
 
-    with open_host("can", sc, LinkOptions()) as host:
+    sc = load_scenario(None).with_overrides(ticks=600)
+    want = Simulation(sc).run(record_every=50).trace_sha256
+    with open_host(link, sc, LinkOptions()) as host:
         plant = host.simulation(None)
         result, bodies = mixed_run(sc, host=plant)
         host.finish(plant)
-    assert result.trace_sha256 == want
+    assert result.trace_sha256 == want and bodies.summary()["late_poses"] == 0
     assert plant.link_summary(result.wall_s)["missed_deadlines"] == 0
-    # ... and with noise the same run is not that one (the test above can fail).
-    noisy, _ = mixed_run(sc, StandIn(sc, PHYSICAL, noise_mm=0.5))
-    assert noisy.trace_sha256 != want
 
 
 def test_a_physical_robot_is_a_body_the_simulated_ones_see_and_bump_into():
