@@ -72,7 +72,7 @@ test: $(DEVSTAMP) $(NODESTAMP) compiled
 ## make lock: re-resolve requirements*.lock from pyproject.toml (newest allowed releases, all platforms)
 lock: $(BIN)/python
 	$(BIN)/python -m pip install --quiet "uv==$(UV_VERSION)"
-	$(BIN)/uv pip compile --quiet pyproject.toml requirements/build.in requirements/choices.in --universal --fork-strategy fewest \
+	$(BIN)/uv pip compile --quiet pyproject.toml requirements/build.in requirements/choices.in --extra rl --universal --fork-strategy fewest \
 	  --python-version 3.11 --generate-hashes --no-header -o $(LOCK)
 	$(BIN)/uv pip compile --quiet pyproject.toml requirements/build.in requirements/choices.in --extra dev \
 	  --universal --fork-strategy fewest --python-version 3.11 --generate-hashes --no-header -c $(LOCK) -o $(DEVLOCK)
