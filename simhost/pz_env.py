@@ -64,11 +64,12 @@ Needs the [rl] extra (pettingzoo, gymnasium), imported here only. Must not impor
 from __future__ import annotations
 
 import threading
+import weakref
 from typing import Any, Callable
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
+from pettingzoo import ParallelEnv  # type: ignore[import-untyped]
 
 from firmware import CONTROLLERS
 from firmware.qtable import QTable
@@ -86,8 +87,8 @@ RewardHook = Callable[["SwarmParallelEnv", int, int], int]
 
 def _eq2(env: "SwarmParallelEnv", k: int, learner_q10: int) -> int:
     """Eq. 2 from the tracker's exact cluster size and coverage, whatever the learner computed."""
-    hal = env.sim.hals[k]
-    return int(reward_q10(hal.cluster_size(), hal.cluster_coverage(), env.sim.params.tr))
+    hal = env.hal(env.possible_agents[k])
+    return int(reward_q10(hal.cluster_size(), hal.cluster_coverage(), env.params.tr))
 
 
 #: Named rewards (Q10 integers); a callable of the same signature may be passed instead.
@@ -175,6 +176,13 @@ class _AgentChoice(QTable):
         return self.robot.decide()
 
 
+def _close_robots(robots: list[_Robot]) -> None:
+    """End the robots' threads (close(), reset(), or the environment collected without close())."""
+    for robot in robots:
+        robot.close()
+    robots.clear()
+
+
 class SwarmParallelEnv(ParallelEnv):
     """The simulator as a PettingZoo parallel environment (module docstring: observations,
     actions, rewards, steps).
@@ -201,7 +209,7 @@ class SwarmParallelEnv(ParallelEnv):
         else:
             self._reward = reward
         self.scenario = (scenario or Scenario()).with_overrides(controller=learner, **overrides)
-        cls = CONTROLLERS[learner]
+        cls: Any = CONTROLLERS[learner]
         self.learner = learner
         self.rl_states: tuple[str, ...] = tuple(cls.RL_STATES)
         self.rl_actions: tuple[str, ...] = tuple(cls.RL_ACTIONS)
@@ -222,7 +230,8 @@ class SwarmParallelEnv(ParallelEnv):
         self._far = far
         self._next_seed = sc.seed
         self.sim: Simulation | None = None
-        self._robots: list[_Robot] = []
+        self._robots: list[_Robot] = []  # changed in place: the finalizer holds it, not the env
+        weakref.finalize(self, _close_robots, self._robots)
         self._choices: list[_AgentChoice] = []
         self._deciders: list[int] = []
         self._buf = np.zeros(0, dtype=np.int64)
@@ -250,6 +259,12 @@ class SwarmParallelEnv(ParallelEnv):
             raise InitError("params: call reset() first")
         return self.sim.params
 
+    def trace_sha256(self) -> str:
+        """SHA-256 of every robot's x, y at every tick so far: `RunResult.trace_sha256` of the same run."""
+        if self.sim is None:
+            raise InitError("trace_sha256(): call reset() first")
+        return self.sim._hash.hexdigest()
+
     @property
     def tick(self) -> int:
         return 0 if self.sim is None else self.sim.tick
@@ -263,7 +278,6 @@ class SwarmParallelEnv(ParallelEnv):
         sc = self.scenario.with_overrides(seed=self._next_seed)
         self._next_seed += 1
         self.sim = sim = Simulation(sc)
-        self._robots = []
         self._choices = []
         for k, ctrl in enumerate(sim.controllers):
             robot = _Robot(k, ctrl.step)
@@ -312,9 +326,7 @@ class SwarmParallelEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def close(self) -> None:
-        for robot in self._robots:
-            robot.close()
-        self._robots = []
+        _close_robots(self._robots)
         self._deciders = []
 
     # -- inside ------------------------------------------------------------------------

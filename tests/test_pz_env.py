@@ -87,7 +87,7 @@ def _actions_run(env: SwarmParallelEnv, seed: int) -> tuple[str, list]:
     while env.agents:
         obs, _, _, _, infos = env.step({a: int(rng.integers(env.action_space(a).n)) for a in env.agents})
         seen.append(obs)
-    return env.sim._hash.hexdigest(), seen
+    return env.trace_sha256(), seen
 
 
 def test_seeded_and_deterministic(closing):
@@ -125,7 +125,7 @@ def test_tabular_q_through_the_env_is_lcn_train(learner, closing):
     run_episode(env, agent, seed=1000)
     # Episode 0's trajectory is the simulator's, bit for bit (the env's decisions are the firmware's).
     ref = Simulation(sc.with_overrides(learning_rate=0.1), shared_table=True).run()
-    assert env.sim._hash.hexdigest() == ref.trace_sha256
+    assert env.trace_sha256() == ref.trace_sha256
     run_episode(env, agent)  # seed 1001, the table carried over
     table = agent.table()
     assert sum(1 for v in table.values if v) >= 4  # it learned something
@@ -148,10 +148,74 @@ def test_only_the_env_modules_import_the_rl_extra():
     importers = []
     for path in sorted([*ROOT.glob("simhost/*.py"), *ROOT.glob("tools/*.py"), *ROOT.glob("firmware/*.py"),
                         *ROOT.glob("hal/*.py")]):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        if "pettingzoo" not in text and "gymnasium" not in text:
+            continue
+        tree = ast.parse(text)
         for node in ast.walk(tree):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import)
                      else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
             if any(n.split(".")[0] in ("pettingzoo", "gymnasium") for n in names):
                 importers.append(path.name)
     assert sorted(set(importers)) == ["pz_env.py"]
+
+
+@pytest.mark.parametrize("learner", ["hrsf-rl", "lrsf-rl"])
+def test_without_the_tracker_the_radio_keeps_its_order(learner, closing):
+    # tracker = 0: n and the coverage from messages, so the order of sends within a tick matters.
+    sc = Scenario().with_overrides(controller=learner, ticks=200, seed=11, epsilon=0.3, params=(("tracker", 0),))
+    ref = Simulation(sc, shared_table=True)
+    result = ref.run()
+    assert result.radio and result.radio["sent"] > 0
+    env = SwarmParallelEnv(learner, sc)
+    closing(env)
+    agent = TabularQ(env)
+    run_episode(env, agent, seed=11)
+    assert env.trace_sha256() == result.trace_sha256
+    assert agent.table().values == tuple(ref.learners()[0].q.values)
+
+
+def test_per_robot_tables_are_the_robots_own(closing):
+    sc = Scenario().with_overrides(controller="hrsf-rl", robots=4, ticks=200, seed=2, epsilon=0.3)
+    ref = Simulation(sc)  # each robot learns its own table
+    ref.run()
+    env = SwarmParallelEnv("hrsf-rl", sc)
+    closing(env)
+    agent = TabularQ(env, shared=False)
+    run_episode(env, agent, seed=2)
+    assert [agent.table(k).values for k in range(4)] == [tuple(lr.q.values) for lr in ref.learners()]
+
+
+def test_named_and_callable_rewards(closing):
+    got = {}
+    for reward in ("learner", "eq2", lambda env, k, r: 7 * k):
+        env = SwarmParallelEnv("hrsf-rl", robots=4, ticks=200, reward=reward)
+        closing(env)
+        rng = np.random.default_rng(1)
+        obs, infos = env.reset(seed=1)
+        seen = []
+        while env.agents:
+            obs, rewards, _, _, infos = env.step({a: int(rng.integers(3)) for a in env.agents})
+            seen += [(a, i["tick"], i["reward_q10"]) for a, i in infos.items() if i["decide"]]
+        got[reward if isinstance(reward, str) else "callable"] = seen
+    # With the tracker and coverage_estimate = 0 the paper's learner pays exactly Eq. 2.
+    assert got["learner"] == got["eq2"] and any(r for _, _, r in got["eq2"])
+    assert [r for _, _, r in got["callable"]] == [7 * (int(a.split("_")[1]) - 1) for a, _, _ in got["callable"]]
+
+
+def test_threads_end_with_close_or_when_collected():
+    import gc
+    import threading
+
+    before = threading.active_count()
+    env = SwarmParallelEnv("hrsf-rl", robots=3, ticks=50)
+    env.reset(seed=0)
+    assert threading.active_count() == before + 3
+    env.reset(seed=1)  # the previous episode's threads end
+    assert threading.active_count() == before + 3
+    env.close()
+    assert threading.active_count() == before
+    env.reset(seed=2)
+    del env
+    gc.collect()
+    assert threading.active_count() == before
