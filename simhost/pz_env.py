@@ -166,13 +166,11 @@ class _AgentChoice(QTable):
         super().__init__(q.hal, q.states, q.actions, q.alpha, q.gamma, q.eps16, 0, 1)
         self.robot = robot
         self.reward = 0
-        self.s_seen = -1
 
     def update(self, s, a, r, s2):
         self.reward = r
 
     def choose(self, s):
-        self.s_seen = s
         return self.robot.decide()
 
 
