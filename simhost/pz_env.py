@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import threading
 import weakref
+from array import array
 from typing import Any, Callable
 
 import numpy as np
@@ -363,8 +364,10 @@ class SwarmParallelEnv(ParallelEnv):
         buf = self._buf
         s_none = len(self.rl_states)
         slots = len(self.OBS_FIELDS) - 11
-        three = np.zeros(3, dtype=np.int64)
-        dist = np.zeros(slots, dtype=np.int64)
+        # The firmware's own buffer types: floor and distances array('H'), the pose array('h').
+        floor = array("H", bytes(6))
+        pose = array("h", bytes(6))
+        dist = array("H", bytes(2 * slots))
         out = {}
         for agent in self.agents:
             k = self._index[agent]
@@ -372,8 +375,8 @@ class SwarmParallelEnv(ParallelEnv):
             row = buf[k]
             s = sim.controllers[k].learner.s
             row[0] = s if s >= 0 else s_none
-            hal.floor(three)
-            row[1:4] = three
+            hal.floor(floor)
+            row[1:4] = floor
             row[4] = hal.obstacle()
             n = hal.neighbors(dist)
             row[5] = n
@@ -382,8 +385,8 @@ class SwarmParallelEnv(ParallelEnv):
             p = 6 + slots
             row[p] = hal.cluster_size()
             row[p + 1] = hal.cluster_coverage()
-            hal.pose(three)
-            row[p + 2:p + 5] = three
+            hal.pose(pose)
+            row[p + 2:p + 5] = pose
             out[agent] = row.copy()
         return out
 
