@@ -64,5 +64,6 @@ def main(args: argparse.Namespace) -> int:
     finally:
         loop.close()
     print(f"lcn stand-in: {loop.drives:,} DRIVE(s) taken, {loop.reports:,} pose(s) sent; "
-          + ("stopped by the plant" if why == "stopped" else f"no frame for {args.idle_timeout:g} s"), flush=True)
+          + ("stopped by the plant" if why == "stopped" else f"no frame for {args.idle_timeout:g} s")
+          + f"; {loop.watchdog_stops():,} watchdog stop(s), {loop.late_drives():,} late DRIVE(s)", flush=True)
     return 0 if why == "stopped" else 1

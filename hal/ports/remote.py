@@ -39,6 +39,12 @@ drives, so a body flashed before works with one bridge of one robot. Several bod
 (a simulator, simhost.sim_robot) call `send_readings()` and `send_sync()` each, then
 `poll()`/`on_frame()`, `apply()` and `advance()`, which `step()` composes for one robot.
 
+A physical robot of a mixed run (`lcn run --physical 3,5`) runs `FollowLoop` instead: its
+firmware is a node elsewhere on the bus (`lcn node`, or a board running hal.link's node) that the
+plant feeds with readings computed from the world, and the robot only takes that node's DRIVE off
+the line and applies it to its motors; it sends nothing (its pose reaches the plant from a camera
+tracker over the plant's UDP input). Without a DRIVE for `deadline_ms` it stops (the watchdog).
+
 MicroPython-compatible: imports only hal; integers only; nothing is allocated per tick once the
 loop is constructed (buffers and the bound sink are made in __init__).
 """
@@ -384,3 +390,118 @@ class RemoteLoop:
         """Run `ticks` ticks (0: forever)."""
         while ticks == 0 or self.tick < ticks:
             self.step()
+
+
+class FollowLoop:
+    """A physical robot of a mixed run: its node's DRIVE to its motors, nothing sent back.
+
+    The node (robot id `node_id`, fed by the plant) answers each tick with DRIVE(t) at 0x380 +
+    node id; this loop, on the same bus or line, takes it off the line and applies it with
+    `Board.set_motors` and `Board.set_led`. The DRIVEs pace it (no `wait_tick`: the plant's clock
+    is the run's). A DRIVE older than the last one applied (tick16, modulo 2**16) is counted in
+    `late` and dropped, the same one again is ignored. No DRIVE within `deadline_ms`: the motors
+    stop (the watchdog, counted in `missed` once per silent deadline), and the next DRIVE, of
+    whatever tick (the plant may have been restarted), drives them again. The board needs only
+    `set_motors`, `set_led` and `ms`.
+
+    A host of several simulated bodies (simhost.stand_in) calls `on_frame()` for each frame, then
+    `apply()` or `watchdog()` itself; `step()` composes them for one robot on its own link.
+
+    :param board: the `Board` (its motors, LED and clock).
+    :param link: `send(can_id, buf, n)` and `poll(sink)` (only poll is used: it sends nothing).
+    :param node_id: the robot's id, 1..127: its node's, whose DRIVE it follows.
+    :param deadline_ms: silence after which the motors stop.
+    """
+
+    def __init__(self, board, link, node_id, deadline_ms=100):
+        if node_id < 1 or node_id > wire.NODE_MAX:
+            raise ValueError("node_id must be 1..127")
+        self.board = board
+        self.link = link
+        self.node_id = node_id
+        self.deadline_ms = deadline_ms
+        self.id_drive = wire.can_id(wire.DRIVE, node_id)
+        self.v = [0] * 8
+        self.got = 0  # a fresh DRIVE waits to be applied
+        self.synced = 0  # tick16 holds the last DRIVE's tick (0: take any tick next)
+        self.tick16 = 0  # the tick (& 0xFFFF) of the last DRIVE taken
+        self.cmd_v = 0
+        self.cmd_w = 0
+        self.cmd_led = 0
+        self.state = 0
+        self.stopped = 1  # the motors are off (at start, and after the watchdog)
+        # counters
+        self.answered = 0  # DRIVEs applied
+        self.missed = 0  # deadlines passed without one (the watchdog)
+        self.late = 0  # DRIVEs older than the last one taken, dropped
+        self._sink = self.on_frame  # bound once: poll() allocates nothing
+
+    def on_frame(self, can_id, data, n):
+        """Take one received frame: a DRIVE of this robot newer than the last one becomes the
+        command (`got`); the rest (other robots', readings, SYNC) is ignored."""
+        if can_id != self.id_drive:
+            return
+        v = self.v
+        if wire.decode(wire.M_DRIVE, data, n, v) < 0:
+            return
+        t16 = v[4]
+        if self.synced:
+            d = (t16 - self.tick16) & 0xFFFF
+            if d == 0:
+                return  # the same answer twice
+            if d >= 0x8000:
+                self.late += 1
+                return
+        self.synced = 1
+        self.tick16 = t16
+        self.cmd_v = v[0]
+        self.cmd_w = v[1]
+        self.cmd_led = v[2]
+        self.state = v[3]
+        self.got = 1
+
+    def poll(self):
+        """Handle what the link has received; return how many frames."""
+        return self.link.poll(self._sink)
+
+    def wait_drive(self):
+        """Poll until a fresh DRIVE comes or deadline_ms has passed; return got."""
+        board = self.board
+        start = board.ms()
+        while not self.got:
+            self.link.poll(self._sink)
+            if ((board.ms() - start) & MS_MASK) >= self.deadline_ms:
+                break
+        return self.got
+
+    def apply(self):
+        """The fresh DRIVE to the motors and LED; 1, or 0 (nothing done) without one."""
+        if not self.got:
+            return 0
+        self.got = 0
+        self.stopped = 0
+        self.answered += 1
+        self.board.set_motors(self.cmd_v, self.cmd_w)
+        self.board.set_led(self.cmd_led)
+        return 1
+
+    def watchdog(self):
+        """No DRIVE in time: stop the motors, count it, and take the next DRIVE of any tick."""
+        self.missed += 1
+        self.stopped = 1
+        self.synced = 0
+        self.board.set_motors(0, 0)
+
+    def step(self):
+        """Wait for the next DRIVE (up to deadline_ms) and apply it, or stop; return 1 if applied."""
+        if self.wait_drive():
+            return self.apply()
+        self.watchdog()
+        return 0
+
+    def run(self, steps=0):
+        """Follow `steps` deadlines or DRIVEs (0: forever)."""
+        k = 0
+        while steps == 0 or k < steps:
+            self.step()
+            k += 1
