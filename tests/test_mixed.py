@@ -212,6 +212,42 @@ def test_lcn_stand_in_across_the_socketcand_hub_gives_the_in_process_mixed_trace
     assert result.trace_sha256 == want.trace_sha256
 
 
+def test_follow_mode_bodies_on_the_virtual_bus_give_the_in_process_stand_in_trace():
+    """Robots 3 and 5 as bodies running the loop a real robot of a mixed run runs
+    (hal.ports.remote.FollowLoop, hosted by simhost.stand_in.StandInLoop in a thread): on a
+    python-can virtual bus they take their nodes' DRIVE frames off the bus and their poses reach the
+    plant over the UDP tracker input; the run is the in-process `--stand-in` run bit for bit, every
+    DRIVE applied in time (a DRIVE dropped or applied a tick late would change the hash)."""
+    import threading
+
+    from simhost.links import LinkOptions, open_host
+    from simhost.stand_in import StandInLoop
+
+    sc = load_scenario(None).with_overrides(ticks=150)
+    want, _ = mixed_run(sc)
+    channel = "lcn-follow-test"
+    inp = UdpPoseInput("127.0.0.1", 0)
+    loop = StandInLoop(sc, PHYSICAL, open_can("virtual", channel), inp.address, timeout_s=20.0)
+    why = []
+    body = threading.Thread(target=lambda: why.append(loop.run()), daemon=True)
+    body.start()
+    try:
+        with open_host("can", sc, LinkOptions(can_channel=channel)) as host:
+            plant = host.simulation(None)
+            result, bodies = mixed_run(sc, inp, host=plant, deadline_s=5.0, start_s=20.0)
+            host.finish(plant)
+        body.join(20.0)
+    finally:
+        inp.close()
+        loop.close()
+    assert why == ["stopped"]
+    assert result.trace_sha256 == want.trace_sha256
+    assert loop.drives == 2 * 150 and loop.reports == 2 * 150
+    assert loop.watchdog_stops() == 0 and loop.late_drives() == 0 and loop.short_steps == 0
+    assert [loop.bodies[k].answered for k in PHYSICAL] == [150, 150]
+    assert bodies.summary()["late_poses"] == 0
+
+
 def outcome(sim) -> tuple[float, float, float]:
     f = sim.run(record_every=1000).summary()["final"]
     return float(f["clusters"] == 1), f["max_overlap"], float(f["pairs_over_2pct"])
