@@ -60,6 +60,20 @@ MS_MASK = const(0x3FFFFFFF)
 NEIGHBORS_MAX = const(255)  # a NEIGHBORS set counts at most 255 distances (u8)
 
 
+def wait_got(loop, limit_ms):
+    """Poll `loop`'s link (into its bound sink) until its `got` is set or limit_ms has passed on
+    its board's clock; return got. (RemoteLoop's and FollowLoop's wait for their DRIVE.)"""
+    board = loop.board
+    link = loop.link
+    sink = loop._sink
+    start = board.ms()
+    while not loop.got:
+        link.poll(sink)
+        if ((board.ms() - start) & MS_MASK) >= limit_ms:
+            break
+    return loop.got
+
+
 class Board:
     """What a robot's board port implements for `RemoteLoop`; ints in and out, buffers owned by
     the caller, nothing allocated. The simulator's board is simhost.sim_robot.SimBoard.
@@ -327,14 +341,7 @@ class RemoteLoop:
 
     def wait_drive(self):
         """Poll until DRIVE(tick) comes, or deadline_ms (hold_ms while holding) has passed; return got."""
-        board = self.board
-        limit = self.hold_ms if self.holding else self.deadline_ms
-        start = board.ms()
-        while not self.got:
-            self.link.poll(self._sink)
-            if ((board.ms() - start) & MS_MASK) >= limit:
-                break
-        return self.got
+        return wait_got(self, self.hold_ms if self.holding else self.deadline_ms)
 
     # -- actuators and time ------------------------------------------------------------------
 
@@ -466,13 +473,7 @@ class FollowLoop:
 
     def wait_drive(self):
         """Poll until a fresh DRIVE comes or deadline_ms has passed; return got."""
-        board = self.board
-        start = board.ms()
-        while not self.got:
-            self.link.poll(self._sink)
-            if ((board.ms() - start) & MS_MASK) >= self.deadline_ms:
-                break
-        return self.got
+        return wait_got(self, self.deadline_ms)
 
     def apply(self):
         """The fresh DRIVE to the motors and LED; 1, or 0 (nothing done) without one."""

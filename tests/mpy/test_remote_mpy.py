@@ -327,3 +327,165 @@ def test_remote_loop_under_micropython_heap_locked_equals_cpython():
     mp = res.stdout.splitlines()
     check(mp)
     assert mp == run_in_cpython(code)
+
+
+# FollowLoop (a physical robot of a mixed run): a scripted link hands it one event per poll, the
+# frames a CAN port would hear (its own DRIVE and everyone else's traffic, or nothing).
+# (kind, tick16, v, w, led): kind 0 its DRIVE, 1 another robot's DRIVE, 2 a POSE reading, 3 the
+# broadcast SYNC, 4 a malformed DRIVE (5 bytes), 5 silence.
+FOLLOW_EVENTS = [
+    (2, 0, 0, 0, 0), (1, 0, 99, 99, 3), (0, 0, 10, -5, 1),  # step 1: tick 0 (the rest ignored)
+    (0, 0, 11, 11, 1), (0, 1, 20, -6, 2),  # tick 0 again ignored; step 2: tick 1
+    (0, 0, 12, 12, 1), (0, 2, 30, -7, 3),  # tick 0 late (counted); step 3: tick 2
+    (3, 4, 0, 0, 0), (4, 3, 13, 13, 1), (0, 3, 40, -8, 4),  # SYNC, a malformed DRIVE; step 4: tick 3
+    (5, 0, 0, 0, 0), (5, 0, 0, 0, 0), (5, 0, 0, 0, 0), (5, 0, 0, 0, 0), (5, 0, 0, 0, 0), (5, 0, 0, 0, 0),
+    (0, 0, 50, -9, 5),  # step 5 the watchdog; step 6: tick 0 taken (the plant restarted)
+    (0, 1, 60, -10, 6),  # step 7: tick 1
+    (5, 0, 0, 0, 0), (5, 0, 0, 0, 0), (5, 0, 0, 0, 0), (5, 0, 0, 0, 0), (5, 0, 0, 0, 0), (5, 0, 0, 0, 0),
+    (0, 65535, 70, -11, 7), (0, 65534, 14, 14, 1), (0, 0, 80, -12, 0),  # step 8 watchdog; 9: 65535; late; 10: 0
+]
+FOLLOW_STEPS = 10
+FOLLOW_MOTORS = [(10, -5, 1), (20, -6, 2), (30, -7, 3), (40, -8, 4), (0, 0, 4), (50, -9, 5), (60, -10, 6),
+                 (0, 0, 6), (70, -11, 7), (80, -12, 0)]  # (v, w, the LED then) per step
+
+FOLLOW_SCRIPT = r'''
+import micropython
+from hal import wire
+from hal.compat import zeros
+from hal.ports.remote import MS_MASK, Board, FollowLoop
+
+NODE = 3
+EVENTS = %(events)r
+STEPS = %(steps)d
+
+
+class LogBoard(Board):
+    def __init__(self):
+        self.calls = 0
+        self.clock = 0
+        self.led = 0
+        self.v = zeros("h", STEPS + 1)
+        self.w = zeros("h", STEPS + 1)
+        self.leds = zeros("B", STEPS + 1)
+
+    def set_motors(self, v, w):
+        c = self.calls
+        if c <= STEPS:
+            self.v[c] = v
+            self.w[c] = w
+            self.leds[c] = self.led
+        self.calls = c + 1
+
+    def set_led(self, color):
+        self.led = color
+        c = self.calls - 1
+        if 0 <= c <= STEPS:
+            self.leds[c] = color
+
+    def ms(self):
+        self.clock += 1
+        return self.clock & MS_MASK
+
+
+class EventLink:
+    """One event a poll, as a CAN port hears the bus; every frame built into buffers of its own."""
+
+    def __init__(self):
+        n = len(EVENTS)
+        self.kind = zeros("B", n)
+        self.tick = zeros("H", n)
+        self.ev = zeros("h", 3 * n)
+        for i in range(n):
+            e = EVENTS[i]
+            self.kind[i] = e[0]
+            self.tick[i] = e[1]
+            self.ev[3 * i] = e[2]
+            self.ev[3 * i + 1] = e[3]
+            self.ev[3 * i + 2] = e[4]
+        self.i = 0
+        self.x = [0] * 8
+        self.buf = bytearray(8)
+        self.sent = 0
+
+    def send(self, can_id, buf, n):
+        self.sent += 1  # a following robot never sends
+
+    def poll(self, sink):
+        i = self.i
+        if i >= len(self.kind):
+            return 0
+        self.i = i + 1
+        k = self.kind[i]
+        if k == 5:
+            return 0
+        x = self.x
+        buf = self.buf
+        if k == 2:
+            x[0] = 0
+            x[1] = 500
+            x[2] = 400
+            x[3] = 1000
+            n = wire.encode(wire.M_POSE, x, buf)
+            sink(wire.can_id(wire.POSE, NODE), buf, n)
+            return 1
+        if k == 3:
+            x[0] = self.tick[i]
+            n = wire.encode(wire.M_SYNC, x, buf)
+            sink(wire.SYNC, buf, n)
+            return 1
+        x[0] = self.ev[3 * i]
+        x[1] = self.ev[3 * i + 1]
+        x[2] = self.ev[3 * i + 2]
+        x[3] = 0
+        x[4] = self.tick[i]
+        n = wire.encode(wire.M_DRIVE, x, buf)
+        if k == 4:
+            n = 5
+        sink(wire.can_id(wire.DRIVE, NODE + 1 if k == 1 else NODE), buf, n)
+        return 1
+
+
+def main():
+    board = LogBoard()
+    link = EventLink()
+    loop = FollowLoop(board, link, NODE, deadline_ms=5)
+    ok = False
+    micropython.heap_lock()
+    try:
+        loop.run(STEPS)
+        ok = True
+    except MemoryError:
+        pass
+    micropython.heap_unlock()
+    print("LOCKED", "ok" if ok else "MemoryError")
+    print("COUNTS", loop.answered, loop.missed, loop.late, link.sent, board.calls, link.i)
+    for c in range(STEPS):
+        print("M", board.v[c], board.w[c], board.leds[c])
+
+
+main()
+print("DONE")
+'''
+
+
+def follow_script() -> str:
+    return FOLLOW_SCRIPT % {"events": FOLLOW_EVENTS, "steps": FOLLOW_STEPS}
+
+
+def test_follow_loop_under_micropython_heap_locked_equals_cpython():
+    """A physical robot of a mixed run: its own DRIVEs reach the motors in order, everything else
+    on the bus is ignored, a repeat and an older tick are dropped (late), silence stops the motors
+    (the watchdog) and the next DRIVE of any tick drives again (a restarted plant; tick16 wraps),
+    and it sends nothing; heap-locked, the same as in CPython."""
+    code = follow_script()
+    files = {f"/hal/ports/{name}": ROOT / "hal" / "ports" / name for name in ("__init__.py", "remote.py")}
+    res = run_script(code, files=files, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    mp = res.stdout.splitlines()
+    assert mp[0] == "LOCKED ok" and mp[-1] == "DONE", mp[:3]
+    answered, missed, late, sent, calls, used = (int(x) for x in mp[1].split()[1:])
+    assert (answered, missed, late, sent, calls) == (8, 2, 2, 0, FOLLOW_STEPS)
+    assert used == len(FOLLOW_EVENTS)
+    motors = [tuple(int(x) for x in line.split()[1:]) for line in mp[2:2 + FOLLOW_STEPS]]
+    assert motors == FOLLOW_MOTORS
+    assert mp == run_in_cpython(code)
