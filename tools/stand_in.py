@@ -10,13 +10,15 @@ trip does not allow.)
 
 The scenario (`--scenario`, `--robots`, `--seed`, as for `lcn run`) gives the robots' start poses;
 the robots of `--physical` are moved by simhost.stand_in: on the plant's CAN bus (`--can-interface`,
-... as for `lcn run --host can`) each DRIVE frame of theirs moves that robot by the seeded model of
-simhost.mixed.StandIn, and its new pose goes to the plant's tracker input (`--pose-udp HOST:PORT`,
+... as for `lcn run --host can`) each is a body running hal.ports.remote.FollowLoop (a real robot's
+program) whose motors are the seeded model of simhost.mixed.StandIn: each DRIVE frame of theirs
+moves that robot, and its new pose goes to the plant's tracker input (`--pose-udp HOST:PORT`,
 lcn run's) as one UDP line ``tick id x y heading``. `--noise-mm`, `--noise-rad` (the reported pose's
 standard deviation) and `--jitter-ms` (each report delayed by up to that) model a camera tracker;
 none of them (the default) gives the trace of `lcn run --stand-in` in process.
 
-Prints one line at the start and one at the end (DRIVEs taken, poses sent, why it ended). Exit
+Prints one line at the start and one at the end (DRIVEs taken, poses sent, why it ended, the
+bodies' watchdog stops and late DRIVEs). Exit
 codes: 0 after the plant stopped it; 1 when no frame came for `--idle-timeout` seconds; 2 when it cannot
 start (one line).
 
