@@ -9,8 +9,8 @@ model, noise and jitter as in process); the new poses go to the plant's tracker 
 
 - before the run, the tick-0 poses every `hello_s` until the first DRIVE (the plant waits for them
   before its first tick, and may start after the stand-in);
-- every frame goes to every body's loop, which applies its own robot's DRIVE to the motors
-  (`StandIn.drive`); once each physical robot has applied its DRIVE(t) (tick16 of the tick awaited)
+- each DRIVE frame of a physical robot goes to its body's loop (a real robot hears every frame and
+  keeps only its own DRIVE), which applies it to the motors (`StandIn.drive`); once each physical robot has applied its DRIVE(t) (tick16 of the tick awaited)
   the world steps and each pose for t + 1 is reported, after its jitter delay (a real sleep: a pose
   past the plant's deadline is late there);
 - SYNC(t') of the plant past the tick awaited (it moved on without some DRIVE): the bodies
