@@ -63,7 +63,7 @@ from simhost.field import Field
 from simhost.metrics import (
     cluster_union, frame_metrics_from_pairs, frame_metrics_lists, union_area_lists, union_area_per_disc,
 )
-from simhost.spatial import BRUTE_FORCE_MAX, NeighbourList, close_pairs, components, components_lists
+from simhost.spatial import BRUTE_FORCE_MAX, PYTHON_EDGES_MAX, NeighbourList, close_pairs, components, components_lists
 from simhost.world import Obstacle
 
 FLOOR_SENSOR_DISTANCE_MM = 20.0
@@ -179,6 +179,8 @@ class SensorFrame:
 PYTHON_MAX = 20
 _FLOOR_ANGLES = np.array(FLOOR_SENSOR_ANGLES)[None, :]
 _TWO_PI = 2.0 * math.pi
+#: Robot indices below this fit an int16, whose stable argsort numpy does by radix (`_neighbors`).
+_INT16_SORT_MAX = 32767
 
 
 def pose_key(xy: np.ndarray, heading: np.ndarray) -> bytes:
@@ -474,10 +476,17 @@ class SensorModel:
         f.floor = list(zip(rd[:, 0].tolist(), rd[:, 1].tolist(), rd[:, 2].tolist()))
         f.obstacle = self._obstacle(xy, cos[:, 1:3], sin[:, 1:3], i, j, d).tolist()
         self._neighbors(f, n, i, j, d, sorted_pairs=own)
-        labels = components(n, i, j)
-        f._labels = labels
-        sizes = np.bincount(labels, minlength=1)
-        f.cluster_size = sizes[labels].tolist()
+        if len(i) <= PYTHON_EDGES_MAX:
+            # components() would run the same union-find on these lists and make an array of
+            # its labels; the sizes counted here, natively when compiled, and the array only
+            # when the metrics or the coverage ask (`labels`): 12 us less a tick at 512 robots.
+            f._labels = None
+            f._label_list, f.cluster_size = clusters_py(n, i.tolist(), j.tolist())
+        else:
+            labels = components(n, i, j)
+            f._labels = labels
+            sizes = np.bincount(labels, minlength=1)
+            f.cluster_size = sizes[labels].tolist()
         f._pose = None
         f._pose_src = (xy[:, 0].copy(), xy[:, 1].copy(), heading.copy())
         return f
@@ -527,7 +536,10 @@ class SensorModel:
         if sorted_pairs:
             src = np.concatenate([j, i])
             o = np.argsort(dd, kind="stable")
-            order = o[np.argsort(src[o], kind="stable")]
+            by = src[o]
+            if n <= _INT16_SORT_MAX:  # numpy's stable sort of int16 is a radix sort: the same order, sooner
+                by = by.astype(np.int16)
+            order = o[np.argsort(by, kind="stable")]
         else:
             src = np.concatenate([i, j])
             order = np.lexsort((np.concatenate([j, i]), dd, src))
