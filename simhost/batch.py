@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import math
 import time
-from array import array
 from dataclasses import replace
 from itertools import chain
 from typing import Callable
@@ -144,6 +143,7 @@ class BatchSimulation:
         values copied in) and make the batched sensors for them."""
         self.live = live
         sims = [self.sims[k] for k in live]
+        self._live_sims = sims  # (act's, made once per set of live trials, not per tick)
         n = self.n
         k = len(sims)
         w0 = sims[0].world
@@ -221,13 +221,14 @@ class BatchSimulation:
 
     def act(self, frames: list) -> None:
         """Step 3: each trial's radio routes; every command applied; every world steps once."""
-        sims = [self.sims[k] for k in self.live]
+        sims = self._live_sims
         for sim, frame in zip(sims, frames):
             if sim.radio.out_src:
                 sim.radio.collect(frame, sim.clock.tick)
         # Simulation.act's conversion, over every trial's commands at once (the same values).
-        v = np.frombuffer(array("q", chain.from_iterable(s.cmd_v for s in sims)), dtype=np.int64).astype(np.float64)
-        w = np.frombuffer(array("q", chain.from_iterable(s.cmd_w for s in sims)), dtype=np.int64).astype(np.float64)
+        count = len(sims) * self.n
+        v = np.fromiter(chain.from_iterable(s.cmd_v for s in sims), np.int64, count).astype(np.float64)
+        w = np.fromiter(chain.from_iterable(s.cmd_w for s in sims), np.int64, count).astype(np.float64)
         w *= 1e-3
         shape = self._vel_cx.shape
         heading = self._heading

@@ -33,7 +33,6 @@ import hashlib
 import math
 import time
 import traceback
-from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -58,17 +57,13 @@ from simhost.world import World
 FAULT_STATE = 255
 
 
-#: Command lists shorter than this go to numpy by np.array(dtype=int64) (0.4-0.6 against 1.3
-#: us through an int64 array at 8 robots, 1.3 against 1.6 at 64); longer ones through the
-#: array, once measured at half np.array's cost at hundreds of robots (level or better since).
-_ARRAY_ROUTE_MIN = 256
-
-
 def _int64(values: list[int]) -> np.ndarray:
-    """A command list as an int64 array (the same values either way)."""
-    if len(values) < _ARRAY_ROUTE_MIN:
-        return np.array(values, dtype=np.int64)
-    return np.frombuffer(array("q", values), dtype=np.int64)
+    """A command list as an int64 array (the same values as np.array(values, dtype=int64)).
+
+    np.fromiter with the count: CPU time, best of 5 x 2,000 calls, against np.array and
+    np.frombuffer(array("q", ...)): 0.39 against 0.41 and 0.68 us at 8 robots, 7.2 against 8.4
+    and 9.3 at 512, 54 against 65 and 68 at 4,096."""
+    return np.fromiter(values, np.int64, len(values))
 
 
 @dataclass
