@@ -25,14 +25,13 @@ moved. In the paper's batches of 15 (ten hard-coded trials, which halt once whol
 ones), about 40% of the arena-ticks are still.
 
 Must not import tools or firmware.
-Must not import tools or firmware.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from simhost.sensors import _FLOOR_ANGLES, UINT16_MAX, SensorFrame, SensorModel, clusters_py
+from simhost.sensors import _FLOOR_ANGLES, _INT16_SORT_MAX, UINT16_MAX, SensorFrame, SensorModel, clusters_py
 from simhost.spatial import BRUTE_FORCE_MAX, components, pairs_among
 
 
@@ -166,7 +165,10 @@ class BatchSensors:
         dd = np.concatenate([d, d])
         src = np.concatenate([j, i])
         o = np.argsort(dd, kind="stable")
-        order = o[np.argsort(src[o], kind="stable")]
+        by = src[o]
+        if total <= _INT16_SORT_MAX:  # a radix sort: the same order (SensorModel._neighbors)
+            by = by.astype(np.int16)
+        order = o[np.argsort(by, kind="stable")]
         counts = np.bincount(src, minlength=total)
         starts = np.cumsum(counts) - counts
         near = dd[order]
