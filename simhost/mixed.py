@@ -35,6 +35,15 @@ Pose sources:
   lines ``tick id x y heading`` (tick: the tick the pose is for, the plant's tick counter; id: the
   robot id 1..N; x, y in mm from the arena's top-left corner, y down; heading in radians from +x
   towards +y), any number of lines per datagram. `repr` floats round-trip exactly.
+  A camera knows no tick: its lines are unstamped, ``- id x y heading`` or ``id x y heading``
+  (four fields). For tick t the plant takes robot k's newest unstamped pose read by the time it
+  asks, if it was read no more than the deadline before it asked; otherwise it waits up to the
+  deadline for one, and without one robot k is late for t (counted in `too_old`). One camera frame
+  may serve two ticks (counted in `reused`): "late" is the pose's age, not the lack of a new one.
+  (Age counts from when the plant read the datagram: it reads the socket each tick, so a pose
+  waiting in the socket is up to one tick older than counted.) A pose stamped for the very tick
+  wins over an unstamped one. With `lcn run --realtime` (simhost.pacing) tick t is t / TICK_HZ of
+  wall time, so the newest pose is the pose of now.
 
 What equals what (tests/test_mixed.py): with no noise and no jitter, a physical robot of the
 stand-in moves exactly as the simulated robot would until it touches a simulated robot (there the
@@ -51,7 +60,7 @@ from __future__ import annotations
 import math
 import socket
 import time
-from typing import Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 
@@ -222,9 +231,15 @@ class UdpPoseInput:
 
     Lines for an older tick than asked are stale (counted in `stale`) and dropped; a line that does
     not parse is counted in `bad` and dropped (a tracker's stray output must not stop a run).
+    Unstamped lines (a camera's, see the module docstring) are counted in `unstamped`, the poses
+    taken from them in `taken_unstamped` (`reused`: one taken again for a later tick), the ticks a
+    wanted robot's newest one was older than the deadline in `too_old`.
+
+    :param clock: seconds, monotonic: when a datagram was read, and the deadline's clock.
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, *, clock: Callable[[], float] = time.monotonic) -> None:
+        self.clock = clock
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((host, port))
@@ -237,35 +252,64 @@ class UdpPoseInput:
         self.stale = 0
         self.bad = 0
         self.lines = 0
+        # Unstamped poses (a camera's): robot -> (clock when read, pose, taken already), the newest read.
+        self.newest: dict[int, tuple[float, tuple[float, float, float], bool]] = {}
+        self.unstamped = 0  # unstamped lines read
+        self.taken_unstamped = 0  # ... poses taken from them (one per robot and tick at most)
+        self.reused = 0  # ... of which a pose already taken for an earlier tick (no newer one came, not too old)
+        self.too_old = 0  # ticks a wanted robot's newest unstamped pose was older than the deadline
 
     def drive(self, k: int, v_mm_s: int, w_mrad_s: int, tick: int) -> None:
         """Nothing: a real robot (or a stand-in across the line) drives its own motors."""
 
     def _take(self, data: bytes) -> None:
+        now = self.clock()
         for line in data.decode("ascii", "replace").splitlines():
             parts = line.split()
             if not parts:
                 continue
+            # ``tick id x y heading``, or unstamped ``- id x y heading`` / ``id x y heading`` (a camera's)
+            unstamped = len(parts) == 4 or parts[0] == "-"
+            if len(parts) == 4:
+                parts = ["-", *parts]
             try:
-                t, rid = int(parts[0]), int(parts[1])
+                t = -1 if unstamped else int(parts[0])
+                rid = int(parts[1])
                 pose = (float(parts[2]), float(parts[3]), float(parts[4]))
-                if len(parts) != 5 or not all(math.isfinite(v) for v in pose):
+                if len(parts) != 5 or not all(math.isfinite(v) for v in pose) or (unstamped and rid < 1):
                     raise ValueError
             except (ValueError, IndexError):
                 self.bad += 1
                 continue
             self.lines += 1
+            if unstamped:
+                self.unstamped += 1
+                self.newest[rid - 1] = (now, pose, False)
+                continue
             old = self.held.get(rid - 1)
             if old is None or t >= old[0]:
                 self.held[rid - 1] = (t, pose)
 
+    def _ready(self, k: int, tick: int, cutoff: float) -> bool:
+        """Robot k has a pose for `tick`: a stamped one for it (or later), or an unstamped one read
+        at or after `cutoff`."""
+        h = self.held.get(k)
+        if h is not None and h[0] >= tick:
+            return True
+        u = self.newest.get(k)
+        return u is not None and u[0] >= cutoff
+
     def poses(self, tick: int, wanted: list[int], deadline_s: float) -> dict[int, tuple[float, float, float]]:
-        end = time.monotonic() + deadline_s
+        clock = self.clock
+        start = clock()
+        end = start + deadline_s
+        cutoff = start - deadline_s  # an unstamped pose read before this is too old for this tick
         held = self.held
+        self._drain()  # what came since the last tick first: the newest unstamped pose is the one taken
         while True:
-            if all(k in held and held[k][0] >= tick for k in wanted):
+            if all(self._ready(k, tick, cutoff) for k in wanted):
                 break
-            left = end - time.monotonic()
+            left = end - clock()
             if left <= 0:
                 break
             self.sock.settimeout(left)
@@ -274,19 +318,36 @@ class UdpPoseInput:
             except (socket.timeout, TimeoutError):
                 break
             self._take(data)
-        self.sock.setblocking(False)
-        try:  # whatever else is already there
-            while True:
-                self._take(self.sock.recv(65536))
-        except (BlockingIOError, InterruptedError):
-            pass
+        self._drain()
         out = {}
         for k, (t, pose) in held.items():
             if t == tick:
                 out[k] = pose
-            elif t < tick and k in wanted:
+            elif t < tick and k in wanted and k not in self.newest:
                 self.stale += 1
+        for k, (read, pose, taken) in self.newest.items():
+            if k in out:
+                continue  # a pose stamped for this very tick wins over a camera's
+            if read < cutoff:
+                if k in wanted:
+                    self.too_old += 1
+                continue
+            out[k] = pose
+            self.taken_unstamped += 1
+            if taken:
+                self.reused += 1
+            else:
+                self.newest[k] = (read, pose, True)
         return out
+
+    def _drain(self) -> None:
+        """Take whatever datagrams are already there, without waiting."""
+        self.sock.setblocking(False)
+        try:
+            while True:
+                self._take(self.sock.recv(65536))
+        except (BlockingIOError, InterruptedError):
+            pass
 
     def close(self) -> None:
         self.sock.close()
@@ -388,7 +449,7 @@ class PhysicalBodies:
         out = {"robots": [k + 1 for k in self.physical], "deadline_s": self.deadline_s, "lost_after": self.lost_after,
                "late_poses": sum(self.late), "lost_events": sum(self.lost_events),
                "max_jump_mm": round(self.max_jump_mm, 3), "clamped_poses": self.clamped, "per_robot": per}
-        for name in ("stale", "bad", "lines"):
+        for name in ("stale", "bad", "lines", "unstamped", "taken_unstamped", "reused", "too_old"):
             if hasattr(self.source, name):
                 out[f"input_{name}"] = getattr(self.source, name)
         return out

@@ -10,7 +10,8 @@ wait for HEARTBEAT(ready). A refusal (XFER_ACK with a status) or a node that nev
 an `InitError` naming the node and what to do.
 
 Tick t, after `sense()`:
-1. for every robot k (node k + 1): FLOOR, POSE, TRACK and its NEIGHBORS frames, then SYNC(t);
+1. for every robot k (node k + 1): FLOOR, POSE, TRACK and its NEIGHBORS frames, then SYNC(t)
+   (with a `pacer`, simhost.pacing, held until tick t is due in wall time: `lcn run --realtime`);
 2. nodes in this process (`local`) handle their frames at once (`NodeGroup.poll`); otherwise the
    plant waits for DRIVE(t) from every live node up to `deadline_s` (wall clock), or, on a line
    that can say so (`settled`: local nodes in a thread across a pty, simhost.serial_host), until
@@ -45,7 +46,8 @@ Accounting (`link_summary`, summary.json's ``link``, for the line the plant used
 on a serial line its own bytes, refusals and load, `FrameTransport.line_summary`), per node:
 deadlines missed, watchdog stops, late, repeated and malformed frames, restarts; ticks that waited
 out the deadline or ended early; the age of every command applied (never above `watchdog_ticks`);
-and for nodes of this process what they counted (`node_side`).
+and for nodes of this process what they counted (`node_side`); paced, ``realtime``: the ticks
+paced and those that overran their period (`Pacer.summary`).
 `can_log`: every frame sent or received, stamped in simulated bus time (tick / TICK_HZ plus the
 frames' transmission times at `bitrate`), written by python-can in the format of the file's
 suffix (.log candump, .asc, .blf).
@@ -248,6 +250,8 @@ class BusPlant(Simulation):
         self.track_delivers = 0  # TRACK_DELIVER frames sent (each in place of a TRACK)
         self.track_bits = 0  # the bits the TRACK frames they replaced would have taken (the other traffic's)
         self.deliveries_relayed = 0  # ... and relayed as MSG_FROM + MSG_RX
+        #: a simhost.pacing.Pacer holding each SYNC until its tick is due (lcn run --realtime); None: unpaced
+        self.pacer = None
         if self.faulty:
             self.link.active = False  # type: ignore[union-attr]  # faults hit the run, not the set-up
         self._boot()
@@ -521,6 +525,8 @@ class BusPlant(Simulation):
         if self.radio_direct:
             self._nb_prev = (frame.nb_start, frame.nb_count, frame.nb_dist)
         v[0] = t
+        if self.pacer is not None:  # real time: SYNC(t) no earlier than t / TICK_HZ after the start
+            self.pacer.wait(t)
         self._encode_send(wire.M_SYNC, 0)
         self._collect(t)
 
@@ -684,6 +690,7 @@ class BusPlant(Simulation):
             "per_node": [s.as_dict() for s in self.nodes],
         })
         out["radio"] = self.radio_share()
+        out["realtime"] = self.pacer.summary() if self.pacer is not None else None
         if line is not None:
             out[self.link.host] = line
         if self.faulty:

@@ -101,7 +101,7 @@ SERIAL_OPTIONS = {"serial_port": None, "baud": SERIAL_BAUD}
 #: lcn run: the options of the hardware-in-the-loop plant on either link.
 HIL_OPTIONS = {"nodes": "local", "deadline_ms": DEADLINE_MS, "watchdog_ticks": WATCHDOG_TICKS,
                "boot_timeout": BOOT_TIMEOUT_S, "fault_drop": 0.0, "fault_delay": 0, "fault_delay_p": FAULT_DELAY_P,
-               "fault_duplicate": 0.0, "can_log": None}
+               "fault_duplicate": 0.0, "can_log": None, "realtime": False}
 #: lcn run: options of one link only (on top of CAN_OPTIONS and SERIAL_OPTIONS). --can-log is
 #: either link's: a serial line's frames are CAN frames too, and candump reads them.
 CAN_ONLY = dict(CAN_OPTIONS)

@@ -40,7 +40,9 @@ with ``--nodes local`` the nodes run in a thread of this process at the other en
 (no ``--serial-port``); with ``--nodes external`` the plant opens ``--serial-port URL`` and waits
 for `lcn node --serial-port` (or robots) at the other end. The ``link`` section then says the
 port, bytes, frames, refused frames and line load at ``--baud``; ``--fault-flip P`` corrupts
-each byte on the line with probability P.
+each byte on the line with probability P. ``--realtime`` (either link) paces the plant at
+TICK_HZ of wall time (simhost.pacing; a real robot in a mixed run needs it): ``link.realtime``
+counts the ticks that overran their period, and the printed link line says it.
 
 The hosts come from simhost.links' registry (`HOSTS`, name -> ("module", "Class")): this module
 turns the options into `LinkOptions` (`link_options`), and the host opens the link, builds the
@@ -73,6 +75,7 @@ from simhost.qtfile import QTableError, QTableFile, decode_blob, read_qt_bytes, 
 from simhost.scenario import Scenario, ScenarioError, check_range, load_scenario
 from hal.errors import InitError, LcnError
 from simhost.links import HOSTS, LinkOptions, open_host
+from simhost.pacing import Pacer, pacing_line
 from simhost.plant import BusPlant
 from simhost.sim import RunResult, Simulation
 from simhost.transport import FaultSpec
@@ -118,6 +121,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="local: the nodes run in this process (serial: across a pty pair); external: "
                         "`lcn node` processes (or robots) on the bus or at the other end of --serial-port")
     add_deadline(h)
+    h.add_argument("--realtime", action="store_true",
+                   help="pace the plant at TICK_HZ (30) ticks per second of wall time: SYNC(t) no earlier than t / 30 s "
+                        "after the start "
+                        "(a real robot in the run needs it; ticks that overran their period are counted)")
     h.add_argument("--watchdog-ticks", type=int, default=WATCHDOG_TICKS, metavar="T",
                    help="a robot keeps its last command at most T ticks without a new DRIVE, then stops")
     h.add_argument("--boot-timeout", type=float, default=BOOT_TIMEOUT_S, metavar="S",
@@ -361,6 +368,9 @@ def _hil_tail(link: dict) -> str:
         line += f"; {link['ticks_waited_out']:,} tick(s) waited out the {1000 * link['deadline_s']:,g} ms deadline"
         if link["ticks_settled_early"]:
             line += f", {link['ticks_settled_early']:,} ended early (the line had settled, frames lost)"
+    r = link.get("realtime")
+    if r:
+        line += "; " + pacing_line(r)
     f = link.get("faults")
     if f:
         line += (f"; faults injected: {f['dropped_to_nodes'] + f['dropped_from_nodes']:,} dropped, "
@@ -511,6 +521,8 @@ def main_hil(args: argparse.Namespace, sc: Scenario, out: Path, stores: bytes | 
     try:
         plant = host.simulation(stores)
         mixed = attach_physical(args, plant, sc)
+        if args.realtime:  # after the boot and the first poses: tick 0 is due when the run starts
+            plant.pacer = Pacer()
         bar = ProgressBar(sc.ticks, f"{sc.controller} seed {sc.seed} over {args.host}", unit="ticks",
                           enabled=None if not args.quiet else False)
         try:
