@@ -2,8 +2,8 @@
 
     --physical 3,5          those robots' bodies are real (simhost.mixed): their poses come from
                             the tracker input, the others are simulated around them
-    --pose-udp HOST:PORT    the tracker input: UDP lines ``tick id x y heading`` (default
-                            127.0.0.1:POSE_UDP_PORT)
+    --pose-udp HOST:PORT    the tracker input: UDP lines ``tick id x y heading``, or a camera's
+                            unstamped ``- id x y heading`` (default 127.0.0.1:POSE_UDP_PORT)
     --pose-deadline-ms MS   how long a tick waits for the poses (later: late, the robot stays put)
     --pose-lost-after T     late ticks in a row after which a robot is lost (frozen, not waited for)
     --stand-in              no tracker: the physical robots are simhost.mixed.StandIn in this process,
@@ -30,6 +30,7 @@ def add_physical_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--physical", metavar="IDS", help="these robots' bodies are real (e.g. 3,5 or 2-4): their poses come "
                    "from the tracker input (--pose-udp) or the stand-in (--stand-in)")
     g.add_argument("--pose-udp", metavar="HOST:PORT", help=f"the tracker input, UDP lines 'tick id x y heading' "
+                   f"or a camera's unstamped '- id x y heading' "
                    f"(default {LOCAL_HOST}:{POSE_UDP_PORT})")
     g.add_argument("--pose-deadline-ms", type=float, default=POSE_DEADLINE_MS, metavar="MS",
                    help="how long a tick waits for the physical robots' poses")
