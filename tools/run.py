@@ -122,9 +122,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "`lcn node` processes (or robots) on the bus or at the other end of --serial-port")
     add_deadline(h)
     h.add_argument("--realtime", action="store_true",
-                   help="pace the plant at TICK_HZ (30) ticks per second of wall time: SYNC(t) no earlier than t / 30 s "
-                        "after the start "
-                        "(a real robot in the run needs it; ticks that overran their period are counted)")
+                   help="pace the plant at TICK_HZ (30) ticks per second of wall time: SYNC(t) no earlier than "
+                        "t / 30 s after the start (a real robot in the run needs it; overruns are counted)")
     h.add_argument("--watchdog-ticks", type=int, default=WATCHDOG_TICKS, metavar="T",
                    help="a robot keeps its last command at most T ticks without a new DRIVE, then stops")
     h.add_argument("--boot-timeout", type=float, default=BOOT_TIMEOUT_S, metavar="S",
