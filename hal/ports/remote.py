@@ -74,6 +74,15 @@ def wait_got(loop, limit_ms):
     return loop.got
 
 
+def take_drive(loop, v):
+    """A DRIVE's decoded values (v, w, led, state) as `loop`'s command; sets its `got`."""
+    loop.cmd_v = v[0]
+    loop.cmd_w = v[1]
+    loop.cmd_led = v[2]
+    loop.state = v[3]
+    loop.got = 1
+
+
 class Board:
     """What a robot's board port implements for `RemoteLoop`; ints in and out, buffers owned by
     the caller, nothing allocated. The simulator's board is simhost.sim_robot.SimBoard.
@@ -329,11 +338,7 @@ class RemoteLoop:
             return
         if self.got:
             return  # the same answer twice
-        self.cmd_v = v[0]
-        self.cmd_w = v[1]
-        self.cmd_led = v[2]
-        self.state = v[3]
-        self.got = 1
+        take_drive(self, v)
 
     def poll(self):
         """Handle what the link has received; return how many frames."""
@@ -461,11 +466,7 @@ class FollowLoop:
                 return
         self.synced = 1
         self.tick16 = t16
-        self.cmd_v = v[0]
-        self.cmd_w = v[1]
-        self.cmd_led = v[2]
-        self.state = v[3]
-        self.got = 1
+        take_drive(self, v)
 
     def poll(self):
         """Handle what the link has received; return how many frames."""
