@@ -29,7 +29,8 @@ COMMANDS = (
      "and write scenario.toml, metrics.csv, trace.npz, summary.json and final.png into the output folder."),
     ("train", "train", "learn a Q-table in the simulator",
      "Train a learning controller's Q-table over episodes (fresh placement each episode, table kept), at one or "
-     "several learning rates; write NAME.qt and NAME.training.csv beside it (default: runs/train-<controller>/<controller>.qt)."),
+     "several learning rates (--jobs N or --scheduler ADDRESS|local:N: the rates split over workers, the same files); "
+     "write NAME.qt and NAME.training.csv beside it (default: runs/train-<controller>/<controller>.qt)."),
     ("experiment", "experiment", "run a grid of trials, aggregate, plot, report",
      "Run an experiment (built-in: paper) over trials in parallel, resumably; write per-row aggregates, figures "
      "and report.md."),

@@ -695,12 +695,13 @@ def out_lock(out: Path) -> Iterator[Path]:
             lock.unlink(missing_ok=True)
 
 
-def add_scheduler_arguments(p: argparse.ArgumentParser) -> None:
-    """--scheduler and --scheduler-timeout, as lcn experiment and lcn sweep take them."""
+def add_scheduler_arguments(p: argparse.ArgumentParser, work: str = "the trials", into: str = "into --out") -> None:
+    """--scheduler and --scheduler-timeout, as lcn experiment, lcn sweep and lcn train take them
+    (`work`: what runs there; `into`: where this process writes the results)."""
     p.add_argument("--scheduler", metavar="ADDRESS|local:N",
-                   help="run the trials on a Dask cluster: tcp://HOST:PORT of a running `dask scheduler`, or local:N "
+                   help=f"run {work} on a Dask cluster: tcp://HOST:PORT of a running `dask scheduler`, or local:N "
                    "for N worker processes on this machine (default: a local pool of --jobs processes); the results "
-                   "are written here, into --out, by this process")
+                   f"are written here, {into}, by this process")
     p.add_argument("--scheduler-timeout", type=float, default=SCHEDULER_TIMEOUT_S, metavar="S",
                    help="seconds to wait for the scheduler to answer, then for its first worker")
 

@@ -120,7 +120,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=TRAIN_JOBS, metavar="N",
                    help="worker processes the learning rates' chains are split over (default %(default)s: all in "
                         "this process); the files are the same")
-    add_scheduler_arguments(p)
+    add_scheduler_arguments(p, "the learning rates' chains", "as --out and beside it")
     add_quiet(p)
 
 
