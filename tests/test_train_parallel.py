@@ -52,7 +52,7 @@ def test_bad_jobs_and_scheduler_values_are_one_line_before_anything_runs(tmp_pat
 
 @pytest.mark.slow
 def test_a_pool_and_a_local_cluster_write_the_one_process_runs_files(tmp_path, monkeypatch, capsys):
-    runs = {"one": [], "pool": ["--jobs", "2"], "dask": ["--scheduler", "local:2"]}
+    runs = {"one": ["--jobs", "1"], "pool": ["--jobs", "2"], "dask": ["--scheduler", "local:2"]}
     bars = {}
     for name, extra in runs.items():
         bar = _Tty()
@@ -66,7 +66,7 @@ def test_a_pool_and_a_local_cluster_write_the_one_process_runs_files(tmp_path, m
     assert _files(tmp_path / "pool") == one
     assert _files(tmp_path / "dask") == one
     out = capsys.readouterr().out
-    assert "ran on 2 job(s)" in out and "ran on Dask local:2 (2 worker(s)" in out
+    assert "ran on 1 job\n" in out and "ran on 2 job(s)" in out and "ran on Dask local:2 (2 worker(s)" in out
     for name, lines in bars.items():  # one bar over all the rates' ticks, nothing counted twice
         assert " 600/600 ticks 100.0%" in lines[-1], (name, lines[-1])
         assert all(int(ln.split("] ")[1].split("/")[0]) <= 600 for ln in lines if "] " in ln), name

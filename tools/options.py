@@ -73,9 +73,6 @@ RECORD_EVERY = 10
 #: evaluation seeds 0-9 of the paper's experiments).
 TRAIN_EPISODES = 20
 TRAIN_SEED = 1000
-#: lcn train --jobs: worker processes the learning rates' chains are split over (1: all in this
-#: process, stepped together as simhost.training.train_rates does).
-TRAIN_JOBS = 1
 #: lcn experiment: the ticks of the snapshot strips.
 SNAPSHOTS = "0,1000,3000,10000"
 #: lcn experiment --batch: the most trials one worker steps together (simhost.batch); 1 runs

@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import csv
 import multiprocessing
+import os
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -43,7 +44,7 @@ from simhost.scenario import Scenario, ScenarioError, load_scenario
 from simhost.qtfile import write_qt
 from simhost.training import TRAINING_COLUMNS, TrainingOutcome, train_rates, training_csv_path
 from tools.experiment import _count_ticks, _tick_counter, add_scheduler_arguments, check_count, check_scheduler
-from tools.options import TRAIN_EPISODES, TRAIN_JOBS, TRAIN_SEED, add_controller, add_quiet
+from tools.options import TRAIN_EPISODES, TRAIN_SEED, add_controller, add_quiet
 from tools.progress import ProgressBar
 
 #: The most worker processes --jobs starts (as lcn experiment's).
@@ -117,9 +118,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"learning rates to try (default: the scenario's; {d.learning_rate:g})")
     p.add_argument("--per-robot", action="store_true",
                    help="each robot learns its own table (default: one table shared by all robots)")
-    p.add_argument("--jobs", type=int, default=TRAIN_JOBS, metavar="N",
-                   help="worker processes the learning rates' chains are split over (default %(default)s: all in "
-                        "this process); the files are the same")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
+                   help="worker processes the learning rates' chains are split over (default: all cores, here "
+                        "%(default)s; 1, or one rate: all in this process); the files are the same")
     add_scheduler_arguments(p, "the learning rates' chains", "as --out and beside it")
     add_quiet(p)
 
