@@ -147,12 +147,13 @@ def main(args: argparse.Namespace) -> int:
                   f"mean reward {row[3]:+.3f}, {one}, final LCN ratio {row[5]:.3f}")
 
     shared = not args.per_robot
-    engine = f"{args.jobs} job(s)"
     if args.scheduler is not None:
         outcomes, engine = _on_cluster(sc, args.episodes, rates, shared, bar, episode_done, args.scheduler,
                                        args.scheduler_timeout)
     elif args.jobs > 1 and len(rates) > 1:
-        outcomes = _in_pool(plan_tasks(sc, args.episodes, rates, shared, args.jobs), len(rates), bar, episode_done)
+        tasks = plan_tasks(sc, args.episodes, rates, shared, args.jobs)
+        engine = f"{len(tasks)} job(s)"
+        outcomes = _in_pool(tasks, len(rates), bar, episode_done)
     else:
         engine = "1 job"
         outcomes = train_rates(sc, args.episodes, rates, shared=shared, on_tick=bar.update, on_episode=episode_done)
@@ -226,14 +227,12 @@ def _on_cluster(sc: Scenario, episodes: int, rates: list[float], shared: bool, b
         slots, workers = c.slots(), c.workers()
         tasks = plan_tasks(sc, episodes, rates, shared, slots)
         results: list[TrainingOutcome | None] = [None] * len(rates)
-        done = running = 0  # ticks of the finished tasks, and of those under way (their latest events)
+        done = 0  # ticks of the finished tasks (those under way: their latest events, on_ticks)
         lock = threading.Lock()  # the bar is drawn from here and from Dask's event thread
 
         def on_ticks(ticks: dict[str, int]) -> None:
-            nonlocal running
             with lock:
-                running = sum(ticks.values())
-                bar.update(done + running)
+                bar.update(done + sum(ticks.values()))
 
         for got in c.map_unordered(run_task, tasks, want, init=_count_ticks if bar.enabled else None,
                                    on_ticks=on_ticks if bar.enabled else None):
