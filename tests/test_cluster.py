@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import subprocess
 import sys
 import time
@@ -18,7 +17,6 @@ from tools.cluster import ClusterError, _task, differences, fingerprint, parse_s
 from tools.experiment import load_experiment, run_trials
 
 ROOT = Path(__file__).resolve().parents[1]
-DASK = str(Path(sys.executable).with_name("dask"))
 EXPERIMENT = """
 name = "tiny"
 trials = 2
@@ -143,85 +141,56 @@ def test_a_local_cluster_gives_the_pools_results_and_resumes(tmp_path, monkeypat
 # -- a scheduler and workers started by hand (as README: More than one machine) ---------------------
 
 
-class _Processes:
-    """A `dask scheduler` on 127.0.0.1 (a free port, chosen by the OS) and its workers."""
-
-    def __init__(self, tmp: Path) -> None:
-        self.tmp = tmp
-        self.file = tmp / "scheduler.json"
-        self.procs: list[subprocess.Popen] = []
-        self.workers: dict[str, subprocess.Popen] = {}
-        self.scheduler = self._start([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                      "--scheduler-file", str(self.file)], "scheduler")
-        deadline = time.monotonic() + 60
-        while not self.file.is_file() or not self.file.read_text().strip():
-            assert time.monotonic() < deadline and self.scheduler.poll() is None, (tmp / "scheduler.log").read_text()
-            time.sleep(0.1)
-        self.address = json.loads(self.file.read_text())["address"]
-
-    def _start(self, cmd: list[str], log: str, env: dict | None = None) -> subprocess.Popen:
-        fh = open(self.tmp / f"{log}.log", "w")
-        p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=self.tmp)
-        fh.close()
-        self.procs.append(p)
-        return p
-
-    def worker(self, name: str, env: dict | None = None) -> subprocess.Popen:
-        # No nanny: a killed worker stays dead, so its task must be rerun by another one.
-        p = self._start([DASK, "worker", self.address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                         "--name", name, "--host", "127.0.0.1"], name, env)
-        self.workers[name] = p
-        return p
-
-    def wait_for(self, client, n: int) -> None:
-        client.wait_for_workers(n, timeout=60)
-
-    def close(self) -> None:
-        for p in reversed(self.procs):
-            if p.poll() is None:
-                p.terminate()
-        for p in self.procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-
-
-@pytest.fixture
-def processes(tmp_path):
-    c = _Processes(tmp_path)
-    yield c
-    c.close()
-
-
 @pytest.mark.slow
-def test_a_worker_killed_mid_trial_has_its_trial_rerun_elsewhere(processes, tmp_path):
+def test_a_worker_killed_mid_trial_has_its_trial_rerun_elsewhere(processes, tmp_path, capsys):
     from distributed import Client
 
-    for name in ("w1", "w2"):
-        processes.worker(name)
     spec = _spec(tmp_path, ticks=600, trials=3)
     out = tmp_path / "out"
+    # A scheduler with no worker yet: one line, after --scheduler-timeout.
+    assert lcn(["experiment", str(spec), "--out", str(out), "--scheduler", processes.address,
+                "--scheduler-timeout", "1", "--quiet"]) == 2
+    assert f"--scheduler {processes.address}: the scheduler has no worker after 1 s" in one_line_error(capsys)
+    for name in ("w1", "w2"):
+        processes.worker(name)
     with Client(processes.address, timeout=30) as client:
-        processes.wait_for(client, 2)
+        client.wait_for_workers(2, timeout=60)
         names = {addr: info["name"] for addr, info in client.scheduler_info()["workers"].items()}
+        addr = {name: a for a, name in names.items()}
         run = subprocess.Popen([sys.executable, "-m", "tools.cli", "experiment", str(spec), "--out", str(out),
                                 "--batch", "1", "--scheduler", processes.address, "--quiet"], cwd=ROOT,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        killed = None
+        killed = False
         deadline = time.monotonic() + 120
-        while killed is None and time.monotonic() < deadline and run.poll() is None:
-            for addr, keys in client.processing().items():
-                if names.get(addr) == "w1" and any(str(k).startswith("lcn-") for k in keys):
-                    processes.workers["w1"].kill()  # SIGKILL while its trial runs
-                    killed = addr
-                    break
+        while not killed and time.monotonic() < deadline and run.poll() is None:
+            if any(str(k).startswith("lcn-") for k in client.processing().get(addr["w1"], ())):
+                processes.workers["w1"].kill()  # SIGKILL while its trial runs
+                killed = True
             time.sleep(0.02)
         stdout, stderr = run.communicate(timeout=180)
-    assert killed is not None, "w1 never got a trial"
-    assert processes.workers["w1"].wait(timeout=10) != 0
-    assert run.returncode == 0, stderr
-    assert "ran 6, skipped 0 complete" in stdout  # every trial once: 2 rows x 3 seeds
+        assert killed, "w1 never got a trial"
+        assert processes.workers["w1"].wait(timeout=10) != 0
+        assert run.returncode == 0, stderr
+        # What the scheduler says: w1 died with trials under way (running, or sent to it next)...
+        removed = [e for _, e in client.get_events(addr["w1"]) if e.get("action") == "remove-worker"]
+        assert len(removed) == 1 and not removed[0]["expected"], removed
+        lost = sorted(k for k in removed[0]["processing-tasks"] if str(k).startswith("lcn-"))
+        assert lost, removed
+        # ... each was processed again after that (w2 is the only worker left), and its result came
+        # back once: one transition into memory, from the rerun.
+        story = client.run_on_scheduler(lambda dask_scheduler: [tuple(t[:3]) for t in dask_scheduler.story(*lost)])
+        for key in lost:
+            mine = [t[1:] for t in story if t[0] == key]
+            assert sum(f == "processing" for _, f in mine) >= 2, (key, mine)
+            assert sum(f == "memory" for _, f in mine) == 1, (key, mine)
+            assert [f for _, f in mine if f in ("processing", "memory")][-1] == "memory", (key, mine)
+        # What w2 says: it ran each of them to the end itself.
+        w2 = client.run(lambda dask_worker, keys=lost: [tuple(t[:3]) for t in dask_worker.state.story(*keys)],
+                        workers=[addr["w2"]])[addr["w2"]]
+        for key in lost:
+            assert (key, "executing", "memory") in w2, (key, w2)
+    # The client stored every trial once: 2 rows x 3 seeds, each complete.
+    assert "ran 6, skipped 0 complete" in stdout
     trials = _trials(out)
     assert len(trials) == 6 and all(s["ticks"] == 600 for s in trials.values())
     assert not list(out.glob("*/*.partial"))
@@ -229,25 +198,9 @@ def test_a_worker_killed_mid_trial_has_its_trial_rerun_elsewhere(processes, tmp_
 
 
 @pytest.mark.slow
-def test_a_worker_of_another_version_is_refused_before_any_trial_runs(processes, tmp_path, capsys):
-    from distributed import Client
-
-    # The worker's environment reports numpy 0.0.1: a distribution's metadata on its path, found
-    # before site-packages' (what `importlib.metadata`, and so tools.provenance, reads).
-    fake = tmp_path / "fake-site"
-    info = fake / "numpy-0.0.1.dist-info"
-    info.mkdir(parents=True)
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: numpy\nVersion: 0.0.1\n")
-    env = {**os.environ, "PYTHONPATH": str(fake)}
+def test_a_worker_of_another_version_is_refused_before_any_trial_runs(old_worker, tmp_path, capsys):
     out = tmp_path / "out"
-    # No worker yet: one line, after --scheduler-timeout.
-    assert lcn(["experiment", str(_spec(tmp_path)), "--out", str(out), "--scheduler", processes.address,
-                "--scheduler-timeout", "1", "--quiet"]) == 2
-    assert f"--scheduler {processes.address}: the scheduler has no worker after 1 s" in one_line_error(capsys)
-    processes.worker("old", env)
-    with Client(processes.address, timeout=30) as client:
-        processes.wait_for(client, 1)
-    assert lcn(["experiment", str(_spec(tmp_path)), "--out", str(out), "--scheduler", processes.address,
+    assert lcn(["experiment", str(_spec(tmp_path)), "--out", str(out), "--scheduler", old_worker.address,
                 "--quiet"]) == 2
     line = one_line_error(capsys)
     assert "worker tcp://127.0.0.1:" in line and "runs numpy 0.0.1 (here " in line

@@ -70,3 +70,14 @@ def test_a_pool_and_a_local_cluster_write_the_one_process_runs_files(tmp_path, m
     for name, lines in bars.items():  # one bar over all the rates' ticks, nothing counted twice
         assert " 600/600 ticks 100.0%" in lines[-1], (name, lines[-1])
         assert all(int(ln.split("] ")[1].split("/")[0]) <= 600 for ln in lines if "] " in ln), name
+
+
+@pytest.mark.slow
+def test_a_worker_of_another_version_is_refused_before_any_episode_runs(old_worker, tmp_path, capsys):
+    out = tmp_path / "t" / "hrsf-rl.qt"
+    assert lcn([*TRAIN, "--out", str(out), "--scheduler", old_worker.address]) == 2
+    got = capsys.readouterr()
+    err = [ln for ln in got.err.splitlines() if ln.strip()]
+    assert len(err) == 1 and err[0].startswith("lcn train: error: worker tcp://127.0.0.1:"), err
+    assert "runs numpy 0.0.1 (here " in err[0] and "install the same lock there" in err[0], err
+    assert "episode" not in got.out and not out.parent.exists()  # no episode ran, nothing was written
