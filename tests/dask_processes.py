@@ -27,6 +27,9 @@ class DaskProcesses:
         self.procs: list[subprocess.Popen] = []
         self.workers: dict[str, subprocess.Popen] = {}
         self.scheduler = self._start([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                      # its HTTP routes (health, metrics) on a free port, not 8787:
+                                      # a LocalCluster started beside it would warn of a taken port
+                                      "--dashboard-address", "127.0.0.1:0",
                                       "--scheduler-file", str(self.file)], "scheduler")
         deadline = time.monotonic() + 60
         while not self.file.is_file() or not self.file.read_text().strip():
