@@ -59,15 +59,19 @@ class DaskProcesses:
             client.wait_for_workers(n, timeout=60)
 
     def close(self) -> None:
-        for p in reversed(self.procs):
-            if p.poll() is None:
-                p.terminate()
-        for p in self.procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-
+        # The workers first, while their scheduler still answers: a worker stopped together with
+        # it can hang in its own close (10 s, then killed) racing the scheduler's.
+        workers = [p for p in self.procs if p is not self.scheduler]
+        for group in (workers, [self.scheduler]):
+            for p in group:
+                if p.poll() is None:
+                    p.terminate()
+            for p in group:
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
 
 def old_numpy_env(tmp: Path) -> dict[str, str]:
     """The environment of a process that reports numpy 0.0.1: a distribution's metadata on its
