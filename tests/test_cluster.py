@@ -155,8 +155,7 @@ def test_a_worker_killed_mid_trial_has_its_trial_rerun_elsewhere(processes, tmp_
         processes.worker(name)
     with Client(processes.address, timeout=30) as client:
         client.wait_for_workers(2, timeout=60)
-        names = {addr: info["name"] for addr, info in client.scheduler_info()["workers"].items()}
-        addr = {name: a for a, name in names.items()}
+        addr = {info["name"]: a for a, info in client.scheduler_info()["workers"].items()}
         run = subprocess.Popen([sys.executable, "-m", "tools.cli", "experiment", str(spec), "--out", str(out),
                                 "--batch", "1", "--scheduler", processes.address, "--quiet"], cwd=ROOT,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
