@@ -259,14 +259,21 @@ def read_toml(path: Path, what: str, missing: str) -> dict[str, Any]:
         raise ExperimentError(f"{what} {str(path)!r} is not valid TOML: {exc}") from exc
 
 
+def read_counts(data: dict[str, Any], where: str, count_key: str, max_count: int) -> tuple[int, int, int, int]:
+    """A file's trials per point (under `count_key`), ticks, record_every and first_seed, each
+    checked in one line (an experiment's `trials`, a sweep's `seeds`)."""
+    count = check_count(data.get(count_key, 10), f"{where}: {count_key!r}", 1, max_count)
+    ticks = check_count(data.get("ticks", 10_000), f"{where}: 'ticks'", 1, MAX_TICKS)
+    record_every = check_count(data.get("record_every", 10), f"{where}: 'record_every'", 1, MAX_TICKS)
+    first_seed = check_count(data.get("first_seed", 0), f"{where}: 'first_seed'", 0, 2**63 - 1 - max_count)
+    return count, ticks, record_every, first_seed
+
+
 def load_experiment(path: Path) -> Experiment:
     where = str(path)
     data = read_toml(path, "experiment", "is neither a built-in name (paper) nor a file")
     _check_keys(data, _TOP_KEYS, "", where)
-    trials = check_count(data.get("trials", 10), f"{where}: 'trials'", 1, MAX_TRIALS)
-    ticks = check_count(data.get("ticks", 10_000), f"{where}: 'ticks'", 1, MAX_TICKS)
-    record_every = check_count(data.get("record_every", 10), f"{where}: 'record_every'", 1, MAX_TICKS)
-    first_seed = check_count(data.get("first_seed", 0), f"{where}: 'first_seed'", 0, 2**63 - 1 - MAX_TRIALS)
+    trials, ticks, record_every, first_seed = read_counts(data, where, "trials", MAX_TRIALS)
     base = load_scenario(path.parent / data["scenario"]) if "scenario" in data else Scenario()
     rows: list[Row] = []
     for k, r in enumerate(data.get("rows", [])):

@@ -54,8 +54,8 @@ from firmware import CONTROLLERS
 from firmware.params import Params
 from simhost.scenario import Scenario, ScenarioError, _check_keys, load_scenario
 from tools.experiment import (VARY_TYPES, Experiment, ExperimentError, Row, _table_overrides, _vary_value,
-                              add_scheduler_arguments, check_count, check_rows, check_scheduler, out_lock, read_toml,
-                              row_tables, run_trials, slug_of)
+                              add_scheduler_arguments, check_count, check_rows, check_scheduler, out_lock,
+                              read_counts, read_toml, row_tables, run_trials, slug_of)
 from tools.options import BATCH_TRIALS, SWEEP_ASK_TRIALS, add_quiet, learns
 
 #: What [sweep] may vary, with the type of its values.
@@ -202,10 +202,7 @@ def load_sweep(path: Path) -> Sweep:
     where = str(path)
     data = read_toml(path, "sweep", "is not a file")
     _check_keys(data, _TOP_KEYS, "", where)
-    seeds = check_count(data.get("seeds", 10), f"{where}: 'seeds'", 1, MAX_SEEDS)
-    ticks = check_count(data.get("ticks", 10_000), f"{where}: 'ticks'", 1, MAX_TICKS)
-    record_every = check_count(data.get("record_every", 10), f"{where}: 'record_every'", 1, MAX_TICKS)
-    first_seed = check_count(data.get("first_seed", 0), f"{where}: 'first_seed'", 0, 2**63 - 1 - MAX_SEEDS)
+    seeds, ticks, record_every, first_seed = read_counts(data, where, "seeds", MAX_SEEDS)
     grid = data.get("grid", "product")
     if grid not in GRIDS:
         raise SweepError(f"{where}: 'grid' must be \"product\" (every combination) or \"axes\" (one key at a time), "
