@@ -23,6 +23,8 @@ from hal.compat import const
 
 #: load_error of an empty store (a `_` const: hosts and tests read it as learner._LOAD_EMPTY on CPython).
 _LOAD_EMPTY = const(-1)
+#: decide()'s reward argument when the controller gives none: Eq. 2 is computed (outside Q10's range).
+_EQ2 = const(-32768)
 
 
 class Learner:
@@ -74,9 +76,13 @@ class Learner:
             return self.est.coverage_q10()
         return self.hal.cluster_coverage()
 
-    def decide(self, s, n, overlap):
-        """A decision epoch in state s: reward, update, choose. Return the new action."""
-        r = reward_q10(n, self.coverage(n, overlap), self.tr)
+    def decide(self, s, n, overlap, r=_EQ2):
+        """A decision epoch in state s: reward, update, choose. Return the new action.
+
+        :param r: the reward (Q10) of the state reached, when the controller computes its own;
+            by default Eq. 2 from n and the coverage (`reward_q10`)."""
+        if r == _EQ2:
+            r = reward_q10(n, self.coverage(n, overlap), self.tr)
         q = self.q
         if self.a >= 0:
             q.update(self.s, self.a, r, s)

@@ -74,7 +74,7 @@ SIGNATURES: dict[str, dict[str, str]] = {
         "Learner.load": "() -> int",
         "Learner.due": "() -> int",
         "Learner.coverage": "(n: int) -> int",
-        "Learner.decide": "(s: int, n: int) -> int",
+        "Learner.decide": "(s: int, n: int, r: int) -> int",
         "Learner.save": "() -> None",
     },
     "firmware/lrsf_hardcoded.py": {
