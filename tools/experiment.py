@@ -17,6 +17,8 @@ An experiment is a list of rows, each a controller with its options, run for tri
     controller = "hrsf-rl"
     qtable = "../tables/hrsf-rl/hrsf-rl.qt"   # optional: every robot boots from it
     frozen = false
+    twin = "hrsf-hardcoded"       # optional role: the hard-coded row this learner is judged against
+    # ablation_of = "hrsf-rl trained"  # optional role (an ablation row): the trained row it must be worse than
     [rows.params]                 # optional: the scenario's [params], over the base scenario's
     tracker = 0
     [rows.radio]                  # optional: the scenario's [radio]
@@ -47,6 +49,13 @@ A row's folder is its label's slug: lower case, [a-z0-9._-] only, no leading dot
 (figures, report.md). Nothing is ever deleted outside --out. While an experiment runs, <out>/.lock
 holds its pid: a second experiment into the same folder is refused; a lock whose process is gone
 (a killed run) is taken over with a warning.
+
+Roles (report only, they change no trial): `twin` on a learner row names the label of the row it
+is judged against, `ablation_of` on an ablation row (the same controller, another table) names the
+trained row it must be clearly worse than; tools.report's "Learners against their twins" applies
+the rule to them. A role naming no row, the row itself, a row of another controller (ablation_of),
+or a varied row is refused in one line. A row's table with a training record (NAME.train.json,
+tools.sidecar) whose training or evaluation seeds meet the experiment's seeds is refused too.
 
 An experiment file's keys are type-checked (`trials = "abc"`, `rows = [1]` or
 `vary.learning_rate = ["0.1"]` are one-line errors), and every row's Q-table is read and checked
@@ -88,6 +97,7 @@ from simhost.sim import Simulation
 from tools.options import BATCH_TRIALS, SCHEDULER_TIMEOUT_S, SNAPSHOTS, add_quiet
 from tools.progress import ProgressBar
 from tools.run import write_outputs
+from tools.sidecar import check_disjoint, read_seeds
 
 ROOT = Path(__file__).resolve().parents[1]
 #: A row's [rows.radio] keys and the scenario fields they set (as the scenario's own [radio] table).
@@ -99,7 +109,7 @@ VARY_TYPES: dict[str, type] = {"learning_rate": float, "discount": float, "epsil
                                "radio_latency_ticks": int, **{name: int for name in Params.TUNABLE}}
 VARYING = tuple(VARY_TYPES)
 _ROW_KEYS: dict[str, type] = {"label": str, "controller": str, "qtable": str, "frozen": bool, "greedy": bool,
-                              "params": dict, "radio": dict, "vary": dict}
+                              "params": dict, "radio": dict, "vary": dict, "twin": str, "ablation_of": str}
 _TOP_KEYS: dict[str, type] = {"name": str, "trials": int, "ticks": int, "scenario": str, "record_every": int,
                               "first_seed": int, "rows": list}
 #: Bounds that keep a grid's job list in memory (every job is planned before the first runs).
@@ -133,6 +143,11 @@ class Row:
     controller: str
     qtable: str = ""
     overrides: tuple[tuple[str, Any], ...] = ()
+    #: Roles for the report (tools.report, "Learners against their twins"); no trial depends on them.
+    #: twin: the label of the (hard-coded) row this learner row is judged against.
+    twin: str = ""
+    #: ablation_of: the label of the trained row this ablation row (another table) must be worse than.
+    ablation_of: str = ""
 
     @property
     def slug(self) -> str:
@@ -157,6 +172,36 @@ def check_rows(rows: list[Row]) -> None:
             raise ExperimentError(f"rows {seen[slug]!r} and {row.label!r} would share the folder {slug!r}; "
                                   "give one of them another label")
         seen[slug] = row.label
+
+
+def check_roles(rows: list[Row], where: str) -> None:
+    """Every role names another row that can take it, or one line says which and why."""
+    by_label = {row.label: row for row in rows}
+    for k, row in enumerate(rows):
+        if row.twin and row.ablation_of:
+            raise ExperimentError(f"{where}: row {row.label!r} has both 'twin' and 'ablation_of'; a row is either a "
+                                  "learner judged against its twin or an ablation of a learner row")
+        for key in ("twin", "ablation_of"):
+            target = getattr(row, key)
+            if not target:
+                continue
+            if target == row.label:
+                raise ExperimentError(f"{where}: row {row.label!r}: '{key}' names the row itself")
+            if target not in by_label:
+                raise ExperimentError(f"{where}: row {row.label!r}: '{key}' = {target!r} names no row; the labels "
+                                      f"are: {', '.join(repr(r.label) for r in rows)}")
+        if row.ablation_of:
+            of = by_label[row.ablation_of]
+            if of.controller != row.controller:
+                raise ExperimentError(f"{where}: row {row.label!r} ({row.controller}) is 'ablation_of' "
+                                      f"{of.label!r} ({of.controller}); an ablation is the same controller "
+                                      "with another table")
+            if not of.twin:
+                raise ExperimentError(f"{where}: row {row.label!r}: 'ablation_of' = {of.label!r}, which has no "
+                                      "'twin' (an ablation is judged against a learner row judged against its twin)")
+            if not row.learns:
+                raise ExperimentError(f"{where}: row {row.label!r}: 'ablation_of' needs a learning controller, "
+                                      f"not {row.controller!r}")
 
 
 @dataclass
@@ -306,14 +351,19 @@ def load_experiment(path: Path) -> Experiment:
         if len(rows) + size > MAX_ROWS:
             raise ExperimentError(f"{where}: 'rows[{k}]' takes the grid past {MAX_ROWS:,} rows; vary fewer values")
         label = r.get("label", ctrl)
+        roles = {key: r[key] for key in ("twin", "ablation_of") if key in r}
+        if roles and grid:
+            raise ExperimentError(f"{where}: 'rows[{k}].{next(iter(roles))}' cannot go with 'vary' (every varied row "
+                                  "would claim the same role); write one row per value")
         combos: list[list[tuple[str, Any]]] = [[]]
         for key, values in grid:
             combos = [c + [(key, v)] for c in combos for v in values]
         for combo in combos:
             suffix = " ".join(f"{key}={v}" for key, v in combo)
-            rows.append(Row(f"{label} {suffix}".strip(), ctrl, qt, tuple(fixed + combo)))
+            rows.append(Row(f"{label} {suffix}".strip(), ctrl, qt, tuple(fixed + combo), **roles))
     if not rows:
         raise ExperimentError(f"{where}: no [[rows]]")
+    check_roles(rows, where)
     exp = Experiment(data.get("name", path.stem), rows, trials, ticks, record_every, first_seed, base)
     for row in rows:  # check every scenario now, not in a worker an hour later
         try:
@@ -341,6 +391,9 @@ def row_tables(exp: Experiment) -> dict[str, bytes | None]:
             table = read_qt(row.qtable, row.controller, len(cls.RL_STATES), len(cls.RL_ACTIONS))
         except QTableError as exc:
             raise ExperimentError(f"row {row.label!r}: {exc}; nothing was run (make the table with lcn train)") from None
+        rec = read_seeds(row.qtable)  # a table is never tested on the seeds it was trained or evaluated on
+        if rec is not None:
+            check_disjoint(rec, exp.seeds(), row.label)
         tables[row.slug] = table.blob()
     return tables
 

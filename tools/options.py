@@ -73,6 +73,14 @@ RECORD_EVERY = 10
 #: evaluation seeds 0-9 of the paper's experiments).
 TRAIN_EPISODES = 20
 TRAIN_SEED = 1000
+#: The learners' final test seeds (issue 14): first_seed = 100, trials = 30 in the evaluation
+#: experiments (scenarios/experiments/learners-*.toml); training and held-out evaluation seeds
+#: must be others (tools.sidecar refuses a table whose NAME.train.json says otherwise).
+TEST_SEEDS = range(100, 130)
+#: lcn qtable random: the values' range by default, in Q10 units (1024 = 1.0): about the size
+#: of Eq. 2's rewards (-1..1), so a random table's greedy choices are arbitrary, not saturated.
+QTABLE_RANDOM_LOW = -1024
+QTABLE_RANDOM_HIGH = 1024
 #: lcn experiment: the ticks of the snapshot strips.
 SNAPSHOTS = "0,1000,3000,10000"
 #: lcn experiment --batch: the most trials one worker steps together (simhost.batch); 1 runs

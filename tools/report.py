@@ -20,6 +20,16 @@ by its one-sample Student-t interval (tools.stats). Otherwise it is "inconclusiv
 that is not the paper's set-up (fewer than 10 trials, other ticks or robots, a custom grid) judges
 nothing: "not judged: not the paper's set-up". Fewer than 3 values show a mean only, marked "n<3".
 
+Learners against their twins (TWIN_RULE, printed in report.md when a row declares a role): a row
+with `twin = LABEL` is judged against that (hard-coded) row by four criteria, (a) ended as one
+cluster in at least as many trials, (b) mean union / bound >= 97%, (c) mean final max overlap <= 2%,
+(d) a time to a stable cluster at least 25% shorter or a final AABB at least 10% larger, with the
+90% intervals apart; a row with `ablation_of = LABEL` must be clearly worse than that trained row
+(fewer one-cluster trials by Fisher's exact test, or its 90% interval wholly worse on the trained
+row's winning metric). Each is a pass/fail line with its numbers; judged only on the test seeds
+(tools.options.TEST_SEEDS) and 10,000 ticks, else "not judged" beside what it would be. The
+section also says, per table, which seeds its training record (tools.sidecar) names, or that it has none.
+
 Host code; must not import tools.experiment; must not be imported by simhost, firmware or hal.
 """
 
@@ -36,7 +46,9 @@ import numpy as np
 from simhost.sim import build_field
 from tools.figures import SMOOTH_FRACTION, Curve, over_time, row_colour, save, snapshots
 from tools.provenance import markdown_lines, provenance
-from tools.stats import LEVEL, MIN_INTERVAL_N, mean_ci, shown_half, welch, within
+from tools.options import TEST_SEEDS
+from tools.sidecar import SUFFIX as SIDECAR_SUFFIX, SidecarError, ranges, read_seeds
+from tools.stats import LEVEL, MIN_INTERVAL_N, apart, fewer, mean_ci, shown_half, welch, within
 
 
 class ExperimentLike(Protocol):
@@ -79,6 +91,35 @@ VERDICT_RULE = (
     "than half its trials does not have the property the claim names (not reproduced). "
     f"An experiment that differs from the paper's set-up (the built-in `paper` grid, at least 10 trials, "
     f"10,000 ticks, 8 robots) judges no claim: **{NOT_JUDGED}**."
+)
+
+
+#: The learners' targets (issue 14), judged by TWIN_RULE.
+UNION_MIN = 0.97
+OVERLAP_MAX = 0.02
+TIME_SHORTER = 0.25
+AABB_LARGER = 0.10
+#: The evaluation's set-up: its verdicts count only on the test seeds, at this many ticks.
+EVAL_TICKS = 10_000
+NOT_EVAL = "not judged: not the evaluation's set-up"
+_PCT = int(LEVEL * 100)
+TWIN_RULE = (
+    "A learner row (one that names its hard-coded `twin`) **passes** only when all four hold against that twin: "
+    "(a) it ended as one cluster in at least as many trials; "
+    f"(b) its mean final union of the largest cluster over the bound N pi r_c^2 is at least {UNION_MIN:.0%}; "
+    f"(c) its mean final max overlap is at most {OVERLAP_MAX:.0%}; "
+    f"(d) its mean time to a stable cluster is at least {TIME_SHORTER:.0%} shorter than the twin's, or its mean "
+    f"final AABB at least {AABB_LARGER:.0%} larger, with the {_PCT}% intervals (one-sample Student t, each row's "
+    "own) not overlapping. For (d) a trial that never got a stable cluster counts as the run's length (a lower "
+    "bound on its time), so a row is never faster for failing more often. "
+    "An ablation row (`ablation_of` a learner row: the same controller from a zero or a random table) is "
+    "**clearly worse** when it ended as one cluster in fewer trials than the trained row by Fisher's exact test "
+    f"(one-sided, p < {1 - LEVEL:.2f}), or its {_PCT}% interval lies wholly on the worse side of the trained "
+    "row's on the trained row's winning metric: the (d) metric it beats its twin on (when it beats it on both or "
+    "neither, the one with the larger relative gain), a longer time to a stable cluster or a smaller final AABB. "
+    f"Fewer than {MIN_INTERVAL_N} values give no interval and decide nothing: a criterion that needs one fails. "
+    f"The verdicts count only on the test seeds ({ranges(TEST_SEEDS)}) at {EVAL_TICKS:,} ticks; any other "
+    f"experiment shows them as **{NOT_EVAL}**, beside what they would be."
 )
 
 
@@ -322,6 +363,158 @@ def _table_sha(trial: Path) -> str:
         return ""
 
 
+def results_table(rows: list[dict]) -> list[str]:
+    """The results table's lines (header included) for these rows' summaries, with 90% intervals."""
+    L = ["| row | final clusters | ended as one cluster | final AABB (mm²) | final union, largest (mm²) | "
+         "union / bound | LCN ratio | final max overlap | time to one cluster | reached | time to stable | stable |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s in rows:
+        f = s["final"]
+        t1, ts = s["time_to_one_cluster"], s["time_to_stable_cluster"]
+        L.append(f"| {s['label']} | {_fmt(f['clusters'], 2)} | {s['ended_one_cluster']}/{s['trials']} | "
+                 f"{_fmt(f['aabb_largest'])} | {_fmt(f['union_largest'])} | "
+                 f"{_fmt(f['union_largest'], 1, 100 / s['best_union_mm2'], '%')} | {_fmt(f['lcn_ratio'], 3)} | "
+                 f"{_fmt(f['max_overlap'], 1, 100, '%')} | {_fmt(t1)} | {t1['n']}/{s['trials']} | {_fmt(ts)} | "
+                 f"{ts['n']}/{s['trials']} |")
+    return L
+
+
+# -- learners against their twins (TWIN_RULE) ------------------------------------------------
+
+
+def censored_time(s: dict, ticks: int) -> dict:
+    """A row's time to a stable cluster over all its trials, a trial that never got there counted as `ticks`."""
+    return _stat([ticks if math.isnan(v) else v for v in s["time_to_stable_cluster"]["values"]])
+
+
+def _union_ratio(s: dict) -> float:
+    return s["final"]["union_largest"]["mean"] / s["best_union_mm2"]
+
+
+def _gains(learner: dict, twin: dict, ticks: int) -> dict[str, tuple[bool, float, str]]:
+    """(d)'s two ways, each (passed, relative gain, numbers): "time" (to a stable cluster) and "aabb"."""
+    tl, tt = censored_time(learner, ticks), censored_time(twin, ticks)
+    al, at = learner["final"]["aabb_largest"], twin["final"]["aabb_largest"]
+    t_gain = 1.0 - tl["mean"] / tt["mean"] if tt["mean"] > 0 else float("nan")
+    a_gain = al["mean"] / at["mean"] - 1.0 if at["mean"] > 0 else float("nan")
+    t_ok = t_gain >= TIME_SHORTER and apart(tl, tt) < 0
+    a_ok = a_gain >= AABB_LARGER and apart(al, at) > 0
+    return {"time": (bool(t_ok), t_gain, f"time to stable (never = {ticks:,}) {_fmt(tl)} vs {_fmt(tt)}, "
+                     f"{100 * t_gain:+.1f}% shorter" + ("" if apart(tl, tt) < 0 else ", intervals overlap")),
+            "aabb": (bool(a_ok), a_gain, f"final AABB {_fmt(al)} vs {_fmt(at)} mm², {100 * a_gain:+.1f}% larger"
+                     + ("" if apart(al, at) > 0 else ", intervals overlap"))}
+
+
+def twin_checks(learner: dict, twin: dict, ticks: int) -> list[tuple[str, bool, str]]:
+    """TWIN_RULE's (a)-(d) for a learner row's summary against its twin's: (criterion, passed, numbers)."""
+    kl, kt = learner["ended_one_cluster"], twin["ended_one_cluster"]
+    ul = _union_ratio(learner)
+    ol = learner["final"]["max_overlap"]["mean"]
+    d = _gains(learner, twin, ticks)
+    return [
+        ("(a) ended as one cluster >= twin", kl >= kt, f"{kl}/{learner['trials']} vs {kt}/{twin['trials']}"),
+        (f"(b) mean union / bound >= {UNION_MIN:.0%}", bool(ul >= UNION_MIN),
+         f"{_fmt(learner['final']['union_largest'], 1, 100 / learner['best_union_mm2'], '%')}"),
+        (f"(c) mean final max overlap <= {OVERLAP_MAX:.0%}", bool(ol <= OVERLAP_MAX),
+         f"{_fmt(learner['final']['max_overlap'], 2, 100, '%')}"),
+        (f"(d) {TIME_SHORTER:.0%} faster to stable or {AABB_LARGER:.0%} larger AABB, intervals apart",
+         d["time"][0] or d["aabb"][0], f"{d['time'][2]}; {d['aabb'][2]}"),
+    ]
+
+
+def winning_metric(trained: dict, twin: dict, ticks: int) -> str:
+    """The (d) metric a trained row beats its twin on ("time" or "aabb"); on both or neither, the larger gain."""
+    d = _gains(trained, twin, ticks)
+    if d["time"][0] != d["aabb"][0]:
+        return "time" if d["time"][0] else "aabb"
+    gt, ga = d["time"][1], d["aabb"][1]
+    return "aabb" if math.isnan(gt) or (not math.isnan(ga) and ga > gt) else "time"
+
+
+def ablation_check(ablation: dict, trained: dict, twin: dict, ticks: int) -> tuple[bool, str]:
+    """Is an ablation row clearly worse than its trained row (TWIN_RULE)? (passed, numbers)."""
+    ka, kt = ablation["ended_one_cluster"], trained["ended_one_cluster"]
+    by_fisher, p = fewer(ka, ablation["trials"], kt, trained["trials"])
+    metric = winning_metric(trained, twin, ticks)
+    if metric == "time":
+        a, t = censored_time(ablation, ticks), censored_time(trained, ticks)
+        worse = apart(a, t) > 0
+        nums = f"time to stable (never = {ticks:,}) {_fmt(a)} vs {_fmt(t)}"
+    else:
+        a, t = ablation["final"]["aabb_largest"], trained["final"]["aabb_largest"]
+        worse = apart(a, t) < 0
+        nums = f"final AABB {_fmt(a)} vs {_fmt(t)} mm²"
+    return by_fisher or worse, (f"one cluster {ka}/{ablation['trials']} vs {kt}/{trained['trials']} (Fisher p = "
+                                f"{p:.3f}); winning metric: {nums}" + ("" if worse else ", intervals overlap"))
+
+
+def _table_lines(exp: ExperimentLike) -> list[str]:
+    """Per row with a table: the seeds its training record names, or that it has none."""
+    L = []
+    for row in exp.rows:
+        if not row.qtable or not (row.twin or row.ablation_of):
+            continue
+        name = Path(row.qtable).name
+        try:
+            rec = read_seeds(row.qtable)
+        except SidecarError as exc:  # the experiment refused it before running; a report written later says so
+            L.append(f"- `{row.label}`: `{name}`: {exc}")
+            continue
+        if rec is None:
+            L.append(f"- `{row.label}`: `{name}` has no training record ({Path(row.qtable).stem}{SIDECAR_SUFFIX}) "
+                     "beside it: the seeds it was trained on are not recorded, so this report cannot show they "
+                     "differ from these.")
+        else:
+            L.append(f"- `{row.label}`: `{name}` was trained on seeds {ranges(rec.training)} and evaluated on "
+                     f"{ranges(rec.evaluation)} (its `{rec.path.name}`); none is a seed of this experiment.")
+    return L
+
+
+def twins_section(exp: ExperimentLike, summaries: dict[str, dict]) -> list[str]:
+    """report.md's "Learners against their twins": the rule, the seeds, a verdict per criterion, the rows' table."""
+    by_label = {row.label: summaries[row.slug] for row in exp.rows}
+    seeds = exp.seeds()
+    on_test = list(seeds) == list(TEST_SEEDS)
+    judged = on_test and exp.ticks == EVAL_TICKS
+    L = ["", "## Learners against their twins", "", "THE RULE. " + TWIN_RULE, ""]
+    L.append(f"Seeds: this experiment ran seeds {ranges(seeds)} ({exp.trials} trial(s) per row), "
+             + ("the test seeds." if on_test else f"not the test seeds ({ranges(TEST_SEEDS)})."))
+    L += ["The tables must have been trained and evaluated on other seeds:", ""] + (_table_lines(exp) or
+                                                                                    ["- (no row boots from a table)"])
+    if not judged:
+        why = [] if on_test else [f"seeds {ranges(seeds)}, not {ranges(TEST_SEEDS)}"]
+        why += [] if exp.ticks == EVAL_TICKS else [f"{exp.ticks:,} ticks, not {EVAL_TICKS:,}"]
+        L += ["", f"This experiment is not the evaluation's set-up ({'; '.join(why)}): no verdict counts."]
+    L += ["", "| row | against | criterion | numbers | verdict |", "|---|---|---|---|---|"]
+
+    def verdict(ok: bool) -> str:
+        word = "pass" if ok else "fail"
+        return f"**{word}**" if judged else f"{NOT_EVAL} (at these numbers: {word})"
+
+    shown: list[str] = []
+    for row in exp.rows:
+        if not row.twin:
+            continue
+        s, t = by_label[row.label], by_label[row.twin]
+        checks = twin_checks(s, t, exp.ticks)
+        for name, ok, nums in checks:
+            L.append(f"| {row.label} | {row.twin} | {name} | {nums} | {verdict(ok)} |")
+        L.append(f"| {row.label} | {row.twin} | all of (a)-(d) | "
+                 f"{sum(ok for _, ok, _ in checks)} of 4 pass | {verdict(all(ok for _, ok, _ in checks))} |")
+        shown += [x for x in (row.label, row.twin) if x not in shown]
+    for row in exp.rows:
+        if not row.ablation_of:
+            continue
+        trained = by_label[row.ablation_of]
+        twin_label = next(r.twin for r in exp.rows if r.label == row.ablation_of)
+        ok, nums = ablation_check(by_label[row.label], trained, by_label[twin_label], exp.ticks)
+        L.append(f"| {row.label} | {row.ablation_of} | clearly worse than the trained row | {nums} | {verdict(ok)} |")
+        shown += [x for x in (row.label, row.ablation_of) if x not in shown]
+    L += ["", f"These rows ({_PCT}% intervals, Student t over trials; times over the trials that got there):", ""]
+    L += results_table([by_label[label] for label in shown])
+    return L
+
+
 def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s: float, jobs: int, ran: int,
                     total: int, redone: int = 0) -> Path:
     sc0 = exp.scenario(exp.rows[0], exp.first_seed)
@@ -348,19 +541,8 @@ def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s
         L.append(f"| {row.label} | {row.controller} | {_field_of(exp.scenario(row, exp.first_seed))} | {start} | "
                  f"{f'`{sha}`' if sha else '-'} | {opts} |")
     L += ["", "## Results", "",
-          f"Physical bound on the union area: N pi r_c^2 = {best:,.0f} mm² (discs that touch nobody).", "",
-          "| row | final clusters | ended as one cluster | final AABB (mm²) | final union, largest (mm²) | "
-          "union / bound | LCN ratio | final max overlap | time to one cluster | reached | time to stable | stable |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for row in exp.rows:
-        s = summaries[row.slug]
-        f = s["final"]
-        t1, ts = s["time_to_one_cluster"], s["time_to_stable_cluster"]
-        L.append(f"| {row.label} | {_fmt(f['clusters'], 2)} | {s['ended_one_cluster']}/{s['trials']} | "
-                 f"{_fmt(f['aabb_largest'])} | {_fmt(f['union_largest'])} | "
-                 f"{100 * f['union_largest']['mean'] / best:.1f}% | {_fmt(f['lcn_ratio'], 3)} | "
-                 f"{_fmt(f['max_overlap'], 1, 100, '%')} | {_fmt(t1)} | {t1['n']}/{s['trials']} | {_fmt(ts)} | "
-                 f"{ts['n']}/{s['trials']} |")
+          f"Physical bound on the union area: N pi r_c^2 = {best:,.0f} mm² (discs that touch nobody).", ""]
+    L += results_table([summaries[row.slug] for row in exp.rows])
     differences = exp.differences_from_paper()
     L += ["", "## The paper's claims", "", "How a verdict is decided: " + VERDICT_RULE, ""]
     if differences:
@@ -372,6 +554,8 @@ def _write_markdown(exp, out: Path, summaries: dict, figures: list[Path], wall_s
         L.append(f"| {claim} | {nums} | **{verdict}** |")
     if not claims:
         L.append("| (none of the paper's claims can be tested with these rows) | | |")
+    if any(row.twin or row.ablation_of for row in exp.rows):
+        L += twins_section(exp, summaries)
     L += ["", "## Figures", "", "Over time: clusters (top) and the AABB coverage of the largest cluster (bottom), seconds on "
           f"the top axis (30 ticks = 1 s). Thick lines: the mean over trials of each trial's series smoothed by a "
           f"centred moving average over {100 * SMOOTH_FRACTION:g}% of the run (final values in the tables above are "

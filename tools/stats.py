@@ -10,7 +10,10 @@ on: with two, t_{0.95, 1} = 6.3 makes it mostly noise.
 `welch(a, b, level)` compares two rows from their summaries (mean, sd, n): Welch's t-test
 (unequal variances), two-sided at 1 - level. +1: a is larger, -1: a is smaller, 0: the test
 does not decide. `within(stat, lo, hi)` places a row's one-sample interval against a range the
-paper states: +1 inside it, -1 wholly outside, 0 overlapping its edge.
+paper states: +1 inside it, -1 wholly outside, 0 overlapping its edge. `half_width(stat)` is that
+one-sample half-width from a summary (mean_ci's formula); `apart(a, b)` says whether two rows'
+intervals are disjoint (the learners' rule, tools.report); `fewer(k_a, n_a, k_b, n_b)` is
+Fisher's exact test, one-sided, of one row succeeding in fewer trials than another.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -68,12 +71,42 @@ def welch(a: dict, b: dict, level: float = LEVEL) -> int:
 def within(stat: dict, lo: float, hi: float, level: float = LEVEL) -> int:
     """A summary {"mean", "sd", "n"} against [lo, hi]: +1 its one-sample `level` interval (Student t)
     lies inside, -1 wholly outside, 0 it overlaps an edge. Fewer than MIN_INTERVAL_N values never decide."""
-    m, n = stat["mean"], stat["n"]
-    if n < MIN_INTERVAL_N or math.isnan(m) or math.isnan(stat["sd"]):
+    m, h = stat["mean"], half_width(stat, level)
+    if math.isnan(m) or math.isnan(h):
         return 0
-    h = float(stats.t.ppf(0.5 + level / 2.0, n - 1)) * stat["sd"] / math.sqrt(n)
     if lo <= m - h and m + h <= hi:
         return 1
     if m + h < lo or m - h > hi:
         return -1
     return 0
+
+
+def half_width(stat: dict, level: float = LEVEL) -> float:
+    """The one-sample `level` half-width (Student t) of a summary {"sd", "n"}; NaN below MIN_INTERVAL_N."""
+    n, sd = stat["n"], stat["sd"]
+    if n < MIN_INTERVAL_N or math.isnan(sd):
+        return float("nan")
+    return float(stats.t.ppf(0.5 + level / 2.0, n - 1)) * sd / math.sqrt(n)
+
+
+def apart(a: dict, b: dict, level: float = LEVEL) -> int:
+    """Do the one-sample `level` intervals of two summaries {"mean", "sd", "n"} overlap?
+
+    +1: a's interval lies wholly above b's, -1 wholly below, 0 they overlap (or touch), or either
+    side has fewer than MIN_INTERVAL_N values (no interval, nothing decided). Stricter than
+    `welch` at the same level: two intervals can overlap while Welch's test still separates them."""
+    ha, hb = half_width(a, level), half_width(b, level)
+    if math.isnan(ha) or math.isnan(hb) or math.isnan(a["mean"]) or math.isnan(b["mean"]):
+        return 0
+    if a["mean"] - ha > b["mean"] + hb:
+        return 1
+    if a["mean"] + ha < b["mean"] - hb:
+        return -1
+    return 0
+
+
+def fewer(k_a: int, n_a: int, k_b: int, n_b: int, level: float = LEVEL) -> tuple[bool, float]:
+    """Did a succeed in fewer of its trials than b (k of n each)? Fisher's exact test, one-sided:
+    (decided at `level`, i.e. p < 1 - level; the p-value)."""
+    p = float(stats.fisher_exact([[k_a, n_a - k_a], [k_b, n_b - k_b]], alternative="less")[1])
+    return p < 1.0 - level, p
