@@ -36,8 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                          description="Write a Q-table of a learning controller's shape with seeded random values "
                          "in [--low, --high] (Q10: 1024 = 1.0); the same seed and range give the same bytes.")
     for q in (zero, rnd):
-        q.add_argument("--controller", required=True, metavar="NAME", help="a learning controller (its table's "
-                       "shape and name)")
+        q.add_argument("--controller", required=True, choices=list(CONTROLLERS), metavar="NAME",
+                       help="a learning controller (its table's shape and name): " + ", ".join(
+                           n for n, c in CONTROLLERS.items() if hasattr(c, "RL_ACTIONS")))
         q.add_argument("--out", required=True, metavar="FILE.qt", help="the table to write (folders are made)")
     rnd.add_argument("--seed", type=int, required=True, metavar="S", help="the values' seed (any integer >= 0)")
     rnd.add_argument("--low", type=int, default=QTABLE_RANDOM_LOW, metavar="L", help="smallest value (Q10)")

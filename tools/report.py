@@ -400,9 +400,15 @@ def _gains(learner: dict, twin: dict, ticks: int) -> dict[str, tuple[bool, float
     t_ok = t_gain >= TIME_SHORTER and apart(tl, tt) < 0
     a_ok = a_gain >= AABB_LARGER and apart(al, at) > 0
     return {"time": (bool(t_ok), t_gain, f"time to stable (never = {ticks:,}) {_fmt(tl)} vs {_fmt(tt)}, "
-                     f"{100 * t_gain:+.1f}% shorter" + ("" if apart(tl, tt) < 0 else ", intervals overlap")),
-            "aabb": (bool(a_ok), a_gain, f"final AABB {_fmt(al)} vs {_fmt(at)} mm², {100 * a_gain:+.1f}% larger"
-                     + ("" if apart(al, at) > 0 else ", intervals overlap"))}
+                     + _relative(t_gain, "shorter", "longer") + ("" if apart(tl, tt) else ", intervals overlap")),
+            "aabb": (bool(a_ok), a_gain, f"final AABB {_fmt(al)} vs {_fmt(at)} mm², "
+                     + _relative(a_gain, "larger", "smaller") + ("" if apart(al, at) else ", intervals overlap"))}
+
+
+def _relative(gain: float, better: str, worse: str) -> str:
+    if math.isnan(gain):
+        return "no relative change (the twin's mean is 0)"
+    return f"{100 * abs(gain):.1f}% {better if gain >= 0 else worse}"
 
 
 def twin_checks(learner: dict, twin: dict, ticks: int) -> list[tuple[str, bool, str]]:
@@ -449,24 +455,31 @@ def ablation_check(ablation: dict, trained: dict, twin: dict, ticks: int) -> tup
 
 
 def _table_lines(exp: ExperimentLike) -> list[str]:
-    """Per row with a table: the seeds its training record names, or that it has none."""
-    L = []
+    """Per learner rows' table: the seeds its training record names, or that it has none; then the
+    ablation rows' tables (made by lcn qtable, never trained)."""
+    trained: dict[str, list[str]] = {}
+    ablations: dict[str, list[str]] = {}
     for row in exp.rows:
-        if not row.qtable or not (row.twin or row.ablation_of):
-            continue
-        name = Path(row.qtable).name
+        if row.qtable and (row.twin or row.ablation_of):
+            (ablations if row.ablation_of else trained).setdefault(row.qtable, []).append(row.label)
+    L = []
+    for table, labels in trained.items():
+        name, rows = Path(table).name, ", ".join(f"`{x}`" for x in labels)
         try:
-            rec = read_seeds(row.qtable)
+            rec = read_seeds(table)
         except SidecarError as exc:  # the experiment refused it before running; a report written later says so
-            L.append(f"- `{row.label}`: `{name}`: {exc}")
+            L.append(f"- `{name}` (rows {rows}): {exc}")
             continue
         if rec is None:
-            L.append(f"- `{row.label}`: `{name}` has no training record ({Path(row.qtable).stem}{SIDECAR_SUFFIX}) "
-                     "beside it: the seeds it was trained on are not recorded, so this report cannot show they "
-                     "differ from these.")
+            L.append(f"- `{name}` (rows {rows}) has no training record ({Path(table).stem}{SIDECAR_SUFFIX}) beside "
+                     "it: the seeds it was trained on are not recorded, so this report cannot show they differ "
+                     "from these.")
         else:
-            L.append(f"- `{row.label}`: `{name}` was trained on seeds {ranges(rec.training)} and evaluated on "
+            L.append(f"- `{name}` (rows {rows}) was trained on seeds {ranges(rec.training)} and evaluated on "
                      f"{ranges(rec.evaluation)} (its `{rec.path.name}`); none is a seed of this experiment.")
+    if ablations:
+        L.append("- ablation tables, made by `lcn qtable zero|random` and never trained: " + "; ".join(
+            f"`{Path(t).name}` ({', '.join(f'`{x}`' for x in labels)})" for t, labels in ablations.items()))
     return L
 
 
@@ -479,7 +492,7 @@ def twins_section(exp: ExperimentLike, summaries: dict[str, dict]) -> list[str]:
     L = ["", "## Learners against their twins", "", "THE RULE. " + TWIN_RULE, ""]
     L.append(f"Seeds: this experiment ran seeds {ranges(seeds)} ({exp.trials} trial(s) per row), "
              + ("the test seeds." if on_test else f"not the test seeds ({ranges(TEST_SEEDS)})."))
-    L += ["The tables must have been trained and evaluated on other seeds:", ""] + (_table_lines(exp) or
+    L += ["", "The tables must have been trained and evaluated on other seeds:", ""] + (_table_lines(exp) or
                                                                                     ["- (no row boots from a table)"])
     if not judged:
         why = [] if on_test else [f"seeds {ranges(seeds)}, not {ranges(TEST_SEEDS)}"]
@@ -511,7 +524,7 @@ def twins_section(exp: ExperimentLike, summaries: dict[str, dict]) -> list[str]:
         L.append(f"| {row.label} | {row.ablation_of} | clearly worse than the trained row | {nums} | {verdict(ok)} |")
         shown += [x for x in (row.label, row.ablation_of) if x not in shown]
     L += ["", f"These rows ({_PCT}% intervals, Student t over trials; times over the trials that got there):", ""]
-    L += results_table([by_label[label] for label in shown])
+    L += results_table([by_label[row.label] for row in exp.rows if row.label in shown])
     return L
 
 

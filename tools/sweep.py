@@ -277,7 +277,7 @@ def load_sweep(path: Path) -> Sweep:
     points: list[Row] = []  # Points (a list of Row: what Experiment holds)
     for a in assignments:
         over = tuple(fixed) + tuple((k, v) for k, v in a.items() if k != "controller")
-        points.append(Point(_label(a), a.get("controller", ctrl), qt, over, tuple(a.items())))
+        points.append(Point(_label(a), a.get("controller", ctrl), qt, over, values=tuple(a.items())))
     check_rows(points)  # one folder per point
     exp.rows = points
     return Sweep(exp.name, grid, axes, base, exp, where)
