@@ -123,6 +123,17 @@ def with_sidecar(tmp_path: Path, record: str | None) -> Path:
     return spec
 
 
+def test_the_training_record_is_read_as_lcn_train_writes_it(tmp_path):
+    from tools.sidecar import read_seeds
+
+    t = tmp_path / "x.qt"
+    (tmp_path / "x.train.json").write_text('{"training_seeds": "1000-1002,1005", "eval_seeds": ""}')
+    rec = read_seeds(t)
+    assert rec.training == (1000, 1001, 1002, 1005) and rec.evaluation == ()
+    assert read_seeds(tmp_path / "x-last.qt") == rec  # NAME-last.qt shares NAME.train.json
+    assert read_seeds(tmp_path / "y.qt") is None
+
+
 @pytest.mark.parametrize("record, words", [
     ('{"training_seeds": [1000, 1001], "eval_seeds": "99-101"}', "its table was evaluated on seeds 100-101"),
     ('{"train_seeds": "90-130", "evaluation_seeds": []}', "its table was trained on seeds 100-102"),

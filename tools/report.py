@@ -47,7 +47,7 @@ from simhost.sim import build_field
 from tools.figures import SMOOTH_FRACTION, Curve, over_time, row_colour, save, snapshots
 from tools.provenance import markdown_lines, provenance
 from tools.options import TEST_SEEDS
-from tools.sidecar import SUFFIX as SIDECAR_SUFFIX, SidecarError, ranges, read_seeds
+from tools.sidecar import SidecarError, ranges, read_seeds, sidecar_path
 from tools.stats import LEVEL, MIN_INTERVAL_N, apart, fewer, mean_ci, shown_half, welch, within
 
 
@@ -471,7 +471,7 @@ def _table_lines(exp: ExperimentLike) -> list[str]:
             L.append(f"- `{name}` (rows {rows}): {exc}")
             continue
         if rec is None:
-            L.append(f"- `{name}` (rows {rows}) has no training record ({Path(table).stem}{SIDECAR_SUFFIX}) beside "
+            L.append(f"- `{name}` (rows {rows}) has no training record ({sidecar_path(table).name}) beside "
                      "it: the seeds it was trained on are not recorded, so this report cannot show they differ "
                      "from these.")
         else:

@@ -3,7 +3,7 @@ it was trained and evaluated on, and the check that an experiment never tests a 
 
 Read as JSON only (never pickle or eval). The seeds are read from the keys `training_seeds` (or
 `train_seeds`) and `eval_seeds` (or `evaluation_seeds`), each a list of integers or a string of
-ranges ("1000-1019,1030"). A sidecar that exists but is not JSON, or says nothing readable about
+ranges ("1000-1019,1030"; "" for none), as lcn train writes them. A sidecar that exists but is not JSON, or says nothing readable about
 its seeds, is refused: it cannot show that the table was never shown the test seeds.
 
 Host code; must not be imported by simhost, firmware or hal.
@@ -36,15 +36,21 @@ class TrainingSeeds:
 
 
 def sidecar_path(table: str | Path) -> Path:
-    """NAME.train.json for NAME.qt (in the same folder)."""
+    """NAME.train.json for NAME.qt (in the same folder), and for NAME-last.qt when it has none of
+    its own (lcn train writes one record for its best table and its last)."""
     p = Path(table)
-    return p.with_name(p.stem + SUFFIX)
+    stem = p.stem
+    if stem.endswith("-last") and not p.with_name(stem + SUFFIX).exists():
+        stem = stem.removesuffix("-last")
+    return p.with_name(stem + SUFFIX)
 
 
 def _seeds(value: Any, where: str) -> tuple[int, ...]:
     if isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
         return tuple(sorted(set(value)))
     if isinstance(value, str):
+        if not value.strip():  # lcn train writes "" for no evaluation seeds
+            return ()
         out: set[int] = set()
         for part in value.split(","):
             lo, _, hi = part.strip().partition("-")
