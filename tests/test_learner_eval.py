@@ -191,7 +191,8 @@ def row(label: str, one: int = 30, union: float = 0.99, overlap: float = 0.01, a
     """A row's summary as tools.report.aggregate makes it (the keys the rule reads)."""
     best = 141_372.0
     return {"label": label, "trials": n, "ended_one_cluster": one, "best_union_mm2": best,
-            "final": {"union_largest": _stat(spread(union * best, 500, n)), "max_overlap": _stat(spread(overlap, 0.001, n)),
+            "final": {"union_largest": _stat(spread(union * best, 500, n)),
+                      "max_overlap": _stat(spread(overlap, 0.001, n)),
                       "aabb_largest": _stat(spread(200_000, 5_000, n) if aabb is None else aabb),
                       "clusters": _stat([1.0] * n), "lcn_ratio": _stat([union] * n)},
             "time_to_one_cluster": _stat(spread(2_500, 200, n)),
@@ -271,7 +272,8 @@ def test_the_section_judges_only_the_test_seeds_at_ten_thousand_ticks():
     assert "`hrsf-rl.qt` (rows `rl`) has no training record (hrsf-rl.train.json)" in text
     other = "\n".join(twins_section(FakeExp(rows, first_seed=0, trials=10), sums))
     assert "not the test seeds (100-129)" in other and "**pass**" not in other
-    assert "| rl | hc | all of (a)-(d) | 4 of 4 pass | not judged: not the evaluation's set-up (at these numbers: pass) |" in other
+    assert ("| rl | hc | all of (a)-(d) | 4 of 4 pass | not judged: not the evaluation's set-up "
+            "(at these numbers: pass) |") in other
 
 
 @pytest.mark.slow

@@ -3,8 +3,9 @@ it was trained and evaluated on, and the check that an experiment never tests a 
 
 Read as JSON only (never pickle or eval). The seeds are read from the keys `training_seeds` (or
 `train_seeds`) and `eval_seeds` (or `evaluation_seeds`), each a list of integers or a string of
-ranges ("1000-1019,1030"; "" for none), as lcn train writes them. A sidecar that exists but is not JSON, or says nothing readable about
-its seeds, is refused: it cannot show that the table was never shown the test seeds.
+ranges ("1000-1019,1030"; "" for none), as lcn train writes them. A sidecar that exists but is
+not JSON, or says nothing readable about its seeds, is refused: it cannot show that the table was
+never shown the test seeds.
 
 Host code; must not be imported by simhost, firmware or hal.
 """
@@ -101,6 +102,7 @@ def check_disjoint(rec: TrainingSeeds, seeds: range, row: str) -> None:
     for what, used in (("training", rec.training), ("evaluation", rec.evaluation)):
         both = sorted(set(used) & set(seeds))
         if both:
-            raise SidecarError(f"row {row!r}: its table was {'trained' if what == 'training' else 'evaluated'} on seeds "
+            verb = "trained" if what == "training" else "evaluated"
+            raise SidecarError(f"row {row!r}: its table was {verb} on seeds "
                                f"{ranges(tuple(both))} (recorded in {str(rec.path)!r}), which this experiment tests on "
                                f"({ranges(seeds)}); test on other seeds (first_seed) or train on other seeds")
