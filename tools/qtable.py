@@ -53,7 +53,7 @@ def learner_shape(controller: str) -> tuple[int, int]:
         what = "does not learn (it has no Q-table)" if cls is not None else "is not a controller"
         raise QTableError(f"--controller {controller!r} {what}; a table needs a learning controller: "
                           f"{', '.join(learners)}")
-    return len(getattr(cls, "RL_STATES")), len(getattr(cls, "RL_ACTIONS"))
+    return len(cls.RL_STATES), len(cls.RL_ACTIONS)
 
 
 def zero_table(controller: str) -> QTableFile:
