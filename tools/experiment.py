@@ -177,7 +177,7 @@ def check_rows(rows: list[Row]) -> None:
 def check_roles(rows: list[Row], where: str) -> None:
     """Every role names another row that can take it, or one line says which and why."""
     by_label = {row.label: row for row in rows}
-    for k, row in enumerate(rows):
+    for row in rows:
         if row.twin and row.ablation_of:
             raise ExperimentError(f"{where}: row {row.label!r} has both 'twin' and 'ablation_of'; a row is either a "
                                   "learner judged against its twin or an ablation of a learner row")
