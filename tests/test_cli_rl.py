@@ -45,7 +45,9 @@ def test_qtable_show_prints_states_actions_values_and_greedy_choice(trained, cap
     assert out.startswith("hrsf-rl: 4 states x 3 actions")
     for word in ("alone", "overlap>2/3", "keep", "speed-up", "stop", "greedy"):
         assert word in out
-    assert len(out.strip().splitlines()) == 2 + 4
+    lines = out.strip().splitlines()
+    assert lines[6].startswith("training record ") and lines[6].endswith("hrsf-rl.train.json:")  # tools.train_files
+    assert all(ln.startswith("  ") for ln in lines[7:])
 
 
 def test_run_from_a_trained_table_frozen_keeps_it_unchanged(trained, tmp_path, capsys):
@@ -89,12 +91,13 @@ def test_train_writes_under_runs_by_default_and_two_tables_keep_their_logs(tmp_p
     monkeypatch.chdir(tmp_path)
     assert lcn(["train", "--controller", "hrsf-rl", "--episodes", "1", "--ticks", "30", "--quiet"]) == 0
     folder = tmp_path / "runs" / "train-hrsf-rl"
-    assert sorted(p.name for p in folder.iterdir()) == ["hrsf-rl.qt", "hrsf-rl.training.csv"]
+    one = ["-last.qt", ".curve.csv", ".curve.png", ".qt", ".train.json", ".training.csv"]  # tools.train's files
+    assert sorted(p.name for p in folder.iterdir()) == [f"hrsf-rl{s}" for s in one]
     assert not (tmp_path / "tables").exists()
     assert lcn(["train", "--controller", "lrsf-rl", "--episodes", "1", "--ticks", "30", "--quiet",
                 "--out", str(folder / "lrsf-rl.qt")]) == 0
     names = sorted(p.name for p in folder.iterdir())
-    assert names == ["hrsf-rl.qt", "hrsf-rl.training.csv", "lrsf-rl.qt", "lrsf-rl.training.csv"]
+    assert names == [f"{c}{s}" for c in ("hrsf-rl", "lrsf-rl") for s in one]
 
 
 @pytest.mark.slow

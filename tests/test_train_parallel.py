@@ -61,7 +61,8 @@ def test_a_pool_and_a_local_cluster_write_the_one_process_runs_files(tmp_path, m
         monkeypatch.undo()
         bars[name] = bar.getvalue().split("\r")
     one = _files(tmp_path / "one")
-    assert sorted(one) == ["hrsf-rl-lr0.1.qt", "hrsf-rl-lr0.5.qt", "hrsf-rl.qt", "hrsf-rl.training.csv"]
+    assert sorted(one) == ["hrsf-rl-lr0.1.qt", "hrsf-rl-lr0.5.qt", "hrsf-rl.qt", "hrsf-rl.train.json",
+                           "hrsf-rl.training.csv"]
     assert one["hrsf-rl-lr0.1.qt"] != one["hrsf-rl-lr0.5.qt"]  # the comparison below could fail
     assert _files(tmp_path / "pool") == one
     assert _files(tmp_path / "dask") == one

@@ -73,6 +73,16 @@ RECORD_EVERY = 10
 #: evaluation seeds 0-9 of the paper's experiments).
 TRAIN_EPISODES = 20
 TRAIN_SEED = 1000
+#: The final test seeds (issue 14: lcn experiment's frozen greedy rows on seeds 100-129): no
+#: table is trained or chosen on them; lcn train refuses training or evaluation seeds among them.
+TEST_SEEDS = range(100, 130)
+#: lcn train: episodes per round (each boots from the round's table on its own seed; the round's
+#: table is their merge); 1 is the chain of episodes, each booting from the one before.
+EPISODES_PER_ROUND = 1
+#: lcn train: evaluate the table on the held-out seeds every K episodes (0: never; NAME.qt is then
+#: the last table), and those seeds (apart from the training seeds 1000.. and TEST_SEEDS).
+EVAL_EVERY = 0
+EVAL_SEEDS = "200-219"
 #: lcn experiment: the ticks of the snapshot strips.
 SNAPSHOTS = "0,1000,3000,10000"
 #: lcn experiment --batch: the most trials one worker steps together (simhost.batch); 1 runs
@@ -232,6 +242,50 @@ def add_controller(p: argparse.ArgumentParser, required: bool = True, learners_o
     names = LEARNERS if learners_only else tuple(sorted(CONTROLLERS))
     p.add_argument("--controller", required=required, choices=names, metavar="NAME",
                    help=f"{help}: {', '.join(names)}")
+
+
+def parse_seeds(text: str, option: str, most: int = 10_000) -> list[int]:
+    """Seeds written as ``A-B`` (both included) or ``A,B,C-D``: distinct, 0..2**31-1, at most
+    `most` of them, in the order written; or one line saying what `option` takes."""
+    usage = f"{option} takes seeds as A-B or A,B,C-D (integers >= 0, each once), got {text!r}"
+    out: list[int] = []
+    for part in text.split(","):
+        a, sep, b = part.strip().partition("-")
+        if not a.isdigit() or (sep and not b.isdigit()):
+            raise InitError(usage)
+        lo, hi = int(a), int(b) if sep else int(a)
+        if hi < lo or hi >= 2**31 or len(out) + hi - lo + 1 > most:
+            raise InitError(usage if hi < lo or hi >= 2**31 else f"{option}: more than {most:,} seeds in {text!r}")
+        out.extend(range(lo, hi + 1))
+    if len(set(out)) != len(out):
+        raise InitError(usage)
+    return out
+
+
+def seeds_text(seeds: Iterable[int]) -> str:
+    """``200-219`` or ``1,5,7-9``: the shortest form parse_seeds reads back."""
+    seeds = list(seeds)
+    parts, k = [], 0
+    while k < len(seeds):
+        j = k
+        while j + 1 < len(seeds) and seeds[j + 1] == seeds[j] + 1:
+            j += 1
+        parts.append(str(seeds[k]) if j == k else f"{seeds[k]}-{seeds[j]}")
+        k = j + 1
+    return ",".join(parts)
+
+
+def check_disjoint_seeds(named: dict[str, Sequence[int]]) -> None:
+    """Seed sets that must not share a seed (training, evaluation, test): one line naming the
+    first pair that does and a seed they share."""
+    items = list(named.items())
+    for i, (a, sa) in enumerate(items):
+        for b, sb in items[i + 1:]:
+            common = sorted(set(sa) & set(sb))
+            if common:
+                raise InitError(f"{a} ({seeds_text(sa)}) and {b} ({seeds_text(sb)}) share seed {common[0]}"
+                                f"{f' and {len(common) - 1} more' if len(common) > 1 else ''}: a table must "
+                                "never be judged on the seeds it learned or was chosen on; pick seeds apart")
 
 
 def check_deadline(args: argparse.Namespace, what: str = "how long a tick waits for the DRIVEs") -> None:
