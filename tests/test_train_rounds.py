@@ -5,6 +5,7 @@ the same files whatever --jobs or --scheduler; bad input one line."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 import signal
@@ -186,13 +187,27 @@ def test_qtable_show_prints_the_sidecar_and_says_when_there_is_none(uninterrupte
     assert "does NOT describe this table" in capsys.readouterr().out
 
 
+class _Tty(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
 @pytest.mark.slow
-def test_a_pool_and_a_local_cluster_write_the_one_process_runs_files(uninterrupted, tmp_path, capsys):
+def test_a_pool_and_a_local_cluster_write_the_one_process_runs_files_under_one_bar(uninterrupted, tmp_path, capsys,
+                                                                                   monkeypatch):
     one = _files(uninterrupted)
-    assert lcn([*ROUNDS, "--out", str(tmp_path / "pool" / "hrsf-rl.qt"), "--jobs", "2"]) == 0
-    assert _files(tmp_path / "pool") == one
-    assert lcn([*ROUNDS, "--out", str(tmp_path / "dask" / "hrsf-rl.qt"), "--scheduler", "local:2"]) == 0
-    assert _files(tmp_path / "dask") == one
+    loud = [a for a in ROUNDS if a != "--quiet"]
+    total = (4 + 2 * 4) * 150  # 4 episodes and 2 evaluations on 4 seeds, 150 ticks each
+    for name, extra in {"pool": ["--jobs", "2"], "dask": ["--scheduler", "local:2"]}.items():
+        bar = _Tty()
+        monkeypatch.setattr(sys, "stderr", bar)
+        assert lcn([*loud, "--out", str(tmp_path / name / "hrsf-rl.qt"), *extra]) == 0
+        monkeypatch.undo()
+        assert _files(tmp_path / name) == one, name
+        lines = bar.getvalue().split("\r")
+        assert f" {total}/{total} ticks 100.0%" in lines[-1], (name, lines[-1])
+        counts = [int(ln.split("] ")[1].split("/")[0]) for ln in lines if "] " in ln]
+        assert max(counts) == counts[-1] == total, name  # training and evaluation, nothing counted twice
     out = capsys.readouterr().out
     assert "ran on 2 job(s)" in out and "ran on Dask local:2 (2 worker(s)" in out
 
