@@ -302,3 +302,17 @@ def test_one_episode_a_round_is_the_old_chain_byte_for_byte(tmp_path):
     log = list(csv.reader(out.with_name("lrsf-rl.training.csv").open()))
     assert [int(r[2]) for r in log[1:]] == [7, 8, 9]
     assert [float(r[3]) for r in log[1:]] == pytest.approx([row[3] for row in old.rows], abs=1e-6)
+
+
+@pytest.mark.parametrize("text, says", [
+    ("{", "not a readable lcn train checkpoint (JSONDecodeError"),
+    ('{"format": 99}', "a checkpoint of another format; delete "),
+])
+def test_a_broken_checkpoint_is_one_line(tmp_path, capsys, text, says):
+    out = tmp_path / "t" / "hrsf-rl.qt"
+    state = tmp_path / "t" / "hrsf-rl.checkpoint" / "state.json"
+    state.parent.mkdir(parents=True)
+    state.write_text(text)
+    assert lcn([*ROUNDS, "--out", str(out)]) == 2
+    assert says in _one_error(capsys)
+    assert not out.exists() and state.read_text() == text

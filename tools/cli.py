@@ -28,9 +28,11 @@ COMMANDS = (
      "Simulate one trial of a scenario (default: the paper's, 8 robots, HRSF hard-coded, 10,000 ticks, seed 0) "
      "and write scenario.toml, metrics.csv, trace.npz, summary.json and final.png into the output folder."),
     ("train", "train", "learn a Q-table in the simulator",
-     "Train a learning controller's Q-table over episodes (fresh placement each episode, table kept), at one or "
-     "several learning rates (--jobs N or --scheduler ADDRESS|local:N: the rates split over workers, the same files); "
-     "write NAME.qt and NAME.training.csv beside it (default: runs/train-<controller>/<controller>.qt)."),
+     "Train a learning controller's Q-table over episodes (fresh placement each episode), in rounds of episodes on "
+     "their own seeds, with epsilon and learning-rate schedules and held-out evaluation of the frozen greedy table "
+     "(the best is kept), resumably; or compare several learning rates (--jobs N or --scheduler ADDRESS|local:N: "
+     "the same files); write NAME.qt, NAME-last.qt, NAME.training.csv, NAME.curve.csv/.png and NAME.train.json "
+     "beside it (default: runs/train-<controller>/<controller>.qt)."),
     ("experiment", "experiment", "run a grid of trials, aggregate, plot, report",
      "Run an experiment (built-in: paper) over trials in parallel, resumably; write per-row aggregates, figures "
      "and report.md."),

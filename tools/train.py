@@ -70,8 +70,8 @@ from simhost.scenario import Scenario, ScenarioError, load_scenario
 from simhost.schedule import Schedule
 from simhost.training import TRAINING_COLUMNS, TrainingOutcome, train_rates, training_csv_path
 from tools.experiment import _count_ticks, _tick_counter, add_scheduler_arguments, check_count, check_scheduler
-from tools.options import (EPISODES_PER_ROUND, EVAL_EVERY, EVAL_SEEDS, TEST_SEEDS, TRAIN_EPISODES, TRAIN_SEED,
-                           add_controller, add_quiet, check_disjoint_seeds, given, parse_seeds, seeds_text)
+from tools.options import (EPISODES_PER_ROUND, EVAL_EVERY, EVAL_SEEDS, RECORD_EVERY, TEST_SEEDS, TRAIN_EPISODES,
+                           TRAIN_SEED, add_controller, add_quiet, check_disjoint_seeds, given, parse_seeds, seeds_text)
 from tools.progress import ProgressBar
 from tools.train_files import (Checkpoint, checkpoint_dir, curve_csv, curve_paths, curve_rows, dump_json,
                                sidecar_path, write_curve_png, write_text)
@@ -80,8 +80,6 @@ from tools.train_files import (Checkpoint, checkpoint_dir, curve_csv, curve_path
 MAX_JOBS = 1024
 #: The most episodes one run trains (a checkpoint row each).
 MAX_EPISODES = 100_000
-#: Metrics are recorded every this many ticks in training and evaluation (as lcn run's default).
-RECORD_EVERY = 10
 
 
 class TrainInterrupted(LcnError):
@@ -248,8 +246,9 @@ def _schedules(args: argparse.Namespace, sc: Scenario, rate: float) -> tuple[Sch
     lr = (Schedule.parse(args.learning_rate_schedule, "--learning-rate-schedule", lo_open=True)
           if args.learning_rate_schedule is not None else Schedule.constant(rate))
     eps = Schedule.parse(args.epsilon, "--epsilon") if args.epsilon is not None else Schedule.constant(sc.epsilon)
-    for e in range(args.episodes):  # every episode's values through the scenario's own range checks
-        sc.with_overrides(learning_rate=lr.value(e, args.episodes), epsilon=eps.value(e, args.episodes))
+    # Both ends through the scenario's own range checks (every value lies between them).
+    sc.with_overrides(learning_rate=lr.start, epsilon=eps.start)
+    sc.with_overrides(learning_rate=lr.end, epsilon=eps.end)
     return eps, lr
 
 

@@ -120,9 +120,13 @@ class Checkpoint:
         if diff is not None:
             raise TrainFileError(f"{folder} holds an unfinished run with {diff}: rerun that command to finish it, "
                                  f"or delete {folder} to start this one (or give another --out)")
-        cp.rows = data["rows"]
-        cp.table = data["table"]
-        cp.evaluations = data["evaluations"]
+        rows, table, evaluations = data.get("rows"), data.get("table"), data.get("evaluations")
+        if not (isinstance(rows, list) and all(isinstance(r, list) for r in rows) and isinstance(evaluations, list)
+                and all(isinstance(e, dict) and "episodes" in e and "table" in e for e in evaluations)
+                and (table is None or isinstance(table, list)) and (table is not None or not rows)):
+            raise TrainFileError(f"{cp.path}: a damaged checkpoint (rows, table or evaluations missing or of the "
+                                 f"wrong type); delete {folder} to start again")
+        cp.rows, cp.table, cp.evaluations = rows, table, evaluations
         return cp, True
 
     def save(self) -> None:
@@ -134,8 +138,9 @@ class Checkpoint:
 
 
 def _first_difference(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> str | None:
-    """'episodes 4 (this command: 6)' for the first key (sorted, nested) whose values differ."""
-    for k in sorted(set(old) | set(new)):
+    """'episodes 4 (this command: 6)' for the first key (in the new configuration's order, then
+    the old one's extra keys) whose values differ."""
+    for k in [*new, *(k for k in old if k not in new)]:
         a, b = old.get(k), new.get(k)
         if isinstance(a, dict) and isinstance(b, dict):
             d = _first_difference(a, b, f"{prefix}{k}.")
