@@ -289,7 +289,7 @@ def _rounds(args: argparse.Namespace, sc: Scenario, out: Path, rate: float) -> i
         print(f"resuming from {cp.folder}: {cp.episodes_done} of {E} episodes and {len(cp.evaluations)} "
               "evaluation(s) done")
     try:
-        with _Workers(args, bar, done) as workers:
+        with _Workers(args, bar, done, max(R, len(eval_seeds))) as workers:
             while True:
                 n = cp.episodes_done
                 if n in due and (not cp.evaluations or cp.evaluations[-1]["episodes"] != n):
@@ -429,16 +429,17 @@ class _LocalCounter:
 
 class _Workers:
     """Where a run's tasks go: this process (one task, or --jobs 1), a pool of --jobs spawned
-    processes (started at the first map of two or more tasks, kept to the end), or a Dask
-    cluster (--scheduler). `run(tasks)` returns every task's results in their positions."""
+    processes (at most `most`, the largest number of tasks a map can have; started at the first
+    map of two or more tasks, kept to the end), or a Dask cluster (--scheduler). `run(tasks)`
+    returns every task's results in their positions."""
 
-    def __init__(self, args: argparse.Namespace, bar: ProgressBar, done: int) -> None:
-        self.jobs = args.jobs
+    def __init__(self, args: argparse.Namespace, bar: ProgressBar, done: int, most: int) -> None:
+        self.jobs = min(args.jobs, max(1, most))  # no process that no task could use: at most `most` at once
         self.scheduler = args.scheduler
         self.timeout_s = args.scheduler_timeout
         self.bar = bar
         self.finished = done  # ticks of the work done (the checkpoint's, then every finished map's)
-        self.slots = args.jobs
+        self.slots = self.jobs
         self._pool: Any = None
         self._counter: Any = None
         self._cluster: Any = None
