@@ -32,7 +32,7 @@ Must not import tools.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -106,7 +106,7 @@ def table_shape(sc: Scenario) -> tuple[int, int]:
     """(states, actions) of the scenario's learning controller, or one line if it does not learn."""
     from firmware import CONTROLLERS
 
-    cls = CONTROLLERS[sc.controller]
+    cls: Any = CONTROLLERS[sc.controller]
     if not hasattr(cls, "RL_ACTIONS"):
         raise InitError(f"controller {sc.controller!r} does not learn: pick one that declares RL_ACTIONS")
     return len(cls.RL_STATES), len(cls.RL_ACTIONS)

@@ -502,7 +502,7 @@ class _Workers:
             self._pool = ctx.Pool(self.jobs, initializer=_count_ticks, initargs=(self._counter,))
         base = 0 if self._counter is None else self._counter.value
         it = self._pool.imap_unordered(run_task, tasks)
-        out = []
+        out: list[TaskResult] = []
         while len(out) < len(tasks):
             try:
                 out.append(it.next(timeout=0.5))
@@ -519,7 +519,7 @@ class _Workers:
             with self._lock:
                 self.bar.update(self.finished + done + sum(ticks.values()))
 
-        out = []
+        out: list[TaskResult] = []
         per_trial = tasks[0].scenario.ticks  # every task of a map runs the same scenario's length
         for got in self._cluster.map_unordered(run_task, tasks, self._want,
                                                init=_count_ticks if self.bar.enabled else None,
