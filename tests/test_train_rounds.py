@@ -128,6 +128,7 @@ def test_bad_rounds_options_are_one_line_before_anything_runs(tmp_path, capsys, 
 
 @pytest.mark.parametrize("extra, says", [
     (["--eval-every", "2"], "--eval-every is not for a rate sweep"),
+    (["--eval-seeds", "110-112"], "--eval-seeds (110-112) and the test seeds (100-129) share seed 110"),
     (["--epsilon", "0.3:0.1"], "--epsilon START:END (a schedule) is not for a rate sweep"),
 ])
 def test_a_rate_sweep_refuses_the_rounds_options(tmp_path, capsys, extra, says):
@@ -316,3 +317,21 @@ def test_a_broken_checkpoint_is_one_line(tmp_path, capsys, text, says):
     assert lcn([*ROUNDS, "--out", str(out)]) == 2
     assert says in _one_error(capsys)
     assert not out.exists() and state.read_text() == text
+
+
+@pytest.mark.slow
+def test_a_rate_sweep_with_eval_seeds_picks_the_rate_by_its_held_out_score(tmp_path, capsys):
+    # Found by running it: by training reward over the last quarter 0.9 wins (-0.557 against
+    # -0.558 for 0.1), held out on seeds 200-203 0.1 covers 34.4% of the bound, 0.9 28.4%.
+    argv = ["train", "--controller", "hrsf-rl", "--episodes", "3", "--ticks", "150", "--seed", "7",
+            "--learning-rates", "0.1,0.5,0.9", "--quiet", "--jobs", "1"]
+    held = tmp_path / "held" / "hrsf-rl.qt"
+    assert lcn([*argv, "--eval-seeds", "200-203", "--out", str(held)]) == 0
+    reward = tmp_path / "reward" / "hrsf-rl.qt"
+    assert lcn([*argv, "--out", str(reward)]) == 0
+    assert held.read_bytes() == held.with_name("hrsf-rl-lr0.1.qt").read_bytes()
+    assert reward.read_bytes() == reward.with_name("hrsf-rl-lr0.9.qt").read_bytes()
+    side = json.loads(held.with_name("hrsf-rl.train.json").read_text())
+    assert side["best"]["learning_rate"] == 0.1 and "held-out score" in side["best"]["why"]
+    assert [e["learning_rate"] for e in side["evaluations"]] == [0.1, 0.5, 0.9] and side["eval_seeds"] == "200-203"
+    assert "best (by the held-out score)" in capsys.readouterr().out

@@ -26,10 +26,11 @@ after an interruption continues from it and writes the files an uninterrupted ru
 different command is refused while it is there; it is removed when the run is done.
 
 **Rate sweep** (--learning-rates with two or more rates, or --per-robot): the chains of
-simhost.training.train_rates, one per rate, episode e of every rate stepped together, the best
-rate the one with the highest mean training reward over the last quarter of its episodes; writes
-NAME.qt (that rate's), NAME-lr<rate>.qt for each, NAME.training.csv and NAME.train.json. No
-schedules, rounds or evaluation there: train the chosen rate alone for those.
+simhost.training.train_rates, one per rate, episode e of every rate stepped together; the best
+rate is the one whose last table has the highest held-out score on --eval-seeds when they are
+given, else the one with the highest mean training reward over the last quarter of its episodes;
+writes NAME.qt (that rate's), NAME-lr<rate>.qt for each, NAME.training.csv and NAME.train.json.
+No schedules, rounds or --eval-every there: train the chosen rate alone for those.
 
 Seeds: training S .. S+E-1 (default S = 1000), evaluation (default 200-219) and the final test
 seeds (tools.options.TEST_SEEDS, 100-129) must be disjoint: one line otherwise.
@@ -534,12 +535,13 @@ class _Workers:
 
 
 def _sweep(args: argparse.Namespace, sc: Scenario, out: Path, rates: list[float]) -> int:
+    why = "--per-robot" if args.per_robot else "a rate sweep (--learning-rates with two or more rates)"
     for dest, flag in (("learning_rate_schedule", "--learning-rate-schedule"), ("episodes_per_round",
-                       "--episodes-per-round"), ("eval_every", "--eval-every"), ("eval_seeds", "--eval-seeds")):
+                       "--episodes-per-round"), ("eval_every", "--eval-every")):
         if given(args, dest):
-            why = "--per-robot" if args.per_robot else "a rate sweep (--learning-rates with two or more rates)"
-            raise ScenarioError(f"{flag} is not for {why}: it compares chains by training reward; train the chosen "
-                                f"rate alone (one --learning-rates, shared table) for {flag}")
+            raise ScenarioError(f"{flag} is not for {why}: it runs one chain of episodes per rate (--eval-seeds "
+                                f"evaluates each rate's last table); train the chosen rate alone (one "
+                                f"--learning-rates, shared table) for {flag}")
     if args.epsilon is not None:
         eps = Schedule.parse(args.epsilon, "--epsilon")
         if eps.start != eps.end:
@@ -547,10 +549,15 @@ def _sweep(args: argparse.Namespace, sc: Scenario, out: Path, rates: list[float]
                                 "value, or train one rate alone for a schedule")
         sc = sc.with_overrides(epsilon=eps.start)
     train_seeds = list(range(sc.seed, sc.seed + args.episodes))
-    check_disjoint_seeds({"the training seeds": train_seeds, "the test seeds": list(TEST_SEEDS)})
-    # Every rate's episode e runs together with the others' (simhost.training.train_rates): one bar.
-    bar = ProgressBar(len(rates) * args.episodes * sc.ticks, f"{sc.controller} lr={','.join(f'{lr:g}' for lr in rates)}",
-                      unit="ticks", enabled=False if args.quiet else None)
+    eval_seeds = parse_seeds(args.eval_seeds, "--eval-seeds") if given(args, "eval_seeds") else []
+    check_disjoint_seeds({"the training seeds": train_seeds, "--eval-seeds": eval_seeds,
+                          "the test seeds": list(TEST_SEEDS)})
+    # Every rate's episode e runs together with the others' (simhost.training.train_rates): one bar,
+    # and the evaluations of the rates' last tables after them.
+    chains = len(rates) * args.episodes * sc.ticks
+    bar = ProgressBar(chains + len(rates) * len(eval_seeds) * sc.ticks,
+                      f"{sc.controller} lr={','.join(f'{lr:g}' for lr in rates)}", unit="ticks",
+                      enabled=False if args.quiet else None)
 
     def episode_done(row: tuple) -> None:
         bar.postfix = f"lr={row[0]:g} episode {row[1] + 1}: mean reward {row[3]:+.3f}"
@@ -568,8 +575,23 @@ def _sweep(args: argparse.Namespace, sc: Scenario, out: Path, rates: list[float]
     else:
         engine = "1 job"
         outcomes = train_rates(sc, args.episodes, rates, shared=shared, on_tick=bar.update, on_episode=episode_done)
+    evals: list[dict[str, Any]] = []
+    if eval_seeds:
+        with _Workers(args, bar, chains, len(eval_seeds)) as workers:
+            for o in outcomes:
+                summary = summarize(workers.run(plan_evaluation(sc, o.table.values, eval_seeds, workers.slots)))
+                evals.append({"learning_rate": o.learning_rate, **summary})
+                bar.postfix = f"held-out lr={o.learning_rate:g}: {_eval_line(summary, len(eval_seeds))}"
     bar.close()
-    best = max(outcomes, key=lambda o: o.score())
+    if evals:
+        best = outcomes[best_evaluation(evals)]
+        best_why = ("the highest held-out score of the rates' last tables on --eval-seeds: most trials ending as one "
+                    "cluster, then the largest union / bound, then the shortest time to a stable cluster (the first "
+                    "rate on a tie)")
+    else:
+        best = max(outcomes, key=lambda o: o.score())
+        best_why = ("the highest mean training reward over the last quarter of the episodes (no --eval-seeds: no "
+                    "held-out evaluation)")
     written = [write_qt(out, best.table)]
     if len(outcomes) > 1:
         for o in outcomes:
@@ -592,18 +614,20 @@ def _sweep(args: argparse.Namespace, sc: Scenario, out: Path, rates: list[float]
         "discount": sc.discount,
         "decision_ticks": sc.decision_ticks,
         "training_seeds": seeds_text(train_seeds),
-        "eval_seeds": "",
+        "eval_seeds": seeds_text(eval_seeds),
         "test_seeds": seeds_text(TEST_SEEDS),
-        "best": {"learning_rate": best.learning_rate, "score": best.score(),
-                 "why": "the highest mean training reward over the last quarter of the episodes (no held-out "
-                        "evaluation in a rate sweep)"},
+        "evaluations": evals,
+        "best": {"learning_rate": best.learning_rate, "score": best.score(), "why": best_why},
         "tables": {"best": {"file": out.name, "sha256": sha256_hex(best.table.blob())}},
         "provenance": provenance(),
     }
     written.append(write_text(sidecar_path(out), dump_json(sidecar)))
+    for e in evals:
+        print(f"learning rate {e['learning_rate']:g} held out (seeds {seeds_text(eval_seeds)}): "
+              f"{_eval_line(e, len(eval_seeds))}")
     mode = "per-robot tables" if args.per_robot else "one shared table"
     for o in outcomes:
-        mark = "  <- best" if o is best else ""
+        mark = ("  <- best" + (" (by the held-out score)" if evals else "")) if o is best else ""
         print(f"learning rate {o.learning_rate:g}: mean reward over the last quarter {o.score():+.3f}{mark}")
     print(f"{sc.controller}: {args.episodes} episodes x {sc.ticks:,} ticks per rate, {mode}, seeds {sc.seed}.."
           f"{sc.seed + args.episodes - 1}; best learning rate {best.learning_rate:g}; ran on {engine}")
