@@ -196,7 +196,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the paper's set-up)")
     p.add_argument("--learning-rates", type=_rates, metavar="A[,A...]",
                    help=f"learning rates to try (default: the scenario's; {d.learning_rate:g}); two or more: a rate "
-                        "sweep, the best rate by training reward")
+                        "sweep, the best rate by the held-out score of its last table when --eval-seeds is given, "
+                        "else by training reward")
     p.add_argument("--learning-rate-schedule", metavar="START[:END[:exp]]",
                    help="the learning rate over the episodes, linear from START at the first to END at the last "
                         "(:exp: exponential); default: the scenario's, constant")
