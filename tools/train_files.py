@@ -239,8 +239,8 @@ def write_curve_png(path: Path, title: str, rows: list[list], ticks: int) -> Pat
             if r[k - 1] == 1:
                 for ax in (top, bottom):
                     ax.axvline(r[0], color="k", lw=0.8, ls=":")
-                bottom.annotate("best", (r[0], 1.02), ha="center", fontsize=8)
-        bottom.set_ylim(-0.05, 1.1)
+                bottom.annotate("best", (r[0], 1.08), ha="center", fontsize=8)
+        bottom.set_ylim(-0.05, 1.16)
     else:
         bottom.text(0.5, 0.5, "no held-out evaluation (--eval-every 0)", ha="center", va="center",
                     transform=bottom.transAxes)
