@@ -335,3 +335,25 @@ def test_a_rate_sweep_with_eval_seeds_picks_the_rate_by_its_held_out_score(tmp_p
     assert side["best"]["learning_rate"] == 0.1 and "held-out score" in side["best"]["why"]
     assert [e["learning_rate"] for e in side["evaluations"]] == [0.1, 0.5, 0.9] and side["eval_seeds"] == "200-203"
     assert "best (by the held-out score)" in capsys.readouterr().out
+
+
+def test_each_episode_boots_its_firmware_with_its_own_epsilon_and_learning_rate(monkeypatch):
+    import simhost.rounds as rounds
+
+    seen = []
+
+    class Recording(rounds.Simulation):
+        def __init__(self, sc, *a, **k) -> None:
+            super().__init__(sc, *a, **k)
+            seen.append((sc.seed, self.params.eps16, self.params.alpha_256, self.params.learn, self.params.greedy))
+
+    monkeypatch.setattr(rounds, "Simulation", Recording)
+    sc = Scenario(controller="lrsf-rl", ticks=20)
+    eps, lr = Schedule(0.5, 0.25), Schedule(0.5, 0.125, "exp")
+    specs = [EpisodeSpec(e, 7 + e, eps.value(e, 3), lr.value(e, 3)) for e in range(3)]
+    got = rounds.run_episodes(sc, None, specs)
+    assert seen == [(7, 32768, 128, 1, 0), (8, 24576, 64, 1, 0), (9, 16384, 32, 1, 0)]
+    assert [r.row[2] for r in got] == [7, 8, 9] and len({r.start for r in got}) == 1  # one round, one start
+    seen.clear()
+    rounds.evaluate(sc, got[0].end, [200, 201])
+    assert [(s[0], s[3], s[4]) for s in seen] == [(200, 0, 1), (201, 0, 1)]  # frozen and greedy
