@@ -1,4 +1,6 @@
-"""`lcn qtable show FILE`: print a Q-table file: shape, values as decimals, greedy action per state.
+"""`lcn qtable show FILE`: print a Q-table file: shape, values as decimals, greedy action per state,
+and how it was made: the sidecar NAME.train.json that `lcn train` writes beside it
+(tools.train_files; JSON only), or a line saying there is none.
 `lcn qtable zero|random --controller X --out F.qt`: the ablation tables of an evaluation.
 
 An ablation table has the controller's own shape (len(RL_STATES) x len(RL_ACTIONS)) and name, so
@@ -15,10 +17,12 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+from pathlib import Path
 
 from firmware import CONTROLLERS
-from simhost.qtfile import QTableError, QTableFile, format_table, read_qt, write_qt
+from simhost.qtfile import QTableError, QTableFile, decode_blob, format_table, read_qt_bytes, sha256_hex, write_qt
 from tools.options import QTABLE_RANDOM_HIGH, QTABLE_RANDOM_LOW
+from tools.train_files import format_sidecar, read_sidecar, sidecar_path
 
 INT16 = (-32768, 32767)
 
@@ -27,7 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="qtable_command", metavar="ACTION")
     sub.required = True
     show = sub.add_parser("show", help="print a .qt file", description="Print a Q-table file: its controller, "
-                          "shape, every value as a decimal (1.0 = 1024) and the greedy action of each state.")
+                          "shape, every value as a decimal (1.0 = 1024), the greedy action of each state, and the "
+                          "training sidecar NAME.train.json beside it (how lcn train made it) when there is one.")
     show.add_argument("file", metavar="FILE", help="a .qt file (from lcn train or a robot's store)")
     zero = sub.add_parser("zero", help="write an all-zero table (an ablation)",
                           description="Write an all-zero Q-table of a learning controller's shape (an ablation: "
@@ -81,10 +86,7 @@ def random_table(controller: str, seed: int, low: int = QTABLE_RANDOM_LOW,
 
 def main(args: argparse.Namespace) -> int:
     if args.qtable_command == "show":
-        t = read_qt(args.file)
-        cls = CONTROLLERS.get(t.controller)
-        print(format_table(t, getattr(cls, "RL_STATES", ()), getattr(cls, "RL_ACTIONS", ())))
-        return 0
+        return _show(Path(args.file))
     if args.qtable_command == "zero":
         t = zero_table(args.controller)
         how = "all zero"
@@ -93,4 +95,19 @@ def main(args: argparse.Namespace) -> int:
         how = f"random, seed {args.seed}, values {args.low}..{args.high}"
     path = write_qt(args.out, t)
     print(f"wrote {path} ({t.controller}: {t.states} x {t.actions}, {how})")
+    return 0
+
+
+def _show(path: Path) -> int:
+    data = read_qt_bytes(path)
+    t = decode_blob(data, str(path))
+    cls = CONTROLLERS.get(t.controller)
+    print(format_table(t, getattr(cls, "RL_STATES", ()), getattr(cls, "RL_ACTIONS", ())))
+    side = sidecar_path(path)
+    if side.is_file():
+        print(f"training record {side}:")
+        print("\n".join(format_sidecar(read_sidecar(side), sha256_hex(data))))
+    else:
+        print(f"no training record: {side.name} is not beside it (a table from a robot's store, or trained before "
+              "lcn train wrote one)")
     return 0

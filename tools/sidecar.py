@@ -17,9 +17,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hal.errors import LcnError
+from hal.errors import InitError, LcnError
+from tools.options import parse_seeds, seeds_text
+from tools.train_files import sidecar_path
 
-SUFFIX = ".train.json"
 _KEYS = {"training": ("training_seeds", "train_seeds"), "evaluation": ("eval_seeds", "evaluation_seeds")}
 
 
@@ -36,36 +37,22 @@ class TrainingSeeds:
     evaluation: tuple[int, ...]
 
 
-def sidecar_path(table: str | Path) -> Path:
-    """NAME.train.json for NAME.qt (in the same folder), and for NAME-last.qt when it has none of
-    its own (lcn train writes one record for its best table and its last)."""
-    p = Path(table)
-    stem = p.stem
-    if stem.endswith("-last") and not p.with_name(stem + SUFFIX).exists():
-        stem = stem.removesuffix("-last")
-    return p.with_name(stem + SUFFIX)
-
-
 def _seeds(value: Any, where: str) -> tuple[int, ...]:
     if isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
         return tuple(sorted(set(value)))
     if isinstance(value, str):
         if not value.strip():  # lcn train writes "" for no evaluation seeds
             return ()
-        out: set[int] = set()
-        for part in value.split(","):
-            lo, _, hi = part.strip().partition("-")
-            if not lo.isdigit() or (hi and not hi.isdigit()):
-                break
-            out.update(range(int(lo), int(hi or lo) + 1))
-        else:
-            return tuple(sorted(out))
+        try:
+            return tuple(sorted(parse_seeds(value, where)))
+        except InitError:
+            pass
     raise SidecarError(f"{where} must be a list of integer seeds or ranges like \"1000-1019\", got {value!r}")
 
 
 def read_seeds(table: str | Path) -> TrainingSeeds | None:
     """The seeds the sidecar of `table` records; None when the table has no sidecar."""
-    path = sidecar_path(table)
+    path = sidecar_path(Path(table))
     if not path.is_file():
         return None
     try:
@@ -85,16 +72,8 @@ def read_seeds(table: str | Path) -> TrainingSeeds | None:
 
 
 def ranges(seeds: tuple[int, ...] | range) -> str:
-    """Seeds as ranges, "100-129" or "1000-1019, 1030"."""
-    s = sorted(set(seeds))
-    out, k = [], 0
-    while k < len(s):
-        j = k
-        while j + 1 < len(s) and s[j + 1] == s[j] + 1:
-            j += 1
-        out.append(f"{s[k]}-{s[j]}" if j > k else f"{s[k]}")
-        k = j + 1
-    return ", ".join(out) if out else "none"
+    """Seeds as ranges, "100-129" or "1000-1019,1030" (tools.options.seeds_text), "none" for none."""
+    return seeds_text(sorted(set(seeds))) or "none"
 
 
 def check_disjoint(rec: TrainingSeeds, seeds: range, row: str) -> None:
