@@ -13,6 +13,7 @@ Imports only hal and firmware.
 
 from firmware.hrsf_hardcoded import HrsfHardcoded
 from firmware.hrsf_rl import HrsfRl
+from firmware.lrsf_gather import LrsfGather
 from firmware.lrsf_hardcoded import LrsfHardcoded
 from firmware.lrsf_rl import LrsfRl
 
@@ -21,4 +22,10 @@ CONTROLLERS = {
     HrsfHardcoded.NAME: HrsfHardcoded,
     LrsfRl.NAME: LrsfRl,
     HrsfRl.NAME: HrsfRl,
+    LrsfGather.NAME: LrsfGather,
 }
+
+# Host metadata of lrsf-gather-rl, set here because a board never imports this file: its 20 state
+# names (index firmware.lrsf_gather.gather_state's) would be 900 B of the bundle's heap budget.
+setattr(LrsfGather, "RL_STATES", tuple(z + q + w for z in ("alone", "n=2", "n<=TR/2", "n<TR", "n=TR")
+                                        for q in (" Q2-4", " Q1") for w in ("", " restless")))

@@ -77,6 +77,12 @@ SIGNATURES: dict[str, dict[str, str]] = {
         "Learner.decide": "(s: int, n: int, r: int) -> int",
         "Learner.save": "() -> None",
     },
+    "firmware/lrsf_gather.py": {
+        "gather_state": "(n: int, tr: int, q: int, restless: int) -> int",
+        "gather_reward": "(n: int, tr: int, waiting: int, restless: int) -> int",
+        "LrsfGather.nbytes": "() -> int",
+        "LrsfGather.step": "() -> None",
+    },
     "firmware/lrsf_hardcoded.py": {
         "LrsfHardcoded.nbytes": "() -> int",
         "LrsfHardcoded.step": "() -> None",

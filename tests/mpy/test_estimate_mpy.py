@@ -18,7 +18,7 @@ def parse(line: str) -> dict[str, str]:
     return dict(kv.split("=", 1) for kv in line.split()[1:] if "=" in kv)
 
 
-@pytest.mark.parametrize("name", ["hrsf-hardcoded", "lrsf-hardcoded", "hrsf-rl", "lrsf-rl"])
+@pytest.mark.parametrize("name", ["hrsf-hardcoded", "lrsf-hardcoded", "hrsf-rl", "lrsf-rl", "lrsf-gather-rl"])
 def test_the_tracker_free_variant_replays_under_micropython_without_allocating(name, tmp_path):
     sc = Scenario(controller=name, ticks=400, seed=3, radio_loss=0.1, params=(("tracker", 0),))
     # the learners boot from the committed table and learn online (decisions, updates, relays)
@@ -37,6 +37,8 @@ def test_the_tracker_free_variant_replays_under_micropython_without_allocating(n
     for r in results:
         assert r["mismatch"] == "0" and r["done"] == "1" and int(r["ticks"]) == sc.ticks, r
         assert int(r["calls"]) >= 3 * sc.ticks  # drive(), led() and send() every tick
-    if name.endswith("-rl"):  # the coverage payload travelled: 6-byte messages, shares relayed
+    # the coverage payload travelled: 6-byte messages, shares relayed (lrsf-gather-rl's reward needs no coverage:
+    # it sends the cluster estimate alone, as the hard-coded controllers do)
+    if name.endswith("-rl") and name != "lrsf-gather-rl":
         assert all(c.est.msg_len == 6 for c in sim.controllers)
         assert sum(sum(a < 255 for a in c.est.payload.age) for c in sim.controllers) > 2 * sc.robots
