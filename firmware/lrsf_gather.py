@@ -32,8 +32,8 @@ Here the moves are `lrsf_hardcoded`'s, and the table decides only WHEN, from wha
   stopped growing); in the whole swarm + 1 if I waited there and 0 if I moved (a swarm still
   moving is not yet the stable cluster the task asks for). Eq. 2, the paper's, is what the host
   reports beside it (simhost.training's mean_reward). Tried and dropped (README): + 1/2 for
-  the whole swarm whether held or not (the tables learned to keep moving in it), no stall charge
-  (they waited on in stalled clusters), - 3/4 or - 1 for it (they gave up waiting at all).
+  the whole swarm whether held or not (the tables learned to keep moving in it), a stall charge
+  of 1/4 (they waited on in stalled clusters), of 3/4 or 1 (they kept moving rather than wait).
 A table of 20 x 2 int16 = 80 bytes.
 
 The table matters: one that waits alone strands the robot until restless, one that moves in the

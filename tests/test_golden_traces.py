@@ -32,7 +32,7 @@ PAPER = {
     ("hrsf-rl", 1): "8dcbaa16ebf686e420aee1a525bcc048c10d2e3c6ab6615806de6a44ba7e931e",
     ("lrsf-rl", 0): "f75ee7eb63f3b0f01529e519b5f7228e0be05439f852a29328bd08aa729ec8c2",
     ("lrsf-rl", 1): "a4988c4209d12c1ba6ec6d066f9783f18542861dd412e4999696b4262181ce5f",
-    ("lrsf-gather-rl", 0): "aed425fd4eedbb87bb5b8afddd7ead2c52ff5832b6ddbbfbc94e3b4c0a30fec0",
+    ("lrsf-gather-rl", 0): "8f86d816a44665a1de6cac59af6cf078eb449723059f0b581be17cdfec071b67",
 }
 
 SCALED = {
