@@ -43,6 +43,7 @@ LED_MEANINGS: dict[str, dict[int, str]] = {
     "hrsf-rl": {LED_RED: "keep speed", LED_PURPLE: "speed up", LED_YELLOW: "stopped"},
     "lrsf-hardcoded": _LRSF,
     "lrsf-rl": _LRSF,
+    "lrsf-gather-rl": {LED_RED: "heading for Q1", LED_YELLOW: "waiting", LED_CYAN: "backing off"},
 }
 FIELD_LABEL = "field value (floor reading / 1023)"
 #: Field drawing: light enough that the LED colours on top stay readable.
