@@ -12,6 +12,7 @@ Imports only hal and firmware.
 """
 
 from firmware.hrsf_hardcoded import HrsfHardcoded
+from firmware.hrsf_pace import HrsfPace
 from firmware.hrsf_rl import HrsfRl
 from firmware.lrsf_hardcoded import LrsfHardcoded
 from firmware.lrsf_rl import LrsfRl
@@ -21,4 +22,5 @@ CONTROLLERS = {
     HrsfHardcoded.NAME: HrsfHardcoded,
     LrsfRl.NAME: LrsfRl,
     HrsfRl.NAME: HrsfRl,
+    HrsfPace.NAME: HrsfPace,
 }

@@ -32,6 +32,7 @@ PAPER = {
     ("hrsf-rl", 1): "8dcbaa16ebf686e420aee1a525bcc048c10d2e3c6ab6615806de6a44ba7e931e",
     ("lrsf-rl", 0): "f75ee7eb63f3b0f01529e519b5f7228e0be05439f852a29328bd08aa729ec8c2",
     ("lrsf-rl", 1): "a4988c4209d12c1ba6ec6d066f9783f18542861dd412e4999696b4262181ce5f",
+    ("hrsf-pace", 0): "576d5e3baf45184f925ae9b48313454398cd4bd08f28ede21464795d6d5245bf",
 }
 
 SCALED = {
@@ -63,7 +64,7 @@ def assert_pinned(got: str, want: str) -> None:
 def test_paper_scenario_trajectory_is_pinned(controller, seed):
     sc = load_scenario(None).with_overrides(controller=controller, seed=seed, ticks=2000)
     table = ROOT / "tables" / controller / f"{controller}.qt"
-    stores = table.read_bytes() if controller.endswith("-rl") else None
+    stores = table.read_bytes() if table.is_file() else None  # the learners' committed tables
     assert_pinned(Simulation(sc, stores=stores).run(record_every=10).trace_sha256, PAPER[controller, seed])
 
 

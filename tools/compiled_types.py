@@ -63,6 +63,13 @@ SIGNATURES: dict[str, dict[str, str]] = {
         "HrsfHardcoded._edge": "(contact: int) -> int",
         "HrsfHardcoded._turn": "(reversing: int) -> int",
     },
+    "firmware/hrsf_pace.py": {
+        "size_state": "(n: int, tr: int) -> int",
+        "pace_reward": "(ticks: int, dt: int, n: int, tr: int, backoff: int, hold: int) -> int",
+        "explore_hash": "(t: int, n: int, c: int) -> int",
+        "HrsfPace.nbytes": "() -> int",
+        "HrsfPace.step": "() -> None",
+    },
     "firmware/hrsf_rl.py": {
         "overlap_state": "(n_neighbors: int, f_max: int) -> int",
         "HrsfRl.nbytes": "() -> int",

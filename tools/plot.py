@@ -41,6 +41,7 @@ _LRSF = {LED_RED: "heading for Q1", LED_GREEN: "heading for Q2", LED_PURPLE: "he
 LED_MEANINGS: dict[str, dict[int, str]] = {
     "hrsf-hardcoded": {LED_RED: "orbiting", LED_GREEN: "backing off", LED_YELLOW: "stopped"},
     "hrsf-rl": {LED_RED: "keep speed", LED_PURPLE: "speed up", LED_YELLOW: "stopped"},
+    "hrsf-pace": {LED_RED: "Eq. 3 pace", LED_PURPLE: "full speed", LED_YELLOW: "holding", LED_GREEN: "backing off"},
     "lrsf-hardcoded": _LRSF,
     "lrsf-rl": _LRSF,
 }

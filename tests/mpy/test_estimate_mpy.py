@@ -18,7 +18,7 @@ def parse(line: str) -> dict[str, str]:
     return dict(kv.split("=", 1) for kv in line.split()[1:] if "=" in kv)
 
 
-@pytest.mark.parametrize("name", ["hrsf-hardcoded", "lrsf-hardcoded", "hrsf-rl", "lrsf-rl"])
+@pytest.mark.parametrize("name", ["hrsf-hardcoded", "lrsf-hardcoded", "hrsf-rl", "lrsf-rl", "hrsf-pace"])
 def test_the_tracker_free_variant_replays_under_micropython_without_allocating(name, tmp_path):
     sc = Scenario(controller=name, ticks=400, seed=3, radio_loss=0.1, params=(("tracker", 0),))
     # the learners boot from the committed table and learn online (decisions, updates, relays)
