@@ -231,7 +231,7 @@ TABLE = str(ROOT / "tables" / "hrsf-rl" / "hrsf-rl.qt")
 ])
 def test_rl_only_options_are_refused_for_a_controller_that_does_not_learn(argv, capsys, tmp_path):
     line = refused(argv, capsys, tmp_path)
-    assert "is for the learning controllers (hrsf-rl, lrsf-rl)" in line and "does not learn" in line
+    assert f"is for the learning controllers ({', '.join(options.LEARNERS)})" in line and "does not learn" in line
 
 
 @pytest.fixture
