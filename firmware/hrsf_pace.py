@@ -25,15 +25,20 @@ learner keeps the twin's motion and spacing and learns what Eq. 3 fixes: my clus
   grid on the shared clock rather than "since my last decision", so members stay in step);
 - reward (Q10; Eq. 2 is still what `simhost.training` reports): `pace_reward`, Eq. 2's size term
   n/TR - 1 per `decision_ticks` of the epoch's length (what an episode sums is the time my cluster
-  was short of the whole swarm, weighted by how short), less 1/4 for a back-off in the epoch.
-  Eq. 2's coverage term is left out: once the reflex keeps the spacing it is about n/TR again;
-  what is left to learn is how soon clusters meet, so the reward pays for time;
+  was short of the whole swarm, weighted by how short), less 1/4 per decision_ticks for holding
+  still while the swarm is not whole (without it every table trained learned to hold in small
+  clusters, which pays while lone robots still come and deadlocks once none is left), less 1/4
+  for a back-off in the epoch. Eq. 2's coverage term is left out: once the reflex keeps the
+  spacing it is about n/TR again; what is left to learn is how soon clusters meet;
 - discount per epoch length (semi-Markov Q-learning): gamma per decision_ticks, linear in between,
   so that splitting and rejoining often (short epochs) does not discount future costs away;
 - exploration is the cluster's: with probability epsilon (`explore_hash` of the tick, n and the
   tracker's coverage of my cluster, values every member shares) the whole cluster tries one
   action; a robot exploring on its own would tear its cluster and teach the table that any
   change of pace is bad. The table's own epsilon-greedy draw is off (`QTable.eps16 = 0`).
+
+What it reached, every attempt, and the ablations: README, "hrsf-pace" (on held-out seeds it ends
+as one cluster more often than the twin, but is not faster).
 
 `state` (traces, the wire): 0 pace, 1 full, 2 hold, 3 back-off. With params.tracker = 0, n and
 the coverage come from messages (`firmware.coverage_estimate`, as hrsf-rl's).
