@@ -12,6 +12,7 @@ Imports only hal and firmware.
 """
 
 from firmware.hrsf_hardcoded import HrsfHardcoded
+from firmware.hrsf_pace import HrsfPace
 from firmware.hrsf_rl import HrsfRl
 from firmware.lrsf_gather import LrsfGather
 from firmware.lrsf_hardcoded import LrsfHardcoded
@@ -23,6 +24,7 @@ CONTROLLERS = {
     LrsfRl.NAME: LrsfRl,
     HrsfRl.NAME: HrsfRl,
     LrsfGather.NAME: LrsfGather,
+    HrsfPace.NAME: HrsfPace,
 }
 
 # Host metadata of lrsf-gather-rl, set here because a board never imports this file: its 20 state
