@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 import tools.experiment as experiment
+from simhost.scenario import Scenario
 from tools.cli import main as lcn
 from tools.experiment import LOCK_NAME, TRIAL_KEY, ExperimentError, Row, slug_of
 
@@ -68,6 +69,10 @@ def refused(tmp_path: Path, capsys, text: str) -> str:
     (ROW + '[rows.radio]\nloss = "a"\n', ["'rows[0].radio.loss' must be a number", "'a'"]),
     (ROW + "[rows.radio]\nlatency = 1\n", ["unknown key 'rows[0].radio.latency'", "latency_ticks"]),
     (ROW + "[rows.vary]\ntracker = [0, 0.5]\n", ["'rows[0].vary.tracker' must hold integers", "0.5"]),
+    ('[[rows]]\ncontroller = "hrsf-rl"\n[rows.learning]\ndecision = 300\n',
+     ["unknown key 'rows[0].learning.decision'", "decision_ticks"]),
+    ('[[rows]]\ncontroller = "hrsf-rl"\n[rows.learning]\ndecision_ticks = 0\n',
+     ["row 'hrsf-rl'", "decision_ticks", "got 0"]),
     (ROW + "[rows.vary]\nradio_loss = [0.1, -0.1]\n", ["row 'lrsf-hardcoded radio_loss=-0.1'", "'radio.loss'"]),
 ])
 def test_bad_experiment_files_are_one_line_errors(tmp_path, capsys, text, words):
@@ -151,6 +156,17 @@ def test_a_rows_params_and_radio_go_over_the_base_scenarios(tmp_path):
     # a trial's key covers them: the three rows' trials can never be mistaken for each other
     keys = {experiment.trial_key(exp.scenario(r, 0), None, 10)["scenario_sha256"] for r in exp.rows}
     assert len(keys) == 3
+
+
+def test_a_rows_learning_table_sets_the_period_a_table_was_trained_with(tmp_path):
+    spec = tmp_path / "e.toml"
+    spec.write_text('[[rows]]\ncontroller = "hrsf-hardcoded"\n[[rows]]\nlabel = "pace"\ncontroller = "hrsf-pace"\n'
+                    'twin = "hrsf-hardcoded"\n[rows.learning]\ndecision_ticks = 300\ndiscount = 0.5\n')
+    exp = experiment.load_experiment(spec)
+    hard, pace = (exp.scenario(r, 0) for r in exp.rows)
+    assert (pace.decision_ticks, pace.discount) == (300, 0.5)
+    assert (hard.decision_ticks, hard.discount) == (Scenario().decision_ticks, Scenario().discount)
+    assert pace.firmware_params(0).decision_ticks == 300
 
 
 # -- one experiment per --out ------------------------------------------------------------------

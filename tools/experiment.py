@@ -23,6 +23,8 @@ An experiment is a list of rows, each a controller with its options, run for tri
     tracker = 0
     [rows.radio]                  # optional: the scenario's [radio]
     latency_ticks = 1
+    [rows.learning]               # optional: the scenario's [learning] (learning_rate, discount,
+    decision_ticks = 300          #   epsilon, decision_ticks), e.g. the period a table was trained with
     [rows.vary]                   # optional: one row per value (a grid of parameter values)
     learning_rate = [0.05, 0.1, 0.2]
     radio_loss = [0.0, 0.1]       # also radio_latency_ticks and every [params] key (VARY_TYPES)
@@ -102,6 +104,9 @@ from tools.sidecar import check_disjoint, read_seeds
 ROOT = Path(__file__).resolve().parents[1]
 #: A row's [rows.radio] keys and the scenario fields they set (as the scenario's own [radio] table).
 RADIO_FIELDS: dict[str, str] = {"loss": "radio_loss", "latency_ticks": "radio_latency_ticks"}
+#: A row's [rows.learning] keys (the scenario's own [learning] table's, by the same names): e.g. the
+#: decision period a table was trained with (tables/hrsf-pace/train.toml), fixed for one row.
+LEARNING_FIELDS = ("learning_rate", "discount", "epsilon", "decision_ticks")
 #: The keys a row may vary, with the type each value must have: scenario fields, the radio's, and
 #: the controllers' integer [params] (firmware.params.Params.TUNABLE, e.g. tracker = [1, 0]).
 VARY_TYPES: dict[str, type] = {"learning_rate": float, "discount": float, "epsilon": float, "decision_ticks": int,
@@ -109,7 +114,8 @@ VARY_TYPES: dict[str, type] = {"learning_rate": float, "discount": float, "epsil
                                "radio_latency_ticks": int, **{name: int for name in Params.TUNABLE}}
 VARYING = tuple(VARY_TYPES)
 _ROW_KEYS: dict[str, type] = {"label": str, "controller": str, "qtable": str, "frozen": bool, "greedy": bool,
-                              "params": dict, "radio": dict, "vary": dict, "twin": str, "ablation_of": str}
+                              "params": dict, "radio": dict, "learning": dict, "vary": dict, "twin": str,
+                              "ablation_of": str}
 _TOP_KEYS: dict[str, type] = {"name": str, "trials": int, "ticks": int, "scenario": str, "record_every": int,
                               "first_seed": int, "rows": list}
 #: Bounds that keep a grid's job list in memory (every job is planned before the first runs).
@@ -278,7 +284,7 @@ def _vary_value(value: Any, want: type, where: str) -> Any:
 
 
 def _table_overrides(r: dict[str, Any], k: int, where: str, prefix: str | None = None) -> list[tuple[str, Any]]:
-    """A row's [rows.params] and [rows.radio] tables as (key, value) overrides, type-checked here
+    """A row's [rows.params], [rows.radio] and [rows.learning] tables as (key, value) overrides, type-checked here
     (their ranges are the scenario's, checked when the row's scenario is built). `prefix` names
     the table in errors (default "rows[k]."; lcn sweep's fixed options: "")."""
     at = f"rows[{k}]." if prefix is None else prefix
@@ -291,6 +297,10 @@ def _table_overrides(r: dict[str, Any], k: int, where: str, prefix: str | None =
     for key, value in radio.items():  # loss as a float (TOML's 0 is an int), finite
         f = RADIO_FIELDS[key]
         out.append((f, _vary_value(value, VARY_TYPES[f], f"{where}: '{at}radio.{key}'")))
+    learning = r.get("learning", {})
+    _check_keys(learning, {key: VARY_TYPES[key] for key in LEARNING_FIELDS}, f"{at}learning.", where)
+    for key, value in learning.items():
+        out.append((key, _vary_value(value, VARY_TYPES[key], f"{where}: '{at}learning.{key}'")))
     return out
 
 
