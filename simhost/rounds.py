@@ -24,7 +24,9 @@ seeds and measures, per seed, at the trial's last recorded tick:
 - reward: Eq. 2 of every robot at every recorded tick, averaged (simhost.training.robot_rewards).
 `summarize` averages them over the seeds, in seed order; `held_out_score` orders evaluations:
 more trials ending as one cluster first, then a larger union / bound, then a shorter time to a
-stable cluster (the earlier evaluation wins a tie).
+stable cluster (the earlier evaluation wins a tie); with "speed" (BEST_BY) the union counts only
+up to SPEED_UNION, so among tables that cover enough the faster one wins (a 0.2% larger union is
+noise at 20 seeds, a 40% shorter time to a stable cluster is not).
 
 Must not import tools.
 """
@@ -168,15 +170,33 @@ def summarize(trials: list[dict[str, float]]) -> dict[str, float]:
     return {k: float(sum(t[k] for t in trials) / len(trials)) for k in EVAL_METRICS}
 
 
-def held_out_score(summary: dict[str, float]) -> tuple[float, float, float]:
-    """What the best table maximizes: (one cluster, union / bound, - time to stable)."""
-    return (summary["one_cluster"], summary["union_over_bound"], -summary["time_to_stable"])
+#: The union / bound a table needs under the "speed" score (issue 14's target for the learners):
+#: above it, more union counts for nothing and the faster table wins.
+SPEED_UNION = 0.97
+
+#: How the best evaluation is chosen (lcn train --best-by): name -> what it says in the sidecar.
+BEST_BY: dict[str, str] = {
+    "coverage": "the highest held-out score: most trials ending as one cluster, then the largest union / bound, "
+                "then the shortest time to a stable cluster (the earliest on a tie)",
+    "speed": "the highest held-out score: most trials ending as one cluster, then union / bound up to "
+             f"{SPEED_UNION:.0%} (more counts for nothing), then the shortest time to a stable cluster (the earliest "
+             "on a tie)",
+}
 
 
-def best_evaluation(summaries: list[dict[str, float]]) -> int:
+def held_out_score(summary: dict[str, float], by: str = "coverage") -> tuple[float, float, float]:
+    """What the best table maximizes (BEST_BY): (one cluster, union / bound, - time to stable),
+    the union capped at SPEED_UNION when `by` is "speed"."""
+    union = summary["union_over_bound"]
+    if by == "speed":
+        union = min(union, SPEED_UNION)
+    return (summary["one_cluster"], union, -summary["time_to_stable"])
+
+
+def best_evaluation(summaries: list[dict[str, float]], by: str = "coverage") -> int:
     """The index of the evaluation with the highest held_out_score; the earliest on a tie."""
     best = 0
     for k in range(1, len(summaries)):
-        if held_out_score(summaries[k]) > held_out_score(summaries[best]):
+        if held_out_score(summaries[k], by) > held_out_score(summaries[best], by):
             best = k
     return best

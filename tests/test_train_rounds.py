@@ -94,6 +94,18 @@ def test_the_held_out_score_puts_one_cluster_first_then_union_then_time():
     assert best_evaluation([a, b, c]) == 2 and best_evaluation([a, b, b]) == 1  # the earliest on a tie
 
 
+def test_best_by_speed_counts_the_union_only_up_to_97_percent_then_the_faster_table_wins():
+    # hrsf-pace's run of tables/hrsf-pace: the 144-episode table (99.2%, 1,842 ticks) against the
+    # 240-episode one (99.4%, 3,161 ticks), both 20/20 one cluster
+    fast = {"one_cluster": 1.0, "union_over_bound": 0.992, "time_to_stable": 1842.0}
+    wide = {"one_cluster": 1.0, "union_over_bound": 0.994, "time_to_stable": 3161.0}
+    thin = {"one_cluster": 1.0, "union_over_bound": 0.960, "time_to_stable": 900.0}
+    assert best_evaluation([fast, wide]) == 1 and best_evaluation([fast, wide], "speed") == 0
+    assert best_evaluation([thin, fast], "speed") == 1  # under 97% the union still decides
+    lonely = {"one_cluster": 0.95, "union_over_bound": 0.99, "time_to_stable": 500.0}
+    assert best_evaluation([lonely, wide], "speed") == 1  # one cluster first, as always
+
+
 def test_seeds_parse_and_must_be_disjoint():
     assert parse_seeds("200-203", "--eval-seeds") == [200, 201, 202, 203]
     assert parse_seeds("5,7-9", "--eval-seeds") == [5, 7, 8, 9] and seeds_text([5, 7, 8, 9]) == "5,7-9"

@@ -16,7 +16,8 @@ train` always did (the same table and log, byte for byte) and what learning onli
 is; R > 1 spreads one round over R seeds and R workers. Every K episodes (--eval-every; K a
 multiple of R) the table is evaluated frozen and greedy on the held-out seeds (--eval-seeds),
 and the best evaluation (simhost.rounds.held_out_score: more trials ending as one cluster, then a
-larger union / bound, then a shorter time to a stable cluster) is the table written as NAME.qt;
+larger union / bound, then a shorter time to a stable cluster; --best-by speed: the union counts
+only up to 97%, then the faster table wins) is the table written as NAME.qt;
 the last table is NAME-last.qt (with no evaluation both are the last). Writes NAME.qt,
 NAME-last.qt, NAME.training.csv (learning_rate, episode, seed, mean_reward, ticks_to_one_cluster,
 final_lcn_ratio), NAME.curve.csv and NAME.curve.png (training reward and held-out metrics
@@ -65,8 +66,8 @@ from typing import Any
 
 from hal.errors import LcnError
 from simhost.qtfile import QTableFile, sha256_hex, write_qt
-from simhost.rounds import (EpisodeSpec, best_evaluation, evaluate, merge_tables, run_episodes, summarize,
-                            table_shape)
+from simhost.rounds import (BEST_BY, SPEED_UNION, EpisodeSpec, best_evaluation, evaluate, merge_tables, run_episodes,
+                            summarize, table_shape)
 from simhost.scenario import Scenario, ScenarioError, load_scenario
 from simhost.schedule import Schedule
 from simhost.training import TRAINING_COLUMNS, TrainingOutcome, train_rates, training_csv_path
@@ -214,6 +215,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eval-seeds", default=EVAL_SEEDS, metavar="A-B",
                    help=f"held-out seeds of the evaluations (A-B or A,B,C-D), apart from the training seeds and "
                         f"the test seeds {seeds_text(TEST_SEEDS)}")
+    p.add_argument("--best-by", choices=sorted(BEST_BY), default="coverage",
+                   help="how the best evaluation is chosen: coverage (one cluster, then union / bound, then time to "
+                        f"a stable cluster) or speed (one cluster, then union / bound up to {SPEED_UNION * 100:.0f}%%, then "
+                        "time to a stable cluster) (default: %(default)s)")
     p.add_argument("--per-robot", action="store_true",
                    help="each robot learns its own table (a rate sweep's chains; default: one table shared by all "
                         "robots)")
@@ -324,7 +329,7 @@ def _rounds(args: argparse.Namespace, sc: Scenario, out: Path, rate: float) -> i
                                "(and the evaluations): run the same command again to continue") from None
     bar.close()
     return _write_rounds(sc, out, cp, config, toml, eps, lr, epsilons, train_seeds, eval_seeds, made_with, engine,
-                         resumed)
+                         resumed, args.best_by)
 
 
 def _eval_line(s: dict[str, float], seeds: int) -> str:
@@ -350,11 +355,11 @@ def _write_training_csv(path: Path, rows: list) -> Path:
 
 def _write_rounds(sc: Scenario, out: Path, cp: Checkpoint, config: dict, toml: str, eps: Schedule, lr: Schedule,
                   epsilons: list[float], train_seeds: list[int], eval_seeds: list[int], made_with: dict,
-                  engine: str, resumed: bool) -> int:
+                  engine: str, resumed: bool, best_by: str) -> int:
     states, actions = table_shape(sc)
     last = QTableFile(sc.controller, states, actions, tuple(cp.table))  # type: ignore[arg-type]
     evals = [{k: v for k, v in e.items() if k != "table"} for e in cp.evaluations]
-    best_k = best_evaluation(evals) if evals else None
+    best_k = best_evaluation(evals, best_by) if evals else None
     best = last if best_k is None else QTableFile(sc.controller, states, actions,
                                                   tuple(cp.evaluations[best_k]["table"]))
     last_path = out.with_name(f"{out.stem}-last.qt")
@@ -372,8 +377,7 @@ def _write_rounds(sc: Scenario, out: Path, cp: Checkpoint, config: dict, toml: s
                      "why": "no held-out evaluation (--eval-every 0): NAME.qt is the last table"}
     else:
         best_info = {"episodes": evals[best_k]["episodes"], "evaluation": evals[best_k],
-                     "why": "the highest held-out score: most trials ending as one cluster, then the largest "
-                            "union / bound, then the shortest time to a stable cluster (the earliest on a tie)"}
+                     "best_by": best_by, "why": BEST_BY[best_by]}
     sidecar = {
         "made_by": "lcn train (rounds)",
         "controller": sc.controller,
@@ -585,10 +589,8 @@ def _sweep(args: argparse.Namespace, sc: Scenario, out: Path, rates: list[float]
                 bar.postfix = f"held-out lr={o.learning_rate:g}: {_eval_line(summary, len(eval_seeds))}"
     bar.close()
     if evals:
-        best = outcomes[best_evaluation(evals)]
-        best_why = ("the highest held-out score of the rates' last tables on --eval-seeds: most trials ending as one "
-                    "cluster, then the largest union / bound, then the shortest time to a stable cluster (the first "
-                    "rate on a tie)")
+        best = outcomes[best_evaluation(evals, args.best_by)]
+        best_why = f"of the rates' last tables on --eval-seeds, {BEST_BY[args.best_by]} (the first rate on a tie)"
     else:
         best = max(outcomes, key=lambda o: o.score())
         best_why = ("the highest mean training reward over the last quarter of the episodes (no --eval-seeds: no "
