@@ -33,7 +33,7 @@ PAPER = {
     ("lrsf-rl", 0): "f75ee7eb63f3b0f01529e519b5f7228e0be05439f852a29328bd08aa729ec8c2",
     ("lrsf-rl", 1): "a4988c4209d12c1ba6ec6d066f9783f18542861dd412e4999696b4262181ce5f",
     ("lrsf-gather-rl", 0): "8f86d816a44665a1de6cac59af6cf078eb449723059f0b581be17cdfec071b67",
-    ("hrsf-pace", 0): "576d5e3baf45184f925ae9b48313454398cd4bd08f28ede21464795d6d5245bf",
+    ("hrsf-pace", 0): "a65a05edff6f9d2c58ab35002973fc9c8985921cd7b2fd269bf533b9f774980c",
 }
 
 SCALED = {

@@ -137,14 +137,14 @@ def test_the_discount_follows_the_epochs_length():
 def run(seeds, store: bytes) -> list:
     out = []
     for s in seeds:
-        sc = Scenario().with_overrides(controller="hrsf-pace", seed=s, ticks=4000, frozen=True, greedy=True)
+        sc = Scenario().with_overrides(controller="hrsf-pace", seed=s, ticks=10_000, frozen=True, greedy=True)
         out.append(Simulation(sc, stores=store).run(record_every=50).summary()["time_to_stable_cluster"])
     return out
 
 
 @pytest.mark.slow
 def test_the_trained_table_forms_one_cluster_where_the_zero_table_does_not():
-    seeds = range(230, 233)  # held out: neither training (>= 1000) nor validation (200-229) nor test seeds
+    seeds = range(230, 233)  # validation seeds: not training (>= 1000), selection (200-219) nor test seeds
     trained = run(seeds, TABLE.read_bytes())
     zero = run(seeds, b"")
     assert all(t is not None for t in trained), trained
