@@ -31,7 +31,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from simhost.sensors import _FLOOR_ANGLES, _INT16_SORT_MAX, UINT16_MAX, SensorFrame, SensorModel, clusters_py
+from simhost.sensors import (
+    _FLOOR_ANGLES, _INT16_SORT_MAX, UINT16_MAX, PoseBlock, SensorFrame, SensorModel, clusters_py,
+)
 from simhost.spatial import BRUTE_FORCE_MAX, components, pairs_among
 
 
@@ -187,12 +189,12 @@ class BatchSensors:
         lj = j - off
         out = []
         new = SensorFrame.__new__
+        poses = PoseBlock(xy.copy(), heading.copy(), n)  # Position F of them all, when first asked
         if self.py_style:
             # Lists per arena from one call each; the tracker per arena, in plain Python (the
             # arena alone's own code, on the arena's own pairs).
             xs = xy[:, 0].reshape(count, n).tolist()
             ys = xy[:, 1].reshape(count, n).tolist()
-            hs = heading.reshape(count, n).tolist()
             li_l, lj_l, d_l = li.tolist(), lj.tolist(), d.tolist()
             for k, model in enumerate(models):
                 s = k * n
@@ -212,7 +214,7 @@ class BatchSensors:
                 f._label_list, f.cluster_size = clusters_py(n, pi, pj)
                 f._labels = None
                 f._pose = None
-                f._pose_src = (xk, yk, hs[k])
+                f._pose_src = (poses, k)
                 f._xy_lists = (xk, yk)
                 f._pairs = None
                 f._pair_lists = (pi, pj, d_l[p0:p1])
@@ -241,7 +243,7 @@ class BatchSensors:
             f._labels = local[s:e]
             f._label_list = None
             f._pose = None
-            f._pose_src = (xy[s:e, 0].copy(), xy[s:e, 1].copy(), heading[s:e].copy())
+            f._pose_src = (poses, k)
             f._xy_lists = None
             f._pairs = (li[p0:p1], lj[p0:p1], d[p0:p1])
             f._pair_lists = None

@@ -99,7 +99,9 @@ class SensorFrame:
         self.nb_count: list[int] = []
         self.cluster_size: list[int] = []
         self._pose: list[tuple[int, int, int]] | None = []
-        self._pose_src: Any = None  # (x, y, heading): lists, or numpy arrays
+        #: (x, y, heading): lists, or numpy arrays; or (PoseBlock, arena) for a frame that
+        #: `simhost.batch_sensors` built with others.
+        self._pose_src: Any = None
         self.xy: np.ndarray = _NO_XY  # the positions these readings were taken at
         self._xy_lists: tuple | None = None  # the same, as lists x, y (plain-Python frames)
         self._labels: np.ndarray | None = _NO_LABELS
@@ -129,7 +131,12 @@ class SensorFrame:
         """Position F per robot, (x mm, y mm, heading mrad); computed on first use (the HRSF
         controllers never ask), from a copy of the positions taken with the frame."""
         if self._pose is None:
-            self._pose = self._model._pose_of(*self._pose_src)
+            src = self._pose_src
+            if len(src) == 2:
+                block, k = src
+                self._pose = block.part(k)
+            else:
+                self._pose = self._model._pose_of(*src)
         return self._pose
 
     @pose.setter
@@ -181,6 +188,32 @@ _FLOOR_ANGLES = np.array(FLOOR_SENSOR_ANGLES)[None, :]
 _TWO_PI = 2.0 * math.pi
 #: Robot indices below this fit an int16, whose stable argsort numpy does by radix (`_neighbors`).
 _INT16_SORT_MAX = 32767
+
+
+class PoseBlock:
+    """Position F of the frames of several arenas of n robots built together
+    (`simhost.batch_sensors`), from a copy of their positions and headings taken then: the first
+    frame asked computes every arena's in one numpy pass (`SensorModel._pose_of`'s numpy branch,
+    the integers its plain-Python branch gives), the others take their part. In the paper's LRSF
+    batches (every controller reads its pose) it replaces some thirteen plain-Python passes a
+    tick; the HRSF controllers never ask, and pay only the copy."""
+
+    __slots__ = ("xy", "heading", "n", "_poses")
+
+    def __init__(self, xy: np.ndarray, heading: np.ndarray, n: int) -> None:
+        self.xy = xy  # [arenas n, 2], owned (a copy)
+        self.heading = heading  # [arenas n], owned
+        self.n = n
+        self._poses: list[tuple[int, int, int]] | None = None
+
+    def part(self, k: int) -> list[tuple[int, int, int]]:
+        """Arena k's poses (its robots in order)."""
+        poses = self._poses
+        if poses is None:
+            poses = SensorModel._pose_of(self.xy[:, 0], self.xy[:, 1], self.heading)
+            self._poses = poses
+        s = k * self.n
+        return poses[s : s + self.n]
 
 
 def pose_key(xy: np.ndarray, heading: np.ndarray) -> bytes:
