@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from simhost.sensors import (
-    _FLOOR_ANGLES, _INT16_SORT_MAX, UINT16_MAX, PoseBlock, SensorFrame, SensorModel, clusters_py,
+    _FLOOR_ANGLES, _INT16_SORT_MAX, UINT16_MAX, FrameBlock, SensorFrame, SensorModel, clusters_py,
 )
 from simhost.spatial import BRUTE_FORCE_MAX, components, pairs_among
 
@@ -184,12 +184,13 @@ class BatchSensors:
 
         # Each arena's pairs, in local indices.
         pair_bounds = np.searchsorted(i, np.append(first, total)).tolist()
+        # Position F and the union's arc angles of them all, when first asked.
+        block = FrameBlock(xy.copy(), heading.copy(), n, (i, j, d), pair_bounds)
         off = arena[i] * n
         li = i - off
         lj = j - off
         out = []
         new = SensorFrame.__new__
-        poses = PoseBlock(xy.copy(), heading.copy(), n)  # Position F of them all, when first asked
         if self.py_style:
             # Lists per arena from one call each; the tracker per arena, in plain Python (the
             # arena alone's own code, on the arena's own pairs).
@@ -214,7 +215,7 @@ class BatchSensors:
                 f._label_list, f.cluster_size = clusters_py(n, pi, pj)
                 f._labels = None
                 f._pose = None
-                f._pose_src = (poses, k)
+                f._pose_src = (block, k)
                 f._xy_lists = (xk, yk)
                 f._pairs = None
                 f._pair_lists = (pi, pj, d_l[p0:p1])
@@ -243,7 +244,7 @@ class BatchSensors:
             f._labels = local[s:e]
             f._label_list = None
             f._pose = None
-            f._pose_src = (poses, k)
+            f._pose_src = (block, k)
             f._xy_lists = None
             f._pairs = (li[p0:p1], lj[p0:p1], d[p0:p1])
             f._pair_lists = None

@@ -216,7 +216,8 @@ def _union_area_py(xy: np.ndarray, r: float, i: np.ndarray, j: np.ndarray, d: np
 
 
 def union_area_lists(
-    xs: list[float], ys: list[float], r: float, i: list[int], j: list[int], d: list[float]
+    xs: list[float], ys: list[float], r: float, i: list[int], j: list[int], d: list[float],
+    arcs: tuple[list[float], list[float]] | None = None,
 ) -> list[float]:
     """union_area_per_disc for discs and close pairs held as Python lists, in plain Python:
     numpy's cost per call (some eighty calls) outweighs the work for a few discs.
@@ -232,6 +233,11 @@ def union_area_lists(
     comparisons in the same order, and the shares are summed per disc in the order np.bincount
     sums them (arc by arc: the uncovered gaps in order of their start, then the last one up to
     2 pi).
+
+    :param arcs: (phi, alpha) of the pairs as given, made for many frames at once
+        (`simhost.sensors.FrameBlock.arcs`): phi each pair's direction from i to j, then from j to
+        i, mod 2 pi, alpha arccos(d / 2r) clipped to [0, 1], each what numpy gives here; used
+        when every pair is live (d < 2r, none coincident), else computed here as without.
     """
     r = float(r)
     n = len(xs)
@@ -250,23 +256,28 @@ def union_area_lists(
     if not live:
         return out
 
-    dx: list[float] = []
-    dy: list[float] = []
-    q: list[float] = []
-    owner: list[int] = []
-    other: list[int] = []
-    for a, b, dd in live:
-        dx.append(xs[b] - xs[a])
-        dy.append(ys[b] - ys[a])
-        v = dd / two_r
-        q.append(0.0 if v < 0.0 else (1.0 if v > 1.0 else v))
-        owner.append(a)
-        other.append(b)
-    # Both directions of every pair in one arctan2 call (negation is exact).
-    phi = np.mod(np.arctan2(np.array(dy + [-v for v in dy]), np.array(dx + [-v for v in dx])), _TWO_PI).tolist()
-    alpha = np.arccos(np.array(q)).tolist()
-    owner += other
-    alpha += alpha
+    if arcs is not None and len(live) == len(i):  # every pair live: the angles are these pairs'
+        phi = arcs[0]
+        alpha = arcs[1] + arcs[1]
+        owner = i + j
+    else:
+        dx: list[float] = []
+        dy: list[float] = []
+        q: list[float] = []
+        owner = []
+        other: list[int] = []
+        for a, b, dd in live:
+            dx.append(xs[b] - xs[a])
+            dy.append(ys[b] - ys[a])
+            v = dd / two_r
+            q.append(0.0 if v < 0.0 else (1.0 if v > 1.0 else v))
+            owner.append(a)
+            other.append(b)
+        # Both directions of every pair in one arctan2 call (negation is exact).
+        phi = np.mod(np.arctan2(np.array(dy + [-v for v in dy]), np.array(dx + [-v for v in dx])), _TWO_PI).tolist()
+        alpha = np.arccos(np.array(q)).tolist()
+        owner += other
+        alpha += alpha
 
     two_pi = _TWO_PI
     pieces = []  # (disc, start, end); an arc over 0 (or 2 pi) in two pieces, as in numpy
@@ -454,6 +465,7 @@ def frame_metrics_lists(
     d: list[float],
     labels: list[int],
     contrib: list[float] | None = None,
+    arcs: tuple[list[float], list[float]] | None = None,
 ) -> dict[str, Any]:
     """frame_metrics_from_pairs for a frame held as Python lists (a small swarm's sensor
     frame): centres xs, ys, the close pairs (i, j, d) with d < 2 r, cluster labels, and the
@@ -464,7 +476,9 @@ def frame_metrics_lists(
     Kept because it pays at the paper's size: 36.2 us a call at 8 robots against 60.0 us for
     `_frame_metrics_np` (CPU time, best of 9 over 1,204 frames, 2-core Xeon, numpy 2.4); with
     the numpy one in its place the closed loop (metrics every 10 ticks, as `lcn run`) runs
-    1.07-1.09x slower (86.0 against 93.7 us a tick, hrsf-hardcoded)."""
+    1.07-1.09x slower (86.0 against 93.7 us a tick, hrsf-hardcoded).
+
+    `arcs`: as `union_area_lists` takes it (the pairs' half-angles are also the lens arccos)."""
     r = float(r)
     n = len(xs)
     if n == 0:
@@ -475,7 +489,8 @@ def frame_metrics_lists(
         i = [i[m] for m in keep]
         j = [j[m] for m in keep]
         d = [d[m] for m in keep]
-    con = union_area_lists(xs, ys, r, i, j, d) if contrib is None else contrib
+        arcs = None  # (made for every pair)
+    con = union_area_lists(xs, ys, r, i, j, d, arcs) if contrib is None else contrib
     k = max(labels) + 1
     union = [0.0] * k
     size = [0] * k
@@ -503,7 +518,8 @@ def frame_metrics_lists(
     if d:
         # lens_fraction, term by term.
         x = [v if v < 1.0 else 1.0 for v in (abs(dd) / (2.0 * r) for dd in d)]
-        acos = np.arccos(np.array(x)).tolist()
+        # (d >= 0: alpha's arccos of the same clipped d / 2r)
+        acos = arcs[1] if arcs is not None else np.arccos(np.array(x)).tolist()
         sqrt = math.sqrt
         c2pi = 2.0 / math.pi
         frac = [c2pi * (a - v * sqrt(1.0 - v * v)) for a, v in zip(acos, x)]

@@ -99,7 +99,7 @@ class SensorFrame:
         self.nb_count: list[int] = []
         self.cluster_size: list[int] = []
         self._pose: list[tuple[int, int, int]] | None = []
-        #: (x, y, heading): lists, or numpy arrays; or (PoseBlock, arena) for a frame that
+        #: (x, y, heading): lists, or numpy arrays; or (FrameBlock, arena) for a frame that
         #: `simhost.batch_sensors` built with others.
         self._pose_src: Any = None
         self.xy: np.ndarray = _NO_XY  # the positions these readings were taken at
@@ -174,12 +174,21 @@ class SensorFrame:
         if self._xy_lists is not None and self._pair_lists is not None:
             xs, ys = self._xy_lists
             pi, pj, pd = self._pair_lists
-            m = frame_metrics_lists(xs, ys, r, pi, pj, pd, self._label_list, contrib)
+            m = frame_metrics_lists(xs, ys, r, pi, pj, pd, self._label_list, contrib, self.arcs(r))
         else:
             i, j, d = self.pairs
             m = frame_metrics_from_pairs(self.xy, r, i, j, d, labels=self.labels, contrib=contrib)
         self._metrics = (r, m)
         return dict(m)
+
+    def arcs(self, r: float) -> Any:
+        """The union's arc angles of this frame's pairs for radius r, from the `FrameBlock` it was
+        built in (`union_area_lists`'s `arcs`); None for a frame built alone."""
+        src = self._pose_src
+        if src is None or len(src) != 2:
+            return None
+        block, k = src
+        return block.arcs(k, r)
 
 
 #: Up to this many robots, `SensorModel.frame` works in plain Python (see the module docstring).
@@ -190,21 +199,31 @@ _TWO_PI = 2.0 * math.pi
 _INT16_SORT_MAX = 32767
 
 
-class PoseBlock:
-    """Position F of the frames of several arenas of n robots built together
-    (`simhost.batch_sensors`), from a copy of their positions and headings taken then: the first
-    frame asked computes every arena's in one numpy pass (`SensorModel._pose_of`'s numpy branch,
-    the integers its plain-Python branch gives), the others take their part. In the paper's LRSF
-    batches (every controller reads its pose) it replaces some thirteen plain-Python passes a
-    tick; the HRSF controllers never ask, and pay only the copy."""
+class FrameBlock:
+    """What the frames of several arenas of n robots built together (`simhost.batch_sensors`)
+    share: a copy of their positions and headings, and their close pairs (global indices, sorted,
+    arena after arena: arena k's are [bounds[k], bounds[k + 1])). From it, when the first frame
+    asks, every arena's part is computed in one numpy pass, the others take theirs:
 
-    __slots__ = ("xy", "heading", "n", "_poses")
+    - Position F (`SensorModel._pose_of`'s numpy branch: the integers its plain-Python branch
+      gives). In the paper's LRSF batches (every controller reads its pose) it replaces some
+      thirteen plain-Python passes a tick; the HRSF controllers never ask, and pay only the copy.
+    - the union's arc angles (`arcs`): each pair's direction both ways and its half-angle, what
+      `simhost.metrics.union_area_lists` computes with numpy for one frame (the same operations
+      on the same operands: numpy's arctan2 and arccos give each element the bits they give it in
+      a shorter array), so the coverage of the RL controllers and the recorded metrics call numpy
+      once a tick for the batch instead of some eight times a frame."""
 
-    def __init__(self, xy: np.ndarray, heading: np.ndarray, n: int) -> None:
+    __slots__ = ("xy", "heading", "n", "pairs", "bounds", "_poses", "_arcs")
+
+    def __init__(self, xy: np.ndarray, heading: np.ndarray, n: int, pairs: tuple, bounds: list[int]) -> None:
         self.xy = xy  # [arenas n, 2], owned (a copy)
         self.heading = heading  # [arenas n], owned
         self.n = n
+        self.pairs = pairs  # (i, j, d) arrays
+        self.bounds = bounds
         self._poses: list[tuple[int, int, int]] | None = None
+        self._arcs: tuple[list[float], list[float], int, float] | None = None
 
     def part(self, k: int) -> list[tuple[int, int, int]]:
         """Arena k's poses (its robots in order)."""
@@ -214,6 +233,22 @@ class PoseBlock:
             self._poses = poses
         s = k * self.n
         return poses[s : s + self.n]
+
+    def arcs(self, k: int, r: float) -> tuple[list[float], list[float]]:
+        """Arena k's (phi, alpha) for discs of radius r, as `union_area_lists` takes them."""
+        done = self._arcs
+        if done is None or done[3] != r:
+            i, j, d = self.pairs
+            xy = self.xy
+            dx = xy[j, 0] - xy[i, 0]
+            dy = xy[j, 1] - xy[i, 1]
+            phi = np.mod(np.arctan2(np.concatenate((dy, -dy)), np.concatenate((dx, -dx))), _TWO_PI).tolist()
+            alpha = np.arccos(np.clip(d / (2.0 * r), 0.0, 1.0)).tolist()
+            done = (phi, alpha, len(alpha), r)
+            self._arcs = done
+        phi, alpha, m, _ = done
+        p0, p1 = self.bounds[k], self.bounds[k + 1]
+        return phi[p0:p1] + phi[m + p0 : m + p1], alpha[p0:p1]
 
 
 def pose_key(xy: np.ndarray, heading: np.ndarray) -> bytes:
@@ -602,7 +637,7 @@ class SensorModel:
             # The plain-Python frame: the same sums in the same order as below.
             xs, ys = f._xy_lists
             pi, pj, pd = f._pair_lists
-            contrib = union_area_lists(xs, ys, self.r_c, pi, pj, pd)
+            contrib = union_area_lists(xs, ys, self.r_c, pi, pj, pd, f.arcs(self.r_c))
             f.contrib = contrib
             labels = f._label_list
             union = [0.0] * (max(labels) + 1 if labels else 0)

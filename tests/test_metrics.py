@@ -20,13 +20,16 @@ from simhost.metrics import (
     cluster_union,
     frame_metrics,
     frame_metrics_from_pairs,
+    frame_metrics_lists,
     largest_cluster_mask,
     lens_area,
     lens_fraction,
     time_to_one_cluster,
     time_to_stable_cluster,
+    union_area_lists,
     union_area_per_disc,
 )
+from simhost.sensors import FrameBlock
 from simhost.spatial import close_pairs, components
 
 R = 10.0
@@ -425,3 +428,27 @@ def test_plain_python_and_numpy_metrics_are_the_same_bit_for_bit() -> None:
         want = m._frame_metrics_np(xy, 75.0, i, j, d, None, None)
         got = m._frame_metrics_py(xy, 75.0, i, j, d, None, None)
         assert repr(got) == repr(want) and [type(v) for v in got.values()] == [type(v) for v in want.values()]
+
+
+def test_arc_angles_made_for_a_batch_give_each_frame_s_union_and_metrics_bit_for_bit():
+    # simhost.sensors.FrameBlock computes the arc angles of several arenas' pairs in one numpy
+    # call; union_area_lists and frame_metrics_lists given them must equal their own, arena by
+    # arena (crowded arenas: many overlapping discs; one with no pairs at all).
+    rng = np.random.default_rng(11)
+    n, r = 8, 75.0
+    arenas = [rng.uniform(100.0, 400.0, (n, 2)) for _ in range(4)] + [np.arange(2 * n, dtype=float).reshape(n, 2) * 500]
+    pairs = [close_pairs(xy, 2 * r) for xy in arenas]
+    i = np.concatenate([p[0] + k * n for k, p in enumerate(pairs)])
+    j = np.concatenate([p[1] + k * n for k, p in enumerate(pairs)])
+    d = np.concatenate([p[2] for p in pairs])
+    bounds = np.cumsum([0] + [len(p[0]) for p in pairs]).tolist()
+    block = FrameBlock(np.concatenate(arenas), np.zeros(len(arenas) * n), n, (i, j, d), bounds)
+    for k, (xy, (pi, pj, pd)) in enumerate(zip(arenas, pairs)):
+        xs, ys = xy[:, 0].tolist(), xy[:, 1].tolist()
+        args = (xs, ys, r, pi.tolist(), pj.tolist(), pd.tolist())
+        arcs = block.arcs(k, r)
+        own = union_area_lists(*args)
+        assert np.array(union_area_lists(*args, arcs)).tobytes() == np.array(own).tobytes()
+        labels = components(n, pi, pj).tolist()
+        assert frame_metrics_lists(*args, labels, None, arcs) == frame_metrics_lists(*args, labels)
+    assert sum(len(p[0]) for p in pairs[:4]) > 20 and len(pairs[4][0]) == 0
