@@ -17,6 +17,10 @@ trial alone's code), beyond a numpy one (pairs and labels as arrays; labels glob
 over all K n robots, so arena k's run from the label of its robot 0, shifted to start at 0,
 which is what the arena alone gets).
 
+The frames built together share a `simhost.sensors.FrameBlock` (a copy of the positions and the
+pairs): the first of them asked for Position F, or for the union's arc angles (the RL coverage,
+the recorded metrics), computes every arena's in one numpy pass, the same integers and floats.
+
 A plain-Python arena standing still (its x, y and heading the very bits of its last frame's)
 gets that frame again, as its trial alone does (`SensorModel.still_frame` on the same
 `sensors.pose_key`, laid out for all arenas in one buffer a tick); only the arenas that moved
