@@ -17,6 +17,10 @@ trial alone's code), beyond a numpy one (pairs and labels as arrays; labels glob
 over all K n robots, so arena k's run from the label of its robot 0, shifted to start at 0,
 which is what the arena alone gets).
 
+The frames built together share a `simhost.sensors.FrameBlock` (a copy of the positions and the
+pairs): the first of them asked for Position F, or for the union's arc angles (the RL coverage,
+the recorded metrics), computes every arena's in one numpy pass, the same integers and floats.
+
 A plain-Python arena standing still (its x, y and heading the very bits of its last frame's)
 gets that frame again, as its trial alone does (`SensorModel.still_frame` on the same
 `sensors.pose_key`, laid out for all arenas in one buffer a tick); only the arenas that moved
@@ -31,7 +35,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from simhost.sensors import _FLOOR_ANGLES, _INT16_SORT_MAX, UINT16_MAX, SensorFrame, SensorModel, clusters_py
+from simhost.sensors import (
+    _FLOOR_ANGLES, _INT16_SORT_MAX, UINT16_MAX, FrameBlock, SensorFrame, SensorModel, clusters_py,
+)
 from simhost.spatial import BRUTE_FORCE_MAX, components, pairs_among
 
 
@@ -182,6 +188,8 @@ class BatchSensors:
 
         # Each arena's pairs, in local indices.
         pair_bounds = np.searchsorted(i, np.append(first, total)).tolist()
+        # Position F and the union's arc angles of them all, when first asked.
+        block = FrameBlock(xy.copy(), heading.copy(), n, (i, j, d), pair_bounds)
         off = arena[i] * n
         li = i - off
         lj = j - off
@@ -192,7 +200,6 @@ class BatchSensors:
             # arena alone's own code, on the arena's own pairs).
             xs = xy[:, 0].reshape(count, n).tolist()
             ys = xy[:, 1].reshape(count, n).tolist()
-            hs = heading.reshape(count, n).tolist()
             li_l, lj_l, d_l = li.tolist(), lj.tolist(), d.tolist()
             for k, model in enumerate(models):
                 s = k * n
@@ -212,7 +219,7 @@ class BatchSensors:
                 f._label_list, f.cluster_size = clusters_py(n, pi, pj)
                 f._labels = None
                 f._pose = None
-                f._pose_src = (xk, yk, hs[k])
+                f._pose_src = (block, k)
                 f._xy_lists = (xk, yk)
                 f._pairs = None
                 f._pair_lists = (pi, pj, d_l[p0:p1])
@@ -241,7 +248,7 @@ class BatchSensors:
             f._labels = local[s:e]
             f._label_list = None
             f._pose = None
-            f._pose_src = (xy[s:e, 0].copy(), xy[s:e, 1].copy(), heading[s:e].copy())
+            f._pose_src = (block, k)
             f._xy_lists = None
             f._pairs = (li[p0:p1], lj[p0:p1], d[p0:p1])
             f._pair_lists = None

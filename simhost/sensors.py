@@ -99,7 +99,9 @@ class SensorFrame:
         self.nb_count: list[int] = []
         self.cluster_size: list[int] = []
         self._pose: list[tuple[int, int, int]] | None = []
-        self._pose_src: Any = None  # (x, y, heading): lists, or numpy arrays
+        #: (x, y, heading): lists, or numpy arrays; or (FrameBlock, arena) for a frame that
+        #: `simhost.batch_sensors` built with others.
+        self._pose_src: Any = None
         self.xy: np.ndarray = _NO_XY  # the positions these readings were taken at
         self._xy_lists: tuple | None = None  # the same, as lists x, y (plain-Python frames)
         self._labels: np.ndarray | None = _NO_LABELS
@@ -129,7 +131,12 @@ class SensorFrame:
         """Position F per robot, (x mm, y mm, heading mrad); computed on first use (the HRSF
         controllers never ask), from a copy of the positions taken with the frame."""
         if self._pose is None:
-            self._pose = self._model._pose_of(*self._pose_src)
+            src = self._pose_src
+            if len(src) == 2:
+                block, k = src
+                self._pose = block.part(k)
+            else:
+                self._pose = self._model._pose_of(*src)
         return self._pose
 
     @pose.setter
@@ -167,12 +174,21 @@ class SensorFrame:
         if self._xy_lists is not None and self._pair_lists is not None:
             xs, ys = self._xy_lists
             pi, pj, pd = self._pair_lists
-            m = frame_metrics_lists(xs, ys, r, pi, pj, pd, self._label_list, contrib)
+            m = frame_metrics_lists(xs, ys, r, pi, pj, pd, self._label_list, contrib, self.arcs(r))
         else:
             i, j, d = self.pairs
             m = frame_metrics_from_pairs(self.xy, r, i, j, d, labels=self.labels, contrib=contrib)
         self._metrics = (r, m)
         return dict(m)
+
+    def arcs(self, r: float) -> Any:
+        """The union's arc angles of this frame's pairs for radius r, from the `FrameBlock` it was
+        built in (`union_area_lists`'s `arcs`); None for a frame built alone."""
+        src = self._pose_src
+        if src is None or len(src) != 2:
+            return None
+        block, k = src
+        return block.arcs(k, r)
 
 
 #: Up to this many robots, `SensorModel.frame` works in plain Python (see the module docstring).
@@ -181,6 +197,58 @@ _FLOOR_ANGLES = np.array(FLOOR_SENSOR_ANGLES)[None, :]
 _TWO_PI = 2.0 * math.pi
 #: Robot indices below this fit an int16, whose stable argsort numpy does by radix (`_neighbors`).
 _INT16_SORT_MAX = 32767
+
+
+class FrameBlock:
+    """What the frames of several arenas of n robots built together (`simhost.batch_sensors`)
+    share: a copy of their positions and headings, and their close pairs (global indices, sorted,
+    arena after arena: arena k's are [bounds[k], bounds[k + 1])). From it, when the first frame
+    asks, every arena's part is computed in one numpy pass, the others take theirs:
+
+    - Position F (`SensorModel._pose_of`'s numpy branch: the integers its plain-Python branch
+      gives). In the paper's LRSF batches (every controller reads its pose) it replaces some
+      thirteen plain-Python passes a tick; the HRSF controllers never ask, and pay only the copy.
+    - the union's arc angles (`arcs`): each pair's direction both ways and its half-angle, what
+      `simhost.metrics.union_area_lists` computes with numpy for one frame (the same operations
+      on the same operands: numpy's arctan2 and arccos give each element the bits they give it in
+      a shorter array), so the coverage of the RL controllers and the recorded metrics call numpy
+      once a tick for the batch instead of some eight times a frame."""
+
+    __slots__ = ("xy", "heading", "n", "pairs", "bounds", "_poses", "_arcs")
+
+    def __init__(self, xy: np.ndarray, heading: np.ndarray, n: int, pairs: tuple, bounds: list[int]) -> None:
+        self.xy = xy  # [arenas n, 2], owned (a copy)
+        self.heading = heading  # [arenas n], owned
+        self.n = n
+        self.pairs = pairs  # (i, j, d) arrays
+        self.bounds = bounds
+        self._poses: list[tuple[int, int, int]] | None = None
+        self._arcs: tuple[list[float], list[float], int, float] | None = None
+
+    def part(self, k: int) -> list[tuple[int, int, int]]:
+        """Arena k's poses (its robots in order)."""
+        poses = self._poses
+        if poses is None:
+            poses = SensorModel._pose_of(self.xy[:, 0], self.xy[:, 1], self.heading)
+            self._poses = poses
+        s = k * self.n
+        return poses[s : s + self.n]
+
+    def arcs(self, k: int, r: float) -> tuple[list[float], list[float]]:
+        """Arena k's (phi, alpha) for discs of radius r, as `union_area_lists` takes them."""
+        done = self._arcs
+        if done is None or done[3] != r:
+            i, j, d = self.pairs
+            xy = self.xy
+            dx = xy[j, 0] - xy[i, 0]
+            dy = xy[j, 1] - xy[i, 1]
+            phi = np.mod(np.arctan2(np.concatenate((dy, -dy)), np.concatenate((dx, -dx))), _TWO_PI).tolist()
+            alpha = np.arccos(np.clip(d / (2.0 * r), 0.0, 1.0)).tolist()
+            done = (phi, alpha, len(alpha), r)
+            self._arcs = done
+        phi, alpha, m, _ = done
+        p0, p1 = self.bounds[k], self.bounds[k + 1]
+        return phi[p0:p1] + phi[m + p0 : m + p1], alpha[p0:p1]
 
 
 def pose_key(xy: np.ndarray, heading: np.ndarray) -> bytes:
@@ -569,7 +637,7 @@ class SensorModel:
             # The plain-Python frame: the same sums in the same order as below.
             xs, ys = f._xy_lists
             pi, pj, pd = f._pair_lists
-            contrib = union_area_lists(xs, ys, self.r_c, pi, pj, pd)
+            contrib = union_area_lists(xs, ys, self.r_c, pi, pj, pd, f.arcs(self.r_c))
             f.contrib = contrib
             labels = f._label_list
             union = [0.0] * (max(labels) + 1 if labels else 0)
