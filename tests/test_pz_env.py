@@ -32,7 +32,7 @@ def closing():
         env.close()
 
 
-@pytest.mark.parametrize("learner", ["hrsf-rl", "lrsf-rl"])
+@pytest.mark.parametrize("learner", ["hrsf-rl", "lrsf-rl", "lrsf-gather-rl", "hrsf-pace"])
 def test_parallel_api_test_passes(learner, closing):
     env = SwarmParallelEnv(learner, robots=4, ticks=120)
     closing(env)
@@ -114,7 +114,10 @@ def test_a_decider_without_an_action_is_refused(closing):
         env.step({a: 9 for a in env.agents})
 
 
-@pytest.mark.parametrize("learner", ["hrsf-rl", "lrsf-rl"])
+# Not hrsf-pace: its learning rule is not QTable's alone (a discount per epoch length set before each
+# update, and a cluster-wide exploration that overrides the chosen action), so TabularQ, which
+# applies QTable's update and choice, learns another table through the environment (README, "Known limits").
+@pytest.mark.parametrize("learner", ["hrsf-rl", "lrsf-rl", "lrsf-gather-rl"])
 def test_tabular_q_through_the_env_is_lcn_train(learner, closing):
     # Exploration high enough that both the greedy and the random branch of choose() are taken.
     sc = Scenario().with_overrides(controller=learner, ticks=300, seed=1000, epsilon=0.3)
