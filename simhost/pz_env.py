@@ -39,7 +39,10 @@ Reward, at a decider's decision only (0.0 for the others): `reward="learner"` (d
 the firmware's Learner passes its update, Eq. 2 for the paper's learners (`firmware.reward`;
 with the scenario's tracker / coverage_estimate settings); "eq2" is Eq. 2 from the tracker's
 cluster_size() and cluster_coverage(); or a callable `(env, robot, learner_q10) -> int` (Q10).
-The float reward is the Q10 value / 1024; `infos[agent]["reward_q10"]` is the integer.
+The float reward is the Q10 value / 1024; `infos[agent]["reward_q10"]` is the integer. A
+decider's infos also say what its learner's update saw: `taken`, the action its previous decision
+carried out (-1: none yet; a controller may override the one it was given: hrsf-pace explores as
+a cluster), and `gamma_256`, the discount of that update (hrsf-pace sets it per epoch length).
 
 Episodes: `reset(seed=s)` places the robots and seeds every rand() stream from s, as a trial of
 the scenario with seed s; `reset()` without a seed runs the next seed (the previous + 1, as
@@ -161,15 +164,22 @@ class _AgentChoice(QTable):
     """The Learner's QTable in the environment: chooses what the agent says, learns nothing.
 
     learn = 0, so the Learner never saves a table; `update` keeps the reward the Learner computed
-    (its own Eq. 2 or whatever a newer learner pays) for the environment to return."""
+    (its own Eq. 2 or whatever a newer learner pays) for the environment to return, the action
+    the previous decision carried out (a controller may override the agent's, hrsf-pace's
+    cluster-wide exploration does) and the discount the update would use (hrsf-pace sets it per
+    epoch length before each update)."""
 
     def __init__(self, q: QTable, robot: _Robot) -> None:
         super().__init__(q.hal, q.states, q.actions, q.alpha, q.gamma, q.eps16, 0, 1)
         self.robot = robot
         self.reward = 0
+        self.taken = -1
+        self.gamma_used = q.gamma
 
     def update(self, s, a, r, s2):
         self.reward = r
+        self.taken = a
+        self.gamma_used = self.gamma
 
     def choose(self, s):
         return self.robot.decide()
@@ -250,6 +260,13 @@ class SwarmParallelEnv(ParallelEnv):
         if self.sim is None:
             raise InitError("hal(): call reset() first")
         return self.sim.hals[self._index[agent]]
+
+    def explore16(self, agent: str) -> int:
+        """The epsilon (of 65536) the robot's learner explores with on its own rand() draws: the
+        scenario's, or 0 where the controller explores by a rule of its own (hrsf-pace)."""
+        if self.sim is None:
+            raise InitError("explore16(): call reset() first")
+        return int(self._choices[self._index[agent]].eps16)
 
     @property
     def params(self):
@@ -394,5 +411,12 @@ class SwarmParallelEnv(ParallelEnv):
         tick = self.tick
         deciding = set(self._deciders)
         q10 = q10 or {}
-        return {a: {"decide": self._index[a] in deciding, "tick": tick, "reward_q10": q10.get(self._index[a], 0)}
-                for a in self.agents}
+        out = {}
+        for a in self.agents:
+            k = self._index[a]
+            info: dict = {"decide": k in deciding, "tick": tick, "reward_q10": q10.get(k, 0)}
+            if k in q10:  # a decider: what its learner's update saw (TabularQ replays it)
+                c = self._choices[k]
+                info["taken"], info["gamma_256"] = int(c.taken), int(c.gamma_used)
+            out[a] = info
+        return out

@@ -10,7 +10,11 @@ The agent's update and choice are the firmware's own (`firmware.qtable.QTable.up
   from one stream, in an order the firmware fixes; any other random source gives another
   trajectory after the first exploration;
 - alpha, gamma and epsilon are the episode's firmware parameters (`env.params`: the scenario's
-  learning_rate, discount, epsilon, frozen, greedy);
+  learning_rate, discount, epsilon, frozen, greedy), epsilon as the robot's learner explores
+  (`env.explore16`: 0 for hrsf-pace, which explores as a cluster by its own rule); each update
+  takes the action the previous decision carried out and the discount the firmware's update used
+  (`infos[agent]["taken"]`, `["gamma_256"]`: hrsf-pace overrides an exploring cluster's action
+  and discounts per epoch length);
 - the reward is the one the firmware learner computed (`infos[agent]["reward_q10"]` with the
   environment's reward="learner"), and the state the observation's first entry;
 - one table shared by every robot (the default, `lcn train`'s shared mode; the robots update it
@@ -53,7 +57,8 @@ class TabularQ:
         p = env.params
         self._q = {}
         for k, agent in enumerate(env.possible_agents):
-            q = QTable(env.hal(agent), self.states, self.actions, p.alpha_256, p.gamma_256, p.eps16, p.learn, p.greedy)
+            q = QTable(env.hal(agent), self.states, self.actions, p.alpha_256, p.gamma_256, env.explore16(agent),
+                       p.learn, p.greedy)
             q.values = self.values[0 if self.shared else k]
             self._q[agent] = q
         self._prev = {}
@@ -75,7 +80,10 @@ class TabularQ:
             s = int(observations[agent][0])
             prev = self._prev.get(agent)
             if prev is not None:
-                q.update(prev[0], prev[1], int(info["reward_q10"]), s)
+                # The action carried out and the discount, as the firmware's update used them.
+                taken = int(info.get("taken", -1))
+                q.gamma = int(info.get("gamma_256", q.gamma))
+                q.update(prev[0], taken if taken >= 0 else prev[1], int(info["reward_q10"]), s)
             a = int(q.choose(s))
             self._prev[agent] = (s, a)
             actions[agent] = a

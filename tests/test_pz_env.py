@@ -114,10 +114,9 @@ def test_a_decider_without_an_action_is_refused(closing):
         env.step({a: 9 for a in env.agents})
 
 
-# Not hrsf-pace: its learning rule is not QTable's alone (a discount per epoch length set before each
-# update, and a cluster-wide exploration that overrides the chosen action), so TabularQ, which
-# applies QTable's update and choice, learns another table through the environment (README, "Known limits").
-@pytest.mark.parametrize("learner", ["hrsf-rl", "lrsf-rl", "lrsf-gather-rl"])
+# hrsf-pace too: its discount per epoch length and its cluster-wide exploration (which overrides the
+# chosen action) reach TabularQ through infos["gamma_256"] and infos["taken"].
+@pytest.mark.parametrize("learner", ["hrsf-rl", "lrsf-rl", "lrsf-gather-rl", "hrsf-pace"])
 def test_tabular_q_through_the_env_is_lcn_train(learner, closing):
     # Exploration high enough that both the greedy and the random branch of choose() are taken.
     sc = Scenario().with_overrides(controller=learner, ticks=300, seed=1000, epsilon=0.3)
