@@ -30,6 +30,7 @@ from typing import Callable
 
 import numpy as np
 
+from firmware import CONTROLLERS
 from hal.errors import InitError
 from simhost.batch import BatchSimulation
 from simhost.metrics import cluster_union, time_to_one_cluster, union_area_per_disc
@@ -115,7 +116,8 @@ def train_rates(
             sc = base.with_overrides(seed=base.seed + e)
             sim = Simulation(sc, stores=store, shared_table=shared)
             if not sim.learners():
-                raise InitError(f"controller {sc.controller!r} does not learn: train lrsf-rl or hrsf-rl")
+                learners = ", ".join(sorted(n for n, c in CONTROLLERS.items() if hasattr(c, "RL_ACTIONS")))
+                raise InitError(f"controller {sc.controller!r} does not learn: train one of {learners}")
             sims.append(sim)
         if k == 1:
             results = [sims[0].run(record_every=record_every,
