@@ -5,7 +5,18 @@ Only host-side tests import this; it follows the HAL contract (ints, caller-owne
 
 from __future__ import annotations
 
+from firmware.params import Params
 from hal.contract import Hal
+
+
+def scripted_params(**kw) -> Params:
+    """The controllers' default Params with a 400 tau_floor (the scripted cone readings' orbit)
+    and each keyword set over them."""
+    p = Params()
+    p.tau_floor = 400
+    for k, v in kw.items():
+        setattr(p, k, v)
+    return p
 
 
 class ScriptedHal(Hal):

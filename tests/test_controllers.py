@@ -10,22 +10,15 @@ from firmware.geometry import GOOD_FRAC, exp_q10, lens_frac
 from firmware.hrsf_hardcoded import BACKOFF_COIN, HrsfHardcoded
 from firmware.lrsf_hardcoded import LrsfHardcoded
 from firmware.orbit import orbit_turn
-from firmware.params import Params
 from hal.contract import OBSTACLE_LEFT, OBSTACLE_RIGHT, Hal
 from hal.errors import CapabilityError
 from hal.palette import LED_BLUE, LED_CYAN, LED_GREEN, LED_PURPLE, LED_RED, LED_YELLOW
-from tests.scripted import ScriptedHal
+from tests.scripted import ScriptedHal, scripted_params as params
 
 W_MAX = 9000
 GENTLE = 2700
 
 
-def params(**kw) -> Params:
-    p = Params()
-    p.tau_floor = 400
-    for k, v in kw.items():
-        setattr(p, k, v)
-    return p
 
 
 def test_registry_names_and_construction():

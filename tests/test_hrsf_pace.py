@@ -8,24 +8,17 @@ from pathlib import Path
 import pytest
 
 from firmware.hrsf_pace import HrsfPace, explore_hash, pace_reward, size_state
-from firmware.params import Params
 from hal.palette import LED_GREEN, LED_PURPLE, LED_RED, LED_YELLOW
 from simhost.qtfile import encode_blob
 from simhost.scenario import Scenario
 from simhost.sim import Simulation
-from tests.scripted import ScriptedHal
+from tests.scripted import ScriptedHal, scripted_params as params
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE = ROOT / "tables" / "hrsf-pace" / "hrsf-pace.qt"
 PACE, FULL, HOLD = range(3)
 
 
-def params(**kw) -> Params:
-    p = Params()
-    p.tau_floor = 400
-    for k, v in kw.items():
-        setattr(p, k, v)
-    return p
 
 
 def policy_blob(actions: list[int]) -> bytes:

@@ -13,7 +13,7 @@ from firmware.params import Params
 from hal.palette import LED_CYAN, LED_RED, LED_YELLOW
 from simhost.scenario import Scenario
 from simhost.sim import Simulation
-from tests.scripted import ScriptedHal
+from tests.scripted import ScriptedHal, scripted_params
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE = ROOT / "tables" / "lrsf-gather-rl" / "lrsf-gather-rl.qt"
@@ -21,12 +21,8 @@ TO_Q1, WAIT = 0, 1
 
 
 def params(**kw) -> Params:
-    p = Params()
-    p.eps16 = 0  # deterministic choices
-    p.learn = 0  # frozen: the scripted best action stays best
-    for k, v in kw.items():
-        setattr(p, k, v)
-    return p
+    # deterministic choices; frozen: the scripted best action stays best
+    return scripted_params(**{"eps16": 0, "learn": 0, **kw})
 
 
 @pytest.mark.parametrize("n, size", [(1, 0), (2, 1), (3, 2), (4, 2), (5, 3), (7, 3), (8, 4), (9, 4)])

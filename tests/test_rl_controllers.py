@@ -18,16 +18,11 @@ from firmware.reward import estimate_coverage_q10, reward_q10
 from hal.palette import LED_CYAN, LED_GREEN, LED_PURPLE, LED_RED, LED_YELLOW
 from simhost.metrics import union_area_per_disc
 from simhost.spatial import close_pairs
-from tests.scripted import ScriptedHal
+from tests.scripted import ScriptedHal, scripted_params
 
 
 def params(**kw) -> Params:
-    p = Params()
-    p.tau_floor = 400
-    p.eps16 = 0  # deterministic choices unless a test asks for exploration
-    for k, v in kw.items():
-        setattr(p, k, v)
-    return p
+    return scripted_params(**{"eps16": 0, **kw})  # deterministic choices unless a test asks for exploration
 
 
 def test_reward_is_eq2_in_q10():
