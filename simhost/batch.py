@@ -10,7 +10,8 @@ Per tick, in `simhost.sim`'s order:
 3. metrics and invariants at the same ticks as `Simulation.run`; each trial's radio routes its
    messages; every trial's commands go into one array, every world's velocity records are
    written by one numpy call (`World.share_buffers`: each world's records are a block of one
-   array), then each world takes its own pymunk step (`World.advance`). One Space per trial, not
+   array), then each world takes its own pymunk step (`world.advance_all`: World.advance's calls
+   for every world in one loop). One Space per trial, not
    one for all: Chipmunk's solver visits contacts in an order the other arenas' shapes change,
    and that changes the floats. Checked: four arenas in one Space (the same coordinates, shape
    filters keeping the arenas apart), driven with the commands their own Spaces got, part from
@@ -58,6 +59,8 @@ from simhost.gc_pause import frozen_gc
 from simhost.invariants import InvariantChecker, InvariantError
 from simhost.scenario import Scenario
 from simhost.sim import FAULT_STATE, RunResult, Simulation
+from simhost.simhal import point
+from simhost.world import World, advance_all
 
 
 def batch_key(sc: Scenario) -> tuple:
@@ -144,6 +147,13 @@ class BatchSimulation:
         self.live = live
         sims = [self.sims[k] for k in live]
         self._live_sims = sims  # (act's, made once per set of live trials, not per tick)
+        self._worlds = [s.world for s in sims]
+        self._recording = [s for s in sims if s.record_io]  # (think's: their HALs start each tick)
+        # A world whose advance() is not World's own (a test's fault injection, a subclass) steps
+        # through it; the others in one loop (`world.advance_all`: the same calls, fewer of them).
+        self._own_advance = all(type(w).advance is World.advance and "advance" not in vars(w) for w in self._worlds)
+        self._cmd_v = [s.cmd_v for s in sims]  # (the HALs write into these very lists)
+        self._cmd_w = [s.cmd_w for s in sims]
         n = self.n
         k = len(sims)
         w0 = sims[0].world
@@ -164,7 +174,9 @@ class BatchSimulation:
         self._vel_cy = self.vel[:, n : 2 * n, wv + 1]
         self._vel_cw = self.vel[:, n : 2 * n, ww]
         self._xy_buf = np.zeros((k, n, 2), dtype=np.float64)
-        self._xy_rows = [self._xy_buf[m] for m in range(k)]
+        self._state_xy = self.state[:, :, 0:2]
+        #: Each trial's trace-hash update, its clock and its row of _xy_buf (act's last loop).
+        self._after = [(s._hash.update, s.clock, self._xy_buf[m]) for m, s in enumerate(sims)]
         self.sensors = BatchSensors([s.sensors for s in sims], n)
         self._steps: list | None = None
 
@@ -173,12 +185,9 @@ class BatchSimulation:
     def sense(self) -> list:
         """Step 1 for every live trial: its frame into its HALs, its due messages delivered."""
         frames = self.sensors.frames(self._xy, self._heading)
-        for m, k in enumerate(self.live):
-            sim = self.sims[k]
-            frame = frames[m]
+        for sim, frame in zip(self._live_sims, frames):
             if frame is not sim.frame:  # (an arena standing still has its last frame again)
-                for hal in sim.hals:
-                    hal.frame = frame
+                point(sim.hals, frame)
                 sim.frame = frame
             if sim.radio.pending:
                 sim.radio.deliver(sim.clock.tick)
@@ -196,11 +205,9 @@ class BatchSimulation:
                     owner.append((k, r))
             self._steps = steps
             self._owner = owner
-        for k in self.live:
-            if sims[k].record_io:
-                sim = sims[k]
-                for r in sim._active:
-                    sim.hals[r].begin_tick(sim.clock.tick)
+        for sim in self._recording:
+            for r in sim._active:
+                sim.hals[r].begin_tick(sim.clock.tick)
         steps = self._steps
         it = iter(steps)
         dead = False
@@ -223,12 +230,13 @@ class BatchSimulation:
         """Step 3: each trial's radio routes; every command applied; every world steps once."""
         sims = self._live_sims
         for sim, frame in zip(sims, frames):
-            if sim.radio.out_src:
-                sim.radio.collect(frame, sim.clock.tick)
+            radio = sim.radio
+            if radio.out_src:
+                radio.collect(frame, sim.clock.tick)
         # Simulation.act's conversion, over every trial's commands at once (the same values).
         count = len(sims) * self.n
-        v = np.fromiter(chain.from_iterable(s.cmd_v for s in sims), np.int64, count).astype(np.float64)
-        w = np.fromiter(chain.from_iterable(s.cmd_w for s in sims), np.int64, count).astype(np.float64)
+        v = np.fromiter(chain.from_iterable(self._cmd_v), np.int64, count).astype(np.float64)
+        w = np.fromiter(chain.from_iterable(self._cmd_w), np.int64, count).astype(np.float64)
         w *= 1e-3
         shape = self._vel_cx.shape
         heading = self._heading
@@ -243,12 +251,15 @@ class BatchSimulation:
         self._vel_cw[...] = w.reshape(shape)
         # Each world steps; their records are gathered into every state in one call (what
         # World.refresh does world by world).
-        records = np.concatenate([sim.world.advance(refresh=False) for sim in sims])
+        if self._own_advance:
+            records = np.concatenate(advance_all(self._worlds))
+        else:
+            records = np.concatenate([world.advance(refresh=False) for world in self._worlds])
         records.take(self._state_cols, 1, self._flat_state)
-        np.copyto(self._xy_buf, self.state[:, :, 0:2])
-        for sim, row in zip(sims, self._xy_rows):
-            sim._hash.update(row)
-            sim.clock.tick += 1
+        np.copyto(self._xy_buf, self._state_xy)
+        for update, clock, row in self._after:
+            update(row)
+            clock.tick += 1
 
     # -- the whole run -------------------------------------------------------------------
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pymunk
@@ -87,12 +88,13 @@ def pymunk_versions() -> str:
 # CFFI struct and a buffer object (a few microseconds a tick at eight robots, a fifth of the
 # physics). Made once per world here instead; without them (another pymunk), the wrappers.
 try:
-    from pymunk._chipmunk import ffi as _ffi, lib as _lib
+    from pymunk._chipmunk import ffi as _ffi, lib as _lib  # type: ignore[import-not-found]
 
     _GET_FN = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
     _SET_FN = _ffi.addressof(_lib, "pmSpaceBodySetIteratorFuncBatched")
     if _ffi.sizeof("cpFloat") != 8:
         raise ImportError("cpFloat is not a double")
+    _EACH_BODY, _SPACE_STEP = _lib.cpSpaceEachBody, _lib.cpSpaceStep
 except (ImportError, AttributeError):  # pragma: no cover - a pymunk without these internals
     _lib = None
 
@@ -253,11 +255,14 @@ class World:
             self._set_data.fields = _FIELDS_VEL.value
             self._set_data.floatArray = self._vel_buf._float_arr
             self._set_data.intArray = self._vel_buf._int_arr
-            self._read_ptr = None
-            self._read_view = None
-            self._read_robots = None
-            self._read_flat = None
             self._direct = True
+        self._read_ptr: Any = None  # (fast path) where pymunk's read buffer was, and views of it
+        self._read_view: Any = None
+        self._read_robots: Any = None
+        self._read_flat: Any = None
+        #: (fast path, once stepped) what `advance_all` calls pymunk's library with: the space,
+        #: the write's data and float array and its length, the read's data and float array, dt.
+        self._io: tuple | None = None
         self._verify_batch_io()
         self.refresh()
 
@@ -345,6 +350,9 @@ class World:
         else:
             self.space.step(self.dt)
             self._stepped = True
+            if self._direct:
+                self._io = (self._cspace, self._set_data, self._vel_buf._float_arr, self._vel_buf._float_arr.num,
+                            self._get_data, self._buf._float_arr, self.dt)
 
     def _read(self) -> np.ndarray:
         """Every body's batch record, [bodies, stride] in pymunk's own layout (see
@@ -358,11 +366,17 @@ class World:
         fa.num = 0
         _lib.cpSpaceEachBody(self._cspace, _GET_FN, self._get_data)
         if fa.arr != self._read_ptr or self._read_view.size != fa.num:  # first read, or pymunk moved it
-            self._read_ptr = fa.arr
-            self._read_view = np.frombuffer(_ffi.buffer(fa.arr, 8 * fa.num), dtype=np.float64).reshape(-1, stride)
-            self._read_robots = self._read_view[: self.n]
-            self._read_flat = self._read_view.reshape(-1)[: self.n * stride]
+            self._bind_read(fa)
         return self._read_view
+
+    def _bind_read(self, fa: Any) -> None:
+        """(fast path) Views of pymunk's read buffer where it is now: after the first read, or a
+        read that found it moved."""
+        stride = self._read_stride
+        self._read_ptr = fa.arr
+        self._read_view = np.frombuffer(_ffi.buffer(fa.arr, 8 * fa.num), dtype=np.float64).reshape(-1, stride)
+        self._read_robots = self._read_view[: self.n]
+        self._read_flat = self._read_view.reshape(-1)[: self.n * stride]
 
     def _write_velocities(self) -> None:
         """Set every body's velocity and turn rate from `_vel` (pymunk.batch.set_space_bodies)."""
@@ -482,3 +496,30 @@ class World:
         self._write_velocities()
         self._space_step()
         self.refresh()
+
+
+def advance_all(worlds: list[World]) -> list[np.ndarray]:
+    """`advance(refresh=False)` of every world in order, in one loop: the robots' batch records
+    of each ([n, stride] views in pymunk's layout, valid until that world's next read).
+
+    A world on the fast path that has stepped once is written, stepped and read here with the
+    very calls `advance` makes (`_write_velocities`, `_space_step`, `_read`), without its three
+    method calls and their attribute look-ups; any other world goes through `advance`."""
+    out = []
+    each, step, set_fn, get_fn = _EACH_BODY, _SPACE_STEP, _SET_FN, _GET_FN
+    for w in worlds:
+        io = w._io
+        if io is None:
+            out.append(w.advance(refresh=False))
+            continue
+        cspace, set_data, vfa, vnum, get_data, gfa, dt = io
+        vfa.num = 0  # the setter reads from the start and counts up
+        each(cspace, set_fn, set_data)
+        vfa.num = vnum
+        step(cspace, dt)
+        gfa.num = 0
+        each(cspace, get_fn, get_data)
+        if gfa.arr != w._read_ptr or w._read_view.size != gfa.num:  # pymunk moved its buffer
+            w._bind_read(gfa)
+        out.append(w._read_robots)
+    return out
