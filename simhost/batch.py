@@ -233,12 +233,12 @@ class BatchSimulation:
             radio = sim.radio
             if radio.out_src:
                 radio.collect(frame, sim.clock.tick)
-        # Simulation.act's conversion, over every trial's commands at once (the same values).
+        # Simulation.act's conversion, over every trial's commands at once (the same values: int64
+        # arrays, which numpy converts exactly in the multiplies, as World.step's).
         count = len(sims) * self.n
-        v = np.fromiter(chain.from_iterable(self._cmd_v), np.int64, count).astype(np.float64)
-        w = np.fromiter(chain.from_iterable(self._cmd_w), np.int64, count).astype(np.float64)
-        w *= 1e-3
         shape = self._vel_cx.shape
+        v = np.fromiter(chain.from_iterable(self._cmd_v), np.int64, count).reshape(shape)
+        w = np.fromiter(chain.from_iterable(self._cmd_w), np.int64, count).reshape(shape)
         heading = self._heading
         # World.step's writes, for every world at once: the robots' own velocities back unchanged,
         # the control bodies' from the commands.
@@ -246,9 +246,9 @@ class BatchSimulation:
             self._vel_robots[...] = self._state_vel
         else:
             self.vel[:, : self.n, self._robot_cols] = self._state_vel
-        np.multiply(v.reshape(shape), np.cos(heading).reshape(shape), out=self._vel_cx)
-        np.multiply(v.reshape(shape), np.sin(heading).reshape(shape), out=self._vel_cy)
-        self._vel_cw[...] = w.reshape(shape)
+        np.multiply(v, np.cos(heading).reshape(shape), out=self._vel_cx)
+        np.multiply(v, np.sin(heading).reshape(shape), out=self._vel_cy)
+        np.multiply(w, 1e-3, out=self._vel_cw)
         # Each world steps; their records are gathered into every state in one call (what
         # World.refresh does world by world).
         if self._own_advance:

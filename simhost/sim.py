@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import struct
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -57,13 +58,21 @@ from simhost.world import World
 FAULT_STATE = 255
 
 
-def _int64(values: list[int]) -> np.ndarray:
-    """A command list as an int64 array (the same values as np.array(values, dtype=int64)).
+def int64_of(n: int) -> Callable[[list[int]], np.ndarray]:
+    """A function that makes a command list of `n` ints a read-only int64 array (the same values
+    as np.array(values, dtype=int64)).
 
-    np.fromiter with the count: CPU time, best of 5 x 2,000 calls, against np.array and
-    np.frombuffer(array("q", ...)): 0.39 against 0.41 and 0.68 us at 8 robots, 7.2 against 8.4
-    and 9.3 at 512, 54 against 65 and 68 at 4,096."""
-    return np.fromiter(values, np.int64, len(values))
+    struct.pack into n native int64s, then np.frombuffer: CPU time, best of 7 x 3,000 calls, 2.97
+    against 8.74 us for np.fromiter with the count at 512 robots (np.array 14.4); 0.42 against
+    0.40 at 8. (np.fromiter was already the best of np.array and array("q"): 7.2 against 8.4
+    and 9.3 us at 512, 54 against 65 and 68 at 4,096.) A value that is not an int is refused
+    (struct.error); the HALs store only ints."""
+    pack = struct.Struct(f"{n}q").pack
+
+    def as_int64(values: list[int]) -> np.ndarray:
+        return np.frombuffer(pack(*values), np.int64)
+
+    return as_int64
 
 
 @dataclass
@@ -174,6 +183,7 @@ class Simulation:
         self.cmd_v = [0] * n
         self.cmd_w = [0] * n
         self._w_rad = np.zeros(n, dtype=np.float64)  # act()'s turn rates, rad/s
+        self._as_int64 = int64_of(n)
         self.cmd_led = [0] * n
         self.radio = Radio(n, sc.seed, sc.radio_loss, sc.radio_latency_ticks)
         if stores is None or isinstance(stores, (bytes, bytearray)):
@@ -287,7 +297,8 @@ class Simulation:
         world = self.world
         if self.mixed is not None:  # the physical robots' commands out, their next poses in (simhost.mixed)
             self.mixed.follow(self.clock.tick, self.cmd_v, self.cmd_w, self.frame)
-        world.step(_int64(self.cmd_v), np.multiply(_int64(self.cmd_w), 1e-3, out=self._w_rad))
+        as_int64 = self._as_int64
+        world.step(as_int64(self.cmd_v), np.multiply(as_int64(self.cmd_w), 1e-3, out=self._w_rad))
         self._hash.update(world.xy_contiguous())
         self.clock.tick += 1
 
