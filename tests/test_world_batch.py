@@ -72,6 +72,23 @@ def test_fast_path_and_public_batch_api_give_the_same_trajectory_bit_for_bit():
     assert drive(make(True)).tobytes() == drive(make(False)).tobytes()
 
 
+def test_advance_all_gives_each_world_the_records_its_own_advance_gives():
+    """advance_all (one loop over the fast path's pymunk calls) against advance(refresh=False)
+    world by world: the same robot records, bit for bit, over the first (Space.step) tick and
+    after, and a world on the public path in the same list."""
+    mine, theirs = [make(True), make(True), make(False)], [make(True), make(True), make(False)]
+    for t in range(40):
+        for group in (mine, theirs):
+            for k, w in enumerate(group):
+                w._vel_cx[...] = 30.0 + k + 0.5 * t
+                w._vel_cw[...] = 0.1 * math.sin(t + k)
+        got = [r.copy() for r in world_mod.advance_all(mine)]
+        want = [w.advance(refresh=False).copy() for w in theirs]
+        assert [g.tobytes() for g in got] == [w.tobytes() for w in want], t
+    if world_mod._lib is not None:
+        assert mine[0]._io is not None and mine[2]._io is None  # the loop took the fast path
+
+
 def _swap_position_and_angle(real):
     def fake(fields):
         offsets, stride = real(fields)
