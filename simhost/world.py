@@ -21,8 +21,9 @@ write and one batch read compared with the bodies' own properties, and refuses t
 (`InitError`, one line naming the pymunk version) when either differs: wrong offsets would put
 every robot's x in its angle and give a plausible-looking but wrong run.
 
-Why one module of about 470 lines: the check of pymunk's batch layout (above) lives beside the
-world that depends on it.
+Why one module of about 520 lines: the check of pymunk's batch layout (above) lives beside the
+world that depends on it, and `advance_all` (many worlds stepped with the same library calls) beside
+`World.advance`, whose calls it repeats.
 
 Must not import tools or firmware (this module knows nothing of controllers).
 """
