@@ -34,6 +34,7 @@ Must not import tools or firmware.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import warnings
 from pathlib import Path
@@ -47,6 +48,12 @@ SAMPLINGS = ("bilinear", "nearest")
 #: The largest grid a field may have: cells per side of a cone, pixels of an image.
 MAX_GRID_SIDE = 2048
 MAX_IMAGE_PIXELS = MAX_GRID_SIDE * MAX_GRID_SIDE
+
+
+#: wall_band_max's answers in this process, by (grid digest, grid shape, width, height, sampling,
+#: margin, step); cleared when it holds _BAND_MAX_KEYS of them (a sweep of many arenas).
+_BAND_MAX: dict[tuple[bytes, tuple[int, ...], float, float, str, float, float], int] = {}
+_BAND_MAX_KEYS = 256
 
 
 class FieldImageError(InitError):
@@ -264,7 +271,24 @@ class Field:
         An HRSF robot floors its contour at this value, so that the orbit it follows keeps at
         least `margin_mm` from the walls (walls trap robots). For the cone it is the value at
         distance (half side - margin) from the centre.
+
+        Remembered per process (`_BAND_MAX`) by what the answer depends on: the grid's bytes (a
+        digest), its shape, the arena, the sampling, the margin and the step. Every trial of an
+        experiment builds its own Field of the same grid, and sampling the band took 1.7-2.6 ms
+        each (a 64 x 64 cone); the digest of that grid takes ~20 us.
         """
+        key = (hashlib.blake2b(self.grid.tobytes(), digest_size=16).digest(), tuple(self.grid.shape),
+               self.width_mm, self.height_mm, self.sampling, float(margin_mm), float(step_mm))
+        best = _BAND_MAX.get(key)
+        if best is None:
+            best = self._wall_band_max(margin_mm, step_mm)
+            if len(_BAND_MAX) >= _BAND_MAX_KEYS:
+                _BAND_MAX.clear()
+            _BAND_MAX[key] = best
+        return best
+
+    def _wall_band_max(self, margin_mm: float, step_mm: float) -> int:
+        """wall_band_max, sampled."""
         xs = np.arange(0.0, self.width_mm + step_mm / 2, step_mm)
         ys = np.arange(0.0, self.height_mm + step_mm / 2, step_mm)
         # The grid points within the margin lie in four strips along the walls: rows near the

@@ -1,7 +1,8 @@
 """Which firmware the host runs: the interpreted sources, or the compiled fast path.
 
 The fast path is the same firmware/*.py compiled by mypyc into build/compiled/ (`make compiled`,
-tools/compiled.py), with six modules of the host compiled beside it (HOST_MODULES): the
+tools/compiled.py), with hal/crc.py (HAL_MODULES: the CRC-32 of the Q-table blobs) and six
+modules of the host compiled beside it (HOST_MODULES): the
 simulator's HAL (simhost/simhal.py), so that the firmware's HAL calls are native calls too,
 the floor field (simhost/field.py), whose plain-Python sampling is a third of a small swarm's
 sensor frame, the metrics (simhost/metrics.py), whose plain-Python union of discs a small
@@ -54,6 +55,11 @@ RECIPE = "tools/compiled.py"
 #: BUILD/simhost/ (the rest of simhost from the checkout).
 HOST_MODULES = ("simhost/simhal.py", "simhost/field.py", "simhost/metrics.py", "simhost/spatial.py",
                 "simhost/sensors.py", "simhost/batch_sensors.py")
+#: The HAL modules compiled with the firmware (the rest of hal/ stays interpreted), loaded from
+#: BUILD/hal/: hal/crc.py, whose bit-at-a-time CRC-32 (firmware.qtable's blobs, a learning robot's
+#: table at boot and at every save) took ~3 ms of each RL trial interpreted. hal/ is in
+#: SOURCE_PACKAGES, so its sources make a build stale like the firmware's.
+HAL_MODULES = ("hal/crc.py",)
 #: The host files a build is checked against besides SOURCE_PACKAGES: the compiled host modules,
 #: the modules whose types they were compiled against (the frame's lists, the radio's inboxes),
 #: the types table of the copies, and the recipe.
@@ -130,6 +136,11 @@ def select() -> str:
         import simhost
 
         simhost.__path__.insert(0, str(BUILD / "simhost"))
+        # Likewise hal's compiled modules (HAL_MODULES), before the compiled firmware imports them
+        # (a hal module imported before this point stays interpreted: the same results).
+        import hal
+
+        hal.__path__.insert(0, str(BUILD / "hal"))
         # Imported here and now: the package's __path__ is then the build's, and every later
         # `import firmware.x` follows it, whatever else is put before it on sys.path later
         # (pytest puts the checkout there).

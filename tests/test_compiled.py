@@ -180,6 +180,21 @@ def test_the_copies_declare_the_firmware_ints() -> None:
         annotate((fp.ROOT / rel).read_text(encoding="utf-8"), rel, table)
 
 
+def test_the_copies_type_the_named_globals() -> None:
+    """GLOBAL_TYPES annotates a module-level assignment in place (hal/crc.py's nibble table, a
+    tuple of any length); a name the module does not assign at its top level stops the build."""
+    from tools.compiled import type_globals
+    from tools.compiled_types import GLOBAL_TYPES
+
+    src = "T = (\n    1, 2,\n)\n\n\ndef f():\n    T = 3\n    return T\n"
+    out = type_globals(src, "x.py", {"T": "Tuple[int, ...]"}).splitlines()
+    assert out[0] == 'T: "Tuple[int, ...]" = (' and out[1:] == src.splitlines()[1:]
+    with pytest.raises(SystemExit, match="assigns no U"):
+        type_globals(src, "x.py", {"U": "int"})
+    for rel, types in GLOBAL_TYPES.items():
+        type_globals((fp.ROOT / rel).read_text(encoding="utf-8"), rel, types)
+
+
 def test_a_controller_runs_on_any_hal() -> None:
     """Compiled, a controller's HAL calls take the native branch for a SimHal (and its interpreted
     subclasses, whose overrides still run) and the generic one for any other object with the
@@ -257,7 +272,7 @@ def test_other_path_same_traces() -> None:
 
 
 def test_the_host_modules_follow_the_path() -> None:
-    """Compiled: simhost.simhal and simhost.field come from the build, SimHal a native class (its
+    """Compiled: hal.crc, simhost.simhal and simhost.field come from the build, SimHal a native class (its
     constants still class attributes, interpreted subclasses still work); interpreted: the
     checkout's sources."""
     import importlib
@@ -265,9 +280,9 @@ def test_the_host_modules_follow_the_path() -> None:
     import simhost.simhal as sh
     from simhost.recording import EV_DRIVE, RecordingSimHal
 
-    where = fp.BUILD / "simhost" if fp.loaded() == "compiled" else ROOT / "simhost"
-    for m in fp.HOST_MODULES:
-        assert Path(importlib.import_module(m[:-3].replace("/", ".")).__file__).parent == where, m
+    base = fp.BUILD if fp.loaded() == "compiled" else ROOT
+    for m in fp.HAL_MODULES + fp.HOST_MODULES:
+        assert Path(importlib.import_module(m[:-3].replace("/", ".")).__file__).parent == base / Path(m).parent, m
     assert sh.SimHal.has_pose is True and sh.SimHal.has_radio is True
     hal = RecordingSimHal(0, sh.SimClock(), [0], [0], [0], 90, 9000, 0)
     hal.drive(200, -5)

@@ -114,3 +114,24 @@ def test_wall_band_max_samples_only_the_band_and_finds_the_same_maximum():
     for f in (Field.cone(900, 900), Field(rng.random((20, 30)), 333.3, 1200.0), Field.quadrants(900, 600)):
         for margin in (0.0, 1.0, 75.0, 200.0, 5000.0):
             assert f.wall_band_max(margin) == brute(f, margin)
+
+
+def test_wall_band_max_is_remembered_only_for_the_same_grid_arena_sampling_and_margin():
+    """Each trial builds its own Field of the same grid: the second asks the cache, and any
+    change the answer depends on (one cell of the grid, the arena, the sampling, the margin)
+    is sampled anew, the same integer as a field that was never cached."""
+    import simhost.field as field_mod
+
+    rng = np.random.default_rng(7)
+    grid = rng.random((16, 16)) * 0.5
+    first = Field(grid, 900, 900).wall_band_max(75.0)
+    assert Field(grid.copy(), 900, 900).wall_band_max(75.0) == first
+    hot = grid.copy()
+    hot[0, 8] = 1.0  # a cell on the top wall: the band's maximum rises
+    variants = [(Field(hot, 900, 900), 75.0), (Field(grid, 600, 900), 75.0), (Field(grid, 900, 900, "nearest"), 75.0),
+                (Field(grid, 900, 900), 20.0)]
+    got = [f.wall_band_max(m) for f, m in variants]
+    assert got[0] > first
+    field_mod._BAND_MAX.clear()  # every answer again, sampled
+    assert [f.wall_band_max(m) for f, m in variants] == got
+    assert Field(grid, 900, 900).wall_band_max(75.0) == first

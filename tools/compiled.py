@@ -3,11 +3,12 @@
     python -m tools.compiled            # build build/compiled/ unless it is current
     python -m tools.compiled --check    # exit 0 when the build is current, 1 (one line) if not
 
-Every firmware/*.py, and the host modules of `firmware_path.HOST_MODULES` (the simulator's HAL,
+Every firmware/*.py, hal/crc.py (`firmware_path.HAL_MODULES`: the Q-table blobs' CRC-32), and the
+host modules of `firmware_path.HOST_MODULES` (the simulator's HAL,
 simhost/simhal.py, the floor field, simhost/field.py, and the plain-Python frames, metrics and
 union-find of small swarms: sensors.py, batch_sensors.py, metrics.py, spatial.py), is copied to
 build/compiled-src/ and compiled there with mypyc into C extension modules under
-build/compiled/firmware/ and build/compiled/simhost/; simhost/firmware_path.py then loads them
+build/compiled/firmware/, build/compiled/hal/ and build/compiled/simhost/; simhost/firmware_path.py then loads them
 in place of the sources when their recorded hash (BUILD.json) still matches firmware/, hal/,
 `firmware_path.SOURCE_FILES` and this recipe. The HAL is compiled so that the firmware's eight
 or so HAL calls a robot-step are calls of native methods, not of interpreted functions; the field
@@ -15,8 +16,8 @@ because its bilinear sampling (`Field.readings_around`) is a third of an 8-robot
 the frames, metrics and union-find because small swarms run them in plain Python every tick.
 The C is compiled with -ffp-contract=off: the host modules' floats must be Python's, bit for bit,
 and a compiler may otherwise fuse a * b + c into one FMA (clang, and gcc on a target with FMA).
-hal/ and the rest of simhost/ are copied beside them for the type checks only (hal/base.py
-marked as well: SimHal's class constants override those of its base, Hal) and stay interpreted.
+The rest of hal/ and of simhost/ is copied beside them for the type checks only (hal/base.py
+marked as well: SimHal's class constants override those of its base, Hal) and stays interpreted.
 
 The copies differ from the sources in four mechanical ways, line for line (`mark_for_mypyc`):
 a class-body constant (`NAME = ...`, `STATE_NAMES = (...)`, ...) gets the annotation `: "ClassVar"`,
@@ -43,7 +44,8 @@ firmware's functions written into their def lines, every `params` typed as the c
 Any (its calls return ints), so that a robot-step's arithmetic is native: the firmware stage
 went from 0.92 / 1.14 / 1.17 to 0.65 / 0.76 / 0.89 us a robot-step at 8 / 512 / 4,096 robots
 (CPU time of the main thread, the better of 2 runs each, the bench's scenarios); `FINAL_LISTS` makes
-the lookup tables C statics. Measured in the README (Speed: the compiled firmware): the typed HAL calls and constants took the firmware stage from
+the lookup tables C statics; `GLOBAL_TYPES` and `TYPE_IMPORTS` type hal/crc.py's buffer and nibble
+table (CRC-32 of 1,200 bytes: 1,380 us interpreted, 130 compiled). Measured in the README (Speed: the compiled firmware): the typed HAL calls and constants took the firmware stage from
 1.07 / 1.25 / 1.40 to 0.90 / 1.09 / 1.23 us a robot-step at 8 / 512 / 4,096 robots (CPU time,
 the best of 5 interleaved rounds).
 
@@ -67,8 +69,9 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
-from simhost.firmware_path import BUILD, HOST_MODULES, MANIFEST, ROOT, build_problem, sources_sha256
-from tools.compiled_types import FINAL_LISTS, HAL_PROTOCOL, HAL_PROTOCOL_MODULE, PARAMS_TYPE, SIGNATURES
+from simhost.firmware_path import BUILD, HAL_MODULES, HOST_MODULES, MANIFEST, ROOT, build_problem, sources_sha256
+from tools.compiled_types import (FINAL_LISTS, GLOBAL_TYPES, HAL_PROTOCOL, HAL_PROTOCOL_MODULE, PARAMS_TYPE,
+                                  SIGNATURES, TYPE_IMPORTS)
 
 SRC = ROOT / "build" / "compiled-src"
 #: mypy's --check-untyped-defs lets mypyc infer local and attribute types (ints, the helper
@@ -217,6 +220,25 @@ def annotate(text: str, where: str, signatures: dict[str, str], params_type: str
     return out
 
 
+def type_globals(text: str, where: str, types: dict[str, str]) -> str:
+    """`text` with each module-level `NAME = ...` of `types` written `NAME: "type" = ...`, line for
+    line. A name the module does not assign at its top level stops the build."""
+    lines = text.split("\n")
+    done: set[str] = set()
+    for node in ast.parse(text).body:
+        if (isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)
+                and node.targets[0].id in types):
+            name = node.targets[0].id
+            i = node.lineno - 1
+            lines[i], n = re.subn(rf"^{re.escape(name)}\s*=", f'{name}: "{types[name]}" =', lines[i], count=1)
+            if n == 1:
+                done.add(name)
+    if done != set(types):
+        raise SystemExit(f"make compiled: {where} assigns no {', '.join(sorted(set(types) - done))} at its top level "
+                         "(tools/compiled_types.py GLOBAL_TYPES)")
+    return "\n".join(lines)
+
+
 def final_lists(text: str, where: str, names: tuple[str, ...]) -> str:
     """`text` with the module-level tables `names` (assigned in a module-level if/else) renamed
     there to `_<NAME>_TABLE` and bound at the end as `NAME: "Final[List[int]]" = list(...)`: the
@@ -235,11 +257,11 @@ def final_lists(text: str, where: str, names: tuple[str, ...]) -> str:
 
 
 def stage_sources() -> list[Path]:
-    """Copy firmware/*.py and HOST_MODULES (marked) into SRC, with hal/*.py and the rest of
+    """Copy firmware/*.py, HAL_MODULES and HOST_MODULES (marked) into SRC, with hal/*.py and the rest of
     simhost/*.py for the type checks; the paths of the copies to compile, relative to SRC."""
     shutil.rmtree(SRC, ignore_errors=True)
     compile_ = [Path("firmware") / p.name for p in sorted((ROOT / "firmware").glob("*.py"))]
-    compile_ += [Path(m) for m in HOST_MODULES]
+    compile_ += [Path(m) for m in HAL_MODULES + HOST_MODULES]
     marked = set(compile_) | {Path(m) for m in TYPECHECK_MARKED}
     for pkg in ("firmware", "hal", "simhost"):
         (SRC / pkg).mkdir(parents=True)
@@ -249,6 +271,10 @@ def stage_sources() -> list[Path]:
             if rel.as_posix() in SIGNATURES or pkg == "firmware":
                 text = annotate(text, rel.as_posix(), SIGNATURES.get(rel.as_posix(), {}),
                                 PARAMS_TYPE if pkg == "firmware" and rel.name != "params.py" else None)
+            if rel.as_posix() in GLOBAL_TYPES:
+                text = type_globals(text, rel.as_posix(), GLOBAL_TYPES[rel.as_posix()])
+            if rel.as_posix() in TYPE_IMPORTS:
+                text = text.rstrip("\n") + f"\n{TYPE_IMPORTS[rel.as_posix()]}  # noqa: E402  (added by tools/compiled.py)\n"
             if rel.as_posix() in FINAL_LISTS:
                 text = final_lists(text, rel.as_posix(), FINAL_LISTS[rel.as_posix()])
             marked_text = text

@@ -28,6 +28,14 @@ from __future__ import annotations
 #: Per source file: function or Class.method -> its arguments' and return value's types
 #: (arguments not named keep no annotation; "params" arguments are typed everywhere, below).
 SIGNATURES: dict[str, dict[str, str]] = {
+    # Compiled (firmware_path.HAL_MODULES): the bit loop's registers and counts are native ints,
+    # src a Sequence[int] (bytes, bytearray, array or memoryview: whatever a caller holds), so that
+    # `lo ^= src[i]` keeps lo an int and the bit loop runs on native ints (145 against 1,550 us
+    # for 1,200 bytes interpreted; with src untyped the register became an object: 910 us).
+    "hal/crc.py": {
+        "crc32_write": '(src: "Sequence[int]", n: int, pos: int) -> None',
+        "crc16_ccitt": '(src: "Sequence[int]", start: int, n: int, crc: int) -> int',
+    },
     "firmware/backoff.py": {
         "Backoff.__init__": "(wiggle: int) -> None",
         "Backoff.nbytes": "() -> int",
@@ -145,6 +153,19 @@ SIGNATURES: dict[str, dict[str, str]] = {
     "hal/compat.py": {
         "zeros": '(code: str, n: int) -> "array[int]"',
     },
+}
+
+#: Module-level names typed in the copies (`NAME = ...` becomes `NAME: "type" = ...`). CRC16_NIBBLE
+#: as a tuple of any length: inferred as a 16-tuple, mypyc keeps it as a C struct and boxes it
+#: again for every lookup with a computed index (crc16_ccitt: 585 us for 1,200 bytes, against
+#: 226 interpreted and 33 typed so).
+GLOBAL_TYPES: dict[str, dict[str, str]] = {
+    "hal/crc.py": {"CRC16_NIBBLE": "Tuple[int, ...]"},
+}
+
+#: The imports the types of SIGNATURES and GLOBAL_TYPES need in a copy (added at its end, as the others).
+TYPE_IMPORTS: dict[str, str] = {
+    "hal/crc.py": "from typing import Sequence, Tuple",
 }
 
 #: Module-level tables (assigned in an if/else: arrays on CPython, in-place readers on MicroPython)
