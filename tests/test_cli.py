@@ -79,6 +79,31 @@ def test_final_png_is_a_png(run200):
         assert im.size[0] > 0 and im.size[1] > 0
 
 
+_BIG = 2 ** 70
+
+
+@pytest.mark.parametrize("rows", [
+    [(0, 1, 8, 5.0e4, 1e300, -0.0, 0.02, 0, 1.0), (10, 2, 7, float("nan"), float("inf"), -float("inf"), 1 / 3, _BIG, 2.5)],
+    [(0, 1, 8, 0, 0.5, 0.0, 0.0, 0, 1.0), (10, 1, 8, 0.25, 0.5, 0.0, 0.0, 0, 1.0)],  # an int in a float column
+    [(0, 1, 8, np.float64(0.1), 0.5, 0.0, 0.0, np.int64(3), True)],  # numpy scalars, a bool
+    [(0, None, 8, 0.1, 0.5, 0.0, 0.0, 3, 1.0)], [(0, 1), (10, 2, 3)], [],
+])
+def test_metrics_csv_is_what_csv_writer_writes(rows):
+    """metrics.csv's fast path (one %-format a row) gives csv.writer's text, character for
+    character, and anything it cannot format so takes csv.writer itself."""
+    import io
+
+    from simhost.metrics import METRIC_COLUMNS
+    from tools.run import metrics_csv
+
+    ref = io.StringIO(newline="")
+    w = csv.writer(ref)
+    w.writerow(METRIC_COLUMNS)
+    for row in rows:
+        w.writerow([f"{v:.6f}" if isinstance(v, float) else v for v in row])
+    assert metrics_csv(rows) == ref.getvalue()
+
+
 def test_metrics_csv_header_and_ticks(run200):
     out, _ = run200
     assert (out / "metrics.csv").read_text(encoding="utf-8").splitlines()[0] == HEADER

@@ -125,6 +125,57 @@ def test_results_do_not_depend_on_jobs(tiny, tmp_path):
             assert a == b
 
 
+def test_a_trials_files_are_made_in_memory_as_lcn_run_writes_them(tmp_path):
+    """A worker's files (made in memory, no folder) are the bytes `lcn run` writes into its
+    folder, with trial.json beside them."""
+    from simhost.scenario import Scenario
+    from simhost.sim import Simulation
+    from tools.experiment import trial_files
+    from tools.run import write_outputs
+
+    sc = Scenario().with_overrides(ticks=30)
+    sim = Simulation(sc)
+    result = sim.run(record_every=10)
+    write_outputs(tmp_path, result, sim, png=False)
+    files = trial_files((sc, None, "", "", 10, {"record_every": 10}), result)
+    assert files.pop("trial.json") == b'{\n  "record_every": 10\n}\n'
+    assert files == {p.name: p.read_bytes() for p in sorted(tmp_path.iterdir())}
+    assert list(files) == sorted(files) and files["metrics.csv"].startswith(b"tick,clusters,") and b"\r\n30," in files["metrics.csv"]
+
+
+def _worker_facts(_: int) -> tuple:
+    import os
+    import sys
+
+    from simhost.firmware_path import loaded
+
+    return os.environ.get("OPENBLAS_NUM_THREADS"), loaded(), "tools.experiment" in sys.modules
+
+
+@pytest.mark.slow
+def test_the_pools_workers_start_with_one_blas_thread_the_same_path_and_the_server_stops(monkeypatch):
+    """The pool's workers (forked from the fork server on Linux, else spawned) see WORKER_ENV and
+    load the firmware path this process chose; this process's environment is left as it was, and
+    the fork server is gone after the pool (its CPU then counts as this process's children's)."""
+    import os
+    from multiprocessing import forkserver
+
+    from simhost.firmware_path import loaded
+    from tools import experiment
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    ctx = experiment._pool_context()
+    with experiment._worker_env(), experiment._server_stopped(ctx), ctx.Pool(2) as pool:
+        facts = pool.map(_worker_facts, [0, 1])
+    assert facts == [("1", loaded(), True)] * 2
+    assert "OPENBLAS_NUM_THREADS" not in os.environ
+    if ctx.get_start_method() == "forkserver":
+        assert forkserver._forkserver._forkserver_pid is None
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")  # the user's own setting is kept
+    with experiment._worker_env():
+        assert os.environ["OPENBLAS_NUM_THREADS"] == "2"
+
+
 @pytest.mark.slow
 def test_run_gif_is_an_animation(tmp_path):
     out = tmp_path / "g"

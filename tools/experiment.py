@@ -98,7 +98,7 @@ from simhost.scenario import Scenario, ScenarioError, _check_keys, load_scenario
 from simhost.sim import Simulation
 from tools.options import BATCH_TRIALS, SCHEDULER_TIMEOUT_S, SNAPSHOTS, add_quiet
 from tools.progress import ProgressBar
-from tools.run import write_outputs
+from tools.run import run_files
 from tools.sidecar import check_disjoint, read_seeds
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -451,20 +451,16 @@ Job = tuple[Scenario, bytes | None, str, str, int, dict[str, Any]]
 TrialFiles = tuple[str, "dict[str, bytes] | Exception"]
 
 
-def trial_files(job: Job, sim: Simulation, result) -> dict[str, bytes]:
+def trial_files(job: Job, result) -> dict[str, bytes]:
     """A finished trial's outputs as {file name: bytes}, trial.json included: what `lcn run`
-    writes, made in a temporary folder of the worker's own (a worker of a Dask cluster may not
-    see --out at all) and read back. The scenario names no file inside its folder (an
-    experiment's robots boot from bytes, not from a qtable.qt copy), so where the files are
-    made changes none of them."""
-    import tempfile
-
-    key = job[5]
-    with tempfile.TemporaryDirectory(prefix="lcn-trial-") as tmp:
-        d = Path(tmp)
-        write_outputs(d, result, sim, png=False)
-        (d / TRIAL_KEY).write_text(json.dumps(key, indent=2) + "\n", encoding="utf-8")
-        return {p.name: p.read_bytes() for p in sorted(d.iterdir()) if p.is_file()}
+    writes (tools.run.run_files, no PNG), made in memory (a worker of a Dask cluster may not
+    see --out at all). The scenario names no file inside its folder (an experiment's robots
+    boot from bytes, not from a qtable.qt copy), so its paths are written absolute wherever the
+    files go, as from the temporary folder they were once written into and read back (the same
+    bytes, 2 ms a trial less)."""
+    files = run_files(result)
+    files[TRIAL_KEY] = (json.dumps(job[5], indent=2) + "\n").encode("utf-8")
+    return dict(sorted(files.items()))
 
 
 def store_trial(out: Path, dest: str, files: dict[str, bytes]) -> str:
@@ -535,14 +531,14 @@ def _run_trial(job: Job) -> TrialFiles:
     sim = Simulation(sc, stores=table)
     one = _tick_counter(1)
     result = sim.run(record_every=record_every, progress=None if one is None else lambda t, n: one(0, t, n))
-    return dest, trial_files(job, sim, result)
+    return dest, trial_files(job, result)
 
 
 def _run_batch(batch: list[Job]) -> list[TrialFiles]:
     """Trials that share a `simhost.batch.batch_key` and a record_every, stepped together
     (`BatchSimulation`), each made into the files `_run_trial` makes (the same bytes). A trial
     that failed comes back as its error, beside the others. This is what a worker runs, in the
-    local pool and on a Dask cluster alike; it writes nothing outside its temporary folders."""
+    local pool and on a Dask cluster alike; it writes no file."""
     if len(batch) == 1:
         try:
             return [_run_trial(batch[0])]
@@ -550,8 +546,61 @@ def _run_batch(batch: list[Job]) -> list[TrialFiles]:
             return [(batch[0][3], exc)]
     sims = [Simulation(sc, stores=table) for sc, table, *_ in batch]
     results = BatchSimulation(sims).run(record_every=batch[0][4], progress=_tick_counter(len(sims)))
-    return [(job[3], r if isinstance(r, Exception) else trial_files(job, sim, r))
-            for job, sim, r in zip(batch, sims, results)]
+    return [(job[3], r if isinstance(r, Exception) else trial_files(job, r)) for job, r in zip(batch, results)]
+
+
+#: Set in the pool's environment, unless the user set them, before its processes import numpy:
+#: OpenBLAS's thread pool (nothing in a trial calls BLAS; each worker's idle pool spun ~0.04 CPU s
+#: after the import, beside the other workers), and so no thread in the fork server when it forks.
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1"}
+
+
+@contextmanager
+def _worker_env() -> Iterator[None]:
+    """WORKER_ENV in os.environ while the pool starts and runs (this process imported numpy
+    long before: only the children see it); the previous environment afterwards."""
+    added = [k for k in WORKER_ENV if k not in os.environ]
+    os.environ.update({k: WORKER_ENV[k] for k in added})
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+def _pool_context() -> Any:
+    """Where the pool's workers come from: never a fork of this process (its numpy, pymunk and
+    threads, a half-built world or a held lock, stay here), always a fresh interpreter's state.
+    On Linux, forked from multiprocessing's fork server: a fresh process that has imported this
+    module (and so simhost, the firmware, numpy, pymunk) once and nothing else; each worker starts
+    with the imports done. At 2 jobs that took 0.6 s off the wall (the spawned workers imported
+    at once, on both cores) and 0.25 CPU s (one import instead of two) of each run; a trial's
+    result depends only on its scenario, table and seed, either way. Elsewhere (macOS, whose
+    system libraries may start threads a fork does not copy: Python spawns there by default;
+    Windows), and on a Python whose fork server cannot be stopped (`_server_stopped`), spawned,
+    each importing it."""
+    from multiprocessing import forkserver
+
+    if sys.platform.startswith("linux") and callable(getattr(getattr(forkserver, "_forkserver", None), "_stop", None)):
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload([__name__])
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
+@contextmanager
+def _server_stopped(ctx: Any) -> Iterator[None]:
+    """Stop the fork server after the pool (a fork-server context): it is this process's child
+    and its workers are its children, so only when it ends do their CPU seconds count among this
+    process's children's, as a spawned pool's do when it closes (lcn bench reads them there).
+    The next pool starts a new server (the import again, once)."""
+    try:
+        yield
+    finally:
+        if ctx.get_start_method() == "forkserver":
+            from multiprocessing import forkserver
+
+            forkserver._forkserver._stop()
 
 
 def plan_batches(todo: list[Job], size: int, jobs: int = 1) -> list[list[Job]]:
@@ -626,7 +675,7 @@ def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
         slots, engine = _run_on_cluster(exp, out, todo, batch, bar, scheduler, scheduler_timeout_s)
     elif todo:
         batches = plan_batches(todo, batch, jobs) if batch > 1 else [[job] for job in todo]
-        ctx = multiprocessing.get_context("spawn")  # no forked numpy/pymunk state
+        ctx = _pool_context()
         # The bar moves with the trials' ticks, as the workers step them (a batch of 16 is a
         # quarter of the paper's grid: by finished trials alone it would jump four times).
         counter = ctx.Value("q", 0) if bar.enabled else None
@@ -644,7 +693,8 @@ def run_trials(exp: Experiment, out: Path, jobs: int, quiet: bool = False,
             finally:
                 _count_ticks(None)
         else:
-            with ctx.Pool(min(jobs, len(batches)), initializer=_count_ticks, initargs=(counter,)) as pool:
+            with _worker_env(), _server_stopped(ctx), \
+                    ctx.Pool(min(jobs, len(batches)), initializer=_count_ticks, initargs=(counter,)) as pool:
                 it = pool.imap_unordered(_run_batch, batches)
                 while done < len(todo):
                     try:
