@@ -274,10 +274,10 @@ class Field:
 
         Remembered per process (`_BAND_MAX`) by what the answer depends on: the grid's bytes (a
         digest), its shape, the arena, the sampling, the margin and the step. Every trial of an
-        experiment builds its own Field of the same grid, and sampling the band took 1.7-2.6 ms
-        each (a 64 x 64 cone); the digest of that grid takes ~20 us.
+        experiment builds its own Field of the same grid, and sampling the band took 1.3 ms (the
+        quadrants) to 2.8 ms (a 64 x 64 cone) each; the grid's SHA-256 takes ~50 us.
         """
-        key = (hashlib.blake2b(self.grid.tobytes(), digest_size=16).digest(), tuple(self.grid.shape),
+        key = (hashlib.sha256(self.grid.tobytes()).digest(), tuple(self.grid.shape),
                self.width_mm, self.height_mm, self.sampling, float(margin_mm), float(step_mm))
         best = _BAND_MAX.get(key)
         if best is None:

@@ -457,7 +457,7 @@ def trial_files(job: Job, result) -> dict[str, bytes]:
     see --out at all). The scenario names no file inside its folder (an experiment's robots
     boot from bytes, not from a qtable.qt copy), so its paths are written absolute wherever the
     files go, as from the temporary folder they were once written into and read back (the same
-    bytes, 2 ms a trial less)."""
+    bytes, without the folder's file-system work)."""
     files = run_files(result)
     files[TRIAL_KEY] = (json.dumps(job[5], indent=2) + "\n").encode("utf-8")
     return dict(sorted(files.items()))
@@ -573,8 +573,9 @@ def _pool_context() -> Any:
     threads, a half-built world or a held lock, stay here), always a fresh interpreter's state.
     On Linux, forked from multiprocessing's fork server: a fresh process that has imported this
     module (and so simhost, the firmware, numpy, pymunk) once and nothing else; each worker starts
-    with the imports done. At 2 jobs that took 0.6 s off the wall (the spawned workers imported
-    at once, on both cores) and 0.25 CPU s (one import instead of two) of each run; a trial's
+    with the imports done. At 2 jobs that took 0.5-1 s off the wall (the spawned workers imported
+    at once, on both cores; load average 8-11) and 0.22-0.25 CPU s (one import instead of two) of
+    each run; a trial's
     result depends only on its scenario, table and seed, either way. Elsewhere (macOS, whose
     system libraries may start threads a fork does not copy: Python spawns there by default;
     Windows), and on a Python whose fork server cannot be stopped (`_server_stopped`), spawned,
