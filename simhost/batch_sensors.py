@@ -161,7 +161,7 @@ class BatchSensors:
         cos = np.cos(ang)
         sin = np.sin(ang)
         rd = m._floor_readings(xy, cos, sin)
-        floor = list(zip(rd[:, 0].tolist(), rd[:, 1].tolist(), rd[:, 2].tolist()))
+        floor = rd.ravel().tolist()
         i, j, d = self.pairs(xy, models)
         obstacle = self._contacts(xy, cos[:, 1:3], sin[:, 1:3], i, j, d, models).reshape(count, n).tolist()
         first = self._first[:count]
@@ -211,7 +211,7 @@ class BatchSensors:
                 f = new(SensorFrame)  # every slot set below (SensorFrame.__init__'s, for this frame)
                 f._model = model
                 f.xy = xy[s : s + n]
-                f.floor = floor[s : s + n]
+                f.floor = floor[3 * s : 3 * (s + n)]
                 f.obstacle = obstacle[k]
                 f.nb_dist = nb_dist[edge_bounds[k] : edge_bounds[k + 1]]
                 f.nb_start = nb_start[k]
@@ -239,7 +239,7 @@ class BatchSensors:
             f = new(SensorFrame)
             f._model = model
             f.xy = xy[s:e]
-            f.floor = floor[s:e]
+            f.floor = floor[3 * s : 3 * e]
             f.obstacle = obstacle[k]
             f.nb_dist = nb_dist[edge_bounds[k] : edge_bounds[k + 1]]
             f.nb_start = nb_start[k]

@@ -71,7 +71,12 @@ class Field:
         self._rows: list[list[float]] = self.grid.tolist()
         self._flat = np.ascontiguousarray(self.grid).reshape(-1)
         self._cells: list[tuple[float, float, float, float]] | None = None
-        self._corners: tuple | None = None
+        self._corners: np.ndarray | None = None
+        rows, cols = self.grid.shape
+        # value_at's scale and bounds for x (row 0) and y (row 1).
+        self._scale = np.array([[cols / self.width_mm], [rows / self.height_mm]])
+        self._uv_max = np.array([[cols - 1.0], [rows - 1.0]])
+        self._cr_max = np.array([[max(cols - 2, 0)], [max(rows - 2, 0)]], dtype=np.intp)
 
     # -- constructors ------------------------------------------------------------------
 
@@ -123,50 +128,58 @@ class Field:
 
     def value(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Field value in [0, 1] at arena points (mm), vectorized."""
-        rows, cols = self.grid.shape
-        # Continuous cell coordinates: cell centres at integers.
-        u = np.asarray(x, dtype=np.float64) * (cols / self.width_mm) - 0.5
-        v = np.asarray(y, dtype=np.float64) * (rows / self.height_mm) - 0.5
-        g = self._flat
-        if self.sampling == "nearest":
-            c = np.clip(np.floor(u + 0.5), 0, cols - 1).astype(np.intp)
-            r = np.clip(np.floor(v + 0.5), 0, rows - 1).astype(np.intp)
-            return g.take(r * cols + c)
-        # Clamped in place (the clip of u >= 0 and <= cols - 1; u is never -0.0 here).
-        np.maximum(u, 0.0, out=u)
-        np.minimum(u, cols - 1.0, out=u)
-        np.maximum(v, 0.0, out=v)
-        np.minimum(v, rows - 1.0, out=v)
-        c_hi = max(cols - 2, 0)
-        c0 = u.astype(np.intp)  # u >= 0: truncation is floor
-        np.minimum(c0, c_hi, out=c0)
-        r0 = v.astype(np.intp)
-        np.minimum(r0, max(rows - 2, 0), out=r0)
-        fu = np.subtract(u, c0, out=u)
-        fv = np.subtract(v, r0, out=v)
-        # The four corners of each cell, c1 = min(c0 + 1, cols - 1) and r1 likewise, one table
-        # each, indexed by the cell: four gathers, no index arithmetic per point.
-        k = r0
-        k *= c_hi + 1
-        k += c0
-        t00, t01, t10, t11 = self._corner_tables()
-        gu = 1.0 - fu
-        top = t00.take(k)
-        top *= gu
-        top += t01.take(k) * fu
-        bot = t10.take(k)
-        bot *= gu
-        bot += t11.take(k) * fu
-        top *= 1.0 - fv
-        bot *= fv
-        top += bot
-        return top
+        return self.value_at(np.stack(np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))))
 
-    def _corner_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """g[r0, c0], g[r0, c1], g[r1, c0], g[r1, c1] for every cell (r0, c0) a bilinear sample
-        can start from (c0 <= cols - 2, r0 <= rows - 2), flat, row by row."""
-        tables = self._corners
-        if tables is None:
+    def value_at(self, p: np.ndarray) -> np.ndarray:
+        """`value` at the points p[0] (x), p[1] (y): p is [2, ...] float64, and may be written
+        over. x and y go through each step together, as one array of 2 m elements (with a
+        [2, 1] bound or scale where they differ), so that a sample takes about half the numpy
+        calls of x and y apart (what costs at a frame's few thousand points is numpy's time
+        per call); every element sees the same operations in the same order as before."""
+        rows, cols = self.grid.shape
+        shape = p.shape[1:]
+        # Continuous cell coordinates: cell centres at integers.
+        uv = p.reshape(2, -1)
+        uv *= self._scale
+        uv -= 0.5
+        if self.sampling == "nearest":
+            uv += 0.5
+            np.floor(uv, out=uv)
+            np.clip(uv, 0.0, self._uv_max, out=uv)
+            cr = uv.astype(np.intp)
+            k = cr[1]
+            k *= cols
+            k += cr[0]
+            return self._flat.take(k).reshape(shape)
+        # Clamped in place (the clip of u >= 0 and <= cols - 1; u is never -0.0 here).
+        np.maximum(uv, 0.0, out=uv)
+        np.minimum(uv, self._uv_max, out=uv)
+        cr = uv.astype(np.intp)  # u >= 0: truncation is floor
+        np.minimum(cr, self._cr_max, out=cr)
+        f = np.subtract(uv, cr, out=uv)  # fu, fv
+        # The four corners of each cell, c1 = min(c0 + 1, cols - 1) and r1 likewise, one table
+        # row each, indexed by the cell: one gather, no index arithmetic per point.
+        k = cr[1]
+        k *= max(cols - 2, 0) + 1
+        k += cr[0]
+        t = self._corner_table().take(k, axis=1)  # [4, m]: g00, g01, g10, g11
+        g = 1.0 - f  # gu, gv
+        tb = t[0::2]  # (top, bottom) = (g00, g10) * gu + (g01, g11) * fu
+        tb *= g[0]
+        t[1::2] *= f[0]
+        tb += t[1::2]
+        top = tb[0]
+        top *= g[1]
+        bot = tb[1]
+        bot *= f[1]
+        top += bot
+        return top.reshape(shape)
+
+    def _corner_table(self) -> np.ndarray:
+        """[4, cells]: g[r0, c0], g[r0, c1], g[r1, c0], g[r1, c1] for every cell (r0, c0) a
+        bilinear sample can start from (c0 <= cols - 2, r0 <= rows - 2), row by row."""
+        table = self._corners
+        if table is None:
             g = self.grid
             rows, cols = g.shape
             c_hi = max(cols - 2, 0)
@@ -175,10 +188,9 @@ class Field:
             dr = 1 if rows > 1 else 0
             c = np.arange(c_hi + 1)
             r = np.arange(r_hi + 1)[:, None]
-            tables = self._corners = tuple(
-                np.ascontiguousarray(g[r + a, c + b]).reshape(-1) for a, b in ((0, 0), (0, dc), (dr, 0), (dr, dc))
-            )
-        return tables
+            table = self._corners = np.stack(
+                [g[r + a, c + b].reshape(-1) for a, b in ((0, 0), (0, dc), (dr, 0), (dr, dc))])
+        return table
 
     def readings(self, xs: list[float], ys: list[float]) -> list[int]:
         """`reading` at the points (xs[k], ys[k]), in plain Python: the same integers, bit for
@@ -256,7 +268,15 @@ class Field:
 
     def reading(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """10-bit ADC reading 0..1023 (int64) at arena points (mm)."""
-        return np.rint(self.value(x, y) * FLOOR_MAX).astype(np.int64)
+        return self.reading_at(np.stack(np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))))
+
+    def reading_at(self, p: np.ndarray) -> np.ndarray:
+        """`reading` at the points p[0] (x), p[1] (y), p [2, ...] float64 (written over):
+        `value_at`'s values, scaled and rounded in place."""
+        v = self.value_at(p)
+        v *= FLOOR_MAX
+        np.rint(v, out=v)
+        return v.astype(np.int64)
 
     def wall_band_max(self, margin_mm: float, step_mm: float = 2.0) -> int:
         """Highest reading within `margin_mm` of any wall.

@@ -496,7 +496,7 @@ class BusPlant(Simulation):
                 else:
                     relay = got
                     self.deliveries_relayed += len(got)
-            a, b, c = frame.floor[k]
+            a, b, c = frame.floor[3 * k : 3 * k + 3]
             v[0], v[1], v[2], v[3], v[4] = seq, a, b, c, frame.obstacle[k]
             self._encode_send(wire.M_FLOOR, node)
             x, y, h = frame.pose[k]

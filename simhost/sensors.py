@@ -80,8 +80,10 @@ _NO_LABELS = np.zeros(0, dtype=np.int64)
 class SensorFrame:
     """Every reading of one tick, as HAL integers. Built by `SensorModel.frame`.
 
-    `floor[k]` and `pose[k]` are tuples (a, b, c) and (x, y, heading); `obstacle`, `cluster_size`,
-    `nb_count`, `nb_start` and `nb_dist` lists of ints. `pairs` and `labels` (numpy, for the
+    `floor` is one flat list of ints, robot k's readings A, B, C at floor[3k], floor[3k + 1],
+    floor[3k + 2] (a list from numpy's tolist, not 512 tuples a tick, which cost twice as much and
+    fed the garbage collector's young generation); `pose[k]` a tuple (x, y, heading);
+    `obstacle`, `cluster_size`, `nb_count`, `nb_start` and `nb_dist` lists of ints. `pairs` and `labels` (numpy, for the
     metrics and the coverage) are built on first use.
     """
 
@@ -92,7 +94,7 @@ class SensorFrame:
     )
 
     def __init__(self) -> None:
-        self.floor: list[tuple[int, int, int]] = []
+        self.floor: list[int] = []  # a, b, c of robot 0, then robot 1, ...
         self.obstacle: list[int] = []
         self.nb_dist: list[int] = []  # all robots' neighbour distances, robot by robot
         self.nb_start: list[int] = []  # robot k's distances are nb_dist[nb_start[k]:...+nb_count[k]]
@@ -195,7 +197,8 @@ class SensorFrame:
 PYTHON_MAX = 20
 _FLOOR_ANGLES = np.array(FLOOR_SENSOR_ANGLES)[None, :]
 _TWO_PI = 2.0 * math.pi
-#: Robot indices below this fit an int16, whose stable argsort numpy does by radix (`_neighbors`).
+#: Robot indices below this fit an int16, whose stable argsort numpy does by radix
+#: (`simhost.batch_sensors`' range E).
 _INT16_SORT_MAX = 32767
 
 
@@ -390,7 +393,7 @@ class SensorModel:
 
         # Floor A, B, C: three points per robot, x + 20 cos(angle), y + 20 sin(angle).
         rd = self.field.readings_around(xs, ys, cs, ss, FLOOR_SENSOR_DISTANCE_MM, 3)
-        f.floor = list(zip(rd[0::3], rd[1::3], rd[2::3]))
+        f.floor = rd
 
         f.obstacle = self._contacts_py(n, xs, ys, cs, ss, pi, pj, pd)
 
@@ -541,7 +544,7 @@ class SensorModel:
         cos = np.cos(ang)
         sin = np.sin(ang)
         rd = self._floor_readings(xy, cos, sin)
-        f.floor = list(zip(rd[:, 0].tolist(), rd[:, 1].tolist(), rd[:, 2].tolist()))
+        f.floor = rd.ravel().tolist()
         f.obstacle = self._obstacle(xy, cos[:, 1:3], sin[:, 1:3], i, j, d).tolist()
         self._neighbors(f, n, i, j, d, sorted_pairs=own)
         if len(i) <= PYTHON_EDGES_MAX:
@@ -561,9 +564,12 @@ class SensorModel:
 
     def _floor_readings(self, xy: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
         """[n, 3] readings A, B, C from the cosines and sines of the floor sensors' angles."""
-        px = xy[:, 0:1] + FLOOR_SENSOR_DISTANCE_MM * cos
-        py = xy[:, 1:2] + FLOOR_SENSOR_DISTANCE_MM * sin
-        return self.field.reading(px, py)
+        # The points' x and y in one [2, n, 3] array (`Field.reading_at`): x + 20 cos, y + 20 sin.
+        p = np.empty((2,) + cos.shape)
+        np.multiply(cos, FLOOR_SENSOR_DISTANCE_MM, out=p[0])
+        np.multiply(sin, FLOOR_SENSOR_DISTANCE_MM, out=p[1])
+        p += xy.T[:, :, None]
+        return self.field.reading_at(p)
 
     def _rim(self, xy: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r = self.robot_radius_mm
@@ -594,29 +600,30 @@ class SensorModel:
         return bits if n else np.zeros(0, dtype=np.int64)
 
     def _neighbors(self, f: SensorFrame, n: int, i, j, d, sorted_pairs: bool = False) -> None:
-        """Range E of every robot: neighbours by robot, nearest first, ties by index.
+        """Range E of every robot: its neighbours' distances in whole mm, nearest first.
 
-        :param sorted_pairs: the pairs are sorted by (i, j) (as close_pairs gives them): each
-            robot's entries, j-side first, then come in the order of the other robot, and two
-            stable sorts (by distance, then by robot) replace a three-key lexsort.
+        The HAL serves each robot's distances in the order of the floats (ties by the other
+        robot's index), floored. Flooring keeps order (d <= d' gives floor(d) <= floor(d')), so
+        that list is the robot's floored distances sorted as integers, which one sort of int64
+        keys (robot << 16 | mm) gives, whatever order the pairs come in: it replaced a stable
+        float argsort, a radix argsort and three gathers (28 against 12 us at 512 robots, 282
+        pairs, CPU time, best of 7 x 200).
+
+        :param sorted_pairs: accepted for the callers that know their pairs are sorted; the
+            keys need no order.
         """
-        dd = np.concatenate([d, d])
-        if sorted_pairs:
-            src = np.concatenate([j, i])
-            o = np.argsort(dd, kind="stable")
-            by = src[o]
-            if n <= _INT16_SORT_MAX:  # numpy's stable sort of int16 is a radix sort: the same order, sooner
-                by = by.astype(np.int16)
-            order = o[np.argsort(by, kind="stable")]
-        else:
-            src = np.concatenate([i, j])
-            order = np.lexsort((np.concatenate([j, i]), dd, src))
-        counts = np.bincount(src, minlength=n) if n else np.zeros(0, dtype=np.int64)
-        starts = np.cumsum(counts) - counts  # each robot's first entry
-        near = dd[order]
+        q = d.astype(np.int64)  # d >= 0: truncation is the floor
         if 2.0 * self.r_c > UINT16_MAX:  # (d < 2 r_c: with r_c in whole mm up to 8 m, never)
-            np.minimum(near, UINT16_MAX, out=near)
-        f.nb_dist = near.astype(np.int64).tolist()  # d >= 0: truncation is the floor
+            np.minimum(q, UINT16_MAX, out=q)
+        src = np.concatenate((i, j))
+        keys = src << 16
+        keys |= np.concatenate((q, q))
+        keys.sort()
+        counts = np.bincount(src, minlength=n) if n else np.zeros(0, dtype=np.int64)
+        starts = np.cumsum(counts)
+        starts -= counts  # each robot's first entry
+        keys &= UINT16_MAX
+        f.nb_dist = keys.tolist()
         f.nb_start = starts.tolist()
         f.nb_count = counts.tolist()
 

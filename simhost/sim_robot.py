@@ -60,7 +60,9 @@ class SimBoard(Board):
         self.w_limit = body.scenario.w_limit_mrad_s
 
     def read_floor(self, buf3: MutableSequence[int]) -> int:
-        buf3[0], buf3[1], buf3[2] = self.body.frame.floor[self.index]
+        floor = self.body.frame.floor
+        k = 3 * self.index
+        buf3[0], buf3[1], buf3[2] = floor[k], floor[k + 1], floor[k + 2]
         return 3
 
     def read_contacts(self) -> int:

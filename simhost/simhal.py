@@ -116,6 +116,7 @@ class SimHal(Hal):
         radio: Radio | None = None,
     ) -> None:
         self.index = index
+        self._k3 = 3 * index  # robot index's first floor reading in frame.floor
         self._clock = clock
         self._cmd_v = cmd_v
         self._cmd_w = cmd_w
@@ -135,9 +136,11 @@ class SimHal(Hal):
     # -- sensors -----------------------------------------------------------------------
 
     def floor(self, buf3) -> int:
-        rows: list[Any] = self.frame.floor
-        row: tuple[Any, Any, Any] = rows[self.index]
-        buf3[0], buf3[1], buf3[2] = row
+        rd: list[Any] = self.frame.floor
+        k = self._k3
+        buf3[0] = rd[k]
+        buf3[1] = rd[k + 1]
+        buf3[2] = rd[k + 2]
         return 3
 
     def obstacle(self) -> int:

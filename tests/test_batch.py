@@ -53,7 +53,7 @@ def frame_fields(f) -> dict:
     out = {k: getattr(f, k) for k in ("floor", "obstacle", "nb_dist", "nb_start", "nb_count", "cluster_size", "pose")}
     out["labels"] = f.labels.tolist()
     out["pairs"] = [a.tolist() for a in f.pairs]
-    out["coverage"] = [f.coverage(k) for k in range(len(f.floor))]
+    out["coverage"] = [f.coverage(k) for k in range(len(f.obstacle))]
     out["metrics"] = f.metrics(f._model.r_c)
     return out
 

@@ -351,7 +351,7 @@ class RecordingBodies(SimBodies):
     def sense(self):
         f = super().sense()
         x, y, h = f.pose[0]
-        (a, b, c), k = f.floor[0], f.nb_start[0]
+        (a, b, c), k = f.floor[0:3], f.nb_start[0]
         self.readings[self.clock.tick] = {
             "A": a, "B": b, "C": c, "obst": f.obstacle[0], "x": x, "y": y, "hdg": h, "n": f.cluster_size[0],
             "cov": f.coverage(0), "nb": ",".join(str(d) for d in f.nb_dist[k:k + f.nb_count[0]]) or "-"}

@@ -204,7 +204,7 @@ def test_a_controller_runs_on_any_hal() -> None:
     assert c.hal is duck and len(duck.drives) == 3 and len(duck.leds) == 3
     rec = RecordingSimHal(0, SimClock(), [0], [0], [0], 90, 9000, 0)
     f = rec.frame
-    f.floor, f.obstacle, f.nb_count, f.nb_start, f.cluster_size = [(500, 600, 400)], [0], [0], [0], [1]
+    f.floor, f.obstacle, f.nb_count, f.nb_start, f.cluster_size = [500, 600, 400], [0], [0], [0], [1]
     c = HrsfHardcoded(rec, Params())
     c.step()
     assert c.hal is rec and rec._cmd_led[0] == duck.leds[0]  # the same colour as on the duck

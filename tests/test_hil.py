@@ -205,7 +205,7 @@ def test_candump_log_decodes_with_the_dbc_alone(tmp_path):
         sim.think()
         for k in range(sc.robots):
             f = floors[(t, k + 1)]
-            assert [f["floor_a"], f["floor_b"], f["floor_c"], f["obstacle"]] == [*frame.floor[k], frame.obstacle[k]]
+            assert [f["floor_a"], f["floor_b"], f["floor_c"], f["obstacle"]] == [*frame.floor[3 * k : 3 * k + 3], frame.obstacle[k]]
             d = drives[(t, k + 1)]
             assert (d["v"], d["w"], d["led"]) == (sim.cmd_v[k], sim.cmd_w[k], sim.cmd_led[k])
             checked += 1

@@ -65,7 +65,7 @@ def test_observation_is_the_hal_readings(closing):
         assert env.observation_space(agent).contains(o)
         row = dict(zip(f, o.tolist()))
         assert row["state"] == sim.controllers[k].learner.s
-        assert (row["floor_a"], row["floor_b"], row["floor_c"]) == tuple(frame.floor[k])
+        assert (row["floor_a"], row["floor_b"], row["floor_c"]) == tuple(frame.floor[3 * k : 3 * k + 3])
         assert (row["x"], row["y"], row["heading"]) == tuple(frame.pose[k])
         assert row["cluster_size"] == frame.cluster_size[k]
         assert row["neighbors"] == frame.nb_count[k]
