@@ -196,6 +196,7 @@ class SensorFrame:
 #: Up to this many robots, `SensorModel.frame` works in plain Python (see the module docstring).
 PYTHON_MAX = 20
 _FLOOR_ANGLES = np.array(FLOOR_SENSOR_ANGLES)[None, :]
+_FLOOR_ANGLES_COL = _FLOOR_ANGLES.T  # [3, 1]
 _TWO_PI = 2.0 * math.pi
 #: Robot indices below this fit an int16, whose stable argsort numpy does by radix
 #: (`simhost.batch_sensors`' range E).
@@ -343,6 +344,8 @@ class SensorModel:
         self.best_union = self.total_robots * math.pi * self.r_c**2
         self.python_max = int(python_max)
         self._neighbour_list = NeighbourList(2.0 * self.r_c)
+        #: The far walls' x and y, as `_obstacle` subtracts its [2, n, 2] contact points from them.
+        self._far_walls = np.array([self.width_mm, self.height_mm]).reshape(2, 1, 1)
         #: The last plain-Python frame and the bytes of the x, y and headings it was built from.
         self._last_py: tuple[bytes, SensorFrame] | None = None
 
@@ -540,9 +543,12 @@ class SensorModel:
         f._pairs = (i, j, d)
         # One cosine and one sine per floor sensor; the contact points' angles are the last
         # two floor angles (-45 and +45 degrees), so their cosines are those same values.
-        ang = heading[:, None] + _FLOOR_ANGLES
-        cos = np.cos(ang)
-        sin = np.sin(ang)
+        # Sensor by sensor ([3, n], passed on as [n, 3] views): numpy's loops then run along
+        # the robots, where [n, 3] arrays broadcast against [n, 1] or [1, 3] ones run a loop of
+        # three elements per robot (a third of the add's and the sampling's time at 512 robots).
+        ang = heading + _FLOOR_ANGLES_COL
+        cos = np.cos(ang).T
+        sin = np.sin(ang).T
         rd = self._floor_readings(xy, cos, sin)
         f.floor = rd.ravel().tolist()
         f.obstacle = self._obstacle(xy, cos[:, 1:3], sin[:, 1:3], i, j, d).tolist()
@@ -564,40 +570,55 @@ class SensorModel:
 
     def _floor_readings(self, xy: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
         """[n, 3] readings A, B, C from the cosines and sines of the floor sensors' angles."""
-        # The points' x and y in one [2, n, 3] array (`Field.reading_at`): x + 20 cos, y + 20 sin.
-        p = np.empty((2,) + cos.shape)
-        np.multiply(cos, FLOOR_SENSOR_DISTANCE_MM, out=p[0])
-        np.multiply(sin, FLOOR_SENSOR_DISTANCE_MM, out=p[1])
-        p += xy.T[:, :, None]
-        return self.field.reading_at(p)
-
-    def _rim(self, xy: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r = self.robot_radius_mm
-        return xy[:, 0:1] + r * cos, xy[:, 1:2] + r * sin
+        # The points' x and y in one [2, 3, n] array (`Field.reading_at`), x + 20 cos and
+        # y + 20 sin sensor by sensor (loops along the robots); the readings as an [n, 3] view.
+        p = np.empty((2, cos.shape[1], cos.shape[0]))
+        np.multiply(cos.T, FLOOR_SENSOR_DISTANCE_MM, out=p[0])
+        np.multiply(sin.T, FLOOR_SENSOR_DISTANCE_MM, out=p[1])
+        p += xy.T[:, None, :]
+        return self.field.reading_at(p).T
 
     def _obstacle(self, xy, cos, sin, i, j, d) -> np.ndarray:
-        """Contact bits D from the cosines and sines of the contact angles, [n, 2]."""
+        """Contact bits D from the cosines and sines of the contact angles, [n, 2].
+
+        The contact points' x and y lie in one [2, 2, n] array (x or y, left or right, robot),
+        as the floor's points do (`_floor_readings`), so that the walls take five numpy calls
+        instead of nine, each a loop along the robots, and the robots' hits are set by two
+        fancy assignments instead of a logical_or.at: the same floats, compared the same way."""
         n = len(xy)
-        px, py = self._rim(xy, cos, sin)
+        r = self.robot_radius_mm
         rng = self.contact_range_mm
+        p = np.empty((2, cos.shape[1], n))
+        np.multiply(cos.T, r, out=p[0])
+        np.multiply(sin.T, r, out=p[1])
+        p += xy.T[:, None, :]  # x + r cos, y + r sin
         # Distance from each contact point to the nearest wall face.
-        hit = (px < rng) | (self.width_mm - px < rng) | (py < rng) | (self.height_mm - py < rng)
-        for ob in self.obstacles:
-            hit |= ob.distance(px, py) < rng
+        wall = p < rng
+        wall |= self._far_walls - p < rng
+        hit = wall[0] | wall[1]  # [2, n]: left, right
+        if self.obstacles:
+            px, py = p[0], p[1]
+            for ob in self.obstacles:
+                hit |= ob.distance(px, py) < rng
         # Robots: only pairs whose bodies are within reach of a contact point can trip it.
-        reach = 2.0 * self.robot_radius_mm + rng
+        reach = 2.0 * r + rng
         if reach > 2.0 * self.r_c:  # coverage discs smaller than contact reach: search again
             i, j, d = close_pairs(xy, reach)
-        near = d < reach
-        if near.any():
+        near = np.flatnonzero(d < reach)
+        if len(near):
             a, b = i[near], j[near]
-            src = np.concatenate([a, b])
-            dst = np.concatenate([b, a])
-            dd = np.hypot(px[src] - xy[dst, 0:1], py[src] - xy[dst, 1:2]) - self.robot_radius_mm
-            touched = dd < rng  # [pairs, 2]
-            np.logical_or.at(hit, src, touched)
-        bits = hit[:, 0].astype(np.int64) | (hit[:, 1].astype(np.int64) << 1)
-        return bits if n else np.zeros(0, dtype=np.int64)
+            src = np.concatenate((a, b))
+            dst = np.concatenate((b, a))
+            gap = p[:, :, src] - xy.T[:, None, dst]  # [2, 2, pairs]
+            dd = np.hypot(gap[0], gap[1])
+            dd -= r
+            touched = dd < rng  # [2, pairs]
+            hit[0, src[touched[0]]] = True
+            hit[1, src[touched[1]]] = True
+        h8 = hit.view(np.uint8)
+        bits = np.left_shift(h8[1], 1, dtype=np.int64)
+        bits |= h8[0]
+        return bits
 
     def _neighbors(self, f: SensorFrame, n: int, i, j, d, sorted_pairs: bool = False) -> None:
         """Range E of every robot: its neighbours' distances in whole mm, nearest first.
