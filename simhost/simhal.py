@@ -19,7 +19,7 @@ Compiled too: `make compiled` (tools/compiled.py) compiles this module with the 
 that compiled firmware calls native methods (simhost/firmware_path.py loads the build). Hence the
 `Any` on the frame's lists and rows below: mypyc would otherwise unbox every reading into a C
 integer and box it again for the caller (a new int object for each value above 256), where a
-reading only passes through here (floor() took 145 ns compiled with the rows typed as int tuples,
+reading only passes through here (floor() took 145 ns compiled with its readings typed as ints,
 112 as they are); interpreted, the annotations cost nothing. A HAL call from compiled code,
 interpreted -> compiled SimHal (ns, best of 3 interleaved runs of 7 x 200,000 calls, 64 robots):
 floor 136 -> 112, neighbors (3 distances) 329 -> 157, cluster_size 43 -> 31, obstacle 44 -> 32,

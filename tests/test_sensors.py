@@ -150,6 +150,8 @@ def test_plain_python_and_numpy_frames_are_the_same_bit_for_bit(r_c):
             xy[0] = (rng.uniform(9.0, 16.0), rng.uniform(0.0, 900.0))  # against the left wall
         if n > 1 and t % 7 == 0:
             xy[1] = xy[0]  # coincident
+        if t % 6 == 1:
+            xy = np.round(xy / 40.0) * 40.0  # a lattice: equal distances, range E's ties
         state = np.zeros((n, 6))  # strided views, as the world hands them over
         state[:, 0:2] = xy
         state[:, 2] = rng.uniform(-10.0, 10.0, n)
