@@ -81,10 +81,10 @@ class SensorFrame:
     """Every reading of one tick, as HAL integers. Built by `SensorModel.frame`.
 
     `floor` is one flat list of ints, robot k's readings A, B, C at floor[3k], floor[3k + 1],
-    floor[3k + 2] (a list from numpy's tolist, not 512 tuples a tick, which cost twice as much and
-    fed the garbage collector's young generation); `pose[k]` a tuple (x, y, heading);
-    `obstacle`, `cluster_size`, `nb_count`, `nb_start` and `nb_dist` lists of ints. `pairs` and `labels` (numpy, for the
-    metrics and the coverage) are built on first use.
+    floor[3k + 2] (a list from numpy's tolist, not 512 tuples a tick, which cost twice as much
+    and fed the garbage collector's young generation); `pose[k]` a tuple (x, y, heading);
+    `obstacle`, `cluster_size`, `nb_count`, `nb_start` and `nb_dist` lists of ints. `pairs` and
+    `labels` (numpy, for the metrics and the coverage) are built on first use.
     """
 
     __slots__ = (
@@ -344,7 +344,7 @@ class SensorModel:
         self.best_union = self.total_robots * math.pi * self.r_c**2
         self.python_max = int(python_max)
         self._neighbour_list = NeighbourList(2.0 * self.r_c)
-        #: The far walls' x and y, as `_obstacle` subtracts its [2, n, 2] contact points from them.
+        #: The far walls' x and y, as `_obstacle` subtracts its [2, 2, n] contact points from them.
         self._far_walls = np.array([self.width_mm, self.height_mm]).reshape(2, 1, 1)
         #: The last plain-Python frame and the bytes of the x, y and headings it was built from.
         self._last_py: tuple[bytes, SensorFrame] | None = None
