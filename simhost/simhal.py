@@ -19,7 +19,7 @@ Compiled too: `make compiled` (tools/compiled.py) compiles this module with the 
 that compiled firmware calls native methods (simhost/firmware_path.py loads the build). Hence the
 `Any` on the frame's lists and rows below: mypyc would otherwise unbox every reading into a C
 integer and box it again for the caller (a new int object for each value above 256), where a
-reading only passes through here (floor() took 145 ns compiled with the rows typed as int tuples,
+reading only passes through here (floor() took 145 ns compiled with its readings typed as ints,
 112 as they are); interpreted, the annotations cost nothing. A HAL call from compiled code,
 interpreted -> compiled SimHal (ns, best of 3 interleaved runs of 7 x 200,000 calls, 64 robots):
 floor 136 -> 112, neighbors (3 distances) 329 -> 157, cluster_size 43 -> 31, obstacle 44 -> 32,
@@ -116,6 +116,7 @@ class SimHal(Hal):
         radio: Radio | None = None,
     ) -> None:
         self.index = index
+        self._k3 = 3 * index  # robot index's first floor reading in frame.floor
         self._clock = clock
         self._cmd_v = cmd_v
         self._cmd_w = cmd_w
@@ -135,9 +136,11 @@ class SimHal(Hal):
     # -- sensors -----------------------------------------------------------------------
 
     def floor(self, buf3) -> int:
-        rows: list[Any] = self.frame.floor
-        row: tuple[Any, Any, Any] = rows[self.index]
-        buf3[0], buf3[1], buf3[2] = row
+        rd: list[Any] = self.frame.floor
+        k = self._k3
+        buf3[0] = rd[k]
+        buf3[1] = rd[k + 1]
+        buf3[2] = rd[k + 2]
         return 3
 
     def obstacle(self) -> int:
