@@ -11,11 +11,15 @@ comparisons), so the integers the HAL serves are those of a trial stepped alone;
 
 Each arena's frame then takes its part of the results in the style the single trial uses at
 its size: up to `SensorModel.python_max` robots a plain-Python frame (lists of positions, pairs
-and labels, which its metrics and coverage read; each per-robot list from one `tolist` of an
-[arenas, n] array, the cluster labels from the arena's own pairs by `sensors.clusters_py`, the
-trial alone's code), beyond a numpy one (pairs and labels as arrays; labels global, canonical
-over all K n robots, so arena k's run from the label of its robot 0, shifted to start at 0,
-which is what the arena alone gets).
+and labels, which its metrics and coverage read; each per-robot list a slice of one list for
+the batch), beyond a numpy one (pairs and labels as arrays). Cluster labels are global,
+canonical over all K n robots (`simhost.spatial.components`, whose union-find is
+`components_lists`), so arena k's run from the label of its robot 0, shifted to start at 0,
+which is what the arena alone gets. For plain-Python frames range E and the labels are plain
+loops over the batch's pairs (`_range_e`, `_clusters`: C when compiled), not numpy sorts: at
+the paper's 8 robots an arena has a few pairs, and some twenty numpy calls a tick cost more
+than the loops (frames() of recorded paper batches: 149 -> 130 us a tick of 15 arenas, CPU
+time, best of 5, 3 interleaved rounds).
 
 The frames built together share a `simhost.sensors.FrameBlock` (a copy of the positions and the
 pairs): the first of them asked for Position F, or for the union's arc angles (the RL coverage,
@@ -36,9 +40,9 @@ from __future__ import annotations
 import numpy as np
 
 from simhost.sensors import (
-    _FLOOR_ANGLES, _INT16_SORT_MAX, UINT16_MAX, FrameBlock, SensorFrame, SensorModel, clusters_py,
+    _FLOOR_ANGLES, _INT16_SORT_MAX, UINT16_MAX, FrameBlock, SensorFrame, SensorModel,
 )
-from simhost.spatial import BRUTE_FORCE_MAX, components, pairs_among
+from simhost.spatial import BRUTE_FORCE_MAX, components, components_lists, pairs_among
 
 
 #: With fewer arenas than this moving in a tick, each builds its own plain-Python frame: the
@@ -53,6 +57,83 @@ def _block_pairs(k: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     a, b = np.triu_indices(n, k=1)
     off = (np.arange(k, dtype=np.int64) * n)[:, None]
     return (a[None, :] + off).ravel(), (b[None, :] + off).ravel()
+
+
+def _range_e(n: int, count: int, il: list[int], jl: list[int], dl: list[float]) -> tuple[list[int], list[int], list[int], list[int]]:
+    """Range E of `count` arenas of n robots from their close pairs (indices into all of them,
+    each pair within an arena, sorted by (i, j)): nb_dist of every arena one after another,
+    nb_start (within its arena's part), nb_count, and each arena's part of nb_dist
+    [bounds[k], bounds[k + 1]); each arena's what `SensorModel._neighbors` makes. A robot's
+    distances floored to whole mm, nearest first: flooring keeps their order and equal distances
+    floor to equal integers, so the integers sorted (by insertion: a robot has a few) are its
+    list whatever the order of ties (by index, there). Plain loops over ints: C when compiled,
+    one call for the batch instead of some twenty numpy calls."""
+    total = count * n
+    nb_count = [0] * total
+    for p in range(len(il)):
+        a = il[p]
+        b = jl[p]
+        nb_count[a] = nb_count[a] + 1
+        nb_count[b] = nb_count[b] + 1
+    nb_start = [0] * total  # within the arena
+    at = [0] * total  # where the robot's next entry goes in nb_dist
+    bounds = [0] * (count + 1)
+    pos = 0
+    r = 0
+    for k in range(count):
+        base = pos
+        for _ in range(n):
+            nb_start[r] = pos - base
+            at[r] = pos
+            pos += nb_count[r]
+            r += 1
+        bounds[k + 1] = pos
+    nb_dist = [0] * pos
+    cap: int = UINT16_MAX
+    for p in range(len(il)):
+        q = int(dl[p])  # d >= 0: truncation is the floor
+        if q > cap:
+            q = cap
+        a = il[p]
+        lo = bounds[a // n] + nb_start[a]
+        e = at[a]
+        at[a] = e + 1
+        while e > lo and nb_dist[e - 1] > q:
+            nb_dist[e] = nb_dist[e - 1]
+            e -= 1
+        nb_dist[e] = q
+        b = jl[p]
+        lo = bounds[b // n] + nb_start[b]
+        e = at[b]
+        at[b] = e + 1
+        while e > lo and nb_dist[e - 1] > q:
+            nb_dist[e] = nb_dist[e - 1]
+            e -= 1
+        nb_dist[e] = q
+    return nb_dist, nb_start, nb_count, bounds
+
+
+def _clusters(n: int, count: int, il: list[int], jl: list[int]) -> tuple[list[int], list[int]]:
+    """Each robot's cluster label within its arena and its cluster's size, for `count` arenas of
+    n robots (pairs as in `_range_e`): `components_lists` over them all, whose labels are
+    canonical (numbered in order of each cluster's smallest robot), so arena k's are its own
+    canonical labels (`sensors.clusters_py`'s, alone) shifted by the label of its robot 0."""
+    total = count * n
+    labels = components_lists(total, il, jl)
+    sizes = [0] * total
+    for lab in labels:
+        sizes[lab] = sizes[lab] + 1
+    size = [0] * total
+    local = [0] * total
+    r = 0
+    for _ in range(count):
+        base = labels[r]
+        for _ in range(n):
+            lab = labels[r]
+            local[r] = lab - base
+            size[r] = sizes[lab]
+            r += 1
+    return local, size
 
 
 class BatchSensors:
@@ -151,6 +232,62 @@ class BatchSensors:
             out[k] = f
         return out
 
+    def _frames_py(self, models: list[SensorModel], xy: np.ndarray, heading: np.ndarray, floor: list,
+                   obstacle: list, i: np.ndarray, j: np.ndarray, d: np.ndarray) -> list[SensorFrame]:
+        """The plain-Python frames of `_build`, from the batch's readings and close pairs: range E
+        (`_range_e`) and the clusters (`_clusters`) by plain loops over the batch's pairs, C when
+        compiled, instead of numpy's per-call cost; each arena's pairs in local indices, the
+        lists its metrics and coverage read."""
+        n = self.n
+        count = len(models)
+        il: list[int] = i.tolist()
+        jl: list[int] = j.tolist()
+        dl: list[float] = d.tolist()
+        xs = xy[:, 0].reshape(count, n).tolist()
+        ys = xy[:, 1].reshape(count, n).tolist()
+        nb_dist, nb_start, nb_count, edges = _range_e(n, count, il, jl, dl)
+        labels, sizes = _clusters(n, count, il, jl)
+        views = list(xy.reshape(count, n, 2))  # each arena's xy[s:e], in one call
+        bounds = [0] * (count + 1)  # each arena's pairs: [bounds[k], bounds[k + 1]), filled below
+        # Position F and the union's arc angles of them all, when first asked.
+        block = FrameBlock(xy.copy(), heading.copy(), n, (i, j, d), bounds)
+        out: list[SensorFrame] = []
+        new = SensorFrame.__new__
+        m = len(il)
+        p = 0
+        for k, model in enumerate(models):
+            s = k * n
+            e = s + n
+            p0 = p
+            pi: list[int] = []
+            pj: list[int] = []
+            while p < m and il[p] < e:  # (pairs sorted by i: arena after arena)
+                pi.append(il[p] - s)
+                pj.append(jl[p] - s)
+                p += 1
+            bounds[k + 1] = p
+            f = new(SensorFrame)  # every slot set below (SensorFrame.__init__'s, for this frame)
+            f._model = model
+            f.xy = views[k]
+            f.floor = floor[s:e]
+            f.obstacle = obstacle[k]
+            f.nb_dist = nb_dist[edges[k] : edges[k + 1]]
+            f.nb_start = nb_start[s:e]
+            f.nb_count = nb_count[s:e]
+            f._label_list = labels[s:e]
+            f.cluster_size = sizes[s:e]
+            f._labels = None
+            f._pose = None
+            f._pose_src = (block, k)
+            f._xy_lists = (xs[k], ys[k])
+            f._pairs = None
+            f._pair_lists = (pi, pj, dl[p0:p])
+            f._coverage = None
+            f.contrib = None
+            f._metrics = None
+            out.append(f)
+        return out
+
     def _build(self, models: list[SensorModel], xy: np.ndarray, heading: np.ndarray) -> list[SensorFrame]:
         """The frames of the arenas of `models`, whose robots are `xy`, `heading` in blocks of n."""
         m = self.model
@@ -164,6 +301,8 @@ class BatchSensors:
         floor = list(zip(rd[:, 0].tolist(), rd[:, 1].tolist(), rd[:, 2].tolist()))
         i, j, d = self.pairs(xy, models)
         obstacle = self._contacts(xy, cos[:, 1:3], sin[:, 1:3], i, j, d, models).reshape(count, n).tolist()
+        if self.py_style:
+            return self._frames_py(models, xy, heading, floor, obstacle, i, j, d)
         first = self._first[:count]
         arena = self._arena[:total]
 
@@ -195,39 +334,6 @@ class BatchSensors:
         lj = j - off
         out = []
         new = SensorFrame.__new__
-        if self.py_style:
-            # Lists per arena from one call each; the tracker per arena, in plain Python (the
-            # arena alone's own code, on the arena's own pairs).
-            xs = xy[:, 0].reshape(count, n).tolist()
-            ys = xy[:, 1].reshape(count, n).tolist()
-            li_l, lj_l, d_l = li.tolist(), lj.tolist(), d.tolist()
-            for k, model in enumerate(models):
-                s = k * n
-                p0, p1 = pair_bounds[k], pair_bounds[k + 1]
-                pi = li_l[p0:p1]
-                pj = lj_l[p0:p1]
-                xk = xs[k]
-                yk = ys[k]
-                f = new(SensorFrame)  # every slot set below (SensorFrame.__init__'s, for this frame)
-                f._model = model
-                f.xy = xy[s : s + n]
-                f.floor = floor[s : s + n]
-                f.obstacle = obstacle[k]
-                f.nb_dist = nb_dist[edge_bounds[k] : edge_bounds[k + 1]]
-                f.nb_start = nb_start[k]
-                f.nb_count = nb_count[k]
-                f._label_list, f.cluster_size = clusters_py(n, pi, pj)
-                f._labels = None
-                f._pose = None
-                f._pose_src = (block, k)
-                f._xy_lists = (xk, yk)
-                f._pairs = None
-                f._pair_lists = (pi, pj, d_l[p0:p1])
-                f._coverage = None
-                f.contrib = None
-                f._metrics = None
-                out.append(f)
-            return out
         labels = components(total, i, j)
         sizes = np.bincount(labels, minlength=1)
         cluster_size = sizes[labels].reshape(count, n).tolist()
