@@ -24,7 +24,7 @@ by side because the two must stay equal bit for bit.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -69,6 +69,23 @@ _TWO_PI = 2.0 * math.pi
 #: (`simhost.training.robot_rewards`, every recorded frame) and sensor frames of 21 to 48
 #: robots; the 8-robot closed loop calls the list functions directly (see `simhost.sensors`).
 PYTHON_MAX = 48
+
+
+def _libm_trig() -> bool:
+    """Whether numpy's float64 sin and cos give math.sin's and math.cos's bits: numpy 2.x calls
+    the C library's sin and cos element by element (its SIMD float64 sin and cos are disabled,
+    numpy PR 23925), as math does. Probed on 4,097 angles over [0, 2 pi] and its ends; a SIMD
+    version (as numpy's arctan2 and arccos are here: 8-9% of random inputs differ from math's in
+    the last bits) would differ on hundreds of them, and then numpy's stay in use."""
+    t = np.linspace(0.0, _TWO_PI, 4097)
+    t[1:-1] += np.sin(np.arange(4095.0)) * 1e-4  # off the grid, so the bits are not all tidy
+    tl = t.tolist()
+    return (np.sin(t).tolist() == [math.sin(v) for v in tl]) and (np.cos(t).tolist() == [math.cos(v) for v in tl])
+
+
+#: math.sin and math.cos are numpy's, bit for bit (`_libm_trig`): the union of discs then takes
+#: its sines and cosines from math, without building arrays.
+LIBM_TRIG: Final = _libm_trig()
 # Relative tolerance under which two cluster unions count as equal for tie-breaking: per-disc
 # contributions are taken about the origin, so two congruent clusters in different places can
 # differ in their last bits, and the tie must then go to the smaller robot index, not to noise.
@@ -228,11 +245,15 @@ def union_area_lists(
     1.16x (hrsf-rl) and 1.22x (lrsf-rl) slower with `_union_area_np` in its place (92.1 against
     106.9 us a tick, 108.6 against 132.3; the hard-coded ones, metrics only, 1.01-1.02x).
 
-    The same floats as the numpy path, bit for bit: arccos, arctan2, the wrap to [0, 2 pi),
-    sin and cos still come from numpy, on arrays of the same values; the rest is +, -, *, / and
-    comparisons in the same order, and the shares are summed per disc in the order np.bincount
-    sums them (arc by arc: the uncovered gaps in order of their start, then the last one up to
-    2 pi).
+    The same floats as the numpy path, bit for bit: arccos, arctan2 and the wrap to [0, 2 pi)
+    still come from numpy, on arrays of the same values, sin and cos from math where they are
+    numpy's (`LIBM_TRIG`), else from numpy; the rest is +, -, *, / and comparisons in the same
+    order, and the shares are summed per disc in the order np.bincount sums them (arc by arc:
+    the uncovered gaps in order of their start, then the last one up to 2 pi).
+
+    Disc by disc, without tuples, and with math's sin and cos, it took 3.7 us a call against
+    9.3 us (sorted tuples of pieces, sin and cos of arrays; compiled, CPU time, best of 9 over
+    6,769 coverage frames of the paper experiment's first 1,000 ticks, interleaved, 2-core Xeon).
 
     :param arcs: (phi, alpha) of the pairs as given, made for many frames at once
         (`simhost.sensors.FrameBlock.arcs`): phi each pair's direction from i to j, then from j to
@@ -243,24 +264,28 @@ def union_area_lists(
     n = len(xs)
     out = [math.pi * r * r] * n
     two_r = 2.0 * r
-    live = [(a, b, dd) for a, b, dd in zip(i, j, d) if dd < two_r]
-    if any(dd == 0.0 for _, _, dd in live):
-        hidden = [False] * n
-        for a, b, dd in live:
-            if dd == 0.0:
-                hidden[a if a > b else b] = True
-        live = [(a, b, dd) for a, b, dd in live if dd != 0.0 and not hidden[a] and not hidden[b]]
-        for k in range(n):
-            if hidden[k]:
-                out[k] = 0.0
-    if not live:
-        return out
-
-    if arcs is not None and len(live) == len(i):  # every pair live: the angles are these pairs'
+    clean = True  # every pair live: none as far as 2r apart, none coincident
+    for dd in d:
+        if not dd < two_r or dd == 0.0:
+            clean = False
+            break
+    if clean and arcs is not None:  # the angles are these pairs'
         phi = arcs[0]
-        alpha = arcs[1] + arcs[1]
+        alpha = arcs[1]
         owner = i + j
     else:
+        live = [(a, b, dd) for a, b, dd in zip(i, j, d) if dd < two_r]
+        if any(dd == 0.0 for _, _, dd in live):
+            hidden = [False] * n
+            for a, b, dd in live:
+                if dd == 0.0:
+                    hidden[a if a > b else b] = True
+            live = [(a, b, dd) for a, b, dd in live if dd != 0.0 and not hidden[a] and not hidden[b]]
+            for k in range(n):
+                if hidden[k]:
+                    out[k] = 0.0
+        if not live:
+            return out
         dx: list[float] = []
         dy: list[float] = []
         q: list[float] = []
@@ -277,70 +302,95 @@ def union_area_lists(
         phi = np.mod(np.arctan2(np.array(dy + [-v for v in dy]), np.array(dx + [-v for v in dx])), _TWO_PI).tolist()
         alpha = np.arccos(np.array(q)).tolist()
         owner += other
-        alpha += alpha
+    if not owner:
+        return out
 
+    # Disc by disc, its pieces sorted by start (an insertion sort: a disc has a few), then the
+    # uncovered gaps between them: as numpy's sort by (disc, start) and its running reach.
+    # Pieces with equal starts may come in any order: only the first of them can open a gap,
+    # and the gap is the same. An arc over 0 (or 2 pi) is two pieces inside [0, 2 pi], as in
+    # numpy (alpha <= pi/2: only one end can cross).
     two_pi = _TWO_PI
-    pieces = []  # (disc, start, end); an arc over 0 (or 2 pi) in two pieces, as in numpy
-    wrap = []
-    for c, p, h in zip(owner, phi, alpha):
-        lo = p - h
-        hi = p + h
-        if lo < 0.0:
-            pieces.append((c, 0.0, hi if hi < two_pi else two_pi))
-            wrap.append((c, lo + two_pi, two_pi))
-        elif hi > two_pi:
-            pieces.append((c, lo, two_pi))
-            wrap.append((c, 0.0, hi - two_pi))
-        else:
-            pieces.append((c, lo, hi))
-    pieces += wrap
-    # By disc, then start (then end: pieces with equal starts may come in any order, since only
-    # the first of them can open a gap, and the gap is the same; so as in numpy).
-    pieces.sort()
-
+    half_count = len(alpha)
+    arc_count = len(owner)
+    st = [0.0] * (2 * arc_count)  # the pieces of the disc at hand, by start
+    en = [0.0] * (2 * arc_count)
     t1: list[float] = []
     t2: list[float] = []
     arc_disc: list[int] = []
-    last: list[tuple[int, float]] = []
     covered = [False] * n
-    prev = -1
-    reach = 0.0
-    for c, start, end in pieces:
-        if c != prev:
-            if prev >= 0:
-                last.append((prev, reach))
-            covered[c] = True
-            gap = 0.0
-            reach = end
-            prev = c
-        else:
-            gap = reach
-            if end > reach:
-                reach = end
-        if start > gap:
-            t1.append(gap)
-            t2.append(start)
-            arc_disc.append(c)
-    last.append((prev, reach))
-    for c, rch in last:
-        if two_pi > rch:
-            t1.append(rch)
+    for c in range(n):
+        count = 0
+        for k in range(arc_count):
+            if owner[k] != c:
+                continue
+            p = phi[k]
+            h = alpha[k if k < half_count else k - half_count]
+            lo = p - h
+            hi = p + h
+            if lo < 0.0:
+                count = _insert_piece(st, en, count, 0.0, hi if hi < two_pi else two_pi)
+                count = _insert_piece(st, en, count, lo + two_pi, two_pi)
+            elif hi > two_pi:
+                count = _insert_piece(st, en, count, lo, two_pi)
+                count = _insert_piece(st, en, count, 0.0, hi - two_pi)
+            else:
+                count = _insert_piece(st, en, count, lo, hi)
+        if count == 0:
+            continue
+        covered[c] = True
+        gap = 0.0
+        reach = en[0]
+        for m in range(count):
+            start = st[m]
+            if m > 0:
+                gap = reach
+                end = en[m]
+                if end > reach:
+                    reach = end
+            if start > gap:
+                t1.append(gap)
+                t2.append(start)
+                arc_disc.append(c)
+        if two_pi > reach:
+            t1.append(reach)
             t2.append(two_pi)
             arc_disc.append(c)
 
+    # Each disc's shares in the order numpy's bincount sums them: its gaps by start, then the last.
     acc = [0.0] * n
     if arc_disc:
         m = len(t1)
-        t = np.array(t1 + t2)
-        sn = np.sin(t).tolist()
-        cs = np.cos(t).tolist()
         hr2 = 0.5 * r * r
         hr = 0.5 * r
-        for k, c in enumerate(arc_disc):
-            acc[c] += hr2 * (t2[k] - t1[k]) + hr * (xs[c] * (sn[m + k] - sn[k]) - ys[c] * (cs[m + k] - cs[k]))
+        if LIBM_TRIG:  # numpy's sin and cos are these: no arrays
+            for k in range(m):
+                c = arc_disc[k]
+                ta = t1[k]
+                tb = t2[k]
+                acc[c] += hr2 * (tb - ta) + hr * (xs[c] * (math.sin(tb) - math.sin(ta)) - ys[c] * (math.cos(tb) - math.cos(ta)))
+        else:
+            t = np.array(t1 + t2)
+            sn = np.sin(t).tolist()
+            cs = np.cos(t).tolist()
+            for k in range(m):
+                c = arc_disc[k]
+                acc[c] += hr2 * (t2[k] - t1[k]) + hr * (xs[c] * (sn[m + k] - sn[k]) - ys[c] * (cs[m + k] - cs[k]))
     for k in range(n):
         out[k] = (0.0 if covered[k] else out[k]) + acc[k]
     return out
+
+
+def _insert_piece(st: list[float], en: list[float], count: int, start: float, end: float) -> int:
+    """Put the piece [start, end] into st, en (the first `count` sorted by start); the new count."""
+    k = count
+    while k > 0 and st[k - 1] > start:
+        st[k] = st[k - 1]
+        en[k] = en[k - 1]
+        k -= 1
+    st[k] = start
+    en[k] = end
+    return count + 1
 
 
 def cluster_union(labels: np.ndarray, contrib: np.ndarray) -> np.ndarray:
