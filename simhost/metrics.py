@@ -257,8 +257,9 @@ def union_area_lists(
 
     :param arcs: (phi, alpha) of the pairs as given, made for many frames at once
         (`simhost.sensors.FrameBlock.arcs`): phi each pair's direction from i to j, then from j to
-        i, mod 2 pi, alpha arccos(d / 2r) clipped to [0, 1], each what numpy gives here; used
-        when every pair is live (d < 2r, none coincident), else computed here as without.
+        i (numpy's arctan2; wrapped to [0, 2 pi) here, as numpy's mod does it), alpha arccos(d /
+        2r) clipped to 1, each what numpy gives here; used when every pair is live (d < 2r, none
+        coincident), else computed here as without.
     """
     r = float(r)
     n = len(xs)
@@ -299,7 +300,7 @@ def union_area_lists(
             owner.append(a)
             other.append(b)
         # Both directions of every pair in one arctan2 call (negation is exact).
-        phi = np.mod(np.arctan2(np.array(dy + [-v for v in dy]), np.array(dx + [-v for v in dx])), _TWO_PI).tolist()
+        phi = np.arctan2(np.array(dy + [-v for v in dy]), np.array(dx + [-v for v in dx])).tolist()
         alpha = np.arccos(np.array(q)).tolist()
         owner += other
     if not owner:
@@ -324,7 +325,11 @@ def union_area_lists(
         for k in range(arc_count):
             if owner[k] != c:
                 continue
-            p = phi[k]
+            p = phi[k]  # in [-pi, pi]: numpy's mod 2 pi is p, p + 2 pi below 0, and +0.0 at either zero
+            if p < 0.0:
+                p += two_pi
+            elif p == 0.0:
+                p = 0.0
             h = alpha[k if k < half_count else k - half_count]
             lo = p - h
             hi = p + h

@@ -238,13 +238,26 @@ class FrameBlock:
         """Arena k's (phi, alpha) for discs of radius r, as `union_area_lists` takes them."""
         done = self._arcs
         if done is None or done[3] != r:
+            # Fewer numpy calls than the obvious concatenations (this pass is a numpy call's
+            # cost each, on some seventy pairs): each difference and its negation written into
+            # one array, arctan2 of contiguous arrays as union_area_lists makes them (numpy's
+            # SIMD arctan2 differs from a strided or scalar one), the wrap to [0, 2 pi) left
+            # to union_area_lists, on the arenas that ask; d >= 0, so clipping is a minimum.
             i, j, d = self.pairs
-            xy = self.xy
-            dx = xy[j, 0] - xy[i, 0]
-            dy = xy[j, 1] - xy[i, 1]
-            phi = np.mod(np.arctan2(np.concatenate((dy, -dy)), np.concatenate((dx, -dx))), _TWO_PI).tolist()
-            alpha = np.arccos(np.clip(d / (2.0 * r), 0.0, 1.0)).tolist()
-            done = (phi, alpha, len(alpha), r)
+            m = len(d)
+            x = self.xy[:, 0]
+            y = self.xy[:, 1]
+            dx = np.empty(2 * m)
+            dy = np.empty(2 * m)
+            np.subtract(x[j], x[i], out=dx[:m])
+            np.negative(dx[:m], out=dx[m:])
+            np.subtract(y[j], y[i], out=dy[:m])
+            np.negative(dy[:m], out=dy[m:])
+            phi = np.arctan2(dy, dx).tolist()
+            q = d / (2.0 * r)
+            np.minimum(q, 1.0, out=q)
+            alpha = np.arccos(q).tolist()
+            done = (phi, alpha, m, r)
             self._arcs = done
         phi, alpha, m, _ = done
         p0, p1 = self.bounds[k], self.bounds[k + 1]
