@@ -525,13 +525,16 @@ def frame_metrics_lists(
     """frame_metrics_from_pairs for a frame held as Python lists (a small swarm's sensor
     frame): centres xs, ys, the close pairs (i, j, d) with d < 2 r, cluster labels, and the
     union shares if already computed. The same values bit for bit: sums per cluster in robot
-    order (as np.bincount), the total through numpy's own sum, the lens fractions through
-    numpy's arccos (sqrt is correctly rounded everywhere).
+    order (as np.bincount), the total as numpy's pairwise sum adds it (`_numpy_sum`), the lens
+    fractions through numpy's arccos (sqrt is correctly rounded everywhere).
 
     Kept because it pays at the paper's size: 36.2 us a call at 8 robots against 60.0 us for
     `_frame_metrics_np` (CPU time, best of 9 over 1,204 frames, 2-core Xeon, numpy 2.4); with
     the numpy one in its place the closed loop (metrics every 10 ticks, as `lcn run`) runs
-    1.07-1.09x slower (86.0 against 93.7 us a tick, hrsf-hardcoded).
+    1.07-1.09x slower (86.0 against 93.7 us a tick, hrsf-hardcoded). In plain loops, with the
+    total summed without an array, it took 2.4 us a call against 5.8 given the union's shares,
+    5.3 against 8.6 us with them to compute (compiled, CPU time, best of 9 over the 6,016
+    recorded frames of the paper experiment's first 1,000 ticks, interleaved).
 
     `arcs`: as `union_area_lists` takes it (the pairs' half-angles are also the lens arccos)."""
     r = float(r)
@@ -539,58 +542,120 @@ def frame_metrics_lists(
     if n == 0:
         return _empty_metrics()
     two_r = 2.0 * r
-    if any(dd >= two_r for dd in d):
+    far = False
+    for dd in d:
+        if dd >= two_r:
+            far = True
+            break
+    if far:
         keep = [m for m, dd in enumerate(d) if dd < two_r]
         i = [i[m] for m in keep]
         j = [j[m] for m in keep]
         d = [d[m] for m in keep]
         arcs = None  # (made for every pair)
     con = union_area_lists(xs, ys, r, i, j, d, arcs) if contrib is None else contrib
+    # Plain loops (no generators, no bound math.sqrt): compiled, each is C; max and min as
+    # Python's (the first of equal values, compared with > and <).
     k = max(labels) + 1
     union = [0.0] * k
     size = [0] * k
     low = [n] * k
-    for m, (c, w) in enumerate(zip(labels, con)):
-        union[c] += w
+    for m in range(n):
+        c = labels[m]
+        union[c] += con[m]
         size[c] += 1
         if m < low[c]:
             low[c] = m
     # The largest cluster: most robots, then the larger union (within _UNION_TIE_RTOL), then
     # the smallest robot index (largest_cluster_label).
     big = max(size)
-    top = max(u for u, z in zip(union, size) if z == big)
+    top = 0.0
+    seen = False
+    for c in range(k):
+        if size[c] == big and (not seen or union[c] > top):
+            top = union[c]
+            seen = True
     floor_ = top - _UNION_TIE_RTOL * abs(top)
     best = -1
     for c in range(k):
         if size[c] == big and union[c] >= floor_ and (best < 0 or low[c] < low[best]):
             best = c
-    mx = [x for x, c in zip(xs, labels) if c == best]
-    my = [y for y, c in zip(ys, labels) if c == best]
-    span_x = max(mx) - min(mx) + 2.0 * r
-    span_y = max(my) - min(my) + 2.0 * r
+    x_lo = x_hi = xs[low[best]]
+    y_lo = y_hi = ys[low[best]]
+    for m in range(low[best] + 1, n):
+        if labels[m] == best:
+            v = xs[m]
+            if v > x_hi:
+                x_hi = v
+            if v < x_lo:
+                x_lo = v
+            v = ys[m]
+            if v > y_hi:
+                y_hi = v
+            if v < y_lo:
+                y_lo = v
+    span_x = x_hi - x_lo + 2.0 * r
+    span_y = y_hi - y_lo + 2.0 * r
     max_overlap = 0.0
     over = 0
     if d:
         # lens_fraction, term by term.
-        x = [v if v < 1.0 else 1.0 for v in (abs(dd) / (2.0 * r) for dd in d)]
+        q: list[float] = []
+        for dd in d:
+            v = abs(dd) / (2.0 * r)
+            q.append(v if v < 1.0 else 1.0)
         # (d >= 0: alpha's arccos of the same clipped d / 2r)
-        acos = arcs[1] if arcs is not None else np.arccos(np.array(x)).tolist()
-        sqrt = math.sqrt
+        acos = arcs[1] if arcs is not None else np.arccos(np.array(q)).tolist()
         c2pi = 2.0 / math.pi
-        frac = [c2pi * (a - v * sqrt(1.0 - v * v)) for a, v in zip(acos, x)]
-        max_overlap = max(frac)
-        over = sum(1 for f in frac if f > GOOD_OVERLAP)
+        for m in range(len(q)):
+            v = q[m]
+            f = c2pi * (acos[m] - v * math.sqrt(1.0 - v * v))
+            if m == 0 or f > max_overlap:
+                max_overlap = f
+            if f > GOOD_OVERLAP:
+                over += 1
     union_largest = union[best]
     return {
         "clusters": k,
         "largest": size[best],
         "union_largest": union_largest,
-        "union_all": float(np.array(union).sum()),
+        "union_all": _numpy_sum(union),
         "aabb_largest": span_x * span_y,
         "max_overlap": max_overlap,
         "pairs_over_2pct": over,
         "lcn_ratio": union_largest / (n * math.pi * r * r),
     }
+
+
+def _numpy_sum(v: list[float]) -> float:
+    """np.array(v).sum(), bit for bit, without the array: numpy's pairwise sum of a float64
+    array (plain up to 7 values, else eight running sums added as a tree, then the rest) added
+    to its identity 0.0; numpy itself past 128 values, where its blocks begin."""
+    n = len(v)
+    if n > 128:
+        return float(np.array(v).sum())
+    if n < 8:
+        s = 0.0
+        for x in v:
+            s += x
+        return s
+    r0, r1, r2, r3, r4, r5, r6, r7 = v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7]
+    k = 8
+    while k + 8 <= n:
+        r0 += v[k]
+        r1 += v[k + 1]
+        r2 += v[k + 2]
+        r3 += v[k + 3]
+        r4 += v[k + 4]
+        r5 += v[k + 5]
+        r6 += v[k + 6]
+        r7 += v[k + 7]
+        k += 8
+    s = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while k < n:
+        s += v[k]
+        k += 1
+    return 0.0 + s
 
 
 def frame_metrics(xy: np.ndarray, r: float) -> dict[str, Any]:

@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 
+import simhost.metrics as m
 from simhost.metrics import (
     GOOD_OVERLAP,
     METRIC_COLUMNS,
@@ -410,8 +411,6 @@ def test_4096_random_discs_against_strip_integration() -> None:
 def test_plain_python_and_numpy_metrics_are_the_same_bit_for_bit() -> None:
     """Up to PYTHON_MAX discs the union and the frame metrics are computed in plain Python;
     they must equal the numpy path's to the last bit, coincident discs and wrapping arcs too."""
-    import simhost.metrics as m
-
     rng = np.random.default_rng(2)
     for t in range(150):
         n = int(rng.integers(1, m.PYTHON_MAX + 2))
@@ -452,3 +451,32 @@ def test_arc_angles_made_for_a_batch_give_each_frame_s_union_and_metrics_bit_for
         labels = components(n, pi, pj).tolist()
         assert frame_metrics_lists(*args, labels, None, arcs) == frame_metrics_lists(*args, labels)
     assert sum(len(p[0]) for p in pairs[:4]) > 20 and len(pairs[4][0]) == 0
+
+
+def test_numpy_sum_is_numpy_s_own_bit_for_bit() -> None:
+    # frame_metrics_lists' union_all: numpy's pairwise sum without the array (plain below 8
+    # values, eight running sums up to 128, numpy itself beyond), signed zeros included.
+    rng = np.random.default_rng(3)
+    for n in range(140):
+        for t in range(12):
+            v = rng.random(n) * 10.0 ** rng.uniform(-3.0, 6.0, n) * rng.choice([-1.0, 1.0], n)
+            if t == 0:
+                v[:] = -0.0
+            vals = v.tolist()
+            assert repr(m._numpy_sum(vals)) == repr(float(np.array(vals).sum())), (n, t)
+
+
+def test_union_with_numpy_s_sines_is_the_same(monkeypatch: pytest.MonkeyPatch) -> None:
+    # union_area_lists takes sin and cos from math where they are numpy's (LIBM_TRIG), else
+    # from numpy arrays: the same shares either way (interpreted; a compiled module keeps its
+    # constant, and this compares the path it has against itself).
+    rng = np.random.default_rng(8)
+    frames = []
+    for _ in range(60):
+        xy = rng.uniform(0.0, 300.0, (8, 2))
+        i, j, d = close_pairs(xy, 2 * 75.0)
+        frames.append((xy[:, 0].tolist(), xy[:, 1].tolist(), 75.0, i.tolist(), j.tolist(), d.tolist()))
+    fast = [union_area_lists(*f) for f in frames]
+    monkeypatch.setattr(m, "LIBM_TRIG", False)
+    assert [np.array(union_area_lists(*f)).tobytes() for f in frames] == [np.array(u).tobytes() for u in fast]
+    assert sum(len(f[3]) for f in frames) > 100
