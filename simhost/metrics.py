@@ -245,10 +245,11 @@ def union_area_lists(
     1.16x (hrsf-rl) and 1.22x (lrsf-rl) slower with `_union_area_np` in its place (92.1 against
     106.9 us a tick, 108.6 against 132.3; the hard-coded ones, metrics only, 1.01-1.02x).
 
-    The same floats as the numpy path, bit for bit: arccos, arctan2 and the wrap to [0, 2 pi)
-    still come from numpy, on arrays of the same values, sin and cos from math where they are
-    numpy's (`LIBM_TRIG`), else from numpy; the rest is +, -, *, / and comparisons in the same
-    order, and the shares are summed per disc in the order np.bincount sums them (arc by arc:
+    The same floats as the numpy path, bit for bit: arccos and arctan2 still come from numpy,
+    on arrays of the same values, sin and cos from math where they are numpy's (`LIBM_TRIG`),
+    else from numpy; the wrap to [0, 2 pi) is numpy's mod written out for arctan2's range
+    [-pi, pi] (fmod is the identity there: p, p + 2 pi below 0, +0.0 at a zero); the rest is
+    +, -, *, / and comparisons in the same order, and the shares are summed per disc in the order np.bincount sums them (arc by arc:
     the uncovered gaps in order of their start, then the last one up to 2 pi).
 
     Disc by disc, without tuples, and with math's sin and cos, it took 3.7 us a call against
