@@ -61,7 +61,7 @@ import numpy as np
 from hal.contract import COVERAGE_ONE, HEADING_MRAD
 from simhost.field import Field
 from simhost.metrics import (
-    cluster_union, frame_metrics_from_pairs, frame_metrics_lists, union_area_lists, union_area_per_disc,
+    LIBM_TRIG, cluster_union, frame_metrics_from_pairs, frame_metrics_lists, union_area_lists, union_area_per_disc,
 )
 from simhost.spatial import BRUTE_FORCE_MAX, PYTHON_EDGES_MAX, NeighbourList, close_pairs, components, components_lists
 from simhost.world import Obstacle
@@ -370,11 +370,18 @@ class SensorModel:
             return self._neighbour_list.pairs(xy)
         return close_pairs(xy, 2.0 * self.r_c)
 
-    def frame(self, xy: np.ndarray, heading: np.ndarray, pairs=None) -> SensorFrame:
-        """All readings for robots at `xy` [n, 2] (mm) with `heading` [n] (rad)."""
+    def frame(self, xy: np.ndarray, heading: np.ndarray, pairs=None, trig=None) -> SensorFrame:
+        """All readings for robots at `xy` [n, 2] (mm) with `heading` [n] (rad).
+
+        :param trig: (cos, sin) of `heading` itself, [n] each (`simhost.world.World.heading_trig`),
+            which the numpy frame then takes for its centre floor sensor instead of computing
+            them again; only where `simhost.metrics.LIBM_TRIG` holds (numpy's cosines are libm's
+            element by element, so the same bits whatever the array's layout: the world's
+            headings are a strided view), else, and by the plain-Python frame, ignored.
+        """
         if len(xy) <= self.python_max:
             return self._frame_py(xy, heading, pairs)
-        return self._frame_np(xy, heading, pairs)
+        return self._frame_np(xy, heading, pairs, trig if LIBM_TRIG else None)
 
     # -- small swarms: plain Python ------------------------------------------------------
 
@@ -546,7 +553,7 @@ class SensorModel:
 
     # -- large swarms: numpy -------------------------------------------------------------
 
-    def _frame_np(self, xy: np.ndarray, heading: np.ndarray, pairs) -> SensorFrame:
+    def _frame_np(self, xy: np.ndarray, heading: np.ndarray, pairs, trig=None) -> SensorFrame:
         n = len(xy)
         own = pairs is None
         i, j, d = self.pairs(xy) if own else pairs
@@ -559,9 +566,23 @@ class SensorModel:
         # Sensor by sensor ([3, n], passed on as [n, 3] views): numpy's loops then run along
         # the robots, where [n, 3] arrays broadcast against [n, 1] or [1, 3] ones run a loop of
         # three elements per robot (a third of the add's and the sampling's time at 512 robots).
-        ang = heading + _FLOOR_ANGLES_COL
-        cos = np.cos(ang).T
-        sin = np.sin(ang).T
+        if trig is None:
+            ang = heading + _FLOOR_ANGLES_COL
+            cos = np.cos(ang).T
+            sin = np.sin(ang).T
+        else:
+            # The centre sensor's angle is heading + 0.0: the heading's own bits (but -0.0,
+            # whose sine's sign no floor point sees: y + 20 * -0.0 is y), so its cosine and sine
+            # are the world's (1,024 libm calls a tick less at 512 robots).
+            ang = heading + _FLOOR_ANGLES_COL[1:]
+            c3 = np.empty((3, n))
+            s3 = np.empty((3, n))
+            c3[0] = trig[0]
+            s3[0] = trig[1]
+            np.cos(ang, out=c3[1:])
+            np.sin(ang, out=s3[1:])
+            cos = c3.T
+            sin = s3.T
         rd = self._floor_readings(xy, cos, sin)
         f.floor = rd.ravel().tolist()
         f.obstacle = self._obstacle(xy, cos[:, 1:3], sin[:, 1:3], i, j, d).tolist()

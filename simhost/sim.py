@@ -184,6 +184,10 @@ class Simulation:
         self.cmd_w = [0] * n
         self._w_rad = np.zeros(n, dtype=np.float64)  # act()'s turn rates, rad/s
         self._as_int64 = int64_of(n)
+        #: A numpy-path swarm's sensor frame and physics step share the headings' cos and sin
+        #: (`World.heading_trig`): (tick, world refresh count, cos, sin) as sense() made them.
+        self._share_trig = n > self.sensors.python_max
+        self._trig: tuple | None = None
         self.cmd_led = [0] * n
         self.radio = Radio(n, sc.seed, sc.radio_loss, sc.radio_latency_ticks)
         if stores is None or isinstance(stores, (bytes, bytearray)):
@@ -252,7 +256,12 @@ class Simulation:
     def sense(self):
         """Step 1: compute this tick's readings for every robot."""
         w = self.world
-        frame = self.sensors.frame(w.xy, w.heading)
+        if self._share_trig:
+            trig = w.heading_trig()
+            self._trig = (self.clock.tick, w.refreshes, trig)
+            frame = self.sensors.frame(w.xy, w.heading, None, trig)
+        else:
+            frame = self.sensors.frame(w.xy, w.heading)
         if frame is not self.frame:  # (the same frame again for a swarm standing still)
             point(self.hals, frame)
             self.frame = frame
@@ -298,7 +307,15 @@ class Simulation:
         if self.mixed is not None:  # the physical robots' commands out, their next poses in (simhost.mixed)
             self.mixed.follow(self.clock.tick, self.cmd_v, self.cmd_w, self.frame)
         as_int64 = self._as_int64
-        world.step(as_int64(self.cmd_v), np.multiply(as_int64(self.cmd_w), 1e-3, out=self._w_rad))
+        v = as_int64(self.cmd_v)
+        w = np.multiply(as_int64(self.cmd_w), 1e-3, out=self._w_rad)
+        shared = self._trig
+        if shared is not None and shared[0] == self.clock.tick and shared[1] == world.refreshes and self.mixed is None:
+            # The headings sense() took their cos and sin of, this tick, not moved since.
+            world.step(v, w, shared[2])
+        else:
+            world.step(v, w)
+        self._trig = None
         self._hash.update(world.xy_contiguous())
         self.clock.tick += 1
 

@@ -241,6 +241,7 @@ class World:
         self._vel_buf = pbatch.Buffer()
         #: The velocity record columns vx and w (vy follows vx).
         self._vel_cols = (write_off[F.VELOCITY], write_off[F.ANGULAR_VELOCITY])
+        self.refreshes = 0
         self._bind_buffers(np.zeros((self.n, 6), dtype=np.float64),
                            np.zeros((n_bodies, write_stride), dtype=np.float64))
         self._xy_buf = np.zeros((self.n, 2), dtype=np.float64)
@@ -307,6 +308,9 @@ class World:
         self._vel_cy = self._vel_vy[n : 2 * n]
         self._vel_cw = self._vel_w[n : 2 * n]
         self.state = state
+        #: How many times `state` was refreshed from pymunk or rebound: (cos, sin) of the
+        #: headings made at one count are those of the headings `step` finds at that count.
+        self.refreshes += 1
         self._state_flat = state.reshape(-1)  # refresh() writes through it: it must be a view
         if not np.shares_memory(self._state_flat, state):
             raise ValueError("World: the state buffer must be C-contiguous (refresh writes through a flat view)")
@@ -453,6 +457,7 @@ class World:
 
     def refresh(self) -> None:
         """Copy every robot's x, y, angle, vx, vy, w from pymunk into `self.state` [n, 6]."""
+        self.refreshes += 1
         rec = self._read()
         if self._state_cols_identity:
             self.state[...] = self._read_robots if self._direct else rec[: self.n]
@@ -470,19 +475,28 @@ class World:
         """[n] robot headings in radians, unwrapped (a view of `state`)."""
         return self.state[:, 2]
 
+    def heading_trig(self) -> tuple[np.ndarray, np.ndarray]:
+        """(cos, sin) of the headings as they stand, new [n] arrays: what `step` drives the
+        control bodies along."""
+        heading = self._heading
+        return np.cos(heading), np.sin(heading)
+
     def xy_contiguous(self) -> np.ndarray:
         """`xy` copied into a C-contiguous buffer: x0, y0, x1, y1, ... as float64 (what the trace
         hash reads). The buffer is reused: valid until the next call."""
         np.copyto(self._xy_buf, self._xy)
         return self._xy_buf
 
-    def step(self, v_mm_s: np.ndarray, w_rad_s: np.ndarray) -> None:
+    def step(self, v_mm_s: np.ndarray, w_rad_s: np.ndarray, trig: tuple | None = None) -> None:
         """Drive every robot with forward speed v (mm/s) and turn rate w (rad/s) for one tick.
 
         The control body moves along the robot's current heading; the joints drag the robot
         with it as far as walls and other robots allow. Then `state` is refreshed.
+
+        :param trig: (cos, sin) of the current headings, as `heading_trig` made them since the
+            last refresh (`simhost.sim.Simulation` shares them with the sensor frame); None
+            computes them here.
         """
-        heading = self._heading
         # The robots' own velocities go back unchanged (the batch write covers every body).
         if self._vel_robots is not None:
             self._vel_robots[...] = self._state_vel
@@ -491,8 +505,13 @@ class World:
             self._vel_vx[:n] = self._state_vel[:, 0]
             self._vel_vy[:n] = self._state_vel[:, 1]
             self._vel_w[:n] = self._state_vel[:, 2]
-        np.multiply(v_mm_s, np.cos(heading), out=self._vel_cx)
-        np.multiply(v_mm_s, np.sin(heading), out=self._vel_cy)
+        if trig is None:
+            heading = self._heading
+            cos, sin = np.cos(heading), np.sin(heading)
+        else:
+            cos, sin = trig
+        np.multiply(v_mm_s, cos, out=self._vel_cx)
+        np.multiply(v_mm_s, sin, out=self._vel_cy)
         self._vel_cw[...] = w_rad_s
         self._write_velocities()
         self._space_step()
