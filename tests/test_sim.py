@@ -142,3 +142,28 @@ def test_several_faults_in_one_tick_stop_exactly_those_robots():
         (5, 9, "RuntimeError: robot 5")]
     assert [int(s) for s in r.state[-1]] == [FAULT_STATE if k in (0, 3, 5, 7) else 0 for k in range(8)]
     assert [int(c) for c in r.led[-1]] == [LED_FAULT if k in (0, 3, 5, 7) else LED_RED for k in range(8)]
+
+
+def test_a_numpy_frame_swarm_shares_the_headings_cos_and_sin_and_keeps_its_trace():
+    # 64 robots: the numpy frame, whose centre floor sensor and World.step take the same
+    # cos/sin (World.heading_trig); the trace and metrics must be those of each computing its own.
+    from tools.bench import scaled_scenario
+
+    sc = scaled_scenario(64, 60)
+    shared = Simulation(sc)
+    own = Simulation(sc)
+    own._share_trig = False
+    assert shared._share_trig
+    a, b = shared.run(record_every=10), own.run(record_every=10)
+    assert a.trace_sha256 == b.trace_sha256 and a.metrics == b.metrics
+    # A frame's cos/sin go to the step of that tick only: a world refreshed since computes its own.
+    w = shared.world
+    real_step = w.step
+    given = []
+    w.step = lambda v, om, trig=None: (given.append(trig is not None), real_step(v, om, trig))
+    shared.sense()
+    shared.act()
+    shared.sense()
+    w.refresh()
+    shared.act()
+    assert given == [True, False]
