@@ -263,6 +263,7 @@ def stage_sources() -> list[Path]:
     compile_ = [Path("firmware") / p.name for p in sorted((ROOT / "firmware").glob("*.py"))]
     compile_ += [Path(m) for m in HAL_MODULES + HOST_MODULES]
     marked = set(compile_) | {Path(m) for m in TYPECHECK_MARKED}
+    finals = {Path(m) for m in FINAL_CONSTANTS}  # (as Paths: a str never equals the Path `rel`)
     for pkg in ("firmware", "hal", "simhost"):
         (SRC / pkg).mkdir(parents=True)
         for p in sorted((ROOT / pkg).glob("*.py")):
@@ -279,9 +280,9 @@ def stage_sources() -> list[Path]:
                 text = final_lists(text, rel.as_posix(), FINAL_LISTS[rel.as_posix()])
             marked_text = text
             if rel in marked:
-                marked_text = mark_for_mypyc(text, native_hal=pkg == "firmware", literal_finals=rel in FINAL_CONSTANTS,
+                marked_text = mark_for_mypyc(text, native_hal=pkg == "firmware", literal_finals=rel in finals,
                                              hal_other="AnyHal")
-            elif rel in FINAL_CONSTANTS:
+            elif rel in finals:
                 marked_text = mark_for_mypyc(text, literal_finals=True)
             (SRC / rel).write_text(marked_text, encoding="utf-8")
     (SRC / f"{HAL_PROTOCOL_MODULE}.py").write_text(HAL_PROTOCOL, encoding="utf-8")
