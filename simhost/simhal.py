@@ -132,15 +132,26 @@ class SimHal(Hal):
         self._inbox = self.radio.inbox[index]
         self._from = -1
         self._dist = -1
+        # floor() and neighbors(): the firmware's buffer of the last call and what to write it
+        # through (`_writer`).
+        self._floor_buf: object = None
+        self._floor_out: Any = None
+        self._nb_buf: object = None
+        self._nb_out: Any = None
 
     # -- sensors -----------------------------------------------------------------------
 
     def floor(self, buf3) -> int:
         rd: list[Any] = self.frame.floor
         k = self._k3
-        buf3[0] = rd[k]
-        buf3[1] = rd[k + 1]
-        buf3[2] = rd[k + 2]
+        if buf3 is self._floor_buf:  # every tick but the first: the firmware keeps its buffer
+            out = self._floor_out
+        else:
+            out = self._floor_out = _writer(buf3)
+            self._floor_buf = buf3
+        out[0] = rd[k]
+        out[1] = rd[k + 1]
+        out[2] = rd[k + 2]
         return 3
 
     def obstacle(self) -> int:
@@ -160,11 +171,16 @@ class SimHal(Hal):
         starts: list[Any] = f.nb_start
         s: int = starts[k]
         dist: list[Any] = f.nb_dist
+        if buf is self._nb_buf:
+            out = self._nb_out
+        else:
+            out = self._nb_out = _writer(buf)
+            self._nb_buf = buf
         if n == 1:
-            buf[0] = dist[s]
+            out[0] = dist[s]
             return 1
         for m in range(n):
-            buf[m] = dist[s + m]
+            out[m] = dist[s + m]
         return n
 
     def cluster_size(self) -> int:
@@ -191,11 +207,25 @@ class SimHal(Hal):
     def drive(self, v, w) -> None:
         if type(v) is not int or type(w) is not int:
             raise TypeError(f"drive(v, w) takes ints (mm/s, mrad/s), got {type(v).__name__}, {type(w).__name__}")
-        k = self.index
+        # Compared as native ints; stored as the very int objects given unless saturated (no
+        # new int object for a command above 256).
+        vi: int = v
+        wi: int = w
         lim = self._v_limit
-        self._cmd_v[k] = lim if v > lim else (-lim if v < -lim else v)
+        if vi > lim:
+            v = lim
+        elif vi < -lim:
+            v = -lim
         lim = self._w_limit
-        self._cmd_w[k] = lim if w > lim else (-lim if w < -lim else w)
+        if wi > lim:
+            w = lim
+        elif wi < -lim:
+            w = -lim
+        k = self.index
+        cmd_v: list[Any] = self._cmd_v
+        cmd_w: list[Any] = self._cmd_w
+        cmd_v[k] = v
+        cmd_w[k] = w
 
     def led(self, color) -> None:
         # What led() accepts: 0..LED_COUNT-1 but LED_FAULT (compared, not looked up: native ints).
@@ -250,6 +280,19 @@ class SimHal(Hal):
             raise ValueError(f"store_write: {len(buf)} bytes exceed the store's {self.store_capacity}")
         self.store[:] = bytes(buf)
         return len(buf)
+
+
+def _writer(buf: object) -> Any:
+    """What SimHal writes the firmware's buffer `buf` through: a memoryview of it if it is an
+    array (an item store then converts the int directly, where array's own store parses it
+    with PyArg_Parse: a compiled floor() call 1,283 -> 890 instructions; struct's pack_into
+    parses its buffer argument so, 966), else `buf` itself (a
+    bytearray, whose stores are direct already, a list, a test's double). The same values land
+    in the same buffer either way. The view pins the array's size (an array with an export
+    cannot be resized): the firmware allocates its buffers once and never resizes them."""
+    if type(buf) is array:
+        return memoryview(buf)  # type: ignore[arg-type]
+    return buf
 
 
 def point(hals: list[SimHal], frame: SensorFrame) -> None:
