@@ -306,3 +306,18 @@ def test_the_hal_sources_make_the_build_stale(tmp_path: Path) -> None:
         (tmp_path / f).write_text(before + "\n# one more line\n")
         assert "stale" in fp.resolve(None, build, tmp_path)[1]
         (tmp_path / f).write_text(before)
+
+
+def test_staged_copies_declare_the_hal_int_constants_final(tmp_path, monkeypatch):
+    """stage_sources marks the int constants of FINAL_CONSTANTS `Final` in the copies it writes, so
+    mypyc puts LED_RED, OBSTACLE_LEFT, MSG_MAX ... into the compiled firmware as literals (a check of
+    a Path against these strings once made it skip them silently: a dict lookup at every use)."""
+    monkeypatch.setattr(compiled, "SRC", tmp_path / "src")
+    compiled.stage_sources()
+    palette = (tmp_path / "src" / "hal" / "palette.py").read_text(encoding="utf-8")
+    contract = (tmp_path / "src" / "hal" / "contract.py").read_text(encoding="utf-8")
+    assert 'LED_RED: "Final" = 1' in palette
+    assert 'OBSTACLE_LEFT: "Final" = 1' in contract
+    assert 'MSG_MAX: "Final" = 8' in contract
+    # the board's sources themselves stay plain
+    assert "Final" not in (compiled.ROOT / "hal" / "palette.py").read_text(encoding="utf-8")
