@@ -256,6 +256,20 @@ def final_lists(text: str, where: str, names: tuple[str, ...]) -> str:
     return out + "".join(f'{name}: "Final[List[int]]" = list(_{name}_TABLE)\n' for name in names)
 
 
+#: The firmware's sensor buffers (`self.floor = zeros("H", 3)`, `self.dist`, `self.pose`): in the
+#: compiled copies a list of ints, which mypyc indexes natively (an `array` read there is a generic
+#: subscript and a new int object, ~215 instructions; a list's ~25). The HALs write in-range ints
+#: into them either way (floor 0..1023, distances clamped to uint16, pose within int16), so the
+#: values read are the same; the board keeps its arrays. The Q-table's values stay an array (its
+#: int16 range is part of what it does).
+_LIST_BUFFER = re.compile(r'^(\s*self\.(?:floor|dist|pose) = )zeros\("[Hh]", (.+)\)(\s*(?:#.*)?)$')
+
+
+def list_buffers(text: str) -> str:
+    """`text` with the sensor buffers' `zeros(code, n)` as `[0] * (n)`, line for line."""
+    return "\n".join(_LIST_BUFFER.sub(r"\1[0] * (\2)\3", line) for line in text.split("\n"))
+
+
 def stage_sources() -> list[Path]:
     """Copy firmware/*.py, HAL_MODULES and HOST_MODULES (marked) into SRC, with hal/*.py and the rest of
     simhost/*.py for the type checks; the paths of the copies to compile, relative to SRC."""
@@ -272,6 +286,8 @@ def stage_sources() -> list[Path]:
             if rel.as_posix() in SIGNATURES or pkg == "firmware":
                 text = annotate(text, rel.as_posix(), SIGNATURES.get(rel.as_posix(), {}),
                                 PARAMS_TYPE if pkg == "firmware" and rel.name != "params.py" else None)
+            if pkg == "firmware":
+                text = list_buffers(text)
             if rel.as_posix() in GLOBAL_TYPES:
                 text = type_globals(text, rel.as_posix(), GLOBAL_TYPES[rel.as_posix()])
             if rel.as_posix() in TYPE_IMPORTS:
