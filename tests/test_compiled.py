@@ -324,8 +324,9 @@ def test_staged_copies_declare_the_hal_int_constants_final(tmp_path, monkeypatch
 
 
 def test_list_buffers_turns_only_the_sensor_buffers_into_lists():
-    """The compiled copies hold the firmware's floor, distance and pose buffers as lists of ints
-    (indexed natively by mypyc); the Q-table's values, whose int16 range matters, stay an array."""
+    """The compiled copies hold the firmware's floor and pose buffers as lists of ints (indexed
+    natively by mypyc); the neighbour distances (TR - 1 a robot: a list would be 4x the memory) and
+    the Q-table's values (whose int16 range matters) stay arrays."""
     from tools.compiled import list_buffers
 
     src = ('        self.floor = zeros("H", 3)\n'
@@ -334,9 +335,9 @@ def test_list_buffers_turns_only_the_sensor_buffers_into_lists():
            '        self.values = zeros("h", states * actions)\n')
     out = list_buffers(src).split("\n")
     assert out[0] == "        self.floor = [0] * (3)"
-    assert out[1] == "        self.dist = [0] * (size if size > 0 else 1)"
+    assert out[1] == '        self.dist = zeros("H", size if size > 0 else 1)'
     assert out[2] == "        self.pose = [0] * (3)  # x, y, heading"
     assert out[3] == '        self.values = zeros("h", states * actions)'
     staged = [p for p in (compiled.ROOT / "firmware").glob("*.py")
               if list_buffers(p.read_text(encoding="utf-8")) != p.read_text(encoding="utf-8")]
-    assert {p.name for p in staged} >= {"orbit.py", "overlap.py", "navigate.py", "lrsf_hardcoded.py"}
+    assert {p.name for p in staged} >= {"orbit.py", "navigate.py", "lrsf_hardcoded.py"}

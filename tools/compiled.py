@@ -256,17 +256,18 @@ def final_lists(text: str, where: str, names: tuple[str, ...]) -> str:
     return out + "".join(f'{name}: "Final[List[int]]" = list(_{name}_TABLE)\n' for name in names)
 
 
-#: The firmware's sensor buffers (`self.floor = zeros("H", 3)`, `self.dist`, `self.pose`): in the
+#: The firmware's floor and pose buffers (`self.floor = zeros("H", 3)`, `self.pose`): in the
 #: compiled copies a list of ints, which mypyc indexes natively (an `array` read there is a generic
 #: subscript and a new int object, ~215 instructions; a list's ~25). The HALs write in-range ints
-#: into them either way (floor 0..1023, distances clamped to uint16, pose within int16), so the
-#: values read are the same; the board keeps its arrays. The Q-table's values stay an array (its
-#: int16 range is part of what it does).
-_LIST_BUFFER = re.compile(r'^(\s*self\.(?:floor|dist|pose) = )zeros\("[Hh]", (.+)\)(\s*(?:#.*)?)$')
+#: into them either way (floor 0..1023, pose within int16), so the values read are the same; the
+#: board keeps its arrays. The neighbour distances (`Overlap.dist`, TR - 1 entries a robot) stay an
+#: array: as a list, 8 bytes an entry instead of 2, a 4,000-robot swarm's buffers took 96 MB more.
+#: So does the Q-table (its int16 range is part of what it does).
+_LIST_BUFFER = re.compile(r'^(\s*self\.(?:floor|pose) = )zeros\("[Hh]", (.+)\)(\s*(?:#.*)?)$')
 
 
 def list_buffers(text: str) -> str:
-    """`text` with the sensor buffers' `zeros(code, n)` as `[0] * (n)`, line for line."""
+    """`text` with the floor and pose buffers' `zeros(code, n)` as `[0] * (n)`, line for line."""
     return "\n".join(_LIST_BUFFER.sub(r"\1[0] * (\2)\3", line) for line in text.split("\n"))
 
 
