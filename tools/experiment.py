@@ -575,8 +575,7 @@ def _pool_context() -> Any:
     module (and so simhost, the firmware, numpy, pymunk) once and nothing else; each worker starts
     with the imports done. At 2 jobs that took 0.5-1 s off the wall (the spawned workers imported
     at once, on both cores; load average 8-11) and 0.22-0.25 CPU s (one import instead of two) of
-    each run; a trial's
-    result depends only on its scenario, table and seed, either way. Elsewhere (macOS, whose
+    each run; a trial's result depends only on its scenario, table and seed, either way. Elsewhere (macOS, whose
     system libraries may start threads a fork does not copy: Python spawns there by default;
     Windows), and on a Python whose fork server cannot be stopped (`_server_stopped`), spawned,
     each importing it."""
