@@ -94,6 +94,8 @@ def _range_e(n: int, count: int, il: list[int], jl: list[int], dl: list[float]) 
         q = int(dl[p])  # d >= 0: truncation is the floor
         if q > cap:
             q = cap
+        # The pair's two ends, i then j, each inserted into its robot's run: written out twice,
+        # since a loop over (i, j) would build a tuple a pair in this compiled hot loop.
         a = il[p]
         lo = bounds[a // n] + nb_start[a]
         e = at[a]
