@@ -12,7 +12,8 @@ refuses the host-reserved fault colour, `store_write` refuses more than the stor
 MSG_MAX.
 
 `rand()`: each robot owns a PCG64 stream seeded from SeedSequence(trial seed, spawn key
-(1, robot id)); 16-bit values are drawn in blocks of 1,024 (the block size does not change the
+(1, robot id)), whose numbers are those of `Generator.integers(0, 65536, dtype=uint32)` on it
+(`RandStream`); blocks of 32 values, doubling to 1,024 (the block size does not change the
 sequence). Same seed and id -> the same numbers in every process.
 
 Compiled too: `make compiled` (tools/compiled.py) compiles this module with the firmware, so
@@ -40,7 +41,10 @@ from hal.palette import LED_COUNT, LED_FAULT
 from simhost.radio import Radio
 from simhost.sensors import SensorFrame
 
-_RAND_BLOCK = 1024
+#: rand()'s first block and its largest: a robot that draws a few numbers in a short run (a
+#: 512-robot swarm draws some six each in 400 ticks) pays for a small block, one that draws
+#: thousands for few large ones.
+_RAND_FIRST, _RAND_BLOCK = 32, 1024
 STORE_CAPACITY = 4096  # bytes of non-volatile storage per simulated robot
 
 
@@ -49,29 +53,69 @@ def robot_rng(seed: int, robot_id: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(1, robot_id))))
 
 
+def _raw_block(bits: Any, count: int) -> array:
+    """The next `count` (even) values of `Generator.integers(0, 65536, dtype=np.uint32)` over
+    the bit generator `bits`, as array("H"), from its raw 64-bit outputs.
+
+    What numpy does for that call: each value takes one 32-bit draw, the low half of a 64-bit
+    output, then its high half (PCG64's next_uint32); a range of 2**16 never rejects in
+    Lemire's method, so the value is the draw's top 16 bits. Raw outputs skip the Generator's
+    per-call cost (3.2 against 7.4 us for a block of 32 and of 1,024; CPU time, best of 5 x
+    2,000); `RAW_RAND` checks the equality at import. The bit generator must never have handed
+    out half of an output (nothing but this draws from it)."""
+    raw = bits.random_raw(count // 2)
+    out = np.empty(count, dtype=np.uint16)
+    np.right_shift(raw, 16, out=out[0::2], casting="unsafe")  # the low half's top 16 bits
+    np.right_shift(raw, 48, out=out[1::2], casting="unsafe")  # the high half's
+    block = array("H")
+    block.frombytes(out.tobytes())
+    return block
+
+
+def _raw_rand_matches() -> bool:
+    """Whether `_raw_block` gives `Generator.integers`' numbers (probed on one stream, in the
+    block sizes RandStream uses)."""
+    want = robot_rng(12345, 7).integers(0, 65536, size=2 * _RAND_FIRST + 4 * _RAND_FIRST, dtype=np.uint32)
+    bits = robot_rng(12345, 7).bit_generator
+    got = _raw_block(bits, 2 * _RAND_FIRST).tolist() + _raw_block(bits, 4 * _RAND_FIRST).tolist()
+    return got == want.tolist()
+
+
+#: numpy draws rand()'s numbers as `_raw_block` does; else RandStream calls Generator.integers.
+RAW_RAND = _raw_rand_matches()
+
+
 class RandStream:
-    """rand() of robot `index` in a trial with `seed`: uniform 0..65535, drawn from `robot_rng`
-    in blocks of _RAND_BLOCK. The one stream both the simulator's HAL and a HIL node
-    (simhost.node) use, so a robot draws the same numbers in every host.
+    """rand() of robot `index` in a trial with `seed`: uniform 0..65535, the numbers of
+    `robot_rng(seed, index).integers(0, 65536, dtype=np.uint32)`, drawn in blocks of 32 doubling
+    up to _RAND_BLOCK (through `_raw_block` where `RAW_RAND` holds). The one stream both the
+    simulator's HAL and a HIL node (simhost.node) use, so a robot draws the same numbers in
+    every host.
 
     Drawn as uint32 (the stream depends on the dtype), kept as an array of uint16: an array is
     no container for the garbage collector, where 4,096 robots' lists of 1,024 ints were
     millions of items to walk at every full collection.
     """
 
-    __slots__ = ("_rng", "_block", "_pos")
+    __slots__ = ("_rng", "_block", "_pos", "_next")
 
     def __init__(self, seed: int, index: int) -> None:
         self._rng = robot_rng(seed, index)
         self._block = array("H")
         self._pos = 0
+        self._next = _RAND_FIRST
 
     def __call__(self) -> int:
         if self._pos >= len(self._block):
-            block = array("H")
-            block.frombytes(self._rng.integers(0, 65536, size=_RAND_BLOCK, dtype=np.uint32).astype(np.ushort).tobytes())
+            count = self._next
+            if RAW_RAND:
+                block = _raw_block(self._rng.bit_generator, count)
+            else:
+                block = array("H")
+                block.frombytes(self._rng.integers(0, 65536, size=count, dtype=np.uint32).astype(np.ushort).tobytes())
             self._block = block
             self._pos = 0
+            self._next = count * 2 if count < _RAND_BLOCK else _RAND_BLOCK
         value = self._block[self._pos]
         self._pos += 1
         return value

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from hal.palette import LED_FAULT, LED_YELLOW
-from simhost.simhal import STORE_CAPACITY, SimClock, SimHal
+from simhost import simhal
+from simhost.simhal import STORE_CAPACITY, RandStream, SimClock, SimHal, robot_rng
 
 
 def hal(index=0, seed=0, n=2):
@@ -43,6 +45,25 @@ def test_rand_is_16_bit_and_seeded_by_trial_and_robot():
     assert all(0 <= x <= 65535 for x in s1)
     assert max(s1) > 60000 and min(s1) < 5000
     assert seq(4, 7) != s1 and seq(3, 8) != s1
+
+
+@pytest.mark.parametrize("raw", [True, False])
+def test_rand_draws_generator_integers_across_growing_blocks(monkeypatch, raw):
+    # The numbers are robot_rng's integers(0, 65536, dtype=uint32), whichever way they are drawn
+    # (raw 64-bit outputs where numpy packs them as probed, else the Generator), and whatever
+    # the blocks: 5,000 values cross blocks of 32, 64, ..., 1,024 and several of 1,024.
+    assert simhal.RAW_RAND  # the probe holds for the numpy in the lock
+    monkeypatch.setattr(simhal, "RAW_RAND", raw)
+    for seed, index in ((0, 0), (7, 3), (2**40 + 1, 4095)):
+        stream = RandStream(seed, index)
+        got = [stream() for _ in range(5000)]
+        assert got == robot_rng(seed, index).integers(0, 65536, size=5000, dtype=np.uint32).tolist()
+
+
+def test_raw_block_is_the_generators_numbers():
+    bits = robot_rng(3, 5).bit_generator
+    got = simhal._raw_block(bits, 32).tolist() + simhal._raw_block(bits, 1024).tolist()
+    assert got == robot_rng(3, 5).integers(0, 65536, size=1056, dtype=np.uint32).tolist()
 
 
 def test_store_round_trip_and_capacity():
