@@ -638,7 +638,7 @@ class SensorModel:
         reach = 2.0 * r + rng
         if reach > 2.0 * self.r_c:  # coverage discs smaller than contact reach: search again
             i, j, d = close_pairs(xy, reach)
-        near = np.flatnonzero(d < reach)
+        near = (d < reach).nonzero()[0]
         if len(near):
             a, b = i[near], j[near]
             src = np.concatenate((a, b))
@@ -675,7 +675,7 @@ class SensorModel:
         keys |= np.concatenate((q, q))
         keys.sort()
         counts = np.bincount(src, minlength=n) if n else np.zeros(0, dtype=np.int64)
-        starts = np.cumsum(counts)
+        starts = counts.cumsum()
         starts -= counts  # each robot's first entry
         keys &= UINT16_MAX
         f.nb_dist = keys.tolist()

@@ -31,6 +31,7 @@ Must not import tools or firmware.
 
 from __future__ import annotations
 
+import sys
 from array import array
 from typing import Any
 
@@ -45,6 +46,7 @@ from simhost.sensors import SensorFrame
 #: 512-robot swarm draws some six each in 400 ticks) pays for a small block, one that draws
 #: thousands for few large ones.
 _RAND_FIRST, _RAND_BLOCK = 32, 1024
+_LITTLE_ENDIAN = sys.byteorder == "little"
 STORE_CAPACITY = 4096  # bytes of non-volatile storage per simulated robot
 
 
@@ -53,23 +55,26 @@ def robot_rng(seed: int, robot_id: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(1, robot_id))))
 
 
-def _raw_block(bits: Any, count: int) -> array:
+def _raw_block(bits: Any, count: int) -> memoryview:
     """The next `count` (even) values of `Generator.integers(0, 65536, dtype=np.uint32)` over
-    the bit generator `bits`, as array("H"), from its raw 64-bit outputs.
+    the bit generator `bits`, as a memoryview of format "H", from its raw 64-bit outputs.
 
     What numpy does for that call: each value takes one 32-bit draw, the low half of a 64-bit
     output, then its high half (PCG64's next_uint32); a range of 2**16 never rejects in
-    Lemire's method, so the value is the draw's top 16 bits. Raw outputs skip the Generator's
-    per-call cost (3.2 against 7.4 us for a block of 32 and of 1,024; CPU time, best of 5 x
-    2,000); `RAW_RAND` checks the equality at import. The bit generator must never have handed
-    out half of an output (nothing but this draws from it)."""
+    Lemire's method, so the value is the draw's top 16 bits: on a little-endian machine the
+    odd 16-bit words of the outputs, viewed without a copy. Raw outputs skip the Generator's
+    per-call cost (0.8 against 7.4 us for a block of 32 and of 1,024 from the Generator; CPU
+    time, best of 5 x 5,000); `RAW_RAND` checks the equality at import. The bit generator must
+    never have handed out half of an output (nothing but this draws from it)."""
     raw = bits.random_raw(count // 2)
+    if _LITTLE_ENDIAN:
+        return memoryview(raw).cast("B").cast("H")[1::2]
     out = np.empty(count, dtype=np.uint16)
     np.right_shift(raw, 16, out=out[0::2], casting="unsafe")  # the low half's top 16 bits
     np.right_shift(raw, 48, out=out[1::2], casting="unsafe")  # the high half's
     block = array("H")
     block.frombytes(out.tobytes())
-    return block
+    return memoryview(block)
 
 
 def _raw_rand_matches() -> bool:
@@ -92,16 +97,16 @@ class RandStream:
     simulator's HAL and a HIL node (simhost.node) use, so a robot draws the same numbers in
     every host.
 
-    Drawn as uint32 (the stream depends on the dtype), kept as an array of uint16: an array is
-    no container for the garbage collector, where 4,096 robots' lists of 1,024 ints were
-    millions of items to walk at every full collection.
+    Drawn as uint32 (the stream depends on the dtype), kept as 16-bit words (a view of the raw
+    outputs, or an array): one object a robot for the garbage collector to visit, where 4,096
+    robots' lists of 1,024 ints were millions of items to walk at every full collection.
     """
 
     __slots__ = ("_rng", "_block", "_pos", "_next")
 
     def __init__(self, seed: int, index: int) -> None:
         self._rng = robot_rng(seed, index)
-        self._block = array("H")
+        self._block = memoryview(array("H"))
         self._pos = 0
         self._next = _RAND_FIRST
 
@@ -111,8 +116,9 @@ class RandStream:
             if RAW_RAND:
                 block = _raw_block(self._rng.bit_generator, count)
             else:
-                block = array("H")
-                block.frombytes(self._rng.integers(0, 65536, size=count, dtype=np.uint32).astype(np.ushort).tobytes())
+                drawn = array("H")
+                drawn.frombytes(self._rng.integers(0, 65536, size=count, dtype=np.uint32).astype(np.ushort).tobytes())
+                block = memoryview(drawn)
             self._block = block
             self._pos = 0
             self._next = count * 2 if count < _RAND_BLOCK else _RAND_BLOCK
@@ -193,6 +199,13 @@ class SimHal(Hal):
         else:
             out = self._floor_out = _writer(buf3)
             self._floor_buf = buf3
+        if isinstance(out, list):  # the compiled firmware's buffer (tools.compiled.list_buffers)
+            # Typed, the stores are native list stores, not generic item assignments.
+            lst: list[Any] = out
+            lst[0] = rd[k]
+            lst[1] = rd[k + 1]
+            lst[2] = rd[k + 2]
+            return 3
         out[0] = rd[k]
         out[1] = rd[k + 1]
         out[2] = rd[k + 2]

@@ -136,7 +136,9 @@ class NeighbourList:
         else:
             delta = xy - ref
             np.multiply(delta, delta, out=delta)  # (not einsum: it wakes BLAS threads on the other cores)
-            stale = not float(np.max(delta[:, 0] + delta[:, 1], initial=0.0)) < half * half
+            # (methods, not np.max and np.flatnonzero below: numpy's Python wrappers of them
+            # cost a microsecond a call, at a 512-robot tick's few dozen numpy calls)
+            stale = not float((delta[:, 0] + delta[:, 1]).max(initial=0.0)) < half * half
         if stale:
             self._ref = xy.copy()
             ci, cj, _ = close_pairs(xy, self.radius + self.skin)
@@ -147,14 +149,18 @@ class NeighbourList:
             return _EMPTY_I.copy(), _EMPTY_I.copy(), _EMPTY_D.copy()
         x = xy[:, 0]
         y = xy[:, 1]
-        dx = x[cj] - x[ci]
-        dy = y[cj] - y[ci]
+        dx = x.take(cj)
+        dx -= x.take(ci)
+        dy = y.take(cj)
+        dy -= y.take(ci)
         lim = self.radius * (1.0 + 1e-9)
-        cand = np.flatnonzero(dx * dx + dy * dy < lim * lim)
-        d = np.hypot(dx[cand], dy[cand])
+        q = dx * dx
+        q += dy * dy
+        cand = (q < lim * lim).nonzero()[0]
+        d = np.hypot(dx.take(cand), dy.take(cand))
         keep = d < self.radius
         cand = cand[keep]
-        return ci[cand], cj[cand], d[keep]
+        return ci.take(cand), cj.take(cand), d[keep]
 
 
 #: Up to this many edges `components` runs the plain-Python union-find (`components_lists`);
