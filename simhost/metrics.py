@@ -106,7 +106,9 @@ def lens_fraction(d: np.ndarray | float, r: float) -> np.ndarray:
     """
     d = np.asarray(d, dtype=np.float64)
     # Written in x = d/2r so the 1 at d = 0 and the 0 at d = 2r come out exact.
-    x = np.clip(np.abs(d) / (2.0 * float(r)), 0.0, 1.0)
+    # x >= 0 (or NaN, which both keep): clip's lower bound does nothing, and np.minimum is
+    # the upper one without np.clip's Python-level wrapper
+    x = np.minimum(np.abs(d) / (2.0 * float(r)), 1.0)
     return (2.0 / math.pi) * (np.arccos(x) - x * np.sqrt(1.0 - x * x))
 
 
@@ -142,18 +144,23 @@ def union_area_per_disc(
 def _union_area_np(xy: np.ndarray, r: float, i: np.ndarray, j: np.ndarray, d: np.ndarray) -> np.ndarray:
     """union_area_per_disc in numpy, for any number of discs."""
     n = xy.shape[0]
-    out = np.full(n, math.pi * r * r, dtype=np.float64)
+    out = np.empty(n, dtype=np.float64)
+    out.fill(math.pi * r * r)
     if n == 0:
         return out
 
-    near = d < 2.0 * r
-    i, j, d = i[near], j[near], d[near]
-    hidden = np.zeros(n, dtype=bool)
-    same = d == 0.0
-    hidden[np.maximum(i[same], j[same])] = True
-    live = ~same & ~hidden[i] & ~hidden[j]
-    i, j, d = i[live], j[live], d[live]
-    out[hidden] = 0.0
+    # (Methods rather than numpy's Python-level wrappers, and the pairs filtered only when a
+    # pair is as far as 2r or coincident: a frame's pairs never are, and the filtering is a
+    # dozen numpy calls of the hundred this takes, each a microsecond at a 512-robot record.)
+    if not ((d < 2.0 * r).all() and (d != 0.0).all()):
+        near = d < 2.0 * r
+        i, j, d = i[near], j[near], d[near]
+        hidden = np.zeros(n, dtype=bool)
+        same = d == 0.0
+        hidden[np.maximum(i[same], j[same])] = True
+        live = ~same & ~hidden[i] & ~hidden[j]
+        i, j, d = i[live], j[live], d[live]
+        out[hidden] = 0.0
     if i.shape[0] == 0:
         return out
 
@@ -183,30 +190,34 @@ def _union_area_np(xy: np.ndarray, r: float, i: np.ndarray, j: np.ndarray, d: np
     # Pieces with equal starts on one disc may come in either order; the arcs come out the same.
     m = start.shape[0]
     start_rank = np.empty(m, dtype=np.int64)
-    start_rank[np.argsort(start)] = np.arange(m, dtype=np.int64)
-    order = np.argsort(disc * m + start_rank)
-    start, end, disc = start[order], end[order], disc[order]
+    start_rank[start.argsort()] = np.arange(m, dtype=np.int64)
+    disc_m = disc * m
+    order = (disc_m + start_rank).argsort()
+    start, end, disc, disc_m = start[order], end[order], disc[order], disc_m[order]
 
     # Running maximum of the arc ends within each disc, in one global accumulate: the key
     # disc * m + (rank of end) is ordered by disc first, and as integers it stays exact, where
     # adding 10 * disc to a float angle would round away low bits at thousands of discs.
-    end_order = np.argsort(end)
+    end_order = end.argsort()
     end_rank = np.empty(m, dtype=np.int64)
     end_rank[end_order] = np.arange(m, dtype=np.int64)
-    key = np.maximum.accumulate(disc * m + end_rank)
-    reach = end[end_order[key - disc * m]]
+    end_rank += disc_m
+    key = np.maximum.accumulate(end_rank)
+    key -= disc_m
+    reach = end[end_order[key]]
 
-    first = np.ones(m, dtype=bool)
-    first[1:] = disc[1:] != disc[:-1]
-    last = np.ones(m, dtype=bool)
+    first = np.empty(m, dtype=bool)
+    first[0] = True
+    np.not_equal(disc[1:], disc[:-1], out=first[1:])
+    last = np.empty(m, dtype=bool)
+    last[-1] = True
     last[:-1] = first[1:]
 
     # Uncovered arcs: before a disc's first piece, between a piece and everything before it,
     # and after the furthest reach up to 2 pi.
     gap_before = np.empty(m, dtype=np.float64)
+    gap_before[1:] = reach[:-1]
     gap_before[first] = 0.0
-    rest = ~first
-    gap_before[rest] = reach[:-1][rest[1:]]
     open_mid = start > gap_before
     t1 = np.concatenate((gap_before[open_mid], reach[last]))
     t2 = np.concatenate((start[open_mid], np.full(int(last.sum()), _TWO_PI)))
@@ -415,19 +426,23 @@ def largest_cluster_label(labels: np.ndarray, contrib: np.ndarray) -> int:
     for an empty swarm.
     """
     labels = np.asarray(labels, dtype=np.int64)
-    n = labels.shape[0]
-    if n == 0:
+    if labels.shape[0] == 0:
         return -1
-    k = int(labels.max()) + 1
+    return _largest_label(labels, cluster_union(labels, contrib))
+
+
+def _largest_label(labels: np.ndarray, union: np.ndarray) -> int:
+    """`largest_cluster_label` given the union per label (`cluster_union`), labels non-empty."""
+    n = labels.shape[0]
+    k = union.shape[0]
     size = np.bincount(labels, minlength=k)
-    union = cluster_union(labels, contrib)
     low = np.full(k, n, dtype=np.int64)
     np.minimum.at(low, labels, np.arange(n, dtype=np.int64))
     best = size == size.max()
     top = union[best].max()
     best &= union >= top - _UNION_TIE_RTOL * abs(top)
-    candidates = np.flatnonzero(best)
-    return int(candidates[np.argmin(low[candidates])])
+    candidates = best.nonzero()[0]
+    return int(candidates[low[candidates].argmin()])
 
 
 def largest_cluster_mask(labels: np.ndarray, contrib: np.ndarray) -> np.ndarray:
@@ -461,7 +476,8 @@ def frame_metrics_from_pairs(
 def _frame_metrics_np(xy, r, i, j, d, labels, contrib) -> dict[str, Any]:
     n = xy.shape[0]
     near = d < 2.0 * r
-    i, j, d = i[near], j[near], d[near]
+    if not near.all():
+        i, j, d = i[near], j[near], d[near]
     if n == 0:
         return _empty_metrics()
     if labels is None:
@@ -470,7 +486,7 @@ def _frame_metrics_np(xy, r, i, j, d, labels, contrib) -> dict[str, Any]:
         contrib = union_area_per_disc(xy, r, i, j, d)
     labels = np.asarray(labels, dtype=np.int64)
     union = cluster_union(labels, contrib)
-    best = largest_cluster_label(labels, contrib)
+    best = _largest_label(labels, union)
     mask = labels == best
     members = xy[mask]
     span = members.max(axis=0) - members.min(axis=0) + 2.0 * r

@@ -373,9 +373,11 @@ class Simulation:
             rec_x.append(xy[:, 0].copy())
             rec_y.append(xy[:, 1].copy())
             rec_h.append(np.mod(world.heading, 2.0 * math.pi))
-            # numpy, not lists: thousands of long-lived list items slow every full GC pass.
-            rec_led.append(np.array(self.cmd_led, dtype=np.uint8))
-            rec_state.append(np.array(self.states(), dtype=np.uint8))
+            # numpy, not lists: thousands of long-lived list items slow every full GC pass. Through
+            # bytes (which refuses a value past 255, as the uint8 array did): 2-3 against 8-10 us
+            # for np.array of 512 ints.
+            rec_led.append(np.frombuffer(bytes(self.cmd_led), dtype=np.uint8))
+            rec_state.append(np.frombuffer(bytes(self.states()), dtype=np.uint8))
 
         t0 = time.perf_counter()
         every = max(1, total // 200)
