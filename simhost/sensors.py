@@ -58,12 +58,14 @@ from typing import Any
 
 import numpy as np
 
-from hal.contract import COVERAGE_ONE, HEADING_MRAD
+from hal.contract import COVERAGE_ONE, FLOOR_MAX, HEADING_MRAD
 from simhost.field import Field
 from simhost.metrics import (
     LIBM_TRIG, cluster_union, frame_metrics_from_pairs, frame_metrics_lists, union_area_lists, union_area_per_disc,
 )
-from simhost.spatial import BRUTE_FORCE_MAX, PYTHON_EDGES_MAX, NeighbourList, close_pairs, components, components_lists
+from simhost.spatial import (
+    BRUTE_FORCE_MAX, PYTHON_EDGES_MAX, NeighbourList, close_pairs, components, components_lists, int_list,
+)
 from simhost.world import Obstacle
 
 FLOOR_SENSOR_DISTANCE_MM = 20.0
@@ -584,7 +586,7 @@ class SensorModel:
             cos = c3.T
             sin = s3.T
         rd = self._floor_readings(xy, cos, sin)
-        f.floor = rd.ravel().tolist()
+        f.floor = int_list(rd.ravel(), FLOOR_MAX + 1)
         f.obstacle = self._obstacle(xy, cos[:, 1:3], sin[:, 1:3], i, j, d).tolist()
         self._neighbors(f, n, i, j, d, sorted_pairs=own)
         if len(i) <= PYTHON_EDGES_MAX:
@@ -592,7 +594,7 @@ class SensorModel:
             # its labels; the sizes counted here, natively when compiled, and the array only
             # when the metrics or the coverage ask (`labels`): 12 us less a tick at 512 robots.
             f._labels = None
-            f._label_list, f.cluster_size = clusters_py(n, i.tolist(), j.tolist())
+            f._label_list, f.cluster_size = clusters_py(n, int_list(i, n), int_list(j, n))
         else:
             labels = components(n, i, j)
             f._labels = labels
@@ -678,8 +680,8 @@ class SensorModel:
         starts = counts.cumsum()
         starts -= counts  # each robot's first entry
         keys &= UINT16_MAX
-        f.nb_dist = keys.tolist()
-        f.nb_start = starts.tolist()
+        f.nb_dist = keys.tolist()  # (mm under 2 r_c: below 257, which CPython caches, for r_c <= 128 mm)
+        f.nb_start = int_list(starts, len(keys) + 1)
         f.nb_count = counts.tolist()
 
     @staticmethod

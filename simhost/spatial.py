@@ -4,7 +4,8 @@ Holds `close_pairs` (every unordered pair closer than a radius: all pairs checke
 a small swarm, a k-d tree beyond BRUTE_FORCE_MAX points) and `components` (canonical
 connected-component labels of the graph those pairs make: a plain-Python union-find for a few
 hundred edges, where scipy's sparse-matrix set-up costs a hundred times more, and
-`scipy.sparse.csgraph.connected_components` beyond). The world,
+`scipy.sparse.csgraph.connected_components` beyond), and `int_list`: an int array as a list of
+Python ints taken from one table of int objects, not made anew each tick. The world,
 the sensors and the metrics all take their pair distances from `close_pairs`, so every caller
 sees bit-identical values for the same positions.
 
@@ -19,9 +20,12 @@ has no need of `firmware` or `hal`: this is float geometry for the host, never f
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-__all__ = ["NeighbourList", "close_pairs", "components", "components_lists", "pair_distances", "pairs_among"]
+__all__ = ["NeighbourList", "close_pairs", "components", "components_lists", "int_list", "int_objects", "pair_distances",
+           "pairs_among"]
 
 _EMPTY_I = np.empty(0, dtype=np.int64)
 _EMPTY_D = np.empty(0, dtype=np.float64)
@@ -163,6 +167,34 @@ class NeighbourList:
         return ci.take(cand), cj.take(cand), d[keep]
 
 
+#: Python's ints 0, 1, 2, ... as a numpy object array (grown by `int_objects`): a list made by
+#: taking from it holds these very objects, where an int64 array's tolist makes a new int for
+#: every value above 256 (CPython caches the small ones only), and the firmware's buffer store
+#: of the next tick frees it. A 512-robot tick made and freed some 2,500 of them: the sensor frame's
+#: floor readings (0..1023), range E's start offsets and the pairs' robot indices, and the
+#: union-find's parents.
+_INT_OBJECTS: list[Any] = [np.array(list(range(1024)), dtype=object)]
+
+
+def int_objects(top: int) -> Any:
+    """The object array of ints 0..k - 1 for some k >= top (made once, doubled when short)."""
+    table = _INT_OBJECTS[0]
+    if len(table) < top:
+        size = len(table)
+        while size < top:
+            size *= 2
+        table = np.array(list(range(size)), dtype=object)
+        _INT_OBJECTS[0] = table
+    return table
+
+
+def int_list(values: np.ndarray, top: int) -> list[Any]:
+    """`values.tolist()` for int values in 0..top - 1 (an index past the table raises), the ints
+    taken from `int_objects` instead of made: 13.4 against 19.2 us for 1,536 floor readings (CPU
+    time, best of 7 x 3,000, made and freed), and no frees at the firmware's stores."""
+    return int_objects(top).take(values).tolist()
+
+
 #: Up to this many edges `components` runs the plain-Python union-find (`components_lists`);
 #: beyond, scipy's connected_components. Measured (CPU time, best of 5-7, 2-core Xeon, numpy
 #: 2.4, scipy 1.17): at 8 robots (about 5 edges) the union-find takes 1.2 us a call, scipy
@@ -178,7 +210,8 @@ def components_lists(n: int, i: list[int], j: list[int]) -> list[int]:
     the smaller root, so each root is its component's smallest node, and labels come out
     numbered in order of it, as `components` numbers them. The plain-Python twin of scipy's
     connected_components: it pays for small swarms (see PYTHON_EDGES_MAX)."""
-    parent = list(range(n))
+    # (past 257 nodes from the int table: list(range(n)) would make a new int for each node above 256)
+    parent: list[int] = list(range(n)) if n <= 257 else int_objects(n)[:n].tolist()
     for a, b in zip(i, j):
         while parent[a] != a:
             a = parent[a]

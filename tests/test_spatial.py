@@ -149,3 +149,19 @@ def test_neighbour_list_is_close_pairs_bit_for_bit_as_points_move(skin: float) -
             assert a.dtype == b.dtype and np.array_equal(a, b)
     assert 1 < nl.searches < 80 or skin < 1.0  # it reused its candidates, and searched again
     assert [a.shape for a in nl.pairs(xy[:1])] == [(0,), (0,), (0,)]  # a new size: a new search
+
+
+def test_int_list_is_tolist_from_one_table_of_ints():
+    from simhost.spatial import int_list, int_objects
+
+    values = np.array([0, 1, 256, 257, 1023, 300, 300], dtype=np.int64)
+    got = int_list(values, 1024)
+    assert got == values.tolist() and all(type(v) is int for v in got)
+    # The ints are the table's own objects, the same each time: nothing made per call.
+    assert got[5] is got[6] is int_list(np.array([300]), 1024)[0] is int_objects(1024)[300]
+    # Past the table's end: the table grows (to a power of two), still the same ints.
+    big = np.array([5000, 70000], dtype=np.int64)
+    assert int_list(big, 70001) == [5000, 70000] and len(int_objects(70001)) >= 70001
+    # A value past `top` that the table does not hold is refused, never wrapped.
+    with pytest.raises(IndexError):
+        int_list(np.array([len(int_objects(1))]), 1)
