@@ -122,7 +122,7 @@ class NeighbourList:
     def __init__(self, radius: float, skin: float = 80.0) -> None:
         self.radius = float(radius)
         self.skin = float(skin)
-        self._ref: np.ndarray | None = None  # positions at the last search
+        self._ref: np.ndarray | None = None  # positions at the last search, as complex x + iy
         self._ci = _EMPTY_I
         self._cj = _EMPTY_I
         #: Searches made so far (for tests and benchmarks).
@@ -131,37 +131,41 @@ class NeighbourList:
     def pairs(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """close_pairs(xy, radius), bit for bit: (i, j, d) sorted by (i, j), i < j."""
         xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        # Each point as one complex x + iy (a view, no copy): a gather or a difference of both
+        # coordinates is then one numpy call, not two, and complex subtraction is the two real
+        # subtractions, so the real and imaginary parts are exactly the dx and dy of close_pairs.
+        z = xy.view(np.complex128).reshape(-1)
         ref = self._ref
         # Rebuild unless every point is within skin / 2 (less a rounding margin) of its
         # reference position; squared, so no sqrt of the rounding.
         half = 0.5 * self.skin - 1e-6 * (1.0 + self.radius + self.skin)
-        if ref is None or ref.shape != xy.shape or half <= 0.0:
+        if ref is None or ref.shape != z.shape or half <= 0.0:
             stale = True
         else:
-            delta = xy - ref
-            np.multiply(delta, delta, out=delta)  # (not einsum: it wakes BLAS threads on the other cores)
+            delta = z - ref
+            q = delta.real * delta.real  # (not einsum: it wakes BLAS threads on the other cores)
+            q += delta.imag * delta.imag
             # (methods, not np.max and np.flatnonzero below: numpy's Python wrappers of them
             # cost a microsecond a call, at a 512-robot tick's few dozen numpy calls)
-            stale = not float((delta[:, 0] + delta[:, 1]).max(initial=0.0)) < half * half
+            stale = not float(q.max(initial=0.0)) < half * half
         if stale:
-            self._ref = xy.copy()
+            self._ref = z.copy()
             ci, cj, _ = close_pairs(xy, self.radius + self.skin)
             self._ci, self._cj = ci, cj
             self.searches += 1
         ci, cj = self._ci, self._cj
         if ci.shape[0] == 0:
             return _EMPTY_I.copy(), _EMPTY_I.copy(), _EMPTY_D.copy()
-        x = xy[:, 0]
-        y = xy[:, 1]
-        dx = x.take(cj)
-        dx -= x.take(ci)
-        dy = y.take(cj)
-        dy -= y.take(ci)
+        dz = z.take(cj)
+        dz -= z.take(ci)
+        dx = dz.real
+        dy = dz.imag
         lim = self.radius * (1.0 + 1e-9)
         q = dx * dx
         q += dy * dy
         cand = (q < lim * lim).nonzero()[0]
-        d = np.hypot(dx.take(cand), dy.take(cand))
+        near = dz.take(cand)
+        d = np.hypot(near.real, near.imag)
         keep = d < self.radius
         cand = cand[keep]
         return ci.take(cand), cj.take(cand), d[keep]
