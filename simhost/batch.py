@@ -59,7 +59,7 @@ from simhost.gc_pause import frozen_gc
 from simhost.invariants import InvariantChecker, InvariantError
 from simhost.scenario import Scenario
 from simhost.sim import FAULT_STATE, RunResult, Simulation
-from simhost.simhal import point
+from simhost.simhal import point, run_steps
 from simhost.world import World, advance_all
 
 
@@ -209,17 +209,17 @@ class BatchSimulation:
             for r in sim._active:
                 sim.hals[r].begin_tick(sim.clock.tick)
         steps = self._steps
-        it = iter(steps)
         dead = False
-        while True:  # Simulation.think's loop: the iterator's remainder says which robot raised
-            try:
-                for step in it:
-                    step()
+        start = 0
+        raised: list = []
+        while True:  # Simulation.think's loop (`simhost.simhal.run_steps`)
+            m = run_steps(steps, start, raised)
+            if m < 0:
                 break
-            except Exception as exc:  # firmware bug: stop this robot, keep the run going
-                k, r = self._owner[len(steps) - 1 - it.__length_hint__()]
-                sims[k]._fault(r, exc)
-                dead = True
+            k, r = self._owner[m]
+            sims[k]._fault(r, raised.pop())  # firmware bug: stop this robot, keep the run going
+            dead = True
+            start = m + 1
         if dead:
             for k in self.live:
                 sim = sims[k]

@@ -52,7 +52,7 @@ from simhost.radio import Radio
 from simhost.recording import RecordingSimHal, write_recording
 from simhost.scenario import Scenario
 from simhost.sensors import SensorModel
-from simhost.simhal import SimClock, SimHal, point
+from simhost.simhal import SimClock, SimHal, point, run_steps
 from simhost.world import World
 
 FAULT_STATE = 255
@@ -280,19 +280,18 @@ class Simulation:
             controllers = self.controllers
             cache = self._steps = (self._active, [controllers[k].step for k in self._active])
         steps = cache[1]
-        # One tight loop over pre-bound methods; a firmware exception stops that robot only,
-        # and the loop goes on with the next one (the same iterator: what it has left says
-        # which robot raised, so the loop itself counts nothing).
+        # One native loop over pre-bound methods (`simhost.simhal.run_steps`); a firmware
+        # exception stops that robot only, and the loop goes on with the next one.
         dead = False
-        it = iter(steps)
+        start = 0
+        raised: list = []
         while True:
-            try:
-                for step in it:
-                    step()
+            k = run_steps(steps, start, raised)
+            if k < 0:
                 break
-            except Exception as exc:  # firmware bug: stop this robot, keep the run going
-                self._fault(self._active[len(steps) - 1 - it.__length_hint__()], exc)
-                dead = True
+            self._fault(self._active[k], raised.pop())  # firmware bug: stop this robot, keep the run going
+            dead = True
+            start = k + 1
         if dead:
             self._active = [k for k in self._active if self.state[k] != FAULT_STATE]
 

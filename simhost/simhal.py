@@ -358,3 +358,21 @@ def point(hals: list[SimHal], frame: SensorFrame) -> None:
     attribute takes 8.8 (and 4.5 over interpreted SimHals; CPU time, best of 50)."""
     for hal in hals:
         hal.frame = frame
+
+
+def run_steps(steps: list[Any], start: int, raised: list[Any]) -> int:
+    """Call steps[start], steps[start + 1], ... in order (every live robot's bound `step`):
+    -1 when all ran, else the index of the one that raised, its exception appended to `raised`
+    (the caller stops that robot and goes on from the next). Compiled, the loop is native: 4.5
+    against 7.1 us for 512 bound compiled methods called from an interpreted loop (CPU time,
+    best of 7 x 3,000)."""
+    k = start
+    n = len(steps)
+    try:
+        while k < n:
+            steps[k]()
+            k += 1
+    except Exception as exc:  # a firmware bug: that robot only
+        raised.append(exc)
+        return k
+    return -1

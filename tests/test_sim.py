@@ -86,6 +86,25 @@ def test_a_firmware_exception_stops_that_robot_only():
     assert r.summary()["faults"][0]["robot"] == 2
 
 
+class TwoFaulty(Faulty):
+    """Robots 2 and 5 raise at tick 7, robot 7 (the last) at tick 9."""
+
+    def step(self):
+        k, t = self.hal.index, self.hal.ticks()
+        if (k in (2, 5) and t == 7) or (k == 7 and t == 9):
+            raise RuntimeError(f"robot {k} gives up")
+        self.hal.drive(30, 100)
+        self.hal.led(LED_RED)
+
+
+def test_faults_in_one_tick_stop_each_robot_and_the_loop_goes_on():
+    r = Simulation(Scenario(ticks=20, seed=1), controller_cls=TwoFaulty).run(record_every=10)
+    assert [(f.robot, f.tick) for f in r.faults] == [(2, 7), (5, 7), (7, 9)]
+    assert all("RuntimeError" in f.error and "test_sim.py" in f.where for f in r.faults)
+    assert [k for k in range(8) if r.state[-1, k] == FAULT_STATE] == [2, 5, 7]
+    assert all(r.led[-1, k] == LED_RED for k in (0, 1, 3, 4, 6))
+
+
 def test_brute_force_and_tree_neighbour_search_agree():
     rng = np.random.default_rng(0)
     xy = rng.uniform(0, 900, size=(BRUTE_FORCE_MAX, 2))
