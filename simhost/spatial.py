@@ -193,9 +193,11 @@ def int_objects(top: int) -> Any:
 
 
 def int_list(values: np.ndarray, top: int) -> list[Any]:
-    """`values.tolist()` for int values in 0..top - 1 (an index past the table raises), the ints
-    taken from `int_objects` instead of made: 13.4 against 19.2 us for 1,536 floor readings (CPU
-    time, best of 7 x 3,000, made and freed), and no frees at the firmware's stores."""
+    """`values.tolist()` for int values in 0..top - 1 (an index past the table raises; numpy's
+    take would count a negative one from the end, and no caller has one: readings, offsets and
+    indices), the ints taken from `int_objects` instead of made: 13.4 against 19.2 us for 1,536
+    floor readings (CPU time, best of 7 x 3,000, made and freed), and no frees at the firmware's
+    stores."""
     return int_objects(top).take(values).tolist()
 
 
